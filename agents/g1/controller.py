@@ -1,0 +1,173 @@
+"""G1 low-level controllers: base go-to-pose, arm Cartesian IK (mink), gripper open/close.
+
+Arm IK runs on a small kinematic model of one arm on a fixed torso (``build_arm_ik_spec``),
+in the base frame, so it never touches the scene's other joints and costs ~0.3 ms an
+iteration. Targets arrive in the world frame and are moved into the base frame with the
+base's current pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mink
+import mujoco
+import numpy as np
+
+from agents import gripper as G
+from agents.errors import ControlError
+from agents.g1 import constants as K
+from agents.g1 import model as M
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def world_to_base(base_pose: np.ndarray, pos: np.ndarray, rot: np.ndarray | None = None):
+    """Express a world position [m] (and rotation matrix) in the base frame of ``base_pose`` (x, y, yaw)."""
+    r = yaw_matrix(float(base_pose[2]))
+    p = r.T @ (np.asarray(pos, dtype=float) - np.array([base_pose[0], base_pose[1], 0.0]))
+    return p, (None if rot is None else r.T @ rot)
+
+
+def base_to_world(base_pose: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    return yaw_matrix(float(base_pose[2])) @ np.asarray(pos, dtype=float) + np.array([base_pose[0], base_pose[1], 0.0])
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Differential IK settings."""
+
+    dt: float = 0.05  # integration step of one IK iteration [s]
+    iterations: int = 60  # max iterations per solve
+    position_tolerance: float = 0.002  # stop when the TCP is this close [m]
+    orientation_tolerance: float = 0.02  # and the orientation error below this [rad]
+    orientation_cost: float = 0.5  # relative weight of orientation vs position (1.0)
+    posture_cost: float = 1e-3  # pull toward the home posture, resolves the 7th DoF
+    damping: float = 1e-3  # Levenberg-Marquardt damping of the QP
+
+    def __post_init__(self) -> None:
+        if self.dt <= 0 or self.iterations < 1:
+            raise ValueError("IKConfig.dt must be > 0 and iterations >= 1")
+        if self.position_tolerance <= 0 or self.orientation_tolerance <= 0:
+            raise ValueError("IKConfig tolerances must be > 0")
+        if self.orientation_cost < 0 or self.posture_cost < 0:
+            raise ValueError("IKConfig costs must be >= 0")
+
+
+@dataclass(frozen=True)
+class IKResult:
+    q: np.ndarray  # (7,) joint solution [rad]
+    position_error: float  # [m]
+    orientation_error: float  # [rad]
+    converged: bool
+
+
+class ArmIK:
+    """Cartesian IK for one G1 arm in the base frame."""
+
+    def __init__(self, side: str, config: IKConfig | None = None) -> None:
+        self.side = side
+        self.config = config or IKConfig()
+        self.model = M.build_arm_ik_spec(side).compile()
+        self.data = mujoco.MjData(self.model)
+        self.tcp = K.side_prefix(side) + G.TCP_SITE
+        self.tcp_id = self.model.site(self.tcp).id
+        jids = [self.model.joint(n).id for n in K.arm_joints(side)]
+        self.qadr = self.model.jnt_qposadr[jids]
+        self.configuration = mink.Configuration(self.model)
+        self.frame_task = mink.FrameTask(self.tcp, "site", position_cost=1.0,
+                                         orientation_cost=self.config.orientation_cost, lm_damping=1.0)
+        self.posture_task = mink.PostureTask(self.model, cost=self.config.posture_cost)
+        self.limits = [mink.ConfigurationLimit(self.model)]
+        home = self.configuration.q.copy()
+        home[self.qadr] = K.ARM_HOME
+        self.posture_task.set_target(home)
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position [m] and rotation matrix in the base frame for arm joints ``q`` (7,)."""
+        self.data.qpos[:] = 0
+        self.data.qpos[self.qadr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self.tcp_id].copy(), self.data.site_xmat[self.tcp_id].reshape(3, 3).copy()
+
+    def solve(self, pos: np.ndarray, rot: np.ndarray | None, q_init: np.ndarray) -> IKResult:
+        """Joint targets putting the TCP at ``pos`` (base frame, [m]) with rotation ``rot`` (3x3, or None: position only)."""
+        cfg = self.config
+        q = self.configuration.q.copy()
+        q[:] = 0
+        q[self.qadr] = np.clip(q_init, np.array(K.ARM_RANGES)[:, 0],
+                               np.array(K.ARM_RANGES)[:, 1])
+        self.configuration.update(q)
+        rot = np.eye(3) if rot is None else np.asarray(rot)
+        self.frame_task.set_orientation_cost(cfg.orientation_cost if rot is not None else 0.0)
+        self.frame_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rot), np.asarray(pos)))
+        tasks = [self.frame_task, self.posture_task]
+        pe = oe = float("inf")
+        for _ in range(cfg.iterations):
+            err = self.frame_task.compute_error(self.configuration)
+            pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+            if pe < cfg.position_tolerance and (cfg.orientation_cost == 0 or oe < cfg.orientation_tolerance):
+                break
+            vel = mink.solve_ik(self.configuration, tasks, cfg.dt, "daqp", damping=cfg.damping, limits=self.limits)
+            self.configuration.integrate_inplace(vel, cfg.dt)
+        err = self.frame_task.compute_error(self.configuration)
+        pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        ok = pe < 2 * cfg.position_tolerance and (cfg.orientation_cost == 0 or oe < 2 * cfg.orientation_tolerance)
+        return IKResult(self.configuration.q[self.qadr].copy(), pe, oe, ok)
+
+
+@dataclass(frozen=True)
+class BaseConfig:
+    max_speed: float = K.BASE_MAX_SPEED  # [m/s]
+    max_yaw_rate: float = K.BASE_MAX_YAW_RATE  # [rad/s]
+    position_tolerance: float = 0.02  # [m]
+    yaw_tolerance: float = 0.03  # [rad]
+
+    def __post_init__(self) -> None:
+        if self.max_speed <= 0 or self.max_yaw_rate <= 0:
+            raise ValueError("BaseConfig speeds must be > 0")
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class BaseController:
+    """Go-to-pose for the holonomic base: moves the position target toward the goal at bounded speed.
+
+    The base's position actuators track the moving target; ``step`` returns the next target
+    (x, y, yaw) given the current target and the control period ``dt`` [s].
+    """
+
+    def __init__(self, config: BaseConfig | None = None) -> None:
+        self.config = config or BaseConfig()
+
+    def step(self, target: np.ndarray, goal: np.ndarray, dt: float) -> np.ndarray:
+        cfg = self.config
+        out = np.array(target, dtype=float)
+        d = np.asarray(goal[:2], dtype=float) - out[:2]
+        dist = float(np.linalg.norm(d))
+        stepsize = cfg.max_speed * dt
+        out[:2] = goal[:2] if dist <= stepsize else out[:2] + d / dist * stepsize
+        dyaw = wrap_angle(float(goal[2]) - float(out[2]))
+        out[2] = out[2] + float(np.clip(dyaw, -cfg.max_yaw_rate * dt, cfg.max_yaw_rate * dt))
+        return out
+
+    def arrived(self, pose: np.ndarray, goal: np.ndarray) -> bool:
+        cfg = self.config
+        return (float(np.linalg.norm(np.asarray(pose[:2]) - goal[:2])) < cfg.position_tolerance
+                and abs(wrap_angle(float(pose[2] - goal[2]))) < cfg.yaw_tolerance)
+
+
+def interpolate_joints(q_from: np.ndarray, q_to: np.ndarray, duration: float, dt: float) -> np.ndarray:
+    """(N, 7) minimum-jerk joint trajectory from ``q_from`` to ``q_to`` over ``duration`` [s] at period ``dt``."""
+    if duration <= 0 or dt <= 0:
+        raise ControlError(f"duration and dt must be > 0, got {duration}, {dt}")
+    n = max(1, int(round(duration / dt)))
+    s = np.linspace(1.0 / n, 1.0, n)[:, None]
+    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+    return q_from + (q_to - q_from) * blend

@@ -1,0 +1,276 @@
+"""G1 builder (``build``), the arm-only IK spec, and the env adapter :class:`G1Robot`.
+
+Kinematics: the base is holonomic (slide x, slide y, hinge yaw on the root body, position
+actuators). Each arm is a 7-DoF pitch-yaw-roll-pitch-roll-pitch-yaw chain that points along
+the base's +x at zero; the left arm is the mirror image of the right one (roll and yaw axes
+flipped), so equal joint values give mirror-symmetric poses. The gripper approach axis is
+the flange's +x. Arm links carry gravity compensation (``gravcomp = 1``), as a real arm's
+controller would, so the position actuators track targets to millimetres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from agents import gripper as G
+from agents.errors import ModelError
+from agents.g1 import constants as K
+
+_ARM_RGBA = (0.88, 0.88, 0.9, 1)
+_DARK = (0.2, 0.22, 0.25, 1)
+GRIPPER_CONFIG = G.GripperConfig(with_camera=True)
+
+
+def _axes(side: str) -> dict[str, list[float]]:
+    m = -1.0 if side == "left" else 1.0  # mirror roll and yaw axes on the left arm
+    return {
+        "shoulder_pitch": [0, 1, 0],
+        "shoulder_yaw": [0, 0, m],
+        "upper_arm_roll": [m, 0, 0],
+        "elbow": [0, -1, 0],  # +: forearm rises
+        "forearm_roll": [m, 0, 0],
+        "wrist_pitch": [0, 1, 0],
+        "wrist_yaw": [0, 0, m],
+    }
+
+
+def _add_arm(spec: mujoco.MjSpec, parent: mujoco.MjsBody, side: str, pos) -> G.GripperNames:
+    """Adds one arm (shoulder mount at ``pos`` in ``parent``), its actuators and gripper."""
+    axes = _axes(side)
+    mount = parent.add_body(name=K.shoulder_body(side), pos=list(pos))
+    mount.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.06, 0, 0], rgba=list(_DARK), mass=0.8,
+                   contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+    # (suffix, offset of the body from its parent along x, link length drawn from this body, mass)
+    chain = (
+        ("shoulder_pitch", 0.0, 0.0, 0.3),
+        ("shoulder_yaw", 0.0, 0.0, 0.3),
+        ("upper_arm_roll", 0.0, K.UPPER_ARM, K.ARM_LINK_MASS[0]),
+        ("elbow", K.UPPER_ARM, 0.0, 0.3),
+        ("forearm_roll", 0.0, K.FOREARM, K.ARM_LINK_MASS[2]),
+        ("wrist_pitch", K.FOREARM, 0.0, K.ARM_LINK_MASS[4]),
+        ("wrist_yaw", 0.0, K.WRIST_TO_FLANGE, K.ARM_LINK_MASS[5]),
+    )
+    body = mount
+    for i, (suffix, offset, length, mass) in enumerate(chain):
+        body = body.add_body(name=K.arm_name(side, suffix + "_link"), pos=[offset, 0, 0])
+        body.gravcomp = 1.0
+        lo, hi = K.ARM_RANGES[i]
+        body.add_joint(name=K.arm_name(side, suffix), type=mujoco.mjtJoint.mjJNT_HINGE, axis=axes[suffix],
+                       range=[lo, hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                       armature=K.ARM_ARMATURE[i], damping=0.5)
+        if length > 0:
+            r = 0.045 if suffix == "upper_arm_roll" else 0.038
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0.05, 0, 0, length - 0.03, 0, 0],
+                          size=[r, 0, 0], rgba=list(_ARM_RGBA), mass=mass,
+                          contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+        else:
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.045, 0, 0], rgba=list(_DARK), mass=mass,
+                          contype=0, conaffinity=0)
+        act = spec.add_actuator(name=K.arm_actuators(side)[i], target=K.arm_joints(side)[i],
+                                trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=K.ARM_KP[i], kv=K.ARM_KV[i])
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [lo, hi]
+    flange = body.add_body(name=K.flange_body(side), pos=[K.WRIST_TO_FLANGE, 0, 0])
+    flange.gravcomp = 1.0
+    # Gripper approach (+z of the palm) along the flange's +x; fingers close along the flange's y.
+    q = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]
+    names = G.add_parallel_gripper(flange, spec, name_prefix=K.side_prefix(side), quat=tuple(q), config=GRIPPER_CONFIG)
+    for name in (names.palm_body, *names.finger_bodies):
+        spec.body(name).gravcomp = 1.0
+    return names
+
+
+def _new_spec() -> mujoco.MjSpec:
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.timestep = 0.002
+    return spec
+
+
+def _shoulder_pos(side: str) -> tuple[float, float, float]:
+    sign = 1.0 if side == "left" else -1.0
+    return (K.SHOULDER_X, sign * K.SHOULDER_Y, K.SHOULDER_Z)
+
+
+def build() -> mujoco.MjSpec:
+    """The G1 alone: root body ``base`` at the origin on the floor, facing +x."""
+    spec = _new_spec()
+    spec.modelname = "g1"
+    base = spec.worldbody.add_body(name=K.ROOT_BODY)
+    for name, jtype, axis in zip(K.BASE_JOINTS, (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_SLIDE,
+                                                  mujoco.mjtJoint.mjJNT_HINGE), ([1, 0, 0], [0, 1, 0], [0, 0, 1])):
+        base.add_joint(name=name, type=jtype, axis=axis, damping=50.0, armature=1.0)
+    base.add_geom(name=K.CHASSIS_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(K.BASE_HALF),
+                  pos=[0, 0, K.BASE_Z], rgba=[0.95, 0.95, 0.97, 1], mass=K.BASE_MASS,
+                  contype=1, conaffinity=1)  # chassis collides with furniture and other robots
+    for x, y in ((0.22, 0.2), (0.22, -0.2), (-0.22, 0.2), (-0.22, -0.2)):
+        base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.06, 0.02, 0], pos=[x, y, 0.06],
+                      quat=[math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0], rgba=list(_DARK), mass=1.0,
+                      contype=0, conaffinity=0)
+    for i, name in enumerate(K.BASE_ACTUATORS):
+        act = spec.add_actuator(name=name, target=K.BASE_JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=K.BASE_KP[i], kv=K.BASE_KV[i])
+    torso = base.add_body(name=K.TORSO_BODY, pos=[0, 0, 0])
+    column_h = (K.TORSO_HEIGHT - 2 * K.BASE_HALF[2] - 0.02) / 2
+    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.12, column_h],
+                   pos=[-0.05, 0, 2 * K.BASE_HALF[2] + 0.02 + column_h], rgba=list(_DARK), mass=8.0,
+                   contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.2, 0.1], pos=[0.0, 0, K.SHOULDER_Z - 0.02],
+                   rgba=[0.95, 0.95, 0.97, 1], mass=6.0, contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.04, 0.08, 0], pos=[0.0, 0, K.SHOULDER_Z + 0.14],
+                   rgba=list(_DARK), mass=0.5, contype=0, conaffinity=0)
+    head = torso.add_body(name=K.HEAD_BODY, pos=[0.02, 0, K.HEAD_Z])
+    head.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.09, 0.11, 0.1], rgba=[0.95, 0.95, 0.97, 1], mass=2.0,
+                  contype=0, conaffinity=0)
+    head.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.005, 0.08, 0.04], pos=[0.09, 0, 0.01],
+                  rgba=[0.05, 0.05, 0.08, 1], mass=0.1, contype=0, conaffinity=0)
+    # Camera looks along its -z with +y up in the image: aim it forward (+x), pitched down.
+    p = K.HEAD_PITCH
+    head.add_camera(name=K.HEAD_CAMERA, pos=[0.1, 0, 0.0], xyaxes=[0, -1, 0, math.sin(p), 0, math.cos(p)],
+                    fovy=K.HEAD_CAMERA_FOVY,
+                    resolution=list(K.POLICY_RESOLUTION))
+    for side in K.SIDES:
+        _add_arm(spec, torso, side, _shoulder_pos(side))
+    return spec
+
+
+def build_arm_ik_spec(side: str) -> mujoco.MjSpec:
+    """One arm on a fixed torso, in the base frame: the kinematic model IK solves in."""
+    spec = _new_spec()
+    spec.modelname = f"g1_{side}_arm_ik"
+    _add_arm(spec, spec.worldbody, side, _shoulder_pos(side))
+    return spec
+
+
+def standalone_scene() -> mujoco.MjSpec:
+    """Floor, light and one G1 at the origin (names prefixed ``g1/``), for tests of the robot alone."""
+    spec = _new_spec()
+    spec.visual.quality.shadowsize = 0
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1], rgba=[0.6, 0.6, 0.6, 1])
+    spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    robot = build()
+    spec.worldbody.add_frame().attach_body(robot.body(K.ROOT_BODY), "g1/", "")
+    return spec
+
+
+GRIPPER_NAMES = {side: G.GripperNames(
+    palm_body=K.side_prefix(side) + G.PALM_BODY,
+    finger_bodies=tuple(K.side_prefix(side) + n for n in (G.LEFT_FINGER_BODY, G.RIGHT_FINGER_BODY)),
+    finger_joints=tuple(K.side_prefix(side) + n for n in G.FINGER_JOINTS),
+    finger_actuators=tuple(K.side_prefix(side) + n for n in G.FINGER_ACTUATORS),
+    pad_geoms=tuple(K.side_prefix(side) + n for n in G.PAD_GEOMS),
+    geoms=tuple(K.side_prefix(side) + n for n in (G.PALM_GEOM, G.LEFT_FINGER_GEOM, G.LEFT_PAD_GEOM,
+                                                   G.RIGHT_FINGER_GEOM, G.RIGHT_PAD_GEOM)),
+    tcp_site=K.side_prefix(side) + G.TCP_SITE, camera=K.side_prefix(side) + G.WRIST_CAMERA,
+    config=GRIPPER_CONFIG) for side in K.SIDES}
+
+# Action layout of one G1 [19]: base target (x [m], y [m], yaw [rad]), then per arm
+# (left, right) 7 joint targets [rad] and a gripper command in [0, 1] (0 close, 1 open).
+ACTION_BASE = slice(0, 3)
+ACTION_ARM = {"left": slice(3, 10), "right": slice(11, 18)}
+ACTION_GRIPPER = {"left": 10, "right": 18}
+ACTION_DIM = 19
+
+
+@dataclass(frozen=True)
+class _ArmIds:
+    qpos: np.ndarray
+    dof: np.ndarray
+    ctrl: np.ndarray
+
+
+class G1Robot:
+    """One G1 in a compiled model: ids resolved once, spaces, ``apply`` and ``observe``.
+
+    Args:
+        model: compiled model holding the robot.
+        prefix: the scene's name prefix for this robot (``"g1_0/"``, or ``""`` alone).
+        base_extent: half size of the floor the base may target [m] (x, y).
+    """
+
+    def __init__(self, model: mujoco.MjModel, prefix: str = "", base_extent: tuple[float, float] = (8.0, 6.0)) -> None:
+        self.model, self.prefix = model, prefix
+        try:
+            jids = [model.joint(prefix + n).id for n in K.BASE_JOINTS]
+            self.base_ctrl = np.array([model.actuator(prefix + n).id for n in K.BASE_ACTUATORS])
+            self.arms = {}
+            for side in K.SIDES:
+                aj = [model.joint(prefix + n).id for n in K.arm_joints(side)]
+                self.arms[side] = _ArmIds(qpos=model.jnt_qposadr[aj].copy(), dof=model.jnt_dofadr[aj].copy(),
+                                          ctrl=np.array([model.actuator(prefix + n).id for n in K.arm_actuators(side)]))
+            self.grippers = {side: G.GripperHandle(model, GRIPPER_NAMES[side], prefix) for side in K.SIDES}
+            self.root_body = model.body(prefix + K.ROOT_BODY).id
+            self.head_camera = model.camera(prefix + K.HEAD_CAMERA).id
+        except KeyError as err:
+            raise ModelError(f"G1 element missing from model (prefix {prefix!r}): {err}") from err
+        self.base_qpos = model.jnt_qposadr[jids].copy()
+        self.cameras = {"ego": self.head_camera, "left_wrist": self.grippers["left"].camera_id,
+                        "right_wrist": self.grippers["right"].camera_id}
+        lo = np.concatenate([[-base_extent[0], -base_extent[1], -4 * math.pi]] +
+                            [np.r_[np.array(K.ARM_RANGES)[:, 0], 0.0] for _ in K.SIDES]).astype(np.float32)
+        hi = np.concatenate([[base_extent[0], base_extent[1], 4 * math.pi]] +
+                            [np.r_[np.array(K.ARM_RANGES)[:, 1], 1.0] for _ in K.SIDES]).astype(np.float32)
+        self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        arm_lo, arm_hi = np.array(K.ARM_RANGES, dtype=np.float32).T
+        img = gym.spaces.Box(0, 255, (K.POLICY_RESOLUTION[1], K.POLICY_RESOLUTION[0], 3), dtype=np.uint8)
+        state = gym.spaces.Box(np.r_[arm_lo, 0.0].astype(np.float32), np.r_[arm_hi, 1.0].astype(np.float32))
+        self.proprio_space = gym.spaces.Dict({
+            "base_pose": gym.spaces.Box(lo[:3], hi[:3], dtype=np.float32),
+            "left_state": state, "right_state": state,
+        })
+        self.observation_space = gym.spaces.Dict({**self.proprio_space.spaces, "ego": img, "left_wrist": img,
+                                                  "right_wrist": img})
+
+    def base_pose(self, data: mujoco.MjData) -> np.ndarray:
+        """(x [m], y [m], yaw [rad]) of the base."""
+        return data.qpos[self.base_qpos].copy()
+
+    def arm_qpos(self, data: mujoco.MjData, side: str) -> np.ndarray:
+        return data.qpos[self.arms[side].qpos].copy()
+
+    def arm_state(self, data: mujoco.MjData, side: str) -> np.ndarray:
+        """(8,) float32: 7 joint angles [rad] + gripper opening in [0, 1]."""
+        return np.r_[data.qpos[self.arms[side].qpos], self.grippers[side].opening(data)].astype(np.float32)
+
+    def apply(self, data: mujoco.MjData, action: np.ndarray) -> None:
+        """Writes this robot's actuator targets from a (19,) action (see ACTION_* slices)."""
+        a = np.asarray(action, dtype=np.float64)
+        data.ctrl[self.base_ctrl] = a[ACTION_BASE]
+        for side in K.SIDES:
+            data.ctrl[self.arms[side].ctrl] = a[ACTION_ARM[side]]
+            self.grippers[side].set_command(data, a[ACTION_GRIPPER[side]])
+
+    def hold_action(self, data: mujoco.MjData) -> np.ndarray:
+        """The action that keeps the robot where it is (current targets of every actuator)."""
+        a = np.empty(ACTION_DIM, dtype=np.float32)
+        a[ACTION_BASE] = data.ctrl[self.base_ctrl]
+        for side in K.SIDES:
+            a[ACTION_ARM[side]] = data.ctrl[self.arms[side].ctrl]
+            a[ACTION_GRIPPER[side]] = data.ctrl[self.grippers[side].actuator_ids[0]] / GRIPPER_CONFIG.stroke
+        return a
+
+    def home(self, model: mujoco.MjModel, data: mujoco.MjData, pose: tuple[float, float, float] | None = None) -> None:
+        """Puts the arms at ARM_HOME (grippers open) and, if given, the base at ``pose``; sets ctrl to match."""
+        if pose is not None:
+            data.qpos[self.base_qpos] = pose
+            data.ctrl[self.base_ctrl] = pose
+        else:
+            data.ctrl[self.base_ctrl] = data.qpos[self.base_qpos]
+        for side in K.SIDES:
+            data.qpos[self.arms[side].qpos] = K.ARM_HOME
+            data.ctrl[self.arms[side].ctrl] = K.ARM_HOME
+            g = self.grippers[side]
+            data.qpos[g.qpos_adr] = g.config.stroke
+            g.set_command(data, 1.0)
+
+    def observe_proprio(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
+        return {"base_pose": self.base_pose(data).astype(np.float32),
+                "left_state": self.arm_state(data, "left"), "right_state": self.arm_state(data, "right")}

@@ -1,0 +1,294 @@
+"""Builds the restaurant ``MjSpec`` from a :class:`~worlds.layout.Layout` and a seed.
+
+Robots are supplied by the caller as robot specs (``worlds`` knows nothing of robot types):
+each is attached under the prefix ``f"{robot_id}/"`` at the pose the caller gives.
+Prop placement is drawn from ``numpy.random.default_rng(seed)`` by rejection sampling on each
+surface, so the same seed gives the same restaurant and different seeds differ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from worlds import constants as C
+from worlds import props as P
+from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec
+
+BOX = mujoco.mjtGeom.mjGEOM_BOX
+CYL = mujoco.mjtGeom.mjGEOM_CYLINDER
+CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE
+SPHERE = mujoco.mjtGeom.mjGEOM_SPHERE
+
+TIMESTEP = 0.002  # physics step [s]; implicitfast is stable at this step with our position gains
+SITE_GROUP = 5  # sites live in a group renderers hide by default
+GUEST_PARK_X_OFFSET = 2.5  # guests wait this far outside the west wall before they enter [m]
+
+
+@dataclass(frozen=True)
+class RobotMount:
+    """A robot to attach: its standalone spec, root body name and world pose."""
+
+    robot_id: str  # e.g. "g1_0"; becomes the name prefix "g1_0/"
+    spec: mujoco.MjSpec  # standalone robot spec (see agents/<type>/model.py: build())
+    root_body: str  # name of the robot's root body inside ``spec``
+    pos: tuple[float, float, float]  # root body position [m]
+    yaw: float = 0.0  # root body heading [rad]
+
+
+@dataclass(frozen=True)
+class SceneManifest:
+    """What was placed where: prop body names per surface, and the guest count."""
+
+    props: dict[str, tuple[str, ...]]  # surface name ("table_0", "tea_bar", ...) -> prop body names
+    n_guests: int
+    robots: tuple[str, ...]
+
+
+# Which props each surface starts with. Tables are ``table_<i>``; counters use station names.
+def _surface_contents(n_tables: int) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for i in range(n_tables):
+        items = [C.CUP, C.PLATE]
+        if i == 0:
+            items += [C.BOTTLE]
+        if i == 1:
+            items += [C.FRUIT, C.FRUIT]
+        if i == 2:
+            items += [C.BIN]
+        out[C.table_body(i)] = items
+    out[C.PASS_COUNTER] = [C.STEAMER, C.STEAMER, C.TRAY]
+    out[C.KITCHEN_0] = [C.STEAMER, C.STEAMER]
+    out[C.KITCHEN_1] = [C.PLATE, C.FRUIT, C.FRUIT]
+    out[C.TEA_BAR] = [C.TEAPOT, C.CUP, C.CUP, C.TEA_CANISTER, C.TEA_CANISTER, C.BOTTLE]
+    out[C.DISH_RETURN] = [C.BIN]
+    return out
+
+
+def _quat_yaw(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _static(body, gtype, size, pos, rgba, name=None, **kw):
+    g = body.add_geom(type=gtype, size=list(size) + [0.0] * (3 - len(size)), pos=list(pos), rgba=list(rgba),
+                      contype=C.STATIC_CONTYPE, conaffinity=C.STATIC_CONAFFINITY, **kw)
+    if name:
+        g.name = name
+    return g
+
+
+def _add_assets(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
+                     rgb1=[0.62, 0.5, 0.38], rgb2=[0.56, 0.44, 0.33])
+    mat = spec.add_material(name="floor_mat", texrepeat=[12, 8], reflectance=0.05)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_tex"
+
+
+def _add_room(spec: mujoco.MjSpec, lay: Layout) -> None:
+    wb = spec.worldbody
+    wb.add_geom(name=C.FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
+                size=[lay.half_length + 4, lay.half_width + 2, 0.05], material="floor_mat",
+                contype=C.STATIC_CONTYPE, conaffinity=C.STATIC_CONAFFINITY)
+    wall = (0.93, 0.9, 0.84, 1)
+    t, h = 0.06, lay.wall_height / 2
+    L, W = lay.half_length, lay.half_width
+    _static(wb, BOX, (L + t, t, h), (0, W + t, h), wall, f"{C.WALL_PREFIX}_north")
+    # The south wall is a low cut-away so the overview camera sees into the room.
+    _static(wb, BOX, (L + t, t, 0.2), (0, -W - t, 0.2), wall, f"{C.WALL_PREFIX}_south")
+    _static(wb, BOX, (t, W, h), (L + t, 0, h), wall, f"{C.WALL_PREFIX}_east")
+    seg = (W - lay.entrance_half_width) / 2
+    for sgn, tag in ((1, "nw"), (-1, "sw")):
+        _static(wb, BOX, (t, seg, h), (-L - t, sgn * (lay.entrance_half_width + seg), h), wall, f"{C.WALL_PREFIX}_{tag}")
+    # Kitchen partition wall north of the pass counter, leaving the pass open.
+    _static(wb, BOX, (t, 0.9, h), (3.0, 3.1, h), wall, f"{C.WALL_PREFIX}_kitchen")
+    ex, ey = lay.entrance_point
+    wb.add_geom(type=BOX, size=[0.5, lay.entrance_half_width * 0.9, 0.002], pos=[ex - 0.3, ey, 0.002],
+                rgba=[0.55, 0.1, 0.1, 1], contype=0, conaffinity=0)
+    wb.add_site(name=C.approach_site(C.ENTRANCE), pos=[ex, ey, 0.0], size=[0.05, 0, 0], group=SITE_GROUP)
+
+
+def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
+    wood, leg = (0.55, 0.36, 0.22, 1), (0.25, 0.18, 0.12, 1)
+    body = spec.worldbody.add_body(name=C.table_body(i), pos=[t.x, t.y, 0])
+    _static(body, BOX, (t.half_x, t.half_y, 0.02), (0, 0, t.height - 0.02), wood)
+    _static(body, CYL, (0.05, (t.height - 0.04) / 2), (0, 0, (t.height - 0.04) / 2), leg)
+    _static(body, CYL, (0.28, 0.015), (0, 0, 0.015), leg)
+    body.add_site(name=C.table_top_site(i), pos=[0, 0, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
+    chair, cushion = (0.3, 0.2, 0.13, 1), (0.7, 0.18, 0.15, 1)
+    for j, (dx, dy, face) in enumerate(t.seat_offsets()):
+        c = spec.worldbody.add_body(name=f"{C.table_body(i)}/chair_{j}", pos=[t.x + dx, t.y + dy, 0], quat=_quat_yaw(face))
+        _static(c, BOX, (0.2, 0.2, 0.025), (0, 0, 0.45), cushion)
+        for lx, ly in ((0.17, 0.17), (0.17, -0.17), (-0.17, 0.17), (-0.17, -0.17)):
+            _static(c, BOX, (0.015, 0.015, 0.21), (lx, ly, 0.21), chair)
+        _static(c, BOX, (0.02, 0.2, 0.22), (-0.19, 0, 0.7), chair)
+        c.add_site(name=C.seat_site(i, j), pos=[0.02, 0, 0.475], size=[0.02, 0, 0], group=SITE_GROUP)
+        # The place setting sits on the table edge the guest faces.
+        px, py = 0.6 * dx, 0.6 * dy
+        body.add_site(name=C.place_site(i, j), pos=[px, py, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
+
+
+def _add_counter(spec: mujoco.MjSpec, c: CounterSpec) -> None:
+    steel, top = (0.6, 0.62, 0.65, 1), (0.82, 0.83, 0.85, 1)
+    if c.name in (C.TEA_BAR,):
+        steel, top = (0.4, 0.25, 0.15, 1), (0.6, 0.42, 0.26, 1)
+    body = spec.worldbody.add_body(name=c.name, pos=[c.x, c.y, 0])
+    _static(body, BOX, (c.half_x, c.half_y, c.height / 2 - 0.015), (0, 0, c.height / 2 - 0.015), steel)
+    _static(body, BOX, (c.half_x + 0.01, c.half_y + 0.01, 0.015), (0, 0, c.height - 0.015), top)
+    body.add_site(name=C.station_site(c.name), pos=[0, 0, c.height], size=[0.02, 0, 0], group=SITE_GROUP)
+    ax, ay, ayaw = c.approach_point()
+    spec.worldbody.add_site(name=C.approach_site(c.name), pos=[ax, ay, 0.0], quat=_quat_yaw(ayaw), size=[0.05, 0, 0], group=SITE_GROUP)
+
+
+def _add_docks(spec: mujoco.MjSpec, lay: Layout) -> None:
+    for i, (x, y, yaw) in enumerate(lay.docks):
+        spec.worldbody.add_geom(type=BOX, size=[0.3, 0.3, 0.003], pos=[x, y, 0.003], quat=_quat_yaw(yaw),
+                                rgba=[0.15, 0.45, 0.8, 1], contype=0, conaffinity=0)
+        spec.worldbody.add_site(name=C.dock_site(i), pos=[x, y, 0.0], quat=_quat_yaw(yaw), size=[0.05, 0, 0], group=SITE_GROUP)
+
+
+def _surface(lay: Layout, name: str) -> tuple[float, float, float, float, float]:
+    """(cx, cy, half_x, half_y, top_z) of a surface, with a margin kept from its edges."""
+    for i, t in enumerate(lay.tables):
+        if name == C.table_body(i):
+            return t.x, t.y, t.half_x - 0.08, t.half_y - 0.08, t.height
+    c = lay.counter(name)
+    return c.x, c.y, c.half_x - 0.07, c.half_y - 0.07, c.height
+
+
+def _place_props(spec: mujoco.MjSpec, lay: Layout, rng: np.random.Generator,
+                 keepout: dict[str, list[tuple[float, float, float]]]) -> dict[str, tuple[str, ...]]:
+    counts: dict[str, int] = {}
+    placed: dict[str, tuple[str, ...]] = {}
+    wb = spec.worldbody
+    for surface, kinds in _surface_contents(len(lay.tables)).items():
+        cx, cy, hx, hy, z = _surface(lay, surface)
+        taken: list[tuple[float, float, float]] = list(keepout.get(surface, []))
+        names = []
+        # Largest first: rejection sampling then rarely fails.
+        for kind in sorted(kinds, key=lambda k: -P.SPECS[k].radius):
+            r = P.SPECS[kind].radius + (0.04 if kind == C.TEAPOT else 0.0)
+            for _ in range(500):
+                x = cx + rng.uniform(-hx + r, hx - r) if hx > r else cx
+                y = cy + rng.uniform(-hy + r, hy - r) if hy > r else cy
+                if all(math.hypot(x - ox, y - oy) > r + orad + 0.015 for ox, oy, orad in taken):
+                    break
+            else:
+                raise LayoutError(f"cannot place {kind} on {surface}: surface too crowded")
+            taken.append((x, y, r))
+            i = counts.get(kind, 0)
+            counts[kind] = i + 1
+            name = C.prop_body(kind, i)
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            pos = (x, y, z + 0.0005)
+            if kind == C.CUP:
+                P.add_cup(wb, name, pos, yaw)
+            elif kind == C.STEAMER:
+                P.add_steamer(wb, name, pos, yaw)
+            elif kind == C.TEAPOT:
+                P.add_teapot(wb, name, pos, float(rng.uniform(-0.4, 0.4)) + math.pi / 2)
+            elif kind == C.BOTTLE:
+                P.add_bottle(wb, name, pos, yaw)
+            elif kind == C.FRUIT:
+                P.add_fruit(wb, name, pos, P.FRUIT_COLOURS[i % len(P.FRUIT_COLOURS)])
+            elif kind == C.PLATE:
+                P.add_plate(wb, name, pos)
+            elif kind == C.TRAY:
+                P.add_tray(wb, name, pos, float(rng.uniform(-0.2, 0.2)))
+            elif kind == C.TEA_CANISTER:
+                P.add_canister(wb, name, pos, list(P.TEA_COLOURS.values())[i % 2])
+            elif kind == C.BIN:
+                P.add_bin(wb, name, pos, float(rng.uniform(-0.2, 0.2)))
+            names.append(name)
+        placed[surface] = tuple(names)
+    return placed
+
+
+def _add_guests(spec: mujoco.MjSpec, lay: Layout, n: int) -> None:
+    """Guests are mocap bodies: kinematic, moved by :mod:`worlds.guests`, felt by robots only."""
+    shirts = ((0.2, 0.3, 0.6, 1), (0.6, 0.5, 0.2, 1), (0.3, 0.5, 0.3, 1), (0.5, 0.2, 0.4, 1), (0.7, 0.7, 0.7, 1))
+    for i in range(n):
+        b = spec.worldbody.add_body(name=C.guest_body(i), mocap=True,
+                                    pos=[-lay.half_length - GUEST_PARK_X_OFFSET - 0.6 * (i // 6), -2.5 + 0.8 * (i % 6), 0])
+        kw = dict(contype=C.GUEST_CONTYPE, conaffinity=C.GUEST_CONAFFINITY)
+        b.add_geom(type=CAPSULE, size=[0.16, 0.3, 0], pos=[0, 0, 0.75], rgba=list(shirts[i % len(shirts)]), **kw)
+        b.add_geom(type=SPHERE, size=[0.1, 0, 0], pos=[0, 0, 1.5], rgba=[0.87, 0.72, 0.6, 1], **kw)
+        b.add_geom(type=CAPSULE, size=[0.07, 0.25, 0], pos=[0, 0.09, 0.3], rgba=[0.15, 0.15, 0.2, 1], **kw)
+        b.add_geom(type=CAPSULE, size=[0.07, 0.25, 0], pos=[0, -0.09, 0.3], rgba=[0.15, 0.15, 0.2, 1], **kw)
+
+
+def _add_cameras_and_lights(spec: mujoco.MjSpec, lay: Layout) -> None:
+    wb = spec.worldbody
+    wb.add_light(name="sun", pos=[0, 0, 6], dir=[0.2, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=1,
+                 diffuse=[0.55, 0.55, 0.52], specular=[0.1, 0.1, 0.1], ambient=[0.25, 0.25, 0.25])
+    wb.add_light(name="fill", pos=[3, -2, 4], dir=[-0.3, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=0,
+                 diffuse=[0.3, 0.3, 0.3])
+    # Overview: from above the south-west corner, looking north-east across the room.
+    wb.add_camera(name=C.OVERVIEW_CAMERA, pos=[-2.0, -8.8, 7.8], xyaxes=[1, 0, 0, 0, 0.62, 0.78], fovy=50)
+    wb.add_camera(name=C.TOPDOWN_CAMERA, pos=[0, 0, 13], xyaxes=[1, 0, 0, 0, 1, 0], fovy=50)
+
+
+def _configure(spec: mujoco.MjSpec) -> None:
+    spec.modelname = "restaurant"
+    spec.compiler.degree = False
+    opt = spec.option
+    opt.timestep = TIMESTEP
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Elliptic cones with impratio 10 held objects through fast carries at low friction (FACTS).
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = 10
+    # Sleeping islands: resting props otherwise cost most of the physics (5x measured here).
+    opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    spec.visual.quality.shadowsize = 2048  # overview only; policy renderers turn shadows off
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+    spec.visual.headlight.ambient = [0.25, 0.25, 0.25]
+    spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
+    spec.stat.extent = 8.0
+    spec.stat.center = [0, 0, 0.8]
+
+
+def build_restaurant(layout: Layout, seed: int, robots: tuple[RobotMount, ...] = (), n_guests: int = 8,
+                     keepout: dict[str, list[tuple[float, float, float]]] | None = None) -> tuple[mujoco.MjSpec, SceneManifest]:
+    """The restaurant with props placed from ``seed`` and ``robots`` attached.
+
+    Args:
+        layout: the floor plan.
+        seed: prop placement seed.
+        robots: robot specs to attach with their world poses.
+        n_guests: guest bodies to create (parked outside the entrance until they walk in).
+        keepout: per surface, discs (x, y, r) [m] where no prop may be placed (e.g. an arm base).
+
+    Returns: the spec (not compiled) and the manifest of what was placed where.
+    """
+    if n_guests < 0:
+        raise LayoutError(f"n_guests must be >= 0, got {n_guests}")
+    spec = mujoco.MjSpec()
+    _configure(spec)
+    _add_assets(spec)
+    _add_room(spec, layout)
+    for i, t in enumerate(layout.tables):
+        _add_table(spec, i, t)
+    for c in layout.counters:
+        _add_counter(spec, c)
+    _add_docks(spec, layout)
+    props = _place_props(spec, layout, np.random.default_rng(seed), keepout or {})
+    _add_guests(spec, layout, n_guests)
+    _add_cameras_and_lights(spec, layout)
+    ids = []
+    for mount in robots:
+        if mount.robot_id in ids:
+            raise LayoutError(f"duplicate robot id {mount.robot_id!r}")
+        ids.append(mount.robot_id)
+        root = mount.spec.body(mount.root_body)
+        if root is None:
+            raise LayoutError(f"robot {mount.robot_id}: spec has no body {mount.root_body!r}")
+        frame = spec.worldbody.add_frame(pos=list(mount.pos), quat=_quat_yaw(mount.yaw))
+        attached = frame.attach_body(root, f"{mount.robot_id}/", "")
+        # Robots also collide with guests; furniture and props do not.
+        for g in attached.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+            g.conaffinity |= C.GUEST_BIT
+    return spec, SceneManifest(props=props, n_guests=n_guests, robots=tuple(ids))
