@@ -1,0 +1,198 @@
+"""Cartesian IK (mink) and joint-space interpolation for the station arm.
+
+The IK runs on a private kinematic model compiled from ``model.build()`` (the arm alone,
+mounted at the origin), so it never touches the scene's other joints; world targets are
+first expressed in the arm's base frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mink
+import mujoco
+import numpy as np
+
+from agents.arm import constants as C
+from agents.arm import model as arm_model
+from agents.errors import ControlError
+
+
+@dataclasses.dataclass(frozen=True)
+class IKConfig:
+    """Parameters of the iterative IK solve."""
+
+    max_iters: int = 150
+    """iterations per solve [-] (~0.3 ms each)."""
+    pos_tol: float = 5e-4
+    """position tolerance that ends the solve early [m]."""
+    rot_tol: float = 5e-3
+    """orientation tolerance that ends the solve early [rad]."""
+    step: float = 0.5
+    """integration step of each iteration [s]; with gain 1 a Gauss-Newton-like step."""
+    posture_cost: float = 1e-3
+    """weight pulling toward the current posture, to stay on the same IK branch [-]."""
+    damping: float = 1e-3
+    """Levenberg-Marquardt damping of the QP [-], keeps steps finite near singularities."""
+
+    def __post_init__(self) -> None:
+        if self.max_iters < 1:
+            raise ValueError(f"IKConfig.max_iters must be >= 1, got {self.max_iters}")
+        for f in ("pos_tol", "rot_tol", "step"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"IKConfig.{f} must be > 0, got {getattr(self, f)}")
+        if self.posture_cost < 0 or self.damping < 0:
+            raise ValueError("IKConfig.posture_cost and damping must be >= 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class IKResult:
+    """Outcome of one IK solve."""
+
+    qpos: np.ndarray
+    """(6,) joint positions [rad]."""
+    pos_error: float
+    """remaining TCP position error [m]."""
+    rot_error: float
+    """remaining TCP orientation error [rad]."""
+    converged: bool
+
+
+def world_to_base(pos: np.ndarray, quat: np.ndarray, base_pos: np.ndarray,
+                  base_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Express a world pose (pos (3,) [m], quat (4,) wxyz) in the base frame."""
+    inv = np.zeros(4)
+    mujoco.mju_negQuat(inv, base_quat)
+    p = np.zeros(3)
+    mujoco.mju_rotVecQuat(p, np.asarray(pos, float) - base_pos, inv)
+    q = np.zeros(4)
+    mujoco.mju_mulQuat(q, inv, np.asarray(quat, float))
+    return p, q
+
+
+def top_down_quat(yaw: float) -> np.ndarray:
+    """TCP orientation (wxyz) approaching straight down, fingers closing along (-sin, cos) of yaw."""
+    # R = Rz(yaw) · Rx(pi): approach +z of the tool points along world -z.
+    return np.array([0.0, np.cos(yaw / 2), np.sin(yaw / 2), 0.0])
+
+
+class ArmIK:
+    """Solves TCP pose → joint targets on a private copy of the arm's kinematics."""
+
+    def __init__(self, config: IKConfig | None = None) -> None:
+        self.config = config or IKConfig()
+        self.model = arm_model.build().compile()
+        self._configuration = mink.Configuration(self.model)
+        self._jids = [self.model.joint(j).id for j in C.ARM_JOINTS]
+        self._qadr = self.model.jnt_qposadr[self._jids]
+        # gain < 1 takes half-steps: slower than Gauss-Newton near the goal, but it does not
+        # overshoot into joint limits from a far start.
+        self._task = mink.FrameTask(C.TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5,
+                                    gain=0.5, lm_damping=1e-3)
+        self._posture = mink.PostureTask(self.model, cost=self.config.posture_cost)
+        self._limits = [mink.ConfigurationLimit(self.model)]
+        self._tcp = self.model.site(C.TCP_SITE).id
+
+    def forward(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP pose in the base frame for joint positions (6,) [rad]: (pos (3,), quat (4,))."""
+        q = self._full_q(qpos)
+        self._configuration.update(q)
+        d = self._configuration.data
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[self._tcp])
+        return d.site_xpos[self._tcp].copy(), quat
+
+    def solve(self, target_pos: np.ndarray, target_quat: np.ndarray, q_init: np.ndarray,
+              base_pos: np.ndarray | None = None, base_quat: np.ndarray | None = None) -> IKResult:
+        """Joint positions (6,) [rad] that put the TCP at a target pose.
+
+        Args:
+          target_pos: (3,) TCP position [m], world frame if a base pose is given else base frame.
+          target_quat: (4,) TCP orientation (w, x, y, z), same frame.
+          q_init: (6,) warm start [rad], usually the current joint targets (keeps the branch).
+          base_pos, base_quat: world pose of the arm's mounting base.
+        """
+        q_init = np.asarray(q_init, float)
+        if q_init.shape != (6,):
+            raise ControlError(f"q_init must have shape (6,), got {q_init.shape}")
+        if base_pos is not None:
+            target_pos, target_quat = world_to_base(
+                target_pos, target_quat, np.asarray(base_pos, float),
+                np.asarray(base_quat if base_quat is not None else (1, 0, 0, 0), float))
+        cfg = self.config
+        q_init = self.seed(target_pos, q_init)
+        q = self._full_q(np.clip(q_init, self.model.jnt_range[self._jids, 0],
+                                 self.model.jnt_range[self._jids, 1]))
+        self._configuration.update(q)
+        self._posture.set_target(q)
+        target = mink.SE3.from_rotation_and_translation(
+            mink.SO3(np.asarray(target_quat, float) / np.linalg.norm(target_quat)),
+            np.asarray(target_pos, float))
+        self._task.set_target(target)
+        tasks = [self._task, self._posture]
+        pe = re = np.inf
+        for _ in range(cfg.max_iters):
+            err = self._task.compute_error(self._configuration)
+            pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+            if pe < cfg.pos_tol and re < cfg.rot_tol:
+                break
+            vel = mink.solve_ik(self._configuration, tasks, cfg.step, solver="daqp",
+                                damping=cfg.damping, limits=self._limits)
+            self._configuration.integrate_inplace(vel, cfg.step)
+        err = self._task.compute_error(self._configuration)
+        pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        return IKResult(qpos=self._configuration.q[self._qadr].copy(), pos_error=pe,
+                        rot_error=re, converged=pe < 10 * cfg.pos_tol and re < 10 * cfg.rot_tol)
+
+    @staticmethod
+    def seed(target_pos: np.ndarray, q_init: np.ndarray) -> np.ndarray:
+        """Warm start with the pan joint turned toward a base-frame target (6,) [rad].
+
+        Gradient IK from far away wanders into joint limits; the pan angle that faces the
+        target is known in closed form (the links' net lateral offset is
+        ``SHOULDER_OFFSET - ELBOW_OFFSET + WRIST_1_OFFSET``), so set it and let the
+        iterations do the rest. The pan moves by the shortest turn from q_init.
+        """
+        q = np.array(q_init, float)
+        x, y = float(target_pos[0]), float(target_pos[1])
+        lateral = C.SHOULDER_OFFSET - C.ELBOW_OFFSET + C.WRIST_1_OFFSET
+        rho2 = x * x + y * y - lateral * lateral
+        if rho2 <= 1e-6:
+            return q
+        pan = np.arctan2(y, x) - np.arctan2(lateral, np.sqrt(rho2))
+        delta = (pan - q[0] + np.pi) % (2 * np.pi) - np.pi
+        q[0] += delta
+        # Keep the wrist_3 in step with the pan so a top-down yaw needs little wrist turn.
+        q[5] += delta
+        return q
+
+    def _full_q(self, arm_q: np.ndarray) -> np.ndarray:
+        q = np.zeros(self.model.nq)
+        q[self._qadr] = arm_q
+        return q
+
+
+class JointInterpolator:
+    """Minimum-jerk interpolation between joint targets, one control tick at a time."""
+
+    def __init__(self, q_start: np.ndarray, q_goal: np.ndarray, duration: float) -> None:
+        """q_start, q_goal: (n,) [rad]; duration [s] (> 0)."""
+        if duration <= 0:
+            raise ControlError(f"interpolation duration must be > 0 s, got {duration}")
+        self.q_start = np.asarray(q_start, float).copy()
+        self.q_goal = np.asarray(q_goal, float).copy()
+        self.duration = float(duration)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """Target (n,) [rad] at time t [s] since the start (held at the goal after duration)."""
+        s = np.clip(t / self.duration, 0.0, 1.0)
+        blend = s ** 3 * (10 - 15 * s + 6 * s * s)
+        return self.q_start + (self.q_goal - self.q_start) * blend
+
+
+def move_duration(q_start: np.ndarray, q_goal: np.ndarray, max_speed: float = C.MAX_JOINT_SPEED,
+                  min_duration: float = 0.4) -> float:
+    """Duration [s] of a min-jerk move whose peak joint speed stays under max_speed [rad/s]."""
+    # Min-jerk peak speed is 1.875 × the mean speed.
+    dist = float(np.max(np.abs(np.asarray(q_goal) - np.asarray(q_start))))
+    return max(min_duration, 1.875 * dist / max_speed)
