@@ -1,0 +1,81 @@
+"""The light client interface: what any G1 arm policy looks like to the simulator.
+
+Like openpi's `openpi-client`, this module imports only numpy, so a scripted expert, a
+recorded policy, or a policy served over Zenoh can implement `BasePolicy` without
+pulling in torch.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Literal, Mapping
+
+import numpy as np
+
+from taoda_policy.constants import STATE_DIM, STATE_KEYS, VIEW_KEYS, IMAGE_SIZE
+from taoda_policy.errors import ObservationError
+
+RouteSource = Literal["rule", "model", "held", "expert"]
+
+
+@dataclass(frozen=True)
+class ActionChunk:
+    """One action chunk for both arms of a G1.
+
+    left, right: (H, 8) float32 = 7 absolute joint-position targets [rad] + gripper
+        command in [0, 1] (0 close, 1 open). An inactive arm's rows repeat its current
+        state (hold position).
+    route: (r_L, r_R), the arms the chunk drives, ∈ {(1,0), (0,1), (1,1)}.
+    route_source: which DAIR case chose the route: "rule" (stage 1), "model" (stage 2),
+        "held" (previous intent kept by the τ_hold rule), or "expert" (scripted policy).
+    progress: estimated task progress p̂ ∈ [0, 1] (normalised trajectory time).
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    route: tuple[int, int]
+    route_source: RouteSource
+    progress: float
+
+    @property
+    def horizon(self) -> int:
+        """H, the number of steps in the chunk."""
+        return int(self.left.shape[0])
+
+
+class BasePolicy(abc.ABC):
+    """Anything that maps (observation, instruction) to an `ActionChunk`."""
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Forget episode state (previous route, progress) before a new task."""
+
+    @abc.abstractmethod
+    def act(self, observation: Mapping[str, np.ndarray], instruction: str) -> ActionChunk:
+        """Return the next chunk for one observation (see `validate_observation`)."""
+
+
+def validate_observation(observation: Mapping[str, np.ndarray]) -> None:
+    """Raise `ObservationError` unless `observation` follows the G1 interface.
+
+    Expected keys: `ego`, `left_wrist`, `right_wrist` → (64, 64, 3) uint8;
+    `left_state`, `right_state` → (8,) float (7 joints [rad] + gripper in [0, 1]).
+    """
+    for key in VIEW_KEYS:
+        if key not in observation:
+            raise ObservationError(f"observation is missing image {key!r}")
+        img = np.asarray(observation[key])
+        if img.shape != (IMAGE_SIZE, IMAGE_SIZE, 3) or img.dtype != np.uint8:
+            raise ObservationError(
+                f"observation[{key!r}] must be ({IMAGE_SIZE}, {IMAGE_SIZE}, 3) uint8; "
+                f"got {img.shape} {img.dtype}"
+            )
+    for key in STATE_KEYS:
+        if key not in observation:
+            raise ObservationError(f"observation is missing state {key!r}")
+        st = np.asarray(observation[key])
+        if st.shape != (STATE_DIM,):
+            raise ObservationError(f"observation[{key!r}] must have shape ({STATE_DIM},); got {st.shape}")
+        if not np.all(np.isfinite(st)):
+            raise ObservationError(f"observation[{key!r}] contains non-finite values")

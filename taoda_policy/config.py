@@ -1,0 +1,196 @@
+"""Configs of the TAO-DA policy and its training, and the registry that names them.
+
+Frozen dataclasses validated in `__post_init__` (a bad value raises `ValueError`
+naming the field; nothing is derived or overwritten there). `load(name)` is the only
+way to get a named config; the registry is a plain module-level dict, filled at
+definition, not by import side effects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+from taoda_policy.errors import ConfigError
+
+Variant = Literal["single_tower", "dual_mask", "dual_tower"]
+VARIANTS: tuple[str, ...] = ("single_tower", "dual_mask", "dual_tower")
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+            raise ValueError(f"{n} must be a positive int; got {v!r}")
+
+
+def _divides(obj: Any, dim: str, heads: str) -> None:
+    if getattr(obj, dim) % getattr(obj, heads) != 0:
+        raise ValueError(f"{dim} ({getattr(obj, dim)}) must be divisible by {heads} ({getattr(obj, heads)})")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of one TAO-DA model (shapes in the docstrings of the modules)."""
+
+    variant: str = "dual_tower"  # DAE variant: "single_tower" | "dual_mask" | "dual_tower" (paper's default)
+    image_size: int = 64  # side of each RGB view [px]; the simulator renders 64
+    conv_channels: int = 32  # channels of the keypoint CNN's hidden conv layers
+    num_keypoints: int = 16  # spatial-softmax keypoints per view (each an (x, y) in [-1, 1])
+    tokens_per_view: int = 4  # visual tokens per view fed to the VL backbone (few: FACTS)
+    vl_dim: int = 64  # D, width of E_VL
+    vl_layers: int = 2  # transformer layers of the small VL backbone
+    vl_heads: int = 4  # attention heads of the VL backbone and DAIR's MHA
+    max_text_tokens: int = 12  # L, language tokens per instruction (BOS + words, truncated)
+    hash_buckets: int = 256  # shared ids for out-of-vocabulary words
+    horizon: int = 16  # H, action-chunk length [steps]; the interface needs >= 16
+    exec_steps: int = 8  # steps of a chunk executed before re-planning (receding horizon)
+    dit_dim: int = 64  # d, DiT width (tiny on purpose: CPU training, FACTS)
+    dit_layers: int = 2  # DiT blocks per tower
+    dit_heads: int = 4  # DiT attention heads
+    flow_steps: int = 10  # Euler steps integrating the flow from noise to actions at inference
+    router_hidden: int = 64  # hidden width of DAIR stage-2 MLP
+    progress_hidden: int = 64  # GRU width of the task-progress head
+    tau_hold: float = 0.2  # τ_hold: above this progress p̂ the previous route is held
+    use_progress: bool = True  # False = the "w/o Progress" ablation: no hold, progress reported as 0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}; got {self.variant!r}")
+        _positive(self, "image_size", "conv_channels", "num_keypoints", "tokens_per_view", "vl_dim",
+                  "vl_layers", "vl_heads", "max_text_tokens", "hash_buckets", "horizon", "exec_steps",
+                  "dit_dim", "dit_layers", "dit_heads", "flow_steps", "router_hidden", "progress_hidden")
+        _divides(self, "vl_dim", "vl_heads")
+        _divides(self, "dit_dim", "dit_heads")
+        _divides(self, "progress_hidden", "vl_heads")
+        if self.image_size % 4 != 0:
+            raise ValueError(f"image_size must be a multiple of 4; got {self.image_size}")
+        if self.horizon < 16:
+            raise ValueError(f"horizon must be >= 16 (the simulator interface); got {self.horizon}")
+        if self.exec_steps > self.horizon:
+            raise ValueError(f"exec_steps ({self.exec_steps}) must be <= horizon ({self.horizon})")
+        if self.max_text_tokens < 2:
+            raise ValueError(f"max_text_tokens must be >= 2; got {self.max_text_tokens}")
+        if not (0.0 <= self.tau_hold <= 1.0):
+            raise ValueError(f"tau_hold must be in [0, 1]; got {self.tau_hold}")
+        if not isinstance(self.use_progress, bool):
+            raise ValueError(f"use_progress must be a bool; got {self.use_progress!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training schedule: encoder pretrain → feature cache → heads (router, DAE, progress)."""
+
+    seed: int = 0  # seeds the split, init, batches, flow noise
+    held_out_fraction: float = 0.1  # trajectory-level held-out share (paper: 10%)
+    pretrain_steps: int = 1500  # optimiser steps of encoder pretraining (then frozen)
+    pretrain_batch: int = 64  # frames per pretraining batch
+    pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
+    head_steps: int = 20000  # optimiser steps of the heads on cached features
+    head_batch: int = 256  # samples per head batch
+    head_lr: float = 3e-4  # AdamW learning rate of the heads
+    weight_decay: float = 1e-4  # AdamW weight decay (both stages)
+    route_weight: float = 1.0  # weight of L_route in the head loss
+    progress_weight: float = 1.0  # weight of the progress regression loss
+    val_every: int = 1000  # head steps between validations on the held-out split
+    checkpoint_every: int = 2000  # head steps between resumable checkpoints
+    threads: int = 2  # torch intra-op threads (the machine has 2 shared cores)
+
+    def __post_init__(self) -> None:
+        _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads")
+        if not isinstance(self.pretrain_steps, int) or self.pretrain_steps < 0:
+            raise ValueError(f"pretrain_steps must be an int >= 0; got {self.pretrain_steps!r}")
+        if not (0.0 <= self.held_out_fraction < 1.0):
+            raise ValueError(f"held_out_fraction must be in [0, 1); got {self.held_out_fraction}")
+        for n in ("pretrain_lr", "head_lr"):
+            if not getattr(self, n) > 0:
+                raise ValueError(f"{n} must be > 0; got {getattr(self, n)}")
+        for n in ("weight_decay", "route_weight", "progress_weight"):
+            if getattr(self, n) < 0:
+                raise ValueError(f"{n} must be >= 0; got {getattr(self, n)}")
+
+
+@dataclass(frozen=True)
+class TaoDaConfig:
+    """A named pair of model and training configs: what `load(name)` returns."""
+
+    name: str  # registry name, recorded in checkpoints
+    model: ModelConfig = field(default_factory=ModelConfig)  # architecture
+    train: TrainConfig = field(default_factory=TrainConfig)  # schedule
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty str; got {self.name!r}")
+        if not isinstance(self.model, ModelConfig):
+            raise ValueError(f"model must be a ModelConfig; got {type(self.model).__name__}")
+        if not isinstance(self.train, TrainConfig):
+            raise ValueError(f"train must be a TrainConfig; got {type(self.train).__name__}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TaoDaConfig":
+        """Inverse of `to_dict`; unknown or invalid fields raise `ConfigError`."""
+        try:
+            model = _build(ModelConfig, data.get("model", {}), "model")
+            train = _build(TrainConfig, data.get("train", {}), "train")
+            extra = set(data) - {"name", "model", "train"}
+            if extra:
+                raise ConfigError(f"unknown config field(s): {sorted(extra)}")
+            return cls(name=data["name"], model=model, train=train)
+        except KeyError as exc:
+            raise ConfigError(f"config is missing field {exc.args[0]!r}") from None
+        except (ValueError, TypeError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(f"invalid config: {exc}") from None
+
+
+def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cls)}
+    extra = set(data) - names
+    if extra:
+        raise ConfigError(f"unknown {where} config field(s): {sorted(extra)}")
+    return cls(**data)
+
+
+def _variant(name: str, variant: str) -> TaoDaConfig:
+    return TaoDaConfig(name=name, model=ModelConfig(variant=variant))
+
+
+def _tiny_test() -> TaoDaConfig:
+    # Small enough for unit tests: a few seconds per training stage on one thread.
+    return TaoDaConfig(
+        name="tiny_test",
+        model=ModelConfig(variant="dual_tower", conv_channels=8, num_keypoints=8, tokens_per_view=2, vl_dim=32,
+                          vl_layers=1, vl_heads=2, max_text_tokens=8, hash_buckets=64, dit_dim=32, dit_layers=1,
+                          dit_heads=2, flow_steps=4, router_hidden=32, progress_hidden=32),
+        train=TrainConfig(pretrain_steps=10, pretrain_batch=8, head_steps=20, head_batch=16, val_every=10,
+                          checkpoint_every=10, threads=1),
+    )
+
+
+REGISTRY: dict[str, Callable[[], TaoDaConfig]] = {
+    "dual_tower_default": lambda: _variant("dual_tower_default", "dual_tower"),
+    "dual_mask_default": lambda: _variant("dual_mask_default", "dual_mask"),
+    "single_tower_default": lambda: _variant("single_tower_default", "single_tower"),
+    "tiny_test": _tiny_test,
+}
+"""Every named config. The default TAO-DA model is "dual_tower_default" (paper)."""
+
+DEFAULT_CONFIG = "dual_tower_default"
+
+
+def load(name: str) -> TaoDaConfig:
+    """Return the config registered as `name`; an unknown name raises `ConfigError`
+    listing the valid names and the closest match."""
+    factory = REGISTRY.get(name)
+    if factory is None:
+        close = difflib.get_close_matches(name, list(REGISTRY), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ConfigError(f"unknown config {name!r}; valid names: {sorted(REGISTRY)}{hint}")
+    return factory()

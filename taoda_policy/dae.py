@@ -1,0 +1,268 @@
+"""DAE: the Dual-Arm Expert action heads (paper, Sec. "DAE"), flow matching on chunks.
+
+Three variants behind one interface (`DAE.velocity`, `DAE.loss`, `DAE.sample`):
+
+- `SingleTowerDAE`: one DiT over a unified state/action space: one state token of
+  [s_L ⊕ s_R] (16-D) and H action tokens of [a_L,t ⊕ a_R,t] (16-D).
+- `DualMaskDAE`: one shared DiT over the four groups
+  X_in = [X_state^L, X_state^R, X_action^L, X_action^R] with the arm-mode attention
+  mask M^(m) on self-attention (left mode: only left groups attend to each other;
+  right symmetric; dual: all). Inactive-arm tokens attend only to themselves, which
+  keeps every softmax row defined; their outputs are discarded (hold position).
+- `DualTowerDAE`: two parameter-independent towers T_L, T_R, each with its own state
+  encoder, action tokenizer, DiT and decoder. A tower runs only on the samples whose
+  route selects it, so an inactive tower gets no supervision and exactly zero gradient.
+
+Conditioning (our choice; the paper leaves it open): flow time τ through adaLN-Zero
+(shift, scale, gate per block, as in DiT), and the routed multimodal context Ẽ_VL(r)
+through cross-attention in every block (keys of masked view tokens are ignored).
+
+Flow matching (π0 convention): x_τ = τ·a + (1 − τ)·ε, ε ~ N(0, I), target velocity
+u = a − ε; inference integrates dx/dτ = v from τ = 0 (noise) to 1 with Euler steps.
+Actions here are normalised chunks (B, H, 8) per arm (see `TaoDaModel`).
+L_act = r_L·L_FM^L + r_R·L_FM^R, averaged over the batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from taoda_policy.config import ModelConfig
+
+ARM_DIM = 8
+
+
+def timestep_embedding(tau: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal embedding of flow time τ ∈ [0, 1]: (B,) → (B, dim)."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(1000.0) * torch.arange(half, dtype=torch.float32, device=tau.device) / half)
+    ang = tau[:, None] * 1000.0 * freqs[None]
+    return torch.cat([ang.sin(), ang.cos()], dim=-1)
+
+
+class DiTBlock(nn.Module):
+    """adaLN-Zero DiT block with masked self-attention and cross-attention to context.
+
+    x (B, N, d); cond (B, d); ctx (B, M, d); ctx_valid (B, M) bool;
+    self_mask: None or (B·heads, N, N) bool, True = attention *blocked* (log 0 in M^(m)).
+    """
+
+    def __init__(self, d: int, heads: int):
+        super().__init__()
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(d, elementwise_affine=False)
+        self.self_attn = nn.MultiheadAttention(d, heads, batch_first=True)
+        self.norm_x = nn.LayerNorm(d)
+        self.cross_attn = nn.MultiheadAttention(d, heads, batch_first=True)
+        self.norm2 = nn.LayerNorm(d, elementwise_affine=False)
+        self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Linear(4 * d, d))
+        self.ada = nn.Linear(d, 6 * d)
+        nn.init.zeros_(self.ada.weight)  # adaLN-Zero: every block starts as the identity
+        nn.init.zeros_(self.ada.bias)
+
+    def forward(self, x, cond, ctx, ctx_valid, self_mask=None):
+        sh1, sc1, g1, sh2, sc2, g2 = self.ada(nn.functional.silu(cond))[:, None].chunk(6, dim=-1)
+        h = self.norm1(x) * (1 + sc1) + sh1
+        h, _ = self.self_attn(h, h, h, attn_mask=self_mask, need_weights=False)
+        x = x + g1 * h
+        h, _ = self.cross_attn(self.norm_x(x), ctx, ctx, key_padding_mask=~ctx_valid, need_weights=False)
+        x = x + h
+        h = self.norm2(x) * (1 + sc2) + sh2
+        return x + g2 * self.mlp(h)
+
+
+class Tower(nn.Module):
+    """One DiT tower: state encoder, action tokenizer, DiT blocks, action decoder.
+
+    state (B, S, sd) normalised states (S state tokens), x (B, A, ad) noisy normalised
+    action tokens, tau (B,), ctx (B, M, D_vl), ctx_valid (B, M), optional self-attention
+    mask → (velocity (B, A, ad), action-token features (B, A, d)).
+    `token_embed` (optional, (S + A, d)) is added after tokenization (e.g. arm ids).
+    """
+
+    def __init__(self, cfg: ModelConfig, state_dim: int, action_dim: int, num_state: int, num_action: int):
+        super().__init__()
+        d = cfg.dit_dim
+        self.num_state = num_state
+        self.state_enc = nn.Sequential(nn.Linear(state_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.action_tok = nn.Linear(action_dim, d)
+        self.pos = nn.Parameter(torch.zeros(1, num_state + num_action, d))
+        nn.init.normal_(self.pos, std=0.02)
+        self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+        self.ctx_proj = nn.Linear(cfg.vl_dim, d)
+        self.blocks = nn.ModuleList(DiTBlock(d, cfg.dit_heads) for _ in range(cfg.dit_layers))
+        self.norm_out = nn.LayerNorm(d, elementwise_affine=False)
+        self.ada_out = nn.Linear(d, 2 * d)
+        nn.init.zeros_(self.ada_out.weight)
+        nn.init.zeros_(self.ada_out.bias)
+        self.decoder = nn.Linear(d, action_dim)
+
+    def forward(self, state, x, tau, ctx, ctx_valid, self_mask=None):
+        d = self.pos.shape[-1]
+        tokens = torch.cat([self.state_enc(state), self.action_tok(x)], dim=1) + self.pos
+        cond = self.time_mlp(timestep_embedding(tau, d))
+        c = self.ctx_proj(ctx)
+        for blk in self.blocks:
+            tokens = blk(tokens, cond, c, ctx_valid, self_mask)
+        shift, scale = self.ada_out(nn.functional.silu(cond))[:, None].chunk(2, dim=-1)
+        feats = self.norm_out(tokens[:, self.num_state:]) * (1 + scale) + shift
+        return self.decoder(feats), feats
+
+
+def arm_mode_mask(route: torch.Tensor, horizon: int) -> torch.Tensor:
+    """M^(m) as a *blocked* mask: route (B, 2) → (B, N_tok, N_tok) bool, True = blocked.
+
+    Token order [state_L (1), state_R (1), action_L (H), action_R (H)]. Dual mode
+    (r = [1,1]) blocks nothing; single-arm modes allow attention only within the active
+    arm's groups; the inactive arm's tokens may attend only to themselves (diagonal),
+    so softmax rows stay defined, and nobody attends to them.
+    """
+    arm = torch.tensor([0, 1] + [0] * horizon + [1] * horizon, device=route.device)  # 0 = L, 1 = R
+    n = arm.numel()
+    same_arm = arm[:, None] == arm[None, :]
+    eye = torch.eye(n, dtype=torch.bool, device=route.device)
+    act = route > 0.5  # (B, 2)
+    tok_active = act[:, arm]  # (B, N)
+    dual = act.all(dim=1)  # (B,)
+    allowed_single = (same_arm[None] & tok_active[:, :, None] & tok_active[:, None, :]) | eye[None]
+    allowed = torch.where(dual[:, None, None], torch.ones_like(allowed_single), allowed_single)
+    return ~allowed
+
+
+class DAE(nn.Module):
+    """Common interface of the three DAE variants (normalised per-arm tensors).
+
+    velocity(x_L, x_R (B, H, 8), tau (B,), s_L, s_R (B, 8), ctx (B, M, D), ctx_valid
+    (B, M), route (B, 2) float) → (v_L, v_R (B, H, 8), feats (B, H, d)); feats are the
+    DiT temporal features H = [h_1..h_H], averaged over the active arms.
+    """
+
+    horizon: int
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        raise NotImplementedError
+
+    def loss(self, a_l, a_r, s_l, s_r, ctx, ctx_valid, route, generator: torch.Generator):
+        """Flow-matching loss on normalised chunks a_L, a_R (B, H, 8).
+
+        Returns (L_act scalar, per-arm per-sample L_FM (B, 2)); L_act =
+        mean_b(r_L·L_FM^L + r_R·L_FM^R).
+        """
+        b = a_l.shape[0]
+        eps_l = torch.randn(a_l.shape, generator=generator)
+        eps_r = torch.randn(a_r.shape, generator=generator)
+        tau = torch.rand(b, generator=generator)
+        t = tau[:, None, None]
+        v_l, v_r, _ = self.velocity(t * a_l + (1 - t) * eps_l, t * a_r + (1 - t) * eps_r, tau,
+                                    s_l, s_r, ctx, ctx_valid, route)
+        fm = torch.stack([((v_l - (a_l - eps_l)) ** 2).mean(dim=(1, 2)),
+                          ((v_r - (a_r - eps_r)) ** 2).mean(dim=(1, 2))], dim=1)
+        # Multiplying by r (not masking afterwards) keeps inactive terms out of the
+        # gradient: their weight is exactly 0.
+        l_act = (route * fm).sum(dim=1).mean()
+        return l_act, fm
+
+    @torch.no_grad()
+    def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator):
+        """Integrate the flow from noise: → (a_L, a_R (B, H, 8) normalised, feats (B, H, d)).
+
+        feats are taken from one extra evaluation at τ = 1 on the final chunk, the
+        same point at which the progress head is trained (`features_at`).
+        """
+        b = s_l.shape[0]
+        x_l = torch.randn((b, self.horizon, ARM_DIM), generator=generator)
+        x_r = torch.randn((b, self.horizon, ARM_DIM), generator=generator)
+        for i in range(steps):
+            tau = torch.full((b,), i / steps)
+            v_l, v_r, _ = self.velocity(x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route)
+            x_l, x_r = x_l + v_l / steps, x_r + v_r / steps
+        return x_l, x_r, self.features_at(x_l, x_r, s_l, s_r, ctx, ctx_valid, route)
+
+    def features_at(self, a_l, a_r, s_l, s_r, ctx, ctx_valid, route):
+        """DiT temporal features of a clean chunk (τ = 1): (B, H, d)."""
+        tau = torch.ones(a_l.shape[0])
+        return self.velocity(a_l, a_r, tau, s_l, s_r, ctx, ctx_valid, route)[2]
+
+
+def _mix(route: torch.Tensor, f_l: torch.Tensor, f_r: torch.Tensor) -> torch.Tensor:
+    w = route / route.sum(dim=1, keepdim=True).clamp_min(1.0)
+    return w[:, 0, None, None] * f_l + w[:, 1, None, None] * f_r
+
+
+class SingleTowerDAE(DAE):
+    """Single-Tower: both arms in one unified 16-D state/action space, one DiT."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.horizon = cfg.horizon
+        self.tower = Tower(cfg, 2 * ARM_DIM, 2 * ARM_DIM, 1, cfg.horizon)
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        v, feats = self.tower(torch.cat([s_l, s_r], -1)[:, None], torch.cat([x_l, x_r], -1), tau, ctx, ctx_valid)
+        return v[..., :ARM_DIM], v[..., ARM_DIM:], feats
+
+
+class DualMaskDAE(DAE):
+    """Dual-Mask: a shared DiT over [state_L, state_R, action_L, action_R] with M^(m)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.horizon = cfg.horizon
+        self.heads = cfg.dit_heads
+        self.tower = Tower(cfg, ARM_DIM, ARM_DIM, 2, 2 * cfg.horizon)
+        # Arm identity of each token group: the shared weights must know which arm a
+        # token belongs to (the positional table alone would also do; this is explicit).
+        self.arm_embed = nn.Parameter(torch.zeros(2, cfg.dit_dim))
+        nn.init.normal_(self.arm_embed, std=0.02)
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        h = self.horizon
+        state = torch.stack([s_l, s_r], dim=1)  # (B, 2, 8)
+        x = torch.cat([x_l, x_r], dim=1)  # (B, 2H, 8)
+        mask = arm_mode_mask(route, h).repeat_interleave(self.heads, dim=0)
+        t = self.tower
+        d = t.pos.shape[-1]
+        arm = torch.tensor([0, 1] + [0] * h + [1] * h)
+        tokens = torch.cat([t.state_enc(state), t.action_tok(x)], dim=1) + t.pos + self.arm_embed[arm]
+        cond = t.time_mlp(timestep_embedding(tau, d))
+        c = t.ctx_proj(ctx)
+        for blk in t.blocks:
+            tokens = blk(tokens, cond, c, ctx_valid, mask)
+        shift, scale = t.ada_out(nn.functional.silu(cond))[:, None].chunk(2, dim=-1)
+        feats = t.norm_out(tokens[:, 2:]) * (1 + scale) + shift
+        v = t.decoder(feats)
+        return v[:, :h], v[:, h:], _mix(route, feats[:, :h], feats[:, h:])
+
+
+class DualTowerDAE(DAE):
+    """Dual-Tower: parameter-independent towers T_L and T_R (strong decoupling)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.horizon = cfg.horizon
+        self.towers = nn.ModuleDict({"left": Tower(cfg, ARM_DIM, ARM_DIM, 1, cfg.horizon),
+                                     "right": Tower(cfg, ARM_DIM, ARM_DIM, 1, cfg.horizon)})
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        outs, feats = [], []
+        for k, (name, x, s) in enumerate((("left", x_l, s_l), ("right", x_r, s_r))):
+            v = torch.zeros_like(x)
+            f = x.new_zeros(x.shape[0], self.horizon, self.towers[name].pos.shape[-1])
+            sel = route[:, k] > 0.5
+            if bool(sel.any()):
+                # Only the selected samples enter the tower: an inactive tower is not
+                # run at all, so its parameters get no supervision and zero gradient.
+                vk, fk = self.towers[name](s[sel][:, None], x[sel], tau[sel], ctx[sel], ctx_valid[sel])
+                v = v.index_put((sel,), vk)
+                f = f.index_put((sel,), fk)
+            outs.append(v)
+            feats.append(f)
+        return outs[0], outs[1], _mix(route, feats[0], feats[1])
+
+
+def make_dae(cfg: ModelConfig) -> DAE:
+    """The DAE variant named by `cfg.variant`."""
+    return {"single_tower": SingleTowerDAE, "dual_mask": DualMaskDAE, "dual_tower": DualTowerDAE}[cfg.variant](cfg)

@@ -1,0 +1,169 @@
+"""`TaoDaModel`: encoder + DAIR stage 2 + DAE + task-progress head, and normalisation.
+
+Data flow for one observation (B = batch):
+
+    images (B, 3, 64, 64, 3) uint8 ─► visual tokens V (B, 3·tpv, D) ─┬─► VLM(V, E_lang)        = E_VL   (unmasked)
+    instruction ─► tokens (B, L)  ───────────────────────────────────┴─► VLM(Mask(V, r), E_lang) = Ẽ_VL(r)
+    E_VL  ─► RouteHead ─► 3 logits (L_route)
+    Ẽ_VL(r), states ─► DAE (flow matching, L_act) ─► chunks (B, 2, H, 8) + DiT features H
+    H, E_VL ─► ProgressHead (GRU, MHA) ─► p̂ ∈ [0, 1]
+
+Action representation inside the DAE: joints as offsets from the current joint state
+(a_t[:7] − s[:7]) [rad], the gripper as its absolute command, each dimension
+standardised with dataset statistics held in buffers (saved in checkpoints). Outputs
+are mapped back to absolute joint targets [rad] and clipped grippers in [0, 1].
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from taoda_policy.config import ModelConfig
+from taoda_policy.dae import make_dae
+from taoda_policy.encoder import VisionLanguageEncoder, freeze
+from taoda_policy.routing import RouteHead, route_loss
+from taoda_policy.tokenizer import Tokenizer
+
+
+class ProgressHead(nn.Module):
+    """Task-progress head: S = GRU(H); Z = MHA(S, E_VL, E_VL); p̂ = σ(MLP(Z_last)).
+
+    feats (B, H, d) DiT temporal features; e_vl (B, N, D); valid (B, N) → p̂ (B,) ∈ [0, 1],
+    regressed on normalised trajectory time t / (T − 1).
+    """
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        p = cfg.progress_hidden
+        self.gru = nn.GRU(cfg.dit_dim, p, batch_first=True)
+        self.attn = nn.MultiheadAttention(p, cfg.vl_heads, kdim=cfg.vl_dim, vdim=cfg.vl_dim, batch_first=True)
+        self.norm = nn.LayerNorm(p)
+        self.out = nn.Sequential(nn.Linear(p, p), nn.GELU(), nn.Linear(p, 1))
+
+    def forward(self, feats: torch.Tensor, e_vl: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        s, _ = self.gru(feats)
+        z, _ = self.attn(s, e_vl, e_vl, key_padding_mask=~valid, need_weights=False)
+        return torch.sigmoid(self.out(self.norm(s + z)[:, -1]))[:, 0]
+
+
+class TaoDaModel(nn.Module):
+    """The whole TAO-DA model for one `ModelConfig` (see the module docstring)."""
+
+    def __init__(self, cfg: ModelConfig, visual: nn.Module | None = None):
+        super().__init__()
+        self.cfg = cfg
+        self.tokenizer = Tokenizer(cfg.max_text_tokens, cfg.hash_buckets)
+        self.encoder = VisionLanguageEncoder(cfg, self.tokenizer.vocab_size, visual)
+        self.router = RouteHead(cfg.vl_dim, cfg.vl_heads, cfg.router_hidden)
+        self.dae = make_dae(cfg)
+        self.progress = ProgressHead(cfg)
+        # Normalisation statistics, per arm (L, R) × 8 dims; set by `set_normalization`.
+        self.register_buffer("state_mean", torch.zeros(2, 8))
+        self.register_buffer("state_std", torch.ones(2, 8))
+        self.register_buffer("delta_mean", torch.zeros(2, 8))
+        self.register_buffer("delta_std", torch.ones(2, 8))
+
+    # --- normalisation -------------------------------------------------------------
+    def set_normalization(self, states: torch.Tensor, chunks: torch.Tensor) -> None:
+        """Fit the statistics: states (N, 2, 8) raw, chunks (N, 2, H, 8) raw targets."""
+        self.state_mean.copy_(states.mean(0))
+        self.state_std.copy_(states.std(0).clamp_min(1e-3))
+        delta = self._delta(chunks, states)
+        self.delta_mean.copy_(delta.mean(dim=(0, 2)))
+        self.delta_std.copy_(delta.std(dim=(0, 2)).clamp_min(1e-3))
+
+    @staticmethod
+    def _delta(chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        d = chunks.clone()
+        d[..., :7] = chunks[..., :7] - states[:, :, None, :7]
+        return d
+
+    def norm_state(self, states: torch.Tensor) -> torch.Tensor:
+        """(B, 2, 8) raw → standardised."""
+        return (states - self.state_mean) / self.state_std
+
+    def norm_chunk(self, chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        """Absolute chunks (B, 2, H, 8) → standardised offsets (B, 2, H, 8)."""
+        return (self._delta(chunks, states) - self.delta_mean[:, None]) / self.delta_std[:, None]
+
+    def denorm_chunk(self, x: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        """Inverse of `norm_chunk`: → absolute joint targets [rad], gripper clipped to [0, 1]."""
+        d = x * self.delta_std[:, None] + self.delta_mean[:, None]
+        out = d.clone()
+        out[..., :7] = d[..., :7] + states[:, :, None, :7]
+        out[..., 7] = d[..., 7].clamp(0.0, 1.0)
+        return out
+
+    # --- pieces --------------------------------------------------------------------
+    def freeze_encoder(self) -> None:
+        """Freeze the vision encoder and VL backbone (as the paper's frozen VLM)."""
+        freeze(self.encoder)
+
+    def head_parameters(self) -> list[nn.Parameter]:
+        """Parameters trained on cached features: router, DAE, progress head."""
+        return [*self.router.parameters(), *self.dae.parameters(), *self.progress.parameters()]
+
+    def head_loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator,
+                  route_weight: float = 1.0, progress_weight: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+        """Loss of the heads on one batch of cached features.
+
+        batch: e_full (B, N, D) unmasked E_VL; valid_full (B, N); e_route (B, N, D)
+        Ẽ_VL(r) for the annotated route; valid_route (B, N); state (B, 2, 8);
+        chunk (B, 2, H, 8) absolute targets; route (B, 2) float; route_class (B,)
+        int64; progress (B,) in [0, 1]. Returns (total, parts) with parts L_route,
+        L_act, L_FM^L, L_FM^R (mean over samples where active), L_progress.
+        """
+        logits = self.router(batch["e_full"], batch["valid_full"])
+        l_route = route_loss(logits, batch["route_class"])
+        s = self.norm_state(batch["state"])
+        a = self.norm_chunk(batch["chunk"], batch["state"])
+        route = batch["route"]
+        l_act, fm = self.dae.loss(a[:, 0], a[:, 1], s[:, 0], s[:, 1], batch["e_route"], batch["valid_route"],
+                                  route, generator)
+        total = l_act + route_weight * l_route
+        parts = {"L_route": float(l_route), "L_act": float(l_act),
+                 "L_FM^L": float((fm[:, 0] * route[:, 0]).sum() / route[:, 0].sum().clamp_min(1)),
+                 "L_FM^R": float((fm[:, 1] * route[:, 1]).sum() / route[:, 1].sum().clamp_min(1))}
+        if self.cfg.use_progress:
+            # The progress head reads DiT features of the clean chunk without back-
+            # propagating into the DAE: progress must not supervise an inactive tower.
+            with torch.no_grad():
+                feats = self.dae.features_at(a[:, 0], a[:, 1], s[:, 0], s[:, 1], batch["e_route"],
+                                             batch["valid_route"], route)
+            p_hat = self.progress(feats, batch["e_full"], batch["valid_full"])
+            l_prog = nn.functional.mse_loss(p_hat, batch["progress"])
+            total = total + progress_weight * l_prog
+            parts["L_progress"] = float(l_prog)
+        return total, parts
+
+    @torch.no_grad()
+    def encode(self, images: torch.Tensor, text_ids: torch.Tensor, text_mask: torch.Tensor,
+               route: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """→ (E_VL, valid, Ẽ_VL(r), valid_r); route None gives Ẽ = E (no masking)."""
+        vis = self.encoder.visual_tokens(images)
+        e, v = self.encoder.fuse(vis, text_ids, text_mask, None)
+        if route is None:
+            return e, v, e, v
+        er, vr = self.encoder.fuse(vis, text_ids, text_mask, route)
+        return e, v, er, vr
+
+    @torch.no_grad()
+    def generate(self, e_route: torch.Tensor, valid_route: torch.Tensor, e_full: torch.Tensor,
+                 valid_full: torch.Tensor, state: torch.Tensor, route: torch.Tensor,
+                 generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sample chunks: → (chunks (B, 2, H, 8) absolute, p̂ (B,)).
+
+        An inactive arm's rows repeat its current state (hold position).
+        """
+        s = self.norm_state(state)
+        x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], e_route, valid_route, route, self.cfg.flow_steps,
+                                          generator)
+        chunks = self.denorm_chunk(torch.stack([x_l, x_r], dim=1), state)
+        hold = state[:, :, None, :].expand_as(chunks)
+        chunks = torch.where(route[:, :, None, None] > 0.5, chunks, hold)
+        if self.cfg.use_progress:
+            p_hat = self.progress(feats, e_full, valid_full)
+        else:
+            p_hat = torch.zeros(state.shape[0])
+        return chunks, p_hat

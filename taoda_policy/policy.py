@@ -1,0 +1,79 @@
+"""`TaoDaPolicy`: the inference API (one G1, one control step → one `ActionChunk`).
+
+Per call of `act(observation, instruction)`:
+
+1. tokenize the instruction; encode the 3 views → E_VL (unmasked);
+2. DAIR: r̂_rule = parse_arm_intent(instruction); r̂_model = φ(argmax RouteHead(E_VL));
+   r̂_t from the τ_hold rule with r̂_{t−1} and the progress estimate. The current
+   chunk's p̂_t needs the route (the DAE runs on Ẽ_VL(r)), so the hold rule uses the
+   progress predicted with the previous chunk;
+3. Ẽ_VL(r̂_t) with the inactive wrist view masked; the DAE samples the chunk; the
+   inactive arm holds its current state; the progress head gives p̂_t.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import torch
+
+from taoda_policy.client import ActionChunk, BasePolicy, validate_observation
+from taoda_policy.config import TaoDaConfig
+from taoda_policy.constants import VIEW_KEYS, class_to_route
+from taoda_policy.model import TaoDaModel
+from taoda_policy.routing import hold_rule, parse_arm_intent
+
+
+def stack_observation(observation: Mapping[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    """→ images (1, 3, 64, 64, 3) uint8 in VIEW_KEYS order, state (1, 2, 8) float32."""
+    images = torch.from_numpy(np.stack([np.asarray(observation[k]) for k in VIEW_KEYS]))[None]
+    state = torch.from_numpy(np.stack([np.asarray(observation["left_state"], dtype=np.float32),
+                                       np.asarray(observation["right_state"], dtype=np.float32)]))[None]
+    return images, state
+
+
+class TaoDaPolicy(BasePolicy):
+    """TAO-DA for one G1. seed: seeds the flow-matching noise (reset restarts it)."""
+
+    def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0):
+        self.model = model.eval()
+        self.config = config
+        self.seed = seed
+        self.reset()
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None) -> "TaoDaPolicy":
+        """Load a checkpoint written by `save_checkpoint` / `train`."""
+        from taoda_policy.checkpoint import load_checkpoint
+
+        model, config, _ = load_checkpoint(path, expected)
+        return cls(model, config, seed)
+
+    def reset(self) -> None:
+        """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
+        self._prev_route: tuple[int, int] | None = None
+        self._prev_progress = 0.0
+        self._generator = torch.Generator().manual_seed(self.seed)
+
+    def act(self, observation: Mapping[str, np.ndarray], instruction: str) -> ActionChunk:
+        """One chunk: left/right (H, 8) absolute joint targets [rad] + gripper [0, 1]."""
+        validate_observation(observation)
+        ids, mask = self.model.tokenizer.encode(instruction)
+        images, state = stack_observation(observation)
+        ids_t, mask_t = torch.from_numpy(ids)[None], torch.from_numpy(mask)[None]
+        with torch.no_grad():
+            vis = self.model.encoder.visual_tokens(images)
+            e, v = self.model.encoder.fuse(vis, ids_t, mask_t, None)
+            rule = parse_arm_intent(instruction)
+            model_route = class_to_route(int(self.model.router(e, v).argmax(-1)))
+            tau = self.model.cfg.tau_hold if self.model.cfg.use_progress else 2.0  # w/o progress: never hold
+            route, source = hold_rule(rule, model_route, self._prev_route, self._prev_progress, tau)
+            r = torch.tensor([route], dtype=torch.float32)
+            er, vr = self.model.encoder.fuse(vis, ids_t, mask_t, r)
+            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator)
+        self._prev_route = route
+        self._prev_progress = float(p_hat[0])
+        c = chunks[0].numpy().astype(np.float32)
+        return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=float(p_hat[0]))

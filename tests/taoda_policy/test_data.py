@@ -1,0 +1,103 @@
+"""Dataset format: write → load round trip, resume, split determinism, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from taoda_policy.data import DatasetWriter, DemoDataset, progress_labels
+from taoda_policy.errors import DatasetError, PolicyError
+from taoda_policy.synthetic import synthetic_episode
+
+
+def _episode(seed: int, task: str = "bottle_grasping", length: int = 6):
+    return synthetic_episode(np.random.default_rng(seed), task, length)
+
+
+def test_round_trip(tmp_path):
+    steps, instr, route = _episode(0)
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    assert w.add_episode(steps, instr, route, "bottle_grasping") == 0
+    ds = DemoDataset(tmp_path / "d")
+    ep = ds.episode(0)
+    for k in ("ego", "left_wrist", "right_wrist"):
+        np.testing.assert_array_equal(ep.images[k], steps[k])  # PNG is lossless
+    for k in ("left_state", "right_state", "left_action", "right_action"):
+        np.testing.assert_array_equal(getattr(ep, k), steps[k])
+    np.testing.assert_array_equal(ep.targets, steps["targets"])
+    np.testing.assert_allclose(ep.progress, np.linspace(0, 1, 6), atol=1e-6)
+    assert ep.meta.instruction == instr and ep.meta.route == route and ep.meta.task == "bottle_grasping"
+    info = json.loads((tmp_path / "d/meta/info.json").read_text())
+    assert info["codebase_version"] == "taoda-v1" and info["format_version"] == 1
+    assert info["total_frames"] == 6 and (tmp_path / "d/data/chunk-000/episode_000000.parquet").is_file()
+    assert not list((tmp_path / "d").rglob("*.tmp"))
+
+
+def test_resume_continues_indices(tmp_path):
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    for i in range(2):
+        w.add_episode(*_episode(i), "bottle_grasping")
+    w2 = DatasetWriter(tmp_path / "d", target_dim=2)
+    assert w2.num_episodes == 2 and w2.has_episode(1) and not w2.has_episode(2)
+    assert w2.add_episode(*_episode(5, "fruit_grasping"), "fruit_grasping") == 2
+    ds = DemoDataset(tmp_path / "d")
+    assert len(ds) == 3 and ds.episodes[2].task == "fruit_grasping" and ds.num_frames == 18
+
+
+def test_resume_with_other_schema_is_refused(tmp_path):
+    DatasetWriter(tmp_path / "d", target_dim=2)
+    with pytest.raises(DatasetError) as exc:
+        DatasetWriter(tmp_path / "d", target_dim=3)
+    assert str(exc.value) == (f"cannot resume {tmp_path / 'd'}: it has fps 20.0 and target_dim 2, "
+                              f"the writer was given fps 20.0 and target_dim 3")
+
+
+def test_split_is_deterministic_trajectory_level(tiny_dataset):
+    ds = DemoDataset(tiny_dataset)
+    a, b = ds.split(seed=3), ds.split(seed=3)
+    assert a == b
+    train, held = a
+    assert len(held) == 1 and sorted(train + held) == list(range(len(ds))) and not set(train) & set(held)
+    assert ds.split(seed=4) != a or len(ds) < 3
+
+
+def test_progress_labels():
+    np.testing.assert_allclose(progress_labels(5), [0, 0.25, 0.5, 0.75, 1.0])
+    with pytest.raises(DatasetError):
+        progress_labels(1)
+
+
+def test_corrupt_and_mismatched_files(tmp_path):
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    w.add_episode(*_episode(0), "bottle_grasping")
+    path = tmp_path / "d/data/chunk-000/episode_000000.parquet"
+    path.write_bytes(b"not parquet")
+    ds = DemoDataset(tmp_path / "d")
+    with pytest.raises(DatasetError, match=r"^episode 0: corrupt parquet file "):
+        ds.episode(0)
+    path.unlink()
+    with pytest.raises(DatasetError) as exc:
+        ds.episode(0)
+    assert str(exc.value) == f"episode 0: data file is missing: {path}"
+    (tmp_path / "d/meta/info.json").write_text("{")
+    with pytest.raises(PolicyError, match=r"info.json is not valid JSON"):
+        DemoDataset(tmp_path / "d")
+    with pytest.raises(DatasetError) as exc:
+        DemoDataset(tmp_path / "nowhere")
+    assert str(exc.value) == f"not a TAO-DA dataset: {tmp_path / 'nowhere/meta/info.json'} is missing"
+
+
+def test_bad_episode_inputs(tmp_path):
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    steps, instr, route = _episode(0)
+    with pytest.raises(DatasetError, match="route must be one of"):
+        w.add_episode(steps, instr, (0, 0), "bottle_grasping")
+    with pytest.raises(DatasetError, match="unknown task 'nope'"):
+        w.add_episode(steps, instr, route, "nope")
+    bad = dict(steps, left_state=steps["left_state"][:, :7])
+    with pytest.raises(DatasetError) as exc:
+        w.add_episode(bad, instr, route, "bottle_grasping")
+    assert str(exc.value) == "left_state must have shape (6, 8); got (6, 7)"
+    assert w.num_episodes == 0
