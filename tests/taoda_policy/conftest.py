@@ -17,7 +17,13 @@ def tiny_dataset(tmp_path_factory):
     return write_synthetic_dataset(tmp_path_factory.mktemp("data") / "tiny", num_episodes=12, length=20, seed=0)
 
 
-def fake_observation(seed: int = 0) -> dict[str, np.ndarray]:
+@pytest.fixture
+def fake_observation():
+    """Factory: `fake_observation(seed)` → a random observation following the G1 interface."""
+    return make_fake_observation
+
+
+def make_fake_observation(seed: int = 0) -> dict[str, np.ndarray]:
     """A random observation following the G1 interface."""
     rng = np.random.default_rng(seed)
     obs = {k: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for k in ("ego", "left_wrist", "right_wrist")}
