@@ -122,9 +122,9 @@ class TaoDaModel(nn.Module):
         l_act, fm = self.dae.loss(a[:, 0], a[:, 1], s[:, 0], s[:, 1], batch["e_route"], batch["valid_route"],
                                   route, generator)
         total = l_act + route_weight * l_route
-        parts = {"L_route": float(l_route), "L_act": float(l_act),
-                 "L_FM^L": float((fm[:, 0] * route[:, 0]).sum() / route[:, 0].sum().clamp_min(1)),
-                 "L_FM^R": float((fm[:, 1] * route[:, 1]).sum() / route[:, 1].sum().clamp_min(1))}
+        parts = {"L_route": l_route.item(), "L_act": l_act.item(),
+                 "L_FM^L": ((fm[:, 0] * route[:, 0]).sum() / route[:, 0].sum().clamp_min(1)).item(),
+                 "L_FM^R": ((fm[:, 1] * route[:, 1]).sum() / route[:, 1].sum().clamp_min(1)).item()}
         if self.cfg.use_progress:
             # The progress head reads DiT features of the clean chunk without back-
             # propagating into the DAE: progress must not supervise an inactive tower.
@@ -134,7 +134,7 @@ class TaoDaModel(nn.Module):
             p_hat = self.progress(feats, batch["e_full"], batch["valid_full"])
             l_prog = nn.functional.mse_loss(p_hat, batch["progress"])
             total = total + progress_weight * l_prog
-            parts["L_progress"] = float(l_prog)
+            parts["L_progress"] = l_prog.item()
         return total, parts
 
     @torch.no_grad()

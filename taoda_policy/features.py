@@ -1,0 +1,125 @@
+"""Frozen-feature cache: encode every frame once, then train the heads at high samples/s.
+
+For each control step of the chosen episodes the cache holds, with N = 3·tpv + L:
+
+| key | shape / dtype | meaning |
+|---|---|---|
+| vis | (F, 3·tpv, D) float16 | visual tokens V (lets ablations re-fuse with other text cheaply) |
+| text_ids, text_mask | (F, L) int64 / bool | tokenized instruction |
+| e_full, valid_full | (F, N, D) float16 / (F, N) bool | unmasked E_VL (routing, progress) |
+| e_route, valid_route | (F, N, D) float16 / (F, N) bool | Ẽ_VL(r) for the annotated route (action conditioning) |
+| state | (F, 2, 8) float32 | arm states (L, R) |
+| chunk | (F, 2, H, 8) float32 | action chunk targets a[t : t+H], padded with the last action |
+| route, route_class | (F, 2) float32 / (F,) int64 | annotated r and its class |
+| progress | (F,) float32 | t / (T − 1) |
+| episode, frame, task | (F,) int64 | provenance |
+
+Stored as one safetensors file; a JSON sidecar records the encoder fingerprint so a
+cache made by another encoder is rebuilt, never silently reused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from taoda_policy.constants import route_to_class
+from taoda_policy.data import DemoDataset
+from taoda_policy.model import TaoDaModel
+
+FeatureCache = dict[str, torch.Tensor]
+
+
+def action_chunks(actions: np.ndarray, horizon: int) -> np.ndarray:
+    """(T, 8) actions → (T, H, 8) chunks a[t : t+H], padded with the last action."""
+    t = actions.shape[0]
+    idx = np.minimum(np.arange(t)[:, None] + np.arange(horizon)[None], t - 1)
+    return actions[idx]
+
+
+def encoder_fingerprint(model: TaoDaModel) -> str:
+    """SHA-256 over the encoder's weights and the model config (cache validity key)."""
+    h = hashlib.sha256(json.dumps(model.cfg.__dict__, sort_keys=True).encode())
+    for k, v in sorted(model.encoder.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+@torch.no_grad()
+def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[int], batch_size: int = 128,
+                        on_episode: Callable[[int], None] | None = None) -> FeatureCache:
+    """Encode `episodes` of `dataset` with the frozen encoder of `model` (see module doc)."""
+    model.encoder.eval()
+    h = model.cfg.horizon
+    parts: dict[str, list[torch.Tensor]] = {}
+    for ep_id in episodes:
+        ep = dataset.episode(ep_id)
+        t = ep.meta.length
+        ids, mask = model.tokenizer.encode(ep.meta.instruction)
+        images = torch.from_numpy(np.stack([ep.images[k] for k in ("ego", "left_wrist", "right_wrist")], axis=1))
+        route = torch.tensor([ep.meta.route], dtype=torch.float32).expand(t, 2)
+        ids_t = torch.from_numpy(ids)[None].expand(t, -1)
+        mask_t = torch.from_numpy(mask)[None].expand(t, -1)
+        out: dict[str, list[torch.Tensor]] = {k: [] for k in ("vis", "e_full", "valid_full", "e_route", "valid_route")}
+        for s in range(0, t, batch_size):
+            sl = slice(s, s + batch_size)
+            vis = model.encoder.visual_tokens(images[sl])
+            e, v = model.encoder.fuse(vis, ids_t[sl], mask_t[sl], None)
+            er, vr = model.encoder.fuse(vis, ids_t[sl], mask_t[sl], route[sl])
+            for k, x in zip(out, (vis, e, v, er, vr)):
+                out[k].append(x)
+        rec = {k: torch.cat(v) for k, v in out.items()}
+        for k in ("vis", "e_full", "e_route"):
+            rec[k] = rec[k].half()  # halves the cache; heads compute in float32
+        rec["text_ids"], rec["text_mask"] = ids_t.clone(), mask_t.clone()
+        rec["state"] = torch.from_numpy(np.stack([ep.left_state, ep.right_state], axis=1))
+        rec["chunk"] = torch.from_numpy(np.stack([action_chunks(ep.left_action, h),
+                                                  action_chunks(ep.right_action, h)], axis=1))
+        rec["route"] = route.clone()
+        rec["route_class"] = torch.full((t,), route_to_class(ep.meta.route), dtype=torch.int64)
+        rec["progress"] = torch.from_numpy(ep.progress)
+        rec["episode"] = torch.full((t,), ep_id, dtype=torch.int64)
+        rec["frame"] = torch.arange(t, dtype=torch.int64)
+        rec["task"] = torch.full((t,), ep.meta.task_index, dtype=torch.int64)
+        for k, v in rec.items():
+            parts.setdefault(k, []).append(v)
+        if on_episode is not None:
+            on_episode(ep_id)
+    return {k: torch.cat(v) for k, v in parts.items()}
+
+
+def save_cache(cache: FeatureCache, path: Path, fingerprint: str) -> None:
+    """Write a cache (safetensors) and its fingerprint sidecar (`<path>.json`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file({k: v.contiguous() for k, v in cache.items()}, str(tmp))
+    tmp.replace(path)
+    path.with_name(path.name + ".json").write_text(json.dumps({"fingerprint": fingerprint}))
+
+
+def load_cache(path: Path, fingerprint: str) -> FeatureCache | None:
+    """Read a cache if it exists and was made by the encoder with `fingerprint`; else None."""
+    side = path.with_name(path.name + ".json")
+    if not path.is_file() or not side.is_file():
+        return None
+    try:
+        if json.loads(side.read_text()).get("fingerprint") != fingerprint:
+            return None
+        return load_file(str(path))
+    except Exception:  # a damaged cache is rebuilt, it holds nothing that cannot be recomputed
+        return None
+
+
+def batch_from_cache(cache: FeatureCache, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Select samples `idx` and upcast features to float32 for `TaoDaModel.head_loss`."""
+    out = {k: v[idx] for k, v in cache.items()}
+    for k in ("vis", "e_full", "e_route"):
+        out[k] = out[k].float()
+    return out

@@ -1,0 +1,218 @@
+"""Training: encoder pretrain → freeze → feature cache → heads (router, DAE, progress).
+
+`train(config, dataset_dir, out_dir)` lays out `out_dir` as::
+
+    split.json                 trajectory-level split {"train": [...], "held_out": [...]}
+    encoder.safetensors        pretrained, frozen encoder (stage 1 result)
+    cache/train.safetensors    cached frozen features (stage 2), + .json fingerprint
+    cache/held_out.safetensors
+    last/                      latest resumable checkpoint (model.safetensors + config.json)
+    train_state.safetensors    AdamW state and torch RNG states of the heads stage
+    train_state.json           step, optimiser param groups, history
+    checkpoint/                the final checkpoint (what `TaoDaPolicy.from_checkpoint` reads)
+
+Every stage is skipped when its output exists, so an interrupted run resumes where it
+stopped; the heads stage resumes at its last checkpoint with the same optimiser state
+and random streams, giving the same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from safetensors.torch import load_file, save_file
+
+from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
+from taoda_policy.config import TaoDaConfig, load
+from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
+from taoda_policy.data import DemoDataset
+from taoda_policy.encoder import pretrain_encoder
+from taoda_policy.errors import CheckpointError
+from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache, save_cache
+from taoda_policy.model import TaoDaModel
+
+MAX_PRETRAIN_FRAMES = 6000
+"""Frames sampled (seeded) from the training episodes for encoder pretraining."""
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What `train` returns: the final checkpoint, the step reached, and metrics."""
+
+    checkpoint: Path
+    step: int
+    samples_per_s: float  # heads stage, measured over this call's steps
+    history: list[dict[str, Any]]
+
+
+def _progress(show: bool) -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                    TextColumn("{task.fields[info]}"), disable=not show, transient=False)
+
+
+def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids: list[int], show: bool) -> list[float]:
+    rng = np.random.default_rng([config.train.seed, 1])
+    per_ep = max(1, MAX_PRETRAIN_FRAMES // max(1, len(train_ids)))
+    frames, ids, masks, targets, tasks = [], [], [], [], []
+    for e in train_ids:
+        ep = ds.episode(e)
+        pick = np.sort(rng.choice(ep.meta.length, size=min(per_ep, ep.meta.length), replace=False))
+        frames.append(np.stack([ep.images[k][pick] for k in VIEW_KEYS], axis=1))
+        i, m = model.tokenizer.encode(ep.meta.instruction)
+        ids.append(np.repeat(i[None], len(pick), 0))
+        masks.append(np.repeat(m[None], len(pick), 0))
+        if ep.targets is not None:
+            targets.append(ep.targets[pick])
+        tasks.append(np.full(len(pick), ep.meta.task_index))
+    with _progress(show) as bar:
+        task = bar.add_task("pretrain encoder", total=config.train.pretrain_steps, info="")
+
+        def on_step(step: int, loss: float) -> None:
+            bar.update(task, advance=1, info=f"loss {loss:.4f}")
+
+        return pretrain_encoder(
+            model.encoder, np.concatenate(frames), np.concatenate(ids), np.concatenate(masks),
+            np.concatenate(targets) if targets else None, np.concatenate(tasks), len(TASK_NAMES),
+            steps=config.train.pretrain_steps, batch_size=config.train.pretrain_batch, lr=config.train.pretrain_lr,
+            seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step)
+
+
+def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimizer:
+    """AdamW over the head parameters (the encoder is frozen)."""
+    return torch.optim.AdamW(model.head_parameters(), lr=config.train.head_lr, weight_decay=config.train.weight_decay)
+
+
+def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
+              generator: torch.Generator, config: TaoDaConfig) -> dict[str, float]:
+    """One optimiser step of the heads on one cached batch; returns the loss parts + total."""
+    model.train()
+    model.encoder.eval()
+    loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.head_parameters(), 1.0)
+    opt.step()
+    parts["loss"] = loss.item()
+    return parts
+
+
+@torch.no_grad()
+def validate(model: TaoDaModel, cache: FeatureCache, config: TaoDaConfig, max_samples: int = 2048) -> dict[str, float]:
+    """Held-out head losses (fixed noise seed, so values compare across steps) and route accuracy."""
+    model.eval()
+    n = cache["state"].shape[0]
+    idx = torch.arange(n)[:: max(1, n // max_samples)][:max_samples]
+    batch = batch_from_cache(cache, idx)
+    loss, parts = model.head_loss(batch, torch.Generator().manual_seed(12345), config.train.route_weight,
+                                  config.train.progress_weight)
+    acc = (model.router(batch["e_full"], batch["valid_full"]).argmax(-1) == batch["route_class"]).float().mean()
+    return {**{f"val_{k}": v for k, v in parts.items()}, "val_loss": float(loss), "val_route_acc": float(acc)}
+
+
+def _save_train_state(out: Path, opt: torch.optim.Optimizer, step: int, gens: dict[str, torch.Generator],
+                      history: list[dict]) -> None:
+    sd = opt.state_dict()
+    tensors = {f"opt.{i}.{k}": (v if v.dim() else v.reshape(1)).contiguous()
+               for i, st in sd["state"].items() for k, v in st.items()}
+    tensors.update({f"rng.{k}": g.get_state() for k, g in gens.items()})
+    tmp = out / "train_state.safetensors.tmp"
+    save_file(tensors, str(tmp))
+    tmp.replace(out / "train_state.safetensors")
+    meta = {"step": step, "param_groups": sd["param_groups"], "history": history}
+    (out / "train_state.json.tmp").write_text(json.dumps(meta))
+    (out / "train_state.json.tmp").replace(out / "train_state.json")
+
+
+def _load_train_state(out: Path, opt: torch.optim.Optimizer, gens: dict[str, torch.Generator]) -> tuple[int, list]:
+    meta = json.loads((out / "train_state.json").read_text())
+    tensors = load_file(str(out / "train_state.safetensors"))
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for key, v in tensors.items():
+        if key.startswith("opt."):
+            _, i, name = key.split(".", 2)
+            state.setdefault(int(i), {})[name] = v.reshape(()) if name == "step" else v
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+    for k, g in gens.items():
+        g.set_state(tensors[f"rng.{k}"])
+    return int(meta["step"]), list(meta["history"])
+
+
+def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Path, *, stop_after: int | None = None,
+          show_progress: bool = True) -> TrainResult:
+    """Train TAO-DA on the dataset at `dataset_dir`, writing into `out_dir` (resumable).
+
+    config: a registry name or a `TaoDaConfig`; stop_after: stop the heads stage after
+    this many steps *in this call* (the run stays resumable); show_progress: rich bars.
+    """
+    cfg = load(config) if isinstance(config, str) else config
+    tc = cfg.train
+    torch.set_num_threads(tc.threads)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = DemoDataset(dataset_dir)
+    train_ids, held_ids = ds.split(tc.seed, tc.held_out_fraction)
+    (out / "split.json").write_text(json.dumps({"train": train_ids, "held_out": held_ids}))
+
+    torch.manual_seed(tc.seed)  # module initialisers draw from the global stream; seed it explicitly
+    model = TaoDaModel(cfg.model)
+    enc_path = out / "encoder.safetensors"
+    if enc_path.is_file():
+        model.encoder.load_state_dict(load_file(str(enc_path)))
+    else:
+        _pretrain(model, cfg, ds, train_ids, show_progress)
+        save_file({k: v.contiguous() for k, v in model.encoder.state_dict().items()}, str(enc_path))
+    model.freeze_encoder()
+
+    fp = encoder_fingerprint(model)
+    caches: dict[str, FeatureCache] = {}
+    for split, ids in (("train", train_ids), ("held_out", held_ids)):
+        path = out / "cache" / f"{split}.safetensors"
+        cache = load_cache(path, fp)
+        if cache is None and ids:
+            with _progress(show_progress) as bar:
+                t = bar.add_task(f"cache {split} features", total=len(ids), info="")
+                cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1))
+            save_cache(cache, path, fp)
+        if cache is not None:
+            caches[split] = cache
+    tr = caches["train"]
+    model.set_normalization(tr["state"], tr["chunk"])
+
+    opt = make_optimizer(model, cfg)
+    gens = {"batch": torch.Generator().manual_seed(tc.seed + 1), "flow": torch.Generator().manual_seed(tc.seed + 2)}
+    step, history = 0, []
+    if (out / "train_state.json").is_file() and (out / "last").is_dir():
+        last, _, _ = load_checkpoint(out / "last", cfg)
+        model.load_state_dict(last.state_dict())
+        step, history = _load_train_state(out, opt, gens)
+    n = tr["state"].shape[0]
+    end = tc.head_steps if stop_after is None else min(tc.head_steps, step + stop_after)
+    t0, s0 = time.perf_counter(), step
+    with _progress(show_progress) as bar:
+        task = bar.add_task("train heads", total=tc.head_steps, completed=step, info="")
+        while step < end:
+            idx = torch.randint(0, n, (tc.head_batch,), generator=gens["batch"])
+            parts = head_step(model, opt, batch_from_cache(tr, idx), gens["flow"], cfg)
+            step += 1
+            bar.update(task, advance=1, info=f"loss {parts['loss']:.4f}")
+            if step % tc.val_every == 0 or step == tc.head_steps:
+                rec = {"step": step, **parts}
+                if "held_out" in caches:
+                    rec.update(validate(model, caches["held_out"], cfg))
+                history.append(rec)
+            if step % tc.checkpoint_every == 0 or step == end:
+                save_checkpoint(model, cfg, out / "last", extra={"step": step})
+                _save_train_state(out, opt, step, gens, history)
+    elapsed = time.perf_counter() - t0
+    sps = (step - s0) * tc.head_batch / elapsed if step > s0 else 0.0
+    if step >= tc.head_steps:
+        save_checkpoint(model, cfg, out / "checkpoint", extra={"step": step, "history": history,
+                                                               "samples_per_s": sps, "split": {"held_out": held_ids}})
+    return TrainResult(out / "checkpoint", step, sps, history)

@@ -1,0 +1,57 @@
+"""Training: one head step lowers the loss; the full pipeline trains, resumes, evaluates."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from taoda_policy.config import load
+from taoda_policy.data import DemoDataset
+from taoda_policy.features import batch_from_cache, build_feature_cache
+from taoda_policy.model import TaoDaModel
+from taoda_policy.train import head_step, make_optimizer, train
+
+
+def test_one_training_step_lowers_the_loss(tiny_dataset):
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_lr=1e-3))
+    torch.manual_seed(0)
+    model = TaoDaModel(cfg.model)
+    model.freeze_encoder()
+    ds = DemoDataset(tiny_dataset)
+    cache = build_feature_cache(model, ds, list(range(len(ds))))
+    model.set_normalization(cache["state"], cache["chunk"])
+    batch = batch_from_cache(cache, torch.arange(64))
+    opt = make_optimizer(model, cfg)
+
+    def loss() -> float:
+        model.eval()
+        with torch.no_grad():
+            return model.head_loss(batch, torch.Generator().manual_seed(0))[0].item()
+
+    before = loss()
+    head_step(model, opt, batch, torch.Generator().manual_seed(0), cfg)
+    assert loss() < before
+    # the encoder is frozen: no step touches it
+    assert all(p.grad is None for p in model.encoder.parameters())
+
+
+def test_train_resume_matches_uninterrupted_run(tiny_dataset, tmp_path):
+    full = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    part = train("tiny_test", tiny_dataset, tmp_path / "b", stop_after=10, show_progress=False)
+    assert part.step == 10 and not (tmp_path / "b/checkpoint").exists()
+    resumed = train("tiny_test", tiny_dataset, tmp_path / "b", show_progress=False)
+    assert resumed.step == full.step == 20
+    a = load_checkpoint_tensors(full.checkpoint)
+    b = load_checkpoint_tensors(resumed.checkpoint)
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    assert full.history and "val_route_acc" in full.history[-1]
+
+
+def load_checkpoint_tensors(path):
+    from safetensors.torch import load_file
+
+    return load_file(str(path / "model.safetensors"))
