@@ -66,15 +66,25 @@ def _geom(body, gtype, size, pos=(0, 0, 0), mass=0.05, rgba=(0.8, 0.8, 0.8, 1.0)
     return body.add_geom(**kw)
 
 
+COLLISION_ONLY_GROUP = 3  # renderers hide group 3 by default
+
+
 def _ring(body, radius, z0, height, thickness, mass, rgba, n=10):
-    """``n`` wall boxes on a circle: the side wall of a hollow round prop."""
+    """``n`` wall boxes on a circle: the side wall of a hollow round prop.
+
+    The boxes collide but are not drawn; one visual cylinder stands in for them, because
+    software rendering cost grows with the number of drawn geoms.
+    """
     half_w = radius * math.tan(math.pi / n) + 1e-3
     for k in range(n):
         a = 2 * math.pi * k / n
         r = radius - thickness / 2
-        _geom(body, BOX, (thickness / 2, half_w, height / 2),
-              pos=(r * math.cos(a), r * math.sin(a), z0 + height / 2), mass=mass / n, rgba=rgba,
-              quat=(math.cos(a / 2), 0, 0, math.sin(a / 2)))
+        g = _geom(body, BOX, (thickness / 2, half_w, height / 2),
+                  pos=(r * math.cos(a), r * math.sin(a), z0 + height / 2), mass=mass / n, rgba=rgba,
+                  quat=(math.cos(a / 2), 0, 0, math.sin(a / 2)))
+        g.group = COLLISION_ONLY_GROUP
+    body.add_geom(type=CYL, size=[radius, height / 2, 0], pos=[0, 0, z0 + height / 2], rgba=list(rgba),
+                  contype=0, conaffinity=0, mass=0.0)
 
 
 def add_cup(parent, name, pos, yaw=0.0, rgba=(0.95, 0.95, 0.92, 1)) -> mujoco.MjsBody:

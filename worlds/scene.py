@@ -122,8 +122,9 @@ def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
     for j, (dx, dy, face) in enumerate(t.seat_offsets()):
         c = spec.worldbody.add_body(name=f"{C.table_body(i)}/chair_{j}", pos=[t.x + dx, t.y + dy, 0], quat=_quat_yaw(face))
         _static(c, BOX, (0.2, 0.2, 0.025), (0, 0, 0.45), cushion)
-        for lx, ly in ((0.17, 0.17), (0.17, -0.17), (-0.17, 0.17), (-0.17, -0.17)):
-            _static(c, BOX, (0.015, 0.015, 0.21), (lx, ly, 0.21), chair)
+        # Two leg panels rather than four legs: half the drawn geoms, same footprint.
+        for lx in (0.17, -0.17):
+            _static(c, BOX, (0.015, 0.18, 0.21), (lx, 0, 0.21), chair)
         _static(c, BOX, (0.02, 0.2, 0.22), (-0.19, 0, 0.7), chair)
         c.add_site(name=C.seat_site(i, j), pos=[0.02, 0, 0.475], size=[0.02, 0, 0], group=SITE_GROUP)
         # The place setting sits on the table edge the guest faces.
@@ -159,15 +160,30 @@ def _surface(lay: Layout, name: str) -> tuple[float, float, float, float, float]
     return c.x, c.y, c.half_x - 0.07, c.half_y - 0.07, c.height
 
 
-def _place_props(spec: mujoco.MjSpec, lay: Layout, rng: np.random.Generator,
-                 keepout: dict[str, list[tuple[float, float, float]]]) -> dict[str, tuple[str, ...]]:
+@dataclass(frozen=True)
+class Placement:
+    """Where one prop starts: surface, position of its body origin [m] and yaw [rad]."""
+
+    name: str
+    kind: str
+    surface: str
+    pos: tuple[float, float, float]
+    yaw: float
+
+
+def sample_placements(layout: Layout, rng: np.random.Generator,
+                      keepout: dict[str, list[tuple[float, float, float]]] | None = None) -> list[Placement]:
+    """Draws every prop's start pose on its surface by rejection sampling (no overlaps).
+
+    The set of props and their surfaces is fixed by the layout; only poses depend on ``rng``,
+    so one compiled model serves every seed (the env re-samples poses at each reset).
+    """
+    keepout = keepout or {}
     counts: dict[str, int] = {}
-    placed: dict[str, tuple[str, ...]] = {}
-    wb = spec.worldbody
-    for surface, kinds in _surface_contents(len(lay.tables)).items():
-        cx, cy, hx, hy, z = _surface(lay, surface)
+    out: list[Placement] = []
+    for surface, kinds in _surface_contents(len(layout.tables)).items():
+        cx, cy, hx, hy, z = _surface(layout, surface)
         taken: list[tuple[float, float, float]] = list(keepout.get(surface, []))
-        names = []
         # Largest first: rejection sampling then rarely fails.
         for kind in sorted(kinds, key=lambda k: -P.SPECS[k].radius):
             r = P.SPECS[kind].radius + (0.04 if kind == C.TEAPOT else 0.0)
@@ -181,30 +197,41 @@ def _place_props(spec: mujoco.MjSpec, lay: Layout, rng: np.random.Generator,
             taken.append((x, y, r))
             i = counts.get(kind, 0)
             counts[kind] = i + 1
-            name = C.prop_body(kind, i)
             yaw = float(rng.uniform(-math.pi, math.pi))
-            pos = (x, y, z + 0.0005)
-            if kind == C.CUP:
-                P.add_cup(wb, name, pos, yaw)
-            elif kind == C.STEAMER:
-                P.add_steamer(wb, name, pos, yaw)
-            elif kind == C.TEAPOT:
-                P.add_teapot(wb, name, pos, float(rng.uniform(-0.4, 0.4)) + math.pi / 2)
-            elif kind == C.BOTTLE:
-                P.add_bottle(wb, name, pos, yaw)
-            elif kind == C.FRUIT:
-                P.add_fruit(wb, name, pos, P.FRUIT_COLOURS[i % len(P.FRUIT_COLOURS)])
-            elif kind == C.PLATE:
-                P.add_plate(wb, name, pos)
-            elif kind == C.TRAY:
-                P.add_tray(wb, name, pos, float(rng.uniform(-0.2, 0.2)))
-            elif kind == C.TEA_CANISTER:
-                P.add_canister(wb, name, pos, list(P.TEA_COLOURS.values())[i % 2])
-            elif kind == C.BIN:
-                P.add_bin(wb, name, pos, float(rng.uniform(-0.2, 0.2)))
-            names.append(name)
-        placed[surface] = tuple(names)
-    return placed
+            if kind == C.TEAPOT:  # handle toward the working side, within +-0.4 rad
+                yaw = float(rng.uniform(-0.4, 0.4)) + math.pi / 2
+            elif kind in (C.TRAY, C.BIN):
+                yaw = float(rng.uniform(-0.2, 0.2))
+            out.append(Placement(C.prop_body(kind, i), kind, surface, (x, y, z + 0.0005), yaw))
+    return out
+
+
+def _add_props(spec: mujoco.MjSpec, placements: list[Placement]) -> dict[str, tuple[str, ...]]:
+    wb = spec.worldbody
+    placed: dict[str, list[str]] = {}
+    for pl in placements:
+        name, pos, yaw, kind = pl.name, pl.pos, pl.yaw, pl.kind
+        i = int(name.rsplit("_", 1)[1])
+        if kind == C.CUP:
+            P.add_cup(wb, name, pos, yaw)
+        elif kind == C.STEAMER:
+            P.add_steamer(wb, name, pos, yaw)
+        elif kind == C.TEAPOT:
+            P.add_teapot(wb, name, pos, yaw)
+        elif kind == C.BOTTLE:
+            P.add_bottle(wb, name, pos, yaw)
+        elif kind == C.FRUIT:
+            P.add_fruit(wb, name, pos, P.FRUIT_COLOURS[i % len(P.FRUIT_COLOURS)])
+        elif kind == C.PLATE:
+            P.add_plate(wb, name, pos)
+        elif kind == C.TRAY:
+            P.add_tray(wb, name, pos, yaw)
+        elif kind == C.TEA_CANISTER:
+            P.add_canister(wb, name, pos, list(P.TEA_COLOURS.values())[i % 2])
+        elif kind == C.BIN:
+            P.add_bin(wb, name, pos, yaw)
+        placed.setdefault(pl.surface, []).append(name)
+    return {k: tuple(v) for k, v in placed.items()}
 
 
 def _add_guests(spec: mujoco.MjSpec, lay: Layout, n: int) -> None:
@@ -275,7 +302,7 @@ def build_restaurant(layout: Layout, seed: int, robots: tuple[RobotMount, ...] =
     for c in layout.counters:
         _add_counter(spec, c)
     _add_docks(spec, layout)
-    props = _place_props(spec, layout, np.random.default_rng(seed), keepout or {})
+    props = _add_props(spec, sample_placements(layout, np.random.default_rng(seed), keepout))
     _add_guests(spec, layout, n_guests)
     _add_cameras_and_lights(spec, layout)
     ids = []

@@ -196,8 +196,14 @@ class G1Robot:
         base_extent: half size of the floor the base may target [m] (x, y).
     """
 
-    def __init__(self, model: mujoco.MjModel, prefix: str = "", base_extent: tuple[float, float] = (8.0, 6.0)) -> None:
+    def __init__(self, model: mujoco.MjModel, prefix: str = "", control_dt: float = 0.05,
+                 base_extent: tuple[float, float] = (8.0, 6.0)) -> None:
+        if control_dt <= 0:
+            raise ModelError(f"control_dt must be > 0, got {control_dt}")
         self.model, self.prefix = model, prefix
+        # The base approaches its target at bounded speed, as the real base's planner would.
+        self._max_step = K.BASE_MAX_SPEED * control_dt
+        self._max_yaw_step = K.BASE_MAX_YAW_RATE * control_dt
         try:
             jids = [model.joint(prefix + n).id for n in K.BASE_JOINTS]
             self.base_ctrl = np.array([model.actuator(prefix + n).id for n in K.BASE_ACTUATORS])
@@ -241,9 +247,19 @@ class G1Robot:
         return np.r_[data.qpos[self.arms[side].qpos], self.grippers[side].opening(data)].astype(np.float32)
 
     def apply(self, data: mujoco.MjData, action: np.ndarray) -> None:
-        """Writes this robot's actuator targets from a (19,) action (see ACTION_* slices)."""
+        """Writes this robot's actuator targets from a (19,) action (see ACTION_* slices).
+
+        The base target moves toward the commanded pose at most ``BASE_MAX_SPEED`` /
+        ``BASE_MAX_YAW_RATE`` per control period; arm targets and grippers are applied as given.
+        """
         a = np.asarray(action, dtype=np.float64)
-        data.ctrl[self.base_ctrl] = a[ACTION_BASE]
+        prev = data.ctrl[self.base_ctrl]
+        d = a[:2] - prev[:2]
+        n = math.hypot(d[0], d[1])
+        if n > self._max_step:
+            d *= self._max_step / n
+        dyaw = min(max(a[2] - prev[2], -self._max_yaw_step), self._max_yaw_step)
+        data.ctrl[self.base_ctrl] = (prev[0] + d[0], prev[1] + d[1], prev[2] + dyaw)
         for side in K.SIDES:
             data.ctrl[self.arms[side].ctrl] = a[ACTION_ARM[side]]
             self.grippers[side].set_command(data, a[ACTION_GRIPPER[side]])

@@ -1,0 +1,271 @@
+"""``RestaurantEnv``: the restaurant as a PettingZoo ``ParallelEnv``.
+
+A thin adapter (as dm_control separates physics, task and environment): the world comes from
+``worlds``, each robot's action/observation handling from its ``agents`` adapter. One
+``step`` applies every agent's action, advances ``n_substeps`` physics steps in one
+``mj_step`` call, and checks ``data.warning``: a physics blow-up ends the episode for every
+agent with the reason in ``infos[agent]["failure"]``. MuJoCo's own auto-reset is disabled so
+that a blow-up is never silently undone.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from restaurant import robots as R
+from restaurant.errors import ScenarioError
+from worlds import constants as WC
+from worlds.guests import GuestPlan, route_to_seat
+from worlds.layout import Layout, default_layout
+from worlds.scene import RobotMount, build_restaurant, sample_placements
+from worlds.view import SceneView
+
+DEFAULT_ROBOTS = (("g1_0", "g1"), ("g1_1", "g1"), ("courier_0", "courier"), ("courier_1", "courier"),
+                  ("arm_0", "arm"), ("arm_1", "arm"))
+G1_VIEWS = ("ego", "left_wrist", "right_wrist")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """What the env builds and how it steps."""
+
+    robots: tuple[tuple[str, str], ...] = DEFAULT_ROBOTS  # (robot id, robot type) pairs
+    control_dt: float = 0.05  # control period [s]; a multiple of the physics step
+    episode_seconds: float = 60.0  # episode length before truncation [s]
+    n_guests: int = 8  # guest bodies in the scene
+    cameras: bool = True  # render the G1 policy views into observations
+    render_width: int = 960  # overview picture size [px]
+    render_height: int = 720
+    layout: Layout = field(default_factory=default_layout)  # floor plan
+
+    def __post_init__(self) -> None:
+        ids = [r for r, _ in self.robots]
+        if not ids:
+            raise ScenarioError("robots: at least one robot is needed")
+        if len(set(ids)) != len(ids):
+            raise ScenarioError(f"robots: duplicate robot ids in {ids}")
+        for rid, rtype in self.robots:
+            if rtype not in R.ROBOT_TYPES:
+                R.load(rtype)
+            if not rid or "/" in rid:
+                raise ScenarioError(f"robots: robot id {rid!r} must be non-empty and contain no '/'")
+        if not 0.002 <= self.control_dt <= 1.0:
+            raise ScenarioError(f"control_dt must be in [0.002, 1.0] s, got {self.control_dt}")
+        if abs(round(self.control_dt / 0.002) * 0.002 - self.control_dt) > 1e-9:
+            raise ScenarioError(f"control_dt must be a multiple of the 0.002 s physics step, got {self.control_dt}")
+        if self.episode_seconds <= 0:
+            raise ScenarioError(f"episode_seconds must be > 0, got {self.episode_seconds}")
+        if self.n_guests < 0:
+            raise ScenarioError(f"n_guests must be >= 0, got {self.n_guests}")
+
+
+WARNING_NAMES = {int(v): k for k, v in mujoco.mjtWarning.__members__.items() if k != "mjNWARNING"}
+
+
+class RestaurantEnv(ParallelEnv):
+    """Six robots of three types in one MuJoCo restaurant (counts and types from the config)."""
+
+    metadata = {"render_modes": ["rgb_array"], "name": "restaurant_v0", "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = "rgb_array") -> None:
+        self.config = config or EnvConfig()
+        if render_mode not in (None, "rgb_array"):
+            raise ScenarioError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        cfg = self.config
+        self.possible_agents = [rid for rid, _ in cfg.robots]
+        self.agents: list[str] = []
+        types = {rid: R.load(rtype) for rid, rtype in cfg.robots}
+        self._types = {rid: rtype for rid, rtype in cfg.robots}
+        self._poses = R.start_poses(cfg.layout, list(cfg.robots))
+        # Mobile robots are mounted at the origin: their planar joints then read world
+        # coordinates, and reset() puts them at their start pose through qpos.
+        mounts = tuple(RobotMount(rid, types[rid].build(), types[rid].root_body,
+                                  *(self._poses[rid] if not types[rid].mobile else ((0.0, 0.0, 0.0), 0.0)))
+                       for rid in self.possible_agents)
+        self._keepout = self._arm_keepout()
+        spec, manifest = build_restaurant(cfg.layout, seed=0, robots=mounts, n_guests=cfg.n_guests,
+                                          keepout=self._keepout)
+        # A blow-up must end the episode visibly, not be reset away by MuJoCo.
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.view = SceneView(self.model, cfg.layout, manifest)
+        self.n_substeps = int(round(cfg.control_dt / self.model.opt.timestep))
+        self.robots = {rid: types[rid].adapter(self.model, f"{rid}/", cfg.control_dt) for rid in self.possible_agents}
+        self._g1s = [rid for rid in self.possible_agents if self._types[rid] == "g1"]
+        self._spaces_obs = {rid: self._make_obs_space(rid) for rid in self.possible_agents}
+        self._policy_renderer: mujoco.Renderer | None = None
+        self._overview_renderer: mujoco.Renderer | None = None
+        self._guest_plans: list[GuestPlan] = []
+        self._steps = 0
+        self._max_steps = int(math.ceil(cfg.episode_seconds / cfg.control_dt))
+        self._failure: str | None = None
+
+    # --- spaces -------------------------------------------------------------------------
+    def _make_obs_space(self, rid: str) -> gym.spaces.Space:
+        robot = self.robots[rid]
+        if self._types[rid] == "g1" and not self.config.cameras:
+            return robot.proprio_space
+        return robot.observation_space
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> gym.spaces.Space:
+        return self._spaces_obs[agent]
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str) -> gym.spaces.Space:
+        return self.robots[agent].action_space
+
+    # --- reset / step -------------------------------------------------------------------
+    def _arm_keepout(self) -> dict[str, list[tuple[float, float, float]]]:
+        out: dict[str, list[tuple[float, float, float]]] = {}
+        for rid, rtype in self.config.robots:
+            if rtype == "arm":
+                (x, y, _), _ = self._poses[rid]
+                station = min(self.config.layout.counters, key=lambda c: math.hypot(c.x - x, c.y - y)).name
+                out.setdefault(station, []).append((x, y, 0.14))
+        return out
+
+    def _place_props(self, rng: np.random.Generator) -> None:
+        for pl in sample_placements(self.config.layout, rng, self._keepout):
+            handle = self.view.props[pl.name]
+            quat = [math.cos(pl.yaw / 2), 0.0, 0.0, math.sin(pl.yaw / 2)]
+            self.data.qpos[handle.qpos:handle.qpos + 7] = [*pl.pos, *quat]
+            lid = f"{pl.name}/{WC.STEAMER_LID_SUFFIX}"
+            if lid in self.view.props:
+                from worlds.props import STEAMER_SPEC
+                a = self.view.props[lid].qpos
+                self.data.qpos[a:a + 7] = [pl.pos[0], pl.pos[1], pl.pos[2] + STEAMER_SPEC.height + 0.001, *quat]
+
+    def _sample_guests(self, rng: np.random.Generator) -> list[GuestPlan]:
+        lay = self.config.layout
+        seats = [(i, j) for i, t in enumerate(lay.tables) for j in range(t.seats)]
+        order = rng.permutation(len(seats))
+        plans = []
+        for g in range(self.config.n_guests):
+            table, seat = seats[order[g % len(seats)]]
+            wps, yaw = route_to_seat(lay, table, seat)
+            t0 = float(rng.uniform(0.0, 0.5 * self.config.episode_seconds))
+            stay = float(rng.uniform(0.3, 0.6) * self.config.episode_seconds)
+            park = tuple(self.model.body_pos[self.view.guest_bodies[g], :2])
+            plans.append(GuestPlan(t0, t0 + max(stay, 1.0) + 20.0, wps, yaw, park))
+        return plans
+
+    def set_guest_plans(self, plans: list[GuestPlan]) -> None:
+        """Replaces the guests' motion (e.g. the scheduler's arrivals); at most ``n_guests`` plans."""
+        if len(plans) > self.config.n_guests:
+            raise ScenarioError(f"{len(plans)} guest plans for {self.config.n_guests} guest bodies")
+        self._guest_plans = list(plans)
+        self._update_guests(self.data.time)
+
+    def _update_guests(self, t: float) -> None:
+        for g, plan in enumerate(self._guest_plans):
+            pos, yaw = plan.pose_at(t)
+            m = self.view.guests[g]
+            self.data.mocap_pos[m] = pos
+            self.data.mocap_quat[m] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self._place_props(rng)
+        for rid in self.possible_agents:
+            pos, yaw = self._poses[rid]
+            robot = self.robots[rid]
+            if self._types[rid] == "arm":
+                from agents.arm import constants as AK
+                robot.set_joint_state(self.data, np.array(AK.HOME_QPOS), 1.0)
+            elif self._types[rid] == "g1":
+                robot.home(self.model, self.data, (pos[0], pos[1], yaw))
+            else:
+                robot.set_pose(self.data, pos[0], pos[1], yaw)
+        self._guest_plans = self._sample_guests(rng)
+        self._update_guests(0.0)
+        mujoco.mj_forward(self.model, self.data)
+        self.agents = list(self.possible_agents)
+        self._steps = 0
+        self._failure = None
+        obs = {a: self._observe(a) for a in self.agents}
+        return obs, {a: {} for a in self.agents}
+
+    def _physics_failure(self) -> str | None:
+        w = self.data.warning
+        for i, name in WARNING_NAMES.items():
+            if w[i].number > 0:
+                return f"physics: {name} at t={self.data.time:.3f}s (info {w[i].lastinfo})"
+        return None
+
+    def step(self, actions: dict[str, np.ndarray]):
+        if not self.agents:
+            raise ScenarioError("step() called on a finished episode; call reset()")
+        for a in self.agents:
+            if a in actions:
+                self.robots[a].apply(self.data, actions[a])
+        self._update_guests(self.data.time + self.config.control_dt)
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self._steps += 1
+        self._failure = self._physics_failure()
+        done = self._failure is not None
+        truncated = self._steps >= self._max_steps
+        obs = {a: self._observe(a) for a in self.agents}
+        rewards = {a: 0.0 for a in self.agents}
+        terms = {a: done for a in self.agents}
+        truncs = {a: truncated and not done for a in self.agents}
+        infos = {a: ({"failure": self._failure} if done else {}) for a in self.agents}
+        if done or truncated:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+    # --- observations and rendering -----------------------------------------------------
+    def _observe(self, rid: str) -> dict[str, np.ndarray]:
+        robot = self.robots[rid]
+        if self._types[rid] != "g1":
+            return robot.observe(self.data)
+        obs = robot.observe_proprio(self.data)
+        if self.config.cameras:
+            obs.update(self.render_views(rid))
+        return obs
+
+    def render_views(self, rid: str) -> dict[str, np.ndarray]:
+        """The three (64, 64, 3) uint8 policy views of G1 ``rid``, rendered without shadows."""
+        if self._policy_renderer is None:
+            from agents.g1 import constants as GK
+            w, h = GK.POLICY_RESOLUTION
+            self._policy_renderer = mujoco.Renderer(self.model, h, w)
+            # Shadows cost ~40x per frame in software EGL (FACTS); policies do not need them.
+            self._policy_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            self._policy_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        r = self._policy_renderer
+        out = {}
+        for view, cam in zip(G1_VIEWS, (self.robots[rid].cameras[v] for v in G1_VIEWS)):
+            r.update_scene(self.data, camera=cam)
+            out[view] = r.render().copy()
+        return out
+
+    def render(self, camera: str = WC.OVERVIEW_CAMERA) -> np.ndarray | None:
+        """Overview picture (H, W, 3) uint8 with shadows, from ``camera``."""
+        if self.render_mode is None:
+            return None
+        if self._overview_renderer is None:
+            self._overview_renderer = mujoco.Renderer(self.model, self.config.render_height, self.config.render_width)
+        self._overview_renderer.update_scene(self.data, camera=camera)
+        return self._overview_renderer.render().copy()
+
+    @property
+    def failure(self) -> str | None:
+        """Why the last episode ended early, or None."""
+        return self._failure
+
+    def close(self) -> None:
+        for r in (self._policy_renderer, self._overview_renderer):
+            if r is not None:
+                r.close()
+        self._policy_renderer = self._overview_renderer = None
