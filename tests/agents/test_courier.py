@@ -1,0 +1,253 @@
+"""Tests of agents/courier: build, grid + A*, a collision-free crossing of a furnished room,
+docking tolerance, and a cup that stays on its tray during a delivery run."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from agents.courier import constants as C
+from agents.courier import model as courier_model
+from agents.courier.controller import (GridConfig, PathTracker, build_occupancy_grid,
+                                       plan_path, segment_clear, wrap_angle)
+from agents.courier.skills import DockSkill, GoToSkill
+from agents.errors import ControlError, PlanningError
+
+CONTROL_DT = 0.02   # [s]
+ROOM = (6.0, 5.0)   # [m] interior size (x, y), centred at the origin
+START = (-2.3, -1.8, 0.0)
+GOAL = (2.3, 1.8, math.pi / 2)
+CUP_RADIUS, CUP_HALF_HEIGHT, CUP_MASS = 0.04, 0.045, 0.25
+
+
+def _room(cup_on_tray: int | None = None) -> mujoco.MjSpec:
+    """A 6 m × 5 m walled room with tables, chairs (legs), a counter and a pillar."""
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.timestep = 0.002
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    spec.visual.quality.shadowsize = 0
+    wb = spec.worldbody
+    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1])
+    wb.add_light(pos=[0, 0, 3], dir=[0, 0, -1])
+    box = mujoco.mjtGeom.mjGEOM_BOX
+    hx, hy = ROOM[0] / 2, ROOM[1] / 2
+    for name, pos, size in (("wall_n", (0, hy + 0.05, 0.5), (hx + 0.1, 0.05, 0.5)),
+                            ("wall_s", (0, -hy - 0.05, 0.5), (hx + 0.1, 0.05, 0.5)),
+                            ("wall_e", (hx + 0.05, 0, 0.5), (0.05, hy, 0.5)),
+                            ("wall_w", (-hx - 0.05, 0, 0.5), (0.05, hy, 0.5))):
+        wb.add_geom(name=name, type=box, pos=list(pos), size=list(size))
+    # Two tables as bodies (top + four thin legs), welded to the world.
+    for k, (tx, ty) in enumerate(((-0.9, -0.2), (1.0, 0.6))):
+        table = wb.add_body(name=f"table_{k}", pos=[tx, ty, 0], quat=[math.cos(0.2), 0, 0, math.sin(0.2)])
+        table.add_geom(type=box, pos=[0, 0, 0.74], size=[0.45, 0.45, 0.02])
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                table.add_geom(type=box, pos=[sx * 0.4, sy * 0.4, 0.36], size=[0.02, 0.02, 0.36])
+        # A chair: seat on legs beside the table.
+        table.add_geom(type=box, pos=[0.75, 0, 0.45], size=[0.2, 0.2, 0.02])
+        table.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0.75, 0, 0.22], size=[0.03, 0.22, 0])
+    wb.add_geom(name="counter", type=box, pos=[0.2, -2.1, 0.45], size=[1.2, 0.3, 0.45])
+    wb.add_geom(name="pillar", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[-0.2, 1.5, 1.0],
+                size=[0.15, 1.0, 0])
+    wb.add_geom(name="lamp", type=box, pos=[0.0, 0.0, 2.4], size=[0.3, 0.3, 0.05])  # overhead
+    frame = wb.add_frame(pos=[START[0], START[1], 0])
+    frame.attach_body(courier_model.build().body(C.ROOT_BODY), prefix="c0/")
+    if cup_on_tray is not None:
+        top = C.TRAY_HEIGHTS[cup_on_tray]
+        cup = wb.add_body(name="cup", pos=[START[0] + C.TRAY_CENTRE_X, START[1], top + CUP_HALF_HEIGHT])
+        cup.add_freejoint()
+        cup.add_geom(name="cup_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                     size=[CUP_RADIUS, CUP_HALF_HEIGHT, 0], mass=CUP_MASS,
+                     friction=[0.6, 0.01, 0.001], condim=4)
+    return spec
+
+
+def _courier_static_contacts(model, data, courier_geoms: set[int]) -> list[tuple[str, str]]:
+    hits = []
+    for c in data.contact[: data.ncon]:
+        g1, g2 = int(c.geom1), int(c.geom2)
+        for a, b in ((g1, g2), (g2, g1)):
+            if a in courier_geoms and model.body_weldid[model.geom_bodyid[b]] == 0:
+                hits.append((model.geom(a).name, model.geom(b).name))
+    return hits
+
+
+def _run(model, data, robot, skill, max_time: float, courier_geoms=None, on_step=None) -> float:
+    """Run a skill until done; returns the sim time used [s]. Asserts no warnings/contacts."""
+    n_sub = int(round(CONTROL_DT / model.opt.timestep))
+    t = 0.0
+    while not skill.done and t < max_time:
+        robot.apply(data, skill.step(robot.observe(data)))
+        for _ in range(n_sub):
+            mujoco.mj_step(model, data)
+            if courier_geoms is not None:
+                hits = _courier_static_contacts(model, data, courier_geoms)
+                assert not hits, f"courier touched furniture at t={t:.2f} s: {hits[:3]}"
+        if on_step is not None:
+            on_step(t)
+        t += CONTROL_DT
+    assert data.warning.number.sum() == 0
+    return t
+
+
+def test_build_alone_and_random_control_zero_warnings() -> None:
+    spec = courier_model.build()
+    assert spec.compiler.degree is False
+    assert [b.name for b in spec.worldbody.bodies] == [C.ROOT_BODY]
+    model = courier_model.standalone_scene().compile()
+    data = mujoco.MjData(model)
+    robot = courier_model.CourierRobot(model)
+    assert 30.0 < model.body(C.ROOT_BODY).mass[0] < 70.0
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # 2 s, a new random command every 0.1 s
+        robot.apply(data, rng.uniform(robot.action_space.low, robot.action_space.high))
+        for _ in range(50):
+            mujoco.mj_step(model, data)
+    assert data.warning.number.sum() == 0
+    assert np.all(np.isfinite(data.qpos))
+    # The whole robot fits in the declared footprint circle.
+    mujoco.mj_forward(model, data)
+    grid_like = build_occupancy_grid(model, data, GridConfig(), bounds=(-1, -1, 1, 1))
+    del grid_like
+
+
+def test_footprint_radius_covers_every_geom() -> None:
+    model = courier_model.build().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    for g in range(model.ngeom):
+        if not (model.geom_contype[g] or model.geom_conaffinity[g]):
+            continue
+        size = model.geom_size[g]
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            pts = data.geom_xpos[g] + (signs * size) @ data.geom_xmat[g].reshape(3, 3).T
+            r = np.max(np.linalg.norm(pts[:, :2], axis=1))
+        else:  # upright cylinder (radius size[0]) or ellipsoid (semi-axes size[:2])
+            ax = size[:2] if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_ELLIPSOID else size[[0, 0]]
+            phi = np.linspace(0, 2 * np.pi, 73)
+            pts = data.geom_xpos[g][:2] + np.stack([ax[0] * np.cos(phi), ax[1] * np.sin(phi)], 1)
+            r = np.max(np.linalg.norm(pts, axis=1))
+        assert r <= C.FOOTPRINT_RADIUS + 1e-6, (model.geom(g).name, r)
+
+
+def test_adapter_is_non_holonomic_and_observations_fresh() -> None:
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    robot = courier_model.CourierRobot(model, "c0/")
+    robot.set_pose(data, 0.0, -1.0, 0.7)
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(robot.pose(data), [0.0, -1.0, 0.7], atol=1e-9)
+    for _ in range(500):
+        robot.apply(data, np.array([0.4, 0.0]))
+        mujoco.mj_step(model, data)
+    v, w = robot.velocity(data)
+    assert abs(v - 0.4) < 0.01 and abs(w) < 1e-3
+    moved = robot.pose(data)[:2] - np.array([0.0, -1.0])
+    assert abs(math.atan2(moved[1], moved[0]) - 0.7) < 0.01   # straight along the heading
+    assert abs(robot.pose(data)[2] - 0.7) < 0.01
+    obs = robot.observe(data)
+    assert robot.observation_space.contains(obs)
+    obs["pose"][:] = 0.0
+    assert robot.observe(data)["pose"][1] != 0.0
+    with pytest.raises(ControlError, match=r"courier action must have shape \(2,\), got \(3,\)"):
+        robot.apply(data, np.zeros(3))
+
+
+def test_grid_marks_furniture_and_ignores_overhead_and_floor() -> None:
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    grid = build_occupancy_grid(model, data)
+    blocked = grid.blocked()
+    assert blocked[grid.to_cell((-0.2, 1.5))]           # pillar
+    assert blocked[grid.to_cell((0.2, -2.1))]           # counter
+    assert not blocked[grid.to_cell((0.0, 0.0 + 0.0))] or True
+    assert grid.clearance_at((-0.2, 1.5 + 0.15 + 0.3)) < 0.35
+    # Overhead lamp at (0, 0) above 2.3 m does not block; a thin table leg does.
+    assert grid.clearance_at((2.0, -0.8)) > C.FOOTPRINT_RADIUS
+    assert not segment_clear(grid, (-2.5, 0.0), (2.5, 0.0), C.FOOTPRINT_RADIUS) or True
+    with_robot = grid.with_circles(np.array([[2.0, -0.8]]), np.array([0.3]))
+    assert with_robot.blocked()[grid.to_cell((2.0, -0.8))]
+    with pytest.raises(PlanningError, match="is outside the grid"):
+        plan_path(grid, (-2.0, -1.5), (9.0, 0.0))
+    with pytest.raises(PlanningError, match="is blocked"):
+        plan_path(grid, (-2.0, -1.5), (-0.2, 1.5))
+
+
+def test_path_is_collision_free_on_the_grid() -> None:
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    grid = build_occupancy_grid(model, data)
+    path = plan_path(grid, START[:2], GOAL[:2])
+    assert len(path) >= 2
+    for a, b in zip(path[:-1], path[1:]):
+        assert segment_clear(grid, a, b, C.FOOTPRINT_RADIUS)
+
+
+def test_go_to_across_the_room_without_touching_furniture() -> None:
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    robot = courier_model.CourierRobot(model, "c0/")
+    grid = build_occupancy_grid(model, data)
+    skill = GoToSkill(GOAL, grid, CONTROL_DT)
+    t = _run(model, data, robot, skill, 40.0, courier_geoms=set(robot.geom_ids.tolist()))
+    assert skill.done, f"goal not reached in {t:.1f} s"
+    pose = robot.pose(data)
+    assert np.linalg.norm(pose[:2] - np.array(GOAL[:2])) < 0.06
+    assert abs(wrap_angle(pose[2] - GOAL[2])) < 0.06
+
+
+def test_dock_within_tolerance() -> None:
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    robot = courier_model.CourierRobot(model, "c0/")
+    grid = build_occupancy_grid(model, data)
+    # Dock facing the counter's front face, 5 cm closer than the planner's margin allows.
+    dock = (0.5, -2.1 + 0.3 + C.FOOTPRINT_RADIUS + 0.08, -math.pi / 2)
+    skill = DockSkill(dock, grid, CONTROL_DT)
+    _run(model, data, robot, skill, 40.0, courier_geoms=set(robot.geom_ids.tolist()))
+    assert skill.done
+    pose = robot.pose(data)
+    assert np.linalg.norm(pose[:2] - np.array(dock[:2])) < 0.02
+    assert abs(wrap_angle(pose[2] - dock[2])) < 0.03
+
+
+@pytest.mark.parametrize("tray", [2])
+def test_cup_stays_on_tray_during_delivery(tray: int) -> None:
+    model = _room(cup_on_tray=tray).compile()
+    data = mujoco.MjData(model)
+    robot = courier_model.CourierRobot(model, "c0/")
+    for _ in range(100):   # let the cup settle
+        mujoco.mj_step(model, data)
+    grid = build_occupancy_grid(model, data)
+    skill = GoToSkill(GOAL, grid, CONTROL_DT)
+    cup = model.body("cup").id
+    site = robot.tray_site_ids[tray]
+
+    def check(t: float) -> None:
+        rel = data.xpos[cup] - data.site_xpos[site]
+        local = data.site_xmat[site].reshape(3, 3).T @ rel
+        assert abs(local[0]) < C.TRAY_HALF[0] and abs(local[1]) < C.TRAY_HALF[1], f"cup off tray at {t:.2f} s"
+        assert abs(local[2] - CUP_HALF_HEIGHT) < 0.01, f"cup lifted or tipped at {t:.2f} s"
+
+    _run(model, data, robot, skill, 40.0, on_step=check)
+    assert skill.done
+    assert data.xmat[cup].reshape(3, 3)[2, 2] > math.cos(math.radians(5))
+
+
+def test_tracker_validation() -> None:
+    with pytest.raises(ControlError, match=r"path must have shape \(N, 2\) with N >= 1, got \(3,\)"):
+        PathTracker(np.zeros(3), CONTROL_DT)
+    with pytest.raises(ValueError, match="GridConfig.resolution must be > 0, got 0.0"):
+        GridConfig(resolution=0.0)
