@@ -115,17 +115,15 @@ class OccupancyGrid:
         return dataclasses.replace(self, clearance=clearance)
 
 
-def static_obstacle_geoms(model: mujoco.MjModel, config: GridConfig | None = None) -> np.ndarray:
+def static_obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
     """Ids of geoms that block the base: on bodies welded to the world, colliding, not planes."""
-    cfg = config or GridConfig()
-    del cfg
     static = model.body_weldid[model.geom_bodyid] == 0
     colliding = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
     not_plane = model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
     return np.flatnonzero(static & colliding & not_plane)
 
 
-def _footprint(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> tuple[np.ndarray, float, float] | None:
+def _footprint(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> tuple[np.ndarray, float, float]:
     """Plan-view corners (8, 2) of geom g's oriented bounding box and its z extent [m]."""
     centre_local = model.geom_aabb[g, :3]
     half = model.geom_aabb[g, 3:]

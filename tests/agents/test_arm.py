@@ -187,3 +187,34 @@ def test_pick_place_cup_between_counter_spots(seed: int) -> None:
     assert cup_z[2] > np.cos(np.deg2rad(10)), "cup is not upright"
     assert abs(cup_pos[2] - (COUNTER_HEIGHT + CUP_HALF_HEIGHT)) < 0.01
     assert skill.max_ik_error < 0.01
+
+
+@pytest.mark.timeout(60)
+def test_arm_in_restaurant_reaches_counter_target() -> None:
+    """Full scene (``worlds.scene``): the mounted arm puts its TCP over its counter within 1 cm."""
+    scene = pytest.importorskip("worlds.scene")
+    from worlds import layout as world_layout
+    lay = world_layout.default_layout()
+    mounts = []
+    for i, (station, dx, dy, yaw) in enumerate(lay.arm_mounts):
+        c = lay.counter(station)
+        mounts.append(scene.RobotMount(f"arm_{i}", arm_model.build(), C.ROOT_BODY,
+                                       (c.x + dx, c.y + dy, c.height), yaw))
+    spec, _ = scene.build_restaurant(lay, 0, tuple(mounts), n_guests=0)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    robot = arm_model.ArmRobot(model, "arm_0/")
+    robot.set_joint_state(data, np.array(C.HOME_QPOS))
+    mujoco.mj_forward(model, data)
+    base_pos, base_quat = robot.base_pose(data)
+    station, _, _, yaw = lay.arm_mounts[0]
+    # 0.35 m in front of the base and 0.15 m to its side, 0.2 m above the counter top.
+    fwd, side = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    target = np.array([*(base_pos[:2] + 0.35 * fwd + 0.15 * side), base_pos[2] + 0.2])
+    res = ArmIK().solve(target, top_down_quat(yaw), np.array(C.HOME_QPOS), base_pos, base_quat)
+    assert res.converged
+    interp = JointInterpolator(np.array(C.HOME_QPOS), res.qpos, 1.5)
+    for k in range(100):   # 2 s at 50 Hz
+        robot.apply(data, np.array([*interp((k + 1) * CONTROL_DT), 1.0], np.float32))
+        _step_checked(model, data, 10)
+    assert np.linalg.norm(data.site_xpos[robot.tcp_site_id] - target) < 0.01

@@ -56,7 +56,7 @@ def _room(cup_on_tray: int | None = None) -> mujoco.MjSpec:
     wb.add_geom(name="counter", type=box, pos=[0.2, -2.1, 0.45], size=[1.2, 0.3, 0.45])
     wb.add_geom(name="pillar", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[-0.2, 1.5, 1.0],
                 size=[0.15, 1.0, 0])
-    wb.add_geom(name="lamp", type=box, pos=[0.0, 0.0, 2.4], size=[0.3, 0.3, 0.05])  # overhead
+    wb.add_geom(name="lamp", type=box, pos=[2.0, -0.8, 2.4], size=[0.3, 0.3, 0.05])  # overhead
     frame = wb.add_frame(pos=[START[0], START[1], 0])
     frame.attach_body(courier_model.build().body(C.ROOT_BODY), prefix="c0/")
     if cup_on_tray is not None:
@@ -112,10 +112,22 @@ def test_build_alone_and_random_control_zero_warnings() -> None:
             mujoco.mj_step(model, data)
     assert data.warning.number.sum() == 0
     assert np.all(np.isfinite(data.qpos))
-    # The whole robot fits in the declared footprint circle.
+
+
+def test_grid_never_misses_a_geom_thinner_than_a_cell() -> None:
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.1])
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.013, 0.027, 0.4],
+                            size=[0.008, 0.008, 0.4])   # a 1.6 cm pole, off the cell centres
+    model = spec.compile()
+    data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    grid_like = build_occupancy_grid(model, data, GridConfig(), bounds=(-1, -1, 1, 1))
-    del grid_like
+    grid = build_occupancy_grid(model, data, GridConfig(resolution=0.05), bounds=(-1, -1, 1, 1))
+    assert grid.clearance_at((0.013, 0.027)) == 0.0
+    # Clearance never overestimates the true distance to the pole's footprint.
+    for x in np.linspace(-0.8, 0.8, 9):
+        true = max(np.hypot(max(abs(x - 0.013) - 0.008, 0), max(abs(0.5 - 0.027) - 0.008, 0)), 0)
+        assert grid.clearance_at((x, 0.5)) <= true + 0.05
 
 
 def test_footprint_radius_covers_every_geom() -> None:
@@ -169,11 +181,10 @@ def test_grid_marks_furniture_and_ignores_overhead_and_floor() -> None:
     blocked = grid.blocked()
     assert blocked[grid.to_cell((-0.2, 1.5))]           # pillar
     assert blocked[grid.to_cell((0.2, -2.1))]           # counter
-    assert not blocked[grid.to_cell((0.0, 0.0 + 0.0))] or True
-    assert grid.clearance_at((-0.2, 1.5 + 0.15 + 0.3)) < 0.35
-    # Overhead lamp at (0, 0) above 2.3 m does not block; a thin table leg does.
+    # The overhead lamp at (2.0, -0.8, 2.4) does not block; the pillar's surroundings are tight.
     assert grid.clearance_at((2.0, -0.8)) > C.FOOTPRINT_RADIUS
-    assert not segment_clear(grid, (-2.5, 0.0), (2.5, 0.0), C.FOOTPRINT_RADIUS) or True
+    assert grid.clearance_at((-0.2, 1.5 + 0.15 + 0.1)) < 0.15
+    assert not segment_clear(grid, (-1.5, 1.5), (1.5, 1.5), C.FOOTPRINT_RADIUS)  # through the pillar
     with_robot = grid.with_circles(np.array([[2.0, -0.8]]), np.array([0.3]))
     assert with_robot.blocked()[grid.to_cell((2.0, -0.8))]
     with pytest.raises(PlanningError, match="is outside the grid"):
@@ -251,3 +262,31 @@ def test_tracker_validation() -> None:
         PathTracker(np.zeros(3), CONTROL_DT)
     with pytest.raises(ValueError, match="GridConfig.resolution must be > 0, got 0.0"):
         GridConfig(resolution=0.0)
+
+
+def _restaurant():
+    """The restaurant from ``worlds.scene`` with two couriers on the first two docks."""
+    scene = pytest.importorskip("worlds.scene")
+    from worlds import layout as world_layout
+    lay = world_layout.default_layout()
+    mounts = tuple(scene.RobotMount(f"courier_{i}", courier_model.build(), C.ROOT_BODY, (x, y, 0.0), yaw)
+                   for i, (x, y, yaw) in enumerate(lay.docks[:2]))
+    spec, _ = scene.build_restaurant(lay, 0, mounts, n_guests=0)
+    return lay, spec.compile()
+
+
+@pytest.mark.timeout(60)
+def test_courier_in_restaurant_dock_to_pass_counter() -> None:
+    """Full scene: the courier leaves its dock and reaches the pass counter without contact."""
+    lay, model = _restaurant()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    robot = courier_model.CourierRobot(model, "courier_0/")
+    other = courier_model.CourierRobot(model, "courier_1/")
+    grid = build_occupancy_grid(model, data).with_circles(
+        other.pose(data)[None, :2], np.array([C.FOOTPRINT_RADIUS]))
+    goal = lay.counter("pass_counter").approach_point()
+    skill = GoToSkill(goal, grid, CONTROL_DT)
+    t = _run(model, data, robot, skill, 40.0, courier_geoms=set(robot.geom_ids.tolist()))
+    assert skill.done, f"not at the pass counter after {t:.1f} s"
+    assert np.linalg.norm(robot.pose(data)[:2] - np.array(goal[:2])) < 0.06
