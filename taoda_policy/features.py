@@ -119,7 +119,7 @@ def load_cache(path: Path, fingerprint: str) -> FeatureCache | None:
 
 def batch_from_cache(cache: FeatureCache, idx: torch.Tensor) -> dict[str, torch.Tensor]:
     """Select samples `idx` and upcast features to float32 for `TaoDaModel.head_loss`."""
-    out = {k: v[idx] for k, v in cache.items()}
+    out = {k: v[idx] for k, v in cache.items() if isinstance(v, torch.Tensor)}
     for k in ("vis", "e_full", "e_route"):
         out[k] = out[k].float()
     return out

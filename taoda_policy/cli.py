@@ -1,0 +1,74 @@
+"""`taoda` command line: `train` and offline `eval`.
+
+    taoda train --config NAME --data DIR --out DIR [--stop-after N] [--no-progress]
+    taoda eval  --checkpoint DIR --data DIR --out DIR [--router-steps N] [--noise-std RAD]
+
+A wrapper elsewhere (e.g. the `restaurant` CLI) can mount these subcommands on its own
+parser with `add_subcommands(subparsers)`; each parsed namespace carries `func`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from taoda_policy.errors import PolicyError
+
+
+def _train(args: argparse.Namespace) -> int:
+    from taoda_policy.train import train
+
+    r = train(args.config, args.data, args.out, stop_after=args.stop_after, show_progress=not args.no_progress)
+    print(f"step {r.step}, {r.samples_per_s:.0f} samples/s; checkpoint: {r.checkpoint if r.checkpoint.exists() else 'not yet (resume to finish)'}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from taoda_policy.evaluate import evaluate
+
+    evaluate(args.checkpoint, args.data, args.out, router_steps=args.router_steps, noise_std=args.noise_std,
+             seed=args.seed)
+    print(f"wrote {args.out}/metrics.json, metrics.md and plots")
+    return 0
+
+
+def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    """Register `train` and `eval` on an argparse subparsers object."""
+    from taoda_policy.config import REGISTRY
+
+    p = subparsers.add_parser("train", help="train TAO-DA on a demonstration dataset (resumable)")
+    p.add_argument("--config", required=True, help=f"registered config: {', '.join(sorted(REGISTRY))}")
+    p.add_argument("--data", required=True, help="dataset directory (DatasetWriter format)")
+    p.add_argument("--out", required=True, help="run directory; rerun the same command to resume")
+    p.add_argument("--stop-after", type=int, default=None, help="stop after N head steps in this call")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_train)
+    p = subparsers.add_parser("eval", help="offline evaluation of a checkpoint on a dataset")
+    p.add_argument("--checkpoint", required=True, help="checkpoint directory (model.safetensors + config.json)")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--out", required=True, help="directory for metrics.json / metrics.md / PNG plots")
+    p.add_argument("--router-steps", type=int, default=500, help="steps of the Multi/Fixed ablation routers")
+    p.add_argument("--noise-std", type=float, default=0.2, help="inactive-arm joint noise std [rad]")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    p.set_defaults(func=_eval)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The standalone `taoda` parser."""
+    parser = argparse.ArgumentParser(prog="taoda", description="TAO-DA policy: training and offline evaluation")
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; a `PolicyError` is printed as one line with exit status 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PolicyError as exc:
+        print(f"taoda: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
