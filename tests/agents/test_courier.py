@@ -234,7 +234,7 @@ def test_dock_within_tolerance() -> None:
     assert abs(wrap_angle(pose[2] - dock[2])) < 0.03
 
 
-@pytest.mark.parametrize("tray", [2])
+@pytest.mark.parametrize("tray", [0, 2])
 def test_cup_stays_on_tray_during_delivery(tray: int) -> None:
     model = _room(cup_on_tray=tray).compile()
     data = mujoco.MjData(model)

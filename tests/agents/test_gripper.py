@@ -124,3 +124,20 @@ def test_grasp_lift_hold(obj: str) -> None:
     assert np.linalg.norm(data.xpos[obj_body][:2] - data.site_xpos[tcp][:2]) < 0.01
     assert 0.0 < handle.opening(data) < 1.0  # the object keeps the jaws apart
     assert data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+
+
+def test_wrist_camera_renders_64x64() -> None:
+    spec, names = _lift_rig(with_camera=True)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    w, h = gripper.WRIST_CAMERA_RESOLUTION
+    with mujoco.Renderer(model, height=h, width=w) as renderer:
+        renderer.update_scene(data, camera=names.camera)
+        image = renderer.render()
+    assert image.shape == (h, w, 3) and image.dtype == np.uint8
+    assert image.std() > 1.0, "wrist camera image is blank"
+    # A MuJoCo camera looks along its -z: that must be (nearly) the palm's approach axis +z.
+    cam_z = data.cam_xmat[model.camera(names.camera).id].reshape(3, 3)[:, 2]
+    palm_z = data.xmat[model.body(names.palm_body).id].reshape(3, 3)[:, 2]
+    assert float(cam_z @ palm_z) < -0.9
