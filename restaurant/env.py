@@ -198,10 +198,8 @@ class RestaurantEnv(ParallelEnv):
 
     def _physics_failure(self) -> str | None:
         w = self.data.warning
-        for i, name in WARNING_NAMES.items():
-            if w[i].number > 0:
-                return f"physics: {name} at t={self.data.time:.3f}s (info {w[i].lastinfo})"
-        return None
+        raised = [name for i, name in WARNING_NAMES.items() if w[i].number > 0]
+        return f"physics: {', '.join(raised)} by t={self.data.time:.3f}s" if raised else None
 
     def step(self, actions: dict[str, np.ndarray]):
         if not self.agents:
@@ -210,9 +208,12 @@ class RestaurantEnv(ParallelEnv):
             if a in actions:
                 self.robots[a].apply(self.data, actions[a])
         self._update_guests(self.data.time + self.config.control_dt)
-        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        try:
+            mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+            self._failure = self._physics_failure()
+        except mujoco.FatalError as err:  # e.g. the arena overflows once the state is NaN
+            self._failure = self._physics_failure() or f"physics: {err}".splitlines()[0]
         self._steps += 1
-        self._failure = self._physics_failure()
         done = self._failure is not None
         truncated = self._steps >= self._max_steps
         obs = {a: self._observe(a) for a in self.agents}

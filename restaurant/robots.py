@@ -55,7 +55,7 @@ def load(name: str) -> RobotType:
     try:
         return ROBOT_TYPES[name]()
     except KeyError:
-        close = difflib.get_close_matches(name, ROBOT_TYPES, n=1)
+        close = difflib.get_close_matches(name, ROBOT_TYPES, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ScenarioError(f"unknown robot type {name!r}: expected one of {sorted(ROBOT_TYPES)}{hint}") from None
 

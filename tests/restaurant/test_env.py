@@ -1,0 +1,105 @@
+"""RestaurantEnv against PettingZoo's own checkers, determinism and failure reporting."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from restaurant.env import DEFAULT_ROBOTS, EnvConfig, RestaurantEnv
+from restaurant.errors import ScenarioError
+
+
+def _env(seconds=3.0, cameras=True):
+    return RestaurantEnv(EnvConfig(episode_seconds=seconds, cameras=cameras))
+
+
+def test_default_agents_and_spaces():
+    env = _env()
+    assert env.possible_agents == [r for r, _ in DEFAULT_ROBOTS]
+    obs_space = env.observation_space("g1_0")
+    for view in ("ego", "left_wrist", "right_wrist"):
+        assert obs_space[view].shape == (64, 64, 3)
+    assert obs_space["left_state"].shape == (8,) and obs_space["right_state"].shape == (8,)
+    assert env.action_space("g1_0").shape == (19,)
+    assert env.action_space("courier_0").shape == (2,)
+    assert env.action_space("arm_0").shape == (7,)
+    env.close()
+
+
+def test_parallel_api_over_a_full_episode():
+    env = _env(seconds=2.0)
+    parallel_api_test(env, num_cycles=10_000)  # runs until the episode truncates (40 steps)
+    env.close()
+
+
+def test_parallel_seed_test():
+    parallel_seed_test(lambda: _env(seconds=1.0), num_cycles=30)
+
+
+def test_same_seed_same_observations_and_different_seeds_move_props():
+    a, b = _env(cameras=True), _env(cameras=True)
+    oa, _ = a.reset(seed=7)
+    ob, _ = b.reset(seed=7)
+    for _ in range(5):
+        acts = {ag: a.robots[ag].hold_action(a.data) if ag.startswith("g1") else a.action_space(ag).sample() * 0
+                for ag in a.agents}
+        oa, *_ = a.step(acts)
+        ob, *_ = b.step(acts)
+    for ag in oa:
+        for k in oa[ag]:
+            np.testing.assert_array_equal(oa[ag][k], ob[ag][k], err_msg=f"{ag}.{k}")
+    p7 = a.view.prop_positions(a.data)
+    b.reset(seed=8)
+    p8 = b.view.prop_positions(b.data)
+    moved = np.linalg.norm(p7[:, :2] - p8[:, :2], axis=1)
+    assert np.mean(moved > 0.01) > 0.8, "different seeds must place props differently"
+    a.close()
+    b.close()
+
+
+def test_observations_do_not_share_memory():
+    env = _env()
+    o1, _ = env.reset(seed=0)
+    o2, *_ = env.step({})
+    for ag in o1:
+        for k in o1[ag]:
+            assert not np.shares_memory(o1[ag][k], o2[ag][k]), f"{ag}.{k}"
+    env.close()
+
+
+def test_physics_blowup_ends_episode_with_reason():
+    env = _env(cameras=False)
+    env.reset(seed=0)
+    cup = env.view.props_of("cup")[0]
+    env.data.qvel[cup.dof:cup.dof + 3] = np.nan  # a corrupted state, as a blow-up leaves it
+    obs, rew, term, trunc, info = env.step({})
+    assert all(term.values())
+    reason = info["g1_0"]["failure"]
+    assert reason.startswith("physics: ") and "mjWARN_BADQVEL" in reason, reason
+    assert env.agents == []
+    with pytest.raises(ScenarioError, match="finished episode"):
+        env.step({})
+    env.close()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(robots=()), "robots: at least one robot is needed"),
+    (dict(robots=(("a", "g1"), ("a", "g1"))), "robots: duplicate robot ids in ['a', 'a']"),
+    (dict(robots=(("x", "g2"),)), "unknown robot type 'g2': expected one of ['arm', 'courier', 'g1']; did you mean 'g1'?"),
+    (dict(control_dt=0.051), "control_dt must be a multiple of the 0.002 s physics step, got 0.051"),
+])
+def test_bad_config_is_rejected(kwargs, message):
+    with pytest.raises(ScenarioError) as err:
+        EnvConfig(**kwargs)
+    assert str(err.value) == message
+
+
+def test_random_control_two_seconds_zero_warnings():
+    env = _env(seconds=2.0, cameras=False)
+    env.reset(seed=3)
+    for ag in env.agents:
+        env.action_space(ag).seed(3)
+    while env.agents:
+        *_, info = env.step({ag: env.action_space(ag).sample() for ag in env.agents})
+    assert env.failure is None
+    assert all(env.data.warning[i].number == 0 for i in range(len(env.data.warning)))
+    env.close()
