@@ -227,6 +227,16 @@ class _SchedulerSide:
                     raise BusError(f"robots {missing} did not show up within {timeout_s} s")
                 self._cv.wait(left)
 
+    @staticmethod
+    def _wait_matched(pubs: list[zenoh.Publisher], what: str, timeout_s: float) -> None:
+        """Poll until each publisher sees a matching subscriber (declarations propagate
+        asynchronously; a put before that is silently dropped)."""
+        deadline = time.monotonic() + timeout_s
+        while not all(p.matching_status.matching for p in pubs):
+            if time.monotonic() > deadline:
+                raise BusError(f"{what}: no matching subscriber within {timeout_s} s")
+            time.sleep(0.002)
+
     def sync(self, k: int) -> None:
         """Barrier of tick ``k``: collect its messages, release them to the inbox."""
         if k <= self._synced:
@@ -303,14 +313,24 @@ class ZenohSchedulerBus(_SchedulerSide):
         robot = self.keys.parse_alive(str(sample.key_expr))
         self._set_alive(robot, sample.kind == zenoh.SampleKind.PUT)
 
-    def send(self, robot: str, cmd: Command) -> None:
+    def _pub(self, robot: str) -> zenoh.Publisher:
         pub = self._pubs.get(robot)
         if pub is None:
             # Commands must not be dropped by congestion: BLOCK, reliable.
             pub = self._pubs[robot] = self.session.declare_publisher(
                 self.keys.task(robot), congestion_control=zenoh.CongestionControl.BLOCK)
+        return pub
+
+    def wait_for_robots(self, robots: list[str] | tuple[str, ...], timeout_s: float = 10.0) -> None:
+        """Block until every robot's token is seen and it subscribes to its Commands."""
+        t0 = time.monotonic()
+        super().wait_for_robots(robots, timeout_s)
+        left = max(0.1, timeout_s - (time.monotonic() - t0))
+        self._wait_matched([self._pub(r) for r in robots] + [self._clock_pub], f"robots {list(robots)}", left)
+
+    def send(self, robot: str, cmd: Command) -> None:
         self.stats["commands"] += 1
-        pub.put(cmd.encode())
+        self._pub(robot).put(cmd.encode())
 
     def begin_tick(self, k: int, t: float) -> None:
         self._clock_pub.put(Clock(k, t).encode())
@@ -453,6 +473,10 @@ class RobotClient(_RobotSide):
                       self.session.declare_subscriber(k.clock, cb(self._on_clock, indirect=False))]
         self._token = self.session.liveliness().declare_token(k.alive(robot_id))
         self._closed = False
+
+    def wait_matched(self, timeout_s: float = 10.0) -> None:
+        """Block until the scheduler subscribes to what this robot publishes."""
+        _SchedulerSide._wait_matched(list(self._pubs.values()), f"robot {self.robot_id}", timeout_s)
 
     def _on_task(self, sample: zenoh.Sample) -> None:
         try:

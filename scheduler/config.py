@@ -185,8 +185,8 @@ class FaultRules:
     timeout_factor: float = 2.0  # a started task times out after factor * budget + travel [-]
     max_retries: int = 2  # re-assignments after a fault before the task fails [-]
     heartbeat_timeout_s: float = 2.0  # silent this long => robot lost [s]
-    stall_s: float = 10.0  # working with no progress increase this long => lost [s]
-    progress_epsilon: float = 1e-3  # smallest increase that counts as progress [-]
+    stall_s: float = 10.0  # working while progress rises < progress_epsilon this long => lost [s]
+    progress_epsilon: float = 0.02  # rise that counts as progress; above the estimate's noise [-]
     resend_s: float = 0.5  # re-send a command the robot has not acknowledged after [s]
     watchdog_s: float = 0.25  # period of the heartbeat / stall check [s]
     max_queue: int = 1  # tasks a dispatcher may queue behind a busy robot's current one

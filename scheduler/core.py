@@ -63,7 +63,8 @@ class Attempt:
     go: bool = False  # told to start
     t_go: float = 0.0  # sim time of go [s]
     progress: float = 0.0  # last published progress [0, 1]
-    progress_t: float = 0.0  # sim time progress last increased (stall clock) [s]
+    progress_ref: float = 0.0  # progress when the stall clock last restarted [0, 1]
+    progress_t: float = 0.0  # sim time the stall clock last restarted [s]
     working_since: float | None = None  # first State in mode "work" [s]
     tau_pre_seen: bool = False
     rejected_seen: bool = False
@@ -544,7 +545,10 @@ class ServiceScheduler:
         if a is None or not a.go:
             self.stats["stale"] += 1
             return
-        if m.p > a.progress + self.config.faults.progress_epsilon:
+        # Stall clock: restarts when progress rises by epsilon over its reference. Against a
+        # reference, not the previous sample, so estimate noise alone does not look alive.
+        if m.p >= a.progress_ref + self.config.faults.progress_epsilon:
+            a.progress_ref = m.p
             a.progress_t = self.now
         a.progress = m.p
         if not a.tau_pre_seen and m.p >= self.config.handoff.tau_pre:
@@ -589,6 +593,7 @@ class ServiceScheduler:
         if a is not None and m.attempt == a.id and m.mode == "work" and a.go and a.working_since is None:
             a.working_since = self.now
             a.progress_t = self.now  # the stall clock starts when work does, not at go
+            a.progress_ref = a.progress
         d = r.desired
         want = None if d is None else d.attempt
         if m.attempt != want or (d is not None and d.go and m.mode == "wait"):
