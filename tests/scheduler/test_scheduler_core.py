@@ -1,0 +1,239 @@
+"""Scheduler decisions on the in-memory bus, with robots driven message by message.
+
+The in-memory bus has the Zenoh bus's payloads and barrier; the network itself is
+covered in test_scheduler_zenoh.py. Here the point is exact control of what arrives
+in which tick.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import pytest
+from scheduler_testkit import DT, DURATIONS, kinds, small_service
+
+from scheduler import (
+    DISPATCHERS,
+    Choice,
+    Dispatcher,
+    FaultInjector,
+    FaultSpec,
+    LocalBus,
+    Outcome,
+    SchedulerError,
+    ServiceConfig,
+    ServiceScheduler,
+    StandInFault,
+    UnknownNameError,
+    build_standins,
+    default_service_config,
+    load_dispatcher,
+    run_lockstep,
+)
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def one_task_service(**faults):
+    d = small_service()
+    d["robots"] = [{"id": "arm_0", "type": "arm", "home": "kitchen_0", "speed_mps": 0.0}]
+    d["menu"] = [{"name": "cook", "nodes": [
+        {"id": "cook", "task": "cook_dumplings", "station": "kitchen_0", "budget_s": 1.0}]}]
+    d["arrivals"] = {"parties": 1, "mean_interarrival_s": 1.0}
+    d["faults"] = {"timeout_factor": 1.0, "max_retries": 2, "heartbeat_timeout_s": 100.0, "stall_s": 100.0,
+                   "resend_s": 0.3, "watchdog_s": 0.1, **faults}
+    return ServiceConfig.from_dict(d)
+
+
+class Driver:
+    """Ticks a scheduler on a LocalBus; robots are links the test speaks through."""
+
+    def __init__(self, cfg, dispatcher="nearest_idle"):
+        self.bus = LocalBus("drv")
+        self.links = {r.id: self.bus.link(r.id) for r in cfg.robots}
+        self.s = ServiceScheduler(cfg, self.bus, dispatcher, seed=0)
+        self.job = {r: None for r in self.links}
+        self.k = 0
+
+    def tick(self, act=None):
+        """One tick; ``act(k, robot, job, link)`` may publish before the heartbeat."""
+        k, t = self.k, self.k * DT
+        self.s.advance_to(t)
+        self.bus.begin_tick(k, t)
+        for rid, ln in self.links.items():
+            if ln.closed:
+                continue
+            for c in ln.poll(k):
+                self.job[rid] = c
+            job = self.job[rid]
+            if act is not None:
+                act(k, rid, job, ln)
+            if not ln.closed:
+                mode = "idle" if job is None or job.attempt is None else ("work" if job.go else "wait")
+                ln.publish_state(k, mode, None if job is None else job.attempt, (9.5, 1.0))
+        self.bus.sync(k)
+        self.k += 1
+
+
+def test_claim_at_the_timeout_instant_wins_and_there_is_one_outcome():
+    d = Driver(one_task_service())
+    # The task starts at t=0 with a 1.0 s limit; the claim is published in the tick at t=1.0.
+    for _ in range(12):
+        d.tick(lambda k, r, job, ln: ln.publish_claim(k, job.attempt, 1.0) if k == 10 and job and job.go else None)
+    ev = d.s.events
+    assert [e.time for e in kinds(ev, "done")] == [1.0]
+    assert not kinds(ev, "timed_out")
+    assert [(o.task, o.outcome) for o in d.s.outcomes()] == [("p0.cook", Outcome.DONE)]
+
+
+def test_claim_after_the_timeout_is_ignored_and_the_retry_counts():
+    d = Driver(one_task_service())
+    first = {}
+
+    def act(k, r, job, ln):
+        if job and job.go:
+            first.setdefault("a", job.attempt)
+            if k == 11:
+                ln.publish_claim(k, first["a"], 1.0)  # the stale attempt
+            if k == 14:
+                ln.publish_claim(k, job.attempt, 1.0)
+
+    for _ in range(16):
+        d.tick(act)
+    ev = d.s.events
+    assert [(e.time, e.reason) for e in kinds(ev, "timed_out")] == [(1.0, "no accepted claim within 1.0 s")]
+    assert [e.reason for e in kinds(ev, "claim_ignored")] == ["p0.cook#1: attempt revoked"]
+    (o,) = d.s.outcomes()
+    assert o.outcome is Outcome.DONE and o.attempts == 2 and o.time == pytest.approx(1.4)
+
+
+def test_low_claims_are_rejected_then_retries_run_out():
+    d = Driver(one_task_service(max_retries=1))
+    for _ in range(40):
+        d.tick(lambda k, r, job, ln: ln.publish_claim(k, job.attempt, 0.8) if job and job.go else None)
+    ev = d.s.events
+    assert kinds(ev, "claim_rejected")[0].reason == "p=0.80 < tau_done=0.95"
+    (o,) = d.s.outcomes()
+    assert o.outcome is Outcome.FAILED
+    assert o.reason == "gave up after 2 attempts (max_retries=1): timed out"
+    assert d.s.finished and kinds(ev, "party_left")[0].reason == "failed"
+
+
+def test_claim_and_lost_liveliness_in_the_same_tick():
+    d = Driver(one_task_service())
+
+    def act(k, r, job, ln):
+        if k == 5 and job and job.go:
+            ln.publish_claim(k, job.attempt, 1.0)
+            ln.close()  # token gone in the same tick as the claim
+
+    for _ in range(8):
+        d.tick(act)
+    ev = d.s.events
+    assert [e.kind.value for e in ev if e.kind.value in ("done", "robot_lost", "requeued", "failed")] == [
+        "done", "robot_lost"]
+    (o,) = d.s.outcomes()
+    assert o.outcome is Outcome.DONE
+
+
+def test_task_nobody_can_take_fails_with_reason_and_so_do_its_dependents():
+    cfg = ServiceConfig.from_dict(small_service(arrivals={"parties": 1, "mean_interarrival_s": 1.0}))
+    d = Driver(cfg)
+    for ln in ("courier_0", "courier_1"):
+        d.links[ln].close()
+
+    def act(k, r, job, ln):
+        if job and job.go and job.attempt:
+            ln.publish_claim(k, job.attempt, 1.0)
+
+    for _ in range(30):
+        d.tick(act)
+    out = {o.task: o for o in d.s.outcomes()}
+    assert out["p0.cook"].outcome is Outcome.DONE and out["p0.hand"].outcome is Outcome.DONE
+    assert out["p0.deliver"].reason == "no live robot can do deliver_dishes at pass_counter"
+    assert out["p0.take"].reason == "dependency p0.deliver failed"
+    assert len(out) == 4 and d.s.finished and not d.s.open_tasks()
+
+
+def test_end_service_fails_open_tasks():
+    cfg = ServiceConfig.from_dict(small_service())
+    d = Driver(cfg)
+    for _ in range(3):
+        d.tick()
+    d.s.end_service("trial ended")
+    assert not d.s.open_tasks()
+    reasons = Counter(o.reason for o in d.s.outcomes())
+    assert reasons["trial ended at t=0.20 s"] >= 1
+
+
+def _local_run(cfg, seed, dispatcher, faults=None, spec=None, dt=0.5):
+    inj = FaultInjector(spec, seed) if spec else None
+    bus = LocalBus("c", injector=inj)
+    links = {r.id: bus.link(r.id) for r in cfg.robots}
+    s = ServiceScheduler(cfg, bus, dispatcher, seed=seed)
+    robots = build_standins(cfg, links, seed, faults=faults)
+    run_lockstep(s, bus, robots, dt=dt, max_ticks=200_000)
+    return s
+
+
+@pytest.mark.parametrize("name", sorted(DISPATCHERS))
+def test_every_dispatcher_serves_the_default_service_deterministically(name):
+    cfg = default_service_config(arrivals={"parties": 6, "mean_interarrival_s": 60.0})
+    a, b = _local_run(cfg, 3, name), _local_run(cfg, 3, name)
+    assert a.finished and a.events == b.events
+    outs = a.outcomes()
+    assert len({o.task for o in outs}) == len(outs) and all(o.outcome is Outcome.DONE for o in outs)
+    assert kinds(a.events, "pre_dispatched")  # hand-offs go through tau_pre
+
+
+def test_earliest_finish_queues_behind_busy_robots():
+    cfg = default_service_config(arrivals={"parties": 8, "mean_interarrival_s": 20.0})
+    s = _local_run(cfg, 1, "earliest_finish")
+    assert s.finished and kinds(s.events, "queued")
+
+
+def test_duplicates_and_reordering_change_nothing_but_the_counters():
+    cfg = default_service_config(arrivals={"parties": 3, "mean_interarrival_s": 60.0})
+    s = _local_run(cfg, 2, "nearest_idle", spec=FaultSpec(duplicate=0.5, reorder=1.0))
+    assert s.finished and all(o.outcome is Outcome.DONE for o in s.outcomes())
+    assert s.stats["duplicates"] > 100
+
+
+def test_default_service_lost_g1_keeps_serving_with_the_other():
+    cfg = default_service_config(arrivals={"parties": 4, "mean_interarrival_s": 60.0})
+    s = _local_run(cfg, 0, "nearest_idle", faults={"g1_1": StandInFault("die", at_progress=0.5)})
+    assert [e.robot for e in kinds(s.events, "robot_lost")] == ["g1_1"]
+    assert s.finished and all(o.outcome is Outcome.DONE for o in s.outcomes())
+
+
+def test_registry_error_names_valid_dispatchers_with_a_close_match():
+    with pytest.raises(UnknownNameError) as e:
+        load_dispatcher("nearest_idel")
+    assert str(e.value) == ("unknown dispatcher 'nearest_idel'; valid names are "
+                            "['earliest_finish', 'least_busy', 'nearest_idle']; did you mean 'nearest_idle'?")
+
+
+def test_dispatcher_contract_checked_at_definition():
+    with pytest.raises(TypeError, match="must set a class attribute 'name'"):
+        class Nameless(Dispatcher):  # noqa: F841
+            def choose(self, request, candidates, now):
+                return None
+
+
+def test_dispatcher_choosing_a_non_candidate_is_an_error():
+    class Rogue(Dispatcher):
+        name = "rogue"
+
+        def choose(self, request, candidates, now):
+            return Choice("nobody", "rogue")
+
+    cfg = ServiceConfig.from_dict(small_service())
+    with pytest.raises(SchedulerError, match="dispatcher 'rogue' chose 'nobody', not a candidate"):
+        d = Driver(cfg, Rogue())
+        for _ in range(3):
+            d.tick()
+
+
+def test_standin_durations_cover_every_task():
+    cfg = ServiceConfig.from_dict(small_service())
+    assert set(DURATIONS) >= {n.task for o in cfg.menu for n in o.nodes}
