@@ -108,6 +108,10 @@ class RestaurantEnv(ParallelEnv):
         self._steps = 0
         self._max_steps = int(math.ceil(cfg.episode_seconds / cfg.control_dt))
         self._failure: str | None = None
+        # Render the G1 policy views into observations. Starts as ``config.cameras``; turning
+        # it off drops the image keys (observations then no longer match the space): for
+        # scripted runs and benchmarks that need no pictures.
+        self.policy_views = cfg.cameras
 
     # --- spaces -------------------------------------------------------------------------
     def _make_obs_space(self, rid: str) -> gym.spaces.Space:
@@ -231,7 +235,7 @@ class RestaurantEnv(ParallelEnv):
         if self._types[rid] != "g1":
             return robot.observe(self.data)
         obs = robot.observe_proprio(self.data)
-        if self.config.cameras:
+        if self.policy_views:
             obs.update(self.render_views(rid))
         return obs
 
@@ -240,7 +244,16 @@ class RestaurantEnv(ParallelEnv):
         if self._policy_renderer is None:
             from agents.g1 import constants as GK
             w, h = GK.POLICY_RESOLUTION
-            self._policy_renderer = mujoco.Renderer(self.model, h, w)
+            # Coarser tessellation and no multisampling for 64 px views: software rendering
+            # cost grows with drawn triangles. The context copies these at creation, so the
+            # model's settings are restored for the overview renderer.
+            q = self.model.vis.quality
+            saved = (q.offsamples, q.numslices, q.numstacks)
+            q.offsamples, q.numslices, q.numstacks = 0, 12, 6
+            try:
+                self._policy_renderer = mujoco.Renderer(self.model, h, w)
+            finally:
+                q.offsamples, q.numslices, q.numstacks = saved
             # Shadows cost ~40x per frame in software EGL (FACTS); policies do not need them.
             self._policy_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             self._policy_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0

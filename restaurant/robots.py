@@ -63,11 +63,11 @@ def load(name: str) -> RobotType:
 def start_poses(layout: Layout, robots: list[tuple[str, str]]) -> dict[str, tuple[tuple[float, float, float], float]]:
     """Where each robot starts: (position, yaw) per robot id.
 
-    Mobile robots take, in order, the approach points of the dining aisle and the pass counter
+    Mobile robots take, in order, the approach points of the tea bar and the pass counter
     (G1) or the charging docks (couriers); station arms take the layout's arm mounts in order.
     """
     out = {}
-    g1_spots = [(-1.6, 0.0, 0.0), layout.counter("pass_counter").approach_point()]
+    g1_spots = [layout.counter("tea_bar").approach_point(), layout.counter("pass_counter").approach_point()]
     docks = list(layout.docks)
     mounts = list(layout.arm_mounts)
     for robot_id, rtype in robots:

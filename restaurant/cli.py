@@ -1,0 +1,77 @@
+"""``restaurant`` command line: ``restaurant demo`` builds the default scenario, steps it and writes a picture."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from restaurant.errors import RestaurantError
+
+
+def _demo(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import numpy as np
+    from PIL import Image
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from restaurant.env import EnvConfig, RestaurantEnv
+
+    console = Console(stderr=True)
+    if args.seconds <= 0:
+        raise RestaurantError(f"--seconds must be > 0, got {args.seconds}")
+    env = RestaurantEnv(EnvConfig(episode_seconds=args.seconds + 1.0, cameras=False,
+                                  render_width=args.width, render_height=args.height))
+    env.reset(seed=args.seed)
+    steps = int(round(args.seconds / env.config.control_dt))
+    hold = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    for a in env.agents:
+        if env._types[a] == "g1":
+            hold[a] = env.robots[a].hold_action(env.data)
+        elif env._types[a] == "arm":
+            obs = env.robots[a].observe(env.data)
+            hold[a] = np.r_[obs["qpos"], 1.0].astype(np.float32)
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task(f"stepping {args.seconds:g} s of service (seed {args.seed})", total=steps)
+        for _ in range(steps):
+            *_, infos = env.step(hold)
+            bar.advance(task)
+            if env.failure:
+                raise RestaurantError(f"episode ended early: {env.failure}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp.png")
+    Image.fromarray(env.render()).save(tmp)
+    tmp.replace(out)  # atomic: never a half-written picture
+    env.close()
+    console.print(f"[green]wrote[/] {out}  ({len(env.possible_agents)} robots: {', '.join(env.possible_agents)}; "
+                  f"sim time {env.data.time:.1f} s)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="restaurant", description="TAO-DA restaurant simulator")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="build the default scenario, step it, write an overview PNG")
+    d.add_argument("--seed", type=int, default=0, help="scenario seed (prop placement, guests)")
+    d.add_argument("--seconds", type=float, default=12.0, help="sim time to step before the picture [s]")
+    d.add_argument("--out", default="out/overview.png", help="PNG to write")
+    d.add_argument("--width", type=int, default=960)
+    d.add_argument("--height", type=int, default=720)
+    d.set_defaults(func=_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except RestaurantError as err:
+        print(f"restaurant: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

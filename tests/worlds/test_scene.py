@@ -1,0 +1,97 @@
+"""The restaurant scene: compiles, runs under pseudo-random control with zero warnings, is seeded, reads as a plan."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from worlds import constants as C
+from worlds.guests import GuestPlan, route_to_seat
+from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec, default_layout
+from worlds.scene import build_restaurant, sample_placements
+from worlds.view import SceneView
+
+
+def _compiled(seed=0):
+    spec, manifest = build_restaurant(default_layout(), seed)
+    m = spec.compile()
+    return m, mujoco.MjData(m), manifest
+
+
+def test_floor_plan_has_every_station_and_prop_kind():
+    m, d, manifest = _compiled()
+    lay = default_layout()
+    view = SceneView(m, lay, manifest)
+    assert len(lay.tables) >= 4 and len(view.seats) >= 16
+    assert set(view.station_tops) == set(C.COUNTER_STATIONS)
+    assert len(view.docks) >= 2
+    kinds = {p.kind for p in view.props.values()}
+    assert set(C.PROP_KINDS) <= kinds
+    assert len(view.props_of(C.STEAMER)) == 4 and sum("/lid" in n for n in view.props) == 4
+    # Realistic masses [kg]
+    assert 0.2 < m.body_subtreemass[m.body(view.props_of(C.CUP)[0].name).id] < 0.3
+    assert 0.4 < m.body_subtreemass[m.body(view.props_of(C.BOTTLE)[0].name).id] < 0.6
+
+
+def test_two_seconds_of_physics_with_zero_warnings_and_props_at_rest():
+    m, d, manifest = _compiled()
+    view = SceneView(m, default_layout(), manifest)
+    mujoco.mj_forward(m, d)
+    p0 = view.prop_positions(d)
+    mujoco.mj_step(m, d, nstep=1000)
+    assert [d.warning[i].number for i in range(len(d.warning))] == [0] * len(d.warning)
+    moved = np.linalg.norm(view.prop_positions(d) - p0, axis=1)
+    assert moved.max() < 0.01, "props must rest where they were placed, not fall or slide"
+
+
+def test_overview_camera_renders_the_scene():
+    m, d, manifest = _compiled()
+    mujoco.mj_forward(m, d)
+    r = mujoco.Renderer(m, 120, 160)
+    r.update_scene(d, camera=C.OVERVIEW_CAMERA)
+    img = r.render()
+    assert img.std() > 20, "overview must show a scene, not a flat colour"
+    r.close()
+
+
+def test_placement_is_seeded_and_never_overlaps():
+    lay = default_layout()
+    a = sample_placements(lay, np.random.default_rng(1))
+    b = sample_placements(lay, np.random.default_rng(1))
+    c = sample_placements(lay, np.random.default_rng(2))
+    assert a == b and a != c
+    by_surface = {}
+    for p in a:
+        by_surface.setdefault(p.surface, []).append(p)
+    from worlds.props import SPECS
+    for items in by_surface.values():
+        for i, p in enumerate(items):
+            for q in items[i + 1:]:
+                assert math.dist(p.pos[:2], q.pos[:2]) >= SPECS[p.kind].radius + SPECS[q.kind].radius
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: TableSpec(0, 0, height=2.0), "table height must be in [0.5, 1.1] m, got 2.0"),
+    (lambda: CounterSpec("bar", 0, 0, 0.5, 0.5), "unknown station 'bar'; expected one of"),
+    (lambda: Layout(tables=()), "layout needs at least one dining table"),
+    (lambda: Layout(tables=(TableSpec(5.8, 0.0),)), "table at (5.8, 0.0) does not fit in the room with its chairs"),
+])
+def test_bad_layouts_are_rejected(make, message):
+    with pytest.raises(LayoutError) as err:
+        make()
+    assert str(err.value).startswith(message)
+
+
+def test_guest_walks_in_sits_and_leaves():
+    lay = default_layout()
+    wps, yaw = route_to_seat(lay, 1, 2)
+    plan = GuestPlan(t_arrive=5.0, t_leave=60.0, waypoints=wps, seat_yaw=yaw, park=(-9.0, 0.0))
+    assert np.allclose(plan.pose_at(0.0)[0][:2], (-9.0, 0.0))
+    seated, _ = plan.pose_at(30.0)
+    assert np.allclose(seated[:2], wps[-1]) and seated[2] < 0
+    mid, _ = plan.pose_at(5.0 + plan.walk_time / 2)
+    assert -lay.half_length < mid[0] < lay.half_length
+    assert np.allclose(plan.pose_at(plan.t_gone + 1)[0][:2], (-9.0, 0.0))
+    with pytest.raises(LayoutError, match="before being seated"):
+        GuestPlan(t_arrive=5.0, t_leave=6.0, waypoints=wps, seat_yaw=yaw, park=(-9.0, 0.0))
