@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from restaurant.errors import ScenarioError
+from worlds import constants as WC
 from worlds.layout import Layout
 
 
@@ -67,7 +68,7 @@ def start_poses(layout: Layout, robots: list[tuple[str, str]]) -> dict[str, tupl
     (G1) or the charging docks (couriers); station arms take the layout's arm mounts in order.
     """
     out = {}
-    g1_spots = [layout.counter("tea_bar").approach_point(), layout.counter("pass_counter").approach_point()]
+    g1_spots = [layout.counter(WC.TEA_BAR).approach_point(), layout.counter(WC.PASS_COUNTER).approach_point()]
     docks = list(layout.docks)
     mounts = list(layout.arm_mounts)
     for robot_id, rtype in robots:

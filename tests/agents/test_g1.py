@@ -141,3 +141,30 @@ def test_both_grippers_grasp_and_hold_cups_while_base_moves():
         assert d.xpos[cid][2] > 0.75 + 0.08, f"{side} cup dropped"
         slip = np.linalg.norm(in_hand(side, cid) - before)
         assert slip < 0.01, f"{side} cup slipped {slip:.3f} m in the hand"
+
+
+def test_g1_in_the_restaurant_reaches_a_target_within_1cm():
+    from restaurant.env import EnvConfig, RestaurantEnv
+
+    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=30.0))
+    env.reset(seed=0)
+    robot = env.robots["g1_1"]
+    assert isinstance(robot, M.G1Robot)
+    ik = Ctl.ArmIK("right")
+    q_goal_sample = np.array(K.ARM_HOME) + np.array([0.3, -0.2, 0.1, -0.3, 0.2, 0.1, 0.0])
+    p_base, r_base = ik.fk(q_goal_sample)
+    base = robot.base_pose(env.data)
+    target = Ctl.base_to_world(base, p_base)
+    sol = ik.solve(*Ctl.world_to_base(base, target, Ctl.yaw_matrix(base[2]) @ r_base), robot.arm_qpos(env.data, "right"))
+    assert sol.converged
+    action = robot.hold_action(env.data)
+    hold = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents if a.startswith("courier")}
+    for q in Ctl.interpolate_joints(robot.arm_qpos(env.data, "right"), sol.q, 1.0, env.config.control_dt):
+        action[M.ACTION_ARM["right"]] = q
+        env.step({"g1_1": action, **hold})
+    for _ in range(10):
+        env.step({"g1_1": action, **hold})
+    assert env.failure is None
+    err = np.linalg.norm(env.data.site_xpos[robot.grippers["right"].tcp_site_id] - target)
+    assert err < 0.01, err
+    env.close()
