@@ -541,10 +541,10 @@ class LocalBus(_SchedulerSide):
             ln._arrive(Command.decode(cmd.encode()))
 
     def begin_tick(self, k: int, t: float) -> None:
-        data = Clock(k, t).encode()
+        clock = Clock.decode(Clock(k, t).encode())  # frozen: one decoded copy for all
         for ln in self._links.values():
             if not ln.closed:
-                ln._arrive(Clock.decode(data))
+                ln._arrive(clock)
 
     def close(self) -> None:
         for ln in self._links.values():

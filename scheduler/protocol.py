@@ -98,14 +98,20 @@ class Keys:
         return key.rsplit("/", 1)[-1]
 
 
+# Module-level codec objects: json.dumps/loads rebuild them on every call, which was a
+# third of a scheduler-only simulation's time.
+_ENC = json.JSONEncoder(separators=(",", ":"))
+_DEC = json.JSONDecoder()
+
+
 def _dumps(obj: dict) -> bytes:
-    return json.dumps(obj, separators=(",", ":")).encode()
+    return _ENC.encode(obj).encode()
 
 
 def _loads(data: bytes, what: str) -> dict:
     try:
-        obj = json.loads(data)
-    except ValueError as e:
+        obj = _DEC.decode(data.decode())
+    except (ValueError, UnicodeDecodeError) as e:
         raise ProtocolError(f"{what}: not JSON ({e})") from None
     if not isinstance(obj, dict):
         raise ProtocolError(f"{what}: expected an object")

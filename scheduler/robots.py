@@ -151,13 +151,13 @@ class TimedRobot:
                 # A carry task moves the robot from station to destination as it works.
                 self.xy = (self._start_xy[0] + (job.dest[0] - self._start_xy[0]) * frac,
                            self._start_xy[1] + (job.dest[1] - self._start_xy[1]) * frac)
-                p = float(np.clip(frac + self.rng.normal(0.0, self.noise_sd), 0.0, 1.0))
+                p = min(1.0, max(0.0, frac + float(self.rng.normal(0.0, self.noise_sd))))
                 self.link.publish_progress(k, job.attempt or "", p)
                 if frac >= 1.0:
                     self.mode = "done"
                     self.completed.append(job.attempt or "")
             if self.mode == "done":
-                p = 1.0 if self.noise_sd == 0 else float(np.clip(1.0 + self.rng.normal(0.0, self.noise_sd), 0.0, 1.0))
+                p = 1.0 if self.noise_sd == 0 else min(1.0, max(0.0, 1.0 + float(self.rng.normal(0.0, self.noise_sd))))
                 if f is not None and f.kind == "underclaim" and self._started == f.on_task:
                     p = f.claim_p
                 self.link.publish_claim(k, job.attempt or "", p)
