@@ -154,14 +154,20 @@ def add_plate(parent, name, pos) -> mujoco.MjsBody:
     return b
 
 
+def _open_box(parent, name, pos, yaw, half_x, half_y, wall_height, base_mass, wall_mass, rgba) -> mujoco.MjsBody:
+    """A rectangular base with four 1 cm walls: trays and bins."""
+    b = _free_body(parent, name, pos, yaw)
+    _geom(b, BOX, (half_x, half_y, 0.005), pos=(0, 0, 0.005), mass=base_mass, rgba=rgba)
+    t = 0.005
+    for sx, sy, hx, hy in ((half_x - t, 0, t, half_y), (-half_x + t, 0, t, half_y),
+                           (0, half_y - t, half_x, t), (0, -half_y + t, half_x, t)):
+        _geom(b, BOX, (hx, hy, wall_height / 2), pos=(sx, sy, 0.01 + wall_height / 2), mass=wall_mass, rgba=rgba)
+    return b
+
+
 def add_tray(parent, name, pos, yaw=0.0) -> mujoco.MjsBody:
     """Serving tray 40 x 30 cm with a 2 cm rim."""
-    b = _free_body(parent, name, pos, yaw)
-    wood = (0.35, 0.2, 0.1, 1)
-    _geom(b, BOX, (0.2, 0.15, 0.005), pos=(0, 0, 0.005), mass=0.4, rgba=wood)
-    for sx, sy, hx, hy in ((0.195, 0, 0.005, 0.15), (-0.195, 0, 0.005, 0.15), (0, 0.145, 0.2, 0.005), (0, -0.145, 0.2, 0.005)):
-        _geom(b, BOX, (hx, hy, 0.01), pos=(sx, sy, 0.02), mass=0.05, rgba=wood)
-    return b
+    return _open_box(parent, name, pos, yaw, 0.2, 0.15, 0.02, 0.4, 0.05, (0.35, 0.2, 0.1, 1))
 
 
 def add_canister(parent, name, pos, rgba=(0.15, 0.45, 0.2, 1)) -> mujoco.MjsBody:
@@ -173,12 +179,7 @@ def add_canister(parent, name, pos, rgba=(0.15, 0.45, 0.2, 1)) -> mujoco.MjsBody
 
 def add_bin(parent, name, pos, yaw=0.0) -> mujoco.MjsBody:
     """Open bussing bin 32 x 24 x 12 cm for clearing a table."""
-    b = _free_body(parent, name, pos, yaw)
-    grey = (0.3, 0.32, 0.36, 1)
-    _geom(b, BOX, (0.16, 0.12, 0.005), pos=(0, 0, 0.005), mass=0.4, rgba=grey)
-    for sx, sy, hx, hy in ((0.155, 0, 0.005, 0.12), (-0.155, 0, 0.005, 0.12), (0, 0.115, 0.16, 0.005), (0, -0.115, 0.16, 0.005)):
-        _geom(b, BOX, (hx, hy, 0.06), pos=(sx, sy, 0.06), mass=0.1, rgba=grey)
-    return b
+    return _open_box(parent, name, pos, yaw, 0.16, 0.12, 0.11, 0.4, 0.1, (0.3, 0.32, 0.36, 1))
 
 
 FRUIT_COLOURS = ((0.85, 0.15, 0.1, 1), (0.95, 0.55, 0.1, 1), (0.55, 0.8, 0.2, 1))

@@ -258,8 +258,8 @@ def _add_cameras_and_lights(spec: mujoco.MjSpec, lay: Layout) -> None:
     wb.add_camera(name=C.TOPDOWN_CAMERA, pos=[0, 0, 13], xyaxes=[1, 0, 0, 0, 1, 0], fovy=50)
 
 
-def _configure(spec: mujoco.MjSpec) -> None:
-    spec.modelname = "restaurant"
+def configure_physics(spec: mujoco.MjSpec) -> None:
+    """The physics options of every scene, the restaurant and a robot's test bench alike."""
     spec.compiler.degree = False
     opt = spec.option
     opt.timestep = TIMESTEP
@@ -269,6 +269,19 @@ def _configure(spec: mujoco.MjSpec) -> None:
     opt.impratio = 10
     # Sleeping islands: resting props otherwise cost most of the physics (5x measured here).
     opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+
+
+def add_test_floor(spec: mujoco.MjSpec, half_size: float, name: str = C.FLOOR_GEOM) -> None:
+    """A grey floor plane and an overhead light, no shadows: a robot's test bench."""
+    spec.visual.quality.shadowsize = 0
+    spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half_size, half_size, 0.1],
+                            rgba=[0.5, 0.5, 0.5, 1])
+    spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], castshadow=False)
+
+
+def _configure(spec: mujoco.MjSpec) -> None:
+    spec.modelname = "restaurant"
+    configure_physics(spec)
     spec.visual.quality.shadowsize = 2048  # overview only; policy renderers turn shadows off
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960

@@ -14,6 +14,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from worlds.scene import add_test_floor, configure_physics
 from agents import gripper
 from agents.arm import constants as C
 from agents.errors import ControlError, ModelError
@@ -101,15 +102,8 @@ def standalone_scene(gripper_config: gripper.GripperConfig | None = None) -> muj
     """Floor, light and the arm mounted at the origin; for tests and viewing only."""
     # The robot's own spec plus a floor: no attach, so no empty-prefix warning.
     spec = build(gripper_config)
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.timestep = 0.002
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
-    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-    spec.visual.quality.shadowsize = 0
-    spec.worldbody.add_geom(name=C.FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
-                            rgba=[0.5, 0.5, 0.5, 1])
-    spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], castshadow=False)
+    configure_physics(spec)
+    add_test_floor(spec, 3, C.FLOOR_GEOM)
     return spec
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from agents import gripper as G
 from agents.errors import ModelError
 from agents.g1 import constants as K
+from worlds.scene import add_test_floor, configure_physics
 
 _ARM_RGBA = (0.88, 0.88, 0.9, 1)
 _DARK = (0.2, 0.22, 0.25, 1)
@@ -152,10 +153,8 @@ def build_arm_ik_spec(side: str) -> mujoco.MjSpec:
 def standalone_scene() -> mujoco.MjSpec:
     """Floor, light and one G1 at the origin (names prefixed ``g1/``), for tests of the robot alone."""
     spec = _new_spec()
-    spec.visual.quality.shadowsize = 0
-    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1], rgba=[0.6, 0.6, 0.6, 1])
-    spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    configure_physics(spec)
+    add_test_floor(spec, 5)
     robot = build()
     spec.worldbody.add_frame().attach_body(robot.body(K.ROOT_BODY), "g1/", "")
     return spec
