@@ -96,8 +96,9 @@ def _json_list(items: tuple[str, ...]) -> str:
 
 
 def open_session(config: BusConfig) -> zenoh.Session:
+    zc = config.zenoh_config()  # raises its own BusError for a bad file
     try:
-        return zenoh.open(config.zenoh_config())
+        return zenoh.open(zc)
     except Exception as e:
         raise BusError(f"cannot open a Zenoh session ({config.mode}, listen={config.listen}, connect={config.connect}): {e}") from None
 

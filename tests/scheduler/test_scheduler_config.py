@@ -9,6 +9,9 @@ from scheduler import SchedulerConfigError, ServiceConfig, default_service_confi
 from scheduler.config import TABLE_PLACEHOLDER
 
 
+pytestmark = pytest.mark.timeout(10)
+
+
 def test_default_service_loads_with_the_default_fleet():
     cfg = default_service_config()
     assert [r.id for r in cfg.robots] == ["g1_0", "g1_1", "courier_0", "courier_1", "arm_0", "arm_1"]

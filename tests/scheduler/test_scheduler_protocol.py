@@ -8,6 +8,9 @@ from scheduler import FaultInjector, FaultSpec, Keys, SchedulerConfigError
 from scheduler.protocol import Claim, Clock, Command, Gone, Progress, ProtocolError, State, decode_uplink
 
 
+pytestmark = pytest.mark.timeout(10)
+
+
 def test_keys_of_a_run():
     k = Keys("trial7")
     assert k.task("g1_0") == "restaurant/trial7/robot/g1_0/task"

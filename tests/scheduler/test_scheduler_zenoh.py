@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 
 import pytest
 
-from scheduler import FaultSpec, Outcome, StandInFault
+from scheduler import BusConfig, BusError, FaultSpec, Outcome, RobotClient, StandInFault, ZenohSchedulerBus
+from scheduler.protocol import Command
 
 from scheduler_testkit import DT, kinds, small_service
 
@@ -137,3 +139,36 @@ def test_same_seed_same_event_log_with_faults_injected(zenoh_trial, dispatcher):
         tr.close()
     assert logs[0] == logs[1]
     assert logs[0] != logs[2]
+
+
+def test_default_bus_config_is_loopback_peer_without_multicast():
+    c = BusConfig().zenoh_config()
+    assert json.loads(c.get_json("mode")) == "peer"
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(c.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    assert json.loads(c.get_json("connect/endpoints")) == []
+
+
+def test_user_config_file_points_the_robot_at_the_scheduler(tmp_path, zenoh_port):
+    ep = f"tcp/127.0.0.1:{zenoh_port}"
+    f = tmp_path / "robot.json5"
+    f.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
+                 f'  listen: {{ endpoints: [] }}, connect: {{ endpoints: ["{ep}"] }} }}\n')
+    with ZenohSchedulerBus(BusConfig(run="file", listen=(ep,))) as bus, \
+            RobotClient(BusConfig(run="file", config_file=str(f)), "g1_0") as robot:
+        robot.wait_matched(timeout_s=10)
+        bus.wait_for_robots(["g1_0"], timeout_s=10)
+        bus.send("g1_0", Command(1, "p0.x#1", "wipe_table", (1.0, 2.0), (1.0, 2.0), 5.0, True))
+        bus.begin_tick(0, 0.0)
+        assert robot.poll(0) == [Command(1, "p0.x#1", "wipe_table", (1.0, 2.0), (1.0, 2.0), 5.0, True)]
+        robot.publish_state(0, "work", "p0.x#1", (1.0, 2.0))
+        bus.sync(0)
+        (m,) = bus.drain()
+        assert (m.robot, m.mode, m.attempt) == ("g1_0", "work", "p0.x#1")
+
+
+def test_bad_config_file_is_a_bus_error(tmp_path):
+    f = tmp_path / "bad.json5"
+    f.write_text("{ mode: ")
+    with pytest.raises(BusError, match=r"^bus.config_file: cannot load"):
+        RobotClient(BusConfig(config_file=str(f)), "g1_0")
