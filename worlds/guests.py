@@ -91,13 +91,11 @@ def route_to_seat(layout: Layout, table: int, seat: int) -> tuple[tuple[tuple[fl
     dx, dy, yaw = offsets[seat]
     ex, ey = layout.entrance_point
     aisle_y = 0.0
-    side = 1.0 if dx > 0 else -1.0 if dx < 0 else (1.0 if t.x < 0 else -1.0)
-    corner_x = t.x + side * (t.half_x + 0.75)
+    # Around the table's -x end: robots serve from the +x end (TableSpec.service_pose).
+    corner_x = t.x - t.half_x - 0.45
     chair = (t.x + dx, t.y + dy)
-    # Step back from the chair, away from the table, to line up before sitting.
-    away = np.array([dx, dy]) / max(1e-9, math.hypot(dx, dy))
-    approach = (chair[0] + 0.45 * away[0], chair[1] + 0.45 * away[1])
-    pts = [(ex - 0.8, ey), (ex, ey), (corner_x, aisle_y), (corner_x, approach[1]), approach, chair]
+    approach_y = chair[1] + math.copysign(0.45, dy)  # behind the chair, away from the table
+    pts = [(ex - 0.8, ey), (ex, ey), (corner_x, aisle_y), (corner_x, approach_y), (chair[0], approach_y), chair]
     dedup = [pts[0]]
     for p in pts[1:]:
         if math.dist(p, dedup[-1]) > 1e-6:

@@ -22,30 +22,46 @@ class LayoutError(ValueError):
 
 @dataclass(frozen=True)
 class TableSpec:
-    """One dining table with chairs around it."""
+    """One dining table: chairs along its two long (y) sides, both short ends left free.
+
+    Robots serve from the ``+x`` end (the service end, toward the kitchen); guests reach
+    their chairs around the ``-x`` end, so the two never share a path.
+    """
 
     x: float  # centre [m]
     y: float  # centre [m]
-    half_x: float = 0.45  # top half-extent along x [m]
-    half_y: float = 0.45  # top half-extent along y [m]
+    half_x: float = 0.6  # top half-extent along x (long side) [m]
+    half_y: float = 0.4  # top half-extent along y [m]
     height: float = 0.75  # top surface height [m]
-    seats: int = 4  # chairs, placed on the +y / -y sides (and +x / -x for 4)
+    seats: int = 4  # chairs: 2 or 4, split between the two long sides
+    service_distance: float = 0.55  # base centre of a serving robot from the service end [m]
 
     def __post_init__(self) -> None:
-        if not (0.2 <= self.half_x <= 1.5 and 0.2 <= self.half_y <= 1.5):
-            raise LayoutError(f"table half extents must be in [0.2, 1.5] m, got {self.half_x}, {self.half_y}")
+        if not (0.3 <= self.half_x <= 1.5 and 0.2 <= self.half_y <= 1.5):
+            raise LayoutError(f"table half extents must be in [0.3, 1.5] x [0.2, 1.5] m, got {self.half_x}, {self.half_y}")
         if not 0.5 <= self.height <= 1.1:
             raise LayoutError(f"table height must be in [0.5, 1.1] m, got {self.height}")
         if self.seats not in (2, 4):
             raise LayoutError(f"table seats must be 2 or 4, got {self.seats}")
+        if not 0.3 <= self.service_distance <= 1.5:
+            raise LayoutError(f"table service_distance must be in [0.3, 1.5] m, got {self.service_distance}")
 
     def seat_offsets(self) -> tuple[tuple[float, float, float], ...]:
         """Chair centres relative to the table centre, and the yaw a seated guest faces [rad]."""
-        d_y, d_x = self.half_y + 0.32, self.half_x + 0.32
-        out = [(0.0, d_y, -math.pi / 2), (0.0, -d_y, math.pi / 2)]
-        if self.seats == 4:
-            out += [(d_x, 0.0, math.pi), (-d_x, 0.0, 0.0)]
+        d_y = self.half_y + 0.32
+        xs = (-self.half_x / 2, self.half_x / 2) if self.seats == 4 else (0.0,)
+        out = []
+        for sy, face in ((1.0, -math.pi / 2), (-1.0, math.pi / 2)):
+            out += [(x, sy * d_y, face) for x in xs]
         return tuple(out)
+
+    def place_offsets(self) -> tuple[tuple[float, float], ...]:
+        """Where each seat's dish goes on the table top, relative to the table centre [m]."""
+        return tuple((dx, math.copysign(self.half_y - 0.13, dy)) for dx, dy, _ in self.seat_offsets())
+
+    def service_pose(self) -> tuple[float, float, float]:
+        """(x, y, yaw) of a robot serving this table from its service end, facing the table."""
+        return (self.x + self.half_x + self.service_distance, self.y, math.pi)
 
 
 @dataclass(frozen=True)
@@ -86,10 +102,10 @@ class Layout:
     wall_height: float = 2.4  # [m]
     entrance_half_width: float = 0.9  # gap in the west wall [m]
     tables: tuple[TableSpec, ...] = (
-        TableSpec(-3.0, 1.6),
-        TableSpec(-0.2, 1.6),
-        TableSpec(-3.0, -1.6),
-        TableSpec(-0.2, -1.6),
+        TableSpec(-3.2, 1.7),
+        TableSpec(-0.3, 1.7),
+        TableSpec(-3.2, -1.7),
+        TableSpec(-0.3, -1.7),
     )
     counters: tuple[CounterSpec, ...] = (
         CounterSpec(C.PASS_COUNTER, 2.3, 0.0, 0.3, 1.0, height=0.9, approach_yaw=math.pi),

@@ -127,9 +127,11 @@ def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
             _static(c, BOX, (0.015, 0.18, 0.21), (lx, 0, 0.21), chair)
         _static(c, BOX, (0.02, 0.2, 0.22), (-0.19, 0, 0.7), chair)
         c.add_site(name=C.seat_site(i, j), pos=[0.02, 0, 0.475], size=[0.02, 0, 0], group=SITE_GROUP)
-        # The place setting sits on the table edge the guest faces.
-        px, py = 0.6 * dx, 0.6 * dy
+    for j, (px, py) in enumerate(t.place_offsets()):
         body.add_site(name=C.place_site(i, j), pos=[px, py, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
+    sx, sy, syaw = t.service_pose()
+    spec.worldbody.add_site(name=C.approach_site(C.table_body(i)), pos=[sx, sy, 0.0], quat=_quat_yaw(syaw),
+                            size=[0.05, 0, 0], group=SITE_GROUP)
 
 
 def _add_counter(spec: mujoco.MjSpec, c: CounterSpec) -> None:

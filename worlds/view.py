@@ -40,6 +40,8 @@ class SceneView:
         self.station_tops = {c.name: model.site(C.station_site(c.name)).id for c in layout.counters}
         self.approaches = {c.name: model.site(C.approach_site(c.name)).id for c in layout.counters}
         self.approaches[C.ENTRANCE] = model.site(C.approach_site(C.ENTRANCE)).id
+        for i in range(len(layout.tables)):  # a table's approach is its service end
+            self.approaches[C.table_body(i)] = model.site(C.approach_site(C.table_body(i))).id
         self.docks = np.array([model.site(C.dock_site(i)).id for i in range(len(layout.docks))])
         self.props: dict[str, PropHandle] = {}
         for surface, names in manifest.props.items():
