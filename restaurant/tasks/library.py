@@ -1,0 +1,557 @@
+"""The service tasks: one factory per task, each returning a :class:`TaskSpec`.
+
+Props are picked by the surface they start on (``started_on``), which the scene fixes
+independently of the seed (``worlds.scene._surface_contents``); only their poses vary.
+Where a task needs something the scene lacks (a stove, a dish rack, a cloth, liquid),
+the predicate is written over what exists and the factory's ``doc`` says so.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import mujoco
+import numpy as np
+
+from agents.courier import constants as CK
+from restaurant.env import DEFAULT_ROBOTS
+from restaurant.tasks.base import (SIDES, TIPPED_TOL, ParamSpec, TaskSpec, TaskState, dropped, in_container,
+                                   near_site, object_in_region, on_surface, prop_pose, robot_touches_guest,
+                                   started_on, surface_box, tilt, upright)
+from worlds import constants as WC
+from worlds import props as WP
+from worlds.layout import default_layout
+from worlds.view import SceneView
+
+# --- thresholds [m] / counts ----------------------------------------------------------------
+PLACE_RADIUS = 0.12  # a served dish counts as at a place setting within this of the place site [m]
+LIFT_HEIGHT = 0.05  # a grasped prop counts as lifted this far above its start surface [m]
+FILL_COUNT = 15  # liquid particles in the cup that make a served drink
+NEAR_TABLE = 1.6  # a courier serves a table from within this of its centre (beyond the chairs) [m]
+SEATED_RADIUS = 0.3  # a guest counts as seated within this of the seat site in plan [m]
+DOCK_RADIUS = 0.1  # a docked courier's yaw axis is within this of the dock site [m]
+DOCK_YAW_TOL = 0.25  # ... and its heading within this of the dock's [rad]
+WIPED_FRACTION = 0.9  # fraction of the table top a wipe must cover
+CANISTER_NEAR_POT = 0.12  # a canister held ready to add leaves is within this of the pot in plan [m]
+# The scene has no stove: the "hot spot" is the east end of the kitchen counter, away from
+# the arm's base at the counter centre (layout.arm_mounts).
+COOK_SPOT_OFFSET = (0.6, 0.0)  # from the station top centre [m]
+COOK_RADIUS = 0.1  # [m]
+# Inner half extents and rim heights of the receptacle props (worlds.props.add_bin / add_tray).
+BIN_INNER = ((0.15, 0.11), 0.12)
+TRAY_INNER = ((0.19, 0.14), 0.03)
+
+_LAYOUT = default_layout()
+TABLES = tuple(range(len(_LAYOUT.tables)))
+SEATS = tuple(range(min(t.seats for t in _LAYOUT.tables)))
+DOCKS = tuple(range(len(_LAYOUT.docks)))
+COURIERS = tuple(rid for rid, rtype in DEFAULT_ROBOTS if rtype == "courier")
+LEVELS = tuple(range(CK.N_TRAYS))
+TEAS = tuple(WP.TEA_COLOURS)  # canister k has colour TEAS[k % 2] (worlds.scene._add_props)
+
+SIDE = ParamSpec("side", SIDES, "left", "arm whose workspace holds the object (scene tasks)")
+TABLE = ParamSpec("table", TABLES, 0, "dining table index")
+SEAT = ParamSpec("seat", SEATS, 0, "seat index at the table")
+COURIER = ParamSpec("courier", COURIERS, COURIERS[0], "courier robot id")
+LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
+
+
+# --- small readers ----------------------------------------------------------------------------
+def _lid(name: str) -> str:
+    return f"{name}/{WC.STEAMER_LID_SUFFIX}"
+
+
+def _lid_on(data, view: SceneView, name: str) -> bool:
+    """The steamer's lid sits on its basket: dumplings neither spilled nor exposed."""
+    base, _ = prop_pose(data, view, name)
+    lid, q = prop_pose(data, view, _lid(name))
+    return (math.hypot(*(lid[:2] - base[:2])) < 0.02 and abs(lid[2] - base[2] - WP.STEAMER_SPEC.height) < 0.015
+            and upright(q))
+
+
+def _upright(data, view, name) -> bool:
+    return upright(prop_pose(data, view, name)[1])
+
+
+def _lifted(data, view, name, surface) -> bool:
+    """Held above where it started: bottom at least LIFT_HEIGHT over the surface, inside its footprint + 0.3 m."""
+    pos, q = prop_pose(data, view, name)
+    centre, half = surface_box(view, surface)
+    return bool(pos[2] >= centre[2] + LIFT_HEIGHT and object_in_region(pos[:2], centre[:2], half + 0.3) and upright(q))
+
+
+def _courier_pose(model, data, rid: str) -> np.ndarray:
+    """(x, y, yaw) of courier ``rid``'s base [m, m, rad] (needs mj_forward / mj_step state)."""
+    b = model.body(f"{rid}/{CK.ROOT_BODY}").id
+    m = data.xmat[b]
+    return np.array([data.xpos[b][0], data.xpos[b][1], math.atan2(m[3], m[0])])
+
+
+def _on_courier_tray(model, data, view, name: str, rid: str, level: int) -> bool:
+    """Prop ``name`` rests on tray ``level`` of courier ``rid`` (inside the tray plate, in its frame)."""
+    s = model.site(f"{rid}/{CK.TRAY_SITES[level]}").id
+    pos, _ = prop_pose(data, view, name)
+    half = [CK.TRAY_HALF[0], CK.TRAY_HALF[1], 0.02]
+    return object_in_region(pos, data.site_xpos[s], half, data.site_xmat[s].reshape(3, 3))
+
+
+def _on_any_courier(model, data, view, name: str) -> bool:
+    return any(_on_courier_tray(model, data, view, name, rid, k) for rid in COURIERS for k in LEVELS)
+
+
+def _courier_near_table(model, data, view, rid: str, table: int) -> bool:
+    t = view.layout.tables[table]
+    x, y, _ = _courier_pose(model, data, rid)
+    return math.hypot(x - t.x, y - t.y) <= NEAR_TABLE
+
+
+def _place_pos(data, view, table: int, seat: int) -> np.ndarray:
+    return data.site_xpos[view.places[(table, seat)]]
+
+
+# --- common failures --------------------------------------------------------------------------
+def _f_dropped(model, data, view, p, s) -> bool:
+    return bool(dropped(data, view))
+
+
+def _f_guest(model, data, view, p, s) -> bool:
+    return robot_touches_guest(model, data)
+
+
+def _f_spill(model, data, view, p, s: TaskState) -> bool:
+    return s.spill_count > 0
+
+
+def _tipped(*targets):
+    """A failure: any of the props ``targets(view, params)`` names tilted past TIPPED_TOL."""
+    def pred(model, data, view, p, s) -> bool:
+        return any(tilt(prop_pose(data, view, n)[1]) > TIPPED_TOL for t in targets for n in t(view, p))
+    return pred
+
+
+COMMON = (("dropped", _f_dropped), ("guest_contact", _f_guest))
+
+
+# --- prop pickers (view, params) -> names -------------------------------------------------------
+def _pass_steamer(view, p) -> str:
+    return started_on(view, WC.STEAMER, WC.PASS_COUNTER)[p["item"]]
+
+
+def _kitchen_steamer(view, p) -> str:
+    return started_on(view, WC.STEAMER, WC.KITCHEN_0)[p["item"]]
+
+
+def _bar_cup(view, p) -> str:
+    return started_on(view, WC.CUP, WC.TEA_BAR)[p["item"]]
+
+
+def _teapot(view, p) -> str:
+    return started_on(view, WC.TEAPOT, WC.TEA_BAR)[0]
+
+
+def _canister(view, p) -> str:
+    return WC.prop_body(WC.TEA_CANISTER, TEAS.index(p["tea"]))
+
+
+def _bar_bottle(view, p) -> str:
+    return started_on(view, WC.BOTTLE, WC.TEA_BAR)[0]
+
+
+def _table_plate(view, p) -> str:
+    return started_on(view, WC.PLATE, WC.table_body(p["table"]))[0]
+
+
+def _kitchen_plate(view, p) -> str:
+    return started_on(view, WC.PLATE, WC.KITCHEN_1)[0]
+
+
+def _one(f):
+    return lambda view, p: [f(view, p)]
+
+
+# === G1 tasks ===================================================================================
+def _steamer_delivery(side: str) -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = _pass_steamer(view, p)
+        return (near_site(data, view, n, _place_pos(data, view, p["table"], p["seat"]), PLACE_RADIUS)
+                and _upright(data, view, n) and _lid_on(data, view, n))
+
+    hand = f"{side} hand"
+    return TaskSpec(
+        name=f"steamer_delivery_{side}", robot_types=("g1",), arm_mode=side,
+        params=(TABLE, SEAT, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
+        time_budget=40.0,
+        instructions=(f"with your {hand}, put the steamer on the table",
+                      f"use your {side} arm to serve the dumplings at seat {{seat}} of table {{table}}",
+                      f"take the steamer basket to table {{table}} with your {hand}",
+                      "put the steamer on the table",
+                      "serve the dumplings to the guest at seat {seat} of table {table}",
+                      "deliver the steamer basket to table {table}"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_pass_steamer))),),
+        target=_pass_steamer,
+        doc="a pass-counter steamer stands upright, lid on, at the guest's place setting")
+
+
+def steamer_delivery_left() -> TaskSpec:
+    return _steamer_delivery("left")
+
+
+def steamer_delivery_right() -> TaskSpec:
+    return _steamer_delivery("right")
+
+
+BOTTLE_SOURCES = (WC.table_body(0), WC.TEA_BAR)  # the two surfaces the scene puts a bottle on
+
+
+def _bottle(view, p) -> str:
+    return started_on(view, WC.BOTTLE, p["source"])[0]
+
+
+def bottle_grasping() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _lifted(data, view, _bottle(view, p), p["source"])
+
+    return TaskSpec(
+        name="bottle_grasping", robot_types=("g1",), arm_mode="scene",
+        params=(SIDE, ParamSpec("source", BOTTLE_SOURCES, BOTTLE_SOURCES[0], "surface the bottle stands on")),
+        time_budget=20.0,
+        instructions=("with your {side} hand, pick up the bottle", "grasp the bottle with your {side} arm",
+                      "pick up the bottle", "grab the bottle on your {side}", "lift the bottle off the table"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_bottle))),), target=_bottle,
+        doc="the bottle is held upright at least 5 cm above the surface it stood on")
+
+
+def _fruit(view, p) -> str:
+    return started_on(view, WC.FRUIT, WC.table_body(1))[p["item"]]
+
+
+def _fruit_plate(view, p) -> str:
+    return started_on(view, WC.PLATE, WC.table_body(1))[0]
+
+
+def _on_plate(data, view, item: str, plate: str) -> bool:
+    pos, _ = prop_pose(data, view, item)
+    ppos, _ = prop_pose(data, view, plate)
+    return math.hypot(*(pos[:2] - ppos[:2])) <= 0.7 * WP.PLATE_SPEC.radius and -0.005 <= pos[2] - ppos[2] <= 0.03
+
+
+def fruit_grasping() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _on_plate(data, view, _fruit(view, p), _fruit_plate(view, p))
+
+    return TaskSpec(
+        name="fruit_grasping", robot_types=("g1",), arm_mode="scene",
+        params=(SIDE, ParamSpec("item", (0, 1), 0, "which fruit on table 1")),
+        time_budget=20.0,
+        instructions=("with your {side} hand, put the fruit on the plate", "use your {side} arm to place the fruit on the plate",
+                      "put the fruit on the plate", "place the fruit on your {side} onto the plate"),
+        success=success, failures=COMMON, target=_fruit,
+        doc="a table-1 fruit lies on the table-1 plate")
+
+
+CUP_ITEM = ParamSpec("item", (0, 1), 0, "which tea-bar cup")
+
+
+def _tea_done(data, view, p, s: TaskState, cup: str, pourer: str) -> bool:
+    return (s.liquid_in_cup >= FILL_COUNT and _upright(data, view, cup) and _upright(data, view, pourer)
+            and on_surface(data, view, pourer, WC.TEA_BAR))
+
+
+def tea_pouring() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _tea_done(data, view, p, s, _bar_cup(view, p), _teapot(view, p)) and on_surface(
+            data, view, _bar_cup(view, p), WC.TEA_BAR)
+
+    return TaskSpec(
+        name="tea_pouring", robot_types=("g1",), arm_mode="scene", params=(SIDE, CUP_ITEM), time_budget=30.0,
+        instructions=("with your {side} hand, pour tea into the cup", "use your {side} arm to pour a cup of tea",
+                      "pour tea into the cup", "fill the cup on your {side} with tea"),
+        success=success,
+        failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
+        target=_teapot,
+        doc="the cup holds FILL_COUNT tea particles and teapot and cup stand upright on the bar "
+            "(liquid counted in TaskState: the scene has no tea particles yet)")
+
+
+def _canister_task(tea: str, side: str) -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        c, pot = _canister(view, p), _teapot(view, p)
+        return _lifted(data, view, c, WC.TEA_BAR) and math.hypot(
+            *(prop_pose(data, view, c)[0][:2] - prop_pose(data, view, pot)[0][:2])) <= CANISTER_NEAR_POT
+
+    return TaskSpec(
+        name=f"{tea}_tea", robot_types=("g1",), arm_mode=side,
+        params=(ParamSpec("tea", (tea,), tea, "tea kind, fixed by the task"),), time_budget=20.0,
+        instructions=(f"with your {side} hand, bring the {tea} tea to the teapot",
+                      f"use your {side} arm to pick up the {tea} tea canister",
+                      f"bring the {tea} tea to the teapot", f"get the {tea} tea ready for brewing"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_canister))),), target=_canister,
+        doc=f"the {tea} tea canister is held upright over the teapot, ready to add leaves")
+
+
+def green_tea() -> TaskSpec:
+    return _canister_task("green", "left")
+
+
+def black_tea() -> TaskSpec:
+    return _canister_task("black", "right")
+
+
+def collaborative_tea() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _tea_done(data, view, p, s, _bar_cup(view, p), _teapot(view, p))
+
+    return TaskSpec(
+        name="collaborative_tea", robot_types=("g1",), arm_mode="dual", params=(CUP_ITEM,), time_budget=35.0,
+        instructions=("use both arms to pour tea: hold the cup in one hand and pour with the other",
+                      "with both hands, hold the cup and pour the tea",
+                      "hold up the cup and pour tea into it", "pour a cup of tea while holding the cup"),
+        success=success,
+        failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
+        target=_bar_cup,
+        doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
+
+
+RECEPTACLES = (WC.BIN, WC.TRAY)
+CLEARED_KINDS = (WC.CUP, WC.PLATE, WC.FRUIT, WC.BOTTLE)
+
+
+def _receptacle(view, p) -> str:
+    if p["receptacle"] == WC.BIN:
+        return started_on(view, WC.BIN, WC.table_body(2))[0]
+    return started_on(view, WC.TRAY, WC.PASS_COUNTER)[0]
+
+
+def _table_items(view, p) -> list[str]:
+    return [n for k in CLEARED_KINDS for n in started_on(view, k, WC.table_body(p["table"]))]
+
+
+def desktop_organization() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        r = _receptacle(view, p)
+        inner, h = BIN_INNER if p["receptacle"] == WC.BIN else TRAY_INNER
+        return all(in_container(data, view, n, r, inner, h) for n in _table_items(view, p))
+
+    return TaskSpec(
+        name="desktop_organization", robot_types=("g1",), arm_mode="dual",
+        params=(ParamSpec("table", TABLES, 2, "table to clear (table 2 holds the bin)"),
+                ParamSpec("receptacle", RECEPTACLES, WC.BIN, "where the items go")),
+        time_budget=90.0,
+        instructions=("use both arms to clear the table into the {receptacle}",
+                      "with both hands, put everything on table {table} into the {receptacle}",
+                      "clear table {table}", "tidy up the table: everything goes into the {receptacle}"),
+        success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
+        doc="every cup, plate, fruit and bottle that started on the table lies inside the bin (or on the tray)")
+
+
+def take_from_courier() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = _kitchen_plate(view, p)
+        return (on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
+                and not _on_any_courier(model, data, view, n))
+
+    return TaskSpec(
+        name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, LEVEL), time_budget=30.0,
+        instructions=("use both arms to take the dish from the courier", "with both hands, unload the courier's tray",
+                      "take the dish off the courier", "unload the courier onto the pass counter"),
+        success=success, failures=COMMON, target=_kitchen_plate,
+        doc="the plate rests upright on the pass counter, off every courier tray (couriers start empty: "
+            "the episode setup must load the kitchen-1 plate onto the courier's tray)")
+
+
+def hand_to_courier() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = _pass_steamer(view, p)
+        return (_on_courier_tray(model, data, view, n, p["courier"], p["level"]) and _upright(data, view, n)
+                and _lid_on(data, view, n))
+
+    return TaskSpec(
+        name="hand_to_courier", robot_types=("g1",), arm_mode="scene",
+        params=(SIDE, COURIER, LEVEL, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
+        time_budget=25.0,
+        instructions=("with your {side} hand, put the steamer on the courier's tray",
+                      "use your {side} arm to load the steamer onto the courier",
+                      "put the steamer on the courier's tray", "load the steamer on your {side} onto the courier"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_pass_steamer))),), target=_pass_steamer,
+        doc="a pass-counter steamer stands upright, lid on, on the chosen courier tray")
+
+
+def wipe_table() -> TaskSpec:
+    def items(view, p):
+        return [n for n, h in view.props.items() if h.surface == WC.table_body(p["table"]) and "/" not in n]
+
+    def success(model, data, view, p, s) -> bool:
+        return s.wiped_fraction >= WIPED_FRACTION and all(
+            on_surface(data, view, n, WC.table_body(p["table"])) for n in items(view, p))
+
+    return TaskSpec(
+        name="wipe_table", robot_types=("g1",), arm_mode="scene", params=(SIDE, TABLE), time_budget=40.0,
+        instructions=("with your {side} hand, wipe table {table}", "use your {side} arm to wipe the table",
+                      "wipe the table", "clean the table on your {side}"),
+        success=success, failures=COMMON, target=lambda view, p: None,
+        doc="WIPED_FRACTION of the top swept, nothing knocked off (no cloth in the scene: coverage is "
+            "counted in TaskState from the gripper track)")
+
+
+def restock_cups() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = _bar_cup(view, p)
+        return on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
+
+    return TaskSpec(
+        name="restock_cups", robot_types=("g1",), arm_mode="scene", params=(SIDE, CUP_ITEM), time_budget=30.0,
+        instructions=("with your {side} hand, put a clean cup on the pass counter",
+                      "use your {side} arm to restock the pass counter with a cup",
+                      "restock the cups on the pass counter", "bring the cup on your {side} to the pass counter"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_bar_cup))),), target=_bar_cup,
+        doc="a clean tea-bar cup stands upright on the pass counter")
+
+
+# === courier tasks ==============================================================================
+def guide_party() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        g = data.mocap_pos[view.guests[p["guest"]]]
+        seat = data.site_xpos[view.seats[(p["table"], p["seat"])]]
+        return (_courier_near_table(model, data, view, p["courier"], p["table"])
+                and math.hypot(g[0] - seat[0], g[1] - seat[1]) <= SEATED_RADIUS)
+
+    return TaskSpec(
+        name="guide_party", robot_types=("courier",), arm_mode=None,
+        params=(COURIER, TABLE, SEAT, ParamSpec("guest", tuple(range(8)), 0, "guest body index")),
+        time_budget=60.0,
+        instructions=("guide the guests to table {table}", "show the party to their table"),
+        success=success, failures=COMMON,
+        doc="the courier is beside the table and the guest sits at the seat")
+
+
+def _courier_delivery(name: str, pick, kind_words: str, doc: str) -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = pick(view, p)
+        return (_courier_near_table(model, data, view, p["courier"], p["table"]) and _upright(data, view, n)
+                and _on_courier_tray(model, data, view, n, p["courier"], p["level"]))
+
+    return TaskSpec(
+        name=name, robot_types=("courier",), arm_mode=None,
+        params=(COURIER, LEVEL, TABLE, ParamSpec("item", (0, 1), 0, "which prop of the source counter")),
+        time_budget=60.0,
+        instructions=(f"deliver the {kind_words} to table {{table}}", f"bring the {kind_words} to table {{table}}"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(pick))),), target=pick, doc=doc)
+
+
+def deliver_dishes() -> TaskSpec:
+    return _courier_delivery("deliver_dishes", _pass_steamer, "dishes",
+                             "the courier stands beside the table with the steamer upright on its tray")
+
+
+def deliver_drinks() -> TaskSpec:
+    return _courier_delivery("deliver_drinks", _bar_cup, "drinks",
+                             "the courier stands beside the table with the tea-bar cup upright on its tray")
+
+
+def _at_dish_return(data, view, n) -> bool:
+    """On the dish-return counter, or inside its bin (the scene's stand-in for a dish rack)."""
+    binn = started_on(view, WC.BIN, WC.DISH_RETURN)[0]
+    return on_surface(data, view, n, WC.DISH_RETURN) or in_container(data, view, n, binn, *BIN_INNER)
+
+
+def return_dishes() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _at_dish_return(data, view, _table_plate(view, p))
+
+    return TaskSpec(
+        name="return_dishes", robot_types=("courier",), arm_mode=None, params=(COURIER, LEVEL, TABLE),
+        time_budget=90.0,
+        instructions=("take the dishes from table {table} to the dish return", "return the used dishes"),
+        success=success, failures=COMMON, target=_table_plate,
+        doc="the table's plate is on the dish-return counter or in its bin")
+
+
+def dock_to_charge() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        x, y, yaw = _courier_pose(model, data, p["courier"])
+        dx, dy, dyaw = view.dock_pose(p["dock"])
+        err = (yaw - dyaw + math.pi) % (2 * math.pi) - math.pi
+        return math.hypot(x - dx, y - dy) <= DOCK_RADIUS and abs(err) <= DOCK_YAW_TOL
+
+    return TaskSpec(
+        name="dock_to_charge", robot_types=("courier",), arm_mode=None,
+        # Default dock 2: couriers start on docks 0 and 1, so the default episode has work to do.
+        params=(COURIER, ParamSpec("dock", DOCKS, 2, "charging dock index")), time_budget=60.0,
+        instructions=("go to dock {dock} and charge", "dock to charge"),
+        success=success, failures=COMMON,
+        doc="the courier's yaw axis is on the dock site, heading aligned")
+
+
+# === station-arm tasks ==========================================================================
+def cook_dumplings() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        n = _kitchen_steamer(view, p)
+        top = data.site_xpos[view.station_tops[WC.KITCHEN_0]]
+        spot = top + np.array([*COOK_SPOT_OFFSET, 0.0])
+        return near_site(data, view, n, spot, COOK_RADIUS) and _upright(data, view, n) and _lid_on(data, view, n)
+
+    return TaskSpec(
+        name="cook_dumplings", robot_types=("arm",), arm_mode=None,
+        params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"),), time_budget=40.0,
+        instructions=("cook the dumplings", "put the steamer on the stove"),
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_kitchen_steamer))),), target=_kitchen_steamer,
+        doc="the steamer stands, lid on, on the hot spot (no stove in the scene: the spot is the counter's east end)")
+
+
+def brew_tea() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        c, pot = _canister(view, p), _teapot(view, p)
+        return (s.leaves_in_pot >= 1 and on_surface(data, view, c, WC.TEA_BAR) and _upright(data, view, c)
+                and on_surface(data, view, pot, WC.TEA_BAR) and _upright(data, view, pot))
+
+    return TaskSpec(
+        name="brew_tea", robot_types=("arm",), arm_mode=None,
+        params=(ParamSpec("tea", TEAS, TEAS[0], "tea kind"),), time_budget=40.0,
+        instructions=("brew a pot of {tea} tea", "add {tea} tea leaves to the teapot"),
+        success=success, failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_canister)))),
+        target=_canister,
+        doc="leaves are in the pot and canister and pot stand upright on the bar (leaves counted in TaskState)")
+
+
+def plate_fruit() -> TaskSpec:
+    def fruits(view, p):
+        return started_on(view, WC.FRUIT, WC.KITCHEN_1)
+
+    def success(model, data, view, p, s) -> bool:
+        plate = _kitchen_plate(view, p)
+        return all(_on_plate(data, view, f, plate) for f in fruits(view, p))
+
+    return TaskSpec(
+        name="plate_fruit", robot_types=("arm",), arm_mode=None, params=(), time_budget=40.0,
+        instructions=("plate the fruit", "put the fruit on the plate"),
+        success=success, failures=COMMON, target=lambda view, p: fruits(view, p)[0],
+        doc="both kitchen-1 fruits lie on the kitchen-1 plate (no station arm mounts at kitchen 1 "
+            "in the default layout)")
+
+
+def dispense_drink() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        return _tea_done(data, view, p, s, _bar_cup(view, p), _bar_bottle(view, p)) and on_surface(
+            data, view, _bar_cup(view, p), WC.TEA_BAR)
+
+    return TaskSpec(
+        name="dispense_drink", robot_types=("arm",), arm_mode=None, params=(CUP_ITEM,), time_budget=30.0,
+        instructions=("pour a drink into the cup", "dispense a drink"),
+        success=success,
+        failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_bar_bottle), _one(_bar_cup)))),
+        target=_bar_bottle,
+        doc="the cup on the bar holds FILL_COUNT particles from the bottle, both upright (liquid counted in TaskState)")
+
+
+def load_dish_rack() -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        binn = started_on(view, WC.BIN, WC.DISH_RETURN)[0]
+        return in_container(data, view, _table_plate(view, p), binn, *BIN_INNER)
+
+    return TaskSpec(
+        name="load_dish_rack", robot_types=("arm",), arm_mode=None, params=(TABLE,), time_budget=30.0,
+        instructions=("load the dish into the rack", "put the used plate in the rack"),
+        success=success, failures=COMMON, target=_table_plate,
+        doc="the table's plate lies in the dish-return bin (the scene's stand-in for a rack; "
+            "no station arm mounts at the dish return in the default layout)")
