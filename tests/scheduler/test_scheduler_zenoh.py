@@ -7,10 +7,22 @@ from collections import Counter
 
 import pytest
 
-from scheduler import BusConfig, BusError, FaultSpec, Outcome, RobotClient, StandInFault, ZenohSchedulerBus
+from scheduler import (
+    BusConfig,
+    BusError,
+    FaultSpec,
+    LocalBus,
+    Outcome,
+    RobotClient,
+    ServiceScheduler,
+    StandInFault,
+    ZenohSchedulerBus,
+    build_standins,
+    run_lockstep,
+)
 from scheduler.protocol import Command
 
-from scheduler_testkit import DT, kinds, small_service
+from scheduler_testkit import DT, DURATIONS, kinds, small_service
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -172,3 +184,15 @@ def test_bad_config_file_is_a_bus_error(tmp_path):
     f.write_text("{ mode: ")
     with pytest.raises(BusError, match=r"^bus.config_file: cannot load"):
         RobotClient(BusConfig(config_file=str(f)), "g1_0")
+
+
+def test_zenoh_and_in_memory_bus_give_the_same_event_log(zenoh_trial):
+    svc = small_service(arrivals={"parties": 2, "mean_interarrival_s": 3.0})
+    tr = zenoh_trial(svc, seed=9)
+    tr.run()
+    bus = LocalBus("t")
+    links = {r.id: bus.link(r.id) for r in tr.cfg.robots}
+    s = ServiceScheduler(tr.cfg, bus, "nearest_idle", seed=9)
+    run_lockstep(s, bus, build_standins(tr.cfg, links, 9, durations=DURATIONS), dt=DT, max_ticks=3000)
+    assert tr.scheduler.finished and s.finished
+    assert tr.scheduler.events == s.events
