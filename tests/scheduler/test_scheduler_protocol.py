@@ -74,3 +74,19 @@ def test_delayed_messages_arrive_later():
 def test_fault_spec_validated():
     with pytest.raises(SchedulerConfigError, match=r"^faults.drop: must be in \[0, 1\], got 1.5$"):
         FaultSpec(drop=1.5)
+
+
+def test_scheduler_imports_nothing_of_the_simulator_and_decides_without_wall_clock():
+    import ast
+    import pathlib
+
+    import scheduler
+
+    root = pathlib.Path(scheduler.__file__).parent
+    for f in root.glob("*.py"):
+        tree = ast.parse(f.read_text())
+        mods = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        mods |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not mods & {"restaurant", "agents", "worlds", "taoda_policy", "mujoco"}, f.name
+        if f.name in ("core.py", "dispatch.py", "config.py", "events.py", "robots.py"):
+            assert "time" not in mods, f"{f.name} must not read the wall clock"
