@@ -34,7 +34,7 @@ class TableSpec:
     half_y: float = 0.4  # top half-extent along y [m]
     height: float = 0.75  # top surface height [m]
     seats: int = 4  # chairs: 2 or 4, split between the two long sides
-    service_distance: float = 0.55  # base centre of a serving robot from the service end [m]
+    service_distance: float = 0.45  # base centre of a serving robot from the service end [m]
 
     def __post_init__(self) -> None:
         if not (0.3 <= self.half_x <= 1.5 and 0.2 <= self.half_y <= 1.5):
