@@ -54,6 +54,7 @@ class TaskState:
     liquid_in_cup: int = 0  # liquid particles that landed inside the target cup
     leaves_in_pot: int = 0  # tea-leaf portions that landed inside the teapot
     wiped_fraction: float = 0.0  # fraction of the table top swept by a gripper, in [0, 1]
+    cook_seconds: float = 0.0  # time the steamer has stood on the cooking spot so far [s]
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from worlds.view import SceneView
 PLACE_RADIUS = 0.12  # a served dish counts as at a place setting within this of the place site [m]
 LIFT_HEIGHT = 0.05  # a grasped prop counts as lifted this far above its start surface [m]
 FILL_COUNT = 15  # liquid particles in the cup that make a served drink
-NEAR_TABLE = 1.6  # a courier serves a table from within this of its centre (beyond the chairs) [m]
+NEAR_TABLE = 0.5  # a courier serves a table from within this of the table's approach site [m]
 SEATED_RADIUS = 0.3  # a guest counts as seated within this of the seat site in plan [m]
 DOCK_RADIUS = 0.1  # a docked courier's yaw axis is within this of the dock site [m]
 DOCK_YAW_TOL = 0.25  # ... and its heading within this of the dock's [rad]
@@ -38,6 +38,9 @@ CANISTER_NEAR_POT = 0.12  # a canister held ready to add leaves is within this o
 # the arm's base at the counter centre (layout.arm_mounts).
 COOK_SPOT_OFFSET = (0.6, 0.0)  # from the station top centre [m]
 COOK_RADIUS = 0.1  # [m]
+# Steaming takes time, and a steamer may start on the spot by chance: the scorer integrates
+# the time on the spot into TaskState.cook_seconds, and done needs this much of it.
+COOK_SECONDS = 10.0  # [s]
 # Inner half extents and rim heights of the receptacle props (worlds.props.add_bin / add_tray).
 BIN_INNER = ((0.15, 0.11), 0.12)
 TRAY_INNER = ((0.19, 0.14), 0.03)
@@ -101,9 +104,10 @@ def _on_any_courier(model, data, view, name: str) -> bool:
 
 
 def _courier_near_table(model, data, view, rid: str, table: int) -> bool:
-    t = view.layout.tables[table]
+    """The courier stands at the table's service end (its approach site), where guests reach the trays."""
+    ax, ay, _ = view.approach_pose(WC.table_body(table))
     x, y, _ = _courier_pose(model, data, rid)
-    return math.hypot(x - t.x, y - t.y) <= NEAR_TABLE
+    return math.hypot(x - ax, y - ay) <= NEAR_TABLE
 
 
 def _place_pos(data, view, table: int, seat: int) -> np.ndarray:
@@ -489,14 +493,16 @@ def cook_dumplings() -> TaskSpec:
         n = _kitchen_steamer(view, p)
         top = data.site_xpos[view.station_tops[WC.KITCHEN_0]]
         spot = top + np.array([*COOK_SPOT_OFFSET, 0.0])
-        return near_site(data, view, n, spot, COOK_RADIUS) and _upright(data, view, n) and _lid_on(data, view, n)
+        return (s.cook_seconds >= COOK_SECONDS and near_site(data, view, n, spot, COOK_RADIUS)
+                and _upright(data, view, n) and _lid_on(data, view, n))
 
     return TaskSpec(
         name="cook_dumplings", robot_types=("arm",), arm_mode=None,
         params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"),), time_budget=40.0,
         instructions=("cook the dumplings", "put the steamer on the stove"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_kitchen_steamer))),), target=_kitchen_steamer,
-        doc="the steamer stands, lid on, on the hot spot (no stove in the scene: the spot is the counter's east end)")
+        doc="the steamer has stood COOK_SECONDS, lid on, on the hot spot (no stove in the scene: the spot is the "
+            "counter's east end; time on it is counted in TaskState)")
 
 
 def brew_tea() -> TaskSpec:

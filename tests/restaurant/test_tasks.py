@@ -1,0 +1,365 @@
+"""Contracts of the service-task library, over every registered task.
+
+Success and failure predicates are checked on ground truth written straight into the sim
+(teleported props, courier poses, guests, TaskState counters) then ``mj_forward``: a
+hand-made success must read as success and each hand-made failure as that failure.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import mujoco
+import numpy as np
+import pytest
+
+from restaurant.env import EnvConfig, RestaurantEnv
+from restaurant.errors import RestaurantError
+from restaurant.tasks import library as L
+from restaurant.tasks.base import ParamSpec, TaskSpec, TaskState, robot_touches_guest, started_on, upright
+from restaurant.tasks.registry import TASKS, UnknownTaskError, load, task_table
+from worlds import constants as WC
+from worlds import props as WP
+
+EXPLICIT = re.compile(r"left hand|left arm|right hand|right arm|both arms|both hands", re.I)
+NAMES = sorted(TASKS)
+SCHEDULER_NAMES = {
+    "steamer_delivery_left", "steamer_delivery_right", "bottle_grasping", "fruit_grasping", "tea_pouring",
+    "green_tea", "black_tea", "collaborative_tea", "desktop_organization", "take_from_courier",
+    "hand_to_courier", "wipe_table", "restock_cups", "guide_party", "deliver_dishes", "deliver_drinks",
+    "return_dishes", "dock_to_charge", "cook_dumplings", "brew_tea", "plate_fruit", "dispense_drink",
+    "load_dish_rack"}
+ROUTES = {"left": {(1, 0)}, "right": {(0, 1)}, "dual": {(1, 1)}, "scene": {(1, 0), (0, 1)}}
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = RestaurantEnv(EnvConfig(cameras=False), render_mode=None)
+    yield e
+    e.close()
+
+
+@pytest.fixture
+def fresh(env):
+    env.reset(seed=7)
+    return env
+
+
+# --- sim writers ---------------------------------------------------------------------------------
+def _quat_yaw(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def put(env, name: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+    """Teleports a prop (and a steamer's lid with it, on top) to ``pos`` [m] at rest."""
+    h = env.view.props[name]
+    env.data.qpos[h.qpos:h.qpos + 7] = [*pos, *quat]
+    env.data.qvel[h.dof:h.dof + 6] = 0.0
+    lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+    if lid in env.view.props:
+        put(env, lid, (pos[0], pos[1], pos[2] + WP.STEAMER_SPEC.height + 0.001), quat)
+
+
+def pos_of(env, name: str) -> np.ndarray:
+    a = env.view.props[name].qpos
+    return env.data.qpos[a:a + 3].copy()
+
+
+def site(env, sid: int) -> np.ndarray:
+    return env.data.site_xpos[sid].copy()
+
+
+def top(env, surface: str) -> np.ndarray:
+    return site(env, env.view.station_tops[surface])
+
+
+def table_top(env, i: int) -> np.ndarray:
+    return site(env, env.view.table_tops[i])
+
+
+def courier_tray(env, rid: str, level: int) -> np.ndarray:
+    from agents.courier import constants as CK
+    return site(env, env.model.site(f"{rid}/{CK.TRAY_SITES[level]}").id)
+
+
+def courier_to_table(env, rid: str, table: int) -> None:
+    x, y, yaw = env.view.approach_pose(WC.table_body(table))
+    env.robots[rid].set_pose(env.data, x, y, yaw)
+    mujoco.mj_forward(env.model, env.data)
+
+
+def _lift(z: float):
+    return lambda p: (p[0], p[1], p[2] + z)
+
+
+# --- hand-made successes: (task, params, state) -> writes the done state into the sim ----------------
+def _s_steamer(env, t, p, s):
+    put(env, t.target(env.view, p), site(env, env.view.places[(p["table"], p["seat"])]) + [0, 0, 0.0005])
+
+
+def _s_bottle(env, t, p, s):
+    put(env, t.target(env.view, p), pos_of(env, t.target(env.view, p)) + [0, 0, 0.12])
+
+
+def _s_fruit(env, t, p, s):
+    plate = started_on(env.view, WC.PLATE, WC.table_body(1))[0]
+    put(env, t.target(env.view, p), pos_of(env, plate) + [0.01, 0, 0.009])
+
+
+def _s_fill(env, t, p, s):
+    s.liquid_in_cup = L.FILL_COUNT
+
+
+def _s_canister(env, t, p, s):
+    pot = started_on(env.view, WC.TEAPOT, WC.TEA_BAR)[0]
+    put(env, t.target(env.view, p), pos_of(env, pot) + [0.05, 0.0, 0.2])
+
+
+def _s_desk(env, t, p, s):
+    binn = started_on(env.view, WC.BIN, WC.table_body(2))[0]
+    for k, n in enumerate(L._table_items(env.view, p)):
+        put(env, n, pos_of(env, binn) + [0.03 * k - 0.03, 0, 0.01])
+
+
+def _s_on(surface):
+    def f(env, t, p, s):
+        put(env, t.target(env.view, p), top(env, surface) + [0.1, 0, 0.0005])
+    return f
+
+
+def _s_hand_to_courier(env, t, p, s):
+    put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
+
+
+def _s_wipe(env, t, p, s):
+    s.wiped_fraction = 1.0
+
+
+def _s_guide(env, t, p, s):
+    courier_to_table(env, p["courier"], p["table"])
+    env.data.mocap_pos[env.view.guests[p["guest"]]] = site(env, env.view.seats[(p["table"], p["seat"])])
+
+
+def _s_deliver(env, t, p, s):
+    courier_to_table(env, p["courier"], p["table"])
+    put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
+
+
+def _s_dock(env, t, p, s):
+    env.robots[p["courier"]].set_pose(env.data, *env.view.dock_pose(p["dock"]))
+
+
+def _s_cook(env, t, p, s):
+    put(env, t.target(env.view, p), top(env, WC.KITCHEN_0) + [*L.COOK_SPOT_OFFSET, 0.0005])
+    s.cook_seconds = L.COOK_SECONDS
+
+
+def _s_leaves(env, t, p, s):
+    s.leaves_in_pot = 1
+
+
+def _s_plate_fruit(env, t, p, s):
+    plate = started_on(env.view, WC.PLATE, WC.KITCHEN_1)[0]
+    for k, f in enumerate(started_on(env.view, WC.FRUIT, WC.KITCHEN_1)):
+        put(env, f, pos_of(env, plate) + [0.03 * k - 0.015, 0, 0.009])
+
+
+def _s_rack(env, t, p, s):
+    binn = started_on(env.view, WC.BIN, WC.DISH_RETURN)[0]
+    put(env, t.target(env.view, p), pos_of(env, binn) + [0, 0, 0.01])
+
+
+SUCCESS = {
+    "steamer_delivery_left": _s_steamer, "steamer_delivery_right": _s_steamer, "bottle_grasping": _s_bottle,
+    "fruit_grasping": _s_fruit, "tea_pouring": _s_fill, "green_tea": _s_canister, "black_tea": _s_canister,
+    "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_on(WC.PASS_COUNTER),
+    "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(WC.PASS_COUNTER),
+    "guide_party": _s_guide, "deliver_dishes": _s_deliver, "deliver_drinks": _s_deliver,
+    "return_dishes": _s_on(WC.DISH_RETURN), "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
+    "brew_tea": _s_leaves, "plate_fruit": _s_plate_fruit, "dispense_drink": _s_fill, "load_dish_rack": _s_rack,
+}
+# Tasks whose success is only a TaskState counter plus props at rest where they start.
+STATE_ONLY = {"tea_pouring", "collaborative_tea", "wipe_table", "brew_tea", "dispense_drink"}
+
+
+def make_success(env, name):
+    t, s = load(name), TaskState()
+    p = t.resolve()
+    SUCCESS[name](env, t, p, s)
+    mujoco.mj_forward(env.model, env.data)
+    return t, p, s
+
+
+# --- registry --------------------------------------------------------------------------------------
+def test_registry_holds_the_scheduler_names():
+    assert SCHEDULER_NAMES <= set(TASKS) and len(TASKS) >= 20
+    assert set(SUCCESS) == set(TASKS)  # every task has a hand-made success below
+
+
+def test_unknown_task_message_word_for_word():
+    with pytest.raises(UnknownTaskError) as err:
+        load("steamer_delivery_lft")
+    assert str(err.value) == (f"unknown task 'steamer_delivery_lft': expected one of {sorted(TASKS)}; "
+                              "did you mean 'steamer_delivery_left'?")
+    assert isinstance(err.value, RestaurantError)
+    with pytest.raises(UnknownTaskError) as err:
+        load("zzz")
+    assert str(err.value) == f"unknown task 'zzz': expected one of {sorted(TASKS)}"
+
+
+def test_task_table_rows():
+    rows = task_table()
+    assert [r["name"] for r in rows] == list(TASKS)
+    assert all(set(r) == {"name", "robot_types", "arm_mode", "instructions", "time_budget"} for r in rows)
+
+
+def test_cli_prints_every_task(capsys):
+    import argparse
+
+    from restaurant.tasks import cli
+    parser = argparse.ArgumentParser()
+    cli.add_subcommand(parser.add_subparsers())
+    args = parser.parse_args(["tasks"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert all(n in out for n in TASKS) and "budget [s]" in out
+
+
+# --- spec contracts --------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_spec_is_valid(name):
+    t = load(name)
+    assert isinstance(t, TaskSpec) and t.name == name and t.time_budget > 0
+    assert t.resolve() == t.default_params()
+    pool = t.instruction_pool()
+    assert pool and all(s.strip() and "{" not in s for s in pool)
+    if "g1" in t.robot_types:
+        for side_params in ([{"side": "left"}, {"side": "right"}] if t.arm_mode == "scene" else [{}]):
+            pool = t.instruction_pool(side_params)
+            explicit = [s for s in pool if EXPLICIT.search(s)]
+            assert explicit and len(explicit) < len(pool), pool
+            route = t.route_label(side_params)
+            assert route in ROUTES[t.arm_mode]
+            # An explicit phrasing names exactly the arm(s) of the route label.
+            for s in explicit:
+                said = (int(bool(re.search(r"left (hand|arm)|both", s))), int(bool(re.search(r"right (hand|arm)|both", s))))
+                assert said == route, (s, route)
+    else:
+        assert t.arm_mode is None
+        with pytest.raises(ValueError, match="not a G1 task"):
+            t.route_label()
+
+
+def test_scene_route_follows_the_side_parameter():
+    t = load("bottle_grasping")
+    assert t.route_label({"side": "left"}) == (1, 0) and t.route_label({"side": "right"}) == (0, 1)
+    assert load("collaborative_tea").route_label() == (1, 1)
+    with pytest.raises(ValueError, match="parameter side='up' is not one of"):
+        t.route_label({"side": "up"})
+
+
+def _spec(**kw):
+    base = dict(name="x_task", robot_types=("g1",), arm_mode="left", params=(), time_budget=10.0,
+                instructions=("with your left hand, do it", "do it"), success=lambda *a: False, failures=())
+    base.update(kw)
+    return TaskSpec(**base)
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(name="Bad Name"), "TaskSpec.name"),
+    (dict(robot_types=("dog",)), "TaskSpec.robot_types"),
+    (dict(arm_mode="both"), "TaskSpec.arm_mode"),
+    (dict(robot_types=("arm",)), "TaskSpec.arm_mode"),
+    (dict(arm_mode="scene"), "TaskSpec.params"),
+    (dict(time_budget=0.0), "TaskSpec.time_budget"),
+    (dict(instructions=("do it",)), "TaskSpec.instructions"),
+    (dict(instructions=("with your left hand, do it",)), "TaskSpec.instructions"),
+    (dict(instructions=("with your left hand, go to {table}", "go")), "TaskSpec.instructions"),
+    (dict(success=None), "TaskSpec.success"),
+    (dict(failures=(("x", None),)), "TaskSpec.failures"),
+])
+def test_spec_validation_names_the_field(kw, field):
+    with pytest.raises(ValueError, match=re.escape(field)):
+        _spec(**kw)
+
+
+def test_param_spec_validation():
+    with pytest.raises(ValueError, match=r"ParamSpec.default of 'table': 9 is not one of \(0, 1\)"):
+        ParamSpec("table", (0, 1), 9)
+
+
+# --- predicates on ground truth -------------------------------------------------------------------
+def test_predicate_helpers():
+    q90 = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
+    assert upright([1, 0, 0, 0]) and upright(_quat_yaw(2.0)) and not upright(q90)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 7])
+def test_fresh_reset_is_neither_done_nor_failed(env, seed):
+    # Several seeds: props land at random, and none may land "done" by chance.
+    env.reset(seed=seed)
+    for name in NAMES:
+        t = load(name)
+        assert not t.is_success(env.model, env.data, env.view), name
+        assert t.failure(env.model, env.data, env.view) is None, name
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_hand_made_success(fresh, name):
+    t, p, s = make_success(fresh, name)
+    assert t.is_success(fresh.model, fresh.data, fresh.view, p, s)
+    assert t.failure(fresh.model, fresh.data, fresh.view, p, s) is None
+
+
+@pytest.mark.parametrize("name", sorted(set(NAMES) - STATE_ONLY - {"guide_party", "dock_to_charge"}))
+def test_target_on_the_wrong_table_is_not_success(fresh, name):
+    t, p, s = make_success(fresh, name)
+    wrong = 3 if p.get("table", 0) != 3 else 0
+    for n in ([t.target(fresh.view, p)] if name != "desktop_organization" else L._table_items(fresh.view, p)):
+        put(fresh, n, table_top(fresh, wrong) + [0, 0, 0.0005])
+    mujoco.mj_forward(fresh.model, fresh.data)
+    assert not t.is_success(fresh.model, fresh.data, fresh.view, p, s)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_prop_on_the_floor_is_dropped(fresh, name):
+    t = load(name)
+    p = t.resolve()
+    victim = t.target(fresh.view, p) or next(iter(fresh.view.props))
+    put(fresh, victim, (0.8, 0.0, 0.0005))
+    mujoco.mj_forward(fresh.model, fresh.data)
+    assert t.failure(fresh.model, fresh.data, fresh.view, p) == "dropped"
+    assert not t.is_success(fresh.model, fresh.data, fresh.view, p)
+
+
+@pytest.mark.parametrize("name", sorted(n for n in NAMES if "tipped" in dict(load(n).failures)))
+def test_target_tilted_90_degrees_is_tipped(fresh, name):
+    t, p, s = make_success(fresh, name)
+    n = t.target(fresh.view, p)
+    put(fresh, n, pos_of(fresh, n), [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0])
+    mujoco.mj_forward(fresh.model, fresh.data)
+    assert t.failure(fresh.model, fresh.data, fresh.view, p, s) == "tipped"
+    assert not t.is_success(fresh.model, fresh.data, fresh.view, p, s)
+
+
+@pytest.mark.parametrize("name", sorted(n for n in NAMES if "spill" in dict(load(n).failures)))
+def test_spill_counter_fails(fresh, name):
+    t, p, s = make_success(fresh, name)
+    s.spill_count = 1
+    assert t.failure(fresh.model, fresh.data, fresh.view, p, s) == "spill"
+
+
+def test_spill_is_a_failure_of_the_pouring_tasks():
+    assert {"tea_pouring", "collaborative_tea", "dispense_drink"} <= {
+        n for n in NAMES if "spill" in dict(load(n).failures)}
+
+
+def test_guest_contact_fails_every_task(fresh):
+    assert not robot_touches_guest(fresh.model, fresh.data)
+    x, y, _ = fresh.robots["g1_0"].base_pose(fresh.data)
+    fresh.data.mocap_pos[fresh.view.guests[0]] = (x, y, 0.0)
+    mujoco.mj_forward(fresh.model, fresh.data)
+    assert robot_touches_guest(fresh.model, fresh.data)
+    for name in NAMES:
+        assert load(name).failure(fresh.model, fresh.data, fresh.view) == "guest_contact", name
