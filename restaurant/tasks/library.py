@@ -9,9 +9,7 @@ the predicate is written over what exists and the factory's ``doc`` says so.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
 
-import mujoco
 import numpy as np
 
 from agents.courier import constants as CK

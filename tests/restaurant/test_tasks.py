@@ -89,10 +89,6 @@ def courier_to_table(env, rid: str, table: int) -> None:
     mujoco.mj_forward(env.model, env.data)
 
 
-def _lift(z: float):
-    return lambda p: (p[0], p[1], p[2] + z)
-
-
 # --- hand-made successes: (task, params, state) -> writes the done state into the sim ----------------
 def _s_steamer(env, t, p, s):
     put(env, t.target(env.view, p), site(env, env.view.places[(p["table"], p["seat"])]) + [0, 0, 0.0005])
@@ -303,6 +299,27 @@ def test_fresh_reset_is_neither_done_nor_failed(env, seed):
         t = load(name)
         assert not t.is_success(env.model, env.data, env.view), name
         assert t.failure(env.model, env.data, env.view) is None, name
+
+
+def test_settled_physics_is_neither_done_nor_failed(env):
+    # Two seconds of holding still: props settle on their surfaces without reading as dropped,
+    # tipped or done (predicates must not depend on the exact spawn height).
+    env.reset(seed=3)
+    hold = {}
+    for a in env.agents:
+        if a.startswith("g1"):
+            hold[a] = env.robots[a].hold_action(env.data)
+        elif a.startswith("arm"):
+            obs = env.robots[a].observe(env.data)
+            hold[a] = np.r_[obs["qpos"], 1.0].astype(np.float32)
+        else:
+            hold[a] = np.zeros(2, np.float32)
+    for _ in range(40):
+        env.step(hold)
+    assert env.failure is None
+    for name in NAMES:
+        t = load(name)
+        assert not t.is_success(env.model, env.data, env.view) and t.failure(env.model, env.data, env.view) is None, name
 
 
 @pytest.mark.parametrize("name", NAMES)
