@@ -69,6 +69,7 @@ def dock_site(i: int) -> str:
 # Prop kinds (body names are ``f"{kind}_{i}"``; lids are ``f"{kind}_{i}/lid"`` bodies).
 STEAMER = "steamer"
 STEAMER_LID_SUFFIX = "lid"
+TEAPOT_SPOUT_SUFFIX = "spout"  # site ``f"{teapot}/{TEAPOT_SPOUT_SUFFIX}"`` at the spout tip
 TEAPOT = "teapot"
 CUP = "cup"
 BOTTLE = "bottle"

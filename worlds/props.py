@@ -126,7 +126,7 @@ def add_teapot(parent, name, pos, yaw=0.0) -> mujoco.MjsBody:
     _geom(b, BOX, (0.01, 0.015, 0.035), pos=(-s.radius - 0.03, 0, 0.055), mass=0.03, rgba=clay)
     _geom(b, BOX, (0.015, 0.01, 0.006), pos=(-s.radius - 0.012, 0, 0.085), mass=0.01, rgba=clay)
     _geom(b, BOX, (0.015, 0.01, 0.006), pos=(-s.radius - 0.012, 0, 0.025), mass=0.01, rgba=clay)
-    b.add_site(name=f"{name}/spout", pos=[s.radius + 0.05, 0, 0.09], size=[0.005, 0, 0], group=5)
+    b.add_site(name=f"{name}/{C.TEAPOT_SPOUT_SUFFIX}", pos=[s.radius + 0.05, 0, 0.09], size=[0.005, 0, 0], group=5)
     return b
 
 

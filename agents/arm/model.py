@@ -166,6 +166,11 @@ class ArmRobot:
         data.ctrl[self.arm_actuator_ids] = np.clip(a[:6], self.joint_low, self.joint_high)
         data.ctrl[self.gripper_actuator_ids] = np.clip(a[6], 0.0, 1.0) * self.gripper_config.stroke
 
+    def hold_action(self, data: mujoco.MjData) -> np.ndarray:
+        """The action that keeps the arm where it is commanded now, shape (7,)."""
+        return np.r_[data.ctrl[self.arm_actuator_ids],
+                     data.ctrl[self.gripper_actuator_ids[0]] / self.gripper_config.stroke].astype(np.float32)
+
     def set_joint_state(self, data: mujoco.MjData, qpos: np.ndarray, gripper_cmd: float = 1.0) -> None:
         """Teleport the arm's joints (reset only, not during an episode) and hold them there."""
         data.qpos[self.qpos_adr] = qpos

@@ -163,6 +163,10 @@ class CourierRobot:
         slide = self._world_to_slide @ np.array([v * math.cos(yaw), v * math.sin(yaw)])
         data.ctrl[self.actuator_ids] = (slide[0], slide[1], w)
 
+    def hold_action(self, data: mujoco.MjData) -> np.ndarray:
+        """The action that keeps the courier where it is: zero speed and yaw rate, shape (2,)."""
+        return np.zeros(2, np.float32)
+
     def velocity(self, data: mujoco.MjData) -> np.ndarray:
         """(2,) forward speed along the heading [m/s] and yaw rate [rad/s]."""
         world = self._slide_to_world @ data.qvel[self.dof_adr[:2]]

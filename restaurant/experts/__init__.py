@@ -1,0 +1,1 @@
+"""Scripted experts: one per service task, acting only through the robots' actuators."""

@@ -1,0 +1,152 @@
+"""The expert interface and the episode runner that scores an expert against its task.
+
+An :class:`Expert` performs one task on one robot. ``setup`` builds the episode's initial
+state right after ``env.reset`` (robot at its work pose, task objects at randomised poses:
+this is the only time anything is placed directly); from then on ``act`` returns the robot's
+action each control tick, so the expert moves objects only through the robot's actuators,
+as a policy would.
+
+:func:`run_episode` resets the env, runs the expert, updates the task's counters (the tea
+stream), checks the task's failure and success predicates every tick, and returns one
+:class:`EpisodeResult`. ``on_step`` receives every tick (for demonstration recording).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import mujoco
+import numpy as np
+
+from restaurant.env import RestaurantEnv
+from restaurant.errors import RestaurantError
+from restaurant.tasks.base import TaskSpec, TaskState
+from restaurant.tasks.registry import load as load_task
+
+SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
+
+
+class ExpertError(RestaurantError):
+    """An expert cannot set up or run its task (unknown task, missing robot)."""
+
+
+class Expert(abc.ABC):
+    """Scripted expert for one task on one robot.
+
+    Args:
+        env: the restaurant, already reset.
+        robot_id: the robot that performs the task.
+        task: the task spec.
+        params: resolved task parameters.
+        rng: the episode's generator (poses, timing, initial arm states).
+    """
+
+    def __init__(self, env: RestaurantEnv, robot_id: str, task: TaskSpec, params: Mapping[str, Any],
+                 rng: np.random.Generator) -> None:
+        self.env, self.robot_id, self.task, self.params, self.rng = env, robot_id, task, dict(params), rng
+        self.robot = env.robots[robot_id]
+        self.failure: str | None = None  # set when the expert cannot go on
+
+    @abc.abstractmethod
+    def setup(self) -> None:
+        """Builds the initial state of the episode (called once, before the first tick)."""
+
+    @abc.abstractmethod
+    def act(self) -> np.ndarray:
+        """This tick's action for ``robot_id``."""
+
+    @property
+    @abc.abstractmethod
+    def done(self) -> bool:
+        """The expert has finished its motion."""
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        """Updates the task's counters (e.g. the tea stream) after a physics step; default: nothing."""
+
+
+def hold_actions(env: RestaurantEnv, exclude: str | None = None) -> dict[str, np.ndarray]:
+    """Actions that keep every robot (but ``exclude``) where it is."""
+    return {a: env.robots[a].hold_action(env.data) for a in env.agents if a != exclude}
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Outcome of one expert episode."""
+
+    task: str
+    seed: int
+    params: dict
+    robot: str
+    success: bool
+    reason: str  # "success", a failure predicate's reason, "timeout", "expert: ...", "physics: ..."
+    steps: int  # control ticks run
+    sim_time: float  # [s]
+    instruction: str
+    route: tuple[int, int] | None  # G1 tasks: [r_L, r_R]
+
+
+def sample_params(task: TaskSpec, rng: np.random.Generator) -> dict[str, Any]:
+    """Episode parameters drawn uniformly from each parameter's choices (variety for demos)."""
+    return {p.name: p.choices[int(rng.integers(len(p.choices)))] for p in task.params}
+
+
+def pick_robot(env: RestaurantEnv, task: TaskSpec, params: Mapping[str, Any]) -> str:
+    """The robot that performs ``task``: the one named by a robot parameter, else the first capable one."""
+    for key in ("courier",):
+        if key in params:
+            return str(params[key])
+    for rid, rtype in env.config.robots:
+        if rtype in task.robot_types:
+            return rid
+    raise ExpertError(f"task {task.name}: no robot of type {task.robot_types} in the scenario")
+
+
+def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[Expert],
+                params: Mapping[str, Any] | None = None,
+                on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None) -> EpisodeResult:
+    """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
+    task = load_task(task_name)
+    rng = np.random.default_rng(seed)
+    p = task.resolve(params if params is not None else sample_params(task, rng))
+    env.reset(seed=seed)
+    robot_id = pick_robot(env, task, p)
+    expert = expert_cls(env, robot_id, task, p, rng)
+    expert.setup()
+    mujoco.mj_forward(env.model, env.data)
+    instruction = task.sample_instruction(rng, p)
+    route = task.route_label(p) if task.arm_mode is not None else None
+    state = TaskState()
+    dt = env.config.control_dt
+    budget_steps = int(round(task.time_budget / dt))
+    settle_steps = int(round(SETTLE_S / dt))
+    reason, success, k, settled = "timeout", False, 0, 0
+    m, d, view = env.model, env.data, env.view
+    while k < budget_steps:
+        action = expert.act()
+        if expert.failure:
+            reason = f"expert: {expert.failure}"
+            break
+        if on_step is not None:
+            on_step(env, robot_id, action, expert, k)
+        actions = hold_actions(env, exclude=robot_id)
+        actions[robot_id] = action
+        env.step(actions)
+        k += 1
+        if env.failure:
+            reason = env.failure
+            break
+        expert.monitor(state, dt)
+        failed = next((r for r, pred in task.failures if pred(m, d, view, p, state)), None)
+        if failed:
+            reason = failed
+            break
+        if expert.done:
+            settled += 1
+            if settled >= settle_steps:
+                success = bool(task.success(m, d, view, p, state))
+                reason = "success" if success else "not done"
+                break
+    return EpisodeResult(task_name, seed, dict(p), robot_id, success, reason, k, k * dt, instruction,
+                         tuple(route) if route else None)
