@@ -1,4 +1,11 @@
-"""``restaurant`` command line: ``restaurant demo`` builds the default scenario, steps it and writes a picture."""
+"""``restaurant`` command line.
+
+- ``restaurant demo``: build the default scenario, step it, write an overview picture;
+- ``restaurant validate FILE``: check a scenario file, run nothing;
+- ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events).
+
+Every error the package raises on purpose prints ``restaurant: error: <one line>`` and exits 2.
+"""
 
 from __future__ import annotations
 
@@ -51,6 +58,22 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    from restaurant.scenario import load_scenario
+
+    sc = load_scenario(args.file)
+    print(f"ok: {sc.name} ({len(sc.robots)} robots, {len(sc.service.menu)} menu items, "
+          f"{len(sc.task_types())} task types)")
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from restaurant.inspect_rrd import format_summary, summarize
+
+    print(format_summary(summarize(args.file), max_events=args.events))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="restaurant", description="TAO-DA restaurant simulator")
     sub = p.add_subparsers(dest="command", required=True)
@@ -61,6 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--width", type=int, default=960)
     d.add_argument("--height", type=int, default=720)
     d.set_defaults(func=_demo)
+    v = sub.add_parser("validate", help="check a scenario file (writes nothing, runs nothing)")
+    v.add_argument("file", help="scenario YAML")
+    v.set_defaults(func=_validate)
+    i = sub.add_parser("inspect", help="summarise a Rerun recording: entities, sim-time range, events per robot")
+    i.add_argument("file", help=".rrd file written by a trial")
+    i.add_argument("--events", type=int, default=5, help="events to list per robot (the rest are counted)")
+    i.set_defaults(func=_inspect)
     return p
 
 

@@ -1,0 +1,130 @@
+# Default full-service scenario: six robots of three types, four tables, a menu whose task
+# graphs cover all 23 task types of the capabilities list. Every key is documented in
+# restaurant/scenario.py (scenario keys) and scheduler/config.py (the `service` section).
+# Times are sim seconds; points are metres on the default floor plan (worlds.layout):
+# tables at their service pose, counters at their approach point, docks at the dock pose.
+name: default
+seed: 0
+trials: 101                    # the paper ran 101 full-process trials
+control_dt: 0.05               # 20 Hz control [s]
+trial_time_budget_s: 1800.0    # an unfinished service fails after 30 min of sim time
+n_guests: 8
+record: false
+policies:                      # per robot type; a robot's own `policy` overrides it
+  g1: dual_tower_default
+  courier: expert
+  arm: expert
+policy_latency_s:              # modelled inference latency per policy [s sim]
+  dual_tower_default: 0.048
+  expert: 0.0
+robots:
+  - {id: g1_0, type: g1}
+  - {id: g1_1, type: g1}
+  - {id: courier_0, type: courier}
+  - {id: courier_1, type: courier}
+  - {id: arm_0, type: arm}
+  - {id: arm_1, type: arm}
+bus:
+  zenoh_config: null           # null = in-process loopback peer, multicast scouting off
+  barrier_timeout_s: 0.5       # bound of the deterministic tick barrier [s wall clock]
+service:
+  stations:
+    entrance: [-5.4, 0.0]
+    table_0: [-2.15, 1.7]
+    table_1: [0.75, 1.7]
+    table_2: [-2.15, -1.7]
+    table_3: [0.75, -1.7]
+    pass_counter: [1.25, 0.0]
+    kitchen_0: [4.3, 1.5]
+    kitchen_1: [4.3, 0.9]
+    tea_bar: [1.2, 2.25]
+    dish_return: [3.6, -2.25]
+    dock_0: [-5.0, -3.3]
+    dock_1: [-4.0, -3.3]
+    dock_2: [-2.6, -3.3]
+    dock_3: [-1.4, -3.3]
+  tables: [table_0, table_1, table_2, table_3]
+  capabilities:
+    g1: [steamer_delivery_left, steamer_delivery_right, bottle_grasping, fruit_grasping,
+         tea_pouring, green_tea, black_tea, collaborative_tea, desktop_organization,
+         take_from_courier, hand_to_courier, wipe_table, restock_cups]
+    courier: [guide_party, deliver_dishes, deliver_drinks, return_dishes, dock_to_charge]
+    arm: [cook_dumplings, brew_tea, plate_fruit, dispense_drink, load_dish_rack]
+  robots:
+    - {id: g1_0, type: g1, home: pass_counter, speed_mps: 0.6}
+    - {id: g1_1, type: g1, home: table_1, speed_mps: 0.6}
+    - {id: courier_0, type: courier, home: dock_0, speed_mps: 1.0}
+    - {id: courier_1, type: courier, home: dock_1, speed_mps: 1.0}
+    - {id: arm_0, type: arm, home: kitchen_0, speed_mps: 0.0}   # fixed: works at home only
+    - {id: arm_1, type: arm, home: tea_bar, speed_mps: 0.0}
+  arrivals: {parties: 8, mean_interarrival_s: 150.0, first_arrival_s: 0.0, party_size: [1, 4]}
+  handoff: {tau_pre: 0.7, tau_done: 0.95}
+  faults:
+    timeout_factor: 2.0
+    max_retries: 2
+    heartbeat_timeout_s: 3.0
+    stall_s: 10.0
+    resend_s: 1.0
+    watchdog_s: 0.5
+    max_queue: 1
+  menu:
+    - name: dumplings_and_tea
+      weight: 2.0
+      nodes:
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 30}
+        - {id: order, wait_s: [20, 40], depends_on: [guide]}
+        - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 40}
+        - {id: hand, task: hand_to_courier, station: pass_counter, depends_on: [cook], budget_s: 20}
+        - {id: deliver, task: deliver_dishes, station: pass_counter, dest: "{table}", depends_on: [hand], budget_s: 30}
+        - {id: take, task: take_from_courier, station: "{table}", depends_on: [deliver], budget_s: 15}
+        - {id: serve, task: steamer_delivery_left, station: "{table}", depends_on: [take], budget_s: 20}
+        - {id: brew, task: brew_tea, station: tea_bar, depends_on: [order], budget_s: 30}
+        - {id: drinks, task: deliver_drinks, station: tea_bar, dest: "{table}", depends_on: [brew], budget_s: 30}
+        - {id: pour, task: tea_pouring, station: "{table}", depends_on: [drinks, serve], budget_s: 25}
+        - {id: eat, wait_s: [120, 240], depends_on: [pour]}
+        - {id: clear, task: desktop_organization, station: "{table}", depends_on: [eat], budget_s: 25}
+        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [clear], budget_s: 20}
+        - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [clear], budget_s: 30}
+    - name: fruit_and_green_tea
+      weight: 1.0
+      nodes:
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 30}
+        - {id: order, wait_s: [15, 30], depends_on: [guide]}
+        - {id: plate, task: plate_fruit, station: kitchen_0, depends_on: [order], budget_s: 25}
+        - {id: hand, task: hand_to_courier, station: pass_counter, depends_on: [plate], budget_s: 20}
+        - {id: deliver, task: deliver_dishes, station: pass_counter, dest: "{table}", depends_on: [hand], budget_s: 30}
+        - {id: take, task: take_from_courier, station: "{table}", depends_on: [deliver], budget_s: 15}
+        - {id: serve, task: fruit_grasping, station: "{table}", depends_on: [take], budget_s: 20}
+        - {id: tea, task: green_tea, station: "{table}", depends_on: [order], budget_s: 30}
+        - {id: eat, wait_s: [90, 180], depends_on: [serve, tea]}
+        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [eat], budget_s: 20}
+        - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [eat], budget_s: 30}
+    - name: steamer_and_black_tea
+      weight: 1.0
+      nodes:
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 30}
+        - {id: order, wait_s: [20, 40], depends_on: [guide]}
+        - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 40}
+        - {id: hand, task: hand_to_courier, station: pass_counter, depends_on: [cook], budget_s: 20}
+        - {id: deliver, task: deliver_dishes, station: pass_counter, dest: "{table}", depends_on: [hand], budget_s: 30}
+        - {id: take, task: take_from_courier, station: "{table}", depends_on: [deliver], budget_s: 15}
+        - {id: serve, task: steamer_delivery_right, station: "{table}", depends_on: [take], budget_s: 20}
+        - {id: tea, task: black_tea, station: "{table}", depends_on: [order], budget_s: 30}
+        - {id: pour, task: collaborative_tea, station: "{table}", depends_on: [tea, serve], budget_s: 30}
+        - {id: eat, wait_s: [120, 240], depends_on: [pour]}
+        - {id: clear, task: desktop_organization, station: "{table}", depends_on: [eat], budget_s: 25}
+        - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [clear], budget_s: 30}
+        - {id: rack, task: load_dish_rack, station: kitchen_0, depends_on: [return], budget_s: 30}
+    - name: bottled_drinks
+      weight: 1.0
+      nodes:
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 30}
+        - {id: order, wait_s: [10, 20], depends_on: [guide]}
+        - {id: dispense, task: dispense_drink, station: tea_bar, depends_on: [order], budget_s: 20}
+        - {id: drinks, task: deliver_drinks, station: tea_bar, dest: "{table}", depends_on: [dispense], budget_s: 30}
+        - {id: bottle, task: bottle_grasping, station: "{table}", depends_on: [drinks], budget_s: 20}
+        - {id: drink, wait_s: [60, 120], depends_on: [bottle]}
+        - {id: clear, task: desktop_organization, station: "{table}", depends_on: [drink], budget_s: 25}
+        - {id: restock, task: restock_cups, station: tea_bar, depends_on: [drink], budget_s: 25}
+        - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [clear], budget_s: 30}
+        - {id: charge, task: dock_to_charge, station: dish_return, dest: dock_2, depends_on: [return], budget_s: 40}

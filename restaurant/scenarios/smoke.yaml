@@ -1,0 +1,54 @@
+# Tiny scenario for tests and smoke runs: the six-robot fleet, two parties, short budgets.
+name: smoke
+seed: 7
+trials: 2
+control_dt: 0.05
+trial_time_budget_s: 120.0
+n_guests: 2
+policies: {g1: expert, courier: expert, arm: expert}
+robots:
+  - {id: g1_0, type: g1}
+  - {id: g1_1, type: g1}
+  - {id: courier_0, type: courier}
+  - {id: courier_1, type: courier}
+  - {id: arm_0, type: arm}
+  - {id: arm_1, type: arm}
+service:
+  stations:
+    entrance: [-5.4, 0.0]
+    table_0: [-2.15, 1.7]
+    table_1: [0.75, 1.7]
+    pass_counter: [1.25, 0.0]
+    kitchen_0: [4.3, 1.5]
+    tea_bar: [1.2, 2.25]
+    dish_return: [3.6, -2.25]
+    dock_0: [-5.0, -3.3]
+    dock_1: [-4.0, -3.3]
+  tables: [table_0, table_1]
+  capabilities:
+    g1: [take_from_courier, hand_to_courier, tea_pouring, wipe_table]
+    courier: [guide_party, deliver_dishes, deliver_drinks]
+    arm: [cook_dumplings, brew_tea]
+  robots:
+    - {id: g1_0, type: g1, home: pass_counter, speed_mps: 0.6}
+    - {id: g1_1, type: g1, home: table_1, speed_mps: 0.6}
+    - {id: courier_0, type: courier, home: dock_0, speed_mps: 1.0}
+    - {id: courier_1, type: courier, home: dock_1, speed_mps: 1.0}
+    - {id: arm_0, type: arm, home: kitchen_0, speed_mps: 0.0}
+    - {id: arm_1, type: arm, home: tea_bar, speed_mps: 0.0}
+  arrivals: {parties: 2, mean_interarrival_s: 10.0, first_arrival_s: 0.0, party_size: [1, 2]}
+  handoff: {tau_pre: 0.7, tau_done: 0.95}
+  menu:
+    - name: dumplings_and_tea
+      nodes:
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 15}
+        - {id: order, wait_s: [2, 4], depends_on: [guide]}
+        - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 10}
+        - {id: hand, task: hand_to_courier, station: pass_counter, depends_on: [cook], budget_s: 10}
+        - {id: deliver, task: deliver_dishes, station: pass_counter, dest: "{table}", depends_on: [hand], budget_s: 15}
+        - {id: take, task: take_from_courier, station: "{table}", depends_on: [deliver], budget_s: 10}
+        - {id: brew, task: brew_tea, station: tea_bar, depends_on: [order], budget_s: 10}
+        - {id: drinks, task: deliver_drinks, station: tea_bar, dest: "{table}", depends_on: [brew], budget_s: 15}
+        - {id: pour, task: tea_pouring, station: "{table}", depends_on: [drinks, take], budget_s: 10}
+        - {id: eat, wait_s: [5, 10], depends_on: [pour]}
+        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [eat], budget_s: 10}
