@@ -1,0 +1,401 @@
+"""Trial results and their aggregate report: success with a Wilson interval, blame, timing.
+
+A :class:`TrialResult` is what one full-service trial produced; a :class:`Report` aggregates
+many of them. The JSON a report writes is a pure function of its trials (sorted keys, no
+wall-clock content), so the same scenario and seed give the same bytes, and ``--resume`` can
+read it back to skip the trials already done.
+
+The paper's full-process result (93 of 101 trials, 92.08 %) is printed beside ours.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import statistics
+import tempfile
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from restaurant.errors import RestaurantError
+
+PAPER_SUCCESSES, PAPER_TRIALS = 93, 101  # TAO-DA paper, full-process trials
+Z95 = 1.959963984540054  # standard normal quantile of 0.975
+REPORT_VERSION = 1  # bump when the JSON layout changes
+
+
+class ReportError(RestaurantError):
+    """A report file that cannot be read or resumed; the message says why in one line."""
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default).
+
+    Returns (lo, hi) in [0, 1]; (0, 1) when ``n == 0`` (nothing is known).
+    """
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes must be in [0, n], got {successes} of {n}")
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass(frozen=True)
+class TaskRecord:
+    """The terminal result of one robot task in one trial."""
+
+    task: str  # task id within the trial ("p3.cook")
+    name: str  # task-library name ("cook_dumplings")
+    robot: str  # robot that did (or last tried) it; "" if never assigned
+    success: bool  # ground truth of the scorer, not the robot's claim
+    reason: str = ""  # why it failed; "" on success
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A span of one robot's activity, for the Gantt chart and busy time."""
+
+    robot: str  # robot id
+    start: float  # [s sim]
+    end: float  # [s sim], >= start
+    task: str  # task-library name the robot worked on
+
+    def __post_init__(self) -> None:
+        if not self.end >= self.start:
+            raise ValueError(f"interval of {self.robot}: end {self.end} before start {self.start}")
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One full-service trial."""
+
+    index: int  # trial number within the run (0-based)
+    seed: int  # the trial's own seed (derived from the scenario seed)
+    success: bool  # every party served within the trial budget
+    failure_stage: str = ""  # task-library name of the first task that failed; "" on success
+    failure_reason: str = ""  # why; "" on success
+    tasks: tuple[TaskRecord, ...] = ()  # every robot task of the trial
+    makespan_s: float = 0.0  # sim time from the first arrival to the last party leaving [s]
+    busy_s: Mapping[str, float] = field(default_factory=dict)  # robot -> time spent on tasks [s sim]
+    handoffs: int = 0  # tasks handed from one robot's work to the next
+    handoffs_progress: int = 0  # of those, triggered by published progress (tau_pre) [-]
+    intervals: tuple[Interval, ...] = ()  # robot activity spans, for the Gantt chart
+
+    def __post_init__(self) -> None:
+        if self.index < 0:
+            raise ValueError(f"index must be >= 0, got {self.index}")
+        if self.success and self.failure_stage:
+            raise ValueError(f"trial {self.index}: a successful trial has no failure stage, got {self.failure_stage!r}")
+        if not 0 <= self.handoffs_progress <= self.handoffs:
+            raise ValueError(f"trial {self.index}: handoffs_progress must be in [0, handoffs], "
+                             f"got {self.handoffs_progress} of {self.handoffs}")
+        if self.makespan_s < 0:
+            raise ValueError(f"trial {self.index}: makespan_s must be >= 0, got {self.makespan_s}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "index": self.index, "seed": self.seed, "success": self.success,
+            "failure_stage": self.failure_stage, "failure_reason": self.failure_reason,
+            "tasks": [dataclasses.asdict(t) for t in self.tasks],
+            "makespan_s": self.makespan_s, "busy_s": dict(sorted(self.busy_s.items())),
+            "handoffs": self.handoffs, "handoffs_progress": self.handoffs_progress,
+            "intervals": [[i.robot, i.start, i.end, i.task] for i in self.intervals],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrialResult:
+        return cls(
+            index=int(d["index"]), seed=int(d["seed"]), success=bool(d["success"]),
+            failure_stage=str(d["failure_stage"]), failure_reason=str(d["failure_reason"]),
+            tasks=tuple(TaskRecord(**t) for t in d["tasks"]), makespan_s=float(d["makespan_s"]),
+            busy_s=MappingProxyType({str(k): float(v) for k, v in d["busy_s"].items()}),
+            handoffs=int(d["handoffs"]), handoffs_progress=int(d["handoffs_progress"]),
+            intervals=tuple(Interval(str(r), float(a), float(b), str(t)) for r, a, b, t in d["intervals"]),
+        )
+
+
+def intervals_from_events(events: Iterable[Any], names: Mapping[str, str], end_time: float) -> tuple[Interval, ...]:
+    """Robot activity spans from scheduler events (``scheduler.events.Event``).
+
+    A span opens when a robot is told to go (``started``) and closes at the task's
+    ``done``/``timed_out``/``requeued``/``failed``/``robot_lost``; one still open closes at
+    ``end_time``. ``names`` maps task id -> task-library name.
+    """
+    from scheduler.events import EventKind
+
+    closing = {EventKind.DONE, EventKind.TIMED_OUT, EventKind.REQUEUED, EventKind.FAILED, EventKind.ROBOT_LOST}
+    open_: dict[tuple[str, str], float] = {}
+    out: list[Interval] = []
+    for e in events:
+        if e.kind is EventKind.STARTED and e.robot:
+            open_.setdefault((e.robot, e.task), e.time)
+        elif e.kind in closing:
+            keys = [k for k in open_ if k[1] == e.task and (not e.robot or k[0] == e.robot)] if e.task else \
+                   [k for k in open_ if k[0] == e.robot]
+            for k in keys:
+                out.append(Interval(k[0], open_.pop(k), e.time, names.get(k[1], k[1])))
+    for (robot, task), t0 in open_.items():
+        out.append(Interval(robot, t0, max(t0, end_time), names.get(task, task)))
+    return tuple(sorted(out, key=lambda i: (i.robot, i.start, i.end, i.task)))
+
+
+def busy_from_intervals(intervals: Iterable[Interval]) -> dict[str, float]:
+    """Busy time per robot [s sim]: the union of its spans (overlaps counted once)."""
+    by: dict[str, list[Interval]] = {}
+    for i in intervals:
+        by.setdefault(i.robot, []).append(i)
+    out: dict[str, float] = {}
+    for robot, spans in by.items():
+        total, cur_a, cur_b = 0.0, None, None
+        for s in sorted(spans, key=lambda i: i.start):
+            if cur_b is None or s.start > cur_b:
+                total += (cur_b - cur_a) if cur_b is not None else 0.0
+                cur_a, cur_b = s.start, s.end
+            else:
+                cur_b = max(cur_b, s.end)
+        total += (cur_b - cur_a) if cur_b is not None else 0.0
+        out[robot] = total
+    return dict(sorted(out.items()))
+
+
+def _stats(xs: Sequence[float]) -> dict[str, float | None]:
+    if not xs:
+        return {"mean": None, "median": None, "min": None, "max": None, "std": None}
+    return {"mean": statistics.fmean(xs), "median": statistics.median(xs), "min": min(xs), "max": max(xs),
+            "std": statistics.pstdev(xs)}
+
+
+@dataclass(frozen=True)
+class Report:
+    """The aggregate of a run's trials (in trial-index order)."""
+
+    scenario: str  # scenario name
+    seed: int  # scenario seed
+    trials: tuple[TrialResult, ...]  # one per trial, unique indices
+
+    def __post_init__(self) -> None:
+        idx = [t.index for t in self.trials]
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"duplicate trial indices in {sorted(idx)}")
+
+    # -- aggregates (methods: nothing derived is stored) ------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.trials)
+
+    @property
+    def successes(self) -> int:
+        return sum(t.success for t in self.trials)
+
+    def success_rate(self) -> float | None:
+        return self.successes / self.n if self.n else None
+
+    def success_interval(self) -> tuple[float, float]:
+        """95 % Wilson interval of end-to-end success."""
+        return wilson_interval(self.successes, self.n)
+
+    def per_task(self) -> dict[str, dict[str, Any]]:
+        """task-library name -> attempts, successes, rate (over every trial)."""
+        n: Counter[str] = Counter()
+        ok: Counter[str] = Counter()
+        for t in self.trials:
+            for r in t.tasks:
+                n[r.name] += 1
+                ok[r.name] += r.success
+        return {k: {"n": n[k], "successes": ok[k], "rate": ok[k] / n[k]} for k in sorted(n)}
+
+    def failure_stages(self) -> dict[str, int]:
+        """Failed trials per blamed stage (the first task that failed)."""
+        c = Counter(t.failure_stage or "(no task failed)" for t in self.trials if not t.success)
+        return dict(sorted(c.items()))
+
+    def makespan(self) -> dict[str, float | None]:
+        """Makespan statistics over successful trials [s sim]."""
+        return _stats([t.makespan_s for t in self.trials if t.success])
+
+    def utilisation(self) -> dict[str, float]:
+        """robot -> busy time / makespan, summed over trials [0, 1]."""
+        total = sum(t.makespan_s for t in self.trials)
+        busy: Counter[str] = Counter()
+        for t in self.trials:
+            for r, s in t.busy_s.items():
+                busy[r] += s
+        return {r: (busy[r] / total if total > 0 else 0.0) for r in sorted(busy)}
+
+    def progress_handoff_fraction(self) -> float | None:
+        """Fraction of hand-offs triggered by published progress (tau_pre)."""
+        h = sum(t.handoffs for t in self.trials)
+        return sum(t.handoffs_progress for t in self.trials) / h if h else None
+
+    def done_indices(self) -> frozenset[int]:
+        return frozenset(t.index for t in self.trials)
+
+    def with_trial(self, trial: TrialResult) -> Report:
+        """A new report with ``trial`` added (or replacing the one with its index)."""
+        rest = [t for t in self.trials if t.index != trial.index]
+        return Report(self.scenario, self.seed, tuple(sorted([*rest, trial], key=lambda t: t.index)))
+
+    # -- JSON ---------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        lo, hi = self.success_interval()
+        return {
+            "version": REPORT_VERSION, "scenario": self.scenario, "seed": self.seed,
+            "summary": {
+                "trials": self.n, "successes": self.successes, "success_rate": self.success_rate(),
+                "success_wilson95": [lo, hi], "per_task": self.per_task(), "failure_stages": self.failure_stages(),
+                "makespan_s": self.makespan(), "utilisation": self.utilisation(),
+                "progress_handoff_fraction": self.progress_handoff_fraction(),
+                "paper": {"successes": PAPER_SUCCESSES, "trials": PAPER_TRIALS,
+                          "success_rate": PAPER_SUCCESSES / PAPER_TRIALS},
+            },
+            "trials": [t.to_dict() for t in sorted(self.trials, key=lambda t: t.index)],
+        }
+
+    def to_json(self) -> str:
+        # allow_nan=False: a NaN would make the file unreadable by strict JSON parsers.
+        return json.dumps(self.to_dict(), sort_keys=True, indent=2, allow_nan=False) + "\n"
+
+    def write_json(self, path: str | Path) -> Path:
+        """Write atomically (temp file in the same folder, then ``os.replace``)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(self.to_json())
+            os.replace(tmp, p)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return p
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Report:
+        return cls(str(d["scenario"]), int(d["seed"]), tuple(TrialResult.from_dict(t) for t in d["trials"]))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Report:
+        """Read a report written by :meth:`write_json`; a bad file raises :class:`ReportError`."""
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text(encoding="utf-8"))
+        except OSError as err:
+            raise ReportError(f"cannot read report {str(p)!r}: {err.strerror}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ReportError(f"report {str(p)!r} is not JSON ({err})") from None
+        if not isinstance(d, dict) or d.get("version") != REPORT_VERSION:
+            raise ReportError(f"report {str(p)!r} is not a version-{REPORT_VERSION} trial report")
+        try:
+            return cls.from_dict(d)
+        except (KeyError, TypeError, ValueError) as err:
+            raise ReportError(f"report {str(p)!r} is malformed ({type(err).__name__}: {err})") from None
+
+    # -- presentation -----------------------------------------------------------------
+    def summary_table(self):  # -> rich.table.Table
+        """A rich table of the headline numbers, ours beside the paper's."""
+        from rich.table import Table
+
+        lo, hi = self.success_interval()
+        rate = self.success_rate()
+        t = Table(title=f"{self.scenario} (seed {self.seed})")
+        t.add_column("metric")
+        t.add_column("ours", justify="right")
+        t.add_column("paper", justify="right")
+        t.add_row("end-to-end success", f"{self.successes}/{self.n}" + (f" = {100 * rate:.2f}%" if rate is not None else ""),
+                  f"{PAPER_SUCCESSES}/{PAPER_TRIALS} = {100 * PAPER_SUCCESSES / PAPER_TRIALS:.2f}%")
+        pl, ph = wilson_interval(PAPER_SUCCESSES, PAPER_TRIALS)
+        t.add_row("95% Wilson interval", f"[{100 * lo:.1f}%, {100 * hi:.1f}%]", f"[{100 * pl:.1f}%, {100 * ph:.1f}%]")
+        m = self.makespan()
+        if m["mean"] is not None:
+            t.add_row("makespan (successes)", f"{m['mean']:.1f} s (median {m['median']:.1f} s)", "")
+        frac = self.progress_handoff_fraction()
+        t.add_row("hand-offs triggered by progress", f"{100 * frac:.1f}%" if frac is not None else "-", "")
+        for stage, c in self.failure_stages().items():
+            t.add_row(f"failed at {stage}", str(c), "")
+        for name, s in self.per_task().items():
+            t.add_row(f"task {name}", f"{s['successes']}/{s['n']}", "")
+        for robot, u in self.utilisation().items():
+            t.add_row(f"utilisation {robot}", f"{100 * u:.1f}%", "")
+        return t
+
+    def plot_task_success(self, path: str | Path) -> Path:
+        """PNG bar chart of per-task success rates."""
+        plt = _pyplot()
+        pt = self.per_task()
+        fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(pt) + 2), 4.0))
+        names = list(pt)
+        ax.bar(range(len(names)), [pt[k]["rate"] for k in names], color="#4c72b0")
+        ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("success rate")
+        ax.set_title(f"per-task success — {self.scenario}, {self.n} trials")
+        fig.tight_layout()
+        return _save(fig, path)
+
+    def plot_gantt(self, path: str | Path, trial_index: int | None = None) -> Path:
+        """PNG Gantt chart of robot activity in one trial (default: the first)."""
+        plt = _pyplot()
+        if not self.trials:
+            raise ReportError("no trials to plot")
+        trial = self.trials[0] if trial_index is None else next((t for t in self.trials if t.index == trial_index), None)
+        if trial is None:
+            raise ReportError(f"no trial {trial_index} in the report (have {sorted(self.done_indices())})")
+        robots = sorted({i.robot for i in trial.intervals} | set(trial.busy_s))
+        names = sorted({i.task for i in trial.intervals})
+        cmap = plt.get_cmap("tab20")
+        colour = {n: cmap(k % 20) for k, n in enumerate(names)}
+        fig, ax = plt.subplots(figsize=(10.0, 0.5 * len(robots) + 1.5))
+        for i in trial.intervals:
+            ax.barh(robots.index(i.robot), i.end - i.start, left=i.start, color=colour[i.task], edgecolor="black", linewidth=0.3)
+        ax.set_yticks(range(len(robots)), robots)
+        ax.set_xlabel("sim time [s]")
+        ax.set_title(f"robot activity — trial {trial.index} ({'success' if trial.success else 'failed'})")
+        handles = [plt.Rectangle((0, 0), 1, 1, color=colour[n]) for n in names]
+        if handles:
+            ax.legend(handles, names, fontsize=6, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        fig.tight_layout()
+        return _save(fig, path)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless: never a display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | Path) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    _pyplot().close(fig)
+    os.replace(tmp, p)  # never a half-written picture under the final name
+    return p
+
+
+def resume(path: str | Path, scenario: str, seed: int) -> Report:
+    """The report at ``path`` to continue, or an empty one if there is none.
+
+    A report from a different scenario or seed is refused: its trials are not this run's.
+    """
+    p = Path(path)
+    if not p.exists():
+        return Report(scenario, seed, ())
+    rep = Report.load(p)
+    if (rep.scenario, rep.seed) != (scenario, seed):
+        raise ReportError(f"cannot resume {str(p)!r}: it is a report of scenario {rep.scenario!r} seed {rep.seed}, "
+                          f"this run is scenario {scenario!r} seed {seed}")
+    return rep
