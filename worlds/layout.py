@@ -75,7 +75,7 @@ class CounterSpec:
     half_y: float  # half-extent along y [m]
     height: float = 0.9  # working surface height [m]
     approach_yaw: float = 0.0  # direction from the counter centre to where a mobile robot stands [rad]
-    approach_distance: float = 0.75  # distance of the approach point from the counter edge centre [m]
+    approach_distance: float = 0.42  # base centre of a robot working at the counter, from its edge [m]
 
     def __post_init__(self) -> None:
         if self.name not in C.COUNTER_STATIONS:

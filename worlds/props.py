@@ -36,6 +36,9 @@ CUP_SPEC = PropSpec(C.CUP, 0.038, 0.09, 0.25)
 STEAMER_SPEC = PropSpec(C.STEAMER, 0.045, 0.05, 0.20)  # small dim-sum basket with dumplings
 STEAMER_LID_SPEC = PropSpec(C.STEAMER, 0.047, 0.02, 0.05)
 TEAPOT_SPEC = PropSpec(C.TEAPOT, 0.06, 0.11, 0.60)  # with tea
+TEAPOT_HANDLE_HALF_LENGTH = 0.04  # the stick handle's half length along -y [m]
+TEAPOT_HANDLE_Z = 0.06  # handle axis height above the pot's bottom [m]
+TEAPOT_FILL_HEIGHT = 0.085  # tea fill line above the bottom: the spout tip (0.095) stays dry at rest [m]
 BOTTLE_SPEC = PropSpec(C.BOTTLE, 0.033, 0.20, 0.50)
 FRUIT_SPEC = PropSpec(C.FRUIT, 0.038, 0.076, 0.18)
 PLATE_SPEC = PropSpec(C.PLATE, 0.11, 0.016, 0.40)
@@ -114,19 +117,23 @@ def add_steamer(parent, name, pos, yaw=0.0) -> tuple[mujoco.MjsBody, mujoco.MjsB
 
 
 def add_teapot(parent, name, pos, yaw=0.0) -> mujoco.MjsBody:
-    """Teapot with tea (0.6 kg): round body, spout along +x, vertical grip handle along -x."""
+    """Side-handle teapot (kyusu) with tea, 0.6 kg: spout along +x, a stick handle along -y.
+
+    The handle points at 90 degrees to the spout, as on a Japanese kyusu: a hand that holds the
+    handle pours by rolling its wrist about the handle's axis, so the pot turns in the grip's
+    plane instead of twisting about the fingers' contact normal.
+    """
     s = TEAPOT_SPEC
     clay = (0.45, 0.22, 0.15, 1)
     b = _free_body(parent, name, pos, yaw)
-    _geom(b, CYL, (s.radius, 0.04), pos=(0, 0, 0.04), mass=0.45, rgba=clay)
+    _geom(b, CYL, (s.radius, 0.04), pos=(0, 0, 0.04), mass=0.47, rgba=clay)
     _geom(b, ELLIPSOID, (s.radius, s.radius, 0.03), pos=(0, 0, 0.08), mass=0.08, rgba=clay)
     _geom(b, CAPSULE, (0.008, 0.035), pos=(s.radius + 0.025, 0, 0.07), mass=0.02, rgba=clay,
           quat=(math.cos(-0.5), 0, math.sin(-0.5), 0))
-    # The handle is a 2 cm thick vertical bar a parallel-jaw gripper closes on.
-    _geom(b, BOX, (0.01, 0.015, 0.035), pos=(-s.radius - 0.03, 0, 0.055), mass=0.03, rgba=clay)
-    _geom(b, BOX, (0.015, 0.01, 0.006), pos=(-s.radius - 0.012, 0, 0.085), mass=0.01, rgba=clay)
-    _geom(b, BOX, (0.015, 0.01, 0.006), pos=(-s.radius - 0.012, 0, 0.025), mass=0.01, rgba=clay)
-    b.add_site(name=f"{name}/{C.TEAPOT_SPOUT_SUFFIX}", pos=[s.radius + 0.05, 0, 0.09], size=[0.005, 0, 0], group=5)
+    # A box handle: box-box contacts give the pads several contact points, so the grip holds torque.
+    _geom(b, BOX, (0.009, TEAPOT_HANDLE_HALF_LENGTH, 0.012),
+          pos=(0, -s.radius - TEAPOT_HANDLE_HALF_LENGTH + 0.005, TEAPOT_HANDLE_Z), mass=0.03, rgba=clay)
+    b.add_site(name=f"{name}/{C.TEAPOT_SPOUT_SUFFIX}", pos=[s.radius + 0.055, 0, 0.095], size=[0.005, 0, 0], group=5)
     return b
 
 
