@@ -1,0 +1,179 @@
+"""Shared machinery of the G1 experts: work frames, episode setup, and staged execution.
+
+A G1 expert is a list of stages run in order: an :class:`ArmStage` (per-arm segment lists
+through :class:`agents.g1.skills.ArmScript`) or a :class:`DriveStage` (base along a planned
+path). Positions in setups are given in the robot's *work frame*: ``x`` forward from the base
+centre, ``y`` to the robot's left, ``z`` up from the floor [m].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from agents.courier.controller import GridConfig, OccupancyGrid, build_occupancy_grid, plan_path
+from agents.g1 import constants as GK
+from agents.g1 import model as GM
+from agents.g1.controller import ArmIK, yaw_matrix
+from agents.g1.skills import ArmScript, Segment
+from restaurant.experts.base import Expert
+from restaurant.tasks.base import surface_box
+from worlds import constants as WC
+
+_IKS: dict[str, ArmIK] = {}
+_GRIDS: dict[int, OccupancyGrid] = {}
+
+
+def shared_iks() -> dict[str, ArmIK]:
+    """One IK solver per side for the process: compiling the arm model costs ~10 ms."""
+    if not _IKS:
+        _IKS.update({side: ArmIK(side) for side in GK.SIDES})
+    return _IKS
+
+
+def g1_grid(env) -> OccupancyGrid:
+    """The static occupancy grid of the env's model for a G1-sized base (built once per model)."""
+    key = id(env.model)
+    if key not in _GRIDS:
+        mujoco.mj_forward(env.model, env.data)
+        _GRIDS[key] = build_occupancy_grid(env.model, env.data, GridConfig(robot_radius=GK.ROBOT_RADIUS, margin=0.08))
+    return _GRIDS[key]
+
+
+def work_to_world(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """A work-frame point (x fwd, y left, z up) [m] in the world, for a base at ``pose`` (x, y, yaw)."""
+    q = yaw_matrix(float(pose[2])) @ np.array([p[0], p[1], 0.0])
+    return np.array([pose[0] + q[0], pose[1] + q[1], p[2]])
+
+
+def lateral_sign(side: str) -> float:
+    """+1 for the left arm's side (the robot's +y), -1 for the right."""
+    return 1.0 if side == "left" else -1.0
+
+
+def place_prop(env, name: str, pos: np.ndarray, yaw: float = 0.0) -> None:
+    """Sets a prop's free joint at rest at ``pos`` (bottom centre, world [m]) and ``yaw`` [rad]: setup only."""
+    h = env.view.props[name]
+    env.data.qpos[h.qpos:h.qpos + 7] = [pos[0], pos[1], pos[2] + 0.0005, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    env.data.qvel[h.dof:h.dof + 6] = 0.0
+    lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+    if lid in env.view.props:
+        from worlds.props import STEAMER_SPEC
+        place_prop(env, lid, np.array([pos[0], pos[1], pos[2] + STEAMER_SPEC.height + 0.001]), yaw)
+
+
+def clear_work_area(env, surface: str, pose: np.ndarray, keep: set[str], reach: float = 0.85) -> None:
+    """Moves the surface's other props beyond ``reach`` of the base (far end of the surface): setup only.
+
+    Props that cannot be moved far enough stay where they are.
+    """
+    centre, half = surface_box(env.view, surface)
+    others = [h for h in env.view.props.values() if h.surface == surface and h.name not in keep and "/" not in h.name]
+    # Candidate spots on a grid over the surface, farthest from the robot first.
+    xs = np.linspace(centre[0] - half[0] + 0.08, centre[0] + half[0] - 0.08, 9)
+    ys = np.linspace(centre[1] - half[1] + 0.08, centre[1] + half[1] - 0.08, 6)
+    spots = sorted(((x, y) for x in xs for y in ys), key=lambda s: -math.hypot(s[0] - pose[0], s[1] - pose[1]))
+    taken: list[tuple[float, float]] = []
+    for h in others:
+        for x, y in spots:
+            if math.hypot(x - pose[0], y - pose[1]) < reach:
+                break
+            if all(math.hypot(x - a, y - b) > 0.17 for a, b in taken):
+                taken.append((x, y))
+                place_prop(env, h.name, np.array([x, y, centre[2]]))
+                break
+
+
+def jitter_pose(pose, rng: np.random.Generator, xy: float = 0.03, yaw: float = 0.05) -> np.ndarray:
+    p = np.asarray(pose, dtype=float).copy()
+    p[:2] += rng.uniform(-xy, xy, 2)
+    p[2] += rng.uniform(-yaw, yaw)
+    return p
+
+
+def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator) -> None:
+    """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it)."""
+    robot.home(env.model, env.data, tuple(pose))
+    lo, hi = np.array(GK.ARM_RANGES).T
+    for side in GK.SIDES:
+        q = np.clip(np.array(GK.ARM_HOME) + rng.uniform(-0.06, 0.06, GK.ARM_DOF), lo, hi)
+        env.data.qpos[robot.arms[side].qpos] = q
+        env.data.ctrl[robot.arms[side].ctrl] = q
+
+
+@dataclass
+class ArmStage:
+    scripts: dict[str, list[Segment]]  # per side
+
+
+@dataclass
+class DriveStage:
+    goal: tuple[float, float, float]  # base goal (x, y, yaw) [m, m, rad]
+    tolerance: float = 0.03  # [m]
+
+
+class StagedG1Expert(Expert):
+    """Runs ``self.stages`` in order; subclasses fill them in ``setup``."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.stages: list[ArmStage | DriveStage] = []
+        self._i = 0
+        self._script: ArmScript | None = None
+        self._path: list[np.ndarray] | None = None
+        self._last: np.ndarray | None = None
+        self._t = 0.0
+        self._settle = 0
+
+    @property
+    def done(self) -> bool:
+        return self._i >= len(self.stages)
+
+    @property
+    def progress(self) -> float:
+        return min(1.0, self._i / max(1, len(self.stages)))
+
+    def act(self) -> np.ndarray:
+        env, robot, data = self.env, self.robot, self.env.data
+        if self._last is None:
+            self._last = robot.hold_action(data)
+        while self._i < len(self.stages):
+            stage = self.stages[self._i]
+            if isinstance(stage, ArmStage):
+                if self._script is None:
+                    self._script = ArmScript(robot, stage.scripts, env.config.control_dt, shared_iks())
+                    self._script.action = self._last.copy()
+                if self._script.failure:
+                    self.failure = self._script.failure
+                    return self._last
+                if not self._script.done:
+                    self._last = self._script.step(data)
+                    if self._script.failure:
+                        self.failure = self._script.failure
+                    return self._last
+                self._script = None
+                self._i += 1
+                continue
+            # DriveStage: command the next path waypoint; the base adapter limits the speed.
+            if self._path is None:
+                start = robot.base_pose(data)
+                pts = plan_path(g1_grid(env), start[:2], np.asarray(stage.goal[:2]))
+                self._path = [np.asarray(p) for p in pts[1:]] or [np.asarray(stage.goal[:2])]
+            pose = robot.base_pose(data)
+            target = self._path[0]
+            if len(self._path) > 1 and np.linalg.norm(pose[:2] - target) < 0.15:
+                self._path.pop(0)
+                target = self._path[0]
+            a = self._last.copy()
+            a[GM.ACTION_BASE] = (target[0], target[1], stage.goal[2])
+            self._last = a
+            yaw_err = abs((pose[2] - stage.goal[2] + math.pi) % (2 * math.pi) - math.pi)
+            if len(self._path) == 1 and np.linalg.norm(pose[:2] - target) < stage.tolerance and yaw_err < 0.03:
+                self._path = None
+                self._i += 1
+                continue
+            return a
+        return self._last
