@@ -59,6 +59,11 @@ class TableSpec:
         """Where each seat's dish goes on the table top, relative to the table centre [m]."""
         return tuple((dx, math.copysign(self.half_y - 0.13, dy)) for dx, dy, _ in self.seat_offsets())
 
+    def serving_zone(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(centre offset from the table centre, half extents) [m] of the strip at the service end
+        where a robot standing at :meth:`service_pose` sets dishes down for the guests."""
+        return (self.half_x - 0.2, 0.0), (0.15, self.half_y - 0.08)
+
     def service_pose(self) -> tuple[float, float, float]:
         """(x, y, yaw) of a robot serving this table from its service end, facing the table."""
         return (self.x + self.half_x + self.service_distance, self.y, math.pi)

@@ -257,7 +257,9 @@ class G1Robot:
         n = math.hypot(d[0], d[1])
         if n > self._max_step:
             d *= self._max_step / n
-        dyaw = min(max(a[2] - prev[2], -self._max_yaw_step), self._max_yaw_step)
+        # The shortest way round: a commanded yaw of pi and a current one of 2 pi are the same heading.
+        dyaw = (a[2] - prev[2] + math.pi) % (2 * math.pi) - math.pi
+        dyaw = min(max(dyaw, -self._max_yaw_step), self._max_yaw_step)
         data.ctrl[self.base_ctrl] = (prev[0] + d[0], prev[1] + d[1], prev[2] + dyaw)
         for side in K.SIDES:
             data.ctrl[self.arms[side].ctrl] = a[ACTION_ARM[side]]

@@ -173,26 +173,35 @@ def _one(f):
 
 
 # === G1 tasks ===================================================================================
+def _in_serving_zone(data, view, name: str, table: int) -> bool:
+    """Prop ``name`` rests in the serving strip at table ``table``'s service end."""
+    t = view.layout.tables[table]
+    (ox, oy), (hx, hy) = t.serving_zone()
+    pos, _ = prop_pose(data, view, name)
+    return (object_in_region(pos[:2], np.array([t.x + ox, t.y + oy]), np.array([hx, hy]))
+            and on_surface(data, view, name, WC.table_body(table)))
+
+
 def _steamer_delivery(side: str) -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _pass_steamer(view, p)
-        return (near_site(data, view, n, _place_pos(data, view, p["table"], p["seat"]), PLACE_RADIUS)
-                and _upright(data, view, n) and _lid_on(data, view, n))
+        return _in_serving_zone(data, view, n, p["table"]) and _upright(data, view, n) and _lid_on(data, view, n)
 
     hand = f"{side} hand"
     return TaskSpec(
         name=f"steamer_delivery_{side}", robot_types=("g1",), arm_mode=side,
-        params=(TABLE, SEAT, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
+        params=(TABLE, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
         time_budget=40.0,
         instructions=(f"with your {hand}, put the steamer on the table",
-                      f"use your {side} arm to serve the dumplings at seat {{seat}} of table {{table}}",
+                      f"use your {side} arm to serve the dumplings at table {{table}}",
                       f"take the steamer basket to table {{table}} with your {hand}",
                       "put the steamer on the table",
-                      "serve the dumplings to the guest at seat {seat} of table {table}",
+                      "serve the dumplings to table {table}",
                       "deliver the steamer basket to table {table}"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_pass_steamer))),),
         target=_pass_steamer,
-        doc="a pass-counter steamer stands upright, lid on, at the guest's place setting")
+        doc="a pass-counter steamer stands upright, lid on, in the serving strip at the table's service end "
+            "(guests pass dishes along; robots do not reach between the chairs)")
 
 
 def steamer_delivery_left() -> TaskSpec:

@@ -91,7 +91,9 @@ def courier_to_table(env, rid: str, table: int) -> None:
 
 # --- hand-made successes: (task, params, state) -> writes the done state into the sim ----------------
 def _s_steamer(env, t, p, s):
-    put(env, t.target(env.view, p), site(env, env.view.places[(p["table"], p["seat"])]) + [0, 0, 0.0005])
+    tb = env.view.layout.tables[p["table"]]
+    (ox, oy), _ = tb.serving_zone()
+    put(env, t.target(env.view, p), np.array([tb.x + ox, tb.y + oy, tb.height + 0.0005]))
 
 
 def _s_bottle(env, t, p, s):
