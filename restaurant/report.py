@@ -399,3 +399,11 @@ def resume(path: str | Path, scenario: str, seed: int) -> Report:
         raise ReportError(f"cannot resume {str(p)!r}: it is a report of scenario {rep.scenario!r} seed {rep.seed}, "
                           f"this run is scenario {scenario!r} seed {seed}")
     return rep
+
+
+def done_trials(path: str | Path, scenario: str, seed: int) -> frozenset[int]:
+    """Trial indices already in the report at ``path`` (``--resume``); empty if none.
+
+    Raises :class:`ReportError` for a report of another scenario or seed.
+    """
+    return resume(path, scenario, seed).done_indices()

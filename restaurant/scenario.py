@@ -166,7 +166,8 @@ def floor_plan_stations(layout: Layout | None = None) -> dict[str, tuple[float, 
 
     Tables: the service pose at the table's service end; counters: the approach point;
     docks: the dock pose; entrance: just inside the door. The default scenario's
-    ``service.stations`` are these points (a test holds them equal).
+    ``service.stations`` may omit the points (all of these stations), list station names
+    (these points), or pin points explicitly (a mapping name -> [x, y]).
     """
     layout = layout or default_layout()
     out: dict[str, tuple[float, float]] = {WC.ENTRANCE: layout.entrance_point}
@@ -335,10 +336,21 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         if lat >= raw.trial_time_budget_s:
             raise ScenarioError(f"policy_latency_s.{policy}: {lat} s is not below trial_time_budget_s")
 
-    stations = set(floor_plan_stations(layout))
-    _check_service_raw(raw.service, robots_t, stations)
+    plan = floor_plan_stations(layout)
+    svc = dict(raw.service)
+    # Station points come from the floor plan unless the file pins them: a plan that moves
+    # a counter must not leave the scheduler's travel estimates pointing at the old spot.
+    st = svc.get("stations")
+    if st is None:
+        svc["stations"] = {k: list(v) for k, v in plan.items()}
+    elif isinstance(st, list):
+        for k, name in enumerate(st):
+            if name not in plan:
+                raise ScenarioError(f"service.stations[{k}]: a station that does not exist in the floor plan: {name!r}")
+        svc["stations"] = {name: list(plan[name]) for name in st}
+    _check_service_raw(svc, robots_t, set(plan))
     try:
-        service = ServiceConfig.from_dict(raw.service)
+        service = ServiceConfig.from_dict(svc)
     except SchedulerConfigError as err:
         raise ScenarioError(f"service.{' '.join(str(err).split())}") from None
     except (TypeError, ValueError, KeyError, AttributeError) as err:

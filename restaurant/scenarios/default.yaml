@@ -2,7 +2,7 @@
 # graphs cover all 23 task types of the capabilities list. Every key is documented in
 # restaurant/scenario.py (scenario keys) and scheduler/config.py (the `service` section).
 # Times are sim seconds; points are metres on the default floor plan (worlds.layout):
-# tables at their service pose, counters at their approach point, docks at the dock pose.
+# station points are read from the floor plan at load time (see service.stations below).
 name: default
 seed: 0
 trials: 101                    # the paper ran 101 full-process trials
@@ -28,21 +28,9 @@ bus:
   zenoh_config: null           # null = in-process loopback peer, multicast scouting off
   barrier_timeout_s: 0.5       # bound of the deterministic tick barrier [s wall clock]
 service:
-  stations:
-    entrance: [-5.4, 0.0]
-    table_0: [-2.15, 1.7]
-    table_1: [0.75, 1.7]
-    table_2: [-2.15, -1.7]
-    table_3: [0.75, -1.7]
-    pass_counter: [1.25, 0.0]
-    kitchen_0: [4.3, 1.5]
-    kitchen_1: [4.3, 0.9]
-    tea_bar: [1.2, 2.25]
-    dish_return: [3.6, -2.25]
-    dock_0: [-5.0, -3.3]
-    dock_1: [-4.0, -3.3]
-    dock_2: [-2.6, -3.3]
-    dock_3: [-1.4, -3.3]
+  # stations: omitted = every station of the floor plan at its working point (tables at
+  # their service pose, counters at their approach point, docks at the dock pose), read
+  # from worlds.layout.default_layout() when the file is loaded.
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
     g1: [steamer_delivery_left, steamer_delivery_right, bottle_grasping, fruit_grasping,

@@ -14,16 +14,7 @@ robots:
   - {id: arm_0, type: arm}
   - {id: arm_1, type: arm}
 service:
-  stations:
-    entrance: [-5.4, 0.0]
-    table_0: [-2.15, 1.7]
-    table_1: [0.75, 1.7]
-    pass_counter: [1.25, 0.0]
-    kitchen_0: [4.3, 1.5]
-    tea_bar: [1.2, 2.25]
-    dish_return: [3.6, -2.25]
-    dock_0: [-5.0, -3.3]
-    dock_1: [-4.0, -3.3]
+  stations: [entrance, table_0, table_1, pass_counter, kitchen_0, tea_bar, dish_return, dock_0, dock_1]
   tables: [table_0, table_1]
   capabilities:
     g1: [take_from_courier, hand_to_courier, tea_pouring, wipe_table]

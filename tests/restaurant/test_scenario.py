@@ -37,12 +37,22 @@ def test_shipped_scenarios_validate(name: str) -> None:
 def test_default_scenario_covers_task_types_and_floor_plan() -> None:
     sc = default_scenario()
     assert len(sc.task_types()) >= 20
-    plan = floor_plan_stations()
-    for name, xy in sc.service.stations.items():
-        assert xy == pytest.approx(plan[name], abs=1e-6), name
+    # Omitted stations come from the floor plan itself, so a moved counter cannot drift.
+    assert dict(sc.service.stations) == floor_plan_stations()
     assert sc.latency("g1_0") == 0.048 and sc.latency("courier_0") == 0.0
     assert {r.policy for r in sc.robots if r.type != "g1"} == {EXPERT}
     assert {r.policy for r in sc.robots if r.type == "g1"} == {"dual_tower_default"}
+
+
+def test_station_forms() -> None:
+    plan = floor_plan_stations()
+    listed = scenario_from_dict(_smoke())  # a list of names: floor-plan points
+    assert set(listed.service.stations) == {"entrance", "table_0", "table_1", "pass_counter", "kitchen_0", "tea_bar",
+                                            "dish_return", "dock_0", "dock_1"}
+    assert all(listed.service.stations[k] == plan[k] for k in listed.service.stations)
+    d = _smoke()
+    d["service"]["stations"] = {k: [0.5, 0.5] for k in d["service"]["stations"]}  # pinned points win
+    assert set(scenario_from_dict(d).service.stations.values()) == {(0.5, 0.5)}
 
 
 def test_per_robot_policy_overrides_type() -> None:
@@ -115,7 +125,12 @@ BAD: list[tuple[str, object, str]] = [
      "service.menu[0].nodes[2].task: unknown task 'cook_noodles' (not in service.capabilities); did you mean 'cook_dumplings'?"),
     ("unknown station", _set(f"{SVC_NODE}.station", "kitchen_9"),
      "service.menu[0].nodes[2].station: a station that does not exist in the floor plan: 'kitchen_9'"),
-    ("unknown station point", _set("service.stations.patio", [0.0, 0.0]),
+    ("unknown listed station", lambda d: (d["service"]["stations"].append("patio"), d)[1],
+     "service.stations[9]: a station that does not exist in the floor plan: 'patio'"),
+    ("unknown station point", lambda d: _set("service.stations.patio", [0.0, 0.0])(
+        _set("service.stations", {"entrance": [0, 0], "table_0": [1, 1], "table_1": [1, 2], "pass_counter": [2, 0],
+                                  "kitchen_0": [4, 1], "tea_bar": [1, 3], "dish_return": [3, -2], "dock_0": [-5, -3],
+                                  "dock_1": [-4, -3]})(d)),
      "service.stations.patio: a station that does not exist in the floor plan (expected one of dish_return, "
      "dock_0, dock_1, dock_2, dock_3, entrance, kitchen_0, kitchen_1, pass_counter, table_0, table_1, table_2, "
      "table_3, tea_bar)"),
