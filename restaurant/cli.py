@@ -2,7 +2,8 @@
 
 - ``restaurant demo``: build the default scenario, step it, write an overview picture;
 - ``restaurant validate FILE``: check a scenario file, run nothing;
-- ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events).
+- ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events);
+- ``restaurant report REPORT.json``: print a trial report's summary table, optionally plot it.
 
 Every error the package raises on purpose prints ``restaurant: error: <one line>`` and exits 2.
 """
@@ -74,6 +75,24 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from restaurant.report import Report
+
+    rep = Report.load(args.file)
+    Console().print(rep.summary_table())
+    if args.plots:
+        from pathlib import Path
+
+        d = Path(args.plots)
+        rep.plot_task_success(d / "task_success.png")
+        if rep.trials:
+            rep.plot_gantt(d / "gantt.png", args.trial)
+        print(f"wrote plots to {d}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="restaurant", description="TAO-DA restaurant simulator")
     sub = p.add_subparsers(dest="command", required=True)
@@ -91,6 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file", help=".rrd file written by a trial")
     i.add_argument("--events", type=int, default=5, help="events to list per robot (the rest are counted)")
     i.set_defaults(func=_inspect)
+    r = sub.add_parser("report", help="print a trial report's summary (ours beside the paper's 93/101)")
+    r.add_argument("file", help="report JSON written by a run")
+    r.add_argument("--plots", default=None, help="folder to write task_success.png and gantt.png into")
+    r.add_argument("--trial", type=int, default=None, help="trial whose robot activity the Gantt chart shows")
+    r.set_defaults(func=_report)
     return p
 
 

@@ -148,6 +148,14 @@ class Scenario:
         policy = next(r.policy for r in self.robots if r.id == robot_id)
         return float(self.policy_latency_s.get(policy, 0.0))
 
+    def trial_seed(self, index: int) -> int:
+        """Seed of trial ``index``: independent streams per trial, fixed by the scenario seed."""
+        import numpy as np
+
+        if index < 0:
+            raise ScenarioError(f"trial index must be >= 0, got {index}")
+        return int(np.random.SeedSequence([self.seed, index]).generate_state(1, dtype=np.uint32)[0])
+
     def task_types(self) -> tuple[str, ...]:
         """Every task-library name on the menu, sorted."""
         return tuple(sorted({n.task for o in self.service.menu for n in o.nodes if n.task}))

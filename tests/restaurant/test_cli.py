@@ -13,7 +13,7 @@ from restaurant.scenario import scenario_path
 
 def test_subcommands_listed() -> None:
     help_text = build_parser().format_help()
-    for cmd in ("demo", "validate", "inspect"):
+    for cmd in ("demo", "validate", "inspect", "report"):
         assert cmd in help_text
 
 
@@ -44,3 +44,17 @@ def test_unknown_subcommand_exits_2(capsys) -> None:
     with pytest.raises(SystemExit) as ei:
         main(["fly"])
     assert ei.value.code == 2
+
+
+def test_report_command(tmp_path, capsys) -> None:
+    from restaurant.report import Report, TrialResult
+
+    p = Report("smoke", 7, (TrialResult(index=0, seed=1, success=True, makespan_s=5.0),
+                            TrialResult(index=1, seed=2, success=False, failure_stage="tea_pouring"))).write_json(tmp_path / "r.json")
+    assert main(["report", str(p), "--plots", str(tmp_path / "plots")]) == 0
+    out = capsys.readouterr().out
+    assert "93/101 = 92.08%" in out and "1/2 = 50.00%" in out
+    assert sorted(x.name for x in (tmp_path / "plots").iterdir()) == ["gantt.png", "task_success.png"]
+    (tmp_path / "bad.json").write_text("[]")
+    assert main(["report", str(tmp_path / "bad.json")]) == 2
+    assert capsys.readouterr().err == f"restaurant: error: report '{tmp_path / 'bad.json'}' is not a version-1 trial report\n"

@@ -44,6 +44,12 @@ def test_default_scenario_covers_task_types_and_floor_plan() -> None:
     assert {r.policy for r in sc.robots if r.type == "g1"} == {"dual_tower_default"}
 
 
+def test_trial_seeds_are_fixed_and_distinct() -> None:
+    sc = load_scenario(scenario_path("smoke"))
+    seeds = [sc.trial_seed(i) for i in range(50)]
+    assert len(set(seeds)) == 50 and seeds == [load_scenario(scenario_path("smoke")).trial_seed(i) for i in range(50)]
+
+
 def test_station_forms() -> None:
     plan = floor_plan_stations()
     listed = scenario_from_dict(_smoke())  # a list of names: floor-plan points
