@@ -360,7 +360,9 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     try:
         service = ServiceConfig.from_dict(svc)
     except SchedulerConfigError as err:
-        raise ScenarioError(f"service.{' '.join(str(err).split())}") from None
+        msg = " ".join(str(err).split())
+        # The scheduler names its fields from the service's root; its root itself is "service".
+        raise ScenarioError(msg if msg.startswith("service:") else f"service.{msg}") from None
     except (TypeError, ValueError, KeyError, AttributeError) as err:
         # from_dict builds dataclasses from the raw values; a wrong shape lands here.
         raise ScenarioError(f"service: malformed section ({type(err).__name__}: {' '.join(str(err).split())})") from None

@@ -148,6 +148,9 @@ BAD: list[tuple[str, object, str]] = [
     ("service robots differ", _set("service.robots.0.id", "g1_9"),
      "service.robots: must be the scenario's robots; only in service: g1_9:g1; only in scenario: g1_0:g1"),
     ("scheduler's own check", _set("service.handoff.tau_pre", 1.5), "service.handoff.tau_pre: must be in [0, 1], got 1.5"),
+    ("unknown service key", _set("service.colour", "red"),
+     "service: unknown key(s) ['colour']; valid keys are ['arrivals', 'capabilities', 'faults', 'handoff', 'menu', "
+     "'robots', 'stations', 'tables']"),
     ("robots not a list", _set("robots", "g1_0"), "robots: input should be a valid list, got 'g1_0'"),
     ("too few guest bodies", _set("n_guests", 1),
      "n_guests: 1 guest bodies cannot seat a party of 2 (service.arrivals.party_size)"),
