@@ -171,3 +171,56 @@ def interpolate_joints(q_from: np.ndarray, q_to: np.ndarray, duration: float, dt
     s = np.linspace(1.0 / n, 1.0, n)[:, None]
     blend = 10 * s**3 - 15 * s**4 + 6 * s**5
     return q_from + (q_to - q_from) * blend
+
+
+class BasePathFollower:
+    """Follows a planar waypoint path with the holonomic base: the base target slides along it.
+
+    The target advances along the polyline ``path`` (N, 2) [m] at a speed that ramps up and
+    down with ``accel`` [m/s²] to at most ``speed`` [m/s] (a held object rides by friction),
+    while the heading turns from ``start_yaw`` to ``goal_yaw`` [rad] in proportion to the
+    distance covered. ``step()`` returns the next (x, y, yaw) base target each control period
+    ``dt`` [s]; ``done`` once the target has reached the path's end.
+    """
+
+    def __init__(self, path: np.ndarray, start_yaw: float, goal_yaw: float, dt: float,
+                 speed: float = 0.4, accel: float = 0.5) -> None:
+        path = np.asarray(path, dtype=float)
+        if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+            raise ControlError(f"path must be (N >= 2, 2) waypoints, got shape {path.shape}")
+        if not (0 < speed <= K.BASE_MAX_SPEED and accel > 0 and dt > 0):
+            raise ControlError(f"need 0 < speed <= {K.BASE_MAX_SPEED}, accel > 0, dt > 0")
+        self.path, self.dt, self.speed, self.accel = path, dt, speed, accel
+        self.start_yaw = float(start_yaw)
+        self.dyaw = wrap_angle(float(goal_yaw) - float(start_yaw))
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        self.cum = np.r_[0.0, np.cumsum(seg)]
+        self.length = float(self.cum[-1])
+        # Turning at the yaw-rate limit may need longer than driving at full speed.
+        self.yaw_time = abs(self.dyaw) / (0.8 * K.BASE_MAX_YAW_RATE)
+        self.s, self.v = 0.0, 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.s >= self.length - 1e-9 and self._yaw_frac() >= 1.0 - 1e-9
+
+    def _yaw_frac(self) -> float:
+        if self.length <= 1e-9:
+            return 1.0
+        return min(1.0, self.s / self.length)
+
+    def point(self, s: float) -> np.ndarray:
+        i = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.path) - 2))
+        u = (s - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-12)
+        return self.path[i] + min(max(u, 0.0), 1.0) * (self.path[i + 1] - self.path[i])
+
+    def step(self) -> np.ndarray:
+        remaining = self.length - self.s
+        vmax = self.speed
+        if self.yaw_time > 0 and self.length > 1e-9:  # slow down so the turn keeps pace
+            vmax = min(vmax, self.length / self.yaw_time)
+        v_stop = math.sqrt(max(2.0 * self.accel * remaining, 0.0))
+        self.v = min(self.v + self.accel * self.dt, vmax, v_stop if remaining > 0 else 0.0)
+        self.s = min(self.length, self.s + (max(self.v, 0.01) if remaining > 0 else 0.0) * self.dt)
+        xy = self.point(self.s)
+        return np.array([xy[0], xy[1], self.start_yaw + self._yaw_frac() * self.dyaw])

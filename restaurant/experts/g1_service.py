@@ -1,7 +1,251 @@
-"""Experts of g1_service tasks (filled in as each expert lands)."""
+"""Scripted experts of the G1 service tasks: clearing, courier hand-offs, wiping, restocking.
+
+Every expert builds its initial state in ``setup`` (the G1 at its work pose with the arms near
+home, the task objects at randomised poses, other props on the same surface moved out of the
+work area) and from then on acts only through the G1's actuators: arm scripts of
+:mod:`agents.g1.skills` (side grasps, IK per segment) and, for ``restock_cups``, a base path
+planned on the courier's occupancy grid and followed by :class:`agents.g1.controller.BasePathFollower`.
+
+Variety, as teleoperation gives it: object poses, segment timing (``PickPlaceTiming.scaled``),
+small waypoint offsets, the initial arm posture and the base's exact work pose are drawn from
+the episode's generator.
+"""
 
 from __future__ import annotations
 
-from restaurant.experts.base import Expert
+import math
+from typing import Iterator
 
-EXPERTS: dict[str, type[Expert]] = {}
+import mujoco
+import numpy as np
+
+from agents.courier.controller import GridConfig, build_occupancy_grid, plan_path
+from agents.g1 import constants as GK
+from agents.g1 import model as GM
+from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
+from agents.g1.skills import ArmScript, PickPlaceTiming, Segment, pick_place_segments, side_grasp_rotation
+from restaurant.experts.base import Expert
+from restaurant.tasks import library as L
+from restaurant.tasks.base import TaskState, started_on
+from worlds import constants as WC
+from worlds import props as WP
+
+_IKS: dict[str, ArmIK] = {}
+
+# Grasp heights of the TCP above a prop's bottom [m] (side grasp, fingers horizontal).
+GRASP_Z = {WC.CUP: 0.045, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.BOTTLE: 0.08, WC.STEAMER: 0.026}
+ARM_NOISE = 0.04  # initial arm joints drawn within this of home [rad]
+POSE_NOISE = (0.015, 0.03)  # work pose drawn within (xy [m], yaw [rad]) of the nominal one
+COUNTER_STAND_OFF = 0.42  # base centre from a counter's edge when working at it [m] (chassis half 0.32)
+
+
+def _iks() -> dict[str, ArmIK]:
+    if not _IKS:
+        _IKS.update({side: ArmIK(side) for side in GK.SIDES})
+    return _IKS
+
+
+def _quat_yaw(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _lateral(yaw: float, side: str) -> np.ndarray:
+    """Unit vector to the robot's ``side`` (left = +90 deg from its heading)."""
+    a = yaw + (math.pi / 2 if side == "left" else -math.pi / 2)
+    return np.array([math.cos(a), math.sin(a)])
+
+
+def _fwd(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw), math.sin(yaw)])
+
+
+class _G1Expert(Expert):
+    """Shared setup helpers and a generator-driven ``act`` for the G1 service experts."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.iks = _iks()
+        self._gen: Iterator[np.ndarray] | None = None
+        self._finished = False
+        self._last: np.ndarray | None = None
+        self.m, self.d, self.view = self.env.model, self.env.data, self.env.view
+
+    # --- setup helpers ------------------------------------------------------------------
+    def place_robot(self, pose) -> np.ndarray:
+        """Puts this G1 at ``pose`` (x, y, yaw) plus noise, arms near home; returns the pose used."""
+        nxy, nyaw = POSE_NOISE
+        pose = np.asarray(pose, float) + np.r_[self.rng.uniform(-nxy, nxy, 2), self.rng.uniform(-nyaw, nyaw)]
+        self.robot.home(self.m, self.d, tuple(pose))
+        for side in GK.SIDES:
+            arm = self.robot.arms[side]
+            q = np.array(GK.ARM_HOME) + self.rng.uniform(-ARM_NOISE, ARM_NOISE, GK.ARM_DOF)
+            self.d.qpos[arm.qpos] = q
+            self.d.ctrl[arm.ctrl] = q
+        return pose
+
+    def move_other_g1s(self, spot) -> None:
+        """Parks every other G1 at ``spot`` (x, y, yaw) so that it stands clear of the work."""
+        for rid, r in self.env.robots.items():
+            if rid != self.robot_id and isinstance(r, GM.G1Robot):
+                r.home(self.m, self.d, tuple(spot))
+
+    def put(self, name: str, xy, z: float, yaw: float = 0.0) -> None:
+        """Places prop ``name`` (and a steamer's lid on it) at rest, bottom at height ``z`` [m]."""
+        h = self.view.props[name]
+        self.d.qpos[h.qpos:h.qpos + 7] = [xy[0], xy[1], z + 0.0005, *_quat_yaw(yaw)]
+        self.d.qvel[h.dof:h.dof + 6] = 0.0
+        lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+        if lid in self.view.props:
+            self.put(lid, xy, z + WP.STEAMER_SPEC.height + 0.0005, yaw)
+
+    def scatter(self, names: list[str], lo, hi, z: float, taken: list[tuple[float, float, float]]) -> None:
+        """Puts ``names`` at random non-overlapping spots in the box ``lo``..``hi`` (x, y) [m] at height ``z``."""
+        for n in names:
+            r = WP.SPECS[self.view.props[n].kind].radius
+            for _ in range(400):
+                x, y = self.rng.uniform(lo[0] + r, hi[0] - r), self.rng.uniform(lo[1] + r, hi[1] - r)
+                if all(math.hypot(x - a, y - b) > r + c + 0.02 for a, b, c in taken):
+                    break
+            taken.append((x, y, r))
+            yaw = self.rng.uniform(-0.2, 0.2) if self.view.props[n].kind in (WC.BIN, WC.TRAY) else self.rng.uniform(-3, 3)
+            self.put(n, (x, y), z, yaw)
+
+    def timing(self) -> PickPlaceTiming:
+        return PickPlaceTiming().scaled(self.rng, 0.2)
+
+    def grasp_point(self, name: str, surface_z: float, dz: float = 0.0) -> np.ndarray:
+        h = self.view.props[name]
+        p = self.d.qpos[h.qpos:h.qpos + 3]
+        return np.array([p[0], p[1], surface_z + GRASP_Z[h.kind] + dz])
+
+    def jitter(self, scale: float = 0.004) -> np.ndarray:
+        return np.r_[self.rng.uniform(-scale, scale, 2), 0.0]
+
+    # --- acting -------------------------------------------------------------------------
+    def run(self) -> Iterator[np.ndarray]:  # pragma: no cover - every expert overrides it
+        raise NotImplementedError
+
+    def act(self) -> np.ndarray:
+        if self._gen is None:
+            self._gen = self.run()
+        if not self._finished:
+            try:
+                self._last = next(self._gen)
+            except StopIteration:
+                self._finished = True
+        if self._last is None:
+            self._last = self.robot.hold_action(self.d)
+        return self._last
+
+    @property
+    def done(self) -> bool:
+        return self._finished
+
+    def script(self, scripts: dict[str, list[Segment]], base: Iterator[np.ndarray] | None = None
+               ) -> Iterator[np.ndarray]:
+        """Runs arm scripts to their end (the base follows ``base`` targets while they last)."""
+        s = ArmScript(self.robot, scripts, self.env.config.control_dt, self.iks)
+        while not s.done:
+            a = s.step(self.d)
+            if s.failure:
+                self.failure = s.failure
+                return
+            if base is not None:
+                b = next(base, None)
+                if b is not None:
+                    a[GM.ACTION_BASE] = b
+            yield a
+
+    def joint_track(self, side: str, points: np.ndarray, rot: np.ndarray, q0: np.ndarray,
+                    speed: float) -> tuple[list[Segment], np.ndarray]:
+        """One-tick joint segments that move the TCP along the polyline ``points`` (N, 3) world [m].
+
+        IK is solved at points spaced ``speed * dt`` apart, each warm-started from the last, so the
+        TCP follows the straight lines (a joint-space blend between far keyframes would not).
+        """
+        dt = self.env.config.control_dt
+        base = self.robot.base_pose(self.d)
+        segs, q = [], np.asarray(q0, float)
+        for a, b in zip(points[:-1], points[1:]):
+            n = max(1, int(math.ceil(np.linalg.norm(b - a) / (speed * dt))))
+            for u in np.linspace(1.0 / n, 1.0, n):
+                p, r = world_to_base(base, a + u * (b - a), rot)
+                sol = self.iks[side].solve(p, r, q)
+                if not sol.converged:
+                    self.failure = f"{side}: IK failed on the track at {np.round(a + u * (b - a), 3).tolist()}"
+                    return segs, q
+                q = sol.q
+                segs.append(Segment(dt, q=tuple(q), label="track"))
+        return segs, q
+
+
+# === wipe_table ===================================================================================
+def pitched_rotation(direction_xy: np.ndarray, pitch: float) -> np.ndarray:
+    """TCP rotation approaching along ``direction_xy`` tilted down by ``pitch`` [rad], fingers closing horizontally."""
+    d = np.array([direction_xy[0], direction_xy[1], 0.0])
+    d /= np.linalg.norm(d)
+    z = math.cos(pitch) * d + math.sin(pitch) * np.array([0.0, 0.0, -1.0])
+    y = np.array([-d[1], d[0], 0.0])
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+class WipeTableExpert(_G1Expert):
+    """Sweeps the closed gripper in lateral strokes over its half of the table's service-end strip.
+
+    The gripper is pitched down ~40 deg so that its palm clears the top while the fingertips skim
+    it at ~1.5 cm; strokes are spaced under the swept width (2 x WIPE_RADIUS), run back and
+    forth (boustrophedon) from the far edge of the strip toward the robot. ``monitor`` fills
+    ``TaskState.wiped_fraction`` from the TCP track with :class:`restaurant.tasks.library.WipeCoverage`.
+    """
+
+    def setup(self) -> None:
+        p, t = self.params, self.view.layout.tables[self.params["table"]]
+        self.side = p["side"]
+        self.pose = self.place_robot(t.service_pose())
+        # Everything on the table goes to its far (guest) half, clear of the strip and the arm.
+        items = [n for n, h in self.view.props.items() if h.surface == WC.table_body(p["table"]) and "/" not in n]
+        self.scatter(items, (t.x - t.half_x + 0.04, t.y - t.half_y + 0.04), (t.x + 0.05, t.y + t.half_y - 0.04),
+                     t.height, [])
+        self.coverage = L.WipeCoverage(self.view, p)
+        self.tcp = self.robot.grippers[self.side].tcp_site_id
+        self.top = t.height
+
+    def run(self) -> Iterator[np.ndarray]:
+        lo, hi = L.wipe_area(self.view, self.params)
+        rot = pitched_rotation(_fwd(self.pose[2]), float(self.rng.uniform(0.6, 0.8)))
+        h = self.top + float(self.rng.uniform(0.012, 0.018))
+        inset = L.WIPE_RADIUS * 0.5
+        n_strokes = int(math.ceil((hi[0] - lo[0] - 2 * inset) / (1.6 * L.WIPE_RADIUS))) + 1
+        xs = np.linspace(hi[0] - inset, lo[0] + inset, n_strokes)  # far edge first (table's +x end is near)
+        xs = xs[::-1]  # the service end is +x: start at the strip's far (low x) edge
+        y0, y1 = lo[1] + inset, hi[1] - inset
+        pts = []
+        for k, x in enumerate(xs):
+            ya, yb = (y0, y1) if k % 2 == 0 else (y1, y0)
+            pts += [(x + self.rng.uniform(-0.004, 0.004), ya, h), (x + self.rng.uniform(-0.004, 0.004), yb, h)]
+        pts = np.array(pts)
+        above = pts[0] + [0.0, 0.0, 0.08]
+        timing = self.timing()
+        q_home = self.robot.arm_qpos(self.d, self.side)
+        track, q_end = self.joint_track(self.side, pts, rot, self._ik_at(above, rot, q_home), float(self.rng.uniform(0.3, 0.4)))
+        if self.failure:
+            return
+        segs = [Segment(timing.reach, pos=tuple(above), rot=rot, gripper=0.0, label="reach"),
+                Segment(timing.approach, pos=tuple(pts[0]), rot=rot, label="touch down"),
+                *track,
+                Segment(timing.retreat, pos=tuple(pts[-1] + [0.0, 0.0, 0.08]), rot=rot, label="lift"),
+                Segment(timing.home, q=GK.ARM_HOME, gripper=1.0, label="home")]
+        yield from self.script({self.side: segs})
+
+    def _ik_at(self, pos, rot, q0) -> np.ndarray:
+        p, r = world_to_base(self.robot.base_pose(self.d), pos, rot)
+        return self.iks[self.side].solve(p, r, q0).q
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        closed = self.robot.grippers[self.side].opening(self.d) < 0.2
+        state.wiped_fraction = self.coverage.update(self.d.site_xpos[self.tcp], closed)
+
+
+EXPERTS: dict[str, type[Expert]] = {
+    "wipe_table": WipeTableExpert,
+}

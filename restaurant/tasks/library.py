@@ -388,6 +388,56 @@ def hand_to_courier() -> TaskSpec:
         doc="a pass-counter steamer stands upright, lid on, on the chosen courier tray")
 
 
+# A G1 at a table's service end reaches ~0.3 m into the top (base 0.45 m from the end, hand
+# ~0.75 m from the base centre): it wipes the service-end strip on its acting arm's side, not
+# the whole 1.2 m x 0.8 m top.
+WIPE_DEPTH = 0.22  # depth of the wiped strip from the service end [m]
+WIPE_LATERAL = (0.03, 0.34)  # lateral span of one arm's half of the strip, from the table's centre line [m]
+WIPE_RADIUS = 0.04  # a closed gripper sweeps a disc of this radius around the TCP [m]
+WIPE_HEIGHT = 0.03  # ... while its TCP is at most this high above the top [m]
+WIPE_CELL = 0.01  # coverage grid cell [m]
+
+
+def wipe_area(view: SceneView, p) -> tuple[np.ndarray, np.ndarray]:
+    """(x_lo, y_lo), (x_hi, y_hi) world bounds [m] of the strip that ``wipe_table`` covers.
+
+    The robot at the service end (+x end) faces -x, so its left (+90 deg) is world -y.
+    """
+    t = view.layout.tables[p["table"]]
+    x_hi = t.x + t.half_x
+    a, b = WIPE_LATERAL
+    ys = (t.y - b, t.y - a) if p["side"] == "left" else (t.y + a, t.y + b)
+    return np.array([x_hi - WIPE_DEPTH, ys[0]]), np.array([x_hi, ys[1]])
+
+
+class WipeCoverage:
+    """Coverage grid of a table's wiped strip, filled from a gripper's TCP track.
+
+    A cell counts as wiped once a closed gripper's TCP passes within WIPE_RADIUS of it in plan
+    while at most WIPE_HEIGHT above the top. ``fraction`` is what ``TaskState.wiped_fraction`` holds.
+    """
+
+    def __init__(self, view: SceneView, p) -> None:
+        lo, hi = wipe_area(view, p)
+        self.top = view.layout.tables[p["table"]].height
+        nx, ny = (int(round(v)) for v in (hi - lo) / WIPE_CELL)
+        xs = lo[0] + (np.arange(nx) + 0.5) * WIPE_CELL
+        ys = lo[1] + (np.arange(ny) + 0.5) * WIPE_CELL
+        self.cells = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+        self.wiped = np.zeros(len(self.cells), bool)
+
+    def update(self, tcp: np.ndarray, closed: bool) -> float:
+        """Marks the cells swept by a TCP at ``tcp`` (3,) [m]; returns the wiped fraction."""
+        if closed and tcp[2] - self.top <= WIPE_HEIGHT:
+            d = np.hypot(self.cells[:, 0] - tcp[0], self.cells[:, 1] - tcp[1])
+            self.wiped |= d <= WIPE_RADIUS
+        return self.fraction
+
+    @property
+    def fraction(self) -> float:
+        return float(self.wiped.mean())
+
+
 def wipe_table() -> TaskSpec:
     def items(view, p):
         return [n for n, h in view.props.items() if h.surface == WC.table_body(p["table"]) and "/" not in n]
@@ -401,8 +451,8 @@ def wipe_table() -> TaskSpec:
         instructions=("with your {side} hand, wipe table {table}", "use your {side} arm to wipe the table",
                       "wipe the table", "clean the table on your {side}"),
         success=success, failures=COMMON, target=lambda view, p: None,
-        doc="WIPED_FRACTION of the top swept, nothing knocked off (no cloth in the scene: coverage is "
-            "counted in TaskState from the gripper track)")
+        doc="WIPED_FRACTION of the acting arm's half of the service-end strip (wipe_area) swept, nothing "
+            "knocked off (no cloth in the scene: WipeCoverage counts it into TaskState from the gripper track)")
 
 
 def restock_cups() -> TaskSpec:
@@ -466,16 +516,28 @@ def _at_dish_return(data, view, n) -> bool:
     return on_surface(data, view, n, WC.DISH_RETURN) or in_container(data, view, n, binn, *BIN_INNER)
 
 
+def _courier_near_station(model, data, view, rid: str, station: str) -> bool:
+    """The courier stands at a counter's approach site (within NEAR_TABLE), where it is unloaded."""
+    ax, ay, _ = view.approach_pose(station)
+    x, y, _ = _courier_pose(model, data, rid)
+    return math.hypot(x - ax, y - ay) <= NEAR_TABLE
+
+
 def return_dishes() -> TaskSpec:
+    # A courier has no arm: it carries the used plate (loaded at the table) to the dish return,
+    # where it is unloaded; done is "arrived there with the plate still upright on its tray".
     def success(model, data, view, p, s) -> bool:
-        return _at_dish_return(data, view, _table_plate(view, p))
+        n = _table_plate(view, p)
+        return (_courier_near_station(model, data, view, p["courier"], WC.DISH_RETURN) and _upright(data, view, n)
+                and _on_courier_tray(model, data, view, n, p["courier"], p["level"]))
 
     return TaskSpec(
         name="return_dishes", robot_types=("courier",), arm_mode=None, params=(COURIER, LEVEL, TABLE),
         time_budget=90.0,
         instructions=("take the dishes from table {table} to the dish return", "return the used dishes"),
-        success=success, failures=COMMON, target=_table_plate,
-        doc="the table's plate is on the dish-return counter or in its bin")
+        success=success, failures=COMMON + (("tipped", _tipped(_one(_table_plate))),), target=_table_plate,
+        doc="the courier stands at the dish return with the table's plate upright on its tray (the episode "
+            "starts with the plate loaded at the table; unloading is a G1's or the rack arm's task)")
 
 
 def dock_to_charge() -> TaskSpec:
