@@ -246,6 +246,134 @@ class WipeTableExpert(_G1Expert):
         state.wiped_fraction = self.coverage.update(self.d.site_xpos[self.tcp], closed)
 
 
+# === counters =====================================================================================
+def counter_work_pose(view, station: str, lateral: float, stand_off: float = COUNTER_STAND_OFF) -> np.ndarray:
+    """(x, y, yaw) facing ``station`` from its approach side, base centre ``stand_off`` [m] from its edge.
+
+    ``lateral`` [m] shifts the pose along the counter edge (toward the robot's left when > 0).
+    The counter's approach point stands 0.75 m off the edge, beyond a G1 arm's reach (~0.75 m
+    from the base centre at counter height), so the G1 works from closer in.
+    """
+    c = view.layout.counter(station)
+    ca, sa = math.cos(c.approach_yaw), math.sin(c.approach_yaw)
+    edge = abs(ca) * c.half_x + abs(sa) * c.half_y
+    r = edge + stand_off
+    yaw = c.approach_yaw + math.pi
+    left = _lateral(yaw, "left")
+    return np.array([c.x + r * ca + lateral * left[0], c.y + r * sa + lateral * left[1], yaw])
+
+
+def counter_point(view, station: str, pose: np.ndarray, depth: float, lateral: float) -> np.ndarray:
+    """World (x, y) on ``station``'s top, ``depth`` [m] in from the edge the robot at ``pose`` faces, ``lateral`` to its left."""
+    c = view.layout.counter(station)
+    f, left = _fwd(pose[2]), _lateral(pose[2], "left")
+    edge_dist = abs(f[0]) * c.half_x + abs(f[1]) * c.half_y  # counter centre to the facing edge
+    centre = np.array([c.x, c.y])
+    along = float((centre - pose[:2]) @ f) - edge_dist  # base centre to the edge
+    return pose[:2] + (along + depth) * f + lateral * left
+
+
+def _counter_box(view, station: str, margin: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    c = view.layout.counter(station)
+    return (np.array([c.x - c.half_x + margin, c.y - c.half_y + margin]),
+            np.array([c.x + c.half_x - margin, c.y + c.half_y - margin]))
+
+
+def _clear_counter(expert: "_G1Expert", station: str, keep: list[str], work: np.ndarray, work_r: float) -> None:
+    """Moves every prop on ``station`` but ``keep`` to random spots farther than ``work_r`` from ``work`` (x, y)."""
+    others = [n for n, h in expert.view.props.items() if h.surface == station and "/" not in n and n not in keep]
+    lo, hi = _counter_box(expert.view, station)
+    taken = [(*work, work_r)] + [(x, y, r + 0.02) for x, y, r in expert.env._keepout.get(station, [])]
+    for n in keep:
+        q = expert.d.qpos[expert.view.props[n].qpos:]
+        taken.append((q[0], q[1], WP.SPECS[expert.view.props[n].kind].radius))
+    expert.scatter(others, lo, hi, expert.view.layout.counter(station).height, taken)
+
+
+class RestockCupsExpert(_G1Expert):
+    """Picks a tea-bar cup with the ``side`` arm, drives to the pass counter holding it, puts it down.
+
+    The base backs off the bar, follows an A* path on the static occupancy grid (the other G1
+    as an obstacle) with :class:`BasePathFollower`, and drives in to the pass counter's north
+    end, where the cup goes down on the acting arm's side.
+    """
+
+    def setup(self) -> None:
+        p, v = self.params, self.view
+        self.side = side = p["side"]
+        self.cup = L._bar_cup(v, p)
+        s = 1.0 if side == "left" else -1.0
+        # Off the bar's centre, away from the station arm mounted there, toward the acting arm.
+        nominal = counter_work_pose(v, WC.TEA_BAR, s * float(self.rng.uniform(0.3, 0.4)))
+        self.pose = self.place_robot(nominal)
+        xy = counter_point(v, WC.TEA_BAR, self.pose, float(self.rng.uniform(0.09, 0.15)),
+                           s * float(self.rng.uniform(0.2, 0.28)))
+        top = v.layout.counter(WC.TEA_BAR).height
+        self.put(self.cup, xy, top, float(self.rng.uniform(-3, 3)))
+        _clear_counter(self, WC.TEA_BAR, [self.cup], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.42)
+        # The pass counter's north end, clear of the other G1 standing at its approach point.
+        self.goal = counter_work_pose(v, WC.PASS_COUNTER, float(self.rng.uniform(0.55, 0.65)))
+        self.goal[2] += float(self.rng.uniform(-0.03, 0.03))
+        self.place_xy = counter_point(v, WC.PASS_COUNTER, self.goal, float(self.rng.uniform(0.1, 0.15)),
+                                      s * float(self.rng.uniform(0.2, 0.26)))
+        _clear_counter(self, WC.PASS_COUNTER, [], self.place_xy, 0.3)
+
+    def _path(self) -> np.ndarray:
+        grid = build_occupancy_grid(self.m, self.d, GridConfig(robot_radius=GK.ROBOT_RADIUS, margin=0.05))
+        others = [r.base_pose(self.d)[:2] for rid, r in self.env.robots.items()
+                  if rid != self.robot_id and isinstance(r, GM.G1Robot)]
+        if others:
+            grid = grid.with_circles(np.array(others), np.full(len(others), GK.ROBOT_RADIUS))
+        start = self.robot.base_pose(self.d)
+        back = start[:2] - 0.3 * _fwd(start[2])
+        pre = self.goal[:2] - 0.3 * _fwd(self.goal[2])
+        mid = plan_path(grid, back, pre)
+        return np.vstack([start[:2], mid, self.goal[:2]])
+
+    def run(self) -> Iterator[np.ndarray]:
+        t, side = self.timing(), self.side
+        bar, pas = (self.view.layout.counter(n).height for n in (WC.TEA_BAR, WC.PASS_COUNTER))
+        grasp = self.grasp_point(self.cup, bar) + self.jitter()
+        lift = float(self.rng.uniform(0.08, 0.12))
+        segs = pick_place_segments(self.pose[:2], grasp, None, timing=t, lift=lift)
+        # Carry close to the body, cup bottom above either counter top.
+        carry_b = np.array([0.36, 0.2 if side == "left" else -0.2, pas + 0.13])
+        yaw = self.pose[2]
+        carry = np.r_[self.pose[:2], 0.0] + np.r_[_fwd(yaw) * carry_b[0] + _lateral(yaw, "left") * carry_b[1], carry_b[2]]
+        segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2]),
+                            label="carry"))
+        yield from self.script({side: segs})
+        if self.failure:
+            return
+        path = self._path()
+        follow = BasePathFollower(path, float(self.robot.base_pose(self.d)[2]), float(self.goal[2]),
+                                  self.env.config.control_dt, speed=float(self.rng.uniform(0.3, 0.45)), accel=0.4)
+        hold = self.robot.hold_action(self.d)
+        while not follow.done:
+            a = hold.copy()
+            a[GM.ACTION_BASE] = follow.step()
+            yield a
+        for _ in range(int(self.rng.integers(6, 12))):  # let the base settle on its target
+            yield hold_base(self.robot, self.d, self.goal)
+        base = self.robot.base_pose(self.d)
+        place = np.r_[self.place_xy, pas + GRASP_Z[WC.CUP]] + self.jitter()
+        r_p = side_grasp_rotation(place[:2] - base[:2])
+        u = np.r_[_fwd(float(np.arctan2(*(place[:2] - base[:2])[::-1]))), 0.0]
+        segs = [Segment(t.transfer, pos=tuple(place + [0, 0, lift]), rot=r_p, label="transfer"),
+                Segment(t.lower, pos=tuple(place + [0, 0, 0.005]), rot=r_p, label="lower"),
+                Segment(t.open, gripper=1.0, label="release"),
+                Segment(t.retreat, pos=tuple(place - 0.12 * u + [0, 0, 0.03]), rot=r_p, label="retreat"),
+                Segment(t.home, q=GK.ARM_HOME, label="home")]
+        yield from self.script({side: segs})
+
+
+def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
+    a = robot.hold_action(data)
+    a[GM.ACTION_BASE] = goal
+    return a
+
+
 EXPERTS: dict[str, type[Expert]] = {
     "wipe_table": WipeTableExpert,
+    "restock_cups": RestockCupsExpert,
 }
