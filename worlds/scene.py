@@ -61,7 +61,9 @@ def _surface_contents(n_tables: int) -> dict[str, list[str]]:
             items += [C.BIN]
         out[C.table_body(i)] = items
     out[C.PASS_COUNTER] = [C.STEAMER, C.STEAMER, C.TRAY]
-    out[C.KITCHEN_0] = [C.STEAMER, C.STEAMER]
+    # Kitchen 0 holds the kitchen's station arm: its plating (plate + fruit) and the cup rack (a bin)
+    # stand here too, where the arm reaches.
+    out[C.KITCHEN_0] = [C.STEAMER, C.STEAMER, C.PLATE, C.FRUIT, C.FRUIT, C.BIN]
     out[C.KITCHEN_1] = [C.PLATE, C.FRUIT, C.FRUIT]
     out[C.TEA_BAR] = [C.TEAPOT, C.CUP, C.CUP, C.TEA_CANISTER, C.TEA_CANISTER, C.BOTTLE]
     out[C.DISH_RETURN] = [C.BIN]

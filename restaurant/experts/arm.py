@@ -1,7 +1,211 @@
-"""Experts of arm tasks (filled in as each expert lands)."""
+"""Experts of the station-arm tasks: top-down pick-and-place chains through the arm's joints.
+
+``setup`` draws the task's objects at random free spots within the arm's comfortable reach
+(0.35-0.6 m from its base) on its station top, keeping the other props where the env put
+them (one that covers the cooking spot is moved off it): that is the episode's initial
+state. From the first tick on, the arm acts through its joint targets and gripper command
+only (``agents.arm.skills.PickPlaceSkill``: IK once per segment, minimum-jerk joint moves).
+
+``cook_dumplings`` counts the time the steamer stands upright on the hot spot into
+``TaskState.cook_seconds`` (its monitor), then waits for COOK_SECONDS.
+"""
 
 from __future__ import annotations
 
-from restaurant.experts.base import Expert
+import math
 
-EXPERTS: dict[str, type[Expert]] = {}
+import mujoco
+import numpy as np
+
+from agents.arm.controller import ArmIK
+from agents.arm.skills import PickPlaceSkill
+from restaurant.experts.base import Expert, ExpertError
+from restaurant.tasks import library as L
+from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
+from worlds import constants as WC
+from worlds import props as WP
+
+REACH = (0.35, 0.6)  # objects start this far from the arm's base in plan [m]
+GAP = 0.03  # free space kept between a drawn spot and any other prop [m]
+COOK_WAIT_MARGIN = 0.5  # the expert waits this much past COOK_SECONDS [s]
+FRUIT_SPACING = 0.04  # the two fruits go this far either side of the plate centre [m]
+# TCP height above a prop's bottom when grasped: pads (4 cm) on the side walls, palm clear of the top.
+GRASP_HEIGHT = {WC.STEAMER: 0.03, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.CUP: 0.045}
+
+_IK: ArmIK | None = None
+
+
+def shared_ik() -> ArmIK:
+    """One IK model for every arm expert (each ``ArmIK`` compiles a small model)."""
+    global _IK
+    if _IK is None:
+        _IK = ArmIK()
+    return _IK
+
+
+def _radius(view, name: str) -> float:
+    return WP.SPECS[view.props[name].kind].radius
+
+
+class ArmExpert(Expert):
+    """Base of the station-arm experts: free-spot sampling and a queue of pick-place skills."""
+
+    station = WC.KITCHEN_0
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.dt = self.env.config.control_dt
+        self._skills: list = []
+        self._finished = False
+        self._reserved: list[tuple[float, float, float]] = []  # extra discs (x, y, r) kept free [m]
+
+    # --- setup helpers ------------------------------------------------------------------
+    def base_xy(self) -> np.ndarray:
+        return self.robot.base_pose(self.env.data)[0][:2]
+
+    def _others(self, exclude: set[str]) -> list[tuple[float, float, float]]:
+        view, d = self.env.view, self.env.data
+        out = list(self._reserved)
+        for n, h in view.props.items():
+            if "/" in n or n in exclude:
+                continue
+            pos, _ = prop_pose(d, view, n)
+            top = L.surface_box(view, self.station)[0][2]
+            if abs(pos[2] - top) < 0.05 and L.on_surface(d, view, n, self.station, 0.05):
+                out.append((pos[0], pos[1], _radius(view, n)))
+        return out
+
+    def free_spot(self, name: str, reach=REACH) -> np.ndarray:
+        """A random free (x, y, top z) on the station within ``reach`` of the arm base [m]."""
+        view = self.env.view
+        centre, half = L.surface_box(view, self.station)
+        r = _radius(view, name)
+        others = self._others({name})
+        bx, by = self.base_xy()
+        for _ in range(3000):
+            rho, a = self.rng.uniform(*reach), self.rng.uniform(-math.pi, math.pi)
+            x, y = bx + rho * math.cos(a), by + rho * math.sin(a)
+            if abs(x - centre[0]) > half[0] - r - 0.02 or abs(y - centre[1]) > half[1] - r - 0.02:
+                continue
+            if math.hypot(x - bx, y - by) < 0.14 + r + GAP:
+                continue
+            if all(math.hypot(x - ox, y - oy) > r + orad + GAP for ox, oy, orad in others):
+                return np.array([x, y, centre[2]])
+        raise ExpertError(f"{self.task.name}: no free spot for {name} on {self.station}")
+
+    def place(self, name: str, xyz: np.ndarray, yaw: float | None = None) -> None:
+        """Puts prop ``name`` (and its lid) at rest with its bottom at ``xyz`` [m] (setup only)."""
+        view, d = self.env.view, self.env.data
+        yaw = float(self.rng.uniform(-math.pi, math.pi)) if yaw is None else yaw
+        quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        for n, dz in ((name, 0.0005), (f"{name}/{WC.STEAMER_LID_SUFFIX}", WP.STEAMER_SPEC.height + 0.001)):
+            if n in view.props:
+                h = view.props[n]
+                d.qpos[h.qpos:h.qpos + 7] = [xyz[0], xyz[1], xyz[2] + dz, *quat]
+                d.qvel[h.dof:h.dof + 6] = 0.0
+        mujoco.mj_forward(self.env.model, d)
+
+    def pick_place(self, name: str, goal_bottom: np.ndarray, yaw: float | None = None) -> PickPlaceSkill:
+        """Skill that moves prop ``name`` so that its bottom rests at ``goal_bottom`` (3,) [m]."""
+        pos, _ = prop_pose(self.env.data, self.env.view, name)
+        up = np.array([0.0, 0.0, GRASP_HEIGHT[self.env.view.props[name].kind]])
+        if yaw is None:  # radial: the most comfortable wrist pose
+            rel = pos[:2] - self.base_xy()
+            yaw = float(math.atan2(rel[1], rel[0]))
+        return PickPlaceSkill(pos + up, np.asarray(goal_bottom, float) + up, self.dt, yaw=yaw, ik=shared_ik())
+
+    # --- Expert -------------------------------------------------------------------------
+    def act(self) -> np.ndarray:
+        obs = self.robot.observe(self.env.data)
+        while self._skills:
+            skill = self._skills[0]
+            try:
+                action = skill.step(obs)
+            except Exception as err:  # unreachable targets end the episode visibly
+                self.failure = f"{type(err).__name__}: {err}"
+                return self.robot.hold_action(self.env.data)
+            if not skill.done:
+                return np.asarray(action, np.float32)
+            self._last = np.asarray(action, np.float32)
+            self._skills.pop(0)
+        self._finished = True
+        return getattr(self, "_last", self.robot.hold_action(self.env.data))
+
+    @property
+    def done(self) -> bool:
+        return self._finished
+
+
+class CookDumplings(ArmExpert):
+    """Steamer from a random spot to the hot spot; wait there COOK_SECONDS (counted by monitor)."""
+
+    def spot(self) -> np.ndarray:
+        top = self.env.data.site_xpos[self.env.view.station_tops[WC.KITCHEN_0]]
+        return top + np.array([*L.COOK_SPOT_OFFSET, 0.0])
+
+    def setup(self) -> None:
+        n = self.task.target(self.env.view, self.params)
+        spot = self.spot()
+        # Nothing else stands on the hot spot at the start (a stove is kept clear).
+        self._reserved = [(spot[0], spot[1], WP.STEAMER_SPEC.radius + 0.06)]
+        view, d = self.env.view, self.env.data
+        for k, h in view.props.items():
+            if "/" in k or k == n or h.surface != WC.KITCHEN_0:
+                continue
+            pos, _ = prop_pose(d, view, k)
+            if math.hypot(pos[0] - spot[0], pos[1] - spot[1]) < _radius(view, k) + WP.STEAMER_SPEC.radius + 0.06:
+                self.place(k, self.free_spot(k, (0.3, 0.9)))
+        self._reserved.append((spot[0], spot[1], 0.25))  # the steamer starts well off the spot
+        self.place(n, self.free_spot(n))
+        self._reserved = []
+        self._target = n
+        self._skills = [self.pick_place(n, spot)]
+        self.cooked = 0.0
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        d, view = self.env.data, self.env.view
+        if near_site(d, view, self._target, self.spot(), L.COOK_RADIUS) and upright(prop_pose(d, view, self._target)[1]):
+            state.cook_seconds += dt
+        self.cooked = state.cook_seconds
+
+    @property
+    def done(self) -> bool:
+        return self._finished and self.cooked >= L.COOK_SECONDS + COOK_WAIT_MARGIN
+
+
+class PlateFruit(ArmExpert):
+    """Plate and both fruits at random spots; each fruit onto the plate, either side of its centre."""
+
+    def setup(self) -> None:
+        view = self.env.view
+        plate = started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
+        fruits = started_on(view, WC.FRUIT, WC.KITCHEN_0)
+        self.place(plate, self.free_spot(plate, (0.4, 0.55)))
+        for f in fruits:
+            self.place(f, self.free_spot(f))
+        ppos, _ = prop_pose(self.env.data, view, plate)
+        rel = ppos[:2] - self.base_xy()
+        v = np.array([*(rel / np.linalg.norm(rel)), 0.0])
+        yaw = float(math.atan2(v[1], v[0]))  # fingers close across v: clear of the fruit beside
+        base = ppos + np.array([0.0, 0.0, 0.008])  # plate base top
+        self._skills = [self.pick_place(f, base + s * FRUIT_SPACING * v, yaw) for f, s in zip(fruits, (1, -1))]
+
+
+class LoadDishRack(ArmExpert):
+    """The table's used cup (brought back to kitchen 0) from a random spot into the rack (bin)."""
+
+    def setup(self) -> None:
+        view = self.env.view
+        rack = L._rack(view)
+        cup = self.task.target(view, self.params)
+        self.place(rack, self.free_spot(rack, (0.42, 0.55)), float(self.rng.uniform(-0.3, 0.3)))
+        self.place(cup, self.free_spot(cup))
+        rpos, _ = prop_pose(self.env.data, view, rack)
+        self._skills = [self.pick_place(cup, rpos + np.array([0.0, 0.0, 0.0105]))]
+
+
+EXPERTS: dict[str, type[Expert]] = {
+    "cook_dumplings": CookDumplings,
+    "plate_fruit": PlateFruit,
+    "load_dish_rack": LoadDishRack,
+}

@@ -94,8 +94,10 @@ def sample_params(task: TaskSpec, rng: np.random.Generator) -> dict[str, Any]:
 
 def pick_robot(env: RestaurantEnv, task: TaskSpec, params: Mapping[str, Any]) -> str:
     """The robot that performs ``task``: the one named by a robot parameter, else the first capable one."""
-    for key in ("courier",):
-        if key in params:
+    types = dict(env.config.robots)
+    for key in ("courier", "arm"):
+        # A G1 task may name a courier as its hand-off partner: that one does not perform it.
+        if key in params and types.get(str(params[key])) in task.robot_types:
             return str(params[key])
     for rid, rtype in env.config.robots:
         if rtype in task.robot_types:

@@ -1,7 +1,265 @@
-"""Experts of courier tasks (filled in as each expert lands)."""
+"""Experts of the courier tasks: plan on the static occupancy grid (other robots as discs), track.
+
+Every episode starts from a randomised courier pose near where the task begins (the entrance,
+the pass counter, the tea bar, a table's service end, the dining room) and, for carrying
+tasks, with the item already on the chosen tray at a random offset and yaw (the G1 loaded it:
+``setup`` writes that initial state once). Guests stay parked outside except the party of
+``guide_party``, who walks in behind the courier on a :class:`~worlds.guests.GuestPlan`
+(guests are kinematic: they follow their plan, whatever the robots do).
+
+From the first tick on the courier moves only through its ``(v, omega)`` actions:
+``GoToSkill`` (A* + pure pursuit) to the goal, and for docking a reverse final approach with
+``DockController`` (docks face into the room with the wall behind them, so the courier
+backs in).
+"""
 
 from __future__ import annotations
 
-from restaurant.experts.base import Expert
+import math
 
-EXPERTS: dict[str, type[Expert]] = {}
+import mujoco
+import numpy as np
+
+from agents.courier import constants as CK
+from agents.courier.controller import (DockController, GridConfig, OccupancyGrid, build_occupancy_grid,
+                                       wrap_angle)
+from agents.courier.skills import GoToSkill
+from agents.g1 import constants as GK
+from restaurant.env import RestaurantEnv
+from restaurant.experts.base import Expert, ExpertError
+from restaurant.tasks.base import TaskState
+from worlds import constants as WC
+from worlds import props as WP
+from worlds.guests import GuestPlan, route_to_seat
+
+START_CLEARANCE = CK.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
+START_ROBOT_GAP = 0.35  # ... and this between footprints of robots [m]
+TRAY_JITTER = (0.04, 0.05)  # half range of an item's start offset on the tray (depth, width) [m]
+DOCK_STANDOFF = 0.6  # the reverse approach starts this far in front of the dock [m]
+
+_GRIDS: dict[int, OccupancyGrid] = {}
+
+
+def static_grid(env: RestaurantEnv) -> OccupancyGrid:
+    """The env's static occupancy grid (furniture and walls), built once per model."""
+    key = id(env.model)
+    if key not in _GRIDS:
+        _GRIDS[key] = build_occupancy_grid(env.model, env.data, GridConfig())
+    return _GRIDS[key]
+
+
+def other_robots(env: RestaurantEnv, rid: str) -> tuple[np.ndarray, np.ndarray]:
+    """Plan-view centres (N, 2) [m] and radii (N,) [m] of the mobile robots other than ``rid``."""
+    centres, radii = [], []
+    for other, rtype in env.config.robots:
+        if other == rid or rtype == "arm":
+            continue
+        robot = env.robots[other]
+        pose = robot.base_pose(env.data) if rtype == "g1" else robot.pose(env.data)
+        centres.append(np.asarray(pose[:2], float))
+        radii.append(GK.ROBOT_RADIUS if rtype == "g1" else CK.FOOTPRINT_RADIUS)
+    return np.array(centres).reshape(-1, 2), np.array(radii)
+
+
+def park_guests(env: RestaurantEnv, plans: list[GuestPlan] | None = None) -> None:
+    """Every guest waits outside (at its park spot); ``plans`` replace the motion of the first guests."""
+    env.set_guest_plans([])
+    for g, body in enumerate(env.view.guest_bodies):
+        env.data.mocap_pos[env.view.guests[g]] = (*env.model.body_pos[body][:2], 0.0)
+        env.data.mocap_quat[env.view.guests[g]] = (1.0, 0.0, 0.0, 0.0)
+    if plans:
+        env.set_guest_plans(plans)
+
+
+class CourierExpert(Expert):
+    """Base of the courier experts: start-pose sampling, planning grid, a queue of skills."""
+
+    start_box: tuple[float, float, float, float] | None = None  # (xmin, ymin, xmax, ymax) [m]
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.dt = self.env.config.control_dt
+        self._skills: list = []
+        self._finished = False
+
+    # --- setup helpers ------------------------------------------------------------------
+    def start_region(self) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+        """(box (xmin, ymin, xmax, ymax) [m], yaw range (lo, hi) [rad]) of the start pose."""
+        raise NotImplementedError
+
+    def _grid(self) -> OccupancyGrid:
+        centres, radii = other_robots(self.env, self.robot_id)
+        return static_grid(self.env).with_circles(centres, radii) if len(radii) else static_grid(self.env)
+
+    def _sample_start(self) -> None:
+        box, (ylo, yhi) = self.start_region()
+        grid = static_grid(self.env)
+        centres, radii = other_robots(self.env, self.robot_id)
+        for _ in range(2000):
+            x, y = self.rng.uniform(box[0], box[2]), self.rng.uniform(box[1], box[3])
+            if grid.clearance_at((x, y)) < START_CLEARANCE:
+                continue
+            if len(radii) and np.any(np.hypot(centres[:, 0] - x, centres[:, 1] - y)
+                                     < radii + CK.FOOTPRINT_RADIUS + START_ROBOT_GAP):
+                continue
+            self.robot.set_pose(self.env.data, x, y, float(self.rng.uniform(ylo, yhi)))
+            mujoco.mj_forward(self.env.model, self.env.data)
+            return
+        raise ExpertError(f"{self.task.name}: no free courier start pose in {box}")
+
+    def _load_tray(self, name: str) -> None:
+        """Puts prop ``name`` (and its lid) on the chosen tray at a random offset and yaw."""
+        level = self.params["level"]
+        x, y, yaw = self.robot.pose(self.env.data)
+        du = self.rng.uniform(-TRAY_JITTER[0], TRAY_JITTER[0]) + CK.TRAY_CENTRE_X
+        dv = self.rng.uniform(-TRAY_JITTER[1], TRAY_JITTER[1])
+        if name.startswith(WC.PLATE):  # a plate fills the tray: centre it
+            du, dv = CK.TRAY_CENTRE_X - 0.01, 0.0
+        px = x + du * math.cos(yaw) - dv * math.sin(yaw)
+        py = y + du * math.sin(yaw) + dv * math.cos(yaw)
+        z = CK.TRAY_HEIGHTS[level] + 0.0005
+        a = float(self.rng.uniform(-math.pi, math.pi))
+        quat = [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+        d, view = self.env.data, self.env.view
+        h = view.props[name]
+        d.qpos[h.qpos:h.qpos + 7] = [px, py, z, *quat]
+        d.qvel[h.dof:h.dof + 6] = 0.0
+        lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+        if lid in view.props:
+            hl = view.props[lid]
+            d.qpos[hl.qpos:hl.qpos + 7] = [px, py, z + WP.STEAMER_SPEC.height + 0.0005, *quat]
+            d.qvel[hl.dof:hl.dof + 6] = 0.0
+        mujoco.mj_forward(self.env.model, d)
+
+    def go_to(self, pose) -> GoToSkill:
+        return GoToSkill(np.asarray(pose, float), self._grid(), self.dt)
+
+    # --- Expert -------------------------------------------------------------------------
+    def act(self) -> np.ndarray:
+        obs = self.robot.observe(self.env.data)
+        while self._skills:
+            skill = self._skills[0]
+            try:
+                action = skill.step(obs)
+            except Exception as err:  # planning failures end the episode visibly
+                self.failure = f"{type(err).__name__}: {err}"
+                return np.zeros(2, np.float32)
+            if not skill.done:
+                return np.asarray(action, np.float32)
+            self._skills.pop(0)
+        self._finished = True
+        return np.zeros(2, np.float32)
+
+    @property
+    def done(self) -> bool:
+        return self._finished
+
+
+class DeliveryExpert(CourierExpert):
+    """deliver_dishes / deliver_drinks: item on the tray at the source station, drive to the table."""
+
+    source = WC.PASS_COUNTER
+
+    def start_region(self):
+        x, y, yaw = self.env.view.approach_pose(self.source)
+        # Beside the G1 that stands at the source station and loaded the tray.
+        return (x - 0.7, y - 1.3, x + 0.7, y + 1.3), (-math.pi, math.pi)
+
+    def setup(self) -> None:
+        park_guests(self.env)
+        self._sample_start()
+        self._load_tray(self.task.target(self.env.view, self.params))
+        self._skills = [self.go_to(self.env.view.approach_pose(WC.table_body(self.params["table"])))]
+
+
+class DeliverDishes(DeliveryExpert):
+    source = WC.PASS_COUNTER
+
+
+class DeliverDrinks(DeliveryExpert):
+    source = WC.TEA_BAR
+
+    def start_region(self):
+        x, y, _ = self.env.view.approach_pose(WC.TEA_BAR)
+        return (x - 1.4, y - 0.9, x + 1.4, y + 0.2), (-math.pi, math.pi)
+
+
+class ReturnDishes(CourierExpert):
+    """return_dishes: the table's plate on the tray at the table, drive to the dish return."""
+
+    def start_region(self):
+        x, y, yaw = self.env.view.approach_pose(WC.table_body(self.params["table"]))
+        return (x - 0.1, y - 0.12, x + 0.1, y + 0.12), (yaw - 0.3, yaw + 0.3)
+
+    def setup(self) -> None:
+        park_guests(self.env)
+        self._sample_start()
+        self._load_tray(self.task.target(self.env.view, self.params))
+        self._skills = [self.go_to(self.env.view.approach_pose(WC.DISH_RETURN))]
+
+
+class DockToCharge(CourierExpert):
+    """dock_to_charge: from anywhere in the dining room to the dock, backing in for the last 0.6 m."""
+
+    def start_region(self):
+        lay = self.env.config.layout
+        return (-lay.half_length + 0.8, -2.6, 1.2, 2.8), (-math.pi, math.pi)
+
+    def setup(self) -> None:
+        park_guests(self.env)
+        dock = self.params["dock"]
+        dpose = self.env.view.dock_pose(dock)
+        # Another courier charging on the target dock moves to a free one (the initial state).
+        taken = {int(np.argmin([math.dist(self.env.robots[r].pose(self.env.data)[:2], d[:2])
+                                for d in self.env.config.layout.docks]))
+                 for r, t in self.env.config.robots if t == "courier" and r != self.robot_id}
+        for r, t in self.env.config.robots:
+            if t != "courier" or r == self.robot_id:
+                continue
+            x, y, _ = self.env.robots[r].pose(self.env.data)
+            if math.hypot(x - dpose[0], y - dpose[1]) < 0.3:
+                free = [i for i in range(len(self.env.config.layout.docks)) if i != dock and i not in taken]
+                self.env.robots[r].set_pose(self.env.data, *self.env.view.dock_pose(free[0]))
+                taken.add(free[0])
+        mujoco.mj_forward(self.env.model, self.env.data)
+        self._sample_start()
+        c, s = math.cos(dpose[2]), math.sin(dpose[2])
+        pre = np.array([dpose[0] + DOCK_STANDOFF * c, dpose[1] + DOCK_STANDOFF * s, dpose[2]])
+        self._skills = [self.go_to(pre), DockController(dpose, self.dt)]
+
+
+class GuideParty(CourierExpert):
+    """guide_party: lead from the entrance to the table's service end; the guest walks in behind."""
+
+    GUEST_DELAY = (3.0, 5.0)  # the guest starts walking this long after the courier [s]
+
+    def start_region(self):
+        ex, ey = self.env.config.layout.entrance_point
+        return (ex + 0.3, ey - 0.4, ex + 0.9, ey + 0.4), (-0.5, 0.5)
+
+    def setup(self) -> None:
+        lay = self.env.config.layout
+        g = self.params["guest"]
+        wps, yaw = route_to_seat(lay, self.params["table"], self.params["seat"])
+        park = tuple(self.env.model.body_pos[self.env.view.guest_bodies[g], :2])
+        t0 = float(self.rng.uniform(*self.GUEST_DELAY))
+        self.plan = GuestPlan(t0, t0 + 1e4, wps, yaw, park)
+        plans = [GuestPlan(1e5, 2e5, wps, yaw, tuple(self.env.model.body_pos[self.env.view.guest_bodies[k], :2]))
+                 for k in range(g)] + [self.plan]
+        park_guests(self.env, plans)
+        self._sample_start()
+        self._skills = [self.go_to(self.env.view.approach_pose(WC.table_body(self.params["table"])))]
+
+    @property
+    def done(self) -> bool:
+        # Done once at the table and the guest has sat down (the courier waits for them).
+        return self._finished and self.env.data.time >= self.plan.t_seated + 0.1
+
+
+EXPERTS: dict[str, type[Expert]] = {
+    "guide_party": GuideParty,
+    "deliver_dishes": DeliverDishes,
+    "deliver_drinks": DeliverDrinks,
+    "return_dishes": ReturnDishes,
+    "dock_to_charge": DockToCharge,
+}

@@ -557,6 +557,31 @@ def dock_to_charge() -> TaskSpec:
 
 
 # === station-arm tasks ==========================================================================
+# Each station task is done by the arm mounted at its station (layout.arm_mounts, taken by the
+# scenario's arms in order): the "arm" parameter names it, so the episode runner picks it.
+ARM_AT = {m[0]: rid for m, rid in zip(_LAYOUT.arm_mounts, (r for r, t in DEFAULT_ROBOTS if t == "arm"))}
+
+
+def _arm_param(station: str) -> ParamSpec:
+    return ParamSpec("arm", (ARM_AT[station],), ARM_AT[station], f"station arm of {station} (fixed by the station)")
+
+
+def _tipped_resting(*targets):
+    """A failure: a prop of ``targets(view, params)`` tilted past TIPPED_TOL while not lifted.
+
+    A bottle or canister tilted to pour is held well above its surface (its bottom at least
+    LIFT_HEIGHT over where it started); one lying tilted lower than that has fallen over.
+    """
+    def pred(model, data, view, p, s) -> bool:
+        for t in targets:
+            for n in t(view, p):
+                pos, q = prop_pose(data, view, n)
+                if tilt(q) > TIPPED_TOL and pos[2] < surface_box(view, view.props[n].surface)[0][2] + LIFT_HEIGHT:
+                    return True
+        return False
+    return pred
+
+
 def cook_dumplings() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _kitchen_steamer(view, p)
@@ -567,11 +592,11 @@ def cook_dumplings() -> TaskSpec:
 
     return TaskSpec(
         name="cook_dumplings", robot_types=("arm",), arm_mode=None,
-        params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"),), time_budget=40.0,
+        params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"), _arm_param(WC.KITCHEN_0)), time_budget=40.0,
         instructions=("cook the dumplings", "put the steamer on the stove"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_kitchen_steamer))),), target=_kitchen_steamer,
         doc="the steamer has stood COOK_SECONDS, lid on, on the hot spot (no stove in the scene: the spot is the "
-            "counter's east end; time on it is counted in TaskState)")
+            "counter's east end; the expert's monitor counts the time on it into TaskState)")
 
 
 def brew_tea() -> TaskSpec:
@@ -582,27 +607,34 @@ def brew_tea() -> TaskSpec:
 
     return TaskSpec(
         name="brew_tea", robot_types=("arm",), arm_mode=None,
-        params=(ParamSpec("tea", TEAS, TEAS[0], "tea kind"),), time_budget=40.0,
+        params=(ParamSpec("tea", TEAS, TEAS[0], "tea kind"), _arm_param(WC.TEA_BAR)), time_budget=40.0,
         instructions=("brew a pot of {tea} tea", "add {tea} tea leaves to the teapot"),
-        success=success, failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_canister)))),
+        success=success,
+        failures=COMMON + (("spill", _f_spill), ("tipped", _tipped_resting(_one(_teapot), _one(_canister)))),
         target=_canister,
-        doc="leaves are in the pot and canister and pot stand upright on the bar (leaves counted in TaskState)")
+        doc="leaves are in the pot and canister and pot stand upright on the bar (no leaf particles: a "
+            "portion falls from the canister's mouth when it is tilted past the pour angle, counted into "
+            "TaskState as in the pot or spilled)")
+
+
+def _k0_plate(view, p) -> str:
+    return started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
 
 
 def plate_fruit() -> TaskSpec:
     def fruits(view, p):
-        return started_on(view, WC.FRUIT, WC.KITCHEN_1)
+        return started_on(view, WC.FRUIT, WC.KITCHEN_0)
 
     def success(model, data, view, p, s) -> bool:
-        plate = _kitchen_plate(view, p)
+        plate = _k0_plate(view, p)
         return all(_on_plate(data, view, f, plate) for f in fruits(view, p))
 
     return TaskSpec(
-        name="plate_fruit", robot_types=("arm",), arm_mode=None, params=(), time_budget=40.0,
+        name="plate_fruit", robot_types=("arm",), arm_mode=None, params=(_arm_param(WC.KITCHEN_0),),
+        time_budget=40.0,
         instructions=("plate the fruit", "put the fruit on the plate"),
         success=success, failures=COMMON, target=lambda view, p: fruits(view, p)[0],
-        doc="both kitchen-1 fruits lie on the kitchen-1 plate (no station arm mounts at kitchen 1 "
-            "in the default layout)")
+        doc="both kitchen-0 fruits lie on the kitchen-0 plate (kitchen 0 has the kitchen's station arm)")
 
 
 def dispense_drink() -> TaskSpec:
@@ -611,22 +643,33 @@ def dispense_drink() -> TaskSpec:
             data, view, _bar_cup(view, p), WC.TEA_BAR)
 
     return TaskSpec(
-        name="dispense_drink", robot_types=("arm",), arm_mode=None, params=(CUP_ITEM,), time_budget=30.0,
+        name="dispense_drink", robot_types=("arm",), arm_mode=None, params=(CUP_ITEM, _arm_param(WC.TEA_BAR)),
+        time_budget=30.0,
         instructions=("pour a drink into the cup", "dispense a drink"),
         success=success,
-        failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_bar_bottle), _one(_bar_cup)))),
+        failures=COMMON + (("spill", _f_spill),
+                           ("tipped", _tipped_resting(_one(_bar_bottle), _one(_bar_cup)))),
         target=_bar_bottle,
-        doc="the cup on the bar holds FILL_COUNT particles from the bottle, both upright (liquid counted in TaskState)")
+        doc="the cup on the bar holds FILL_COUNT drops from the bottle, both upright, bottle back on the bar "
+            "(no liquid particles: the expert's monitor counts drops from the bottle's mouth into TaskState)")
+
+
+def _rack(view) -> str:
+    return started_on(view, WC.BIN, WC.KITCHEN_0)[0]
+
+
+def _table_cup(view, p) -> str:
+    return started_on(view, WC.CUP, WC.table_body(p["table"]))[0]
 
 
 def load_dish_rack() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
-        binn = started_on(view, WC.BIN, WC.DISH_RETURN)[0]
-        return in_container(data, view, _table_plate(view, p), binn, *BIN_INNER)
+        return in_container(data, view, _table_cup(view, p), _rack(view), *BIN_INNER)
 
     return TaskSpec(
-        name="load_dish_rack", robot_types=("arm",), arm_mode=None, params=(TABLE,), time_budget=30.0,
-        instructions=("load the dish into the rack", "put the used plate in the rack"),
-        success=success, failures=COMMON, target=_table_plate,
-        doc="the table's plate lies in the dish-return bin (the scene's stand-in for a rack; "
-            "no station arm mounts at the dish return in the default layout)")
+        name="load_dish_rack", robot_types=("arm",), arm_mode=None, params=(TABLE, _arm_param(WC.KITCHEN_0)),
+        time_budget=30.0,
+        instructions=("load the cup into the rack", "put the used cup in the rack"),
+        success=success, failures=COMMON, target=_table_cup,
+        doc="the used cup from the table lies in the kitchen-0 bin (the scene's stand-in for a rack; the "
+            "episode starts with the cup brought back to the kitchen-0 counter, where the arm reaches)")

@@ -144,6 +144,13 @@ def _s_deliver(env, t, p, s):
     put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
 
 
+def _s_return(env, t, p, s):
+    x, y, yaw = env.view.approach_pose(WC.DISH_RETURN)
+    env.robots[p["courier"]].set_pose(env.data, x, y, yaw)
+    mujoco.mj_forward(env.model, env.data)
+    put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
+
+
 def _s_dock(env, t, p, s):
     env.robots[p["courier"]].set_pose(env.data, *env.view.dock_pose(p["dock"]))
 
@@ -158,13 +165,13 @@ def _s_leaves(env, t, p, s):
 
 
 def _s_plate_fruit(env, t, p, s):
-    plate = started_on(env.view, WC.PLATE, WC.KITCHEN_1)[0]
-    for k, f in enumerate(started_on(env.view, WC.FRUIT, WC.KITCHEN_1)):
+    plate = started_on(env.view, WC.PLATE, WC.KITCHEN_0)[0]
+    for k, f in enumerate(started_on(env.view, WC.FRUIT, WC.KITCHEN_0)):
         put(env, f, pos_of(env, plate) + [0.03 * k - 0.015, 0, 0.009])
 
 
 def _s_rack(env, t, p, s):
-    binn = started_on(env.view, WC.BIN, WC.DISH_RETURN)[0]
+    binn = started_on(env.view, WC.BIN, WC.KITCHEN_0)[0]
     put(env, t.target(env.view, p), pos_of(env, binn) + [0, 0, 0.01])
 
 
@@ -174,7 +181,7 @@ SUCCESS = {
     "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_on(WC.PASS_COUNTER),
     "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(WC.PASS_COUNTER),
     "guide_party": _s_guide, "deliver_dishes": _s_deliver, "deliver_drinks": _s_deliver,
-    "return_dishes": _s_on(WC.DISH_RETURN), "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
+    "return_dishes": _s_return, "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
     "brew_tea": _s_leaves, "plate_fruit": _s_plate_fruit, "dispense_drink": _s_fill, "load_dish_rack": _s_rack,
 }
 # Tasks whose success is only a TaskState counter plus props at rest where they start.
