@@ -19,6 +19,7 @@ from typing import Iterator
 import mujoco
 import numpy as np
 
+from agents.errors import PlanningError
 from agents.courier.controller import GridConfig, build_occupancy_grid, plan_path
 from agents.g1 import constants as GK
 from agents.g1 import model as GM
@@ -312,6 +313,8 @@ class RestockCupsExpert(_G1Expert):
         self.put(self.cup, xy, top, float(self.rng.uniform(-3, 3)))
         _clear_counter(self, WC.TEA_BAR, [self.cup], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.42)
         # The pass counter's north end, clear of the other G1 standing at its approach point.
+        # The pass counter's north end; the other G1 steps to its south end.
+        self.move_other_g1s(counter_work_pose(v, WC.PASS_COUNTER, -0.65))
         self.goal = counter_work_pose(v, WC.PASS_COUNTER, float(self.rng.uniform(0.55, 0.65)))
         self.goal[2] += float(self.rng.uniform(-0.03, 0.03))
         self.place_xy = counter_point(v, WC.PASS_COUNTER, self.goal, float(self.rng.uniform(0.1, 0.15)),
@@ -327,7 +330,11 @@ class RestockCupsExpert(_G1Expert):
         start = self.robot.base_pose(self.d)
         back = start[:2] - 0.3 * _fwd(start[2])
         pre = self.goal[:2] - 0.3 * _fwd(self.goal[2])
-        mid = plan_path(grid, back, pre)
+        try:
+            mid = plan_path(grid, back, pre)
+        except PlanningError as err:
+            self.failure = f"no base path: {err}"
+            return np.zeros((0, 2))
         return np.vstack([start[:2], mid, self.goal[:2]])
 
     def run(self) -> Iterator[np.ndarray]:
@@ -346,6 +353,8 @@ class RestockCupsExpert(_G1Expert):
         if self.failure:
             return
         path = self._path()
+        if self.failure:
+            return
         follow = BasePathFollower(path, float(self.robot.base_pose(self.d)[2]), float(self.goal[2]),
                                   self.env.config.control_dt, speed=float(self.rng.uniform(0.3, 0.45)), accel=0.4)
         hold = self.robot.hold_action(self.d)
@@ -365,6 +374,109 @@ class RestockCupsExpert(_G1Expert):
                 Segment(t.retreat, pos=tuple(place - 0.12 * u + [0, 0, 0.03]), rot=r_p, label="retreat"),
                 Segment(t.home, q=GK.ARM_HOME, label="home")]
         yield from self.script({side: segs})
+
+
+# === courier hand-offs ===========================================================================
+STEAMER_PITCH = (0.25, 0.35)  # a steamer is grasped pitched down so the palm clears the surface [rad]
+HANDOFF_STAND_OFF = 0.62  # farther from the counter, so the courier fits beside the G1 ahead of its shoulders [m]
+STEAMER_GRASP_Z = 0.031  # TCP above the basket's bottom: fingers below the wider lid [m]
+
+
+def park_courier(expert: "_G1Expert", rid: str, pose: np.ndarray, side: str, fwd: float) -> np.ndarray:
+    """Parks courier ``rid`` beside the G1 at ``pose``, on its ``side``, ``fwd`` [m] ahead, facing it.
+
+    The courier's front (rimmed, open side of its trays) faces the G1; its column stands on the far side.
+    Returns the courier's (x, y, yaw).
+    """
+    yaw = float(pose[2])
+    lat = _lateral(yaw, side)
+    xy = pose[:2] + fwd * _fwd(yaw) + float(expert.rng.uniform(0.6, 0.64)) * lat
+    cyaw = math.atan2(-lat[1], -lat[0]) + float(expert.rng.uniform(-0.08, 0.08))
+    expert.env.robots[rid].set_pose(expert.d, xy[0], xy[1], cyaw)
+    return np.array([xy[0], xy[1], cyaw])
+
+
+def tray_point(expert: "_G1Expert", rid: str, level: int, cpose: np.ndarray, inset: float) -> np.ndarray:
+    """World point on courier ``rid``'s tray ``level``, ``inset`` [m] in from its front edge (toward the G1)."""
+    f = _fwd(float(cpose[2]))
+    from agents.courier import constants as CK
+    front = cpose[:2] + (CK.TRAY_CENTRE_X + CK.TRAY_HALF[0]) * f
+    xy = front - inset * f
+    return np.array([xy[0], xy[1], CK.TRAY_HEIGHTS[level]])
+
+
+class HandToCourierExpert(_G1Expert):
+    """Work in progress, not registered yet (IK fails on the way under/onto the tray). Picks a pass-counter steamer with the ``side`` arm and sets it on the parked courier's tray.
+
+    The courier is parked beside the G1 on the acting arm's side, front toward the G1; the
+    steamer is grasped low on the basket (the lid rides on top) with the palm pitched up.
+    """
+
+    def setup(self) -> None:
+        p, v = self.params, self.view
+        self.side = side = p["side"]
+        s = 1.0 if side == "left" else -1.0
+        self.move_other_g1s(v.layout.counter(WC.TEA_BAR).approach_point())
+        self.pose = self.place_robot(counter_work_pose(v, WC.PASS_COUNTER, -s * float(self.rng.uniform(0.3, 0.4)),
+                                                       stand_off=HANDOFF_STAND_OFF))
+        self.steamer = L._pass_steamer(v, p)
+        xy = counter_point(v, WC.PASS_COUNTER, self.pose, float(self.rng.uniform(0.05, 0.09)),
+                           s * float(self.rng.uniform(0.16, 0.22)))
+        self.put(self.steamer, xy, v.layout.counter(WC.PASS_COUNTER).height, float(self.rng.uniform(-3, 3)))
+        _clear_counter(self, WC.PASS_COUNTER, [self.steamer], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.45)
+        self.cpose = park_courier(self, p["courier"], self.pose, side, float(self.rng.uniform(0.28, 0.32)))
+
+    def run(self) -> Iterator[np.ndarray]:
+        t, side, lvl = self.timing(), self.side, self.params["level"]
+        top = self.view.layout.counter(WC.PASS_COUNTER).height
+        h = self.view.props[self.steamer]
+        grasp = np.r_[self.d.qpos[h.qpos:h.qpos + 2], top + STEAMER_GRASP_Z] + self.jitter(0.003)
+        place = tray_point(self, self.params["courier"], lvl, self.cpose, float(self.rng.uniform(0.09, 0.12)))
+        place = place + [0.0, 0.0, STEAMER_GRASP_Z + 0.006]
+        f = _fwd(float(self.cpose[2]))  # the courier faces the G1
+        # Under an upper tray the steamer comes in level from outside the tray's footprint.
+        pre = place[:2] + float(self.rng.uniform(0.16, 0.19)) * f if lvl < 2 else None
+        yield from self.script({side: side_pick_place(self, grasp, place, t, lift=float(self.rng.uniform(0.05, 0.07)),
+                                                      pre=pre)})
+
+
+def side_pick_place(expert: "_G1Expert", grasp: np.ndarray, place: np.ndarray, t: PickPlaceTiming,
+                    lift: float, pitch: float | None = None, back_off: float = 0.12,
+                    pre: np.ndarray | None = None, clearance: float = 0.03) -> list[Segment]:
+    """Pick at ``grasp``, place at ``place`` (TCP points, world [m]) with a slightly pitched side grasp.
+
+    With ``pre`` (x, y) the carried object goes there first at the carry height, comes down to
+    ``clearance`` above the place height and moves in horizontally: the way under a courier's
+    upper tray.
+    """
+    base = expert.robot.base_pose(expert.d)[:2]
+    pitch = float(expert.rng.uniform(*STEAMER_PITCH)) if pitch is None else pitch
+
+    def rot(p):
+        return pitched_rotation(np.asarray(p[:2]) - base, pitch)
+
+    r_g, r_p = rot(grasp), rot(place)
+    carry_z = max(grasp[2] + lift, place[2] + clearance)
+    way = []
+    if pre is not None:
+        way = [np.r_[pre, carry_z], np.r_[pre, place[2] + clearance], place + [0, 0, clearance]]
+    else:
+        way = [np.r_[place[:2], carry_z]]
+    segs = [
+        Segment(t.reach, pos=tuple(grasp - back_off * r_g[:, 2] + [0, 0, 0.02]), rot=r_g, gripper=1.0, label="reach"),
+        Segment(t.approach, pos=tuple(grasp), rot=r_g, label="approach"),
+        Segment(t.close, gripper=0.0, label="grasp"),
+        Segment(t.lift, pos=tuple(np.r_[grasp[:2], carry_z]), rot=r_g, label="lift"),
+    ]
+    for k, w in enumerate(way):
+        segs.append(Segment(t.transfer / len(way), pos=tuple(w), rot=rot(w), label="transfer"))
+    segs += [
+        Segment(t.lower, pos=tuple(place), rot=r_p, label="lower"),
+        Segment(t.open, gripper=1.0, label="release"),
+        Segment(t.retreat, pos=tuple(place - back_off * r_p[:, 2] + [0, 0, 0.01]), rot=r_p, label="retreat"),
+        Segment(t.home, q=GK.ARM_HOME, label="home"),
+    ]
+    return segs
 
 
 def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
