@@ -27,6 +27,9 @@ from worlds import props as WP
 
 REACH = (0.35, 0.6)  # objects start this far from the arm's base in plan [m]
 GAP = 0.03  # free space kept between a drawn spot and any other prop [m]
+# Closing at full speed, the fingers tunnel through the 4-5 mm walls of cups and steamers in
+# one physics step and hook inside them; ramping the close command keeps them slow.
+CLOSE_RATE = 2.5  # fastest change of the gripper command toward closed [1/s]
 COOK_WAIT_MARGIN = 0.5  # the expert waits this much past COOK_SECONDS [s]
 FRUIT_SPACING = 0.04  # the two fruits go this far either side of the plate centre [m]
 # TCP height above a prop's bottom when grasped: pads (4 cm) on the side walls, palm clear of the top.
@@ -125,11 +128,17 @@ class ArmExpert(Expert):
                 self.failure = f"{type(err).__name__}: {err}"
                 return self.robot.hold_action(self.env.data)
             if not skill.done:
-                return np.asarray(action, np.float32)
+                return self._ramp(np.asarray(action, np.float32))
             self._last = np.asarray(action, np.float32)
             self._skills.pop(0)
         self._finished = True
         return getattr(self, "_last", self.robot.hold_action(self.env.data))
+
+    def _ramp(self, action: np.ndarray) -> np.ndarray:
+        prev = getattr(self, "_grip", 1.0)
+        action[6] = max(action[6], prev - CLOSE_RATE * self.dt)
+        self._grip = float(action[6])
+        return action
 
     @property
     def done(self) -> bool:

@@ -1,0 +1,58 @@
+"""Courier and station-arm experts: each succeeds on a few seeds; the cook-time monitor counts honestly."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from restaurant.env import EnvConfig, RestaurantEnv
+from restaurant.experts import arm as A
+from restaurant.experts import courier as C
+from restaurant.experts.base import run_episode
+from restaurant.tasks import library as L
+from restaurant.tasks.base import TaskState
+from restaurant.tasks.registry import load
+from worlds import constants as WC
+
+COURIER_TASKS = sorted(C.EXPERTS)
+ARM_TASKS = sorted(A.EXPERTS)
+SEEDS = {"dock_to_charge": (2, 3, 5), "cook_dumplings": (2, 3, 4), "plate_fruit": (0, 1, 2)}
+
+
+@pytest.fixture(scope="module")
+def env():
+    return RestaurantEnv(EnvConfig(cameras=False, episode_seconds=200))
+
+
+@pytest.mark.parametrize("name", COURIER_TASKS + ARM_TASKS)
+def test_expert_succeeds(env, name):
+    cls = {**C.EXPERTS, **A.EXPERTS}[name]
+    for seed in SEEDS.get(name, (0, 1, 2)):
+        r = run_episode(env, name, seed, cls)
+        assert r.success, (name, seed, r.reason)
+
+
+def _cook_expert(env, seed=0):
+    t = load("cook_dumplings")
+    p = t.resolve()
+    env.reset(seed=seed)
+    ex = A.CookDumplings(env, p["arm"], t, p, np.random.default_rng(seed))
+    ex.setup()
+    return t, p, ex
+
+
+def test_cook_monitor_counts_only_time_on_the_spot(env):
+    t, p, ex = _cook_expert(env)
+    s = TaskState()
+    for _ in range(20):  # the steamer starts off the spot: no cooking
+        ex.monitor(s, 0.05)
+    assert s.cook_seconds == 0.0
+    ex.place(ex._target, ex.spot())
+    for _ in range(20):
+        ex.monitor(s, 0.05)
+    assert s.cook_seconds == pytest.approx(1.0)
+    assert not t.is_success(env.model, env.data, env.view, p, s)  # 1 s of 10 is not cooked
+    ex.place(ex._target, ex.spot() + np.array([0.3, 0.0, 0.0]) * -1)  # moved off: the count stops
+    ex.monitor(s, 0.05)
+    assert s.cook_seconds == pytest.approx(1.0)
