@@ -70,7 +70,7 @@ ARM_RANGES = (
     (-2.0, 2.6),  # shoulder pitch (+: arm down)
     (-0.6, 2.0),  # shoulder yaw (+: toward the body midline for the left arm after mirroring)
     (-2.8, 2.8),  # upper arm roll
-    (-0.1, 2.6),  # elbow (+: flex)
+    (-0.1, 2.8),  # elbow (+: flex)
     (-2.8, 2.8),  # forearm roll
     (-1.8, 1.8),  # wrist pitch
     (-1.6, 1.6),  # wrist yaw
@@ -81,7 +81,7 @@ ARM_KP = (400.0, 400.0, 200.0, 300.0, 80.0, 80.0, 60.0)
 ARM_KV = (40.0, 40.0, 20.0, 30.0, 6.0, 6.0, 5.0)
 ARM_ARMATURE = (0.1, 0.1, 0.05, 0.08, 0.02, 0.02, 0.02)
 ARM_LINK_MASS = (1.6, 1.2, 1.1, 0.9, 0.6, 0.4)  # upper arm ... wrist links [kg]
-ARM_HOME = (1.2, 0.0, 0.0, 2.35, 0.0, 1.15, 0.0)  # tucked: hands 0.45 m ahead at 0.98 m, above a table edge
+ARM_HOME = (0.85, 0.0, 0.0, 2.6, 0.0, 1.6, 0.0)  # tucked: hands 0.38 m ahead at 1.05 m, clear of table and counter tops
 BASE_MASS = 60.0  # [kg]
 BASE_KP = (30000.0, 30000.0, 8000.0)
 BASE_KV = (5000.0, 5000.0, 1500.0)

@@ -24,7 +24,8 @@ from worlds.scene import add_test_floor, configure_physics
 
 _ARM_RGBA = (0.88, 0.88, 0.9, 1)
 _DARK = (0.2, 0.22, 0.25, 1)
-GRIPPER_CONFIG = G.GripperConfig(with_camera=True)
+# A 13.4 cm jaw (AgiBot G1 class): a 9 cm steamer basket leaves room for approach error.
+GRIPPER_CONFIG = G.GripperConfig(with_camera=True, stroke=0.065)
 
 
 def _axes(side: str) -> dict[str, list[float]]:

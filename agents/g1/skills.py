@@ -178,9 +178,16 @@ class PickPlaceTiming:
         return PickPlaceTiming(**vals)
 
 
+def open_command(width: float, clearance: float = 0.035) -> float:
+    """Gripper command in [0, 1] whose jaw gap is ``width`` + ``clearance`` [m]: open no wider
+    than the object needs, so the fingers do not sweep into its neighbours."""
+    cfg = M.GRIPPER_CONFIG
+    return float(np.clip((width + clearance - cfg.closed_gap) / (2 * cfg.stroke), 0.0, 1.0))
+
+
 def pick_place_segments(base_xy: np.ndarray, grasp: np.ndarray, place: np.ndarray | None, *,
                         timing: PickPlaceTiming = PickPlaceTiming(), lift: float = 0.12, back_off: float = 0.12,
-                        release: bool = True, go_home: bool = True) -> list[Segment]:
+                        release: bool = True, go_home: bool = True, open_cmd: float = 1.0) -> list[Segment]:
     """Side-grasp pick at ``grasp`` (TCP point, world [m]) and place at ``place`` (or just lift if None).
 
     The approach direction is from the robot base toward the object; the object is carried
@@ -192,7 +199,7 @@ def pick_place_segments(base_xy: np.ndarray, grasp: np.ndarray, place: np.ndarra
     r_g = side_grasp_rotation(d_g)
     u_g = np.r_[d_g / np.linalg.norm(d_g), 0.0]
     segs = [
-        Segment(timing.reach, pos=tuple(grasp - back_off * u_g + [0, 0, 0.02]), rot=r_g, gripper=1.0, label="reach"),
+        Segment(timing.reach, pos=tuple(grasp - back_off * u_g + [0, 0, 0.02]), rot=r_g, gripper=open_cmd, label="reach"),
         Segment(timing.approach, pos=tuple(grasp), rot=r_g, label="approach"),
         Segment(timing.close, gripper=0.0, label="grasp"),
         Segment(timing.lift, pos=tuple(grasp + [0, 0, lift]), rot=r_g, label="lift"),
@@ -209,7 +216,7 @@ def pick_place_segments(base_xy: np.ndarray, grasp: np.ndarray, place: np.ndarra
     ]
     if release:
         segs += [
-            Segment(timing.open, gripper=1.0, label="release"),
+            Segment(timing.open, gripper=open_cmd, label="release"),
             Segment(timing.retreat, pos=tuple(place - back_off * u_p + [0, 0, 0.03]), rot=r_p, label="retreat"),
         ]
         if go_home:

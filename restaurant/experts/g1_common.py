@@ -94,8 +94,20 @@ def jitter_pose(pose, rng: np.random.Generator, xy: float = 0.03, yaw: float = 0
     return p
 
 
+def park_other_g1s(env, robot: GM.G1Robot) -> None:
+    """Moves every other G1 to a spare charging dock, out of the episode's way: setup only."""
+    spare = list(env.config.layout.docks)[::-1]
+    for rid, r in env.robots.items():
+        if r is not robot and isinstance(r, GM.G1Robot):
+            r.home(env.model, env.data, spare.pop(0))
+
+
 def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator) -> None:
-    """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it)."""
+    """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it).
+
+    Other G1s are parked at spare docks so that single-robot episodes do not collide.
+    """
+    park_other_g1s(env, robot)
     robot.home(env.model, env.data, tuple(pose))
     lo, hi = np.array(GK.ARM_RANGES).T
     for side in GK.SIDES:

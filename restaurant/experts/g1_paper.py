@@ -1,7 +1,183 @@
-"""Experts of g1_paper tasks (filled in as each expert lands)."""
+"""Experts of the paper's G1 tasks: steamer delivery (left/right), bottle and fruit grasping,
+tea pouring, green / black tea, collaborative tea.
+
+Each expert stands the G1 at its work pose, puts the task's objects at random poses in the
+acting arm's workspace (work frame: x forward, y to the robot's left), and then works only
+through the actuators: side grasps planned with IK, minimum-jerk joint paths, randomised
+timing, as a teleoperator's demonstrations vary.
+"""
 
 from __future__ import annotations
 
-from restaurant.experts.base import Expert
+import math
 
-EXPERTS: dict[str, type[Expert]] = {}
+import numpy as np
+
+from agents.g1 import constants as GK
+from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
+from restaurant.experts.base import Expert
+from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
+                                          lateral_sign, place_prop, start_g1, work_to_world)
+from restaurant.tasks.base import TaskState, surface_box
+from worlds import constants as WC
+from worlds import props as WP
+from worlds.liquid import PourModel
+
+CARRY = np.array([0.42, 0.0, 1.05])  # work-frame TCP point an object is carried at while driving [m]
+
+
+def _station_pose(env, surface: str) -> np.ndarray:
+    for i, t in enumerate(env.config.layout.tables):
+        if surface == WC.table_body(i):
+            return np.array(t.service_pose())
+    return np.array(env.config.layout.counter(surface).approach_point())
+
+
+def teapot_yaw(pose, rng: np.random.Generator) -> float:
+    """Teapot yaw [rad] with its handle toward the robot (handle is -y local) and spout to the robot's right."""
+    return float(pose[2] - math.pi / 2 + rng.uniform(-0.2, 0.2))
+
+
+def _grasp_z(kind: str) -> float:
+    """Height of the side-grasp point above a prop's bottom [m]."""
+    return {WC.STEAMER: 0.028, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
+            WC.TEA_CANISTER: 0.06}[kind]
+
+
+class _PickPlaceExpert(StagedG1Expert):
+    """Pick one prop at ``surface`` with ``side`` and place it (or hold it lifted)."""
+
+    kind: str = ""
+    surface: str = ""
+    side: str = "left"
+
+    def sample_object(self, pose) -> np.ndarray:
+        """Work-frame spot (x, y) of the object on its surface."""
+        s = lateral_sign(self.side)
+        return np.array([self.rng.uniform(0.5, 0.6), s * self.rng.uniform(0.1, 0.24)])
+
+    def begin(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stands the robot and places the object; returns (pose, object bottom centre world)."""
+        env = self.env
+        pose = jitter_pose(_station_pose(env, self.surface), self.rng)
+        start_g1(env, self.robot, pose, self.rng)
+        target = self.task.target(env.view, self.params)
+        centre, _ = surface_box(env.view, self.surface)
+        clear_work_area(env, self.surface, pose, keep={target})
+        xy = self.sample_object(pose)
+        obj = work_to_world(pose, np.array([xy[0], xy[1], centre[2]]))
+        place_prop(env, target, obj, float(self.rng.uniform(-math.pi, math.pi)))
+        return pose, obj
+
+    def timing(self) -> PickPlaceTiming:
+        return PickPlaceTiming().scaled(self.rng)
+
+    def pick_place(self, pose, grasp, place, **kw):
+        """Side-grasp segments with randomised timing and a jaw opened just enough for this prop."""
+        width = 2 * WP.SPECS[self.kind].radius
+        return pick_place_segments(pose[:2], grasp, place, timing=self.timing(), open_cmd=open_command(width), **kw)
+
+
+class SteamerDelivery(_PickPlaceExpert):
+    """Steamer from the pass counter to the table's serving strip, with one named arm."""
+
+    kind = WC.STEAMER
+    surface = WC.PASS_COUNTER
+
+    def setup(self) -> None:
+        self.side = self.task.arm_mode
+        pose, obj = self.begin()
+        grasp = obj + [0, 0, _grasp_z(self.kind)]
+        pick = self.pick_place(pose, grasp, None)
+        carry_y = lateral_sign(self.side) * 0.18
+        carry = work_to_world(pose, CARRY + [0, carry_y, 0])
+        pick.append(Segment(1.0, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - pose[:2]), label="carry"))
+        table = self.env.config.layout.tables[self.params["table"]]
+        serve = np.array(table.service_pose())
+        serve = jitter_pose(serve, self.rng, 0.02, 0.03)
+        (ox, oy), (hx, hy) = table.serving_zone()
+        s = lateral_sign(self.side)
+        spot = work_to_world(serve, np.array([self.rng.uniform(0.47, 0.55), s * self.rng.uniform(0.08, min(hy, 0.2)),
+                                              table.height + _grasp_z(self.kind)]))
+        place = self.pick_place(serve, spot, spot)[4:]  # from "transfer" on
+        self.stages = [ArmStage({self.side: pick}), DriveStage(tuple(serve)), ArmStage({self.side: place})]
+
+
+class BottleGrasping(_PickPlaceExpert):
+    kind = WC.BOTTLE
+
+    def setup(self) -> None:
+        self.side = self.params["side"]
+        self.surface = self.params["source"]
+        pose, obj = self.begin()
+        segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.1)
+        segs.append(Segment(0.6, label="hold"))
+        self.stages = [ArmStage({self.side: segs})]
+
+
+class FruitGrasping(_PickPlaceExpert):
+    kind = WC.FRUIT
+    surface = WC.table_body(1)
+
+    def setup(self) -> None:
+        self.side = self.params["side"]
+        pose, obj = self.begin()
+        plate = self.task.success.__self__ if False else None  # (the plate is picked below)
+        from restaurant.tasks.library import _fruit_plate
+        plate_name = _fruit_plate(self.env.view, self.params)
+        s = lateral_sign(self.side)
+        # The plate nearer the robot's midline, the fruit outboard of it on the same side.
+        pxy = np.array([self.rng.uniform(0.5, 0.56), s * self.rng.uniform(0.0, 0.06)])
+        fxy = np.array([self.rng.uniform(0.48, 0.58), s * self.rng.uniform(0.24, 0.3)])
+        centre, _ = surface_box(self.env.view, self.surface)
+        place_prop(self.env, plate_name, work_to_world(pose, np.r_[pxy, centre[2]]))
+        fruit = work_to_world(pose, np.r_[fxy, centre[2]])
+        place_prop(self.env, self.task.target(self.env.view, self.params), fruit)
+        plate_top = work_to_world(pose, np.r_[pxy, centre[2] + 0.008])
+        grasp = fruit + [0, 0, _grasp_z(self.kind)]
+        place = plate_top + [0, 0, _grasp_z(self.kind) + 0.006]
+        self.stages = [ArmStage({self.side: self.pick_place(pose, grasp, place)})]
+
+
+class CanisterTea(_PickPlaceExpert):
+    """Green (left) or black (right) tea canister lifted and held over the teapot."""
+
+    kind = WC.TEA_CANISTER
+    surface = WC.TEA_BAR
+
+    def sample_object(self, pose) -> np.ndarray:
+        # Outboard of the pot (which stands near the midline, or left of it for the right arm).
+        s = lateral_sign(self.side)
+        lat = self.rng.uniform(0.18, 0.26) if self.side == "left" else self.rng.uniform(0.1, 0.24)
+        return np.array([self.rng.uniform(0.5, 0.6), s * lat])
+
+    def setup(self) -> None:
+        self.side = self.task.arm_mode
+        pose, obj = self.begin()
+        from restaurant.tasks.library import _teapot
+        pot = _teapot(self.env.view, self.params)
+        s = lateral_sign(self.side)
+        centre, _ = surface_box(self.env.view, self.surface)
+        # The pot's spout points to the robot's right: it sits left of the canister for the
+        # right arm, and just left of the midline for the left arm, so the spout never blocks.
+        pot_y = self.rng.uniform(0.0, 0.05) if self.side == "left" else self.rng.uniform(0.1, 0.15)
+        pot_xy = np.array([self.rng.uniform(0.54, 0.6), pot_y])
+        pot_w = work_to_world(pose, np.r_[pot_xy, centre[2]])
+        place_prop(self.env, pot, pot_w, teapot_yaw(pose, self.rng))
+        # Held with its bottom 5 cm above the pot's lid, beside the pot's axis toward the robot.
+        hold = work_to_world(pose, np.r_[pot_xy + [-0.04, s * 0.03], centre[2] + WP.TEAPOT_SPEC.height + 0.06
+                                         + _grasp_z(self.kind)])
+        segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.2)
+        d = hold[:2] - pose[:2]
+        segs += [Segment(1.2, pos=tuple(hold), rot=side_grasp_rotation(d), label="over pot"), Segment(0.6, label="hold")]
+        self.stages = [ArmStage({self.side: segs})]
+
+
+EXPERTS: dict[str, type[Expert]] = {
+    "steamer_delivery_left": SteamerDelivery,
+    "steamer_delivery_right": SteamerDelivery,
+    "bottle_grasping": BottleGrasping,
+    "fruit_grasping": FruitGrasping,
+    "green_tea": CanisterTea,
+    "black_tea": CanisterTea,
+}
