@@ -24,17 +24,24 @@ from agents.g1 import model as M
 from agents.g1.controller import ArmIK, interpolate_joints, world_to_base
 
 
-def side_grasp_rotation(direction_xy: np.ndarray, roll: float = 0.0) -> np.ndarray:
-    """TCP rotation (3x3, columns = palm x, y, z) for a horizontal approach along ``direction_xy``.
+GRASP_PITCH = math.radians(15)  # side grasps approach this far below horizontal [rad]
 
-    ``roll`` [rad] turns the palm about the approach axis (used to tilt a held teapot).
+
+def side_grasp_rotation(direction_xy: np.ndarray, roll: float = 0.0, pitch: float = GRASP_PITCH) -> np.ndarray:
+    """TCP rotation (3x3, columns = palm x, y, z) for a side approach along ``direction_xy``.
+
+    The approach axis dips ``pitch`` [rad] below horizontal, so the forearm slopes down to the
+    wrist from a raised elbow instead of lying along the table or counter edge; the fingers
+    still close horizontally. ``roll`` [rad] turns the palm about the approach axis (used to
+    tilt a held teapot).
     """
     d = np.array([direction_xy[0], direction_xy[1], 0.0])
     n = np.linalg.norm(d)
     if n < 1e-9:
         raise ControlError("approach direction must be non-zero in the horizontal plane")
-    z = d / n
-    y = np.array([-z[1], z[0], 0.0])
+    h = d / n
+    y = np.array([-h[1], h[0], 0.0])
+    z = math.cos(pitch) * h + np.array([0.0, 0.0, -math.sin(pitch)])
     x = np.cross(y, z)
     r = np.stack([x, y, z], axis=1)
     if roll:

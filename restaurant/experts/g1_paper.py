@@ -40,7 +40,8 @@ def teapot_yaw(pose, rng: np.random.Generator) -> float:
 
 def _grasp_z(kind: str) -> float:
     """Height of the side-grasp point above a prop's bottom [m]."""
-    return {WC.STEAMER: 0.028, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
+    # The palm reaches 3.5 cm below the TCP: grasping lower would drag it over the surface.
+    return {WC.STEAMER: 0.038, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
             WC.TEA_CANISTER: 0.06}[kind]
 
 
@@ -91,7 +92,7 @@ class SteamerDelivery(_PickPlaceExpert):
         pick = self.pick_place(pose, grasp, None)
         carry_y = lateral_sign(self.side) * 0.18
         carry = work_to_world(pose, CARRY + [0, carry_y, 0])
-        pick.append(Segment(1.0, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - pose[:2]), label="carry"))
+        pick.append(Segment(1.0, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - pose[:2], pitch=0.0), label="carry"))
         table = self.env.config.layout.tables[self.params["table"]]
         serve = np.array(table.service_pose())
         serve = jitter_pose(serve, self.rng, 0.02, 0.03)
