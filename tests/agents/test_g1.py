@@ -151,7 +151,8 @@ def test_g1_in_the_restaurant_reaches_a_target_within_1cm():
     robot = env.robots["g1_1"]
     assert isinstance(robot, M.G1Robot)
     ik = Ctl.ArmIK("right")
-    q_goal_sample = np.array(K.ARM_HOME) + np.array([0.3, -0.2, 0.1, -0.3, 0.2, 0.1, 0.0])
+    # Above the pass counter top (0.9 m) in front of g1_1: nothing in the way.
+    q_goal_sample = np.array(K.ARM_HOME) + np.array([-0.3, -0.2, 0.1, -0.2, 0.2, -0.2, 0.0])
     p_base, r_base = ik.fk(q_goal_sample)
     base = robot.base_pose(env.data)
     target = Ctl.base_to_world(base, p_base)
