@@ -78,6 +78,9 @@ class GripperConfig:
     """length of the friction pad at the fingertip along the approach axis [m]."""
     pad_friction: float = 1.5
     """sliding friction coefficient of the pads [-]."""
+    pad_torsional_friction: float = 0.02
+    """torsional friction of the pads [m] (condim 4): with the grip force it sets the torque a
+    held object can exert about the closing axis, e.g. a pot held by its handle."""
     palm_mass: float = 0.35
     """palm mass [kg]."""
     finger_mass: float = 0.05
@@ -89,7 +92,7 @@ class GripperConfig:
 
     def __post_init__(self) -> None:
         positive = ("stroke", "kp", "force_limit", "finger_length", "pad_length",
-                    "pad_friction", "palm_mass", "finger_mass", "camera_fovy")
+                    "pad_friction", "pad_torsional_friction", "palm_mass", "finger_mass", "camera_fovy")
         for field in positive:
             if not getattr(self, field) > 0:
                 raise ValueError(f"GripperConfig.{field} must be > 0, got {getattr(self, field)}")
@@ -197,7 +200,7 @@ def add_parallel_gripper(
             size=[_FINGER_HALF_X, _PAD_HALF_Y, cfg.pad_length / 2],
             pos=[0, sign * _PAD_HALF_Y, pad_z], mass=cfg.finger_mass * 0.2,
             rgba=[0.1, 0.1, 0.1, 1], condim=4,
-            friction=[cfg.pad_friction, 0.02, 0.001],
+            friction=[cfg.pad_friction, cfg.pad_torsional_friction, 0.001],
             contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY)
         act = spec.add_actuator(name=p + act_name, target=p + joint_name,
                                 trntype=mujoco.mjtTrn.mjTRN_JOINT)

@@ -24,8 +24,12 @@ from worlds.scene import add_test_floor, configure_physics
 
 _ARM_RGBA = (0.88, 0.88, 0.9, 1)
 _DARK = (0.2, 0.22, 0.25, 1)
-# A 13.4 cm jaw (AgiBot G1 class): a 9 cm steamer basket leaves room for approach error.
-GRIPPER_CONFIG = G.GripperConfig(with_camera=True, stroke=0.065)
+# AgiBot G1 class: a 13.4 cm jaw (a 9 cm steamer basket leaves room for approach error) and a
+# 40 N grip with rubber pads, enough to hold a 0.6 kg teapot cantilevered from its handle.
+# The finger gain is stiff enough that a thin handle (a 7 mm finger deflection) is still
+# squeezed with ~20 N; the force limit caps the squeeze on wide objects.
+GRIPPER_CONFIG = G.GripperConfig(with_camera=True, stroke=0.065, kp=3000.0, kv=25.0, force_limit=40.0,
+                                 pad_torsional_friction=0.03)
 
 
 def _axes(side: str) -> dict[str, list[float]]:

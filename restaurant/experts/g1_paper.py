@@ -174,7 +174,94 @@ class CanisterTea(_PickPlaceExpert):
         self.stages = [ArmStage({self.side: segs})]
 
 
+HANDLE_REACH = WP.TEAPOT_SPEC.radius + WP.TEAPOT_HANDLE_HALF_LENGTH - 0.005  # pot axis to handle centre [m]
+SPOUT_OUT = WP.TEAPOT_SPEC.radius + 0.055  # pot axis to spout tip, toward the robot's right [m]
+POUR_LIFT = 0.1  # the pot is lifted this far to pour over a cup's rim [m]
+POUR_ROLL = math.radians(38)  # wrist roll that tips the spout down to pour [rad]
+POUR_HOLD = 2.2  # time spent tipped [s]
+HANDLE_ROLL = 0.0  # palm roll about the handle axis while carrying [rad]
+POUR_SIGN = 1.0
+CUP_GAP = 0.06  # at rest the cup stands this far beyond where the spout will pour [m]
+
+
+class _TeaExpert(_PickPlaceExpert):
+    """Teapot handling shared by the pouring tasks: set the pot and cup out, then pour."""
+
+    kind = WC.TEAPOT
+    surface = WC.TEA_BAR
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        self.stream.update(self.env.data, dt)
+        state.liquid_in_cup = self.stream.in_cup
+        state.spill_count = self.stream.spilled
+
+    def lay_out(self, pose, pot_lat: float) -> tuple[np.ndarray, np.ndarray]:
+        """Places the pot (handle to the robot) at lateral ``pot_lat`` and its cup beyond the spout.
+
+        Returns work-frame (pot centre (x, y), cup centre (x, y)).
+        """
+        from restaurant.tasks.library import _bar_cup, _teapot
+        env = self.env
+        centre, _ = surface_box(env.view, self.surface)
+        self.pot, self.cup = _teapot(env.view, self.params), _bar_cup(env.view, self.params)
+        clear_work_area(env, self.surface, pose, keep={self.pot, self.cup})
+        pot_xy = np.array([self.rng.uniform(0.56, 0.6), pot_lat])
+        cup_xy = pot_xy + [self.rng.uniform(-0.01, 0.01), -(SPOUT_OUT + CUP_GAP)]
+        yaw = float(pose[2] - math.pi / 2)  # exact: the pour geometry below assumes it
+        place_prop(env, self.pot, work_to_world(pose, np.r_[pot_xy, centre[2]]), yaw)
+        place_prop(env, self.cup, work_to_world(pose, np.r_[cup_xy, centre[2]]))
+        m = env.model
+        self.stream = PourModel(m, env.view.props[self.pot].body, m.site(f"{self.pot}/{WC.TEAPOT_SPOUT_SUFFIX}").id,
+                                env.view.props[self.cup].body, WP.TEAPOT_FILL_HEIGHT)
+        self.bar_z = centre[2]
+        return pot_xy, cup_xy
+
+    def pour_segments(self, pose, pot_xy, cup_xy, wait: float = 0.0) -> list[Segment]:
+        """Grasp the handle, lift, bring the spout over the cup, tip, untip, set the pot back."""
+        t = self.timing()
+        z = self.bar_z + WP.TEAPOT_HANDLE_Z
+        grasp_xy = pot_xy - [HANDLE_REACH, 0.0]
+        # Where the pot axis must be for the spout to fall in the cup, with a little scatter.
+        pour_axis = np.array([cup_xy[0], cup_xy[1] + SPOUT_OUT]) + self.rng.uniform(-0.006, 0.006, 2)
+        pour_grasp = pour_axis - [HANDLE_REACH, 0.0]
+        w = lambda xy, zz: tuple(work_to_world(pose, np.r_[xy, zz]))
+        fwd = work_to_world(pose, np.array([1.0, 0.0, 0.0]))[:2] - pose[:2]
+        level = side_grasp_rotation(fwd, roll=HANDLE_ROLL, pitch=0.0)
+        tipped = side_grasp_rotation(fwd, roll=HANDLE_ROLL + POUR_SIGN * POUR_ROLL, pitch=0.0)
+        segs = [Segment(wait, label="wait")] if wait > 0 else []
+        segs += [
+            Segment(t.reach, pos=w(grasp_xy - [0.1, 0.0], z), rot=level, gripper=open_command(0.018, 0.05),
+                    label="reach"),
+            Segment(t.approach, pos=w(grasp_xy, z), rot=level, label="approach"),
+            Segment(t.close, gripper=0.0, label="grasp"),
+            Segment(t.lift, pos=w(grasp_xy, z + POUR_LIFT), rot=level, label="lift"),
+            Segment(t.transfer, pos=w(pour_grasp, z + POUR_LIFT), rot=level, label="over cup"),
+            Segment(0.9, pos=w(pour_grasp, z + POUR_LIFT), rot=tipped, label="tip"),
+            Segment(POUR_HOLD * float(self.rng.uniform(1.0, 1.15)), label="pour"),
+            Segment(0.9, pos=w(pour_grasp, z + POUR_LIFT), rot=level, label="untip"),
+            Segment(t.transfer, pos=w(grasp_xy, z + POUR_LIFT), rot=level, label="back"),
+            Segment(t.lower, pos=w(grasp_xy, z + 0.004), rot=level, label="lower"),
+            Segment(t.open, gripper=open_command(0.018, 0.05), label="release"),
+            Segment(t.retreat, pos=w(grasp_xy - [0.1, 0.0], z), rot=level, label="retreat"),
+            Segment(t.home, q=GK.ARM_HOME, label="home"),
+        ]
+        return segs
+
+
+class TeaPouring(_TeaExpert):
+    """One arm pours from the side-handle pot into the cup on the spout side (the robot's right)."""
+
+    def setup(self) -> None:
+        self.side = self.params["side"]
+        pose = jitter_pose(_station_pose(self.env, self.surface), self.rng)
+        start_g1(self.env, self.robot, pose, self.rng)
+        pot_lat = self.rng.uniform(0.1, 0.14) if self.side == "left" else self.rng.uniform(-0.06, -0.02)
+        pot_xy, cup_xy = self.lay_out(pose, pot_lat)
+        self.stages = [ArmStage({self.side: self.pour_segments(pose, pot_xy, cup_xy)})]
+
+
 EXPERTS: dict[str, type[Expert]] = {
+    "tea_pouring": TeaPouring,
     "steamer_delivery_left": SteamerDelivery,
     "steamer_delivery_right": SteamerDelivery,
     "bottle_grasping": BottleGrasping,
