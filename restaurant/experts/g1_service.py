@@ -24,8 +24,12 @@ from agents.courier.controller import GridConfig, build_occupancy_grid, plan_pat
 from agents.g1 import constants as GK
 from agents.g1 import model as GM
 from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
-from agents.g1.skills import ArmScript, PickPlaceTiming, Segment, pick_place_segments, side_grasp_rotation
+from agents.courier import constants as CK
+from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
+                              side_grasp_rotation)
 from restaurant.experts.base import Expert
+from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
+                                          lateral_sign, place_prop, start_g1, work_to_world)
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, started_on
 from worlds import constants as WC
@@ -377,106 +381,156 @@ class RestockCupsExpert(_G1Expert):
 
 
 # === courier hand-offs ===========================================================================
-STEAMER_PITCH = (0.25, 0.35)  # a steamer is grasped pitched down so the palm clears the surface [rad]
-HANDOFF_STAND_OFF = 0.62  # farther from the counter, so the courier fits beside the G1 ahead of its shoulders [m]
-STEAMER_GRASP_Z = 0.031  # TCP above the basket's bottom: fingers below the wider lid [m]
+# The courier is parked ahead of the G1, facing it (its rimmed tray fronts toward the G1, its
+# column on the far side), so either arm reaches across the tray's width. The G1 works the pass
+# counter facing it, and turns a quarter to the courier standing beside the counter's approach.
+# A hand never moves up or down under the courier's upper tray: it holds the item at the tray's
+# height clear of the trays while the base stands back (TURN_CLEAR), and the base drives in.
+COURIER_AHEAD = (0.58, 0.62)  # courier yaw axis ahead of the G1's base centre [m] (chassis 0.32 + courier 0.25)
+TRAY_INSET = (0.08, 0.11)  # an item's centre in from the tray's near edge [m]
+TURN_BACK = 0.12  # the G1 backs off the pass counter this far before it turns [m]
+TURN_CLEAR = 0.2  # ... and stands this much farther from the courier while it turns and lifts [m]
+HANDOFF_CARRY = np.array([0.4, 0.2, 1.06])  # work-frame TCP while turning, level (y: the arm's side) [m]
+OVER_RIM = 0.04  # an item rides this far above the tray while it moves over the rim [m]
+STEAMER_GZ = 0.038  # side-grasp TCP above a steamer's bottom: above the palm's reach, under the lid [m]
 
 
-def park_courier(expert: "_G1Expert", rid: str, pose: np.ndarray, side: str, fwd: float) -> np.ndarray:
-    """Parks courier ``rid`` beside the G1 at ``pose``, on its ``side``, ``fwd`` [m] ahead, facing it.
+def courier_tray_spot(cpose: np.ndarray, level: int, inset: float, lateral: float) -> np.ndarray:
+    """World point on tray ``level`` of a courier at ``cpose`` that faces the G1 [m].
 
-    The courier's front (rimmed, open side of its trays) faces the G1; its column stands on the far side.
-    Returns the courier's (x, y, yaw).
+    ``inset`` [m] in from the tray's near (front) edge, ``lateral`` [m] along the tray's width
+    to the courier's left.
     """
-    yaw = float(pose[2])
-    lat = _lateral(yaw, side)
-    xy = pose[:2] + fwd * _fwd(yaw) + float(expert.rng.uniform(0.6, 0.64)) * lat
-    cyaw = math.atan2(-lat[1], -lat[0]) + float(expert.rng.uniform(-0.08, 0.08))
-    expert.env.robots[rid].set_pose(expert.d, xy[0], xy[1], cyaw)
-    return np.array([xy[0], xy[1], cyaw])
+    f, left = _fwd(float(cpose[2])), _lateral(float(cpose[2]), "left")
+    xy = cpose[:2] + (CK.TRAY_CENTRE_X + CK.TRAY_HALF[0] - inset) * f + lateral * left
+    return np.r_[xy, CK.TRAY_HEIGHTS[level]]
 
 
-def tray_point(expert: "_G1Expert", rid: str, level: int, cpose: np.ndarray, inset: float) -> np.ndarray:
-    """World point on courier ``rid``'s tray ``level``, ``inset`` [m] in from its front edge (toward the G1)."""
-    f = _fwd(float(cpose[2]))
-    from agents.courier import constants as CK
-    front = cpose[:2] + (CK.TRAY_CENTRE_X + CK.TRAY_HALF[0]) * f
-    xy = front - inset * f
-    return np.array([xy[0], xy[1], CK.TRAY_HEIGHTS[level]])
+class _CourierHandoff(StagedG1Expert):
+    """Shared poses of the hand-offs: at the pass counter, turned clear of the courier, at the courier."""
+
+    def poses(self) -> None:
+        """Draws the pass-counter work pose and the poses facing the courier, and parks the courier."""
+        env, rng = self.env, self.rng
+        c = env.config.layout.counter(WC.PASS_COUNTER)
+        counter = np.array(c.approach_point())
+        counter[:2] += float(rng.uniform(-0.3, 0.3)) * _lateral(float(counter[2]), "left")
+        self.counter_pose = jitter_pose(counter, rng, 0.02, 0.03)
+        yaw = float(self.counter_pose[2]) + float(rng.choice([-1.0, 1.0])) * math.pi / 2
+        back = self.counter_pose[:2] - TURN_BACK * _fwd(float(self.counter_pose[2]))
+        self.at_courier = np.r_[back, yaw]
+        self.turned = np.r_[back - TURN_CLEAR * _fwd(yaw), yaw]
+        cxy = back + float(rng.uniform(*COURIER_AHEAD)) * _fwd(yaw)
+        self.cpose = np.r_[cxy, yaw + math.pi + float(rng.uniform(-0.05, 0.05))]
+        env.robots[self.params["courier"]].set_pose(env.data, *self.cpose)
+
+    def turn_to_courier(self) -> list[DriveStage]:
+        """Counter pose -> backed off -> turned in place, clear of the courier."""
+        cp, tp = self.counter_pose, self.turned
+        return [DriveStage((tp[0], tp[1], float(cp[2]))), DriveStage(tuple(tp))]
+
+    def turn_to_counter(self) -> list[DriveStage]:
+        cp, tp = self.counter_pose, self.turned
+        return [DriveStage((tp[0], tp[1], float(cp[2]))), DriveStage(tuple(cp))]
+
+    def held_at(self, world: np.ndarray) -> np.ndarray:
+        """The world point where a hand at ``world`` (as seen from the pose at the courier) is while the
+        base stands at the turned pose, TURN_CLEAR farther back [m]."""
+        return work_to_world(self.turned, world_to_base(self.at_courier, world)[0])
+
+    def carry_point(self, pose: np.ndarray, side: str) -> np.ndarray:
+        return work_to_world(pose, HANDOFF_CARRY * [1.0, lateral_sign(side), 1.0])
 
 
-class HandToCourierExpert(_G1Expert):
-    """Work in progress, not registered yet (IK fails on the way under/onto the tray). Picks a pass-counter steamer with the ``side`` arm and sets it on the parked courier's tray.
+def _level_rot(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return side_grasp_rotation(np.asarray(p[:2]) - pose[:2], pitch=0.0)
 
-    The courier is parked beside the G1 on the acting arm's side, front toward the G1; the
-    steamer is grasped low on the basket (the lid rides on top) with the palm pitched up.
+
+class HandToCourierExpert(_CourierHandoff):
+    """Picks a pass-counter steamer with the ``side`` arm, turns to the courier and sets it on the tray.
+
+    The steamer is side-grasped above the palm's reach to the counter, under its lid, carried
+    level while the base backs off and turns; the hand then holds it just above the tray's
+    height, the base drives in to the courier, and the hand sets it down and backs out.
     """
 
     def setup(self) -> None:
-        p, v = self.params, self.view
+        env, p, rng = self.env, self.params, self.rng
         self.side = side = p["side"]
-        s = 1.0 if side == "left" else -1.0
-        self.move_other_g1s(v.layout.counter(WC.TEA_BAR).approach_point())
-        self.pose = self.place_robot(counter_work_pose(v, WC.PASS_COUNTER, -s * float(self.rng.uniform(0.3, 0.4)),
-                                                       stand_off=HANDOFF_STAND_OFF))
-        self.steamer = L._pass_steamer(v, p)
-        xy = counter_point(v, WC.PASS_COUNTER, self.pose, float(self.rng.uniform(0.05, 0.09)),
-                           s * float(self.rng.uniform(0.16, 0.22)))
-        self.put(self.steamer, xy, v.layout.counter(WC.PASS_COUNTER).height, float(self.rng.uniform(-3, 3)))
-        _clear_counter(self, WC.PASS_COUNTER, [self.steamer], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.45)
-        self.cpose = park_courier(self, p["courier"], self.pose, side, float(self.rng.uniform(0.28, 0.32)))
+        s = lateral_sign(side)
+        self.poses()
+        start_g1(env, self.robot, self.counter_pose, rng)
+        steamer = self.task.target(env.view, p)
+        clear_work_area(env, WC.PASS_COUNTER, self.counter_pose, keep={steamer})
+        top = env.config.layout.counter(WC.PASS_COUNTER).height
+        obj = work_to_world(self.counter_pose, np.array([rng.uniform(0.5, 0.58), s * rng.uniform(0.1, 0.22), top]))
+        place_prop(env, steamer, obj, float(rng.uniform(-math.pi, math.pi)))
+        t = PickPlaceTiming().scaled(rng, 0.2)
+        opening = open_command(2 * WP.STEAMER_SPEC.radius)
+        pick = pick_place_segments(self.counter_pose[:2], obj + [0, 0, STEAMER_GZ], None, timing=t,
+                                   lift=0.1, open_cmd=opening)
+        carry = self.carry_point(self.counter_pose, side)
+        pick.append(Segment(t.transfer, pos=tuple(carry), rot=_level_rot(self.counter_pose, carry), label="carry"))
+        # The courier faces the G1: its left is the G1's right.
+        spot = courier_tray_spot(self.cpose, p["level"], float(rng.uniform(*TRAY_INSET)),
+                                 -s * float(rng.uniform(0.05, 0.1))) + [0, 0, STEAMER_GZ]
+        ac = self.at_courier
+        r = side_grasp_rotation(spot[:2] - ac[:2])
+        hold = self.held_at(spot + [0, 0, OVER_RIM])
+        lower = [Segment(t.transfer, pos=tuple(hold), rot=side_grasp_rotation(hold[:2] - self.turned[:2]),
+                         label="to tray height")]
+        u = np.r_[_fwd(float(np.arctan2(*(spot[:2] - ac[:2])[::-1]))), 0.0]
+        out = spot - 0.12 * u + [0, 0, 0.01]
+        place = [Segment(t.lower, pos=tuple(spot + [0, 0, 0.006]), rot=r, label="lower"),
+                 Segment(t.open, gripper=opening, label="release"),
+                 Segment(t.retreat, pos=tuple(out), rot=r, label="back out")]
+        leave = [Segment(t.home, q=GK.ARM_HOME, label="home")]
+        self.stages = [ArmStage({side: pick}), *self.turn_to_courier(), ArmStage({side: lower}),
+                       DriveStage(tuple(ac)), ArmStage({side: place}), DriveStage(tuple(self.turned)),
+                       ArmStage({side: leave})]
 
-    def run(self) -> Iterator[np.ndarray]:
-        t, side, lvl = self.timing(), self.side, self.params["level"]
-        top = self.view.layout.counter(WC.PASS_COUNTER).height
-        h = self.view.props[self.steamer]
-        grasp = np.r_[self.d.qpos[h.qpos:h.qpos + 2], top + STEAMER_GRASP_Z] + self.jitter(0.003)
-        place = tray_point(self, self.params["courier"], lvl, self.cpose, float(self.rng.uniform(0.09, 0.12)))
-        place = place + [0.0, 0.0, STEAMER_GRASP_Z + 0.006]
-        f = _fwd(float(self.cpose[2]))  # the courier faces the G1
-        # Under an upper tray the steamer comes in level from outside the tray's footprint.
-        pre = place[:2] + float(self.rng.uniform(0.16, 0.19)) * f if lvl < 2 else None
-        yield from self.script({side: side_pick_place(self, grasp, place, t, lift=float(self.rng.uniform(0.05, 0.07)),
-                                                      pre=pre)})
 
+class TakeFromCourierExpert(_CourierHandoff):
+    """Takes the two cups off the courier's tray, one per hand at once, turns and stands them on the pass counter.
 
-def side_pick_place(expert: "_G1Expert", grasp: np.ndarray, place: np.ndarray, t: PickPlaceTiming,
-                    lift: float, pitch: float | None = None, back_off: float = 0.12,
-                    pre: np.ndarray | None = None, clearance: float = 0.03) -> list[Segment]:
-    """Pick at ``grasp``, place at ``place`` (TCP points, world [m]) with a slightly pitched side grasp.
-
-    With ``pre`` (x, y) the carried object goes there first at the carry height, comes down to
-    ``clearance`` above the place height and moves in horizontally: the way under a courier's
-    upper tray.
+    The open hands wait at the cups' height while the base drives in to the courier, close on
+    the cups, lift them over the rim, and the base backs out before the hands rise and it turns.
     """
-    base = expert.robot.base_pose(expert.d)[:2]
-    pitch = float(expert.rng.uniform(*STEAMER_PITCH)) if pitch is None else pitch
 
-    def rot(p):
-        return pitched_rotation(np.asarray(p[:2]) - base, pitch)
-
-    r_g, r_p = rot(grasp), rot(place)
-    carry_z = max(grasp[2] + lift, place[2] + clearance)
-    way = []
-    if pre is not None:
-        way = [np.r_[pre, carry_z], np.r_[pre, place[2] + clearance], place + [0, 0, clearance]]
-    else:
-        way = [np.r_[place[:2], carry_z]]
-    segs = [
-        Segment(t.reach, pos=tuple(grasp - back_off * r_g[:, 2] + [0, 0, 0.02]), rot=r_g, gripper=1.0, label="reach"),
-        Segment(t.approach, pos=tuple(grasp), rot=r_g, label="approach"),
-        Segment(t.close, gripper=0.0, label="grasp"),
-        Segment(t.lift, pos=tuple(np.r_[grasp[:2], carry_z]), rot=r_g, label="lift"),
-    ]
-    for k, w in enumerate(way):
-        segs.append(Segment(t.transfer / len(way), pos=tuple(w), rot=rot(w), label="transfer"))
-    segs += [
-        Segment(t.lower, pos=tuple(place), rot=r_p, label="lower"),
-        Segment(t.open, gripper=1.0, label="release"),
-        Segment(t.retreat, pos=tuple(place - back_off * r_p[:, 2] + [0, 0, 0.01]), rot=r_p, label="retreat"),
-        Segment(t.home, q=GK.ARM_HOME, label="home"),
-    ]
-    return segs
+    def setup(self) -> None:
+        env, p, rng = self.env, self.params, self.rng
+        self.poses()
+        start_g1(env, self.robot, self.turned, rng)
+        cups = L._courier_cups(env.view, p)
+        t = PickPlaceTiming().scaled(rng, 0.2)
+        opening = open_command(2 * WP.CUP_SPEC.radius)
+        inset = float(rng.uniform(*TRAY_INSET))
+        top = env.config.layout.counter(WC.PASS_COUNTER).height
+        ac, tp = self.at_courier, self.turned
+        reach, grasp, carry, place = {}, {}, {}, {}
+        for side, cup in zip(GK.SIDES, cups):
+            s = lateral_sign(side)
+            spot = courier_tray_spot(self.cpose, p["level"], inset + float(rng.uniform(-0.01, 0.01)),
+                                     -s * float(rng.uniform(0.08, 0.11)))
+            place_prop(env, cup, spot + [0, 0, 0.001], float(rng.uniform(-math.pi, math.pi)))
+            g = spot + [0, 0, GRASP_Z[WC.CUP]]
+            r = side_grasp_rotation(g[:2] - ac[:2])
+            u = np.r_[_fwd(float(np.arctan2(*(g[:2] - ac[:2])[::-1]))), 0.0]
+            pre = self.held_at(g - 0.1 * u + [0, 0, 0.005])
+            reach[side] = [Segment(t.reach, pos=tuple(pre), rot=side_grasp_rotation(pre[:2] - tp[:2]), gripper=opening,
+                                   label="reach")]
+            grasp[side] = [Segment(t.approach, pos=tuple(g), rot=r, label="approach"),
+                           Segment(t.close, gripper=0.0, label="grasp"),
+                           Segment(t.lift, pos=tuple(g + [0, 0, OVER_RIM]), rot=r, label="lift")]
+            c = self.carry_point(tp, side)
+            carry[side] = [Segment(t.lift, pos=tuple(c), rot=_level_rot(tp, c), label="carry")]
+            dst = work_to_world(self.counter_pose, np.array([rng.uniform(0.5, 0.56), s * rng.uniform(0.14, 0.22),
+                                                             top + GRASP_Z[WC.CUP]]))
+            place[side] = pick_place_segments(self.counter_pose[:2], dst, dst, timing=t, lift=0.1,
+                                              open_cmd=opening)[4:]
+        clear_work_area(env, WC.PASS_COUNTER, self.counter_pose, keep=set())
+        self.stages = [ArmStage(reach), DriveStage(tuple(ac)), ArmStage(grasp), DriveStage(tuple(tp)),
+                       ArmStage(carry), *self.turn_to_counter(), ArmStage(place)]
 
 
 def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
@@ -488,4 +542,6 @@ def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
 EXPERTS: dict[str, type[Expert]] = {
     "wipe_table": WipeTableExpert,
     "restock_cups": RestockCupsExpert,
+    "hand_to_courier": HandToCourierExpert,
+    "take_from_courier": TakeFromCourierExpert,
 }

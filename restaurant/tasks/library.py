@@ -56,6 +56,10 @@ TABLE = ParamSpec("table", TABLES, 0, "dining table index")
 SEAT = ParamSpec("seat", SEATS, 0, "seat index at the table")
 COURIER = ParamSpec("courier", COURIERS, COURIERS[0], "courier robot id")
 LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
+# A G1 reaches the middle and top trays of a courier parked ahead of it; the bottom one (0.46 m)
+# lies under the middle tray, below a pitched side grasp's reach.
+G1_LEVELS = tuple(k for k in LEVELS if CK.TRAY_HEIGHTS[k] >= 0.7)
+G1_LEVEL = ParamSpec("level", G1_LEVELS, G1_LEVELS[0], "courier tray a G1 loads or unloads: middle (1) or top (2)")
 
 
 # --- small readers ----------------------------------------------------------------------------
@@ -324,14 +328,16 @@ def collaborative_tea() -> TaskSpec:
         doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
 
 
-RECEPTACLES = (WC.BIN, WC.TRAY)
-CLEARED_KINDS = (WC.CUP, WC.PLATE, WC.FRUIT, WC.BOTTLE)
+RECEPTACLES = (WC.BIN,)
+# What a G1 clears by hand: items one jaw (13.4 cm open) holds. A plate (22 cm) does not fit
+# it and stays on the table, for the rack arm's or a courier's dish run.
+CLEARED_KINDS = (WC.CUP, WC.FRUIT, WC.BOTTLE)
+# Tables with an item for each arm: table 0 (cup, bottle), table 1 (cup, two fruits).
+CLEAR_TABLES = tuple(i for i in TABLES if i in (0, 1))
 
 
 def _receptacle(view, p) -> str:
-    if p["receptacle"] == WC.BIN:
-        return started_on(view, WC.BIN, WC.table_body(2))[0]
-    return started_on(view, WC.TRAY, WC.PASS_COUNTER)[0]
+    return started_on(view, WC.BIN, WC.table_body(2))[0]
 
 
 def _table_items(view, p) -> list[str]:
@@ -341,34 +347,42 @@ def _table_items(view, p) -> list[str]:
 def desktop_organization() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         r = _receptacle(view, p)
-        inner, h = BIN_INNER if p["receptacle"] == WC.BIN else TRAY_INNER
-        return all(in_container(data, view, n, r, inner, h) for n in _table_items(view, p))
+        return all(in_container(data, view, n, r, *BIN_INNER) for n in _table_items(view, p))
 
     return TaskSpec(
         name="desktop_organization", robot_types=("g1",), arm_mode="dual",
-        params=(ParamSpec("table", TABLES, 2, "table to clear (table 2 holds the bin)"),
+        params=(ParamSpec("table", CLEAR_TABLES, CLEAR_TABLES[0], "table to clear"),
                 ParamSpec("receptacle", RECEPTACLES, WC.BIN, "where the items go")),
         time_budget=90.0,
         instructions=("use both arms to clear the table into the {receptacle}",
                       "with both hands, put everything on table {table} into the {receptacle}",
                       "clear table {table}", "tidy up the table: everything goes into the {receptacle}"),
         success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
-        doc="every cup, plate, fruit and bottle that started on the table lies inside the bin (or on the tray)")
+        doc="every cup, fruit and bottle that started on the table lies inside the bussing bin (the bin "
+            "of table 2, brought to the table's service end by the episode setup); each arm clears the "
+            "items on its side. Plates (22 cm) do not fit a G1 jaw and are not cleared")
+
+
+def _courier_cups(view, p) -> list[str]:
+    """The two tea-bar cups a courier brings to the pass counter (loaded by the episode setup)."""
+    return started_on(view, WC.CUP, WC.TEA_BAR)[:2]
 
 
 def take_from_courier() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
-        n = _kitchen_plate(view, p)
-        return (on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
-                and not _on_any_courier(model, data, view, n))
+        return all(on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
+                   and not _on_any_courier(model, data, view, n) for n in _courier_cups(view, p))
 
     return TaskSpec(
-        name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, LEVEL), time_budget=30.0,
-        instructions=("use both arms to take the dish from the courier", "with both hands, unload the courier's tray",
-                      "take the dish off the courier", "unload the courier onto the pass counter"),
-        success=success, failures=COMMON, target=_kitchen_plate,
-        doc="the plate rests upright on the pass counter, off every courier tray (couriers start empty: "
-            "the episode setup must load the kitchen-1 plate onto the courier's tray)")
+        name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, G1_LEVEL),
+        time_budget=40.0,
+        instructions=("use both arms to take the cups from the courier", "with both hands, unload the courier's tray",
+                      "take the cups off the courier", "unload the courier onto the pass counter"),
+        success=success, failures=COMMON + (("tipped", _tipped(_courier_cups)),),
+        target=lambda view, p: _courier_cups(view, p)[0],
+        doc="both tea-bar cups stand upright on the pass counter, off every courier tray; one hand takes "
+            "each (the episode setup loads them onto the courier's tray: a plate is too wide for one "
+            "jaw, and a two-hand squeeze of one plate is fragile)")
 
 
 def hand_to_courier() -> TaskSpec:
@@ -379,13 +393,14 @@ def hand_to_courier() -> TaskSpec:
 
     return TaskSpec(
         name="hand_to_courier", robot_types=("g1",), arm_mode="scene",
-        params=(SIDE, COURIER, LEVEL, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
-        time_budget=25.0,
+        params=(SIDE, COURIER, G1_LEVEL, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
+        time_budget=40.0,
         instructions=("with your {side} hand, put the steamer on the courier's tray",
                       "use your {side} arm to load the steamer onto the courier",
                       "put the steamer on the courier's tray", "load the steamer on your {side} onto the courier"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_pass_steamer))),), target=_pass_steamer,
-        doc="a pass-counter steamer stands upright, lid on, on the chosen courier tray")
+        doc="a pass-counter steamer stands upright, lid on, on the chosen courier tray (middle or top: "
+            "the courier is parked ahead of the G1, which turns to it from the pass counter)")
 
 
 # A G1 at a table's service end reaches ~0.3 m into the top (base 0.45 m from the end, hand

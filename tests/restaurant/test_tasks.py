@@ -126,6 +126,11 @@ def _s_on(surface):
     return f
 
 
+def _s_take(env, t, p, s):
+    for k, n in enumerate(L._courier_cups(env.view, p)):
+        put(env, n, top(env, WC.PASS_COUNTER) + [0.1, 0.15 * k - 0.075, 0.0005])
+
+
 def _s_hand_to_courier(env, t, p, s):
     put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
 
@@ -178,7 +183,7 @@ def _s_rack(env, t, p, s):
 SUCCESS = {
     "steamer_delivery_left": _s_steamer, "steamer_delivery_right": _s_steamer, "bottle_grasping": _s_bottle,
     "fruit_grasping": _s_fruit, "tea_pouring": _s_fill, "green_tea": _s_canister, "black_tea": _s_canister,
-    "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_on(WC.PASS_COUNTER),
+    "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_take,
     "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(WC.PASS_COUNTER),
     "guide_party": _s_guide, "deliver_dishes": _s_deliver, "deliver_drinks": _s_deliver,
     "return_dishes": _s_return, "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
