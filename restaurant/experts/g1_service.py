@@ -533,6 +533,72 @@ class TakeFromCourierExpert(_CourierHandoff):
                        ArmStage(carry), *self.turn_to_counter(), ArmStage(place)]
 
 
+# === desktop_organization ========================================================================
+BIN_AT = (0.64, 0.0)  # work-frame centre of the bussing bin at the service end, long side forward [m]
+ITEM_LATERAL = (0.21, 0.27)  # items stand this far to each arm's side, outboard of the bin's 12 cm half width [m]
+DROP_X = (0.58, 0.68)  # work-frame x of the first and second drop over the bin [m]
+DROP_LATERAL = 0.05  # each arm drops on its own side of the bin's centre line [m]
+DROP_CLEAR = 0.03  # a held item's bottom this far above the bin's walls when released [m]
+
+
+class DesktopOrganizationExpert(StagedG1Expert):
+    """Clears the table's cups, fruit and bottles into the bin with both arms, each arm its own side.
+
+    The bin stands at the service end on the robot's midline; the items stand outboard of it,
+    one or two per side. Both arms pick and lift at once, then drop in turn (the hands would
+    meet over the bin), releasing each item DROP_CLEAR above the walls.
+    """
+
+    def setup(self) -> None:
+        env, p, rng, v = self.env, self.params, self.rng, self.env.view
+        t = env.config.layout.tables[p["table"]]
+        surface = WC.table_body(p["table"])
+        pose = jitter_pose(t.service_pose(), rng, 0.02, 0.03)
+        start_g1(env, self.robot, pose, rng)
+        items = list(L._table_items(v, p))
+        binn = L._receptacle(v, p)
+        clear_work_area(env, surface, pose, keep=set(items))
+        place_prop(env, binn, work_to_world(pose, np.array([BIN_AT[0] + rng.uniform(-0.01, 0.01),
+                                                            BIN_AT[1] + rng.uniform(-0.01, 0.01), t.height])),
+                   float(pose[2] + rng.uniform(-0.05, 0.05)))
+        rng.shuffle(items)
+        sides = {"left": [items[0]], "right": [items[1]]}
+        for n in items[2:]:
+            sides[GK.SIDES[int(rng.integers(2))]].append(n)
+        timing = PickPlaceTiming().scaled(rng, 0.2)
+        wall_top = t.height + L.BIN_INNER[1]
+        first, then = {}, []
+        for side, names in sides.items():
+            s = lateral_sign(side)
+            # The table top starts 0.45 m ahead of the base: a second item stands farther in and outboard.
+            spots = ([(rng.uniform(0.51, 0.57), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
+                     [(rng.uniform(0.5, 0.53), rng.uniform(0.2, 0.23)), (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32))])
+            for k, (n, (x, y)) in enumerate(zip(names, spots)):
+                kind = v.props[n].kind
+                obj = work_to_world(pose, np.array([x, s * y, t.height]))
+                place_prop(env, n, obj, float(rng.uniform(-math.pi, math.pi)))
+                gz = GRASP_Z[kind]
+                opening = open_command(2 * WP.SPECS[kind].radius)
+                grasp = obj + [0, 0, gz]
+                lift = wall_top + DROP_CLEAR - t.height
+                pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
+                drop = work_to_world(pose, np.array([DROP_X[k] + rng.uniform(-0.01, 0.01),
+                                                     s * DROP_LATERAL, wall_top + DROP_CLEAR + gz]))
+                r = side_grasp_rotation(drop[:2] - pose[:2])
+                release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
+                           Segment(timing.open, gripper=opening, label="release"),
+                           Segment(timing.retreat, pos=tuple(drop + [0, 0, 0.06]), rot=r, label="up"),
+                           Segment(timing.home, q=GK.ARM_HOME, label="home")]
+                if k == 0:
+                    first[side] = pick
+                    then.append(ArmStage({side: release}))
+                else:
+                    then.append(ArmStage({side: pick + release}))
+        # Both picks at once; the drops one arm at a time, second items last.
+        then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
+        self.stages = [ArmStage(first), *then]
+
+
 def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
     a = robot.hold_action(data)
     a[GM.ACTION_BASE] = goal
@@ -544,4 +610,5 @@ EXPERTS: dict[str, type[Expert]] = {
     "restock_cups": RestockCupsExpert,
     "hand_to_courier": HandToCourierExpert,
     "take_from_courier": TakeFromCourierExpert,
+    "desktop_organization": DesktopOrganizationExpert,
 }
