@@ -26,10 +26,14 @@ def yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def world_to_base(base_pose: np.ndarray, pos: np.ndarray, rot: np.ndarray | None = None):
-    """Express a world position [m] (and rotation matrix) in the base frame of ``base_pose`` (x, y, yaw)."""
+def world_to_base(base_pose: np.ndarray, pos: np.ndarray, rot: np.ndarray | None = None, lift: float = 0.0):
+    """Express a world position [m] (and rotation matrix) in the base frame of ``base_pose`` (x, y, yaw).
+
+    ``lift`` [m] is the waist lift: the arm IK models have their shoulders at the lowest waist
+    setting, so a raised waist lowers the target in their frame.
+    """
     r = yaw_matrix(float(base_pose[2]))
-    p = r.T @ (np.asarray(pos, dtype=float) - np.array([base_pose[0], base_pose[1], 0.0]))
+    p = r.T @ (np.asarray(pos, dtype=float) - np.array([base_pose[0], base_pose[1], lift]))
     return p, (None if rot is None else r.T @ rot)
 
 

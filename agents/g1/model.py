@@ -124,6 +124,12 @@ def build() -> mujoco.MjSpec:
         act = spec.add_actuator(name=name, target=K.BASE_JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=K.BASE_KP[i], kv=K.BASE_KV[i])
     torso = base.add_body(name=K.TORSO_BODY, pos=[0, 0, 0])
+    torso.add_joint(name=K.TORSO_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
+                    range=list(K.TORSO_LIFT_RANGE), limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=200.0, armature=1.0)
+    lift = spec.add_actuator(name=K.TORSO_ACTUATOR, target=K.TORSO_JOINT, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    lift.set_to_position(kp=K.TORSO_KP, kv=K.TORSO_KV)
+    lift.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    lift.ctrlrange = list(K.TORSO_LIFT_RANGE)
     column_h = (K.TORSO_HEIGHT - 2 * K.BASE_HALF[2] - 0.02) / 2
     torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.12, column_h],
                    pos=[-0.05, 0, 2 * K.BASE_HALF[2] + 0.02 + column_h], rgba=list(_DARK), mass=8.0,
@@ -176,12 +182,13 @@ GRIPPER_NAMES = {side: G.GripperNames(
     tcp_site=K.side_prefix(side) + G.TCP_SITE, camera=K.side_prefix(side) + G.WRIST_CAMERA,
     config=GRIPPER_CONFIG) for side in K.SIDES}
 
-# Action layout of one G1 [19]: base target (x [m], y [m], yaw [rad]), then per arm
-# (left, right) 7 joint targets [rad] and a gripper command in [0, 1] (0 close, 1 open).
+# Action layout of one G1 [20]: base target (x [m], y [m], yaw [rad]), the waist lift [m],
+# then per arm (left, right) 7 joint targets [rad] and a gripper command in [0, 1] (0 close, 1 open).
 ACTION_BASE = slice(0, 3)
-ACTION_ARM = {"left": slice(3, 10), "right": slice(11, 18)}
-ACTION_GRIPPER = {"left": 10, "right": 18}
-ACTION_DIM = 19
+ACTION_LIFT = 3
+ACTION_ARM = {"left": slice(4, 11), "right": slice(12, 19)}
+ACTION_GRIPPER = {"left": 11, "right": 19}
+ACTION_DIM = 20
 
 
 @dataclass(frozen=True)
@@ -208,6 +215,7 @@ class G1Robot:
         # The base approaches its target at bounded speed, as the real base's planner would.
         self._max_step = K.BASE_MAX_SPEED * control_dt
         self._max_yaw_step = K.BASE_MAX_YAW_RATE * control_dt
+        self._max_lift_step = K.TORSO_MAX_SPEED * control_dt
         try:
             jids = [model.joint(prefix + n).id for n in K.BASE_JOINTS]
             self.base_ctrl = np.array([model.actuator(prefix + n).id for n in K.BASE_ACTUATORS])
@@ -218,15 +226,17 @@ class G1Robot:
                                           ctrl=np.array([model.actuator(prefix + n).id for n in K.arm_actuators(side)]))
             self.grippers = {side: G.GripperHandle(model, GRIPPER_NAMES[side], prefix) for side in K.SIDES}
             self.root_body = model.body(prefix + K.ROOT_BODY).id
+            self.lift_ctrl = model.actuator(prefix + K.TORSO_ACTUATOR).id
+            self.lift_qpos = model.jnt_qposadr[model.joint(prefix + K.TORSO_JOINT).id]
             self.head_camera = model.camera(prefix + K.HEAD_CAMERA).id
         except KeyError as err:
             raise ModelError(f"G1 element missing from model (prefix {prefix!r}): {err}") from err
         self.base_qpos = model.jnt_qposadr[jids].copy()
         self.cameras = {"ego": self.head_camera, "left_wrist": self.grippers["left"].camera_id,
                         "right_wrist": self.grippers["right"].camera_id}
-        lo = np.concatenate([[-base_extent[0], -base_extent[1], -4 * math.pi]] +
+        lo = np.concatenate([[-base_extent[0], -base_extent[1], -4 * math.pi, K.TORSO_LIFT_RANGE[0]]] +
                             [np.r_[np.array(K.ARM_RANGES)[:, 0], 0.0] for _ in K.SIDES]).astype(np.float32)
-        hi = np.concatenate([[base_extent[0], base_extent[1], 4 * math.pi]] +
+        hi = np.concatenate([[base_extent[0], base_extent[1], 4 * math.pi, K.TORSO_LIFT_RANGE[1]]] +
                             [np.r_[np.array(K.ARM_RANGES)[:, 1], 1.0] for _ in K.SIDES]).astype(np.float32)
         self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
         arm_lo, arm_hi = np.array(K.ARM_RANGES, dtype=np.float32).T
@@ -234,6 +244,7 @@ class G1Robot:
         state = gym.spaces.Box(np.r_[arm_lo, 0.0].astype(np.float32), np.r_[arm_hi, 1.0].astype(np.float32))
         self.proprio_space = gym.spaces.Dict({
             "base_pose": gym.spaces.Box(lo[:3], hi[:3], dtype=np.float32),
+            "torso_lift": gym.spaces.Box(lo[3:4], hi[3:4], dtype=np.float32),
             "left_state": state, "right_state": state,
         })
         self.observation_space = gym.spaces.Dict({**self.proprio_space.spaces, "ego": img, "left_wrist": img,
@@ -243,6 +254,10 @@ class G1Robot:
         """(x [m], y [m], yaw [rad]) of the base."""
         return data.qpos[self.base_qpos].copy()
 
+    def torso_lift(self, data: mujoco.MjData) -> float:
+        """Waist lift above its lowest setting [m]: the shoulders are this much above SHOULDER_Z."""
+        return float(data.qpos[self.lift_qpos])
+
     def arm_qpos(self, data: mujoco.MjData, side: str) -> np.ndarray:
         return data.qpos[self.arms[side].qpos].copy()
 
@@ -251,10 +266,11 @@ class G1Robot:
         return np.r_[data.qpos[self.arms[side].qpos], self.grippers[side].opening(data)].astype(np.float32)
 
     def apply(self, data: mujoco.MjData, action: np.ndarray) -> None:
-        """Writes this robot's actuator targets from a (19,) action (see ACTION_* slices).
+        """Writes this robot's actuator targets from a (20,) action (see ACTION_* slices).
 
         The base target moves toward the commanded pose at most ``BASE_MAX_SPEED`` /
-        ``BASE_MAX_YAW_RATE`` per control period; arm targets and grippers are applied as given.
+        ``BASE_MAX_YAW_RATE`` per control period, the waist at ``TORSO_MAX_SPEED``; arm targets
+        and grippers are applied as given.
         """
         a = np.asarray(action, dtype=np.float64)
         prev = data.ctrl[self.base_ctrl]
@@ -266,6 +282,8 @@ class G1Robot:
         dyaw = (a[2] - prev[2] + math.pi) % (2 * math.pi) - math.pi
         dyaw = min(max(dyaw, -self._max_yaw_step), self._max_yaw_step)
         data.ctrl[self.base_ctrl] = (prev[0] + d[0], prev[1] + d[1], prev[2] + dyaw)
+        lift = data.ctrl[self.lift_ctrl]
+        data.ctrl[self.lift_ctrl] = lift + min(max(a[ACTION_LIFT] - lift, -self._max_lift_step), self._max_lift_step)
         for side in K.SIDES:
             data.ctrl[self.arms[side].ctrl] = a[ACTION_ARM[side]]
             self.grippers[side].set_command(data, a[ACTION_GRIPPER[side]])
@@ -274,13 +292,18 @@ class G1Robot:
         """The action that keeps the robot where it is (current targets of every actuator)."""
         a = np.empty(ACTION_DIM, dtype=np.float32)
         a[ACTION_BASE] = data.ctrl[self.base_ctrl]
+        a[ACTION_LIFT] = data.ctrl[self.lift_ctrl]
         for side in K.SIDES:
             a[ACTION_ARM[side]] = data.ctrl[self.arms[side].ctrl]
             a[ACTION_GRIPPER[side]] = data.ctrl[self.grippers[side].actuator_ids[0]] / GRIPPER_CONFIG.stroke
         return a
 
-    def home(self, model: mujoco.MjModel, data: mujoco.MjData, pose: tuple[float, float, float] | None = None) -> None:
-        """Puts the arms at ARM_HOME (grippers open) and, if given, the base at ``pose``; sets ctrl to match."""
+    def home(self, model: mujoco.MjModel, data: mujoco.MjData, pose: tuple[float, float, float] | None = None,
+             lift: float = 0.0) -> None:
+        """Puts the arms at ARM_HOME (grippers open), the waist at ``lift`` [m] and, if given, the
+        base at ``pose``; sets ctrl to match."""
+        data.qpos[self.lift_qpos] = lift
+        data.ctrl[self.lift_ctrl] = lift
         if pose is not None:
             data.qpos[self.base_qpos] = pose
             data.ctrl[self.base_ctrl] = pose
@@ -295,4 +318,5 @@ class G1Robot:
 
     def observe_proprio(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         return {"base_pose": self.base_pose(data).astype(np.float32),
+                "torso_lift": np.array([self.torso_lift(data)], np.float32),
                 "left_state": self.arm_state(data, "left"), "right_state": self.arm_state(data, "right")}

@@ -2,7 +2,7 @@
 
 A skill is a list of :class:`Segment` per arm (move the TCP to a pose, move the joints,
 open/close the gripper, hold). It is run step by step with the robot's proprioception and
-returns the full G1 action (19,), so an expert acts only through the actuators, exactly as
+returns the full G1 action (20,), so an expert acts only through the actuators, exactly as
 a policy does. IK is solved when a segment starts, warm-started from the previous segment's
 joint goal so the arm stays on one IK branch; each segment is a minimum-jerk joint path.
 
@@ -121,7 +121,7 @@ class ArmScript:
         q_now = run.q_goal if run.q_goal is not None else self.robot.arm_qpos(data, side)
         if seg.pos is not None:
             base = self.robot.base_pose(data)
-            p, r = world_to_base(base, np.asarray(seg.pos), seg.rot)
+            p, r = world_to_base(base, np.asarray(seg.pos), seg.rot, self.robot.torso_lift(data))
             sol = self.iks[side].solve(p, r, q_now)
             if not sol.converged:
                 run.failed = (f"IK failed for '{seg.label}' at {np.round(seg.pos, 3).tolist()} "
@@ -137,7 +137,7 @@ class ArmScript:
         run.step = 0
 
     def step(self, data) -> np.ndarray:
-        """The next action (19,) for the current state ``data``."""
+        """The next action (20,) for the current state ``data``."""
         if self.action is None:
             self.action = self.robot.hold_action(data)
             for side, run in self.runs.items():

@@ -102,13 +102,19 @@ def park_other_g1s(env, robot: GM.G1Robot) -> None:
             r.home(env.model, env.data, spare.pop(0))
 
 
-def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator) -> None:
+def lift_for(env, surface: str) -> float:
+    """Waist lift [m] for working at ``surface``: tables at 0, counters higher by their extra height."""
+    centre, _ = surface_box(env.view, surface)
+    return float(np.clip(centre[2] - env.config.layout.tables[0].height, *GK.TORSO_LIFT_RANGE))
+
+
+def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator, lift: float = 0.0) -> None:
     """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it).
 
     Other G1s are parked at spare docks so that single-robot episodes do not collide.
     """
     park_other_g1s(env, robot)
-    robot.home(env.model, env.data, tuple(pose))
+    robot.home(env.model, env.data, tuple(pose), lift)
     lo, hi = np.array(GK.ARM_RANGES).T
     for side in GK.SIDES:
         q = np.clip(np.array(GK.ARM_HOME) + rng.uniform(-0.06, 0.06, GK.ARM_DOF), lo, hi)
@@ -125,6 +131,7 @@ class ArmStage:
 class DriveStage:
     goal: tuple[float, float, float]  # base goal (x, y, yaw) [m, m, rad]
     tolerance: float = 0.03  # [m]
+    lift: float | None = None  # waist lift to take on the way [m]; None keeps the current one
 
 
 class StagedG1Expert(Expert):
@@ -181,9 +188,12 @@ class StagedG1Expert(Expert):
                 target = self._path[0]
             a = self._last.copy()
             a[GM.ACTION_BASE] = (target[0], target[1], stage.goal[2])
+            if stage.lift is not None:
+                a[GM.ACTION_LIFT] = stage.lift
             self._last = a
             yaw_err = abs((pose[2] - stage.goal[2] + math.pi) % (2 * math.pi) - math.pi)
-            if len(self._path) == 1 and np.linalg.norm(pose[:2] - target) < stage.tolerance and yaw_err < 0.03:
+            lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < 0.005
+            if len(self._path) == 1 and np.linalg.norm(pose[:2] - target) < stage.tolerance and yaw_err < 0.03 and lifted:
                 self._path = None
                 self._i += 1
                 continue

@@ -17,13 +17,13 @@ from agents.g1 import constants as GK
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
-                                          lateral_sign, place_prop, start_g1, work_to_world)
+                                          lateral_sign, lift_for, place_prop, start_g1, work_to_world)
 from restaurant.tasks.base import TaskState, surface_box
 from worlds import constants as WC
 from worlds import props as WP
 from worlds.liquid import PourModel
 
-CARRY = np.array([0.42, 0.0, 1.05])  # work-frame TCP point an object is carried at while driving [m]
+CARRY = np.array([0.42, 0.0, 1.2])  # work-frame TCP point an object is carried at while driving [m]
 
 
 def _station_pose(env, surface: str) -> np.ndarray:
@@ -40,8 +40,9 @@ def teapot_yaw(pose, rng: np.random.Generator) -> float:
 
 def _grasp_z(kind: str) -> float:
     """Height of the side-grasp point above a prop's bottom [m]."""
-    # The palm reaches 3.5 cm below the TCP: grasping lower would drag it over the surface.
-    return {WC.STEAMER: 0.038, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
+    # The palm reaches ~2 cm below the TCP in a 15-degree side grasp, so nothing is grasped
+    # lower than 3 cm; the steamer is held below its lid's rim (at 5 cm) so the lid rides free.
+    return {WC.STEAMER: 0.03, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
             WC.TEA_CANISTER: 0.06}[kind]
 
 
@@ -61,7 +62,7 @@ class _PickPlaceExpert(StagedG1Expert):
         """Stands the robot and places the object; returns (pose, object bottom centre world)."""
         env = self.env
         pose = jitter_pose(_station_pose(env, self.surface), self.rng)
-        start_g1(env, self.robot, pose, self.rng)
+        start_g1(env, self.robot, pose, self.rng, lift_for(env, self.surface))
         target = self.task.target(env.view, self.params)
         centre, _ = surface_box(env.view, self.surface)
         clear_work_area(env, self.surface, pose, keep={target})
@@ -96,12 +97,16 @@ class SteamerDelivery(_PickPlaceExpert):
         table = self.env.config.layout.tables[self.params["table"]]
         serve = np.array(table.service_pose())
         serve = jitter_pose(serve, self.rng, 0.02, 0.03)
+        # The serving strip must be free: what the table holds moves to the guests' end.
+        clear_work_area(self.env, WC.table_body(self.params["table"]), serve, keep=set())
         (ox, oy), (hx, hy) = table.serving_zone()
         s = lateral_sign(self.side)
-        spot = work_to_world(serve, np.array([self.rng.uniform(0.47, 0.55), s * self.rng.uniform(0.08, min(hy, 0.2)),
+        # The serving strip starts 5 cm in from the table end, which is 0.45 m ahead of the base.
+        spot = work_to_world(serve, np.array([self.rng.uniform(0.53, 0.6), s * self.rng.uniform(0.08, min(hy, 0.2)),
                                               table.height + _grasp_z(self.kind)]))
         place = self.pick_place(serve, spot, spot)[4:]  # from "transfer" on
-        self.stages = [ArmStage({self.side: pick}), DriveStage(tuple(serve)), ArmStage({self.side: place})]
+        self.stages = [ArmStage({self.side: pick}), DriveStage(tuple(serve), lift=lift_for(self.env, WC.table_body(0))),
+                       ArmStage({self.side: place})]
 
 
 class BottleGrasping(_PickPlaceExpert):
@@ -176,7 +181,7 @@ class CanisterTea(_PickPlaceExpert):
 
 HANDLE_REACH = WP.TEAPOT_SPEC.radius + WP.TEAPOT_HANDLE_HALF_LENGTH - 0.005  # pot axis to handle centre [m]
 SPOUT_OUT = WP.TEAPOT_SPEC.radius + 0.055  # pot axis to spout tip, toward the robot's right [m]
-POUR_LIFT = 0.1  # the pot is lifted this far to pour over a cup's rim [m]
+POUR_LIFT = 0.13  # the pot is lifted this far to pour over a cup's rim [m]
 POUR_ROLL = math.radians(38)  # wrist roll that tips the spout down to pour [rad]
 POUR_HOLD = 2.2  # time spent tipped [s]
 HANDLE_ROLL = 0.0  # palm roll about the handle axis while carrying [rad]
@@ -254,7 +259,7 @@ class TeaPouring(_TeaExpert):
     def setup(self) -> None:
         self.side = self.params["side"]
         pose = jitter_pose(_station_pose(self.env, self.surface), self.rng)
-        start_g1(self.env, self.robot, pose, self.rng)
+        start_g1(self.env, self.robot, pose, self.rng, lift_for(self.env, self.surface))
         pot_lat = self.rng.uniform(0.1, 0.14) if self.side == "left" else self.rng.uniform(-0.06, -0.02)
         pot_xy, cup_xy = self.lay_out(pose, pot_lat)
         self.stages = [ArmStage({self.side: self.pour_segments(pose, pot_xy, cup_xy)})]

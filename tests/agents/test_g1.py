@@ -44,7 +44,7 @@ def _follow(m, d, robot, action, side, q_goal, seconds):
 
 def test_builds_alone_with_expected_structure():
     m = M.build().compile()
-    assert m.nu == 3 + 2 * (K.ARM_DOF + 2)
+    assert m.nu == 3 + 1 + 2 * (K.ARM_DOF + 2)  # base, waist lift, arms and fingers
     for side in K.SIDES:
         lo, hi = m.jnt_range[[m.joint(n).id for n in K.arm_joints(side)]].T
         np.testing.assert_allclose(np.c_[lo, hi], K.ARM_RANGES)  # radians, not degrees

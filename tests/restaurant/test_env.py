@@ -19,7 +19,7 @@ def test_default_agents_and_spaces():
     for view in ("ego", "left_wrist", "right_wrist"):
         assert obs_space[view].shape == (64, 64, 3)
     assert obs_space["left_state"].shape == (8,) and obs_space["right_state"].shape == (8,)
-    assert env.action_space("g1_0").shape == (19,)
+    assert env.action_space("g1_0").shape == (20,)
     assert env.action_space("courier_0").shape == (2,)
     assert env.action_space("arm_0").shape == (7,)
     env.close()
