@@ -3,8 +3,10 @@
 Every expert builds its initial state in ``setup`` (the G1 at its work pose with the arms near
 home, the task objects at randomised poses, other props on the same surface moved out of the
 work area) and from then on acts only through the G1's actuators: arm scripts of
-:mod:`agents.g1.skills` (side grasps, IK per segment) and, for ``restock_cups``, a base path
-planned on the courier's occupancy grid and followed by :class:`agents.g1.controller.BasePathFollower`.
+:mod:`agents.g1.skills` (side grasps, IK per segment) and base motion: for ``restock_cups`` a
+path planned on the courier's occupancy grid and followed by :class:`agents.g1.controller.BasePathFollower`;
+the courier hand-offs and ``desktop_organization`` run as stages of
+:class:`restaurant.experts.g1_common.StagedG1Expert` (arm scripts and planned drives in turn).
 
 Variety, as teleoperation gives it: object poses, segment timing (``PickPlaceTiming.scaled``),
 small waypoint offsets, the initial arm posture and the base's exact work pose are drawn from
@@ -16,22 +18,21 @@ from __future__ import annotations
 import math
 from typing import Iterator
 
-import mujoco
 import numpy as np
 
 from agents.errors import PlanningError
+from agents.courier import constants as CK
 from agents.courier.controller import GridConfig, build_occupancy_grid, plan_path
 from agents.g1 import constants as GK
 from agents.g1 import model as GM
 from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
-from agents.courier import constants as CK
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, place_prop, start_g1, work_to_world)
 from restaurant.tasks import library as L
-from restaurant.tasks.base import TaskState, started_on
+from restaurant.tasks.base import TaskState
 from worlds import constants as WC
 from worlds import props as WP
 
@@ -351,7 +352,8 @@ class RestockCupsExpert(_G1Expert):
         carry_b = np.array([0.36, 0.2 if side == "left" else -0.2, pas + 0.13])
         yaw = self.pose[2]
         carry = np.r_[self.pose[:2], 0.0] + np.r_[_fwd(yaw) * carry_b[0] + _lateral(yaw, "left") * carry_b[1], carry_b[2]]
-        segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2]),
+        # Carried level (pitch 0): a pitched hand does not reach this close to the body at this height.
+        segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2], pitch=0.0),
                             label="carry"))
         yield from self.script({side: segs})
         if self.failure:
@@ -534,9 +536,11 @@ class TakeFromCourierExpert(_CourierHandoff):
 
 
 # === desktop_organization ========================================================================
-BIN_AT = (0.64, 0.0)  # work-frame centre of the bussing bin at the service end, long side forward [m]
-ITEM_LATERAL = (0.21, 0.27)  # items stand this far to each arm's side, outboard of the bin's 12 cm half width [m]
-DROP_X = (0.58, 0.68)  # work-frame x of the first and second drop over the bin [m]
+# The bin stands beyond the near items (its near wall 0.56 m ahead), so the open fingers around an
+# item never reach alongside a wall; the farther items stand outboard of it.
+BIN_AT = (0.72, 0.0)  # work-frame centre of the bussing bin, long side forward [m]
+ITEM_LATERAL = (0.21, 0.27)  # near items stand this far to each arm's side [m]
+DROP_X = (0.65, 0.74)  # work-frame x of the first and second drop over the bin [m]
 DROP_LATERAL = 0.05  # each arm drops on its own side of the bin's centre line [m]
 DROP_CLEAR = 0.03  # a held item's bottom this far above the bin's walls when released [m]
 
@@ -571,7 +575,7 @@ class DesktopOrganizationExpert(StagedG1Expert):
         for side, names in sides.items():
             s = lateral_sign(side)
             # The table top starts 0.45 m ahead of the base: a second item stands farther in and outboard.
-            spots = ([(rng.uniform(0.51, 0.57), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
+            spots = ([(rng.uniform(0.5, 0.54), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
                      [(rng.uniform(0.5, 0.53), rng.uniform(0.2, 0.23)), (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32))])
             for k, (n, (x, y)) in enumerate(zip(names, spots)):
                 kind = v.props[n].kind

@@ -168,10 +168,6 @@ def _table_plate(view, p) -> str:
     return started_on(view, WC.PLATE, WC.table_body(p["table"]))[0]
 
 
-def _kitchen_plate(view, p) -> str:
-    return started_on(view, WC.PLATE, WC.KITCHEN_1)[0]
-
-
 def _one(f):
     return lambda view, p: [f(view, p)]
 
