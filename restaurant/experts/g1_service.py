@@ -540,7 +540,7 @@ class TakeFromCourierExpert(_CourierHandoff):
 # item never reach alongside a wall; the farther items stand outboard of it.
 BIN_AT = (0.72, 0.0)  # work-frame centre of the bussing bin, long side forward [m]
 ITEM_LATERAL = (0.21, 0.27)  # near items stand this far to each arm's side [m]
-DROP_X = (0.65, 0.74)  # work-frame x of the first and second drop over the bin [m]
+DROP_X = (0.64, 0.75)  # work-frame x of drops over the bin's near and far halves [m]
 DROP_LATERAL = 0.05  # each arm drops on its own side of the bin's centre line [m]
 DROP_CLEAR = 0.03  # a held item's bottom this far above the bin's walls when released [m]
 
@@ -586,7 +586,9 @@ class DesktopOrganizationExpert(StagedG1Expert):
                 grasp = obj + [0, 0, gz]
                 lift = wall_top + DROP_CLEAR - t.height
                 pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
-                drop = work_to_world(pose, np.array([DROP_X[k] + rng.uniform(-0.01, 0.01),
+                # The arms' drops alternate between the bin's halves, so items do not land on each other.
+                near_half = (k + (side == "right")) % 2
+                drop = work_to_world(pose, np.array([DROP_X[near_half] + rng.uniform(-0.01, 0.01),
                                                      s * DROP_LATERAL, wall_top + DROP_CLEAR + gz]))
                 r = side_grasp_rotation(drop[:2] - pose[:2])
                 release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
