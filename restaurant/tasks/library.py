@@ -371,7 +371,7 @@ def take_from_courier() -> TaskSpec:
 
     return TaskSpec(
         name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, G1_LEVEL),
-        time_budget=40.0,
+        time_budget=30.0,
         instructions=("use both arms to take the cups from the courier", "with both hands, unload the courier's tray",
                       "take the cups off the courier", "unload the courier onto the pass counter"),
         success=success, failures=COMMON + (("tipped", _tipped(_courier_cups)),),
@@ -390,7 +390,7 @@ def hand_to_courier() -> TaskSpec:
     return TaskSpec(
         name="hand_to_courier", robot_types=("g1",), arm_mode="scene",
         params=(SIDE, COURIER, G1_LEVEL, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
-        time_budget=40.0,
+        time_budget=25.0,
         instructions=("with your {side} hand, put the steamer on the courier's tray",
                       "use your {side} arm to load the steamer onto the courier",
                       "put the steamer on the courier's tray", "load the steamer on your {side} onto the courier"),
