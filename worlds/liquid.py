@@ -33,6 +33,12 @@ class PourConfig:
             raise ValueError("PourConfig: onset must be >= 0 and rate, max_rate, capacity > 0")
 
 
+def rim_centre(data: mujoco.MjData, cup_body: int) -> np.ndarray:
+    """Centre of a cup's opening (3,) [m]: the body origin is the bottom centre, so a tilted
+    cup's opening is offset along its axis."""
+    return data.xpos[cup_body] + data.xmat[cup_body].reshape(3, 3)[:, 2] * P.CUP_SPEC.height
+
+
 class PourModel:
     """Counts drops poured from a vessel (spout site) into a cup body, or spilled, over time."""
 
@@ -60,11 +66,10 @@ class PourModel:
             return 0, 0
         self._acc -= n
         self.remaining -= n
-        cup = data.xpos[self.cup]
-        up = data.xmat[self.cup].reshape(3, 3)[:, 2]
-        rim_z = cup[2] + up[2] * P.CUP_SPEC.height
-        radial = math.hypot(spout[0] - cup[0], spout[1] - cup[1])
-        inside = up[2] > 0.9 and spout[2] > rim_z and radial < P.CUP_SPEC.radius - self.cfg.rim_margin
+        rim = rim_centre(data, self.cup)
+        up_z = data.xmat[self.cup].reshape(3, 3)[2, 2]
+        radial = math.hypot(spout[0] - rim[0], spout[1] - rim[1])
+        inside = up_z > 0.9 and spout[2] > rim[2] and radial < P.CUP_SPEC.radius - self.cfg.rim_margin
         if inside:
             self.in_cup += n
             return n, 0

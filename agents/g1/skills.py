@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -55,7 +56,9 @@ class Segment:
     """One step of an arm script. Exactly one of ``pos`` (+``rot``), ``q`` or neither is set."""
 
     duration: float  # [s]
-    pos: tuple[float, float, float] | None = None  # TCP target, world frame [m]
+    pos: tuple[float, float, float] | Callable[[], np.ndarray] | None = None
+    # ^ TCP target, world frame [m]; a callable is evaluated when the segment starts, so a
+    #   target can follow what the robot sees (e.g. the cup's current position)
     rot: np.ndarray | None = None  # TCP rotation (3x3), world frame
     q: tuple[float, ...] | None = None  # joint target (7,) [rad]
     gripper: float | None = None  # command at the segment's end in [0, 1] (0 close, 1 open)
@@ -121,10 +124,11 @@ class ArmScript:
         q_now = run.q_goal if run.q_goal is not None else self.robot.arm_qpos(data, side)
         if seg.pos is not None:
             base = self.robot.base_pose(data)
-            p, r = world_to_base(base, np.asarray(seg.pos), seg.rot, self.robot.torso_lift(data))
+            target = np.asarray(seg.pos() if callable(seg.pos) else seg.pos, dtype=float)
+            p, r = world_to_base(base, target, seg.rot, self.robot.torso_lift(data))
             sol = self.iks[side].solve(p, r, q_now)
             if not sol.converged:
-                run.failed = (f"IK failed for '{seg.label}' at {np.round(seg.pos, 3).tolist()} "
+                run.failed = (f"IK failed for '{seg.label}' at {np.round(target, 3).tolist()} "
                               f"(error {sol.position_error * 100:.1f} cm)")
                 return
             goal = sol.q

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from agents.g1 import constants as GK
+from agents.g1.controller import yaw_matrix
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
@@ -21,7 +22,7 @@ from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, 
 from restaurant.tasks.base import TaskState, surface_box
 from worlds import constants as WC
 from worlds import props as WP
-from worlds.liquid import PourModel
+from worlds.liquid import PourModel, rim_centre
 
 CARRY = np.array([0.42, 0.0, 1.2])  # work-frame TCP point an object is carried at while driving [m]
 
@@ -221,15 +222,40 @@ class _TeaExpert(_PickPlaceExpert):
         self.bar_z = centre[2]
         return pot_xy, cup_xy
 
-    def pour_segments(self, pose, pot_xy, cup_xy, wait: float = 0.0) -> list[Segment]:
+    def pour_segments(self, pose, pot_xy, cup_xy, wait: float = 0.0, extra_lift: float = 0.0) -> list[Segment]:
         """Grasp the handle, lift, bring the spout over the cup, tip, untip, set the pot back."""
         t = self.timing()
         z = self.bar_z + WP.TEAPOT_HANDLE_Z
+        lift = POUR_LIFT + extra_lift
         grasp_xy = pot_xy - [HANDLE_REACH, 0.0]
-        # Where the pot axis must be for the spout to fall in the cup, with a little scatter.
-        pour_axis = np.array([cup_xy[0], cup_xy[1] + SPOUT_OUT]) + self.rng.uniform(-0.006, 0.006, 2)
-        pour_grasp = pour_axis - [HANDLE_REACH, 0.0]
         w = lambda xy, zz: tuple(work_to_world(pose, np.r_[xy, zz]))
+        scatter = self.rng.uniform(-0.004, 0.004, 2)
+        cup_body = self.env.view.props[self.cup].body
+
+        spout = self.stream.spout
+        last: list[np.ndarray] = []
+
+        def over_cup(correct: bool = True) -> np.ndarray:
+            # Aligned on the cup where it is now, as an operator watching it would: the first
+            # target puts the spout (SPOUT_OUT right of the pot axis) over the cup's opening by
+            # the pot's geometry; later ones correct by where the spout actually is, which a
+            # sagging grip or a held cup moves.
+            data = self.env.data
+            rim = rim_centre(data, cup_body)
+            if last and not correct:
+                return last[-1]
+            if last:
+                # Damped and bounded: the arm may still be settling on the previous target.
+                err = rim[:2] - data.site_xpos[spout][:2] + scatter
+                n = float(np.linalg.norm(err))
+                err = 0.7 * err * min(1.0, 0.03 / n) if n > 0 else err
+                target = last[-1] + np.r_[err, 0.0]
+            else:
+                rel = yaw_matrix(float(pose[2])).T @ (rim - np.array([pose[0], pose[1], 0.0]))
+                target = np.asarray(w(rel[:2] + [-HANDLE_REACH, SPOUT_OUT] + scatter, z + lift))
+            last.append(target)
+            return target
+
         fwd = work_to_world(pose, np.array([1.0, 0.0, 0.0]))[:2] - pose[:2]
         level = side_grasp_rotation(fwd, roll=HANDLE_ROLL, pitch=0.0)
         tipped = side_grasp_rotation(fwd, roll=HANDLE_ROLL + POUR_SIGN * POUR_ROLL, pitch=0.0)
@@ -239,12 +265,16 @@ class _TeaExpert(_PickPlaceExpert):
                     label="reach"),
             Segment(t.approach, pos=w(grasp_xy, z), rot=level, label="approach"),
             Segment(t.close, gripper=0.0, label="grasp"),
-            Segment(t.lift, pos=w(grasp_xy, z + POUR_LIFT), rot=level, label="lift"),
-            Segment(t.transfer, pos=w(pour_grasp, z + POUR_LIFT), rot=level, label="over cup"),
-            Segment(0.9, pos=w(pour_grasp, z + POUR_LIFT), rot=tipped, label="tip"),
+            Segment(0.3, label="squeeze"),  # full grip before the pot's weight comes on
+            Segment(t.lift, pos=w(grasp_xy, z + lift), rot=level, label="lift"),
+            Segment(t.transfer, pos=over_cup, rot=level, label="over cup"),
+            Segment(0.5, pos=over_cup, rot=level, label="align"),  # on the cup as it is now
+            Segment(0.4, pos=over_cup, rot=level, label="settle"),
+            Segment(0.4, pos=over_cup, rot=level, label="settle"),
+            Segment(1.4, pos=lambda: over_cup(correct=False), rot=tipped, label="tip"),
             Segment(POUR_HOLD * float(self.rng.uniform(1.0, 1.15)), label="pour"),
-            Segment(0.9, pos=w(pour_grasp, z + POUR_LIFT), rot=level, label="untip"),
-            Segment(t.transfer, pos=w(grasp_xy, z + POUR_LIFT), rot=level, label="back"),
+            Segment(1.4, pos=lambda: over_cup(correct=False), rot=level, label="untip"),
+            Segment(t.transfer, pos=w(grasp_xy, z + lift), rot=level, label="back"),
             Segment(t.lower, pos=w(grasp_xy, z + 0.004), rot=level, label="lower"),
             Segment(t.open, gripper=open_command(0.018, 0.05), label="release"),
             Segment(t.retreat, pos=w(grasp_xy - [0.1, 0.0], z), rot=level, label="retreat"),
@@ -265,8 +295,58 @@ class TeaPouring(_TeaExpert):
         self.stages = [ArmStage({self.side: self.pour_segments(pose, pot_xy, cup_xy)})]
 
 
+class CollaborativeTea(_TeaExpert):
+    """Dual arm: the left hand lifts the pot, the right brings the cup under its spout, the
+    left pours, then each puts its vessel down."""
+
+    HOLD_LIFT = 0.04  # the cup is held this far above the bar while tea is poured [m]
+
+    def setup(self) -> None:
+        self.side = "left"
+        pose = jitter_pose(_station_pose(self.env, self.surface), self.rng)
+        start_g1(self.env, self.robot, pose, self.rng, lift_for(self.env, self.surface))
+        pot_xy, cup_xy = self.lay_out(pose, self.rng.uniform(0.1, 0.14))
+        t = self.timing()
+        cup_grasp_z = self.bar_z + _grasp_z(WC.CUP)
+        cup_w = work_to_world(pose, np.r_[cup_xy, cup_grasp_z])
+        held_xy = cup_xy + [0.0, CUP_GAP]  # under the spout once the pot is over it
+        held_w = work_to_world(pose, np.r_[held_xy, cup_grasp_z + self.HOLD_LIFT])
+        rot_hold = side_grasp_rotation(held_w[:2] - pose[:2], pitch=0.0)
+        cup_open = open_command(2 * WP.CUP_SPEC.radius)
+        # The pot pours from 3 cm higher than over a resting cup: its tipped rim must clear the held cup.
+        left = self.pour_segments(pose, pot_xy, held_xy, extra_lift=self.HOLD_LIFT + 0.03)
+        right = pick_place_segments(pose[:2], cup_w, None, timing=t, lift=self.HOLD_LIFT, open_cmd=cup_open)
+
+        def dur(segs):
+            return sum(seg.duration for seg in segs)
+
+        # The cup moves in only once the pot is up (its spout would otherwise be in the way).
+        pot_up = dur(left[:[seg.label for seg in left].index("lift") + 1])
+        if dur(right) < pot_up + 0.2:
+            right.append(Segment(pot_up + 0.2 - dur(right), label="wait for pot"))
+        right.append(Segment(t.transfer, pos=tuple(held_w), rot=rot_hold, label="offer cup"))
+        # ... and the pot tips only once the cup is in place.
+        cup_in = dur(right) + 0.3
+        i_tip = [seg.label for seg in left].index("align")
+        if dur(left[:i_tip]) < cup_in:
+            left.insert(i_tip, Segment(cup_in - dur(left[:i_tip]), label="wait for cup"))
+        untipped = dur(left[:[seg.label for seg in left].index("untip") + 1])
+        # Back where it stood: the pot returns to its own spot, next to where the cup was held.
+        put_back = work_to_world(pose, np.r_[cup_xy, cup_grasp_z + 0.004])
+        back = put_back[:2] - pose[:2]
+        back = np.r_[back / np.linalg.norm(back), 0.0]
+        right += [Segment(max(0.2, untipped - dur(right) + 0.6), label="hold cup"),
+                  Segment(t.lower, pos=tuple(put_back + [0, 0, 0.02]), rot=rot_hold, label="step aside"),
+                  Segment(t.lower, pos=tuple(put_back), rot=rot_hold, label="put down"),
+                  Segment(t.open, gripper=cup_open, label="release"),
+                  Segment(t.retreat, pos=tuple(put_back - 0.1 * back + [0, 0, 0.03]), rot=rot_hold, label="retreat"),
+                  Segment(t.home, q=GK.ARM_HOME, label="home")]
+        self.stages = [ArmStage({"left": left, "right": right})]
+
+
 EXPERTS: dict[str, type[Expert]] = {
     "tea_pouring": TeaPouring,
+    "collaborative_tea": CollaborativeTea,
     "steamer_delivery_left": SteamerDelivery,
     "steamer_delivery_right": SteamerDelivery,
     "bottle_grasping": BottleGrasping,
