@@ -1,4 +1,5 @@
-"""G1 service experts: each runs through the actuators to its task's success on a few seeds."""
+"""G1 service experts: each runs through the actuators to its task's success on a few seeds; the task
+changes the experts rely on (trays a G1 reaches, what one jaw clears, one cup per hand)."""
 
 from __future__ import annotations
 
@@ -52,3 +53,23 @@ def test_wipe_coverage_counts_only_a_closed_low_gripper_inside_the_strip(env):
     assert cov.fraction == 1.0
     # The left arm's strip is on the robot's left: world -y of a table served from its +x end.
     assert hi[1] < env.view.layout.tables[1].y
+
+
+def test_g1_courier_tasks_use_the_trays_a_g1_reaches():
+    for name in ("hand_to_courier", "take_from_courier"):
+        level = next(p for p in load(name).params if p.name == "level")
+        assert level.choices == (1, 2), name
+
+
+def test_desktop_organization_clears_an_item_per_arm_and_no_plates(env):
+    task = load("desktop_organization")
+    table = next(p for p in task.params if p.name == "table")
+    for t in table.choices:
+        items = L._table_items(env.view, {"table": t})
+        assert len(items) >= 2, t
+        assert all(env.view.props[n].kind != "plate" for n in items), t
+
+
+def test_take_from_courier_takes_one_cup_per_hand(env):
+    cups = L._courier_cups(env.view, {})
+    assert len(cups) == 2 and all(env.view.props[n].kind == "cup" for n in cups)
