@@ -19,7 +19,7 @@ from agents.g1 import constants as GK
 from agents.g1 import model as GM
 from agents.g1.controller import ArmIK, yaw_matrix
 from agents.g1.skills import ArmScript, Segment
-from restaurant.experts.base import Expert
+from restaurant.experts.base import Expert, ExpertError
 from restaurant.tasks.base import surface_box
 from worlds import constants as WC
 
@@ -65,23 +65,26 @@ def place_prop(env, name: str, pos: np.ndarray, yaw: float = 0.0) -> None:
         place_prop(env, lid, np.array([pos[0], pos[1], pos[2] + STEAMER_SPEC.height + 0.001]), yaw)
 
 
-def clear_work_area(env, surface: str, pose: np.ndarray, keep: set[str], reach: float = 0.85) -> None:
-    """Moves the surface's other props beyond ``reach`` of the base (far end of the surface): setup only.
+def clear_work_area(env, surface: str, pose: np.ndarray, keep: set[str], reach: float = 0.72) -> None:
+    """Moves the surface's other props at least ``reach`` [m] from the base (toward the far ends
+    of the surface), clear of one another and of station-arm bases: setup only.
 
-    Props that cannot be moved far enough stay where they are.
+    The task's own objects go within ~0.65 m of the base, so nothing left is in the way. A
+    prop with no free spot raises: a silently skipped prop would sit in the work area.
     """
     centre, half = surface_box(env.view, surface)
     others = [h for h in env.view.props.values() if h.surface == surface and h.name not in keep and "/" not in h.name]
-    # Candidate spots on a grid over the surface, farthest from the robot first.
-    xs = np.linspace(centre[0] - half[0] + 0.08, centre[0] + half[0] - 0.08, 9)
-    ys = np.linspace(centre[1] - half[1] + 0.08, centre[1] + half[1] - 0.08, 6)
+    xs = np.linspace(centre[0] - half[0] + 0.07, centre[0] + half[0] - 0.07, 12)
+    ys = np.linspace(centre[1] - half[1] + 0.07, centre[1] + half[1] - 0.07, 6)
     spots = sorted(((x, y) for x in xs for y in ys), key=lambda s: -math.hypot(s[0] - pose[0], s[1] - pose[1]))
+    blocked = [(x, y, r + 0.06) for x, y, r in env._keepout.get(surface, [])]
     taken: list[tuple[float, float]] = []
     for h in others:
         for x, y in spots:
             if math.hypot(x - pose[0], y - pose[1]) < reach:
-                break
-            if all(math.hypot(x - a, y - b) > 0.17 for a, b in taken):
+                raise ExpertError(f"no free spot on {surface} to clear {h.name} out of the work area")
+            if all(math.hypot(x - a, y - b) > 0.16 for a, b in taken) and \
+                    all(math.hypot(x - a, y - b) > r for a, b, r in blocked):
                 taken.append((x, y))
                 place_prop(env, h.name, np.array([x, y, centre[2]]))
                 break

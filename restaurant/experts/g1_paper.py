@@ -201,7 +201,7 @@ class _TeaExpert(_PickPlaceExpert):
         state.liquid_in_cup = self.stream.in_cup
         state.spill_count = self.stream.spilled
 
-    def lay_out(self, pose, pot_lat: float) -> tuple[np.ndarray, np.ndarray]:
+    def lay_out(self, pose, pot_lat: float, gap: float = CUP_GAP) -> tuple[np.ndarray, np.ndarray]:
         """Places the pot (handle to the robot) at lateral ``pot_lat`` and its cup beyond the spout.
 
         Returns work-frame (pot centre (x, y), cup centre (x, y)).
@@ -212,7 +212,7 @@ class _TeaExpert(_PickPlaceExpert):
         self.pot, self.cup = _teapot(env.view, self.params), _bar_cup(env.view, self.params)
         clear_work_area(env, self.surface, pose, keep={self.pot, self.cup})
         pot_xy = np.array([self.rng.uniform(0.56, 0.6), pot_lat])
-        cup_xy = pot_xy + [self.rng.uniform(-0.01, 0.01), -(SPOUT_OUT + CUP_GAP)]
+        cup_xy = pot_xy + [self.rng.uniform(-0.01, 0.01), -(SPOUT_OUT + gap)]
         yaw = float(pose[2] - math.pi / 2)  # exact: the pour geometry below assumes it
         place_prop(env, self.pot, work_to_world(pose, np.r_[pot_xy, centre[2]]), yaw)
         place_prop(env, self.cup, work_to_world(pose, np.r_[cup_xy, centre[2]]))
@@ -300,19 +300,22 @@ class CollaborativeTea(_TeaExpert):
     left pours, then each puts its vessel down."""
 
     HOLD_LIFT = 0.04  # the cup is held this far above the bar while tea is poured [m]
+    CUP_OUT = 0.06  # at rest the cup stands this far beyond where it is held for the pour [m]
 
     def setup(self) -> None:
         self.side = "left"
         pose = jitter_pose(_station_pose(self.env, self.surface), self.rng)
         start_g1(self.env, self.robot, pose, self.rng, lift_for(self.env, self.surface))
-        pot_xy, cup_xy = self.lay_out(pose, self.rng.uniform(0.1, 0.14))
+        # The cup starts further out than for a one-arm pour: the right hand's open jaw must
+        # not brush the pot while it takes the cup.
+        pot_xy, cup_xy = self.lay_out(pose, self.rng.uniform(0.1, 0.14), gap=self.CUP_OUT)
         t = self.timing()
-        cup_grasp_z = self.bar_z + _grasp_z(WC.CUP)
+        cup_grasp_z = self.bar_z + 0.065  # above its centre of mass: the held cup hangs upright
         cup_w = work_to_world(pose, np.r_[cup_xy, cup_grasp_z])
-        held_xy = cup_xy + [0.0, CUP_GAP]  # under the spout once the pot is over it
+        held_xy = cup_xy + [0.0, self.CUP_OUT]  # under the spout once the pot is over it
         held_w = work_to_world(pose, np.r_[held_xy, cup_grasp_z + self.HOLD_LIFT])
         rot_hold = side_grasp_rotation(held_w[:2] - pose[:2], pitch=0.0)
-        cup_open = open_command(2 * WP.CUP_SPEC.radius)
+        cup_open = open_command(2 * WP.CUP_SPEC.radius, 0.025)
         # The pot pours from 3 cm higher than over a resting cup: its tipped rim must clear the held cup.
         left = self.pour_segments(pose, pot_xy, held_xy, extra_lift=self.HOLD_LIFT + 0.03)
         right = pick_place_segments(pose[:2], cup_w, None, timing=t, lift=self.HOLD_LIFT, open_cmd=cup_open)
