@@ -35,6 +35,9 @@ class PropSpec:
 CUP_SPEC = PropSpec(C.CUP, 0.038, 0.09, 0.25)
 STEAMER_SPEC = PropSpec(C.STEAMER, 0.045, 0.05, 0.20)  # small dim-sum basket with dumplings
 STEAMER_LID_SPEC = PropSpec(C.STEAMER, 0.047, 0.02, 0.05)
+# Locating skirt under the lid, inside the basket's wall (inner radius 0.040): radius, height
+# [m], mass [kg]; it ends 1.3 cm above the dumplings.
+STEAMER_LID_SKIRT = (0.038, 0.007, 0.005)
 TEAPOT_SPEC = PropSpec(C.TEAPOT, 0.06, 0.11, 0.60)  # with tea
 TEAPOT_HANDLE_HALF_LENGTH = 0.04  # the stick handle's half length along -y [m]
 TEAPOT_HANDLE_Z = 0.06  # handle axis height above the pot's bottom [m]
@@ -112,7 +115,13 @@ def add_steamer(parent, name, pos, yaw=0.0) -> tuple[mujoco.MjsBody, mujoco.MjsB
               mass=0.02, rgba=(0.97, 0.95, 0.88, 1))
     lid_pos = (pos[0], pos[1], pos[2] + s.height + 0.001)
     lid = _free_body(parent, f"{name}/{C.STEAMER_LID_SUFFIX}", lid_pos, yaw)
-    _geom(lid, CYL, (sl.radius, sl.height / 2), pos=(0, 0, sl.height / 2), mass=sl.mass, rgba=(0.76, 0.6, 0.36, 1))
+    _geom(lid, CYL, (sl.radius, sl.height / 2), pos=(0, 0, sl.height / 2), mass=sl.mass - STEAMER_LID_SKIRT[2],
+          rgba=(0.76, 0.6, 0.36, 1))
+    # A steamer lid nests in its basket: a flat lid on the 5 mm rim alone crept off it on
+    # friction during arm carries (soft contacts slip a little under any sideways load).
+    r, h, m = STEAMER_LID_SKIRT
+    skirt = _geom(lid, CYL, (r, h / 2), pos=(0, 0, -h / 2), mass=m, rgba=(0.76, 0.6, 0.36, 1))
+    skirt.group = COLLISION_ONLY_GROUP
     return b, lid
 
 

@@ -538,10 +538,17 @@ class DockConfig:
     """heading correction per metre of lateral offset from the dock line [rad/m]."""
     heading_gain: float = 2.0
     """yaw rate per rad of heading error [1/s]."""
+    retry_distance: float = 0.5
+    """a stop on the dock off its line by more than position_tolerance backs out this far along
+    the line and approaches again: turning in place cannot remove a lateral error [m]."""
+    max_retries: int = 3
+    """approaches after the first; then the controller stops where it is and reports done [-]."""
 
     def __post_init__(self) -> None:
+        if self.max_retries < 0:
+            raise ValueError(f"DockConfig.max_retries must be >= 0, got {self.max_retries}")
         for f in ("pre_dock_distance", "approach_speed", "position_tolerance", "yaw_tolerance",
-                  "lateral_gain", "heading_gain"):
+                  "lateral_gain", "heading_gain", "retry_distance"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"DockConfig.{f} must be > 0, got {getattr(self, f)}")
 
@@ -552,6 +559,10 @@ class DockController:
     The robot must start near the line, facing along it (``go_to`` the pre-dock pose first).
     Lateral error is removed by steering toward the line while driving forward, heading
     error at the end by turning in place; along-line error by a crawl forward or backward.
+    The same holds driving backward (a pre-dock pose in front of the dock, facing away from
+    it, backs in). A stop off the line (the correction fades near the dock, so a start far
+    off the line can end a few cm beside it) drives back out ``retry_distance`` along the
+    line, steering onto it, and approaches again.
     """
 
     def __init__(self, dock_pose, dt: float, config: DockConfig | None = None,
@@ -562,6 +573,9 @@ class DockController:
         t = tracker or TrackerConfig()
         self.limiter = RateLimiter(t.max_accel, t.max_yaw_accel, dt)
         self._final_turn = False
+        self._retreat_to: float | None = None  # along-line error to back out to [m]
+        self._side = 0.0  # sign of the along error at the start: the side the robot comes from
+        self.retries = 0
         self.done = False
 
     def errors(self, pose) -> tuple[float, float, float]:
@@ -580,6 +594,17 @@ class DockController:
         """Action (2,) float32 (v [m/s], omega [rad/s]) for this tick."""
         cfg = self.config
         along, lateral, yaw_err = self.errors(obs["pose"])
+        if self._side == 0.0:
+            self._side = math.copysign(1.0, along)
+        if self._retreat_to is not None:
+            rem = along - self._retreat_to
+            if abs(rem) > cfg.position_tolerance:
+                desired = float(np.clip(cfg.lateral_gain * lateral, -0.5, 0.5)) * math.copysign(1, rem)
+                v = math.copysign(min(cfg.approach_speed, 1.2 * abs(rem) + 0.01), rem)
+                w = float(np.clip(cfg.heading_gain * wrap_angle(yaw_err + desired), -0.8, 0.8))
+                return self.limiter(np.array([v, w])).astype(np.float32)
+            self._retreat_to = None
+            self._final_turn = False
         if not self._final_turn and abs(along) > cfg.position_tolerance * 0.5:
             # Steer toward the line, fading the correction as the dock comes near.
             fade = min(1.0, abs(along) / 0.15)
@@ -596,8 +621,12 @@ class DockController:
             if abs(yaw_err) < 0.5 * cfg.yaw_tolerance:
                 w = 0.0
             out = self.limiter(np.array([0.0, w]))
-            self.done = (abs(yaw_err) < cfg.yaw_tolerance and bool(np.all(np.abs(out) < 1e-9))
-                         and math.hypot(along, lateral) < cfg.position_tolerance)
+            stopped = abs(yaw_err) < cfg.yaw_tolerance and bool(np.all(np.abs(out) < 1e-9))
+            on_pose = math.hypot(along, lateral) < cfg.position_tolerance
+            if stopped and not on_pose and self.retries < cfg.max_retries:
+                self.retries += 1
+                self._retreat_to = self._side * cfg.retry_distance
+            self.done = stopped and (on_pose or self.retries >= cfg.max_retries)
         return out.astype(np.float32)
 
     def pre_dock_pose(self) -> np.ndarray:

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from agents.arm.controller import ArmIK
-from agents.arm.skills import PickPlaceSkill
+from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
 from restaurant.experts.base import Expert, ExpertError
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
@@ -33,7 +33,14 @@ CLOSE_RATE = 2.5  # fastest change of the gripper command toward closed [1/s]
 COOK_WAIT_MARGIN = 0.5  # the expert waits this much past COOK_SECONDS [s]
 FRUIT_SPACING = 0.04  # the two fruits go this far either side of the plate centre [m]
 # TCP height above a prop's bottom when grasped: pads (4 cm) on the side walls, palm clear of the top.
-GRASP_HEIGHT = {WC.STEAMER: 0.03, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.CUP: 0.045}
+# The steamer's lid overhangs its basket by 2 mm: pads centred 3 cm up (top edge at the lid's
+# bottom) squeezed the lid's rim and dragged it off the basket during the carry; 2.5 cm keeps
+# the pads' top edge 5 mm below the lid.
+GRASP_HEIGHT = {WC.STEAMER: 0.025, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.CUP: 0.045}
+# The loose lid rests on the basket's thin rim on friction alone and walked off it under the
+# default carry (1.5 rad/s peak joint speed: 3-4 of 20 seeds ended with the lid 2-3 cm off);
+# a steamer is carried slower.
+CARRY_SPEED = {WC.STEAMER: 0.7}  # peak joint speed of moves while holding this kind [rad/s]
 
 _IK: ArmIK | None = None
 
@@ -46,8 +53,14 @@ def shared_ik() -> ArmIK:
     return _IK
 
 
+# Footprint radii that differ from PropSpec.radius: the bin's spec gives its half length
+# (0.16 m), but its 32 x 24 cm box reaches its half diagonal.
+FOOTPRINT = {WC.BIN: math.hypot(0.16, 0.12)}  # [m]
+
+
 def _radius(view, name: str) -> float:
-    return WP.SPECS[view.props[name].kind].radius
+    kind = view.props[name].kind
+    return FOOTPRINT.get(kind, WP.SPECS[kind].radius)
 
 
 class ArmExpert(Expert):
@@ -96,6 +109,41 @@ class ArmExpert(Expert):
                 return np.array([x, y, centre[2]])
         raise ExpertError(f"{self.task.name}: no free spot for {name} on {self.station}")
 
+    def tidy(self) -> None:
+        """Moves apart station props that the scene left touching (setup only).
+
+        The scene may set a fruit against the bin; pushed by the contact, a sphere rolls off
+        the counter. The smaller of two overlapping props goes to a free spot.
+        """
+        view, d = self.env.view, self.env.data
+        names = [k for k, h in view.props.items() if "/" not in k and h.surface == self.station]
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                if math.dist(prop_pose(d, view, a)[0][:2], prop_pose(d, view, b)[0][:2]) < (
+                        _radius(view, a) + _radius(view, b) + 0.005):
+                    small = min((a, b), key=lambda k: _radius(view, k))
+                    self.place(small, self.free_spot(small, (0.3, 0.9)))
+
+    def clear_disc(self, xy, radius: float, keep: set[str]) -> None:
+        """Moves every station prop (but ``keep``) whose footprint overlaps the disc (xy, radius) [m].
+
+        A crowded counter may leave a big prop (the bin) no free spot: then every station prop
+        but ``keep`` is laid out anew, biggest first (setup only).
+        """
+        view, d = self.env.view, self.env.data
+        names = [k for k, h in view.props.items() if "/" not in k and k not in keep and h.surface == self.station]
+        hit = [k for k in names if math.dist(prop_pose(d, view, k)[0][:2], xy[:2]) < _radius(view, k) + radius]
+        self._reserved.append((xy[0], xy[1], radius))
+        try:
+            for k in hit:
+                self.place(k, self.free_spot(k, (0.3, 0.9)))
+        except ExpertError:
+            for k in names:  # lifted clear of the top: no longer counted as on the station
+                self.place(k, prop_pose(d, view, k)[0] + np.array([0.0, 0.0, 1.0]))
+            for k in sorted(names, key=lambda k: -_radius(view, k)):
+                self.place(k, self.free_spot(k, (0.3, 0.9)))
+        self._reserved.pop()
+
     def place(self, name: str, xyz: np.ndarray, yaw: float | None = None) -> None:
         """Puts prop ``name`` (and its lid) at rest with its bottom at ``xyz`` [m] (setup only)."""
         view, d = self.env.view, self.env.data
@@ -115,7 +163,10 @@ class ArmExpert(Expert):
         if yaw is None:  # radial: the most comfortable wrist pose
             rel = pos[:2] - self.base_xy()
             yaw = float(math.atan2(rel[1], rel[0]))
-        return PickPlaceSkill(pos + up, np.asarray(goal_bottom, float) + up, self.dt, yaw=yaw, ik=shared_ik())
+        kind = self.env.view.props[name].kind
+        config = PickPlaceConfig(max_joint_speed=CARRY_SPEED[kind]) if kind in CARRY_SPEED else None
+        return PickPlaceSkill(pos + up, np.asarray(goal_bottom, float) + up, self.dt, yaw=yaw, ik=shared_ik(),
+                              config=config)
 
     # --- Expert -------------------------------------------------------------------------
     def act(self) -> np.ndarray:
@@ -153,18 +204,12 @@ class CookDumplings(ArmExpert):
         return top + np.array([*L.COOK_SPOT_OFFSET, 0.0])
 
     def setup(self) -> None:
+        self.tidy()
         n = self.task.target(self.env.view, self.params)
         spot = self.spot()
         # Nothing else stands on the hot spot at the start (a stove is kept clear).
-        self._reserved = [(spot[0], spot[1], WP.STEAMER_SPEC.radius + 0.06)]
-        view, d = self.env.view, self.env.data
-        for k, h in view.props.items():
-            if "/" in k or k == n or h.surface != WC.KITCHEN_0:
-                continue
-            pos, _ = prop_pose(d, view, k)
-            if math.hypot(pos[0] - spot[0], pos[1] - spot[1]) < _radius(view, k) + WP.STEAMER_SPEC.radius + 0.06:
-                self.place(k, self.free_spot(k, (0.3, 0.9)))
-        self._reserved.append((spot[0], spot[1], 0.25))  # the steamer starts well off the spot
+        self.clear_disc(spot, WP.STEAMER_SPEC.radius + 0.06, set())  # the steamer is placed below
+        self._reserved = [(spot[0], spot[1], 0.25)]  # the steamer starts well off the spot
         self.place(n, self.free_spot(n))
         self._reserved = []
         self._target = n
@@ -186,6 +231,7 @@ class PlateFruit(ArmExpert):
     """Plate and both fruits at random spots; each fruit onto the plate, either side of its centre."""
 
     def setup(self) -> None:
+        self.tidy()
         view = self.env.view
         plate = started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
         fruits = started_on(view, WC.FRUIT, WC.KITCHEN_0)
@@ -204,6 +250,7 @@ class LoadDishRack(ArmExpert):
     """The table's used cup (brought back to kitchen 0) from a random spot into the rack (bin)."""
 
     def setup(self) -> None:
+        self.tidy()
         view = self.env.view
         rack = L._rack(view)
         cup = self.task.target(view, self.params)

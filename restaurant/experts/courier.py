@@ -35,7 +35,10 @@ from worlds.guests import GuestPlan, route_to_seat
 START_CLEARANCE = CK.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
 START_ROBOT_GAP = 0.35  # ... and this between footprints of robots [m]
 TRAY_JITTER = (0.04, 0.05)  # half range of an item's start offset on the tray (depth, width) [m]
-DOCK_STANDOFF = 0.6  # the reverse approach starts this far in front of the dock [m]
+DOCK_STANDOFFS = (0.6, 0.55, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25)  # reverse approach start, in front of the dock [m]
+# ... the longest one whose pose keeps the footprint this clear of furniture: 0.6 m in front of
+# dock 2 lies 8 cm from a table-2 chair, where the courier pinned itself turning [m].
+DOCK_STANDOFF_CLEARANCE = CK.FOOTPRINT_RADIUS + 0.05
 
 _GRIDS: dict[int, OccupancyGrid] = {}
 
@@ -199,7 +202,7 @@ class ReturnDishes(CourierExpert):
 
 
 class DockToCharge(CourierExpert):
-    """dock_to_charge: from anywhere in the dining room to the dock, backing in for the last 0.6 m."""
+    """dock_to_charge: from anywhere in the dining room to the dock, backing in for the last 0.25-0.6 m."""
 
     def start_region(self):
         lay = self.env.config.layout
@@ -224,7 +227,11 @@ class DockToCharge(CourierExpert):
         mujoco.mj_forward(self.env.model, self.env.data)
         self._sample_start()
         c, s = math.cos(dpose[2]), math.sin(dpose[2])
-        pre = np.array([dpose[0] + DOCK_STANDOFF * c, dpose[1] + DOCK_STANDOFF * s, dpose[2]])
+        grid = static_grid(self.env)
+        standoff = next((r for r in DOCK_STANDOFFS
+                         if grid.clearance_at((dpose[0] + r * c, dpose[1] + r * s)) >= DOCK_STANDOFF_CLEARANCE),
+                        DOCK_STANDOFFS[-1])
+        pre = np.array([dpose[0] + standoff * c, dpose[1] + standoff * s, dpose[2]])
         self._skills = [self.go_to(pre), DockController(dpose, self.dt)]
 
 

@@ -1,4 +1,4 @@
-"""Courier and station-arm experts: each succeeds on a few seeds; the cook-time monitor counts honestly."""
+"""Courier and station-arm experts: each succeeds on seeds 0, 1, 2; the cook-time monitor counts honestly."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from worlds import constants as WC
 
 COURIER_TASKS = sorted(C.EXPERTS)
 ARM_TASKS = sorted(A.EXPERTS)
-SEEDS = {"dock_to_charge": (2, 3, 5), "cook_dumplings": (2, 3, 4), "plate_fruit": (0, 1, 2)}
+
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def env():
 @pytest.mark.parametrize("name", COURIER_TASKS + ARM_TASKS)
 def test_expert_succeeds(env, name):
     cls = {**C.EXPERTS, **A.EXPERTS}[name]
-    for seed in SEEDS.get(name, (0, 1, 2)):
+    for seed in (0, 1, 2):
         r = run_episode(env, name, seed, cls)
         assert r.success, (name, seed, r.reason)
 
