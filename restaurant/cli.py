@@ -103,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--width", type=int, default=960)
     d.add_argument("--height", type=int, default=720)
     d.set_defaults(func=_demo)
+    from restaurant.tasks.cli import add_subcommand as add_tasks
+    add_tasks(sub)
     v = sub.add_parser("validate", help="check a scenario file (writes nothing, runs nothing)")
     v.add_argument("file", help="scenario YAML")
     v.set_defaults(func=_validate)
