@@ -85,18 +85,20 @@ class TrainConfig:
 
     seed: int = 0  # seeds the split, init, batches, flow noise
     held_out_fraction: float = 0.1  # trajectory-level held-out share (paper: 10%)
-    pretrain_steps: int = 1500  # optimiser steps of encoder pretraining (then frozen)
+    # The defaults are the shipped recipe, sized to train in well under an hour on the 2-core
+    # CPU machine (README: "Training"), not the longest schedule that would still improve.
+    pretrain_steps: int = 300  # optimiser steps of encoder pretraining (then frozen)
     pretrain_batch: int = 64  # frames per pretraining batch
     pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
-    head_steps: int = 20000  # optimiser steps of the heads on cached features
-    head_batch: int = 256  # samples per head batch
+    head_steps: int = 3000  # optimiser steps of the heads on cached features
+    head_batch: int = 128  # samples per head batch
     head_lr: float = 3e-4  # AdamW learning rate of the heads
     weight_decay: float = 1e-4  # AdamW weight decay (both stages)
     route_weight: float = 1.0  # weight of L_route in the head loss
     progress_weight: float = 1.0  # weight of the progress regression loss
-    val_every: int = 1000  # head steps between validations on the held-out split
-    checkpoint_every: int = 2000  # head steps between resumable checkpoints
-    threads: int = 2  # torch intra-op threads (the machine has 2 shared cores)
+    val_every: int = 500  # head steps between validations on the held-out split
+    checkpoint_every: int = 500  # head steps between resumable checkpoints
+    threads: int = 1  # torch intra-op threads: 2 cores, shared with the simulator; 2 threads thrash under load
 
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads")
