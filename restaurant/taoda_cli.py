@@ -32,6 +32,63 @@ def _demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def _closed_loop(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import json
+    from pathlib import Path
+
+    import torch
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from restaurant.closed_loop import CONDITIONS, PolicyRunConfig, evaluate_task
+    from restaurant.demos import g1_tasks
+    from restaurant.env import EnvConfig, RestaurantEnv
+    from taoda_policy.policy import TaoDaPolicy
+
+    torch.set_num_threads(args.threads)
+    checkpoints = [c for c in args.checkpoint.split(",") if c]
+    tasks = g1_tasks() if args.tasks == "all" else [t for t in args.tasks.split(",") if t]
+    conditions = [c for c in args.conditions.split(",") if c]
+    bad = [c for c in conditions if c not in CONDITIONS]
+    if bad:
+        raise RestaurantError(f"--conditions: unknown {bad}; expected some of {list(CONDITIONS)}")
+    unknown = [t for t in tasks if t not in g1_tasks()]
+    if unknown:
+        raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {g1_tasks()}")
+    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0, n_guests=0))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    rows = []
+    with Progress(transient=True) as bar:
+        job = bar.add_task("closed loop", total=len(checkpoints) * len(tasks) * len(conditions))
+        for ckpt in checkpoints:
+            policy = TaoDaPolicy.from_checkpoint(ckpt, seed=args.first_seed)
+            for task in tasks:
+                for cond in conditions:
+                    r = evaluate_task(env, policy, task, seeds,
+                                      PolicyRunConfig(exec_steps=policy.model.cfg.exec_steps,
+                                                      latency_s=args.latency, condition=cond))
+                    rows.append({"checkpoint": ckpt, "variant": policy.model.cfg.variant, "task": task,
+                                 "condition": cond, "successes": r.successes, "episodes": r.episodes,
+                                 "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons})
+                    bar.advance(job)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "closed_loop.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=1, sort_keys=True))
+    tmp.replace(out / "closed_loop.json")
+    table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
+    for col in ("variant", "task", "condition", "success", "route acc."):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["variant"], r["task"], r["condition"], f"{r['successes']}/{r['episodes']}",
+                      f"{r['route_accuracy']:.2f}")
+    Console().print(table)
+    env.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from taoda_policy.cli import add_subcommands
 
@@ -45,6 +102,29 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
     add_subcommands(sub)
+    # `taoda eval --closed-loop`: the same subcommand runs the policy in the simulator instead.
+    ev = sub.choices["eval"]
+    for action in ev._actions:
+        if action.dest == "data":
+            action.required = False
+    ev.add_argument("--closed-loop", action="store_true", help="run the checkpoint(s) in the restaurant instead "
+                    "(comma-separated checkpoints compare variants)")
+    ev.add_argument("--tasks", default="all", help="closed loop: G1 tasks (comma-separated) or 'all'")
+    ev.add_argument("--conditions", default="nominal", help="closed loop: nominal,random_init,inactive_disturbance")
+    ev.add_argument("--seeds", type=int, default=20, help="closed loop: seeds per task and condition")
+    ev.add_argument("--first-seed", type=int, default=1000, help="closed loop: first seed (demos used others)")
+    ev.add_argument("--latency", type=float, default=0.0, help="closed loop: modelled inference latency [s]")
+    ev.add_argument("--threads", type=int, default=1, help="torch threads")
+    offline = ev.get_default("func")
+
+    def dispatch(args: argparse.Namespace) -> int:
+        if args.closed_loop:
+            return _closed_loop(args)
+        if not args.data:
+            raise RestaurantError("eval: --data is required (or pass --closed-loop)")
+        return offline(args)
+
+    ev.set_defaults(func=dispatch)
     return p
 
 
