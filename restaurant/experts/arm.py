@@ -144,6 +144,24 @@ class ArmExpert(Expert):
                 self.place(k, self.free_spot(k, (0.3, 0.9)))
         self._reserved.pop()
 
+    def spot_or_relay(self, name: str, reach=REACH) -> np.ndarray:
+        """``free_spot(name, reach)``; on a counter too crowded for it, the other station props are
+        lifted clear, ``name``'s spot drawn, and they are laid out anew around it, biggest first."""
+        try:
+            return self.free_spot(name, reach)
+        except ExpertError:
+            pass
+        view, d = self.env.view, self.env.data
+        names = [k for k, h in view.props.items() if "/" not in k and k != name and h.surface == self.station]
+        for k in names:  # lifted clear of the top: no longer counted as on the station
+            self.place(k, prop_pose(d, view, k)[0] + np.array([0.0, 0.0, 1.0]))
+        xyz = self.free_spot(name, reach)
+        self._reserved.append((xyz[0], xyz[1], _radius(view, name)))
+        for k in sorted(names, key=lambda k: -_radius(view, k)):
+            self.place(k, self.free_spot(k, (0.3, 0.9)))
+        self._reserved.pop()
+        return xyz
+
     def place(self, name: str, xyz: np.ndarray, yaw: float | None = None) -> None:
         """Puts prop ``name`` (and its lid) at rest with its bottom at ``xyz`` [m] (setup only)."""
         view, d = self.env.view, self.env.data
@@ -235,7 +253,7 @@ class PlateFruit(ArmExpert):
         view = self.env.view
         plate = started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
         fruits = started_on(view, WC.FRUIT, WC.KITCHEN_0)
-        self.place(plate, self.free_spot(plate, (0.4, 0.55)))
+        self.place(plate, self.spot_or_relay(plate, (0.4, 0.55)))
         for f in fruits:
             self.place(f, self.free_spot(f))
         ppos, _ = prop_pose(self.env.data, view, plate)
@@ -254,7 +272,7 @@ class LoadDishRack(ArmExpert):
         view = self.env.view
         rack = L._rack(view)
         cup = self.task.target(view, self.params)
-        self.place(rack, self.free_spot(rack, (0.42, 0.55)), float(self.rng.uniform(-0.3, 0.3)))
+        self.place(rack, self.spot_or_relay(rack, (0.42, 0.55)), float(self.rng.uniform(-0.3, 0.3)))
         self.place(cup, self.free_spot(cup))
         rpos, _ = prop_pose(self.env.data, view, rack)
         self._skills = [self.pick_place(cup, rpos + np.array([0.0, 0.0, 0.0105]))]
