@@ -98,7 +98,7 @@ class TrainConfig:
     progress_weight: float = 1.0  # weight of the progress regression loss
     val_every: int = 500  # head steps between validations on the held-out split
     checkpoint_every: int = 500  # head steps between resumable checkpoints
-    threads: int = 1  # torch intra-op threads: 2 cores, shared with the simulator; 2 threads thrash under load
+    threads: int = 2  # torch intra-op threads (2 cores; use 1 when the simulator shares the machine)
 
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads")
