@@ -30,6 +30,9 @@ CHECKPOINT_VERSION = 1
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 
+#: The shipped default checkpoint (Dual-Tower), trained by ``scripts/train-default``.
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "dual_tower_default"
+
 
 def _atomic(path: Path, write) -> None:
     tmp = path.with_name(path.name + ".tmp")
