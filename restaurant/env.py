@@ -22,7 +22,9 @@ from pettingzoo import ParallelEnv
 from restaurant import robots as R
 from restaurant.errors import ScenarioError
 from worlds import constants as WC
+from agents.arm import constants as AK
 from worlds.guests import GuestPlan, route_to_seat
+from worlds.props import STEAMER_SPEC
 from worlds.layout import Layout, default_layout
 from worlds.scene import RobotMount, build_restaurant, sample_placements
 from worlds.view import SceneView
@@ -90,9 +92,10 @@ class RestaurantEnv(ParallelEnv):
         mounts = tuple(RobotMount(rid, types[rid].build(), types[rid].root_body,
                                   *(self._poses[rid] if not types[rid].mobile else ((0.0, 0.0, 0.0), 0.0)))
                        for rid in self.possible_agents)
-        self._keepout = self._arm_keepout()
+        # Discs (x, y, r) [m] per surface where no prop may stand: the station arms' bases.
+        self.keepout = self._arm_keepout()
         spec, manifest = build_restaurant(cfg.layout, seed=0, robots=mounts, n_guests=cfg.n_guests,
-                                          keepout=self._keepout)
+                                          keepout=self.keepout)
         # A blow-up must end the episode visibly, not be reset away by MuJoCo.
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.model = spec.compile()
@@ -139,13 +142,12 @@ class RestaurantEnv(ParallelEnv):
         return out
 
     def _place_props(self, rng: np.random.Generator) -> None:
-        for pl in sample_placements(self.config.layout, rng, self._keepout):
+        for pl in sample_placements(self.config.layout, rng, self.keepout):
             handle = self.view.props[pl.name]
             quat = [math.cos(pl.yaw / 2), 0.0, 0.0, math.sin(pl.yaw / 2)]
             self.data.qpos[handle.qpos:handle.qpos + 7] = [*pl.pos, *quat]
             lid = f"{pl.name}/{WC.STEAMER_LID_SUFFIX}"
             if lid in self.view.props:
-                from worlds.props import STEAMER_SPEC
                 a = self.view.props[lid].qpos
                 self.data.qpos[a:a + 7] = [pl.pos[0], pl.pos[1], pl.pos[2] + STEAMER_SPEC.height + 0.001, *quat]
 
@@ -185,7 +187,6 @@ class RestaurantEnv(ParallelEnv):
             pos, yaw = self._poses[rid]
             robot = self.robots[rid]
             if self._types[rid] == "arm":
-                from agents.arm import constants as AK
                 robot.set_joint_state(self.data, np.array(AK.HOME_QPOS), 1.0)
             elif self._types[rid] == "g1":
                 robot.home(self.model, self.data, (pos[0], pos[1], yaw))

@@ -77,7 +77,7 @@ def clear_work_area(env, surface: str, pose: np.ndarray, keep: set[str], reach: 
     xs = np.linspace(centre[0] - half[0] + 0.07, centre[0] + half[0] - 0.07, 12)
     ys = np.linspace(centre[1] - half[1] + 0.07, centre[1] + half[1] - 0.07, 6)
     spots = sorted(((x, y) for x in xs for y in ys), key=lambda s: -math.hypot(s[0] - pose[0], s[1] - pose[1]))
-    blocked = [(x, y, r + 0.06) for x, y, r in env._keepout.get(surface, [])]
+    blocked = [(x, y, r + 0.06) for x, y, r in env.keepout.get(surface, [])]
     taken: list[tuple[float, float]] = []
     for h in others:
         for x, y in spots:

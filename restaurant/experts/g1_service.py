@@ -289,7 +289,7 @@ def _clear_counter(expert: "_G1Expert", station: str, keep: list[str], work: np.
     """Moves every prop on ``station`` but ``keep`` to random spots farther than ``work_r`` from ``work`` (x, y)."""
     others = [n for n, h in expert.view.props.items() if h.surface == station and "/" not in n and n not in keep]
     lo, hi = _counter_box(expert.view, station)
-    taken = [(*work, work_r)] + [(x, y, r + 0.02) for x, y, r in expert.env._keepout.get(station, [])]
+    taken = [(*work, work_r)] + [(x, y, r + 0.02) for x, y, r in expert.env.keepout.get(station, [])]
     for n in keep:
         q = expert.d.qpos[expert.view.props[n].qpos:]
         taken.append((q[0], q[1], WP.SPECS[expert.view.props[n].kind].radius))
