@@ -166,10 +166,17 @@ class RestaurantEnv(ParallelEnv):
         return plans
 
     def set_guest_plans(self, plans: list[GuestPlan]) -> None:
-        """Replaces the guests' motion (e.g. the scheduler's arrivals); at most ``n_guests`` plans."""
+        """Replaces the guests' motion (e.g. the scheduler's arrivals); at most ``n_guests`` plans.
+
+        Guests beyond the plans go back to their park spot outside the entrance."""
         if len(plans) > self.config.n_guests:
             raise ScenarioError(f"{len(plans)} guest plans for {self.config.n_guests} guest bodies")
         self._guest_plans = list(plans)
+        # Guests without a plan wait at their park spot outside the entrance.
+        for g in range(len(plans), self.config.n_guests):
+            m = self.view.guests[g]
+            self.data.mocap_pos[m] = self.model.body_pos[self.view.guest_bodies[g]]
+            self.data.mocap_quat[m] = (1.0, 0.0, 0.0, 0.0)
         self._update_guests(self.data.time)
 
     def _update_guests(self, t: float) -> None:

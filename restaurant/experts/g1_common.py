@@ -114,8 +114,11 @@ def lift_for(env, surface: str) -> float:
 def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator, lift: float = 0.0) -> None:
     """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it).
 
-    Other G1s are parked at spare docks so that single-robot episodes do not collide.
+    Other G1s are parked at spare docks so that single-robot episodes do not collide, and the
+    guests wait outside: a single-task episode stages its task, not a service (a guest walking
+    into the robot's path would fail the task on guest contact for reasons the task is not about).
     """
+    env.set_guest_plans([])
     park_other_g1s(env, robot)
     robot.home(env.model, env.data, tuple(pose), lift)
     lo, hi = np.array(GK.ARM_RANGES).T
