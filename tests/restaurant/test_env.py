@@ -103,3 +103,13 @@ def test_random_control_two_seconds_zero_warnings():
     assert env.failure is None
     assert all(env.data.warning[i].number == 0 for i in range(len(env.data.warning)))
     env.close()
+
+
+def test_guests_without_a_plan_wait_outside():
+    env = _env(cameras=False)
+    env.reset(seed=4)
+    env.set_guest_plans([])
+    env.step({})
+    x = env.data.mocap_pos[env.view.guests][:, 0]
+    assert np.all(x < -env.config.layout.half_length), x
+    env.close()
