@@ -24,9 +24,8 @@ from restaurant.errors import ScenarioError
 from worlds import constants as WC
 from agents.arm import constants as AK
 from worlds.guests import GuestPlan, route_to_seat
-from worlds.props import STEAMER_SPEC
 from worlds.layout import Layout, default_layout
-from worlds.scene import RobotMount, build_restaurant, sample_placements
+from worlds.scene import RobotMount, build_restaurant, rest_qpos, sample_placements
 from worlds.view import SceneView
 
 DEFAULT_ROBOTS = (("g1_0", "g1"), ("g1_1", "g1"), ("courier_0", "courier"), ("courier_1", "courier"),
@@ -143,13 +142,9 @@ class RestaurantEnv(ParallelEnv):
 
     def _place_props(self, rng: np.random.Generator) -> None:
         for pl in sample_placements(self.config.layout, rng, self.keepout):
-            handle = self.view.props[pl.name]
-            quat = [math.cos(pl.yaw / 2), 0.0, 0.0, math.sin(pl.yaw / 2)]
-            self.data.qpos[handle.qpos:handle.qpos + 7] = [*pl.pos, *quat]
-            lid = f"{pl.name}/{WC.STEAMER_LID_SUFFIX}"
-            if lid in self.view.props:
-                a = self.view.props[lid].qpos
-                self.data.qpos[a:a + 7] = [pl.pos[0], pl.pos[1], pl.pos[2] + STEAMER_SPEC.height + 0.001, *quat]
+            for name, q in rest_qpos(pl.name, pl.pos, pl.yaw):
+                a = self.view.props[name].qpos
+                self.data.qpos[a:a + 7] = q
 
     def _sample_guests(self, rng: np.random.Generator) -> list[GuestPlan]:
         lay = self.config.layout

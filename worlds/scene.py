@@ -210,6 +210,17 @@ def sample_placements(layout: Layout, rng: np.random.Generator,
     return out
 
 
+def rest_qpos(name: str, pos, yaw: float) -> list[tuple[str, list[float]]]:
+    """Free-joint qpos (x, y, z, quaternion) of prop ``name`` resting with its bottom centre at
+    ``pos`` [m] and heading ``yaw`` [rad]; a steamer's lid comes with it, seated on the basket."""
+    quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    out = [(name, [float(pos[0]), float(pos[1]), float(pos[2]), *quat])]
+    if name.startswith(C.STEAMER + "_") and "/" not in name:
+        out.append((f"{name}/{C.STEAMER_LID_SUFFIX}",
+                    [float(pos[0]), float(pos[1]), float(pos[2]) + P.STEAMER_SPEC.height + 0.001, *quat]))
+    return out
+
+
 def _add_props(spec: mujoco.MjSpec, placements: list[Placement]) -> dict[str, tuple[str, ...]]:
     wb = spec.worldbody
     placed: dict[str, list[str]] = {}

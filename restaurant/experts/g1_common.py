@@ -22,6 +22,7 @@ from agents.g1.skills import ArmScript, Segment
 from restaurant.experts.base import Expert, ExpertError
 from restaurant.tasks.base import surface_box
 from worlds import constants as WC
+from worlds.scene import rest_qpos
 
 _IKS: dict[str, ArmIK] = {}
 _GRIDS: dict[int, OccupancyGrid] = {}
@@ -55,14 +56,11 @@ def lateral_sign(side: str) -> float:
 
 
 def place_prop(env, name: str, pos: np.ndarray, yaw: float = 0.0) -> None:
-    """Sets a prop's free joint at rest at ``pos`` (bottom centre, world [m]) and ``yaw`` [rad]: setup only."""
-    h = env.view.props[name]
-    env.data.qpos[h.qpos:h.qpos + 7] = [pos[0], pos[1], pos[2] + 0.0005, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-    env.data.qvel[h.dof:h.dof + 6] = 0.0
-    lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
-    if lid in env.view.props:
-        from worlds.props import STEAMER_SPEC
-        place_prop(env, lid, np.array([pos[0], pos[1], pos[2] + STEAMER_SPEC.height + 0.001]), yaw)
+    """Sets a prop (and a steamer's lid) at rest at ``pos`` (bottom centre, world [m]) and ``yaw`` [rad]: setup only."""
+    for n, q in rest_qpos(name, (pos[0], pos[1], pos[2] + 0.0005), yaw):
+        h = env.view.props[n]
+        env.data.qpos[h.qpos:h.qpos + 7] = q
+        env.data.qvel[h.dof:h.dof + 6] = 0.0
 
 
 def clear_work_area(env, surface: str, pose: np.ndarray, keep: set[str], reach: float = 0.72) -> None:
