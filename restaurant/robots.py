@@ -7,12 +7,10 @@ where the scene mounts it, and how to bind its env adapter to the compiled model
 from __future__ import annotations
 
 import difflib
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import mujoco
-import numpy as np
 
 from restaurant.errors import ScenarioError
 from worlds import constants as WC

@@ -11,7 +11,7 @@ south-west.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from worlds import constants as C
 

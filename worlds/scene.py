@@ -9,7 +9,7 @@ surface, so the same seed gives the same restaurant and different seeds differ.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np

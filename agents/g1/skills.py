@@ -14,7 +14,7 @@ the palm's x axis points down. :func:`side_grasp_rotation` builds that rotation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np

@@ -19,7 +19,7 @@ import numpy as np
 
 from agents.arm.controller import ArmIK
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
-from restaurant.experts.base import Expert, ExpertError
+from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
 from worlds import constants as WC
@@ -63,16 +63,13 @@ def _radius(view, name: str) -> float:
     return FOOTPRINT.get(kind, WP.SPECS[kind].radius)
 
 
-class ArmExpert(Expert):
+class ArmExpert(SkillQueueExpert):
     """Base of the station-arm experts: free-spot sampling and a queue of pick-place skills."""
 
     station = WC.KITCHEN_0
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.dt = self.env.config.control_dt
-        self._skills: list = []
-        self._finished = False
         self._reserved: list[tuple[float, float, float]] = []  # extra discs (x, y, r) kept free [m]
 
     # --- setup helpers ------------------------------------------------------------------
@@ -187,21 +184,8 @@ class ArmExpert(Expert):
                               config=config)
 
     # --- Expert -------------------------------------------------------------------------
-    def act(self) -> np.ndarray:
-        obs = self.robot.observe(self.env.data)
-        while self._skills:
-            skill = self._skills[0]
-            try:
-                action = skill.step(obs)
-            except Exception as err:  # unreachable targets end the episode visibly
-                self.failure = f"{type(err).__name__}: {err}"
-                return self.robot.hold_action(self.env.data)
-            if not skill.done:
-                return self._ramp(np.asarray(action, np.float32))
-            self._last = np.asarray(action, np.float32)
-            self._skills.pop(0)
-        self._finished = True
-        return getattr(self, "_last", self.robot.hold_action(self.env.data))
+    def shape(self, action: np.ndarray) -> np.ndarray:
+        return self._ramp(action)
 
     def _ramp(self, action: np.ndarray) -> np.ndarray:
         prev = getattr(self, "_grip", 1.0)
@@ -209,9 +193,6 @@ class ArmExpert(Expert):
         self._grip = float(action[6])
         return action
 
-    @property
-    def done(self) -> bool:
-        return self._finished
 
 
 class CookDumplings(ArmExpert):

@@ -66,6 +66,49 @@ class Expert(abc.ABC):
         """Updates the task's counters (e.g. the tea stream) after a physics step; default: nothing."""
 
 
+class SkillQueueExpert(Expert):
+    """An expert that runs step-wise skills in order (``skill.step(obs) -> action``, ``skill.done``).
+
+    Subclasses fill ``self._skills`` in ``setup``. A skill that raises (an unreachable target,
+    no path) ends the episode with the error as the expert's failure, never a crash.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.dt = self.env.config.control_dt
+        self._skills: list = []
+        self._finished = False
+        self._last: np.ndarray | None = None
+
+    def shape(self, action: np.ndarray) -> np.ndarray:
+        """Post-processing of a running skill's action (default: none)."""
+        return action
+
+    def idle_action(self) -> np.ndarray:
+        """The action once every skill is done: the last skill's final action (joint targets hold)."""
+        return self._last if self._last is not None else self.robot.hold_action(self.env.data)
+
+    def act(self) -> np.ndarray:
+        obs = self.robot.observe(self.env.data)
+        while self._skills:
+            skill = self._skills[0]
+            try:
+                action = np.asarray(skill.step(obs), np.float32)
+            except Exception as err:  # noqa: BLE001 - any skill error is this episode's failure reason
+                self.failure = f"{type(err).__name__}: {err}"
+                return self.robot.hold_action(self.env.data)
+            if not skill.done:
+                return self.shape(action)
+            self._last = action
+            self._skills.pop(0)
+        self._finished = True
+        return self.idle_action()
+
+    @property
+    def done(self) -> bool:
+        return self._finished
+
+
 def hold_actions(env: RestaurantEnv, exclude: str | None = None) -> dict[str, np.ndarray]:
     """Actions that keep every robot (but ``exclude``) where it is."""
     return {a: env.robots[a].hold_action(env.data) for a in env.agents if a != exclude}

@@ -21,13 +21,11 @@ import mujoco
 import numpy as np
 
 from agents.courier import constants as CK
-from agents.courier.controller import (DockController, GridConfig, OccupancyGrid, build_occupancy_grid,
-                                       wrap_angle)
+from agents.courier.controller import DockController, GridConfig, OccupancyGrid, build_occupancy_grid
 from agents.courier.skills import GoToSkill
 from agents.g1 import constants as GK
 from restaurant.env import RestaurantEnv
-from restaurant.experts.base import Expert, ExpertError
-from restaurant.tasks.base import TaskState
+from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
 from worlds import constants as WC
 from worlds import props as WP
 from worlds.guests import GuestPlan, route_to_seat
@@ -74,16 +72,13 @@ def park_guests(env: RestaurantEnv, plans: list[GuestPlan] | None = None) -> Non
         env.set_guest_plans(plans)
 
 
-class CourierExpert(Expert):
+class CourierExpert(SkillQueueExpert):
     """Base of the courier experts: start-pose sampling, planning grid, a queue of skills."""
 
-    start_box: tuple[float, float, float, float] | None = None  # (xmin, ymin, xmax, ymax) [m]
+    def idle_action(self) -> np.ndarray:
+        return self.robot.hold_action(self.env.data)  # stand still: zero speed and yaw rate
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.dt = self.env.config.control_dt
-        self._skills: list = []
-        self._finished = False
+    start_box: tuple[float, float, float, float] | None = None  # (xmin, ymin, xmax, ymax) [m]
 
     # --- setup helpers ------------------------------------------------------------------
     def start_region(self) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
@@ -137,25 +132,6 @@ class CourierExpert(Expert):
     def go_to(self, pose) -> GoToSkill:
         return GoToSkill(np.asarray(pose, float), self._grid(), self.dt)
 
-    # --- Expert -------------------------------------------------------------------------
-    def act(self) -> np.ndarray:
-        obs = self.robot.observe(self.env.data)
-        while self._skills:
-            skill = self._skills[0]
-            try:
-                action = skill.step(obs)
-            except Exception as err:  # planning failures end the episode visibly
-                self.failure = f"{type(err).__name__}: {err}"
-                return np.zeros(2, np.float32)
-            if not skill.done:
-                return np.asarray(action, np.float32)
-            self._skills.pop(0)
-        self._finished = True
-        return np.zeros(2, np.float32)
-
-    @property
-    def done(self) -> bool:
-        return self._finished
 
 
 class DeliveryExpert(CourierExpert):

@@ -21,7 +21,6 @@ from agents.g1.controller import ArmIK, yaw_matrix
 from agents.g1.skills import ArmScript, Segment
 from restaurant.experts.base import Expert, ExpertError
 from restaurant.tasks.base import surface_box
-from worlds import constants as WC
 from worlds.scene import rest_qpos
 
 _IKS: dict[str, ArmIK] = {}

@@ -129,7 +129,6 @@ class FruitGrasping(_PickPlaceExpert):
     def setup(self) -> None:
         self.side = self.params["side"]
         pose, obj = self.begin()
-        plate = self.task.success.__self__ if False else None  # (the plate is picked below)
         from restaurant.tasks.library import _fruit_plate
         plate_name = _fruit_plate(self.env.view, self.params)
         s = lateral_sign(self.side)
