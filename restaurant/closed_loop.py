@@ -57,7 +57,7 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             policy.reset()
             self._k = 0
             self._chunk = None
-            self._pending = None  # (ready step, chunk)
+            self._pending = None  # (arrival step, chunk) of a chunk still "in inference"
             self._instruction = self.task.sample_instruction(np.random.default_rng(self.rng.integers(1 << 31)),
                                                              self.params)
             self.routes: list[tuple[tuple[int, int], str, float]] = []
@@ -85,9 +85,9 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 chunk = policy.act(self._observe(), self._instruction)
                 self.routes.append((tuple(chunk.route), chunk.route_source, float(chunk.progress)))
                 delay = int(math.ceil(cfg.latency_s / dt - 1e-9))
-                self._pending = (self._k + delay, chunk, self._k + delay)
+                self._pending = (self._k + delay, chunk)
             if self._pending is not None and self._k >= self._pending[0]:
-                self._chunk, self._chunk_start = self._pending[1], self._pending[2]
+                self._chunk_start, self._chunk = self._pending
                 self._pending = None
             a = base_action.copy()
             if self._chunk is not None:

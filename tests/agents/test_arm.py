@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from worlds.scene import add_test_floor, configure_physics
 from agents import gripper
 from agents.arm import constants as C
 from agents.arm import model as arm_model
@@ -23,15 +24,8 @@ CONTROL_DT = 0.02       # [s], 10 physics steps of 2 ms
 def _counter_scene(cup_xy: tuple[float, float], base_yaw: float = 0.0) -> mujoco.MjSpec:
     """A counter with the arm mounted on it and a free cup standing on it."""
     spec = mujoco.MjSpec()
-    spec.compiler.degree = False
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.timestep = 0.002
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
-    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-    spec.visual.quality.shadowsize = 0
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1])
-    spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1])
+    configure_physics(spec)  # the restaurant's own physics options
+    add_test_floor(spec, 3)
     counter = spec.worldbody.add_body(name="counter", pos=[0.3, 0, COUNTER_HEIGHT / 2])
     counter.add_geom(name="counter_top", type=mujoco.mjtGeom.mjGEOM_BOX,
                      size=[0.6, 0.8, COUNTER_HEIGHT / 2], friction=[0.6, 0.01, 0.001])

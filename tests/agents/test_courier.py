@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from worlds.scene import add_test_floor, configure_physics
 from agents.courier import constants as C
 from agents.courier import model as courier_model
 from agents.courier.controller import (GridConfig, PathTracker, build_occupancy_grid,
@@ -26,16 +27,9 @@ CUP_RADIUS, CUP_HALF_HEIGHT, CUP_MASS = 0.04, 0.045, 0.25
 def _room(cup_on_tray: int | None = None) -> mujoco.MjSpec:
     """A 6 m × 5 m walled room with tables, chairs (legs), a counter and a pillar."""
     spec = mujoco.MjSpec()
-    spec.compiler.degree = False
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.timestep = 0.002
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
-    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-    spec.visual.quality.shadowsize = 0
+    configure_physics(spec)  # the restaurant's own physics options
+    add_test_floor(spec, 5)
     wb = spec.worldbody
-    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1])
-    wb.add_light(pos=[0, 0, 3], dir=[0, 0, -1])
     box = mujoco.mjtGeom.mjGEOM_BOX
     hx, hy = ROOM[0] / 2, ROOM[1] / 2
     for name, pos, size in (("wall_n", (0, hy + 0.05, 0.5), (hx + 0.1, 0.05, 0.5)),

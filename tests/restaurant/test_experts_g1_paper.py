@@ -5,6 +5,7 @@ import pytest
 from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.experts.base import run_episode
 from restaurant.experts.g1_paper import EXPERTS
+from restaurant.tasks.library import FILL_COUNT
 
 # collaborative_tea is below the 95% bar (see the issue note); it is checked, not asserted 3/3.
 RELIABLE = sorted(set(EXPERTS) - {"collaborative_tea"})
@@ -25,13 +26,24 @@ def test_expert_succeeds_on_seeds_0_1(env, task):
         assert res.route is not None and res.instruction
 
 
+def _run_keeping_expert(env, task, seed):
+    held = {}
+
+    def on_step(env, rid, action, expert, k):
+        held["expert"] = expert
+
+    return run_episode(env, task, seed, EXPERTS[task], on_step=on_step), held["expert"]
+
+
 def test_tea_pouring_counts_the_stream(env):
-    res = run_episode(env, "tea_pouring", 2, EXPERTS["tea_pouring"])
+    res, expert = _run_keeping_expert(env, "tea_pouring", 2)
     assert res.success, res.reason
-    # The stream model filled the cup and spilled nothing (spill would have failed the task).
+    assert expert.stream.in_cup >= FILL_COUNT and expert.stream.spilled == 0
+    assert expert.stream.remaining < expert.stream.cfg.capacity - FILL_COUNT + 1
 
 
-def test_collaborative_tea_runs_both_arms(env):
-    res = run_episode(env, "collaborative_tea", 1, EXPERTS["collaborative_tea"])
+def test_collaborative_tea_pours_with_both_arms(env):
+    res, expert = _run_keeping_expert(env, "collaborative_tea", 1)
     assert res.route == (1, 1)
-    assert res.reason in ("success", "spill", "not done")
+    assert res.success, res.reason  # seed 1 is one of the 14/30 that succeed (below the bar)
+    assert expert.stream.in_cup >= FILL_COUNT
