@@ -17,15 +17,12 @@ import abc
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
-import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
 from restaurant.errors import RestaurantError
 from restaurant.tasks.base import TaskSpec, TaskState
-from restaurant.tasks.registry import load as load_task
-
-SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
+from restaurant.episode import SETTLE_S  # noqa: F401  (re-exported: the settle time of every episode)
 
 
 class ExpertError(RestaurantError):
@@ -79,6 +76,7 @@ class SkillQueueExpert(Expert):
         self._skills: list = []
         self._finished = False
         self._last: np.ndarray | None = None
+        self._n_skills: int | None = None  # skills queued at the first tick (for progress)
 
     def shape(self, action: np.ndarray) -> np.ndarray:
         """Post-processing of a running skill's action (default: none)."""
@@ -88,8 +86,19 @@ class SkillQueueExpert(Expert):
         """The action once every skill is done: the last skill's final action (joint targets hold)."""
         return self._last if self._last is not None else self.robot.hold_action(self.env.data)
 
+    @property
+    def progress(self) -> float:
+        """The expert's own estimate of how far it is: the share of its skills finished [0, 1]."""
+        if self._finished:
+            return 1.0
+        if not self._n_skills:
+            return 0.0
+        return (self._n_skills - len(self._skills)) / self._n_skills
+
     def act(self) -> np.ndarray:
         obs = self.robot.observe(self.env.data)
+        if self._n_skills is None:
+            self._n_skills = len(self._skills)
         while self._skills:
             skill = self._skills[0]
             try:
@@ -152,46 +161,9 @@ def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[
                 params: Mapping[str, Any] | None = None,
                 on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None) -> EpisodeResult:
     """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
-    task = load_task(task_name)
-    rng = np.random.default_rng(seed)
-    p = task.resolve(params if params is not None else sample_params(task, rng))
-    env.reset(seed=seed)
-    robot_id = pick_robot(env, task, p)
-    expert = expert_cls(env, robot_id, task, p, rng)
-    expert.setup()
-    mujoco.mj_forward(env.model, env.data)
-    instruction = task.sample_instruction(rng, p)
-    route = task.route_label(p) if task.arm_mode is not None else None
-    state = TaskState()
-    dt = env.config.control_dt
-    budget_steps = int(round(task.time_budget / dt))
-    settle_steps = int(round(SETTLE_S / dt))
-    reason, success, k, settled = "timeout", False, 0, 0
-    m, d, view = env.model, env.data, env.view
-    while k < budget_steps:
-        action = expert.act()
-        if expert.failure:
-            reason = f"expert: {expert.failure}"
-            break
-        if on_step is not None:
-            on_step(env, robot_id, action, expert, k)
-        actions = hold_actions(env, exclude=robot_id)
-        actions[robot_id] = action
-        env.step(actions)
-        k += 1
-        if env.failure:
-            reason = env.failure
-            break
-        expert.monitor(state, dt)
-        failed = next((r for r, pred in task.failures if pred(m, d, view, p, state)), None)
-        if failed:
-            reason = failed
-            break
-        if expert.done:
-            settled += 1
-            if settled >= settle_steps:
-                success = bool(task.success(m, d, view, p, state))
-                reason = "success" if success else "not done"
-                break
-    return EpisodeResult(task_name, seed, dict(p), robot_id, success, reason, k, k * dt, instruction,
-                         tuple(route) if route else None)
+    from restaurant.episode import EpisodeStepper
+
+    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step)
+    while not ep.step():
+        pass
+    return ep.result()

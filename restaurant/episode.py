@@ -1,0 +1,129 @@
+"""One task episode, stepped one control tick at a time.
+
+:class:`EpisodeStepper` is the loop of :func:`restaurant.experts.base.run_episode` turned
+inside out, so that a caller can interleave many episodes with other work (the full-service
+trial steps each working robot's episode between scheduler ticks). Construction resets the
+env, resolves the task's parameters, builds and sets up the expert (or a policy-driven
+expert); :meth:`step` runs one control tick; :meth:`result` scores the episode.
+
+Two ways to end, chosen by ``stop_on_failure``:
+
+- ``True`` (task checks, demonstrations): the first failure predicate ends the episode, as
+  :func:`run_episode` always did;
+- ``False`` (full-service trials): the robot does not know the ground truth, so it goes on
+  until its own motion is done; the first failure predicate that held is kept as the verdict.
+
+A physics failure (``env.failure``) or an expert error always ends the episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from restaurant.env import RestaurantEnv
+from restaurant.tasks.base import TaskState
+from restaurant.tasks.registry import load as load_task
+
+SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
+
+
+class EpisodeStepper:
+    """A task episode in ``env`` run tick by tick (see the module docstring).
+
+    Args:
+        env: the restaurant (reset here with ``seed``).
+        task_name: task-library name.
+        seed: the episode's seed: parameters, placement, expert timing, instruction.
+        expert_cls: the expert (or ``closed_loop.policy_driven`` wrapper) that acts.
+        params: parameters to use; missing ones are drawn from the task's choices.
+        robot_id: the robot that acts; default: the one the parameters name, else the first capable.
+        on_step: called every tick before physics with (env, robot, action, expert, k).
+        stop_on_failure: end at the first failure predicate (True) or only keep it as the verdict.
+    """
+
+    def __init__(self, env: RestaurantEnv, task_name: str, seed: int, expert_cls: type, *,
+                 params: Mapping[str, Any] | None = None, robot_id: str | None = None,
+                 on_step: Callable[..., None] | None = None, stop_on_failure: bool = True) -> None:
+        from restaurant.experts.base import pick_robot, sample_params  # base imports this module
+
+        self.env, self.task_name, self.seed = env, task_name, int(seed)
+        self.task = task = load_task(task_name)
+        rng = np.random.default_rng(seed)
+        drawn = sample_params(task, rng)  # drawn first, always: overrides keep the rng stream
+        if params is not None:
+            drawn.update({k: v for k, v in params.items() if k in drawn})
+        self.params = p = task.resolve(drawn)
+        env.reset(seed=seed)
+        self.robot_id = robot_id if robot_id is not None else pick_robot(env, task, p)
+        self.expert = expert_cls(env, self.robot_id, task, p, rng)
+        self.expert.setup()
+        mujoco.mj_forward(env.model, env.data)
+        self.instruction = task.sample_instruction(rng, p)
+        route = task.route_label(p) if task.arm_mode is not None else None
+        self.route = tuple(route) if route else None
+        self.state = TaskState()
+        self.dt = env.config.control_dt
+        self.budget_steps = int(round(task.time_budget / self.dt))
+        self.settle_steps = int(round(SETTLE_S / self.dt))
+        self.on_step = on_step
+        self.stop_on_failure = stop_on_failure
+        self.k = 0
+        self.finished = False
+        self.success = False
+        self.reason = "timeout"
+        self.failed_predicate: str | None = None  # first failure predicate that held
+        self.fatal = False  # physics failure: the episode's world cannot go on
+        self._settled = 0
+
+    def step(self) -> bool:
+        """Runs one control tick; returns whether the episode has ended."""
+        if self.finished:
+            return True
+        if self.k >= self.budget_steps:
+            return self._end(self.failed_predicate or "timeout", False)
+        env, ex = self.env, self.expert
+        action = ex.act()
+        if ex.failure:
+            return self._end(f"expert: {ex.failure}", False)
+        if self.on_step is not None:
+            self.on_step(env, self.robot_id, action, ex, self.k)
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents if a != self.robot_id}
+        actions[self.robot_id] = action
+        env.step(actions)
+        self.k += 1
+        if env.failure:
+            self.fatal = True
+            return self._end(env.failure, False)
+        ex.monitor(self.state, self.dt)
+        if self.failed_predicate is None:
+            m, d, view = env.model, env.data, env.view
+            self.failed_predicate = next((r for r, pred in self.task.failures if pred(m, d, view, self.params, self.state)),
+                                         None)
+            if self.failed_predicate and self.stop_on_failure:
+                return self._end(self.failed_predicate, False)
+        if ex.done:
+            self._settled += 1
+            if self._settled >= self.settle_steps:
+                if self.failed_predicate:
+                    return self._end(self.failed_predicate, False)
+                ok = bool(self.task.success(env.model, env.data, env.view, self.params, self.state))
+                return self._end("success" if ok else "not done", ok)
+        return False
+
+    def _end(self, reason: str, success: bool) -> bool:
+        self.finished, self.reason, self.success = True, reason, success
+        return True
+
+    @property
+    def sim_time(self) -> float:
+        return self.k * self.dt
+
+    def result(self):  # -> restaurant.experts.base.EpisodeResult
+        from restaurant.experts.base import EpisodeResult
+
+        return EpisodeResult(self.task_name, self.seed, dict(self.params), self.robot_id, self.success, self.reason,
+                             self.k, self.k * self.dt, self.instruction, self.route)
