@@ -17,7 +17,8 @@ import math
 import mujoco
 import numpy as np
 
-from agents.arm.controller import ArmIK
+from agents.arm import constants as AC
+from agents.arm.controller import ArmIK, IKResult
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
 from restaurant.tasks import library as L
@@ -31,7 +32,7 @@ GAP = 0.03  # free space kept between a drawn spot and any other prop [m]
 # one physics step and hook inside them; ramping the close command keeps them slow.
 CLOSE_RATE = 2.5  # fastest change of the gripper command toward closed [1/s]
 COOK_WAIT_MARGIN = 0.5  # the expert waits this much past COOK_SECONDS [s]
-FRUIT_SPACING = 0.04  # the two fruits go this far either side of the plate centre [m]
+FRUIT_SPACING = 0.045  # the two fruits go this far either side of the plate centre [m]
 # TCP height above a prop's bottom when grasped: pads (4 cm) on the side walls, palm clear of the top.
 # The steamer's lid overhangs its basket by 2 mm: pads centred 3 cm up (top edge at the lid's
 # bottom) squeezed the lid's rim and dragged it off the basket during the carry; 2.5 cm keeps
@@ -42,6 +43,30 @@ GRASP_HEIGHT = {WC.STEAMER: 0.025, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.CUP: 0.045
 # a steamer is carried slower.
 CARRY_SPEED = {WC.STEAMER: 0.7}  # peak joint speed of moves while holding this kind [rad/s]
 
+class WrappingArmIK(ArmIK):
+    """``ArmIK`` that retries a failed solve from equivalent warm starts.
+
+    The pan seed turns wrist_3 in step with the pan, so over a few radial top-down moves
+    wrist_3 winds up against its ±2π limit and the solve stalls there (16-53 cm errors on
+    7 of 50 plate_fruit and 9 of 50 load_dish_rack seeds). The same TCP pose is reached with
+    wrist_3 (and the pan) a full turn back: a failed solve is retried from the warm start with
+    those joints wrapped into (-π, π], then from HOME_QPOS, and the converged solution nearest
+    the warm start is kept.
+    """
+
+    def solve(self, target_pos, target_quat, q_init, base_pos=None, base_quat=None) -> IKResult:
+        res = super().solve(target_pos, target_quat, q_init, base_pos, base_quat)
+        if res.converged:
+            return res
+        q = np.asarray(q_init, float)
+        wrapped = q.copy()
+        wrapped[[0, 5]] = (wrapped[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
+        tries = [super(WrappingArmIK, self).solve(target_pos, target_quat, s, base_pos, base_quat)
+                 for s in (wrapped, np.array(AC.HOME_QPOS))]
+        good = [r for r in tries if r.converged]
+        return min(good, key=lambda r: float(np.max(np.abs(r.qpos - q)))) if good else res
+
+
 _IK: ArmIK | None = None
 
 
@@ -49,7 +74,7 @@ def shared_ik() -> ArmIK:
     """One IK model for every arm expert (each ``ArmIK`` compiles a small model)."""
     global _IK
     if _IK is None:
-        _IK = ArmIK()
+        _IK = WrappingArmIK()
     return _IK
 
 
