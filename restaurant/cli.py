@@ -1,5 +1,6 @@
 """``restaurant`` command line.
 
+- ``restaurant run [SCENARIO]``: full-service trials -> report JSON, plots, optional ``.rrd``;
 - ``restaurant demo``: build the default scenario, step it, write an overview picture;
 - ``restaurant validate FILE``: check a scenario file, run nothing;
 - ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events);
@@ -59,6 +60,46 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from restaurant.report import Report
+    from restaurant.run import run_trials
+    from restaurant.scenario import SCENARIOS, load_scenario, scenario_path
+
+    source = str(scenario_path(args.scenario)) if args.scenario in SCENARIOS else args.scenario
+    sc = load_scenario(source)  # validate first: a bad file runs nothing, writes nothing
+    n = sc.trials if args.trials is None else args.trials
+    seed = sc.seed if args.seed is None else args.seed
+    out = Path(args.out) if args.out else Path("out") / f"{sc.name}_seed{seed}"
+    report_path = out / "report.json"
+    if report_path.exists() and not args.resume and not args.force:
+        raise RestaurantError(f"{report_path} exists: pass --resume to continue it or --force to start over")
+    console = Console(stderr=True)
+    use_ray = args.ray is not None
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), console=console,
+                  disable=args.no_progress, transient=True) as bar:
+        job = bar.add_task(f"{sc.name} trials", total=n, ok="")
+
+        def on_trial(trial, rep: Report) -> None:
+            bar.update(job, completed=rep.n, ok=f"{rep.successes}/{rep.n} succeeded")
+
+        if args.resume and report_path.exists():
+            bar.update(job, completed=Report.load(report_path).n)
+        rep = run_trials(source, trials=n, seed=seed, report_path=report_path, workers=args.workers,
+                         use_ray=use_ray, ray_address=args.ray or None, resume=args.resume, rrd=args.rrd,
+                         on_trial=on_trial)
+    rep.plot_task_success(out / "task_success.png")
+    rep.plot_gantt(out / "gantt.png")
+    Console().print(rep.summary_table())
+    console.print(f"[green]wrote[/] {report_path}, {out / 'task_success.png'}, {out / 'gantt.png'}"
+                  + (f", recordings at {args.rrd}" if args.rrd else ""))
+    return 0
+
+
 def _validate(args: argparse.Namespace) -> int:
     from restaurant.scenario import load_scenario
 
@@ -96,6 +137,20 @@ def _report(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="restaurant", description="TAO-DA restaurant simulator")
     sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run full-service trials; report, plots, optional Rerun recording")
+    run.add_argument("scenario", nargs="?", default="default",
+                     help="scenario file, or a shipped scenario name (default, smoke)")
+    run.add_argument("--trials", type=int, default=None, help="number of trials (default: the scenario's)")
+    run.add_argument("--seed", type=int, default=None, help="scenario seed (default: the scenario's)")
+    run.add_argument("--workers", type=int, default=1, help="trials in parallel worker processes")
+    run.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                     help="run trials on Ray (optional extra); no address = a local Ray")
+    run.add_argument("--out", default=None, help="output folder (default: out/<scenario>_seed<seed>)")
+    run.add_argument("--rrd", default=None, help="Rerun recording; with several trials FILE-<trial>.rrd each")
+    run.add_argument("--resume", action="store_true", help="continue the report in --out: run only missing trials")
+    run.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
     d = sub.add_parser("demo", help="build the default scenario, step it, write an overview PNG")
     d.add_argument("--seed", type=int, default=0, help="scenario seed (prop placement, guests)")
     d.add_argument("--seconds", type=float, default=12.0, help="sim time to step before the picture [s]")

@@ -160,6 +160,15 @@ def _archetype(kind: str):
     return {"boxes": rr.Boxes3D, "cylinders": rr.Cylinders3D, "capsules": rr.Capsules3D, "ellipsoids": rr.Ellipsoids3D}[kind]
 
 
+@dataclass
+class _Scene:
+    """One logged copy of the restaurant: its moving geoms, split by primitive, and last log time."""
+
+    ids: np.ndarray
+    split: dict[str, np.ndarray]
+    last: float = -np.inf
+
+
 class Recorder:
     """Writes one trial's recording; use as a context manager or call :meth:`close`.
 
@@ -187,44 +196,50 @@ class Recorder:
         self.rec.set_log_tick_enabled(False)
         self.rec.save(str(self.tmp))
         self._rr = rr
-        self._split: dict[str, np.ndarray] | None = None  # primitive -> mask over dynamic geoms
-        self._dynamic_ids: np.ndarray | None = None
-        self._last_scene = -np.inf
+        self._scenes: dict[str, _Scene] = {}  # prefix -> its moving geoms and last log time
+        self._static_logged = False
         self._scalars: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._texts: dict[str, tuple[list[float], list[str], list[str]]] = defaultdict(lambda: ([], [], []))
         self._pending = 0
         self._closed = False
 
     # -- scene ----------------------------------------------------------------------
-    def log_scene(self, t: float, model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.ndarray | None = None) -> bool:
-        """Log geom poses at sim time ``t`` [s] (throttled to ``scene_period_s``).
+    def log_scene(self, t: float, model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.ndarray | None = None,
+                  prefix: str = "world") -> bool:
+        """Log geom poses at sim time ``t`` [s] (throttled to ``scene_period_s`` per prefix).
 
-        The first call logs the geoms welded to the world once, as static data, and the
-        shapes of the moving ones. Returns whether this call logged.
+        The first call logs the geoms welded to the world once, as static data (under
+        ``world/static``, whatever the prefix: the furniture is the same in every copy of the
+        restaurant), and the shapes of the moving ones under ``<prefix>/dynamic``. A trial logs
+        each working robot's restaurant under its own prefix (``world/<robot>``). Returns
+        whether this call logged.
         """
-        if t < self._last_scene + self.scene_period_s - 1e-9:
+        sc = self._scenes.get(prefix)
+        if sc is not None and t < sc.last + self.scene_period_s - 1e-9:
             return False
-        if self._split is None:
+        if sc is None:
             snap = GeomSnapshot.from_mujoco(model, data, geom_ids)
             fixed = model.body_weldid[model.geom_bodyid[snap.ids]] == 0
-            self._log_groups("world/static", snap.select(fixed), static=True, with_pose=True)
+            if not self._static_logged:
+                self._log_groups("world/static", snap.select(fixed), static=True, with_pose=True)
+                self._static_logged = True
             moving = snap.select(~fixed)
-            self._dynamic_ids = moving.ids
-            self._split = _group(moving.types)
-            self._log_groups("world/dynamic", moving, static=True, with_pose=False)
+            sc = self._scenes[prefix] = _Scene(moving.ids, _group(moving.types))
+            self._log_groups(f"{prefix}/dynamic", moving, static=True, with_pose=False)
         else:
-            moving = GeomSnapshot.from_mujoco(model, data, self._dynamic_ids)
-        self.log_snapshot(t, moving)
-        self._last_scene = t
+            moving = GeomSnapshot.from_mujoco(model, data, sc.ids)
+        self.log_snapshot(t, moving, prefix)
+        sc.last = t
         return True
 
-    def log_snapshot(self, t: float, moving: GeomSnapshot) -> None:
-        """Log the poses of the moving geoms (the order of :meth:`log_scene`'s first call)."""
-        assert self._split is not None, "log_scene must run first: it logs the shapes"
+    def log_snapshot(self, t: float, moving: GeomSnapshot, prefix: str = "world") -> None:
+        """Log the poses of the moving geoms (the order of :meth:`log_scene`'s first call for ``prefix``)."""
+        sc = self._scenes.get(prefix)
+        assert sc is not None, "log_scene must run first: it logs the shapes"
         self._set_time(t)
-        for kind, mask in self._split.items():
+        for kind, mask in sc.split.items():
             if mask.any():
-                self.rec.log(f"world/dynamic/{kind}", _archetype(kind).from_fields(**_pose(kind, moving.select(mask))))
+                self.rec.log(f"{prefix}/dynamic/{kind}", _archetype(kind).from_fields(**_pose(kind, moving.select(mask))))
 
     def _log_groups(self, base: str, snap: GeomSnapshot, *, static: bool, with_pose: bool) -> None:
         for kind, mask in _group(snap.types).items():

@@ -66,6 +66,8 @@ class _ScenarioIn(_Strict):
     policies: dict[StrictStr, StrictStr] = {}
     policy_latency_s: dict[StrictStr, Number] = {}
     control_dt: Number = 0.05
+    tick_s: Number = 0.5
+    dispatcher: StrictStr = "earliest_finish"
     trial_time_budget_s: Number
     n_guests: StrictInt = 8
     record: StrictBool = False
@@ -136,6 +138,8 @@ class Scenario:
     robots: tuple[RobotEntry, ...]  # the fleet with the resolved policy of each robot
     policy_latency_s: Mapping[str, float]  # policy -> modelled inference latency [s sim]
     control_dt: float  # control period [s]; a multiple of the 0.002 s physics step
+    tick_s: float  # scheduler / bus tick [s sim]; a multiple of control_dt (robots step control_dt inside)
+    dispatcher: str  # scheduler.dispatch registry name
     trial_time_budget_s: float  # sim time after which an unfinished trial fails [s]
     n_guests: int  # guest bodies in the scene
     record: bool  # write a Rerun recording of each trial
@@ -301,6 +305,16 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     if not (PHYSICS_DT <= dt <= 1.0 and abs(round(dt / PHYSICS_DT) * PHYSICS_DT - dt) < 1e-9):
         raise ScenarioError(f"control_dt: must be a multiple of the {PHYSICS_DT} s physics step in "
                             f"[{PHYSICS_DT}, 1.0] s, got {raw.control_dt}")
+    tick = float(raw.tick_s)
+    if not (dt <= tick <= 10.0 and abs(round(tick / dt) * dt - tick) < 1e-9):
+        raise ScenarioError(f"tick_s: must be a multiple of control_dt ({dt} s) in [{dt}, 10] s, got {raw.tick_s}")
+    from scheduler.dispatch import DISPATCHERS
+
+    if raw.dispatcher not in DISPATCHERS:
+        close = difflib.get_close_matches(raw.dispatcher, sorted(DISPATCHERS), n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ScenarioError(f"dispatcher: unknown dispatcher {raw.dispatcher!r} (expected one of "
+                            f"{', '.join(sorted(DISPATCHERS))}){hint}")
     if raw.n_guests < 0:
         raise ScenarioError(f"n_guests: must be >= 0, got {raw.n_guests}")
     if not (raw.bus.barrier_timeout_s > 0 and math.isfinite(raw.bus.barrier_timeout_s)):
@@ -373,7 +387,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     return Scenario(
         name=raw.name, seed=raw.seed, trials=raw.trials, robots=robots_t,
         policy_latency_s=MappingProxyType({k: float(v) for k, v in sorted(raw.policy_latency_s.items())}),
-        control_dt=dt, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
+        control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
         bus=BusSpec(raw.bus.zenoh_config, float(raw.bus.barrier_timeout_s)), source=source,
     )

@@ -151,8 +151,13 @@ class ArrivalSpec:
     mean_interarrival_s: float = 120.0  # mean time between arrivals [s sim]
     first_arrival_s: float = 0.0  # time of the first arrival [s sim]
     party_size: tuple[int, int] = (1, 4)  # guests per party, uniform integers [lo, hi]
+    # How each party's order is chosen: "random" draws from the menu by weight; "cycle" gives
+    # party i the menu's order i mod len(menu) (every order appears once per len(menu) parties).
+    order_mix: str = "random"
 
     def __post_init__(self) -> None:
+        if self.order_mix not in ("random", "cycle"):
+            _fail("arrivals.order_mix", f"expected 'random' or 'cycle', got {self.order_mix!r}")
         if self.parties < 0:
             _fail("arrivals.parties", f"must be >= 0, got {self.parties}")
         if not (self.mean_interarrival_s > 0 and math.isfinite(self.mean_interarrival_s)):

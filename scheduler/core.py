@@ -227,7 +227,10 @@ class ServiceScheduler:
             if i > 0:
                 yield self.env.timeout(float(self._rng_arrivals.exponential(a.mean_interarrival_s)))
             size = int(self._rng_orders.integers(a.party_size[0], a.party_size[1] + 1))
-            order = self.config.menu[int(self._rng_orders.choice(len(weights), p=weights))]
+            if a.order_mix == "cycle":
+                order = self.config.menu[i % len(self.config.menu)]
+            else:
+                order = self.config.menu[int(self._rng_orders.choice(len(weights), p=weights))]
             party = Party(i, size, order)
             self._parties.append(party)
             self._log(EventKind.PARTY_ARRIVED, reason=f"size {size}, order {order.name}", party=i)

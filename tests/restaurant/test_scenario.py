@@ -100,8 +100,13 @@ SVC_NODE = "service.menu.0.nodes.2"
 
 BAD: list[tuple[str, object, str]] = [
     ("unknown key", _set("colour", "red"),
-     "colour: unknown key (valid keys: bus, control_dt, n_guests, name, policies, policy_latency_s, record, "
-     "robots, seed, service, trial_time_budget_s, trials)"),
+     "colour: unknown key (valid keys: bus, control_dt, dispatcher, n_guests, name, policies, policy_latency_s, "
+     "record, robots, seed, service, tick_s, trial_time_budget_s, trials)"),
+    ("tick not a multiple of control_dt", _set("tick_s", 0.33),
+     "tick_s: must be a multiple of control_dt (0.05 s) in [0.05, 10] s, got 0.33"),
+    ("unknown dispatcher", _set("dispatcher", "earliest_finsh"),
+     "dispatcher: unknown dispatcher 'earliest_finsh' (expected one of earliest_finish, least_busy, nearest_idle); "
+     "did you mean 'earliest_finish'?"),
     ("unknown nested key", _set("bus", {"port": 7447}),
      "bus.port: unknown key (valid keys: barrier_timeout_s, zenoh_config)"),
     ("unknown robot key", _set("robots.0.home", "dock_0"),
