@@ -13,10 +13,12 @@ import difflib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Literal
 
+from taoda_policy.constants import TASK_NAMES
 from taoda_policy.errors import ConfigError
 
 Variant = Literal["single_tower", "dual_mask", "dual_tower"]
 VARIANTS: tuple[str, ...] = ("single_tower", "dual_mask", "dual_tower")
+LR_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
 
 
 def _positive(obj: Any, *names: str) -> None:
@@ -47,6 +49,7 @@ class ModelConfig:
     hash_buckets: int = 256  # shared ids for out-of-vocabulary words
     horizon: int = 16  # H, action-chunk length [steps]; the interface needs >= 16
     exec_steps: int = 8  # steps of a chunk executed before re-planning (receding horizon)
+    action_patch: int = 1  # consecutive steps per DiT action token (H / patch tokens per arm)
     dit_dim: int = 64  # d, DiT width (tiny on purpose: CPU training, FACTS)
     dit_layers: int = 2  # DiT blocks per tower
     dit_heads: int = 4  # DiT attention heads
@@ -60,7 +63,7 @@ class ModelConfig:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}; got {self.variant!r}")
         _positive(self, "image_size", "conv_channels", "num_keypoints", "tokens_per_view", "vl_dim",
-                  "vl_layers", "vl_heads", "max_text_tokens", "hash_buckets", "horizon", "exec_steps",
+                  "vl_layers", "vl_heads", "max_text_tokens", "hash_buckets", "horizon", "exec_steps", "action_patch",
                   "dit_dim", "dit_layers", "dit_heads", "flow_steps", "router_hidden", "progress_hidden")
         _divides(self, "vl_dim", "vl_heads")
         _divides(self, "dit_dim", "dit_heads")
@@ -69,6 +72,8 @@ class ModelConfig:
             raise ValueError(f"image_size must be a multiple of 4; got {self.image_size}")
         if self.horizon < 16:
             raise ValueError(f"horizon must be >= 16 (the simulator interface); got {self.horizon}")
+        if self.horizon % self.action_patch != 0:
+            raise ValueError(f"action_patch ({self.action_patch}) must divide horizon ({self.horizon})")
         if self.exec_steps > self.horizon:
             raise ValueError(f"exec_steps ({self.exec_steps}) must be <= horizon ({self.horizon})")
         if self.max_text_tokens < 2:
@@ -92,13 +97,16 @@ class TrainConfig:
     pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
     head_steps: int = 3000  # optimiser steps of the heads on cached features
     head_batch: int = 128  # samples per head batch
-    head_lr: float = 3e-4  # AdamW learning rate of the heads
+    head_lr: float = 3e-4  # AdamW learning rate of the heads (peak, with head_lr_schedule)
+    head_lr_schedule: str = "constant"  # "constant" | "cosine" (decays to 5% of head_lr at head_steps)
+    state_noise_std: float = 0.0  # std of Gaussian noise on the input joint states during head training [rad]
     weight_decay: float = 1e-4  # AdamW weight decay (both stages)
     route_weight: float = 1.0  # weight of L_route in the head loss
     progress_weight: float = 1.0  # weight of the progress regression loss
     val_every: int = 500  # head steps between validations on the held-out split
     checkpoint_every: int = 500  # head steps between resumable checkpoints
     threads: int = 2  # torch intra-op threads (2 cores; use 1 when the simulator shares the machine)
+    tasks: tuple[str, ...] = ()  # train (and hold out) only episodes of these tasks; () = every task
 
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads")
@@ -109,7 +117,14 @@ class TrainConfig:
         for n in ("pretrain_lr", "head_lr"):
             if not getattr(self, n) > 0:
                 raise ValueError(f"{n} must be > 0; got {getattr(self, n)}")
-        for n in ("weight_decay", "route_weight", "progress_weight"):
+        if not isinstance(self.tasks, tuple) or not all(isinstance(t, str) for t in self.tasks):
+            raise ValueError(f"tasks must be a tuple of task names; got {self.tasks!r}")
+        unknown = [t for t in self.tasks if t not in TASK_NAMES]
+        if unknown:
+            raise ValueError(f"tasks: unknown {unknown}; valid tasks: {list(TASK_NAMES)}")
+        if self.head_lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"head_lr_schedule must be one of {list(LR_SCHEDULES)}; got {self.head_lr_schedule!r}")
+        for n in ("weight_decay", "route_weight", "progress_weight", "state_noise_std"):
             if getattr(self, n) < 0:
                 raise ValueError(f"{n} must be >= 0; got {getattr(self, n)}")
 
@@ -157,7 +172,8 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
     extra = set(data) - names
     if extra:
         raise ConfigError(f"unknown {where} config field(s): {sorted(extra)}")
-    return cls(**data)
+    # JSON has no tuples: tuple-typed fields (TrainConfig.tasks) come back as lists.
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
 def _variant(name: str, variant: str) -> TaoDaConfig:

@@ -21,6 +21,10 @@ Flow matching (π0 convention): x_τ = τ·a + (1 − τ)·ε, ε ~ N(0, I), tar
 u = a − ε; inference integrates dx/dτ = v from τ = 0 (noise) to 1 with Euler steps.
 Actions here are normalised chunks (B, H, 8) per arm (see `TaoDaModel`).
 L_act = r_L·L_FM^L + r_R·L_FM^R, averaged over the batch.
+
+Action tokens: each token of a tower carries `action_patch` consecutive steps of one arm
+(8·patch numbers), so a tower attends over 1 + H / patch tokens instead of 1 + H. On this
+CPU that is what lets the head see the data often enough (FACTS: "keep tokens few").
 """
 
 from __future__ import annotations
@@ -33,6 +37,16 @@ from torch import nn
 from taoda_policy.config import ModelConfig
 
 ARM_DIM = 8
+
+
+def patch(x: torch.Tensor, p: int) -> torch.Tensor:
+    """(B, H, 8) per-step actions → (B, H / p, 8·p) action tokens (p consecutive steps each)."""
+    return x.reshape(x.shape[0], x.shape[1] // p, p * x.shape[2])
+
+
+def unpatch(x: torch.Tensor, p: int) -> torch.Tensor:
+    """Inverse of `patch`: (B, H / p, 8·p) → (B, H, 8)."""
+    return x.reshape(x.shape[0], x.shape[1] * p, x.shape[2] // p)
 
 
 def timestep_embedding(tau: torch.Tensor, dim: int) -> torch.Tensor:
@@ -115,7 +129,8 @@ class Tower(nn.Module):
 def arm_mode_mask(route: torch.Tensor, horizon: int) -> torch.Tensor:
     """M^(m) as a *blocked* mask: route (B, 2) → (B, N_tok, N_tok) bool, True = blocked.
 
-    Token order [state_L (1), state_R (1), action_L (H), action_R (H)]. Dual mode
+    horizon: action tokens per arm (H / action_patch). Token order [state_L (1),
+    state_R (1), action_L (horizon), action_R (horizon)]. Dual mode
     (r = [1,1]) blocks nothing; single-arm modes allow attention only within the active
     arm's groups; the inactive arm's tokens may attend only to themselves (diagonal),
     so softmax rows stay defined, and nobody attends to them.
@@ -136,8 +151,9 @@ class DAE(nn.Module):
     """Common interface of the three DAE variants (normalised per-arm tensors).
 
     velocity(x_L, x_R (B, H, 8), tau (B,), s_L, s_R (B, 8), ctx (B, M, D), ctx_valid
-    (B, M), route (B, 2) float) → (v_L, v_R (B, H, 8), feats (B, H, d)); feats are the
-    DiT temporal features H = [h_1..h_H], averaged over the active arms.
+    (B, M), route (B, 2) float) → (v_L, v_R (B, H, 8), feats (B, H / patch, d)); feats
+    are the DiT temporal features H = [h_1..h_{H/patch}] (one per action token),
+    averaged over the active arms.
     """
 
     horizon: int
@@ -167,7 +183,7 @@ class DAE(nn.Module):
 
     @torch.no_grad()
     def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator):
-        """Integrate the flow from noise: → (a_L, a_R (B, H, 8) normalised, feats (B, H, d)).
+        """Integrate the flow from noise: → (a_L, a_R (B, H, 8) normalised, feats (B, H / patch, d)).
 
         feats are taken from one extra evaluation at τ = 1 on the final chunk, the
         same point at which the progress head is trained (`features_at`).
@@ -182,7 +198,7 @@ class DAE(nn.Module):
         return x_l, x_r, self.features_at(x_l, x_r, s_l, s_r, ctx, ctx_valid, route)
 
     def features_at(self, a_l, a_r, s_l, s_r, ctx, ctx_valid, route):
-        """DiT temporal features of a clean chunk (τ = 1): (B, H, d)."""
+        """DiT temporal features of a clean chunk (τ = 1): (B, H / patch, d)."""
         tau = torch.ones(a_l.shape[0])
         return self.velocity(a_l, a_r, tau, s_l, s_r, ctx, ctx_valid, route)[2]
 
@@ -198,11 +214,15 @@ class SingleTowerDAE(DAE):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.horizon = cfg.horizon
-        self.tower = Tower(cfg, 2 * ARM_DIM, 2 * ARM_DIM, 1, cfg.horizon)
+        self.patch = cfg.action_patch
+        n = self.patch * ARM_DIM
+        self.tower = Tower(cfg, 2 * ARM_DIM, 2 * n, 1, cfg.horizon // self.patch)
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
-        v, feats = self.tower(torch.cat([s_l, s_r], -1)[:, None], torch.cat([x_l, x_r], -1), tau, ctx, ctx_valid)
-        return v[..., :ARM_DIM], v[..., ARM_DIM:], feats
+        p, n = self.patch, self.patch * ARM_DIM
+        x = torch.cat([patch(x_l, p), patch(x_r, p)], -1)  # one token: both arms' p steps
+        v, feats = self.tower(torch.cat([s_l, s_r], -1)[:, None], x, tau, ctx, ctx_valid)
+        return unpatch(v[..., :n], p), unpatch(v[..., n:], p), feats
 
 
 class DualMaskDAE(DAE):
@@ -211,17 +231,19 @@ class DualMaskDAE(DAE):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.horizon = cfg.horizon
+        self.patch = cfg.action_patch
         self.heads = cfg.dit_heads
-        self.tower = Tower(cfg, ARM_DIM, ARM_DIM, 2, 2 * cfg.horizon)
+        self.tower = Tower(cfg, ARM_DIM, self.patch * ARM_DIM, 2, 2 * (cfg.horizon // self.patch))
         # Arm identity of each token group: the shared weights must know which arm a
         # token belongs to (the positional table alone would also do; this is explicit).
         self.arm_embed = nn.Parameter(torch.zeros(2, cfg.dit_dim))
         nn.init.normal_(self.arm_embed, std=0.02)
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
-        h = self.horizon
+        p = self.patch
+        h = self.horizon // p  # action tokens per arm
         state = torch.stack([s_l, s_r], dim=1)  # (B, 2, 8)
-        x = torch.cat([x_l, x_r], dim=1)  # (B, 2H, 8)
+        x = torch.cat([patch(x_l, p), patch(x_r, p)], dim=1)  # (B, 2H/p, 8p)
         mask = arm_mode_mask(route, h).repeat_interleave(self.heads, dim=0)
         t = self.tower
         d = t.pos.shape[-1]
@@ -234,7 +256,7 @@ class DualMaskDAE(DAE):
         shift, scale = t.ada_out(nn.functional.silu(cond))[:, None].chunk(2, dim=-1)
         feats = t.norm_out(tokens[:, 2:]) * (1 + scale) + shift
         v = t.decoder(feats)
-        return v[:, :h], v[:, h:], _mix(route, feats[:, :h], feats[:, h:])
+        return unpatch(v[:, :h], p), unpatch(v[:, h:], p), _mix(route, feats[:, :h], feats[:, h:])
 
 
 class DualTowerDAE(DAE):
@@ -243,20 +265,22 @@ class DualTowerDAE(DAE):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.horizon = cfg.horizon
-        self.towers = nn.ModuleDict({"left": Tower(cfg, ARM_DIM, ARM_DIM, 1, cfg.horizon),
-                                     "right": Tower(cfg, ARM_DIM, ARM_DIM, 1, cfg.horizon)})
+        self.patch = p = cfg.action_patch
+        self.towers = nn.ModuleDict({side: Tower(cfg, ARM_DIM, p * ARM_DIM, 1, cfg.horizon // p)
+                                     for side in ("left", "right")})
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
         outs, feats = [], []
         for k, (name, x, s) in enumerate((("left", x_l, s_l), ("right", x_r, s_r))):
             v = torch.zeros_like(x)
-            f = x.new_zeros(x.shape[0], self.horizon, self.towers[name].pos.shape[-1])
+            f = x.new_zeros(x.shape[0], self.horizon // self.patch, self.towers[name].pos.shape[-1])
             sel = route[:, k] > 0.5
             if bool(sel.any()):
                 # Only the selected samples enter the tower: an inactive tower is not
                 # run at all, so its parameters get no supervision and zero gradient.
-                vk, fk = self.towers[name](s[sel][:, None], x[sel], tau[sel], ctx[sel], ctx_valid[sel])
-                v = v.index_put((sel,), vk)
+                vk, fk = self.towers[name](s[sel][:, None], patch(x[sel], self.patch), tau[sel], ctx[sel],
+                                           ctx_valid[sel])
+                v = v.index_put((sel,), unpatch(vk, self.patch))
                 f = f.index_put((sel,), fk)
             outs.append(v)
             feats.append(f)

@@ -43,9 +43,15 @@ def action_chunks(actions: np.ndarray, horizon: int) -> np.ndarray:
     return actions[idx]
 
 
+CACHE_FIELDS = ("image_size", "conv_channels", "num_keypoints", "tokens_per_view", "vl_dim", "vl_layers", "vl_heads",
+                "max_text_tokens", "hash_buckets", "horizon")
+"""The `ModelConfig` fields a feature cache depends on (encoder shape, tokenizer, chunk length);
+head-only fields (DAE width, action_patch, ...) can change without re-encoding the demos."""
+
+
 def encoder_fingerprint(model: TaoDaModel) -> str:
-    """SHA-256 over the encoder's weights and the model config (cache validity key)."""
-    h = hashlib.sha256(json.dumps(model.cfg.__dict__, sort_keys=True).encode())
+    """SHA-256 over the encoder's weights and the config fields in `CACHE_FIELDS` (cache validity key)."""
+    h = hashlib.sha256(json.dumps({k: getattr(model.cfg, k) for k in CACHE_FIELDS}, sort_keys=True).encode())
     for k, v in sorted(model.encoder.state_dict().items()):
         h.update(k.encode())
         h.update(v.detach().contiguous().numpy().tobytes())

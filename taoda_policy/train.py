@@ -19,6 +19,7 @@ and random streams, giving the same weights as an uninterrupted run.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +35,7 @@ from taoda_policy.config import TaoDaConfig, load
 from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
 from taoda_policy.data import DemoDataset
 from taoda_policy.encoder import pretrain_encoder
-from taoda_policy.errors import CheckpointError
+from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache, save_cache
 from taoda_policy.model import TaoDaModel
 
@@ -89,11 +90,37 @@ def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimi
     return torch.optim.AdamW(model.head_parameters(), lr=config.train.head_lr, weight_decay=config.train.weight_decay)
 
 
+LR_FLOOR = 0.05
+"""The cosine schedule ends at this fraction of head_lr."""
+
+
+def head_lr(config: TaoDaConfig, step: int) -> float:
+    """Learning rate of head step `step` (0-based) under `config.train.head_lr_schedule`."""
+    tc = config.train
+    if tc.head_lr_schedule == "constant":
+        return tc.head_lr
+    u = min(1.0, step / tc.head_steps)
+    return tc.head_lr * (LR_FLOOR + (1.0 - LR_FLOOR) * 0.5 * (1.0 + math.cos(math.pi * u)))
+
+
 def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
-              generator: torch.Generator, config: TaoDaConfig) -> dict[str, float]:
-    """One optimiser step of the heads on one cached batch; returns the loss parts + total."""
+              generator: torch.Generator, config: TaoDaConfig, step: int = 0) -> dict[str, float]:
+    """One optimiser step of the heads on one cached batch; returns the loss parts + total.
+
+    With `state_noise_std` > 0 the input joint states are perturbed (the chunk offsets are
+    then taken from the perturbed state, so the head learns to steer back to the
+    demonstrated targets instead of copying its own state: closed loop drifts off the
+    demonstrated states, and a policy that only extrapolates its state stalls).
+    """
     model.train()
     model.encoder.eval()
+    for g in opt.param_groups:
+        g["lr"] = head_lr(config, step)
+    std = config.train.state_noise_std
+    if std > 0:
+        state = batch["state"].clone()
+        state[..., :7] += std * torch.randn(state[..., :7].shape, generator=generator)
+        batch = {**batch, "state": state}
     loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight)
     opt.zero_grad(set_to_none=True)
     loss.backward()
@@ -158,6 +185,11 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     out.mkdir(parents=True, exist_ok=True)
     ds = DemoDataset(dataset_dir)
     train_ids, held_ids = ds.split(tc.seed, tc.held_out_fraction)
+    if tc.tasks:  # e.g. the dual-to-single transfer study: bimanual demonstrations only
+        keep = {i for i, m in enumerate(ds.episodes) if m.task in tc.tasks}
+        train_ids, held_ids = [i for i in train_ids if i in keep], [i for i in held_ids if i in keep]
+        if not train_ids:
+            raise DatasetError(f"{dataset_dir}: no training episodes of tasks {list(tc.tasks)}")
     (out / "split.json").write_text(json.dumps({"train": train_ids, "held_out": held_ids}))
 
     torch.manual_seed(tc.seed)  # module initialisers draw from the global stream; seed it explicitly
@@ -199,7 +231,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
         task = bar.add_task("train heads", total=tc.head_steps, completed=step, info="")
         while step < end:
             idx = torch.randint(0, n, (tc.head_batch,), generator=gens["batch"])
-            parts = head_step(model, opt, batch_from_cache(tr, idx), gens["flow"], cfg)
+            parts = head_step(model, opt, batch_from_cache(tr, idx), gens["flow"], cfg, step)
             step += 1
             bar.update(task, advance=1, info=f"loss {parts['loss']:.4f}")
             if step % tc.val_every == 0 or step == tc.head_steps:

@@ -18,20 +18,21 @@ from taoda_policy.policy import TaoDaPolicy
 VARIANTS = ["single_tower", "dual_mask", "dual_tower"]
 
 
-def tiny(variant: str):
+def tiny(variant: str, action_patch: int = 1):
     cfg = load("tiny_test")
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, variant=variant))
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, variant=variant, action_patch=action_patch))
 
 
-def build(variant: str, seed: int = 0) -> TaoDaModel:
+def build(variant: str, seed: int = 0, action_patch: int = 1) -> TaoDaModel:
     torch.manual_seed(seed)
-    return TaoDaModel(tiny(variant).model).eval()
+    return TaoDaModel(tiny(variant, action_patch).model).eval()
 
 
+@pytest.mark.parametrize("action_patch", [1, 4])
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_policy_shapes_from_fake_observation(variant, fake_observation):
-    cfg = tiny(variant)
-    policy = TaoDaPolicy(build(variant), cfg, seed=0)
+def test_policy_shapes_from_fake_observation(variant, action_patch, fake_observation):
+    cfg = tiny(variant, action_patch)
+    policy = TaoDaPolicy(build(variant, action_patch=action_patch), cfg, seed=0)
     assert isinstance(policy, BasePolicy)
     obs = fake_observation()
     chunk = policy.act(obs, "pick up the bottle with your left hand")
@@ -82,9 +83,20 @@ def test_arm_mode_mask_structure():
     assert all(bool(m[1][i, j]) == (j not in right_groups) for i in right_groups for j in range(6))
 
 
+def test_patch_round_trip():
+    from taoda_policy.dae import patch, unpatch
+
+    x = torch.arange(2 * 16 * 8, dtype=torch.float32).reshape(2, 16, 8)
+    p = patch(x, 4)
+    assert p.shape == (2, 4, 32)
+    torch.testing.assert_close(p[0, 1], x[0, 4:8].reshape(-1))  # a token holds 4 consecutive steps
+    torch.testing.assert_close(unpatch(p, 4), x)
+
+
+@pytest.mark.parametrize("action_patch", [1, 4])
 @pytest.mark.parametrize("route,active", [((1.0, 0.0), 0), ((0.0, 1.0), 1)])
-def test_dual_mask_blocks_cross_arm_attention(route, active):
-    model = build("dual_mask")
+def test_dual_mask_blocks_cross_arm_attention(route, active, action_patch):
+    model = build("dual_mask", action_patch=action_patch)
     # adaLN-Zero starts as identity; randomise it so attention paths actually matter
     with torch.no_grad():
         for p in model.dae.parameters():
@@ -116,9 +128,10 @@ def test_single_tower_is_not_isolated():
     assert not torch.allclose(model.dae.velocity(**pert, route=r)[0], model.dae.velocity(**inp, route=r)[0], atol=1e-4)
 
 
+@pytest.mark.parametrize("action_patch", [1, 4])
 @pytest.mark.parametrize("active,inactive,route", [("left", "right", (1.0, 0.0)), ("right", "left", (0.0, 1.0))])
-def test_dual_tower_inactive_tower_gets_zero_gradient(active, inactive, route):
-    model = build("dual_tower").train()
+def test_dual_tower_inactive_tower_gets_zero_gradient(active, inactive, route, action_patch):
+    model = build("dual_tower", action_patch=action_patch).train()
     b = 6
     g = torch.Generator().manual_seed(0)
     h = model.cfg.horizon

@@ -10,7 +10,7 @@ from taoda_policy.config import load
 from taoda_policy.data import DemoDataset
 from taoda_policy.features import batch_from_cache, build_feature_cache
 from taoda_policy.model import TaoDaModel
-from taoda_policy.train import head_step, make_optimizer, train
+from taoda_policy.train import LR_FLOOR, head_lr, head_step, make_optimizer, train
 
 
 def test_one_training_step_lowers_the_loss(tiny_dataset):
@@ -55,3 +55,26 @@ def load_checkpoint_tensors(path):
     from safetensors.torch import load_file
 
     return load_file(str(path / "model.safetensors"))
+
+
+def test_cosine_schedule_decays_from_peak_to_floor():
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_lr=1e-3, head_lr_schedule="cosine",
+                                                             head_steps=100))
+    lrs = [head_lr(cfg, s) for s in range(101)]
+    assert lrs[0] == 1e-3 and abs(lrs[-1] - LR_FLOOR * 1e-3) < 1e-12
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert head_lr(load("tiny_test"), 7) == load("tiny_test").train.head_lr  # constant schedule
+
+
+def test_train_on_a_task_subset(tiny_dataset, tmp_path):
+    import json
+
+    ds = DemoDataset(tiny_dataset)
+    task = ds.episodes[0].task
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, tasks=(task,), head_steps=2, val_every=1,
+                                                             checkpoint_every=1, state_noise_std=0.05))
+    train(cfg, tiny_dataset, tmp_path, show_progress=False)
+    split = json.loads((tmp_path / "split.json").read_text())
+    assert split["train"] and all(ds.episodes[i].task == task for i in split["train"] + split["held_out"])
