@@ -368,7 +368,8 @@ class SimRobot:
                 self.mode, self._claim_p = "done", 0.0
                 return
         if self.recorder is not None:
-            self.recorder.log_task_state(t, job.attempt or "", f"episode seed {seed}", self.id)
+            task_id, _, n = (job.attempt or "").partition("#")
+            self.recorder.log_task_state(t, task_id, f"attempt {n} working (episode seed {seed})", self.id)
 
     def _work(self, t: float) -> None:
         ep = self.episode
@@ -560,7 +561,7 @@ def score_trial(scenario: Scenario, index: int, seed: int, sched: ServiceSchedul
             robot = max(tried, key=lambda a: a.t_end).robot if tried else ""
             seen = "; ".join(f"{a.robot}: {a.reason}" for a in sorted(tried, key=lambda a: a.t_end))
             records.append((o.time, TaskRecord(o.task, o.name, robot, False, o.reason + (f" [{seen}]" if seen else ""))))
-    records.sort(key=lambda x: (x[0], x[1].task))
+    # In the order the tasks ended (the scheduler's order: a cause before the failures it cascades into).
     first = next((r for _, r in records if not r.success), None)
     success = not failure and first is None and sched.finished
     stage, reason = "", ""
@@ -585,7 +586,7 @@ def score_trial(scenario: Scenario, index: int, seed: int, sched: ServiceSchedul
             handoffs += 1
             handoffs_progress += node_task in pre
     return TrialResult(index=index, seed=seed, success=success, failure_stage=stage, failure_reason=reason,
-                       tasks=tuple(r for _, r in records), makespan_s=float(makespan),
+                       tasks=tuple(sorted((r for _, r in records), key=lambda r: r.task)), makespan_s=float(makespan),
                        busy_s=busy_from_intervals(intervals), handoffs=handoffs, handoffs_progress=handoffs_progress,
                        intervals=intervals)
 

@@ -1,5 +1,5 @@
 # Default full-service scenario: six robots of three types, four tables, a menu whose task
-# graphs cover all 23 task types of the capabilities list. Every key is documented in
+# graphs cover all 23 task types of the capabilities list (each trial serves one party per order). Every key is documented in
 # restaurant/scenario.py (scenario keys) and scheduler/config.py (the `service` section).
 # Times are sim seconds; points are metres on the default floor plan (worlds.layout):
 # station points are read from the floor plan at load time (see service.stations below).
@@ -7,6 +7,8 @@ name: default
 seed: 0
 trials: 101                    # the paper ran 101 full-process trials
 control_dt: 0.05               # 20 Hz control [s]
+tick_s: 0.5                    # scheduler / bus tick [s sim]: robots run 10 control steps per tick
+dispatcher: earliest_finish    # uses the progress robots publish to estimate when each is free
 trial_time_budget_s: 1800.0    # an unfinished service fails after 30 min of sim time
 n_guests: 8
 record: false
@@ -45,8 +47,11 @@ service:
     - {id: courier_1, type: courier, home: dock_1, speed_mps: 1.0}
     - {id: arm_0, type: arm, home: kitchen_0, speed_mps: 0.0}   # fixed: works at home only
     - {id: arm_1, type: arm, home: tea_bar, speed_mps: 0.0}
-  arrivals: {parties: 8, mean_interarrival_s: 150.0, first_arrival_s: 0.0, party_size: [1, 4]}
-  handoff: {tau_pre: 0.7, tau_done: 0.95}
+  # Four parties, one of each order (order_mix: cycle): every trial covers all 23 task types.
+  arrivals: {parties: 4, mean_interarrival_s: 120.0, first_arrival_s: 0.0, party_size: [1, 4], order_mix: cycle}
+  # tau_done: a claim is accepted at this progress; TAO-DA's progress head ends demonstrations
+  # near 1 but reads low when its rollout stalls (see README, "Full-service trials").
+  handoff: {tau_pre: 0.7, tau_done: 0.9}
   faults:
     timeout_factor: 2.0
     max_retries: 2

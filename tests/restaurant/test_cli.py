@@ -33,7 +33,7 @@ def test_validate_as_a_process() -> None:
     """The installed entry point path: ``python -m restaurant.cli`` exits with the code."""
     ok = subprocess.run([sys.executable, "-m", "restaurant.cli", "validate", str(scenario_path("smoke"))],
                         capture_output=True, text=True, timeout=60)
-    assert (ok.returncode, ok.stdout, ok.stderr) == (0, "ok: smoke (6 robots, 1 menu items, 9 task types)\n", "")
+    assert (ok.returncode, ok.stdout, ok.stderr) == (0, "ok: smoke (6 robots, 1 menu items, 7 task types)\n", "")
     bad = subprocess.run([sys.executable, "-m", "restaurant.cli", "validate", "/nonexistent/s.yaml"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stdout == ""
