@@ -173,3 +173,12 @@ def test_rrd_path_and_episode_seed() -> None:
     assert rrd_path("a/run.rrd", 3, 5) == "a/run-3.rrd"
     assert rrd_path(None, 0, 1) is None
     assert episode_seed(1, "p0.cook#1") == episode_seed(1, "p0.cook#1") != episode_seed(1, "p0.cook#2")
+
+
+def test_trials_on_a_local_ray_match_local_workers(tmp_path) -> None:
+    pytest.importorskip("ray")
+    src = _tiny(tmp_path)
+    local = run_trials(src, trials=2, report_path=tmp_path / "local.json", workers=1)
+    on_ray = run_trials(src, trials=2, report_path=tmp_path / "ray.json", use_ray=True)
+    assert on_ray == local
+    assert (tmp_path / "ray.json").read_bytes() == (tmp_path / "local.json").read_bytes()
