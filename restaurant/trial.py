@@ -186,15 +186,22 @@ class ExpertDriver:
 
         return load(task)
 
-    @staticmethod
-    def progress(ep) -> float:
-        p = getattr(ep.expert, "progress", None)
-        if p is None:  # an expert without its own estimate: time against its budget
-            return min(0.99, ep.k / max(1, ep.budget_steps))
-        return float(p)
+    TIME_CAP = 0.9  # the time-based part of the estimate never claims completion by itself
 
-    def claim(self, ep) -> float:
-        return 1.0 if ep.expert.done else self.progress(ep)
+    def progress(self, ep, budget_s: float) -> float:
+        """The expert's share of its script done, floored by its working time against the task's budget.
+
+        The script share alone moves in steps (a courier's drive is one skill), which the
+        scheduler's stall watchdog would take for a stuck robot; the time floor rises while
+        the robot works and stops at ``TIME_CAP``, so a robot past its budget does look stuck.
+        """
+        if ep.expert.done:
+            return 1.0
+        p = float(getattr(ep.expert, "progress", 0.0) or 0.0)
+        return max(p, min(self.TIME_CAP, ep.sim_time / budget_s if budget_s > 0 else 0.0))
+
+    def claim(self, ep, budget_s: float) -> float:
+        return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep, budget_s)
 
 
 class PolicyDriver:
@@ -214,12 +221,13 @@ class PolicyDriver:
         return policy_driven(load(task), self.policy, cfg)
 
     @staticmethod
-    def progress(ep) -> float:
+    def progress(ep, budget_s: float) -> float:
+        """TAO-DA's progress head on the newest chunk (0 before the first)."""
         routes = getattr(ep.expert, "routes", None)
         return float(routes[-1][2]) if routes else 0.0
 
-    def claim(self, ep) -> float:
-        return self.progress(ep)
+    def claim(self, ep, budget_s: float) -> float:
+        return self.progress(ep, budget_s)
 
 
 # -- the robot side of the protocol, working in MuJoCo --------------------------------------
@@ -385,7 +393,7 @@ class SimRobot:
                     self._log_policy(ts, ep)
             if ended:
                 break
-        self._progress = self.driver.progress(ep)
+        self._progress = self.driver.progress(ep, self.job.budget_s)
         if rec is not None:
             with self.timers.part("recording"):
                 rec.log_progress(t, self.id, self._progress)
@@ -393,7 +401,7 @@ class SimRobot:
             self.fatal = f"physics: {ep.reason} ({self.id}, {ep.task_name})"
             self.fatal_task = ep.task_name
         if ep.finished:
-            self._claim_p = self.driver.claim(ep)
+            self._claim_p = self.driver.claim(ep, self.job.budget_s)
             self._record(ep, self._t_work + ep.k * dt)
             self.mode = "done"
             self.xy = (float(self.job.dest[0]), float(self.job.dest[1]))  # a carry task ends at its destination
