@@ -79,6 +79,8 @@ def _run(args: argparse.Namespace) -> int:
         raise RestaurantError(f"{report_path} exists: pass --resume to continue it or --force to start over")
     console = Console(stderr=True)
     use_ray = args.ray is not None
+    if args.rrd is None and sc.record:  # the scenario asks for recordings
+        args.rrd = str(out / "trial.rrd")
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), console=console,
                   disable=args.no_progress, transient=True) as bar:

@@ -23,6 +23,8 @@ Entities:
 - ``robots/<id>/route``: DAIR routing decisions with their source (rule / model / held);
 - ``robots/<id>/events``: scheduler events about the robot (``rr.TextLog``);
 - ``scheduler/events``: events about no robot (arrivals, party activities);
+- ``world/<robot>/dynamic/{...}``: in a trial, the moving geoms of the restaurant a robot works in;
+- ``service/robots``: every robot's floor position and mode, each tick (labelled points);
 - ``tasks/<task id>``: task state changes; ``trial/outcome``: the trial's result.
 """
 
@@ -262,6 +264,13 @@ class Recorder:
         ts.append(float(t))
         vs.append(float(progress))
         self._bump()
+
+    def log_fleet(self, t: float, positions: Mapping[str, tuple[float, float]], modes: Mapping[str, str]) -> None:
+        """Where every robot is on the floor plan and what it does (``service/robots``: labelled points)."""
+        self._set_time(t)
+        ids = sorted(positions)
+        xyz = np.array([[positions[r][0], positions[r][1], 0.05] for r in ids], np.float32).reshape(-1, 3)
+        self.rec.log("service/robots", self._rr.Points3D(xyz, radii=0.15, labels=[f"{r} ({modes.get(r, '?')})" for r in ids]))
 
     def log_scalar(self, t: float, entity: str, value: float) -> None:
         """Any other per-tick scalar (buffered), e.g. ``robots/g1_0/speed``."""

@@ -500,6 +500,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
             if recorder is not None:
                 with timers.part("recording"):
                     logged += _log_new_events(recorder, sched.events[logged:])
+                    recorder.log_fleet(t, {r.id: r.xy for r in robots}, {r.id: r.mode for r in robots})
             fatal = next((r.fatal for r in robots if r.fatal), None)
             if fatal:
                 failure = fatal

@@ -74,7 +74,7 @@ def test_recording_holds_the_trial(cli_run) -> None:
         s = summarize(out / f"smoke-{i}.rrd")
         paths = {e.path for e in s.entities}
         assert s.timelines == ("sim_time",)
-        assert {"/world/static/boxes", "/trial/outcome", "/scheduler/events"} <= paths
+        assert {"/world/static/boxes", "/trial/outcome", "/scheduler/events", "/service/robots"} <= paths
         # G1 views at policy rate, DAIR decisions with their source, published progress
         g1s = {p.split("/")[2] for p in paths if p.startswith("/robots/g1_") and p.endswith("/camera/ego")}
         assert g1s, "no G1 camera views recorded"
