@@ -12,7 +12,8 @@ completion, and the scorer judges every task from simulator state. One tick ``k`
 How a robot works (:class:`SimRobot`, the robot side of the protocol): it drives to the
 commanded station at its speed (travel between stations is timed from the floor plan, not
 simulated), waits for ``go``, then performs the task as a physics episode in its own
-:class:`~restaurant.env.RestaurantEnv` (the six-robot restaurant; the others hold still),
+:class:`~restaurant.env.RestaurantEnv` (the restaurant with the robots the task involves:
+see :func:`work_robots`),
 staged from the task's initial state (objects where the task expects them) with a seed
 derived from the trial seed and the attempt id. Each tick it runs ``tick_s / control_dt``
 control steps of that episode, driven by its policy (TAO-DA for a G1 unless the scenario
@@ -55,6 +56,7 @@ from scheduler.events import EventKind, Outcome
 from scheduler.lockstep import run_lockstep
 from scheduler.protocol import Command
 
+SCENE_PERIOD_S = 0.2  # a working robot's restaurant is logged at most this often [s sim]
 TABLE_RE = re.compile(r"^table_(\d+)$")
 DOCK_RE = re.compile(r"^dock_(\d+)$")
 
@@ -109,6 +111,7 @@ def _env_for(scenario: Scenario, robot_id: str, timers: Timers):
     from restaurant.env import RestaurantEnv
 
     cfg = replace(scenario.env_config(), cameras=False)
+    cfg = replace(cfg, robots=work_robots(cfg.robots, robot_id))
     key = (cfg.robots, cfg.control_dt, cfg.n_guests, robot_id)
     env = _ENVS.get(key)
     if env is None:
@@ -122,6 +125,20 @@ def _env_for(scenario: Scenario, robot_id: str, timers: Timers):
         env.render_views = render_views  # timed; the same images
         _ENVS[key] = env
     return env
+
+
+def work_robots(fleet: tuple[tuple[str, str], ...], robot_id: str) -> tuple[tuple[str, str], ...]:
+    """The robots in the restaurant ``robot_id`` works in: its own type's robots and its partners.
+
+    A G1's restaurant holds itself and the couriers (it takes from and hands to their trays);
+    a courier's holds the couriers, a station arm's the station arms (each type keeps its
+    mounts and docks, which are assigned in fleet order). The others would only stand still
+    in it, and simulating them costs: a station arm's episode runs ~2x faster without the
+    G1s and couriers (measured on cook_dumplings, same result).
+    """
+    rtype = dict(fleet)[robot_id]
+    keep = {"g1": ("courier",), "courier": ("courier",), "arm": ("arm",)}.get(rtype, ())
+    return tuple((r, t) for r, t in fleet if r == robot_id or t in keep)
 
 
 _TIMERS_NOW: list[Timers] = [Timers()]  # the running trial's timers (one trial at a time per process)
@@ -458,7 +475,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
     if rrd is not None:
         from restaurant.recorder import Recorder, recording_id
 
-        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index))
+        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S)
     robots: list[SimRobot] = []
     bus = None
     failure = ""  # a fault that ended the trial
