@@ -52,10 +52,14 @@ class PourModel:
         self.spilled = 0
         self._acc = 0.0
 
+    def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
+        """World point (3,) [m] the drops fall from: the spout site (a subclass may compute it)."""
+        return data.site_xpos[self.spout]
+
     def update(self, data: mujoco.MjData, dt: float) -> tuple[int, int]:
         """Advances the stream by ``dt`` [s]; returns (drops into the cup, drops spilled) this call."""
         fill_z = data.xpos[self.vessel][2] + data.xmat[self.vessel].reshape(3, 3)[2, 2] * self.fill_height
-        spout = data.site_xpos[self.spout]
+        spout = self.spout_pos(data)
         drop = fill_z - spout[2] - self.cfg.onset
         if drop <= 0 or self.remaining <= 0:
             self._acc = 0.0

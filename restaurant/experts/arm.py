@@ -13,18 +13,21 @@ only (``agents.arm.skills.PickPlaceSkill``: IK once per segment, minimum-jerk jo
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
 
 from agents.arm import constants as AC
-from agents.arm.controller import ArmIK, IKResult
+from agents.arm.controller import ArmIK, IKResult, JointInterpolator, move_duration
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
 from worlds import constants as WC
 from worlds import props as WP
+from worlds.liquid import PourConfig, PourModel, rim_centre
 
 REACH = (0.35, 0.6)  # objects start this far from the arm's base in plan [m]
 GAP = 0.03  # free space kept between a drawn spot and any other prop [m]
@@ -80,7 +83,9 @@ def shared_ik() -> ArmIK:
 
 # Footprint radii that differ from PropSpec.radius: the bin's spec gives its half length
 # (0.16 m), but its 32 x 24 cm box reaches its half diagonal.
-FOOTPRINT = {WC.BIN: math.hypot(0.16, 0.12)}  # [m]
+# A teapot's stick handle reaches 13.5 cm from its axis (worlds.props.add_teapot).
+FOOTPRINT = {WC.BIN: math.hypot(0.16, 0.12),
+             WC.TEAPOT: WP.TEAPOT_SPEC.radius + 2 * WP.TEAPOT_HANDLE_HALF_LENGTH - 0.005}  # [m]
 
 
 def _radius(view, name: str) -> float:
@@ -113,8 +118,12 @@ class ArmExpert(SkillQueueExpert):
                 out.append((pos[0], pos[1], _radius(view, n)))
         return out
 
-    def free_spot(self, name: str, reach=REACH) -> np.ndarray:
-        """A random free (x, y, top z) on the station within ``reach`` of the arm base [m]."""
+    def free_spot(self, name: str, reach=REACH, behind: float = 0.0) -> np.ndarray:
+        """A random free (x, y, top z) on the station within ``reach`` of the arm base [m].
+
+        ``behind`` > 0 also keeps the point that far from the spot toward the base clear (by
+        the other props' radii + GAP): the way in of a side grasp [m].
+        """
         view = self.env.view
         centre, half = L.surface_box(view, self.station)
         r = _radius(view, name)
@@ -127,7 +136,9 @@ class ArmExpert(SkillQueueExpert):
                 continue
             if math.hypot(x - bx, y - by) < 0.14 + r + GAP:
                 continue
-            if all(math.hypot(x - ox, y - oy) > r + orad + GAP for ox, oy, orad in others):
+            wx, wy = x - behind * math.cos(a), y - behind * math.sin(a)
+            if all(math.hypot(x - ox, y - oy) > r + orad + GAP and (
+                    behind <= 0 or math.hypot(wx - ox, wy - oy) > orad + GAP) for ox, oy, orad in others):
                 return np.array([x, y, centre[2]])
         raise ExpertError(f"{self.task.name}: no free spot for {name} on {self.station}")
 
@@ -284,8 +295,423 @@ class LoadDishRack(ArmExpert):
         self._skills = [self.pick_place(cup, rpos + np.array([0.0, 0.0, 0.0105]))]
 
 
+# --- side grasps, tipping and pouring (brew_tea, dispense_drink) ---------------------------------
+SIDE_PITCH = 0.45  # a side grasp's approach is pitched this far below horizontal: the wrist clears the top [rad]
+SIDE_IN = 0.1  # a side grasp comes in from this far back (toward the base) and as far up [m]
+SIDE_REACH = (0.46, 0.62)  # side-grasped vessels start this far from the arm's base [m]
+WAY_BACK, WAY_RADIUS = 0.17, 0.11  # disc kept free behind a side grasp, toward the base [m]
+NEAR_ANGLE = math.radians(70)  # a vessel starts within this of its receptacle, about the arm's base [rad]
+SIDE_HIGH = 0.15  # a side grasp's way in starts this far above its start [m]
+SIDE_LIFT = 0.15  # a side-grasped vessel is lifted this far before it is carried [m]
+SIDE_CARRY_SPEED = 1.0  # peak joint speed of moves with a vessel in hand [rad/s]
+SIDE_GRASP_Z = {WC.TEA_CANISTER: 0.06, WC.BOTTLE: 0.09}  # TCP height above the bottom in a side grasp [m]
+# Mouths: where leaves or drops leave a tipped vessel. Its axis point at ``height`` plus ``lip``
+# toward the low side of the rim (what pours over first).
+BOTTLE_NECK_RADIUS = 0.013  # worlds.props.add_bottle's neck [m]
+MOUTH = {WC.TEA_CANISTER: (WP.CANISTER_SPEC.height, WP.CANISTER_SPEC.radius),
+         WC.BOTTLE: (WP.BOTTLE_SPEC.height, BOTTLE_NECK_RADIUS)}  # (height, lip) [m]
+# The bottle is nearly full (40 drops of its ~480 ml): the liquid line sits at its shoulder,
+# so it starts to pour at ~80 degrees of tilt; a drop leaves as soon as the lip is below it.
+BOTTLE_FILL_HEIGHT = 0.15  # [m]
+BOTTLE_POUR = PourConfig(onset=0.005)
+POUR_HEIGHT = 0.06  # the bottle pours from this far above the cup's rim: its neck and shoulder clear the cup [m]
+POUR_TARGET = 18  # drops the arm pours before it tips the bottle back (FILL_COUNT + a margin)
+BOTTLE_TIP = math.radians(105)  # tip of the bottle while pouring [rad]
+CANISTER_TIP = math.radians(125)  # tip of the canister while leaves fall [rad]
+# Tea leaves: no leaf particles in the scene. A portion slides out of the canister's mouth once
+# the canister is tipped past LEAF_TILT, then one more every LEAF_PERIOD while it stays tipped.
+LEAF_TILT = math.radians(100)  # [rad]
+LEAF_PERIOD = 0.5  # [s]
+LEAF_PORTIONS = 4  # portions a canister holds
+LEAF_TARGET = 2  # portions the arm tips into the pot before it tips the canister back
+POT_OPENING = 0.04  # a portion lands in the pot within this of its axis at its top [m]
+POUR_WAIT = 4.0  # longest hold tipped, waiting for the pour [s]
+
+
+def mouth_point(data: mujoco.MjData, body: int, height: float, lip: float) -> np.ndarray:
+    """World point (3,) [m] a tipped vessel pours from: its axis at ``height`` [m] above the
+    bottom, moved ``lip`` [m] toward the rim's lowest side."""
+    mat = data.xmat[body].reshape(3, 3)
+    u = mat[:, 2]
+    low = np.array([0.0, 0.0, -1.0]) + u[2] * u
+    n = float(np.linalg.norm(low))
+    return data.xpos[body] + height * u + (lip * low / n if n > 1e-6 else 0.0)
+
+
+class BottleStream(PourModel):
+    """The drink poured from a bottle: ``PourModel`` with drops leaving the low side of its mouth."""
+
+    def __init__(self, model: mujoco.MjModel, bottle_body: int, cup_body: int) -> None:
+        super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR)
+
+    def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
+        return mouth_point(data, self.vessel, *MOUTH[WC.BOTTLE])
+
+
+class LeafModel:
+    """Tea-leaf portions tipped out of a canister (see LEAF_TILT); counted in the pot or spilled.
+
+    A portion lands in the pot when the mouth is above the pot's top and within POT_OPENING of
+    its axis, with the pot upright; anywhere else it is spilled.
+    """
+
+    def __init__(self, canister_body: int, pot_body: int, portions: int = LEAF_PORTIONS) -> None:
+        self.canister, self.pot = canister_body, pot_body
+        self.remaining = portions
+        self.in_pot = 0
+        self.spilled = 0
+        self._tipped_for: float | None = None  # time since the last portion while tipped [s]
+
+    def update(self, data: mujoco.MjData, dt: float) -> None:
+        """Advances the leaves by ``dt`` [s]."""
+        up = data.xmat[self.canister].reshape(3, 3)[2, 2]
+        if math.acos(max(-1.0, min(1.0, up))) < LEAF_TILT or self.remaining <= 0:
+            self._tipped_for = None
+            return
+        if self._tipped_for is not None:
+            self._tipped_for += dt
+            if self._tipped_for < LEAF_PERIOD:
+                return
+        self._tipped_for = 0.0
+        self.remaining -= 1
+        mouth = mouth_point(data, self.canister, *MOUTH[WC.TEA_CANISTER])
+        pot_mat = data.xmat[self.pot].reshape(3, 3)
+        top = data.xpos[self.pot] + pot_mat[:, 2] * WP.TEAPOT_SPEC.height
+        if pot_mat[2, 2] > 0.9 and mouth[2] > top[2] and math.hypot(*(mouth[:2] - top[:2])) <= POT_OPENING:
+            self.in_pot += 1
+        else:
+            self.spilled += 1
+
+
+def side_grasp_quat(direction: np.ndarray, tip: float = 0.0, pitch: float = SIDE_PITCH) -> np.ndarray:
+    """TCP orientation (w, x, y, z) of a side grasp approaching along the plan ``direction`` (2,).
+
+    The approach (TCP z) is pitched ``pitch`` [rad] below horizontal; the fingers close
+    horizontally across it (TCP y), so a held upright vessel turned by ``tip`` [rad] about the
+    horizontal approach direction tilts toward one pad, a turn the pads hold by their normal
+    forces (not the weak torsional friction a turn about the closing axis would need). A positive
+    ``tip`` tilts the vessel's top toward -y of the TCP.
+    """
+    r = np.array([direction[0], direction[1], 0.0])
+    r /= np.linalg.norm(r)
+    up = np.array([0.0, 0.0, 1.0])
+    a = math.cos(pitch) * r - math.sin(pitch) * up
+    c = np.cross(up, r)
+    mat = np.column_stack([np.cross(c, a), c, a])
+    if tip:
+        k = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+        mat = (np.eye(3) + math.sin(tip) * k + (1 - math.cos(tip)) * k @ k) @ mat
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, mat.reshape(-1))
+    return q
+
+
+def _quat_mat(q: np.ndarray) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, float))
+    return m.reshape(3, 3)
+
+
+@dataclass(frozen=True)
+class Move:
+    """One segment of an :class:`ArmScript`."""
+
+    target: Callable[[], tuple | list[tuple]] | None  # TCP (pos (3,) [m], quat (4,)) world, or a list of them
+    # passed through in turn (a path), evaluated when the move starts (so it can aim at what the
+    # arm sees then); None holds the joints
+    gripper: float  # command held during the move, in [0, 1] (0 closed)
+    duration: float | None = None  # [s]; None: from the joint distance at ``speed``
+    speed: float = AC.MAX_JOINT_SPEED  # peak joint speed when ``duration`` is None [rad/s]
+    until: Callable[[], bool] | None = None  # a hold that ends once this holds (``duration`` caps it)
+    label: str = ""
+    wrap: bool = False  # take the pan and wrist_3 within (-π, π] (a free hand only: they may turn a whole turn)
+
+
+class ArmScript:
+    """Runs :class:`Move` s in order as a step-wise skill (``step(obs) -> action (7,)``, ``done``).
+
+    Like ``agents.arm.skills.PickPlaceSkill`` (IK once per move, warm-started from the last
+    joint goal; minimum-jerk joint moves; a settle hold after each), for moves in any TCP
+    orientation: side grasps, tipping a vessel to pour.
+    """
+
+    SETTLE = 0.25  # hold after each move so the position loops catch up [s]
+
+    def __init__(self, moves: list[Move], dt: float, ik: ArmIK) -> None:
+        self.moves, self.dt, self.ik = list(moves), float(dt), ik
+        self._i = -1
+        self._t = 0.0
+        self._end = 0.0
+        self._q: np.ndarray | None = None
+        self._interp: JointInterpolator | None = None
+
+    @property
+    def done(self) -> bool:
+        return self._i >= len(self.moves)
+
+    @property
+    def label(self) -> str:
+        return "done" if self.done else self.moves[max(self._i, 0)].label
+
+    def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self._q is None:
+            self._q = np.asarray(obs["qpos"], float).copy()
+            self._next(obs)
+        elif not self.done:
+            m = self.moves[self._i]
+            if (m.until is not None and m.until()) or self._t >= self._end:
+                self._next(obs)
+        if self.done:
+            return np.array([*self._q, self.moves[-1].gripper], np.float32)
+        self._t += self.dt
+        q = self._interp(self._t) if self._interp is not None else self._q
+        return np.array([*q, self.moves[self._i].gripper], np.float32)
+
+    def _next(self, obs) -> None:
+        self._i += 1
+        self._t = 0.0
+        if self.done:
+            return
+        m = self.moves[self._i]
+        if m.target is None:
+            self._interp = None
+            self._end = m.duration or 0.0
+            return
+        poses = m.target()
+        if not isinstance(poses, list):
+            poses = [poses]
+        qs, q = [self._q], self._q
+        for pos, quat in poses:
+            res = self.ik.solve(pos, quat, q, np.asarray(obs["base_pos"], float), np.asarray(obs["base_quat"], float))
+            if not res.converged:
+                raise ExpertError(f"{m.label}: TCP target {np.round(pos, 3).tolist()} is not reachable "
+                                  f"(IK error {res.pos_error * 100:.1f} cm)")
+            q = res.qpos
+            if m.wrap:
+                # The same pose with the pan and wrist_3 a whole turn nearer zero: room to turn either way.
+                q = q.copy()
+                q[[0, 5]] = (q[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
+            qs.append(q)
+        duration = m.duration or move_duration(self._q, q, m.speed)
+        self._interp = JointInterpolator(self._q, q, duration) if len(qs) == 2 else _PathInterpolator(qs, duration)
+        self._end = duration + self.SETTLE
+        self._q = q
+
+
+class _PathInterpolator:
+    """Minimum-jerk timing along a piecewise-linear joint path through IK waypoints (n+1, 6) [rad].
+
+    The waypoints are close together (a TCP path, e.g. a tip that keeps the mouth on its aim),
+    so following them in joint space keeps the tool near the Cartesian path between them.
+    """
+
+    def __init__(self, qs: list[np.ndarray], duration: float) -> None:
+        self.qs = np.asarray(qs, float)
+        seg = np.max(np.abs(np.diff(self.qs, axis=0)), axis=1)
+        self.cum = np.r_[0.0, np.cumsum(seg)] / max(float(seg.sum()), 1e-9)
+        self.duration = float(duration)
+
+    def __call__(self, t: float) -> np.ndarray:
+        s = min(max(t / self.duration, 0.0), 1.0)
+        u = s ** 3 * (10 - 15 * s + 6 * s * s)
+        i = int(np.clip(np.searchsorted(self.cum, u, side="right") - 1, 0, len(self.qs) - 2))
+        w = (u - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-9)
+        return self.qs[i] + (self.qs[i + 1] - self.qs[i]) * min(max(w, 0.0), 1.0)
+
+
+class _TipExpert(ArmExpert):
+    """Side-grasps a vessel, tips its mouth over a receptacle until the pour is done, puts it back."""
+
+    station = WC.TEA_BAR
+    tip = 0.0  # tip while pouring [rad]
+
+    def tcp(self) -> tuple[np.ndarray, np.ndarray]:
+        d, sid = self.env.data, self.robot.tcp_site_id
+        return d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3).copy()
+
+    def radial(self, xy) -> np.ndarray:
+        return np.asarray(xy[:2], float) - self.base_xy()
+
+    def held(self, name: str, point: Callable[[], np.ndarray], local: tuple[float, float], direction, tip: float):
+        """Target of a move that puts the held vessel's point ``local`` = (height, lip) (see mouth_point)
+        at ``point()`` with the grasp turned by ``tip`` [rad] about ``direction`` (2,).
+
+        The vessel's pose in the hand is measured when the move starts: wherever the grasp holds
+        it, the mouth (or bottom) goes where it is aimed, as an operator watching it would aim.
+        """
+        body = self.env.view.props[name].body
+
+        def target():
+            d = self.env.data
+            p, mat = self.tcp()
+            u = d.xmat[body].reshape(3, 3)[:, 2]
+            axis_tcp = mat.T @ (d.xpos[body] + local[0] * u - p)
+            u_tcp = mat.T @ u
+            quat = side_grasp_quat(direction, tip)
+            m1 = _quat_mat(quat)
+            u1 = m1 @ u_tcp
+            low = np.array([0.0, 0.0, -1.0]) + u1[2] * u1
+            n = float(np.linalg.norm(low))
+            lip = local[1] * low / n if n > 1e-6 else np.zeros(3)
+            return np.asarray(point(), float) - m1 @ axis_tcp - lip, quat
+        return target
+
+    def grasp_moves(self, name: str) -> list[Move]:
+        pos, _ = prop_pose(self.env.data, self.env.view, name)
+        kind = self.env.view.props[name].kind
+        r = self.radial(pos)
+        rh = np.r_[r / np.linalg.norm(r), 0.0]
+        grasp = pos + [0.0, 0.0, SIDE_GRASP_Z[kind]]
+        q = side_grasp_quat(r)
+        back = grasp - SIDE_IN * rh + [0.0, 0.0, SIDE_IN]
+        # From high above the way in: a low swing from wherever the arm is sweeps the props beside it.
+        return [Move(lambda: (back + [0.0, 0.0, SIDE_HIGH], q), 1.0, label="reach", wrap=True),
+                Move(lambda: (back, q), 1.0, 0.8, label="reach"),
+                Move(lambda: (grasp, q), 1.0, 1.0, label="approach"),
+                Move(None, 0.0, 0.6, label="grasp"),
+                Move(lambda: (grasp + [0.0, 0.0, SIDE_LIFT], q), 0.0, 0.9, label="lift")]
+
+    def put_back_moves(self, name: str, spot: np.ndarray) -> list[Move]:
+        """Carry the vessel over ``spot`` (its bottom's rest point) upright, lower, release, back out."""
+        r = self.radial(spot)
+        rh = np.r_[r / np.linalg.norm(r), 0.0]
+        rest = np.asarray(spot, float) + [0.0, 0.0, 0.004]
+        above = self.held(name, lambda: rest + [0.0, 0.0, SIDE_LIFT], (0.0, 0.0), r, 0.0)
+        down = self.held(name, lambda: rest, (0.0, 0.0), r, 0.0)
+        q = side_grasp_quat(r)
+
+        def out():
+            p, _ = self.tcp()
+            return p - SIDE_IN * rh + [0.0, 0.0, SIDE_IN], q
+        return [Move(above, 0.0, speed=SIDE_CARRY_SPEED, label="carry back"),
+                Move(down, 0.0, 1.0, label="lower"),
+                Move(None, 1.0, 0.6, label="release"),
+                Move(out, 1.0, 1.0, label="retreat")]
+
+    def pour_moves(self, name: str, mouth_at: np.ndarray, side: float, done: Callable[[], bool]) -> list[Move]:
+        """Upright over the receptacle, tip in two steps with the mouth over ``mouth_at`` (3,) [m],
+        hold until ``done()`` (or POUR_WAIT), tip back. ``side`` (+1 / -1) picks the tip direction."""
+        kind = self.env.view.props[name].kind
+        r = self.radial(mouth_at)
+        mouth = MOUTH[kind]
+        tip = side * self.tip
+        final = self.held(name, lambda: mouth_at, mouth, r, tip)
+
+        def upright():
+            # Upright where the final tipped pose holds the TCP: the vessel hangs beside the receptacle.
+            p, _ = final()
+            return p + [0.0, 0.0, 0.02], side_grasp_quat(r)
+        def path(fracs):
+            # Mouth on its aim all the way: over the receptacle, coming down as the vessel tips.
+            steps = [self.held(name, lambda h=0.05 * (1 - f) / 0.55: mouth_at + [0.0, 0.0, h], mouth, r, f * tip)
+                     for f in fracs]
+            return lambda: [f() for f in steps]
+        down = np.linspace(0.45, 1.0, 7)
+        return [Move(upright, 0.0, speed=SIDE_CARRY_SPEED, label="over"),
+                Move(path(down[:1]), 0.0, 1.2, label="tip"),
+                Move(path(down[1:]), 0.0, 3.0, label="tip"),
+                Move(None, 0.0, POUR_WAIT, until=done, label="pour"),
+                Move(path(down[::-1][1:]), 0.0, 1.6, label="untip"),
+                Move(upright, 0.0, 1.0, label="upright")]
+
+    def script(self, name: str, start: np.ndarray, mouth_at: np.ndarray, side: float, done) -> None:
+        moves = self.grasp_moves(name) + self.pour_moves(name, mouth_at, side, done) + self.put_back_moves(name, start)
+        self._skills = [ArmScript(moves, self.dt, shared_ik())]
+
+    def spot_near(self, name: str, xy: np.ndarray) -> np.ndarray:
+        """A free spot for vessel ``name`` (clear way in) on the same side of the arm as ``xy``.
+
+        Within NEAR_ANGLE of ``xy`` about the base: a carry half round the arm swung the held
+        vessel through the arm's own base and the props beside it (4 of 10 dispense_drink seeds).
+        """
+        rel = np.asarray(xy[:2]) - self.base_xy()
+        aim = math.atan2(rel[1], rel[0])
+        for _ in range(200):
+            spot = self.free_spot(name, SIDE_REACH, behind=SIDE_IN + 0.02)
+            r = spot[:2] - self.base_xy()
+            if abs((math.atan2(r[1], r[0]) - aim + math.pi) % (2 * math.pi) - math.pi) <= NEAR_ANGLE:
+                return spot
+        raise ExpertError(f"{self.task.name}: no free spot for {name} near {np.round(xy[:2], 2).tolist()}")
+
+    def keep_clear(self, xy, radius: float, keep: set[str]) -> None:
+        """Moves the props (but ``keep``) off the disc (xy, radius) [m] and keeps it free for the
+        rest of the setup (setup only)."""
+        self.clear_disc(xy, radius, keep)
+        self._reserved.append((float(xy[0]), float(xy[1]), radius))
+
+    def pour_clear(self, mouth_at: np.ndarray, side: float, reach: float, keep: set[str]) -> None:
+        """Clears the bar where the hand and vessel hang while pouring (setup only)."""
+        r = self.radial(mouth_at)
+        r = r / np.linalg.norm(r)
+        c = np.array([-r[1], r[0]])  # the TCP's y: a positive tip puts the mouth toward -y
+        hand = np.asarray(mouth_at[:2]) + side * reach * c
+        self.keep_clear(hand, 0.12, keep)
+        self.way_clear(hand, keep)  # the wrist and forearm behind the tipping hand
+
+    def way_clear(self, spot: np.ndarray, keep: set[str]) -> None:
+        """Clears the way of a side grasp at ``spot``: the wrist comes down WAY_BACK behind the hand,
+        where it struck cups and bottles (setup only)."""
+        r = self.radial(spot)
+        self.keep_clear(np.asarray(spot[:2]) - WAY_BACK * r / np.linalg.norm(r), WAY_RADIUS, keep)
+
+
+class BrewTea(_TipExpert):
+    """The tea's canister side-grasped, tipped over the teapot until leaves are in, put back."""
+
+    tip = CANISTER_TIP
+
+    def setup(self) -> None:
+        self.tidy()
+        view, d = self.env.view, self.env.data
+        pot, can = L._teapot(view, self.params), L._canister(view, self.params)
+        self.place(pot, self.spot_or_relay(pot, (0.42, 0.55)))
+        side = float(self.rng.choice((-1.0, 1.0)))
+        ppos, _ = prop_pose(d, view, pot)
+        mouth_at = ppos + [0.0, 0.0, WP.TEAPOT_SPEC.height + 0.07]
+        self.pour_clear(mouth_at, side, 0.04, {pot, can})
+        self.place(can, self.spot_near(can, mouth_at))
+        start, _ = prop_pose(d, view, can)
+        self.way_clear(start, {pot, can})
+        self._reserved = []
+        self.leaves = LeafModel(view.props[can].body, view.props[pot].body)
+        self.script(can, start, mouth_at, side, lambda: self.leaves.in_pot >= LEAF_TARGET)
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        self.leaves.update(self.env.data, dt)
+        state.leaves_in_pot = self.leaves.in_pot
+        state.spill_count = self.leaves.spilled
+
+
+class DispenseDrink(_TipExpert):
+    """The bar's bottle side-grasped, tipped over the cup until it holds POUR_TARGET drops, put back."""
+
+    tip = BOTTLE_TIP
+
+    def setup(self) -> None:
+        self.tidy()
+        view, d = self.env.view, self.env.data
+        cup, bottle = L._bar_cup(view, self.params), L._bar_bottle(view, self.params)
+        self.place(cup, self.spot_or_relay(cup, (0.42, 0.55)))
+        side = float(self.rng.choice((-1.0, 1.0)))
+        mouth_at = rim_centre(d, view.props[cup].body) + [0.0, 0.0, POUR_HEIGHT]
+        self.pour_clear(mouth_at, side, 0.12, {cup, bottle})
+        self.place(bottle, self.spot_near(bottle, mouth_at))
+        start, _ = prop_pose(d, view, bottle)
+        self.way_clear(start, {cup, bottle})
+        self._reserved = []
+        self.stream = BottleStream(self.env.model, view.props[bottle].body, view.props[cup].body)
+        self.script(bottle, start, mouth_at, side, lambda: self.stream.in_cup >= POUR_TARGET)
+
+    def monitor(self, state: TaskState, dt: float) -> None:
+        self.stream.update(self.env.data, dt)
+        state.liquid_in_cup = self.stream.in_cup
+        state.spill_count = self.stream.spilled
+
+
 EXPERTS: dict[str, type[Expert]] = {
     "cook_dumplings": CookDumplings,
     "plate_fruit": PlateFruit,
     "load_dish_rack": LoadDishRack,
+    "brew_tea": BrewTea,
+    "dispense_drink": DispenseDrink,
 }
