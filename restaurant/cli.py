@@ -66,14 +66,21 @@ def _run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from restaurant.report import Report
-    from restaurant.run import run_trials
+    from restaurant.run import run_trials, with_policies
     from restaurant.scenario import SCENARIOS, load_scenario, scenario_path
 
     source = str(scenario_path(args.scenario)) if args.scenario in SCENARIOS else args.scenario
-    sc = load_scenario(source)  # validate first: a bad file runs nothing, writes nothing
+    policies = {}
+    for item in args.policy:
+        rtype, sep, name = item.partition("=")
+        if not sep or not rtype or not name:
+            raise RestaurantError(f"--policy: expected TYPE=NAME (e.g. g1=expert), got {item!r}")
+        policies[rtype] = name
+    sc = with_policies(load_scenario(source), policies)  # validate first: a bad file runs nothing, writes nothing
     n = sc.trials if args.trials is None else args.trials
     seed = sc.seed if args.seed is None else args.seed
-    out = Path(args.out) if args.out else Path("out") / f"{sc.name}_seed{seed}"
+    tag = "".join(f"_{k}-{Path(v).name}" for k, v in sorted(policies.items()))
+    out = Path(args.out) if args.out else Path("out") / f"{sc.name}_seed{seed}{tag}"
     report_path = out / "report.json"
     if report_path.exists() and not args.resume and not args.force:
         raise RestaurantError(f"{report_path} exists: pass --resume to continue it or --force to start over")
@@ -93,7 +100,7 @@ def _run(args: argparse.Namespace) -> int:
             bar.update(job, completed=Report.load(report_path).n)
         rep = run_trials(source, trials=n, seed=seed, report_path=report_path, workers=args.workers,
                          use_ray=use_ray, ray_address=args.ray or None, resume=args.resume, rrd=args.rrd,
-                         on_trial=on_trial)
+                         policies=policies, on_trial=on_trial)
     rep.plot_task_success(out / "task_success.png")
     rep.plot_gantt(out / "gantt.png")
     Console().print(rep.summary_table())
@@ -147,7 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=int, default=1, help="trials in parallel worker processes")
     run.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run trials on Ray (optional extra); no address = a local Ray")
-    run.add_argument("--out", default=None, help="output folder (default: out/<scenario>_seed<seed>)")
+    run.add_argument("--policy", action="append", default=[], metavar="TYPE=NAME",
+                     help="policy of every robot of a type, overriding the scenario (e.g. g1=expert for the "
+                          "scripted oracle, g1=path/to/checkpoint); repeatable")
+    run.add_argument("--out", default=None, help="output folder (default: out/<scenario>_seed<seed>[_<type>-<policy>])")
     run.add_argument("--rrd", default=None, help="Rerun recording; with several trials FILE-<trial>.rrd each")
     run.add_argument("--resume", action="store_true", help="continue the report in --out: run only missing trials")
     run.add_argument("--force", action="store_true", help="overwrite an existing report in --out")

@@ -12,7 +12,7 @@ the trials it finished, and ``resume=True`` runs only the missing ones.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,12 +32,28 @@ def rrd_path(rrd: str | Path | None, index: int, n_trials: int) -> str | None:
     return str(p.with_name(f"{p.stem}-{index}{p.suffix or '.rrd'}"))
 
 
-def _load(source: str, seed: int) -> Scenario:
-    sc = load_scenario(source)
+def with_policies(scenario: Scenario, policies: Mapping[str, str] | None) -> Scenario:
+    """The scenario with every robot of a type in ``policies`` (type -> policy name) switched to it."""
+    if not policies:
+        return scenario
+    from restaurant.scenario import ROBOT_TYPES, RobotEntry, check_policy
+
+    for rtype, policy in policies.items():
+        if rtype not in ROBOT_TYPES:
+            raise RestaurantError(f"--policy {rtype}={policy}: unknown robot type {rtype!r} "
+                                  f"(expected one of {', '.join(ROBOT_TYPES)})")
+        check_policy(f"--policy {rtype}", policy, rtype, None)
+    robots = tuple(RobotEntry(r.id, r.type, policies.get(r.type, r.policy)) for r in scenario.robots)
+    return replace(scenario, robots=robots)
+
+
+def _load(source: str, seed: int, policies: Mapping[str, str] | None = None) -> Scenario:
+    sc = with_policies(load_scenario(source), policies)
     return sc if sc.seed == seed else replace(sc, seed=seed)
 
 
-def trial_job(source: str, seed: int, index: int, rrd: str | None) -> dict[str, Any]:
+def trial_job(source: str, seed: int, index: int, rrd: str | None,
+              policies: Mapping[str, str] | None = None) -> dict[str, Any]:
     """One trial in whatever process runs it; returns the trial as plain data (picklable).
 
     A fault the trial did not catch ends this trial only, with the error as its reason.
@@ -45,7 +61,7 @@ def trial_job(source: str, seed: int, index: int, rrd: str | None) -> dict[str, 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from restaurant.trial import run_trial
 
-    scenario = _load(source, seed)
+    scenario = _load(source, seed, policies)
     try:
         return run_trial(scenario, index, rrd=rrd).to_dict()
     except RestaurantError:
@@ -62,17 +78,18 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _iter_local(source: str, seed: int, todo: list[int], rrds: dict[int, str | None], workers: int) -> Iterable[dict]:
+def _iter_local(source: str, seed: int, todo: list[int], rrds: dict[int, str | None], workers: int,
+                policies: Mapping[str, str] | None) -> Iterable[dict]:
     if workers <= 1:
         _worker_init()
         for i in todo:
-            yield trial_job(source, seed, i, rrds[i])
+            yield trial_job(source, seed, i, rrds[i], policies)
         return
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no forked EGL or Zenoh state
     with ctx.Pool(min(workers, len(todo)), initializer=_worker_init, maxtasksperchild=None) as pool:
-        jobs = [pool.apply_async(trial_job, (source, seed, i, rrds[i])) for i in todo]
+        jobs = [pool.apply_async(trial_job, (source, seed, i, rrds[i], dict(policies or {}))) for i in todo]
         pending = list(jobs)
         while pending:
             for j in list(pending):
@@ -83,7 +100,8 @@ def _iter_local(source: str, seed: int, todo: list[int], rrds: dict[int, str | N
                 pending[0].wait(0.2)
 
 
-def _iter_ray(source: str, seed: int, todo: list[int], rrds: dict[int, str | None], address: str | None) -> Iterable[dict]:
+def _iter_ray(source: str, seed: int, todo: list[int], rrds: dict[int, str | None], address: str | None,
+              policies: Mapping[str, str] | None) -> Iterable[dict]:
     try:
         import ray
     except ImportError:
@@ -93,8 +111,8 @@ def _iter_ray(source: str, seed: int, todo: list[int], rrds: dict[int, str | Non
         ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
                  runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     try:
-        remote = ray.remote(num_cpus=1)(lambda s, sd, i, r: (_worker_init(), trial_job(s, sd, i, r))[1])
-        refs = [remote.remote(source, seed, i, rrds[i]) for i in todo]
+        remote = ray.remote(num_cpus=1)(lambda s, sd, i, r, p: (_worker_init(), trial_job(s, sd, i, r, p))[1])
+        refs = [remote.remote(source, seed, i, rrds[i], dict(policies or {})) for i in todo]
         while refs:
             done, refs = ray.wait(refs, num_returns=1)
             for ref in done:
@@ -106,7 +124,7 @@ def _iter_ray(source: str, seed: int, todo: list[int], rrds: dict[int, str | Non
 
 def run_trials(source: str | Path, *, trials: int | None = None, seed: int | None = None, report_path: str | Path,
                workers: int = 1, ray_address: str | None = None, use_ray: bool = False, resume: bool = False,
-               rrd: str | Path | None = None,
+               rrd: str | Path | None = None, policies: Mapping[str, str] | None = None,
                on_trial: Callable[[TrialResult, Report], None] | None = None) -> Report:
     """Runs the scenario's trials and writes the report after each; returns the final report.
 
@@ -119,12 +137,13 @@ def run_trials(source: str | Path, *, trials: int | None = None, seed: int | Non
         use_ray / ray_address: run trials as Ray tasks (``None`` address = a local Ray).
         resume: keep the trials already in ``report_path`` and run only the others.
         rrd: Rerun recording path (see :func:`rrd_path`).
+        policies: robot type -> policy, overriding the scenario's (e.g. ``{"g1": "expert"}``).
         on_trial: called after each finished trial with it and the report so far.
     """
     from restaurant.trial import check_policies
 
     source = str(source)
-    scenario = load_scenario(source)
+    scenario = with_policies(load_scenario(source), policies)
     if seed is not None:
         scenario = replace(scenario, seed=seed)
     n = scenario.trials if trials is None else trials
@@ -139,8 +158,8 @@ def run_trials(source: str | Path, *, trials: int | None = None, seed: int | Non
         raise RestaurantError(f"cannot resume {str(report_path)!r}: it holds trials {extra}, beyond --trials {n}")
     todo = [i for i in range(n) if i not in report.done_indices()]
     rrds = {i: rrd_path(rrd, i, n) for i in todo}
-    it = (_iter_ray(source, scenario.seed, todo, rrds, ray_address) if use_ray
-          else _iter_local(source, scenario.seed, todo, rrds, workers))
+    it = (_iter_ray(source, scenario.seed, todo, rrds, ray_address, policies) if use_ray
+          else _iter_local(source, scenario.seed, todo, rrds, workers, policies))
     for d in it:
         trial = TrialResult.from_dict(d)
         report = report.with_trial(trial)

@@ -201,7 +201,8 @@ def _policy_names() -> list[str]:
     return sorted(REGISTRY)
 
 
-def _check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
+def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
+    """Raises :class:`ScenarioError` (naming ``path``) unless ``policy`` can drive a ``rtype`` robot."""
     if policy == EXPERT:
         return
     if rtype != "g1":
@@ -344,7 +345,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         seen.add(r.id)
         policy = r.policy if r.policy is not None else raw.policies.get(r.type, EXPERT)
         where = f"robots[{i}].policy" if r.policy is not None else f"policies.{r.type}"
-        _check_policy(where, policy, r.type, base)
+        check_policy(where, policy, r.type, base)
         robots.append(RobotEntry(r.id, r.type, policy))
     robots_t = tuple(robots)
 

@@ -182,3 +182,25 @@ def test_trials_on_a_local_ray_match_local_workers(tmp_path) -> None:
     on_ray = run_trials(src, trials=2, report_path=tmp_path / "ray.json", use_ray=True)
     assert on_ray == local
     assert (tmp_path / "ray.json").read_bytes() == (tmp_path / "local.json").read_bytes()
+
+
+@pytest.mark.parametrize("arg, message", [
+    ("g1", "--policy: expected TYPE=NAME (e.g. g1=expert), got 'g1'"),
+    ("g2=expert", "--policy g2=expert: unknown robot type 'g2' (expected one of arm, courier, g1)"),
+    ("courier=dual_tower_default", "--policy courier: a courier robot runs the 'expert' policy only, got 'dual_tower_default'"),
+    ("g1=dual_towr_default", "--policy g1: unknown policy 'dual_towr_default' (expected 'expert', "),
+])
+def test_bad_policy_override(tmp_path, capsys, arg, message) -> None:
+    out = tmp_path / "out"
+    assert main(["run", "smoke", "--policy", arg, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"restaurant: error: {message}") and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_policy_override_switches_every_robot_of_the_type() -> None:
+    from restaurant.run import with_policies
+    from restaurant.scenario import load_scenario
+
+    sc = with_policies(load_scenario(scenario_path("smoke")), {"g1": "expert"})
+    assert {(r.type, r.policy) for r in sc.robots} == {("g1", "expert"), ("courier", "expert"), ("arm", "expert")}
