@@ -55,7 +55,7 @@ class _RobotIn(_Strict):
 
 class _BusIn(_Strict):
     zenoh_config: StrictStr | None = None
-    barrier_timeout_s: Number = 0.5
+    barrier_timeout_s: Number = 5.0
 
 
 class _ScenarioIn(_Strict):

@@ -28,7 +28,8 @@ robots:
   - {id: arm_1, type: arm}
 bus:
   zenoh_config: null           # null = in-process loopback peer, multicast scouting off
-  barrier_timeout_s: 0.5       # bound of the deterministic tick barrier [s wall clock]
+  barrier_timeout_s: 5.0       # bound of the deterministic tick barrier [s wall clock]; generous: a loaded
+                               # machine must not turn a slow delivery into a lost message
 service:
   # stations: omitted = every station of the floor plan at its working point (tables at
   # their service pose, counters at their approach point, docks at the dock pose), read
