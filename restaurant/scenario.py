@@ -53,9 +53,18 @@ class _RobotIn(_Strict):
     policy: StrictStr | None = None
 
 
+class _BusFaultsIn(_Strict):
+    drop: Number = 0.0
+    delay: Number = 0.0
+    max_delay_ticks: StrictInt = 3
+    duplicate: Number = 0.0
+    reorder: Number = 0.0
+
+
 class _BusIn(_Strict):
     zenoh_config: StrictStr | None = None
     barrier_timeout_s: Number = 5.0
+    faults: _BusFaultsIn | None = None
 
 
 class _ScenarioIn(_Strict):
@@ -126,6 +135,7 @@ class BusSpec:
 
     zenoh_config: str | None  # path of a Zenoh JSON5 config file; None = in-process loopback peer
     barrier_timeout_s: float  # bound of the deterministic tick barrier [s wall clock]
+    faults: Any = None  # scheduler.bus.FaultSpec: seeded drop / delay / duplicate / reorder, or None
 
 
 @dataclass(frozen=True)
@@ -320,6 +330,15 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         raise ScenarioError(f"n_guests: must be >= 0, got {raw.n_guests}")
     if not (raw.bus.barrier_timeout_s > 0 and math.isfinite(raw.bus.barrier_timeout_s)):
         raise ScenarioError(f"bus.barrier_timeout_s: must be > 0, got {raw.bus.barrier_timeout_s}")
+    faults = None
+    if raw.bus.faults is not None:
+        from scheduler.bus import FaultSpec
+
+        f = raw.bus.faults
+        try:
+            faults = FaultSpec(float(f.drop), float(f.delay), int(f.max_delay_ticks), float(f.duplicate), float(f.reorder))
+        except SchedulerConfigError as err:
+            raise ScenarioError(f"bus.{err}") from None
     base = Path(source).parent if source else None
     if raw.bus.zenoh_config is not None:
         zp = Path(raw.bus.zenoh_config)
@@ -390,7 +409,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         policy_latency_s=MappingProxyType({k: float(v) for k, v in sorted(raw.policy_latency_s.items())}),
         control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
-        bus=BusSpec(raw.bus.zenoh_config, float(raw.bus.barrier_timeout_s)), source=source,
+        bus=BusSpec(raw.bus.zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
     )
 
 

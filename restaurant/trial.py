@@ -50,7 +50,7 @@ import numpy as np
 from restaurant.errors import RestaurantError
 from restaurant.report import Interval, TaskRecord, TrialResult, busy_from_intervals, intervals_from_events
 from restaurant.scenario import EXPERT, RobotEntry, Scenario
-from scheduler.bus import BusConfig, RobotClient, ZenohSchedulerBus
+from scheduler.bus import BusConfig, FaultInjector, RobotClient, ZenohSchedulerBus
 from scheduler.core import ServiceScheduler
 from scheduler.events import EventKind, Outcome
 from scheduler.lockstep import run_lockstep
@@ -481,7 +481,9 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
     failure = ""  # a fault that ended the trial
     try:
         with timers.part("scheduler+bus"):
-            bus = ZenohSchedulerBus(bus_cfg)
+            # Message faults (scenario bus.faults) hit what the scheduler consumes, seeded per trial.
+            injector = FaultInjector(scenario.bus.faults, seed + 1) if scenario.bus.faults is not None else None
+            bus = ZenohSchedulerBus(bus_cfg, injector=injector)
             links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
             bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
             sched = ServiceScheduler(svc, bus, scenario.dispatcher, seed=seed)

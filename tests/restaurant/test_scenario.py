@@ -64,6 +64,7 @@ def test_station_forms() -> None:
 def test_per_robot_policy_overrides_type() -> None:
     d = _smoke()
     d["robots"][1]["policy"] = "dual_mask_default"
+    d["robots"][0]["policy"] = EXPERT
     d["policy_latency_s"] = {"dual_mask_default": 0.3}
     sc = scenario_from_dict(d)
     assert [r.policy for r in sc.robots[:2]] == [EXPERT, "dual_mask_default"]
@@ -108,7 +109,9 @@ BAD: list[tuple[str, object, str]] = [
      "dispatcher: unknown dispatcher 'earliest_finsh' (expected one of earliest_finish, least_busy, nearest_idle); "
      "did you mean 'earliest_finish'?"),
     ("unknown nested key", _set("bus", {"port": 7447}),
-     "bus.port: unknown key (valid keys: barrier_timeout_s, zenoh_config)"),
+     "bus.port: unknown key (valid keys: barrier_timeout_s, faults, zenoh_config)"),
+    ("message drop out of range", _set("bus", {"faults": {"drop": 1.5}}),
+     "bus.faults.drop: must be in [0, 1], got 1.5"),
     ("unknown robot key", _set("robots.0.home", "dock_0"),
      "robots[0].home: unknown key (valid keys: id, policy, type)"),
     ("wrong type", _set("control_dt", "fast"),
@@ -126,8 +129,9 @@ BAD: list[tuple[str, object, str]] = [
     ("missing checkpoint", _set("robots.0.policy", "ckpt/none.safetensors"),
      "robots[0].policy: checkpoint 'ckpt/none.safetensors' does not exist"),
     ("negative latency", _set("policy_latency_s", {"expert": -0.1}), "policy_latency_s.expert: must be >= 0, got -0.1"),
-    ("latency of an unused policy", _set("policy_latency_s", {"dual_tower_default": 0.048}),
-     "policy_latency_s.dual_tower_default: no robot runs policy 'dual_tower_default' (policies in use: expert)"),
+    ("latency of an unused policy", _set("policy_latency_s", {"dual_mask_default": 0.048}),
+     "policy_latency_s.dual_mask_default: no robot runs policy 'dual_mask_default' (policies in use: "
+     "dual_tower_default, expert)"),
     ("missing menu", _set("service.menu", DELETE), "service.menu: need at least one order template"),
     ("task with no capable robot", lambda d: (_set("robots", d["robots"][:4])(d), _set("service.robots", d["service"]["robots"][:4])(d))[-1],
      "service.menu[0].nodes[2].task: a task with no capable robot: 'cook_dumplings' needs a robot of type arm, "

@@ -204,3 +204,14 @@ def test_policy_override_switches_every_robot_of_the_type() -> None:
 
     sc = with_policies(load_scenario(scenario_path("smoke")), {"g1": "expert"})
     assert {(r.type, r.policy) for r in sc.robots} == {("g1", "expert"), ("courier", "expert"), ("arm", "expert")}
+
+
+def test_lost_messages_are_survived_deterministically(tmp_path) -> None:
+    """Seeded message loss on the bus: the scheduler resends, the trials end, the report repeats byte for byte."""
+    src = _tiny(tmp_path, bus={"faults": {"drop": 0.3, "duplicate": 0.1, "delay": 0.1}})
+    a = run_trials(src, trials=2, report_path=tmp_path / "a.json")
+    run_trials(src, trials=2, report_path=tmp_path / "b.json")
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    assert a.n == 2 and all(t.tasks for t in a.trials)
+    clean = run_trials(_tiny(tmp_path), trials=2, report_path=tmp_path / "c.json")
+    assert a != clean  # the faults did reach the scheduler
