@@ -450,7 +450,11 @@ class SimRobot:
 # -- one trial ----------------------------------------------------------------------------
 def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers):
     if entry.type == "g1" and entry.policy != EXPERT:
-        return PolicyDriver(load_policy(entry.policy, scenario.source), scenario.latency(entry.id), timers)
+        from taoda_policy.policy import TaoDaPolicy
+
+        loaded = load_policy(entry.policy, scenario.source)
+        # One policy per robot (its own held route, progress and noise), the weights shared.
+        return PolicyDriver(TaoDaPolicy(loaded.model, loaded.config), scenario.latency(entry.id), timers)
     return ExpertDriver()
 
 
