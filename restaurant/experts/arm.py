@@ -299,11 +299,14 @@ class LoadDishRack(ArmExpert):
 SIDE_PITCH = 0.45  # a side grasp's approach is pitched this far below horizontal: the wrist clears the top [rad]
 SIDE_IN = 0.1  # a side grasp comes in from this far back (toward the base) and as far up [m]
 SIDE_REACH = (0.46, 0.62)  # side-grasped vessels start this far from the arm's base [m]
+# Bystanders next to the base are swept by the forearm and wrist of side grasps (cups 0.23 m off it were).
+BASE_CLEAR = 0.32  # [m]
+POUR_CLEAR = 0.32  # no other prop within this of the hand while it pours [m]
 WAY_BACK, WAY_RADIUS = 0.17, 0.11  # disc kept free behind a side grasp, toward the base [m]
 NEAR_ANGLE = math.radians(70)  # a vessel starts within this of its receptacle, about the arm's base [rad]
 SIDE_HIGH = 0.15  # a side grasp's way in starts this far above its start [m]
 SIDE_LIFT = 0.15  # a side-grasped vessel is lifted this far before it is carried [m]
-SIDE_CARRY_SPEED = 1.0  # peak joint speed of moves with a vessel in hand [rad/s]
+SIDE_CARRY_SPEED = 1.3  # peak joint speed of moves with a vessel in hand [rad/s]
 SIDE_GRASP_Z = {WC.TEA_CANISTER: 0.06, WC.BOTTLE: 0.09}  # TCP height above the bottom in a side grasp [m]
 # Mouths: where leaves or drops leave a tipped vessel. Its axis point at ``height`` plus ``lip``
 # toward the low side of the rim (what pours over first).
@@ -314,7 +317,7 @@ MOUTH = {WC.TEA_CANISTER: (WP.CANISTER_SPEC.height, WP.CANISTER_SPEC.radius),
 # so it starts to pour at ~80 degrees of tilt; a drop leaves as soon as the lip is below it.
 BOTTLE_FILL_HEIGHT = 0.15  # [m]
 BOTTLE_POUR = PourConfig(onset=0.005)
-POUR_HEIGHT = 0.06  # the bottle pours from this far above the cup's rim: its neck and shoulder clear the cup [m]
+POUR_HEIGHT = 0.07  # the bottle pours from this far above the cup's rim: its neck and shoulder clear the cup [m]
 POUR_TARGET = 18  # drops the arm pours before it tips the bottle back (FILL_COUNT + a margin)
 BOTTLE_TIP = math.radians(105)  # tip of the bottle while pouring [rad]
 CANISTER_TIP = math.radians(125)  # tip of the canister while leaves fall [rad]
@@ -325,7 +328,7 @@ LEAF_PERIOD = 0.5  # [s]
 LEAF_PORTIONS = 4  # portions a canister holds
 LEAF_TARGET = 2  # portions the arm tips into the pot before it tips the canister back
 POT_OPENING = 0.04  # a portion lands in the pot within this of its axis at its top [m]
-POUR_WAIT = 4.0  # longest hold tipped, waiting for the pour [s]
+POUR_AIM, POUR_AIMS = 0.8, 6  # the tipped vessel is re-aimed this often [s], at most this many times
 
 
 def mouth_point(data: mujoco.MjData, body: int, height: float, lip: float) -> np.ndarray:
@@ -435,7 +438,7 @@ class ArmScript:
     orientation: side grasps, tipping a vessel to pour.
     """
 
-    SETTLE = 0.25  # hold after each move so the position loops catch up [s]
+    SETTLE = 0.15  # hold after each move so the position loops catch up [s]
 
     def __init__(self, moves: list[Move], dt: float, ik: ArmIK) -> None:
         self.moves, self.dt, self.ik = list(moves), float(dt), ik
@@ -534,7 +537,7 @@ class _TipExpert(ArmExpert):
 
     def held(self, name: str, point: Callable[[], np.ndarray], local: tuple[float, float], direction, tip: float):
         """Target of a move that puts the held vessel's point ``local`` = (height, lip) (see mouth_point)
-        at ``point()`` with the grasp turned by ``tip`` [rad] about ``direction`` (2,).
+        at ``point()`` with the vessel tilted by ``tip`` [rad] about the plan ``direction`` (2,).
 
         The vessel's pose in the hand is measured when the move starts: wherever the grasp holds
         it, the mouth (or bottom) goes where it is aimed, as an operator watching it would aim.
@@ -547,7 +550,11 @@ class _TipExpert(ArmExpert):
             u = d.xmat[body].reshape(3, 3)[:, 2]
             axis_tcp = mat.T @ (d.xpos[body] + local[0] * u - p)
             u_tcp = mat.T @ u
-            quat = side_grasp_quat(direction, tip)
+            # ``tip`` is the vessel's tilt about ``direction``: less what it already leans in the hand.
+            rh = np.r_[np.asarray(direction[:2], float) / np.linalg.norm(direction[:2]), 0.0]
+            c = np.cross([0.0, 0.0, 1.0], rh)
+            u0 = _quat_mat(side_grasp_quat(direction)) @ u_tcp
+            quat = side_grasp_quat(direction, tip - math.atan2(-u0 @ c, u0[2]))
             m1 = _quat_mat(quat)
             u1 = m1 @ u_tcp
             low = np.array([0.0, 0.0, -1.0]) + u1[2] * u1
@@ -586,11 +593,11 @@ class _TipExpert(ArmExpert):
         return [Move(above, 0.0, speed=SIDE_CARRY_SPEED, label="carry back"),
                 Move(down, 0.0, 1.0, label="lower"),
                 Move(None, 1.0, 0.6, label="release"),
-                Move(out, 1.0, 1.0, label="retreat")]
+                Move(out, 1.0, 0.8, label="retreat")]
 
     def pour_moves(self, name: str, mouth_at: np.ndarray, side: float, done: Callable[[], bool]) -> list[Move]:
         """Upright over the receptacle, tip in two steps with the mouth over ``mouth_at`` (3,) [m],
-        hold until ``done()`` (or POUR_WAIT), tip back. ``side`` (+1 / -1) picks the tip direction."""
+        hold until ``done()`` (re-aimed POUR_AIMS times at most), tip back. ``side`` (+1 / -1) picks the tip direction."""
         kind = self.env.view.props[name].kind
         r = self.radial(mouth_at)
         mouth = MOUTH[kind]
@@ -598,9 +605,10 @@ class _TipExpert(ArmExpert):
         final = self.held(name, lambda: mouth_at, mouth, r, tip)
 
         def upright():
-            # Upright where the final tipped pose holds the TCP: the vessel hangs beside the receptacle.
+            # Upright above where the final tipped pose holds the TCP: the vessel hangs beside the
+            # receptacle, its bottom above the rim (a lower one brushed the cup on the way back).
             p, _ = final()
-            return p + [0.0, 0.0, 0.02], side_grasp_quat(r)
+            return p + [0.0, 0.0, 0.06], side_grasp_quat(r)
         def path(fracs):
             # Mouth on its aim all the way: over the receptacle, coming down as the vessel tips.
             steps = [self.held(name, lambda h=0.05 * (1 - f) / 0.55: mouth_at + [0.0, 0.0, h], mouth, r, f * tip)
@@ -608,11 +616,13 @@ class _TipExpert(ArmExpert):
             return lambda: [f() for f in steps]
         down = np.linspace(0.45, 1.0, 7)
         return [Move(upright, 0.0, speed=SIDE_CARRY_SPEED, label="over"),
-                Move(path(down[:1]), 0.0, 1.2, label="tip"),
-                Move(path(down[1:]), 0.0, 3.0, label="tip"),
-                Move(None, 0.0, POUR_WAIT, until=done, label="pour"),
-                Move(path(down[::-1][1:]), 0.0, 1.6, label="untip"),
-                Move(upright, 0.0, 1.0, label="upright")]
+                Move(path(down[:1]), 0.0, 0.9, label="tip"),
+                Move(path(down[1:]), 0.0, 2.2, label="tip"),
+                # Aimed afresh every POUR_AIM: a vessel that turns in the grip as it tips
+                # (a bottle leaned 15 degrees back in some seeds) is tipped on and re-centred.
+                *[Move(final, 0.0, POUR_AIM, until=done, label="pour") for _ in range(POUR_AIMS)],
+                Move(path(down[::-1][1:]), 0.0, 1.2, label="untip"),
+                Move(upright, 0.0, 0.8, label="upright")]
 
     def script(self, name: str, start: np.ndarray, mouth_at: np.ndarray, side: float, done) -> None:
         moves = self.grasp_moves(name) + self.pour_moves(name, mouth_at, side, done) + self.put_back_moves(name, start)
@@ -644,9 +654,8 @@ class _TipExpert(ArmExpert):
         r = self.radial(mouth_at)
         r = r / np.linalg.norm(r)
         c = np.array([-r[1], r[0]])  # the TCP's y: a positive tip puts the mouth toward -y
-        hand = np.asarray(mouth_at[:2]) + side * reach * c
-        self.keep_clear(hand, 0.12, keep)
-        self.way_clear(hand, keep)  # the wrist and forearm behind the tipping hand
+        # The wrist swings down beside the tipping hand, as far as 0.3 m from it (it struck a canister).
+        self.keep_clear(np.asarray(mouth_at[:2]) + side * reach * c, POUR_CLEAR, keep)
 
     def way_clear(self, spot: np.ndarray, keep: set[str]) -> None:
         """Clears the way of a side grasp at ``spot``: the wrist comes down WAY_BACK behind the hand,
@@ -655,23 +664,30 @@ class _TipExpert(ArmExpert):
         self.keep_clear(np.asarray(spot[:2]) - WAY_BACK * r / np.linalg.norm(r), WAY_RADIUS, keep)
 
 
+    def begin(self, keep: set[str]) -> None:
+        """Tidies the bar and keeps BASE_CLEAR around the arm's base free (setup only)."""
+        self.tidy()
+        self.keep_clear(self.base_xy(), BASE_CLEAR, keep)
+        self._reserved = []
+
+
 class BrewTea(_TipExpert):
     """The tea's canister side-grasped, tipped over the teapot until leaves are in, put back."""
 
     tip = CANISTER_TIP
 
     def setup(self) -> None:
-        self.tidy()
         view, d = self.env.view, self.env.data
         pot, can = L._teapot(view, self.params), L._canister(view, self.params)
+        self.begin(set())
         self.place(pot, self.spot_or_relay(pot, (0.42, 0.55)))
         side = float(self.rng.choice((-1.0, 1.0)))
         ppos, _ = prop_pose(d, view, pot)
-        mouth_at = ppos + [0.0, 0.0, WP.TEAPOT_SPEC.height + 0.07]
-        self.pour_clear(mouth_at, side, 0.04, {pot, can})
+        mouth_at = ppos + [0.0, 0.0, WP.TEAPOT_SPEC.height + 0.08]
         self.place(can, self.spot_near(can, mouth_at))
         start, _ = prop_pose(d, view, can)
         self.way_clear(start, {pot, can})
+        self.pour_clear(mouth_at, side, 0.04, {pot, can})
         self._reserved = []
         self.leaves = LeafModel(view.props[can].body, view.props[pot].body)
         self.script(can, start, mouth_at, side, lambda: self.leaves.in_pot >= LEAF_TARGET)
@@ -688,16 +704,16 @@ class DispenseDrink(_TipExpert):
     tip = BOTTLE_TIP
 
     def setup(self) -> None:
-        self.tidy()
         view, d = self.env.view, self.env.data
         cup, bottle = L._bar_cup(view, self.params), L._bar_bottle(view, self.params)
+        self.begin(set())
         self.place(cup, self.spot_or_relay(cup, (0.42, 0.55)))
         side = float(self.rng.choice((-1.0, 1.0)))
         mouth_at = rim_centre(d, view.props[cup].body) + [0.0, 0.0, POUR_HEIGHT]
-        self.pour_clear(mouth_at, side, 0.12, {cup, bottle})
         self.place(bottle, self.spot_near(bottle, mouth_at))
         start, _ = prop_pose(d, view, bottle)
         self.way_clear(start, {cup, bottle})
+        self.pour_clear(mouth_at, side, 0.12, {cup, bottle})
         self._reserved = []
         self.stream = BottleStream(self.env.model, view.props[bottle].body, view.props[cup].body)
         self.script(bottle, start, mouth_at, side, lambda: self.stream.in_cup >= POUR_TARGET)
