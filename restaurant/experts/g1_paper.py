@@ -186,6 +186,12 @@ POUR_ROLL = math.radians(38)  # wrist roll that tips the spout down to pour [rad
 POUR_HOLD = 2.2  # time spent tipped [s]
 HANDLE_ROLL = 0.0  # palm roll about the handle axis while carrying [rad]
 POUR_SIGN = 1.0
+# Largest spout correction per aim [m]. 3 cm left a held cup's 9 cm offer (aimed first at where
+# the cup stood) 4-5 cm off the spout after the three aims: spilled.
+AIM_STEP = 0.08
+# The pot stops pouring at ~20 degrees of tip (TEAPOT_FILL_HEIGHT): an untip eased to here with the
+# spout kept over the cup spills nothing on the way.
+EASE_ROLL = math.radians(14)  # [rad]
 CUP_GAP = 0.06  # at rest the cup stands this far beyond where the spout will pour [m]
 
 
@@ -221,8 +227,26 @@ class _TeaExpert(_PickPlaceExpert):
         self.bar_z = centre[2]
         return pot_xy, cup_xy
 
-    def pour_segments(self, pose, pot_xy, cup_xy, wait: float = 0.0, extra_lift: float = 0.0) -> list[Segment]:
-        """Grasp the handle, lift, bring the spout over the cup, tip, untip, set the pot back."""
+    def spout_over(self, rot: np.ndarray, rise: float):
+        """TCP target (callable) that puts the spout over the cup's opening, ``rise`` [m] above
+        where it is now, with the hand at ``rot``: from the pot's pose in the hand, measured when
+        the segment starts."""
+        tcp = self.robot.grippers[self.side].tcp_site_id
+        cup_body = self.env.view.props[self.cup].body
+
+        def pos() -> np.ndarray:
+            d = self.env.data
+            p, mat = d.site_xpos[tcp], d.site_xmat[tcp].reshape(3, 3)
+            spout = d.site_xpos[self.stream.spout]
+            rim = rim_centre(d, cup_body)
+            return np.r_[rim[:2], spout[2] + rise] - rot @ (mat.T @ (spout - p))
+        return pos
+
+    def pour_segments(self, pose, pot_xy, cup_xy, wait: float = 0.0, extra_lift: float = 0.0,
+                      hold: float = POUR_HOLD, ease: bool = False) -> list[Segment]:
+        """Grasp the handle, lift, bring the spout over the cup, tip, pour ``hold`` [s], untip, set
+        the pot back. With ``ease`` the untip starts with the spout kept over the cup until the
+        stream stops (EASE_ROLL): a held cup is smaller game than the margin a plain untip swings."""
         t = self.timing()
         z = self.bar_z + WP.TEAPOT_HANDLE_Z
         lift = POUR_LIFT + extra_lift
@@ -247,7 +271,7 @@ class _TeaExpert(_PickPlaceExpert):
                 # Damped and bounded: the arm may still be settling on the previous target.
                 err = rim[:2] - data.site_xpos[spout][:2] + scatter
                 n = float(np.linalg.norm(err))
-                err = 0.7 * err * min(1.0, 0.03 / n) if n > 0 else err
+                err = 0.7 * err * min(1.0, AIM_STEP / n) if n > 0 else err
                 target = last[-1] + np.r_[err, 0.0]
             else:
                 rel = yaw_matrix(float(pose[2])).T @ (rim - np.array([pose[0], pose[1], 0.0]))
@@ -271,7 +295,12 @@ class _TeaExpert(_PickPlaceExpert):
             Segment(0.4, pos=over_cup, rot=level, label="settle"),
             Segment(0.4, pos=over_cup, rot=level, label="settle"),
             Segment(1.4, pos=lambda: over_cup(correct=False), rot=tipped, label="tip"),
-            Segment(POUR_HOLD * float(self.rng.uniform(1.0, 1.15)), label="pour"),
+            Segment(hold * float(self.rng.uniform(1.0, 1.15)), label="pour"),
+        ]
+        if ease:
+            eased = side_grasp_rotation(fwd, roll=HANDLE_ROLL + POUR_SIGN * EASE_ROLL, pitch=0.0)
+            segs.append(Segment(0.8, pos=self.spout_over(eased, 0.01), rot=eased, label="ease"))
+        segs += [
             Segment(1.4, pos=lambda: over_cup(correct=False), rot=level, label="untip"),
             Segment(t.transfer, pos=w(grasp_xy, z + lift), rot=level, label="back"),
             Segment(t.lower, pos=w(grasp_xy, z + 0.004), rot=level, label="lower"),
@@ -299,7 +328,11 @@ class CollaborativeTea(_TeaExpert):
     left pours, then each puts its vessel down."""
 
     HOLD_LIFT = 0.04  # the cup is held this far above the bar while tea is poured [m]
-    CUP_OUT = 0.06  # at rest the cup stands this far beyond where it is held for the pour [m]
+    # 6 cm let the right hand's open jaw brush the pot as it took the cup (pot pushed: not done).
+    CUP_OUT = 0.09  # at rest the cup stands this far beyond where it is held for the pour [m]
+    # Tipped, the pot pours at the stream's 12 drops/s: 2.2 s emptied it (35-39 of its 40 drops)
+    # and the stream was still running when the untip swung the spout off the cup.
+    POUR_HOLD = 1.0  # [s]
 
     def setup(self) -> None:
         self.side = "left"
@@ -313,10 +346,13 @@ class CollaborativeTea(_TeaExpert):
         cup_w = work_to_world(pose, np.r_[cup_xy, cup_grasp_z])
         held_xy = cup_xy + [0.0, self.CUP_OUT]  # under the spout once the pot is over it
         held_w = work_to_world(pose, np.r_[held_xy, cup_grasp_z + self.HOLD_LIFT])
-        rot_hold = side_grasp_rotation(held_w[:2] - pose[:2], pitch=0.0)
+        # The grasp's own pitch: a hand levelled after a pitched grasp tipped the held cup 14 degrees
+        # toward the pot (its rim, and the stream's target, tilted with it).
+        rot_hold = side_grasp_rotation(held_w[:2] - pose[:2])
         cup_open = open_command(2 * WP.CUP_SPEC.radius, 0.025)
         # The pot pours from 3 cm higher than over a resting cup: its tipped rim must clear the held cup.
-        left = self.pour_segments(pose, pot_xy, held_xy, extra_lift=self.HOLD_LIFT + 0.03)
+        left = self.pour_segments(pose, pot_xy, held_xy, extra_lift=self.HOLD_LIFT + 0.03, hold=self.POUR_HOLD,
+                                  ease=True)
         right = pick_place_segments(pose[:2], cup_w, None, timing=t, lift=self.HOLD_LIFT, open_cmd=cup_open)
 
         def dur(segs):
