@@ -67,7 +67,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
             for task in tasks:
                 for cond in conditions:
                     r = evaluate_task(env, policy, task, seeds,
-                                      PolicyRunConfig(exec_steps=policy.model.cfg.exec_steps,
+                                      PolicyRunConfig(exec_steps=args.exec_steps or policy.model.cfg.exec_steps,
                                                       latency_s=args.latency, condition=cond))
                     rows.append({"checkpoint": ckpt, "variant": policy.model.cfg.variant, "task": task,
                                  "condition": cond, "successes": r.successes, "episodes": r.episodes,
@@ -114,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, default=20, help="closed loop: seeds per task and condition")
     ev.add_argument("--first-seed", type=int, default=1000, help="closed loop: first seed (demos used others)")
     ev.add_argument("--latency", type=float, default=0.0, help="closed loop: modelled inference latency [s]")
+    ev.add_argument("--exec-steps", type=int, default=None,
+                    help="closed loop: chunk steps executed per inference (default: the checkpoint's exec_steps)")
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
     offline = ev.get_default("func")
 

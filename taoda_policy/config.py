@@ -95,6 +95,7 @@ class TrainConfig:
     pretrain_steps: int = 300  # optimiser steps of encoder pretraining (then frozen)
     pretrain_batch: int = 64  # frames per pretraining batch
     pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
+    pretrain_progress: bool = False  # also regress normalised trajectory time t/(T-1) in pretraining
     head_steps: int = 3000  # optimiser steps of the heads on cached features
     head_batch: int = 128  # samples per head batch
     head_lr: float = 3e-4  # AdamW learning rate of the heads (peak, with head_lr_schedule)
@@ -117,6 +118,8 @@ class TrainConfig:
         for n in ("pretrain_lr", "head_lr"):
             if not getattr(self, n) > 0:
                 raise ValueError(f"{n} must be > 0; got {getattr(self, n)}")
+        if not isinstance(self.pretrain_progress, bool):
+            raise ValueError(f"pretrain_progress must be a bool; got {self.pretrain_progress!r}")
         if not isinstance(self.tasks, tuple) or not all(isinstance(t, str) for t in self.tasks):
             raise ValueError(f"tasks must be a tuple of task names; got {self.tasks!r}")
         unknown = [t for t in self.tasks if t not in TASK_NAMES]
@@ -176,8 +179,23 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
-def _variant(name: str, variant: str) -> TaoDaConfig:
-    return TaoDaConfig(name=name, model=ModelConfig(variant=variant))
+def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_steps: int = 2000) -> TaoDaConfig:
+    # The shipped recipe (README: "Training TAO-DA"). The dataclass defaults stay those of the
+    # first shipped checkpoint so that its config.json, which predates the newer fields, still
+    # loads as what it was; the recipe's values live here.
+    #   - action tokens of 4 steps: 5 tokens per tower instead of 17, ~2x the samples/s;
+    #   - the encoder also regresses trajectory time, 2000 pretraining steps instead of 300;
+    #   - 4000 head steps of 256 at a cosine-decayed 1e-3 (~24 epochs; 3000 x 128 was ~9).
+    return TaoDaConfig(
+        name=name,
+        model=ModelConfig(variant=variant, action_patch=4),
+        train=TrainConfig(pretrain_steps=pretrain_steps, pretrain_progress=True, head_steps=4000, head_batch=256,
+                          head_lr=1e-3, head_lr_schedule="cosine", threads=1, tasks=tasks),
+    )
+
+
+BIMANUAL_TASKS = ("collaborative_tea", "desktop_organization", "take_from_courier")
+"""The G1 tasks with dual-arm demonstrations (the dual-to-single transfer study trains on these only)."""
 
 
 def _tiny_test() -> TaoDaConfig:
@@ -196,6 +214,9 @@ REGISTRY: dict[str, Callable[[], TaoDaConfig]] = {
     "dual_tower_default": lambda: _variant("dual_tower_default", "dual_tower"),
     "dual_mask_default": lambda: _variant("dual_mask_default", "dual_mask"),
     "single_tower_default": lambda: _variant("single_tower_default", "single_tower"),
+    # Dual-to-single transfer: bimanual demonstrations only (encoder included); 1000 pretraining
+    # steps, as its frames are a sixth of the full set.
+    "dual_tower_bimanual": lambda: _variant("dual_tower_bimanual", "dual_tower", BIMANUAL_TASKS, 1000),
     "tiny_test": _tiny_test,
 }
 """Every named config. The default TAO-DA model is "dual_tower_default" (paper)."""

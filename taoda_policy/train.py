@@ -69,8 +69,15 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
         i, m = model.tokenizer.encode(ep.meta.instruction)
         ids.append(np.repeat(i[None], len(pick), 0))
         masks.append(np.repeat(m[None], len(pick), 0))
-        if ep.targets is not None:
-            targets.append(ep.targets[pick])
+        # Targets: the simulator's (object and TCP positions) and, with pretrain_progress, the
+        # normalised trajectory time. Positions alone cannot tell a task's start from its end
+        # (the object sits in front of the base in both); a frozen encoder that cannot, makes
+        # the heads confuse "about to start" with "finished, hold still".
+        tgt = [ep.targets[pick]] if ep.targets is not None else []
+        if config.train.pretrain_progress:
+            tgt.append(ep.progress[pick, None])
+        if tgt:
+            targets.append(np.concatenate(tgt, axis=1).astype(np.float32))
         tasks.append(np.full(len(pick), ep.meta.task_index))
     with _progress(show) as bar:
         task = bar.add_task("pretrain encoder", total=config.train.pretrain_steps, info="")
