@@ -22,7 +22,7 @@ import numpy as np
 from agents.arm import constants as AC
 from agents.arm.controller import ArmIK, IKResult, JointInterpolator, move_duration
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
-from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
+from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
 from worlds import constants as WC
@@ -148,6 +148,7 @@ class ArmExpert(SkillQueueExpert):
         The scene may set a fruit against the bin; pushed by the contact, a sphere rolls off
         the counter. The smaller of two overlapping props goes to a free spot.
         """
+        part_rolling_props(self.env)
         view, d = self.env.view, self.env.data
         names = [k for k, h in view.props.items() if "/" not in k and h.surface == self.station]
         for i, a in enumerate(names):

@@ -17,11 +17,14 @@ import abc
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
+import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
 from restaurant.errors import RestaurantError
-from restaurant.tasks.base import TaskSpec, TaskState
+from restaurant.tasks.base import TaskSpec, TaskState, surface_box
+from worlds import constants as WC
+from worlds import props as WP
 from restaurant.episode import SETTLE_S  # noqa: F401  (re-exported: the settle time of every episode)
 
 
@@ -116,6 +119,47 @@ class SkillQueueExpert(Expert):
     @property
     def done(self) -> bool:
         return self._finished
+
+
+ROLL_CLEAR = 0.01  # a fruit left touching another prop is moved this far clear of it [m]
+
+
+def part_rolling_props(env: RestaurantEnv) -> None:
+    """Moves every fruit that the scene left touching another prop clear of it, on its own surface
+    (setup only).
+
+    A sphere pressed against a bin by the contact rolls off its counter within ~15 s (restock_cups
+    seed 35 ended "dropped" for a fruit on another counter). Each fruit goes along the contact
+    normal, in plan, until ROLL_CLEAR from the other prop, and stays on its surface's top.
+    """
+    m, d, view = env.model, env.data, env.view
+    bodies = {h.body: h for h in view.props.values()}
+    for _ in range(3):
+        mujoco.mj_forward(m, d)
+        moved = False
+        for c in d.contact[:d.ncon]:
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            h1, h2 = bodies.get(b1), bodies.get(b2)
+            if h1 is None or h2 is None:
+                continue
+            for fruit, sign in ((h1, -1.0), (h2, 1.0)):  # the normal points from geom1 to geom2
+                if fruit.kind != WC.FRUIT or "/" in fruit.name:
+                    continue
+                n = sign * np.asarray(c.frame[:3])
+                n[2] = 0.0
+                if np.linalg.norm(n) < 1e-6:
+                    continue
+                n /= np.linalg.norm(n)
+                q = d.qpos[fruit.qpos:fruit.qpos + 3]
+                centre, half = surface_box(view, fruit.surface)
+                r = WP.FRUIT_SPEC.radius
+                xy = q[:2] + n[:2] * (ROLL_CLEAR - c.dist)
+                q[:2] = np.clip(xy, centre[:2] - half + r, centre[:2] + half - r)
+                d.qvel[fruit.dof:fruit.dof + 6] = 0.0
+                moved = True
+        if not moved:
+            break
+    mujoco.mj_forward(m, d)
 
 
 def hold_actions(env: RestaurantEnv, exclude: str | None = None) -> dict[str, np.ndarray]:

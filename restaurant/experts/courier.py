@@ -25,7 +25,7 @@ from agents.courier.controller import DockController, GridConfig, OccupancyGrid,
 from agents.courier.skills import GoToSkill
 from agents.g1 import constants as GK
 from restaurant.env import RestaurantEnv
-from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert
+from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from worlds import constants as WC
 from worlds import props as WP
 from worlds.guests import GuestPlan, route_to_seat
@@ -90,6 +90,7 @@ class CourierExpert(SkillQueueExpert):
         return static_grid(self.env).with_circles(centres, radii) if len(radii) else static_grid(self.env)
 
     def _sample_start(self) -> None:
+        part_rolling_props(self.env)
         box, (ylo, yhi) = self.start_region()
         grid = static_grid(self.env)
         centres, radii = other_robots(self.env, self.robot_id)

@@ -19,7 +19,7 @@ from agents.g1 import constants as GK
 from agents.g1 import model as GM
 from agents.g1.controller import ArmIK, yaw_matrix
 from agents.g1.skills import ArmScript, Segment
-from restaurant.experts.base import Expert, ExpertError
+from restaurant.experts.base import Expert, ExpertError, part_rolling_props
 from restaurant.tasks.base import surface_box
 from worlds.scene import rest_qpos
 
@@ -117,6 +117,7 @@ def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator,
     """
     env.set_guest_plans([])
     park_other_g1s(env, robot)
+    part_rolling_props(env)
     robot.home(env.model, env.data, tuple(pose), lift)
     lo, hi = np.array(GK.ARM_RANGES).T
     for side in GK.SIDES:

@@ -28,7 +28,7 @@ from agents.g1 import model as GM
 from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
-from restaurant.experts.base import Expert
+from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, place_prop, start_g1, work_to_world)
 from restaurant.tasks import library as L
@@ -81,6 +81,7 @@ class _G1Expert(Expert):
         """Puts this G1 at ``pose`` (x, y, yaw) plus noise, arms near home; returns the pose used."""
         nxy, nyaw = POSE_NOISE
         pose = np.asarray(pose, float) + np.r_[self.rng.uniform(-nxy, nxy, 2), self.rng.uniform(-nyaw, nyaw)]
+        part_rolling_props(self.env)
         self.robot.home(self.m, self.d, tuple(pose))
         for side in GK.SIDES:
             arm = self.robot.arms[side]
@@ -348,12 +349,14 @@ class RestockCupsExpert(_G1Expert):
         grasp = self.grasp_point(self.cup, bar) + self.jitter()
         lift = float(self.rng.uniform(0.08, 0.12))
         segs = pick_place_segments(self.pose[:2], grasp, None, timing=t, lift=lift)
-        # Carry close to the body, cup bottom above either counter top.
-        carry_b = np.array([0.36, 0.2 if side == "left" else -0.2, pas + 0.13])
+        # Carry close to the body, cup bottom above either counter top (2 cm farther out than
+        # level: a pitched hand does not reach 0.36 m at this height).
+        carry_b = np.array([0.38, 0.2 if side == "left" else -0.2, pas + 0.13])
         yaw = self.pose[2]
         carry = np.r_[self.pose[:2], 0.0] + np.r_[_fwd(yaw) * carry_b[0] + _lateral(yaw, "left") * carry_b[1], carry_b[2]]
-        # Carried level (pitch 0): a pitched hand does not reach this close to the body at this height.
-        segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2], pitch=0.0),
+        # Carried at the grasp's pitch: a hand levelled after the pitched grasp tipped the cup 15
+        # degrees in the grip, and the tipped cup caught on the jaw as it let go (seed 31).
+        segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2]),
                             label="carry"))
         yield from self.script({side: segs})
         if self.failure:
