@@ -374,7 +374,7 @@ class LeafModel:
             return
         if self._tipped_for is not None:
             self._tipped_for += dt
-            if self._tipped_for < LEAF_PERIOD:
+            if self._tipped_for < LEAF_PERIOD - 1e-9:  # (sums of control steps)
                 return
         self._tipped_for = 0.0
         self.remaining -= 1
