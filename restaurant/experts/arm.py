@@ -8,6 +8,12 @@ only (``agents.arm.skills.PickPlaceSkill``: IK once per segment, minimum-jerk jo
 
 ``cook_dumplings`` counts the time the steamer stands upright on the hot spot into
 ``TaskState.cook_seconds`` (its monitor), then waits for COOK_SECONDS.
+
+``brew_tea`` and ``dispense_drink`` pour: the arm side-grasps the vessel (canister, bottle),
+tips it with its mouth aimed over the pot or cup (:class:`ArmScript` moves; the vessel's pose in
+the hand is measured when each move starts), holds it tipped until its monitor has counted the
+leaves (:class:`LeafModel`) or drink (:class:`BottleStream`) in, and puts it back where it stood.
+The scene has no leaf or liquid particles: those models count into ``TaskState``.
 """
 
 from __future__ import annotations

@@ -14,7 +14,6 @@ from restaurant.experts import arm as A
 from restaurant.tasks import library as L
 from restaurant.tasks.base import TaskState, prop_pose, tilt
 from restaurant.tasks.registry import load
-from worlds import constants as WC
 from worlds import props as WP
 from worlds.liquid import rim_centre
 
