@@ -10,7 +10,12 @@ k + ceil(latency / dt); until then the previous chunk keeps executing.
 
 Disturbance conditions (the paper's real-robot table): ``random_init`` perturbs both arms'
 initial joints by up to ``init_noise`` rad; ``inactive_disturbance`` adds persistent noise to
-the inactive arm's joint targets (it is pushed around while the policy works with the other).
+the seven-dimensional joint-state input of the task's inactive arm at every inference, the
+active arm's state unchanged (the paper's protocol).
+
+An arm that a chunk's route leaves inactive keeps its current joint targets: the policy's rows
+for it say "hold" (they repeat the observed state), and holding the targets is that without
+letting a disturbed observation, or gravity sag in the observed joints, walk the arm away.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ class PolicyRunConfig:
     latency_s: float = 0.0  # modelled inference latency [s] (sim time)
     condition: str = "nominal"  # one of CONDITIONS
     init_noise: float = 0.15  # random_init: uniform joint offset bound [rad]
-    disturbance_std: float = 0.15  # inactive_disturbance: joint-target noise std [rad]
+    disturbance_std: float = 0.15  # inactive_disturbance: std of the noise on the inactive arm's joint state [rad]
 
     def __post_init__(self) -> None:
         if self.exec_steps < 1:
@@ -61,6 +66,8 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             self._instruction = self.task.sample_instruction(np.random.default_rng(self.rng.integers(1 << 31)),
                                                              self.params)
             self.routes: list[tuple[tuple[int, int], str, float]] = []
+            label = self.task.route_label(self.params) if self.task.arm_mode is not None else (1, 1)
+            self._disturbed = [side for side, r in zip(GK.SIDES, label) if not r]  # the task's inactive arm
             robot: GM.G1Robot = self.robot
             if cfg.condition == "random_init":
                 lo, hi = np.array(GK.ARM_RANGES).T
@@ -74,6 +81,9 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             obs = dict(self.env.render_views(self.robot_id))
             for side in GK.SIDES:
                 obs[f"{side}_state"] = self.robot.arm_state(self.env.data, side)
+            if cfg.condition == "inactive_disturbance":
+                for side in self._disturbed:
+                    obs[f"{side}_state"][:7] += self.rng.normal(0.0, cfg.disturbance_std, GK.ARM_DOF).astype(np.float32)
             return obs
 
         def act(self) -> np.ndarray:
@@ -90,21 +100,16 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 self._chunk_start, self._chunk = self._pending
                 self._pending = None
             a = base_action.copy()
+            hold = self.robot.hold_action(self.env.data)
+            for side in GK.SIDES:  # nothing arrived yet, or an inactive arm: keep the current targets
+                a[GM.ACTION_ARM[side]] = hold[GM.ACTION_ARM[side]]
+                a[GM.ACTION_GRIPPER[side]] = hold[GM.ACTION_GRIPPER[side]]
             if self._chunk is not None:
                 i = min(self._k - self._chunk_start, self._chunk.left.shape[0] - 1)
-                for side, arr in (("left", self._chunk.left), ("right", self._chunk.right)):
-                    a[GM.ACTION_ARM[side]] = arr[i, :7]
-                    a[GM.ACTION_GRIPPER[side]] = arr[i, 7]
-                if cfg.condition == "inactive_disturbance":
-                    route = self._chunk.route
-                    for side, active in zip(GK.SIDES, route):
-                        if not active:
-                            a[GM.ACTION_ARM[side]] += self.rng.normal(0.0, cfg.disturbance_std, GK.ARM_DOF)
-            else:  # nothing arrived yet: hold the arms where they are
-                hold = self.robot.hold_action(self.env.data)
-                for side in GK.SIDES:
-                    a[GM.ACTION_ARM[side]] = hold[GM.ACTION_ARM[side]]
-                    a[GM.ACTION_GRIPPER[side]] = hold[GM.ACTION_GRIPPER[side]]
+                for side, arr, active in zip(GK.SIDES, (self._chunk.left, self._chunk.right), self._chunk.route):
+                    if active:
+                        a[GM.ACTION_ARM[side]] = arr[i, :7]
+                        a[GM.ACTION_GRIPPER[side]] = arr[i, 7]
             self._k += 1
             return a
 

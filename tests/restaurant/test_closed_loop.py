@@ -51,3 +51,36 @@ def test_bad_run_config_is_refused():
         PolicyRunConfig(condition="windy")
     with pytest.raises(ValueError, match="latency_s must be >= 0"):
         PolicyRunConfig(latency_s=-1.0)
+
+
+def test_inactive_disturbance_noises_only_the_inactive_arms_state_input(env, policy):
+    seen = []
+
+    class Recording:
+        def reset(self):
+            policy.reset()
+
+        def act(self, observation, instruction):
+            seen.append({k: np.array(v) for k, v in observation.items() if k.endswith("_state")})
+            return policy.act(observation, "with your left hand, bring the green tea to the teapot")
+
+    truth = []
+
+    def on_step(env, rid, action, expert, k):
+        if k % 8 == 0:
+            r = env.robots[rid]
+            truth.append({s: r.arm_state(env.data, s) for s in ("left", "right")} | {"ctrl": action.copy()})
+
+    cfg = PolicyRunConfig(exec_steps=8, condition="inactive_disturbance", disturbance_std=0.1)
+    run_episode(env, "green_tea", 5, policy_driven(EXPERTS["green_tea"], Recording(), cfg), on_step=on_step)
+    n = min(len(seen), len(truth), 5)
+    assert n >= 2
+    for obs, t in zip(seen[:n], truth[:n]):
+        np.testing.assert_array_equal(obs["left_state"], t["left"])  # green tea is left-arm: its state is clean
+        assert np.abs(obs["right_state"][:7] - t["right"][:7]).max() > 1e-3  # the right arm's input is noised
+    # the routed-out right arm keeps its joint targets (a noised observation must not walk it away)
+    from agents.g1 import model as GM
+
+    right = [t["ctrl"][GM.ACTION_ARM["right"]] for t in truth[1:n]]
+    for a in right[1:]:
+        np.testing.assert_allclose(a, right[0], atol=1e-6)
