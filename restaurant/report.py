@@ -182,6 +182,7 @@ class Report:
     scenario: str  # scenario name
     seed: int  # scenario seed
     trials: tuple[TrialResult, ...]  # one per trial, unique indices
+    policies: Mapping[str, str] = field(default_factory=dict)  # robot id -> policy that drove it
 
     def __post_init__(self) -> None:
         idx = [t.index for t in self.trials]
@@ -243,13 +244,14 @@ class Report:
     def with_trial(self, trial: TrialResult) -> Report:
         """A new report with ``trial`` added (or replacing the one with its index)."""
         rest = [t for t in self.trials if t.index != trial.index]
-        return Report(self.scenario, self.seed, tuple(sorted([*rest, trial], key=lambda t: t.index)))
+        return Report(self.scenario, self.seed, tuple(sorted([*rest, trial], key=lambda t: t.index)), self.policies)
 
     # -- JSON ---------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         lo, hi = self.success_interval()
         return {
             "version": REPORT_VERSION, "scenario": self.scenario, "seed": self.seed,
+            "policies": dict(sorted(self.policies.items())),
             "summary": {
                 "trials": self.n, "successes": self.successes, "success_rate": self.success_rate(),
                 "success_wilson95": [lo, hi], "per_task": self.per_task(), "failure_stages": self.failure_stages(),
@@ -281,7 +283,8 @@ class Report:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Report:
-        return cls(str(d["scenario"]), int(d["seed"]), tuple(TrialResult.from_dict(t) for t in d["trials"]))
+        return cls(str(d["scenario"]), int(d["seed"]), tuple(TrialResult.from_dict(t) for t in d["trials"]),
+                   MappingProxyType({str(k): str(v) for k, v in d.get("policies", {}).items()}))
 
     @classmethod
     def load(cls, path: str | Path) -> Report:
@@ -311,6 +314,11 @@ class Report:
         t.add_column("metric")
         t.add_column("ours", justify="right")
         t.add_column("paper", justify="right")
+        by: dict[str, list[str]] = {}
+        for robot, policy in sorted(self.policies.items()):
+            by.setdefault(policy, []).append(robot)
+        if by:
+            t.add_row("policies", "; ".join(f"{', '.join(r)}: {p}" for p, r in sorted(by.items())), "")
         t.add_row("end-to-end success", f"{self.successes}/{self.n}" + (f" = {100 * rate:.2f}%" if rate is not None else ""),
                   f"{PAPER_SUCCESSES}/{PAPER_TRIALS} = {100 * PAPER_SUCCESSES / PAPER_TRIALS:.2f}%")
         pl, ph = wilson_interval(PAPER_SUCCESSES, PAPER_TRIALS)
@@ -386,18 +394,23 @@ def _save(fig, path: str | Path) -> Path:
     return p
 
 
-def resume(path: str | Path, scenario: str, seed: int) -> Report:
+def resume(path: str | Path, scenario: str, seed: int, policies: Mapping[str, str] | None = None) -> Report:
     """The report at ``path`` to continue, or an empty one if there is none.
 
-    A report from a different scenario or seed is refused: its trials are not this run's.
+    A report from a different scenario, seed or fleet of policies is refused: its trials are
+    not this run's.
     """
     p = Path(path)
+    pol = MappingProxyType(dict(policies or {}))
     if not p.exists():
-        return Report(scenario, seed, ())
+        return Report(scenario, seed, (), pol)
     rep = Report.load(p)
     if (rep.scenario, rep.seed) != (scenario, seed):
         raise ReportError(f"cannot resume {str(p)!r}: it is a report of scenario {rep.scenario!r} seed {rep.seed}, "
                           f"this run is scenario {scenario!r} seed {seed}")
+    if policies is not None and dict(rep.policies) != dict(pol):
+        diff = sorted(r for r in set(rep.policies) | set(pol) if rep.policies.get(r) != pol.get(r))
+        raise ReportError(f"cannot resume {str(p)!r}: its robots ran other policies ({', '.join(f'{r}: {rep.policies.get(r)} vs {pol.get(r)}' for r in diff)})")
     return rep
 
 

@@ -152,7 +152,9 @@ def run_trials(source: str | Path, *, trials: int | None = None, seed: int | Non
     if workers < 1:
         raise RestaurantError(f"--workers must be >= 1, got {workers}")
     check_policies(scenario)  # a corrupt checkpoint fails the run before any trial
-    report = resume_report(report_path, scenario.name, scenario.seed) if resume else Report(scenario.name, scenario.seed, ())
+    fleet = {r.id: r.policy for r in scenario.robots}
+    report = (resume_report(report_path, scenario.name, scenario.seed, fleet) if resume
+              else Report(scenario.name, scenario.seed, (), fleet))
     extra = sorted(i for i in report.done_indices() if i >= n)
     if extra:
         raise RestaurantError(f"cannot resume {str(report_path)!r}: it holds trials {extra}, beyond --trials {n}")

@@ -215,3 +215,14 @@ def test_lost_messages_are_survived_deterministically(tmp_path) -> None:
     assert a.n == 2 and all(t.tasks for t in a.trials)
     clean = run_trials(_tiny(tmp_path), trials=2, report_path=tmp_path / "c.json")
     assert a != clean  # the faults did reach the scheduler
+
+
+def test_report_names_the_policies_and_resume_refuses_another_fleet(tmp_path) -> None:
+    from restaurant.report import ReportError
+
+    src = _tiny(tmp_path)
+    rep = run_trials(src, trials=1, report_path=tmp_path / "r.json")
+    assert rep.policies["g1_0"] == "dual_tower_default" and rep.policies["arm_0"] == "expert"
+    assert Report.load(tmp_path / "r.json").policies == rep.policies
+    with pytest.raises(ReportError, match=r"its robots ran other policies \(g1_0: dual_tower_default vs expert"):
+        run_trials(src, trials=2, report_path=tmp_path / "r.json", resume=True, policies={"g1": "expert"})
