@@ -179,7 +179,8 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
-def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_steps: int = 2000) -> TaoDaConfig:
+def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_steps: int = 2000,
+             head_steps: int = 4000) -> TaoDaConfig:
     # The shipped recipe (README: "Training TAO-DA"). The dataclass defaults stay those of the
     # first shipped checkpoint so that its config.json, which predates the newer fields, still
     # loads as what it was; the recipe's values live here.
@@ -189,7 +190,7 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     return TaoDaConfig(
         name=name,
         model=ModelConfig(variant=variant, action_patch=4),
-        train=TrainConfig(pretrain_steps=pretrain_steps, pretrain_progress=True, head_steps=4000, head_batch=256,
+        train=TrainConfig(pretrain_steps=pretrain_steps, pretrain_progress=True, head_steps=head_steps, head_batch=256,
                           head_lr=1e-3, head_lr_schedule="cosine", threads=1, tasks=tasks),
     )
 
@@ -214,9 +215,9 @@ REGISTRY: dict[str, Callable[[], TaoDaConfig]] = {
     "dual_tower_default": lambda: _variant("dual_tower_default", "dual_tower"),
     "dual_mask_default": lambda: _variant("dual_mask_default", "dual_mask"),
     "single_tower_default": lambda: _variant("single_tower_default", "single_tower"),
-    # Dual-to-single transfer: bimanual demonstrations only (encoder included); 1000 pretraining
-    # steps, as its frames are a sixth of the full set.
-    "dual_tower_bimanual": lambda: _variant("dual_tower_bimanual", "dual_tower", BIMANUAL_TASKS, 1000),
+    # Dual-to-single transfer: bimanual demonstrations only (encoder included); 1000 pretraining and
+    # 2000 head steps, as its frames are a sixth of the full set (~60 epochs of the heads).
+    "dual_tower_bimanual": lambda: _variant("dual_tower_bimanual", "dual_tower", BIMANUAL_TASKS, 1000, 2000),
     "tiny_test": _tiny_test,
 }
 """Every named config. The default TAO-DA model is "dual_tower_default" (paper)."""
