@@ -206,14 +206,23 @@ class Report:
         return wilson_interval(self.successes, self.n)
 
     def per_task(self) -> dict[str, dict[str, Any]]:
-        """task-library name -> attempts, successes, rate (over every trial)."""
+        """task-library name -> counts and rates over every trial.
+
+        ``n``: tasks of that type the services created; ``attempted``: those a robot worked on
+        (the rest failed before any robot could: a failed dependency, no live robot);
+        ``rate``: successes / n; ``rate_attempted``: successes / attempted (None if none was),
+        the task's own success rate in service.
+        """
         n: Counter[str] = Counter()
+        tried: Counter[str] = Counter()
         ok: Counter[str] = Counter()
         for t in self.trials:
             for r in t.tasks:
                 n[r.name] += 1
+                tried[r.name] += bool(r.robot)
                 ok[r.name] += r.success
-        return {k: {"n": n[k], "successes": ok[k], "rate": ok[k] / n[k]} for k in sorted(n)}
+        return {k: {"n": n[k], "attempted": tried[k], "successes": ok[k], "rate": ok[k] / n[k],
+                    "rate_attempted": ok[k] / tried[k] if tried[k] else None} for k in sorted(n)}
 
     def failure_stages(self) -> dict[str, int]:
         """Failed trials per blamed stage (the first task that failed)."""
@@ -331,7 +340,7 @@ class Report:
         for stage, c in self.failure_stages().items():
             t.add_row(f"failed at {stage}", str(c), "")
         for name, s in self.per_task().items():
-            t.add_row(f"task {name}", f"{s['successes']}/{s['n']}", "")
+            t.add_row(f"task {name}", f"{s['successes']}/{s['attempted']} attempted ({s['n']} created)", "")
         for robot, u in self.utilisation().items():
             t.add_row(f"utilisation {robot}", f"{100 * u:.1f}%", "")
         return t
@@ -342,11 +351,18 @@ class Report:
         pt = self.per_task()
         fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(pt) + 2), 4.0))
         names = list(pt)
-        ax.bar(range(len(names)), [pt[k]["rate"] for k in names], color="#4c72b0")
+        rates = [pt[k]["rate_attempted"] or 0.0 for k in names]
+        bars = ax.bar(range(len(names)), rates, color="#4c72b0", label="of attempted")
+        ax.bar(range(len(names)), [pt[k]["rate"] for k in names], color="#c44e52", width=0.35,
+               label="of created (failed dependencies count)")
+        for b, k in zip(bars, names):
+            ax.text(b.get_x() + b.get_width() / 2, min(1.0, b.get_height()) + 0.01,
+                    f"{pt[k]['successes']}/{pt[k]['attempted']}", ha="center", va="bottom", fontsize=6)
         ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=8)
-        ax.set_ylim(0, 1.05)
+        ax.set_ylim(0, 1.12)
         ax.set_ylabel("success rate")
-        ax.set_title(f"per-task success — {self.scenario}, {self.n} trials")
+        ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
+        ax.set_title(f"per-task success — {self.scenario}, {self.n} trials", pad=18)
         fig.tight_layout()
         return _save(fig, path)
 

@@ -56,8 +56,13 @@ def _report(n: int = 5) -> Report:
 def test_aggregates() -> None:
     r = _report()
     assert (r.n, r.successes, r.success_rate()) == (5, 4, 0.8)
-    assert r.per_task() == {"guide_party": {"n": 5, "successes": 5, "rate": 1.0},
-                            "tea_pouring": {"n": 5, "successes": 4, "rate": 0.8}}
+    assert r.per_task() == {"guide_party": {"n": 5, "attempted": 5, "successes": 5, "rate": 1.0, "rate_attempted": 1.0},
+                            "tea_pouring": {"n": 5, "attempted": 5, "successes": 4, "rate": 0.8, "rate_attempted": 0.8}}
+    blocked = Report("s", 0, (TrialResult(index=0, seed=1, success=False, failure_stage="tea_pouring", tasks=(
+        TaskRecord("p0.pour", "tea_pouring", "g1_0", False, "spill"),
+        TaskRecord("p0.eat", "wipe_table", "", False, "dependency p0.pour failed"))),))
+    assert blocked.per_task()["wipe_table"] == {"n": 1, "attempted": 0, "successes": 0, "rate": 0.0,
+                                                "rate_attempted": None}
     assert r.failure_stages() == {"tea_pouring": 1}
     assert r.makespan()["mean"] == pytest.approx((10 + 11 + 13 + 14) / 4)
     assert r.utilisation() == {"courier_0": pytest.approx(4 * 5 / 60), "g1_0": pytest.approx(4 * 5 / 60)}
