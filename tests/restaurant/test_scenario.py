@@ -123,6 +123,7 @@ BAD: list[tuple[str, object, str]] = [
     ("duplicate id", _set("robots.1.id", "g1_0"), "robots[1].id: duplicate robot id 'g1_0'"),
     ("unknown policy name", _set("robots.0.policy", "dual_towr_default"),
      "robots[0].policy: unknown policy 'dual_towr_default' (expected 'expert', one of dual_mask_default, "
+     "dual_tower_bimanual, "
      "dual_tower_default, single_tower_default, tiny_test, or a checkpoint path); did you mean 'dual_tower_default'?"),
     ("learned policy on a courier", _set("policies.courier", "dual_tower_default"),
      "policies.courier: a courier robot runs the 'expert' policy only, got 'dual_tower_default'"),
