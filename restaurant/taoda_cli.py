@@ -60,6 +60,14 @@ def _closed_loop(args: argparse.Namespace) -> int:
     env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0, n_guests=0))
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     rows = []
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def save() -> None:  # after every cell: a long run that is stopped keeps what it measured
+        tmp = out / "closed_loop.json.tmp"
+        tmp.write_text(json.dumps(rows, indent=1, sort_keys=True))
+        tmp.replace(out / "closed_loop.json")
+
     with Progress(transient=True) as bar:
         job = bar.add_task("closed loop", total=len(checkpoints) * len(tasks) * len(conditions))
         for ckpt in checkpoints:
@@ -72,12 +80,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
                     rows.append({"checkpoint": ckpt, "variant": policy.model.cfg.variant, "task": task,
                                  "condition": cond, "successes": r.successes, "episodes": r.episodes,
                                  "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons})
+                    save()
                     bar.advance(job)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "closed_loop.json.tmp"
-    tmp.write_text(json.dumps(rows, indent=1, sort_keys=True))
-    tmp.replace(out / "closed_loop.json")
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("variant", "task", "condition", "success", "route acc."):
         table.add_column(col)
