@@ -376,8 +376,9 @@ class Report:
             raise ReportError(f"no trial {trial_index} in the report (have {sorted(self.done_indices())})")
         robots = sorted({i.robot for i in trial.intervals} | set(trial.busy_s))
         names = sorted({i.task for i in trial.intervals})
-        cmap = plt.get_cmap("tab20")
-        colour = {n: cmap(k % 20) for k, n in enumerate(names)}
+        # tab20 then tab20b: 40 distinct colours (the default menu has 23 task types)
+        palette = [plt.get_cmap("tab20")(i) for i in range(20)] + [plt.get_cmap("tab20b")(i) for i in range(20)]
+        colour = {n: palette[k % len(palette)] for k, n in enumerate(names)}
         fig, ax = plt.subplots(figsize=(10.0, 0.5 * len(robots) + 1.5))
         for i in trial.intervals:
             ax.barh(robots.index(i.robot), i.end - i.start, left=i.start, color=colour[i.task], edgecolor="black", linewidth=0.3)
