@@ -43,7 +43,10 @@ def with_policies(scenario: Scenario, policies: Mapping[str, str] | None) -> Sce
             raise RestaurantError(f"--policy {rtype}={policy}: unknown robot type {rtype!r} "
                                   f"(expected one of {', '.join(ROBOT_TYPES)})")
         check_policy(f"--policy {rtype}", policy, rtype, None)
-    robots = tuple(RobotEntry(r.id, r.type, policies.get(r.type, r.policy)) for r in scenario.robots)
+    # A checkpoint path given here is relative to the working directory, not to the scenario file.
+    resolved = {t: (str(Path(p).resolve()) if "/" in p or p.endswith((".safetensors", ".json")) else p)
+                for t, p in policies.items()}
+    robots = tuple(RobotEntry(r.id, r.type, resolved.get(r.type, r.policy)) for r in scenario.robots)
     return replace(scenario, robots=robots)
 
 

@@ -226,3 +226,14 @@ def test_report_names_the_policies_and_resume_refuses_another_fleet(tmp_path) ->
     assert Report.load(tmp_path / "r.json").policies == rep.policies
     with pytest.raises(ReportError, match=r"its robots ran other policies \(g1_0: dual_tower_default vs expert"):
         run_trials(src, trials=2, report_path=tmp_path / "r.json", resume=True, policies={"g1": "expert"})
+
+
+def test_policy_override_path_is_relative_to_the_working_directory(tmp_path, monkeypatch) -> None:
+    from restaurant.run import with_policies
+    from restaurant.scenario import load_scenario
+
+    (tmp_path / "ck").mkdir()
+    (tmp_path / "ck" / "model.safetensors").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    sc = with_policies(load_scenario(scenario_path("smoke")), {"g1": "ck/model.safetensors"})
+    assert {r.policy for r in sc.robots if r.type == "g1"} == {str(tmp_path / "ck" / "model.safetensors")}
