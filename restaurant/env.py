@@ -208,7 +208,13 @@ class RestaurantEnv(ParallelEnv):
         raised = [name for i, name in WARNING_NAMES.items() if w[i].number > 0]
         return f"physics: {', '.join(raised)} by t={self.data.time:.3f}s" if raised else None
 
-    def step(self, actions: dict[str, np.ndarray]):
+    def advance(self, actions: dict[str, np.ndarray]) -> str | None:
+        """One control step of physics without building observations; returns the failure, if any.
+
+        :meth:`step` is this plus the PettingZoo returns. Callers that read the state
+        themselves (task episodes, full-service trials) use it directly: the observations of
+        every agent cost ~9% of an episode's time and nobody would read them.
+        """
         if not self.agents:
             raise ScenarioError("step() called on a finished episode; call reset()")
         for a in self.agents:
@@ -221,6 +227,10 @@ class RestaurantEnv(ParallelEnv):
         except mujoco.FatalError as err:  # e.g. the arena overflows once the state is NaN
             self._failure = self._physics_failure() or f"physics: {err}".splitlines()[0]
         self._steps += 1
+        return self._failure
+
+    def step(self, actions: dict[str, np.ndarray]):
+        self.advance(actions)
         done = self._failure is not None
         truncated = self._steps >= self._max_steps
         obs = {a: self._observe(a) for a in self.agents}

@@ -93,7 +93,7 @@ class EpisodeStepper:
             self.on_step(env, self.robot_id, action, ex, self.k)
         actions = {a: env.robots[a].hold_action(env.data) for a in env.agents if a != self.robot_id}
         actions[self.robot_id] = action
-        env.step(actions)
+        env.advance(actions)  # observations are not read here: experts and policies read the state
         self.k += 1
         if env.failure:
             self.fatal = True

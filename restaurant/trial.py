@@ -55,6 +55,7 @@ from scheduler.core import ServiceScheduler
 from scheduler.events import EventKind, Outcome
 from scheduler.lockstep import run_lockstep
 from scheduler.protocol import Command
+from scheduler.robots import move_towards
 
 SCENE_PERIOD_S = 0.2  # a working robot's restaurant is logged at most this often [s sim]
 TABLE_RE = re.compile(r"^table_(\d+)$")
@@ -106,7 +107,7 @@ _ENVS: dict[tuple, Any] = {}
 _POLICIES: dict[str, Any] = {}
 
 
-def _env_for(scenario: Scenario, robot_id: str, timers: Timers):
+def _env_for(scenario: Scenario, robot_id: str):
     """This process's restaurant for ``robot_id`` (built once, reset for every episode)."""
     from restaurant.env import RestaurantEnv
 
@@ -133,8 +134,9 @@ def work_robots(fleet: tuple[tuple[str, str], ...], robot_id: str) -> tuple[tupl
     A G1's restaurant holds itself and the couriers (it takes from and hands to their trays);
     a courier's holds the couriers, a station arm's the station arms (each type keeps its
     mounts and docks, which are assigned in fleet order). The others would only stand still
-    in it, and simulating them costs: a station arm's episode runs ~2x faster without the
-    G1s and couriers (measured on cook_dumplings, same result).
+    in it, and simulating them costs: cook_dumplings (seed 5) ran 2.40 ms per control step
+    with arm_0 alone against 4.76 ms in the six-robot restaurant, with the same result; a
+    G1 with the couriers only, 4.24 against 6.12 ms (hand_to_courier).
     """
     rtype = dict(fleet)[robot_id]
     keep = {"g1": ("courier",), "courier": ("courier",), "arm": ("arm",)}.get(rtype, ())
@@ -314,7 +316,7 @@ class SimRobot:
         job = self.job
         if job is not None:
             if self.mode == "travel":
-                self._move_towards(job.xy, dt)
+                self.xy = move_towards(self.xy, job.xy, self.speed, dt)
                 if self.xy == (float(job.xy[0]), float(job.xy[1])):
                     self.mode = "wait"
             try:
@@ -334,15 +336,6 @@ class SimRobot:
                     self.link.publish_progress(k, job.attempt or "", self._progress)
         with self.timers.part("scheduler+bus"):
             self.link.publish_state(k, self.mode, None if job is None else job.attempt, self.xy)
-
-    def _move_towards(self, goal: tuple[float, float], dt: float) -> None:
-        goal = (float(goal[0]), float(goal[1]))
-        d = math.dist(self.xy, goal)
-        step = self.speed * dt
-        if self.speed <= 0 or d <= step:
-            self.xy = goal
-        else:
-            self.xy = (self.xy[0] + (goal[0] - self.xy[0]) * step / d, self.xy[1] + (goal[1] - self.xy[1]) * step / d)
 
     # work ----------------------------------------------------------------------------------
     def _params(self, job: Command, seed: int) -> dict[str, Any]:
@@ -373,7 +366,7 @@ class SimRobot:
     def _start(self, job: Command, t: float) -> None:
         from restaurant.episode import EpisodeStepper
 
-        env = _env_for(self.scenario, self.id, self.timers)
+        env = _env_for(self.scenario, self.id)
         seed = episode_seed(self.trial_seed, job.attempt or "")
         if self.driver.uses_policy:
             self.driver.policy.seed = seed  # reset() restarts the flow noise from the episode's seed
@@ -497,7 +490,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
                                    scenario=scenario, trial_seed=seed, driver=_driver_for(scenario, entry, timers),
                                    stations=stations, timers=timers, recorder=recorder))
         if recorder is not None:  # the furniture, once, from the first robot's restaurant
-            env = _env_for(scenario, robots[0].id, timers)
+            env = _env_for(scenario, robots[0].id)
             env.reset(seed=seed)
             recorder.log_scene(0.0, env.model, env.data, prefix="world/service")
         logged = 0

@@ -164,9 +164,15 @@ class TimedRobot:
         self.link.publish_state(k, self.mode, None if job is None else job.attempt, self.xy)
 
     def _move_towards(self, goal: tuple[float, float], dt: float) -> None:
-        d = math.dist(self.xy, goal)
-        step = self.speed_mps * dt
-        if self.speed_mps <= 0 or d <= step:
-            self.xy = (float(goal[0]), float(goal[1]))
-        else:
-            self.xy = (self.xy[0] + (goal[0] - self.xy[0]) * step / d, self.xy[1] + (goal[1] - self.xy[1]) * step / d)
+        self.xy = move_towards(self.xy, goal, self.speed_mps, dt)
+
+
+def move_towards(xy: tuple[float, float], goal: tuple[float, float], speed_mps: float,
+                 dt: float) -> tuple[float, float]:
+    """A straight step of ``speed_mps * dt`` from ``xy`` toward ``goal`` [m]; 0 speed = arrive at once."""
+    goal = (float(goal[0]), float(goal[1]))
+    d = math.dist(xy, goal)
+    step = speed_mps * dt
+    if speed_mps <= 0 or d <= step:
+        return goal
+    return (xy[0] + (goal[0] - xy[0]) * step / d, xy[1] + (goal[1] - xy[1]) * step / d)
