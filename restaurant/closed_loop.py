@@ -1,17 +1,26 @@
 """Closed-loop evaluation of a G1 arm policy (TAO-DA or any ``BasePolicy``) in the restaurant.
 
 Each episode starts from the task expert's initial state (``Expert.setup``); from then on the
-policy drives both arms and grippers from the three policy views, the arm states and the
-instruction, in receding horizon (a chunk every ``exec_steps`` control steps). The base and
-waist follow the expert's own schedule (TAO-DA outputs arm actions only; a G1's base is run
-by its planner), so a policy must keep time with the task the way the demonstrations did.
-Inference latency is modelled in sim time: a chunk requested at step k is used from step
-k + ceil(latency / dt); until then the previous chunk keeps executing.
+policy drives both arms and grippers from the three policy views, the arm states (and TCP
+poses) and the episode's instruction, in receding horizon (a chunk every ``exec_steps``
+control steps). The base and waist follow the expert's own schedule (TAO-DA outputs arm
+actions only; a G1's base is run by its planner), so a policy must keep time with the task the
+way the demonstrations did; the expert decides nothing else. **The episode is the policy's
+own**: it ends when the policy claims it is done (the progress estimate of its newest chunk
+reaches ``tau_done``; the robot then holds still while physics settles) or when the task's
+budget runs out. Inference latency is modelled in sim time: a chunk requested at step k
+arrives at step k + ceil(latency / dt), and everything it carries (arm targets, route,
+progress, hence a claim) counts from then; until it arrives the previous chunk keeps executing.
+
+A task-space chunk (``ActionChunk.space == "tcp"``: TCP poses in the torso frame) is turned
+into joint targets by the G1's IK (mink), each executed step warm-started from the last
+targets, as a G1 controller would.
 
 Disturbance conditions (the paper's real-robot table): ``random_init`` perturbs both arms'
 initial joints by up to ``init_noise`` rad; ``inactive_disturbance`` adds persistent noise to
 the seven-dimensional joint-state input of the task's inactive arm at every inference, the
-active arm's state unchanged (the paper's protocol).
+active arm's state unchanged (the paper's protocol; its TCP pose input is the pose of the
+noised joints, as the robot's own forward kinematics would give).
 
 An arm that a chunk's route leaves inactive keeps its current joint targets: the policy's rows
 for it say "hold" (they repeat the observed state), and holding the targets is that without
@@ -27,6 +36,7 @@ import numpy as np
 
 from agents.g1 import constants as GK
 from agents.g1 import model as GM
+from agents.g1.controller import TcpKinematics
 from restaurant.experts.base import EpisodeResult, Expert, run_episode
 from restaurant.experts.registry import EXPERTS
 from restaurant.env import RestaurantEnv
@@ -43,6 +53,7 @@ class PolicyRunConfig:
     condition: str = "nominal"  # one of CONDITIONS
     init_noise: float = 0.15  # random_init: uniform joint offset bound [rad]
     disturbance_std: float = 0.15  # inactive_disturbance: std of the noise on the inactive arm's joint state [rad]
+    tau_done: float = 0.9  # the policy claims the task done once its progress estimate reaches this (scenario default)
 
     def __post_init__(self) -> None:
         if self.exec_steps < 1:
@@ -51,10 +62,23 @@ class PolicyRunConfig:
             raise ValueError(f"latency_s must be >= 0, got {self.latency_s}")
         if self.condition not in CONDITIONS:
             raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
+        if not (0.0 < self.tau_done <= 1.0):
+            raise ValueError(f"tau_done must be in (0, 1], got {self.tau_done}")
+
+
+_KINEMATICS: list[TcpKinematics] = []
+
+
+def _kinematics() -> TcpKinematics:
+    """One IK model pair per process (compiling it costs more than an episode's solves)."""
+    if not _KINEMATICS:
+        _KINEMATICS.append(TcpKinematics())
+    return _KINEMATICS[0]
 
 
 def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> type[Expert]:
-    """An Expert class whose arms come from ``policy``; base, waist and timeline from ``expert_cls``."""
+    """An Expert class whose arms come from ``policy`` and whose end is the policy's claim; base and
+    waist follow ``expert_cls``'s schedule."""
 
     class PolicyDriven(expert_cls):  # type: ignore[misc, valid-type]
         def setup(self) -> None:
@@ -63,9 +87,14 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             self._k = 0
             self._chunk = None
             self._pending = None  # (arrival step, chunk) of a chunk still "in inference"
-            self._instruction = self.task.sample_instruction(np.random.default_rng(self.rng.integers(1 << 31)),
-                                                             self.params)
-            self.routes: list[tuple[tuple[int, int], str, float]] = []
+            self._claimed = False
+            self._hold = None  # the action held after the claim
+            self._kin = _kinematics()
+            self._joint_targets: dict[str, np.ndarray] = {}
+            self._instruction = self.instruction
+            if self._instruction is None:
+                raise ValueError("a policy-driven episode needs its instruction (EpisodeStepper sets it)")
+            self.routes: list[tuple[tuple[int, int], str, float]] = []  # per arrived chunk: route, source, progress
             label = self.task.route_label(self.params) if self.task.arm_mode is not None else (1, 1)
             self._disturbed = [side for side, r in zip(GK.SIDES, label) if not r]  # the task's inactive arm
             robot: GM.G1Robot = self.robot
@@ -77,39 +106,72 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                     self.env.data.qpos[robot.arms[side].qpos] = q
                     self.env.data.ctrl[robot.arms[side].ctrl] = q
 
+        @property
+        def done(self) -> bool:
+            return self._claimed
+
+        @property
+        def progress(self) -> float:
+            return float(self.routes[-1][2]) if self.routes else 0.0
+
         def _observe(self) -> dict[str, np.ndarray]:
+            d = self.env.data
             obs = dict(self.env.render_views(self.robot_id))
-            for side in GK.SIDES:
-                obs[f"{side}_state"] = self.robot.arm_state(self.env.data, side)
+            obs.update(self.robot.observe_proprio(d))
             if cfg.condition == "inactive_disturbance":
                 for side in self._disturbed:
                     obs[f"{side}_state"][:7] += self.rng.normal(0.0, cfg.disturbance_std, GK.ARM_DOF).astype(np.float32)
+            for side in GK.SIDES:
+                obs[f"{side}_tcp"] = self._kin.pose(side, obs[f"{side}_state"][:7])
             return obs
 
+        def _arm_targets(self, side: str, row: np.ndarray, space: str) -> tuple[np.ndarray, float]:
+            """One chunk row → (7 joint targets [rad], gripper command)."""
+            if space == "tcp":
+                q0 = self._joint_targets.get(side)
+                if q0 is None:
+                    q0 = self.env.data.ctrl[self.robot.arms[side].ctrl].copy()
+                q = self._kin.joints(side, row[:9], q0)
+                self._joint_targets[side] = q
+                return q, float(row[9])
+            return row[:7], float(row[7])
+
         def act(self) -> np.ndarray:
+            if self._claimed:  # claimed: hold still while physics settles before the verdict
+                return self._hold
             base_action = super().act()  # the expert's base / waist schedule (its arm part is dropped)
             if self.failure:  # an expert IK failure on its virtual timeline must not end the policy's episode
                 self.failure = None
             dt = self.env.config.control_dt
             if self._k % cfg.exec_steps == 0:
                 chunk = policy.act(self._observe(), self._instruction)
-                self.routes.append((tuple(chunk.route), chunk.route_source, float(chunk.progress)))
                 delay = int(math.ceil(cfg.latency_s / dt - 1e-9))
                 self._pending = (self._k + delay, chunk)
             if self._pending is not None and self._k >= self._pending[0]:
                 self._chunk_start, self._chunk = self._pending
                 self._pending = None
+                self._joint_targets = {}
+                c = self._chunk  # what it carries counts from its arrival: route, progress, claim
+                self.routes.append((tuple(c.route), c.route_source, float(c.progress)))
             a = base_action.copy()
             hold = self.robot.hold_action(self.env.data)
             for side in GK.SIDES:  # nothing arrived yet, or an inactive arm: keep the current targets
                 a[GM.ACTION_ARM[side]] = hold[GM.ACTION_ARM[side]]
                 a[GM.ACTION_GRIPPER[side]] = hold[GM.ACTION_GRIPPER[side]]
             if self._chunk is not None:
-                i = min(self._k - self._chunk_start, self._chunk.left.shape[0] - 1)
-                for side, arr, active in zip(GK.SIDES, (self._chunk.left, self._chunk.right), self._chunk.route):
+                c = self._chunk
+                i = min(self._k - self._chunk_start, c.left.shape[0] - 1)
+                space = getattr(c, "space", "joint")
+                for side, arr, active in zip(GK.SIDES, (c.left, c.right), c.route):
                     if active:
-                        a[GM.ACTION_ARM[side]] = arr[i, :7]
-                        a[GM.ACTION_GRIPPER[side]] = arr[i, 7]
+                        q, g = self._arm_targets(side, arr[i], space)
+                        a[GM.ACTION_ARM[side]] = q
+                        a[GM.ACTION_GRIPPER[side]] = g
+                if c.progress >= cfg.tau_done:
+                    self._claimed = True
+                    self._hold = a.copy()  # arms keep this step's targets; base and waist stop where they are
+                    self._hold[GM.ACTION_BASE] = hold[GM.ACTION_BASE]
+                    self._hold[GM.ACTION_LIFT] = hold[GM.ACTION_LIFT]
             self._k += 1
             return a
 

@@ -1,13 +1,18 @@
 """Demonstration recording: scripted-expert rollouts of the G1 tasks written as TAO-DA datasets.
 
 Every control step of a kept episode stores the three policy views (rendered without shadows
-at policy resolution), both arms' states (7 joints + gripper opening), both arms' actions
-(7 joint targets + gripper command), the normalised progress t/T, and pretraining targets for
-the frozen encoder (:data:`TARGET_DIM` numbers: the task object's position and both TCPs, in
-the robot's base frame [m]). Per episode: an instruction sampled from the task's pool, the
-route label r = [r_L, r_R] and the task name. Episodes the expert failed are not written but
+at policy resolution, every ``IMAGE_EVERY``-th step and repeated in between: the policy reads
+its views once per chunk, and rendering is most of a step's cost), both arms' states (7 joints
++ gripper opening) and TCP poses, both arms' actions as joint targets (7 + gripper command) and
+as task-space targets (the TCP pose the joint targets put the hand at, + gripper), the
+normalised progress t/T, and ground-truth targets (:data:`TARGET_DIM` numbers, see
+:func:`ground_truth`). TCP poses are in the torso frame (position [m] + 6-D rotation; see
+``agents.g1.controller.TcpKinematics``). Per episode: the episode's instruction, the route
+label r = [r_L, r_R] and the task name. Episodes the expert failed are not written but
 counted. ``meta/demos_attempts.jsonl`` records every attempted (task, seed) so an interrupted
-run resumes where it stopped.
+run resumes where it stopped; attempts go round the tasks (episode 0 of every task, then 1, ...)
+so a partial dataset is balanced, and ``shard=(i, n)`` splits them between n processes, each
+writing its own dataset.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 
 from agents.g1 import constants as GK
 from agents.g1 import model as GM
-from agents.g1.controller import world_to_base
+from agents.g1.controller import TcpKinematics, world_to_base
 from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.errors import RestaurantError
 from restaurant.experts.base import EpisodeResult, run_episode
@@ -30,8 +35,21 @@ from restaurant.tasks.registry import load as load_task
 from taoda_policy.constants import TASK_NAMES
 from taoda_policy.data import DatasetWriter
 
-TARGET_DIM = 9  # object xyz, left TCP xyz, right TCP xyz, base frame [m]
+OBJECT_SLOTS = 3  # handled props in the ground truth (fewer: the last one repeats; none: the base)
+TARGET_DIM = 5 * OBJECT_SLOTS + 6  # per prop xyz [m] + cos, sin of its yaw; left, right TCP xyz [m]; torso frame
+IMAGE_EVERY = 2  # views are rendered every this many control steps, and repeated in between
 ATTEMPTS = "meta/demos_attempts.jsonl"
+
+
+def g1_env_config() -> EnvConfig:
+    """The restaurant a G1 task episode runs in: the first G1 and the couriers, as in a trial's
+    G1 restaurant (``restaurant.trial.work_robots``), so demonstrations, closed-loop evaluation and
+    trials render the same scenes; no cameras beyond the policy views, no guests."""
+    from restaurant.env import DEFAULT_ROBOTS
+    from restaurant.trial import work_robots
+
+    g1 = next(r for r, t in DEFAULT_ROBOTS if t == "g1")
+    return EnvConfig(robots=work_robots(DEFAULT_ROBOTS, g1), cameras=False, episode_seconds=600.0, n_guests=0)
 
 
 def g1_tasks() -> list[str]:
@@ -44,32 +62,62 @@ def episode_seed(seed: int, task: str, i: int) -> int:
     return int(np.random.SeedSequence([seed, TASK_NAMES.index(task), i]).generate_state(1)[0])
 
 
+def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray:
+    """(TARGET_DIM,) float32: the task's handled props and both TCPs in the torso frame of ``rid``.
+
+    Per prop slot: position [m] and (cos, sin) of its yaw relative to the base; then the left and
+    right TCP positions [m]. Frame: the base frame raised by the waist lift (the arms' IK frame).
+    """
+    robot: GM.G1Robot = env.robots[rid]
+    d = env.data
+    base, lift = robot.base_pose(d), robot.torso_lift(d)
+    out = []
+    names = objects[:OBJECT_SLOTS] or [None]
+    for j in range(OBJECT_SLOTS):
+        name = names[min(j, len(names) - 1)]
+        if name is None:
+            pos, rot = d.xpos[robot.root_body], np.eye(3)
+        else:
+            body = env.view.props[name].body
+            pos, rot = d.xpos[body], d.xmat[body].reshape(3, 3)
+        p, r = world_to_base(base, pos, rot, lift)
+        yaw = float(np.arctan2(r[1, 0], r[0, 0]))
+        out.append(np.r_[p, np.cos(yaw), np.sin(yaw)])
+    for s in GK.SIDES:
+        out.append(world_to_base(base, d.site_xpos[robot.grippers[s].tcp_site_id], None, lift)[0])
+    return np.concatenate(out).astype(np.float32)
+
+
 @dataclass
 class _Recorder:
     """Collects one episode's per-step arrays in the on_step callback."""
 
     steps: dict[str, list]
+    kin: TcpKinematics
 
     @classmethod
-    def new(cls) -> "_Recorder":
+    def new(cls, kin: TcpKinematics) -> "_Recorder":
         keys = ("ego", "left_wrist", "right_wrist", "left_state", "right_state", "left_action", "right_action",
-                "targets")
-        return cls({k: [] for k in keys})
+                "left_tcp_state", "right_tcp_state", "left_tcp_action", "right_tcp_action", "targets")
+        return cls({k: [] for k in keys}, kin)
 
     def __call__(self, env: RestaurantEnv, rid: str, action: np.ndarray, expert, k: int) -> None:
         robot: GM.G1Robot = env.robots[rid]
         d = env.data
-        for view, img in env.render_views(rid).items():
+        if k % IMAGE_EVERY == 0 or not self.steps["ego"]:
+            views = env.render_views(rid)
+        else:
+            views = {v: self.steps[v][-1] for v in ("ego", "left_wrist", "right_wrist")}
+        for view, img in views.items():
             self.steps[view].append(img)
         for side in GK.SIDES:
-            self.steps[f"{side}_state"].append(robot.arm_state(d, side))
-            self.steps[f"{side}_action"].append(np.r_[action[GM.ACTION_ARM[side]],
-                                                      action[GM.ACTION_GRIPPER[side]]].astype(np.float32))
-        base, lift = robot.base_pose(d), robot.torso_lift(d)
-        name = expert.task.target(env.view, expert.params)
-        obj = d.xpos[env.view.props[name].body] if name else d.xpos[robot.root_body]
-        pts = [obj] + [d.site_xpos[robot.grippers[s].tcp_site_id] for s in GK.SIDES]
-        self.steps["targets"].append(np.concatenate([world_to_base(base, p, None, lift)[0] for p in pts]).astype(np.float32))
+            state = robot.arm_state(d, side)
+            target = np.r_[action[GM.ACTION_ARM[side]], action[GM.ACTION_GRIPPER[side]]].astype(np.float32)
+            self.steps[f"{side}_state"].append(state)
+            self.steps[f"{side}_action"].append(target)
+            self.steps[f"{side}_tcp_state"].append(self.kin.pose(side, state[:7]))
+            self.steps[f"{side}_tcp_action"].append(np.r_[self.kin.pose(side, target[:7]), target[7]].astype(np.float32))
+        self.steps["targets"].append(ground_truth(env, rid, expert.task.handled_objects(env.view, expert.params)))
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.stack(v) for k, v in self.steps.items()}
@@ -82,11 +130,13 @@ def _read_attempts(root: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool = True) -> dict:
+def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool = True,
+           shard: tuple[int, int] = (0, 1)) -> dict:
     """Records ``episodes`` attempts per task into the dataset at ``out`` (resumable); returns a summary.
 
     The summary maps each task to {"kept", "failed", "frames"} and carries "frames_per_s" of
-    this call's recording throughput (policy-resolution frames per wall second).
+    this call's recording throughput (control steps per wall second). ``shard=(i, n)``: this
+    process records attempts i, i + n, ... of the round (others record the rest elsewhere).
     """
     import time
 
@@ -97,12 +147,17 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
     if episodes < 1:
         raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    index, count = shard
+    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
+        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
     root = Path(out)
-    writer = DatasetWriter(root, target_dim=TARGET_DIM)
+    writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
     attempts = _read_attempts(root)
     done = {(a["task"], a["i"]) for a in attempts if a.get("seed") == seed}
-    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0, n_guests=0))
-    todo = [(t, i) for t in tasks for i in range(episodes) if (t, i) not in done]
+    env = RestaurantEnv(g1_env_config())
+    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
+    todo = [(t, i) for t, i in todo if (t, i) not in done]
+    kin = TcpKinematics()
     frames, t0 = 0, time.perf_counter()
     log = (root / ATTEMPTS).open("a")
     columns = [TextColumn("[bold]demos[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
@@ -110,7 +165,7 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         job = bar.add_task("", total=len(todo))
         for task, i in todo:
             bar.update(job, description=task)
-            rec = _Recorder.new()
+            rec = _Recorder.new(kin)
             res: EpisodeResult = run_episode(env, task, episode_seed(seed, task, i), EXPERTS[task], on_step=rec)
             entry = {"task": task, "i": i, "seed": seed, "success": res.success, "reason": res.reason,
                      "steps": res.steps}

@@ -29,6 +29,7 @@ from restaurant.tasks.base import TaskState
 from restaurant.tasks.registry import load as load_task
 
 SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
+INSTRUCTION_STREAM = 7  # the episode's instruction is drawn from default_rng([seed, INSTRUCTION_STREAM])
 
 
 class EpisodeStepper:
@@ -59,10 +60,14 @@ class EpisodeStepper:
         self.params = p = task.resolve(drawn)
         env.reset(seed=seed)
         self.robot_id = robot_id if robot_id is not None else pick_robot(env, task, p)
+        # The instruction has its own stream, drawn before the expert exists, so that a policy-driven
+        # expert is given the very instruction the episode records (and scores routing against).
+        self.instruction = task.sample_instruction(np.random.default_rng([int(seed), INSTRUCTION_STREAM]), p)
         self.expert = expert_cls(env, self.robot_id, task, p, rng)
+        self.expert.instruction = self.instruction
         self.expert.setup()
+        task.sample_instruction(rng, p)  # the draw the instruction once took here: experts' streams stay as measured
         mujoco.mj_forward(env.model, env.data)
-        self.instruction = task.sample_instruction(rng, p)
         route = task.route_label(p) if task.arm_mode is not None else None
         self.route = tuple(route) if route else None
         self.state = TaskState()

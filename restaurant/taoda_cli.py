@@ -19,7 +19,13 @@ def _demos(args: argparse.Namespace) -> int:
     from restaurant.demos import g1_tasks, record
 
     tasks = g1_tasks() if args.task == "all" else [t.strip() for t in args.task.split(",") if t.strip()]
-    summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress)
+    try:
+        shard = tuple(int(v) for v in args.shard.split("/"))
+        if len(shard) != 2:
+            raise ValueError
+    except ValueError:
+        raise RestaurantError(f"--shard must be I/N (e.g. 0/2), got {args.shard!r}") from None
+    summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress, shard=shard)
     table = Table(title=f"demonstrations in {args.out}")
     for col in ("task", "kept", "expert failed", "frames"):
         table.add_column(col, justify="right" if col != "task" else "left")
@@ -28,7 +34,7 @@ def _demos(args: argparse.Namespace) -> int:
         table.add_row(t, str(s["kept"]), str(s["failed"]), str(s["frames"]))
     console = Console()
     console.print(table)
-    console.print(f"recording throughput: {summary['frames_per_s']:.1f} frames/s (3 views each)")
+    console.print(f"recording throughput: {summary['frames_per_s']:.1f} control steps/s")
     return 0
 
 
@@ -43,8 +49,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from restaurant.closed_loop import CONDITIONS, PolicyRunConfig, evaluate_task
-    from restaurant.demos import g1_tasks
-    from restaurant.env import EnvConfig, RestaurantEnv
+    from restaurant.demos import g1_env_config, g1_tasks
+    from restaurant.env import RestaurantEnv
     from taoda_policy.policy import TaoDaPolicy
 
     torch.set_num_threads(args.threads)
@@ -57,7 +63,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     unknown = [t for t in tasks if t not in g1_tasks()]
     if unknown:
         raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {g1_tasks()}")
-    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0, n_guests=0))
+    env = RestaurantEnv(g1_env_config())
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     rows = []
     out = Path(args.out)
@@ -103,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--episodes", type=int, default=20, help="attempts per task")
     d.add_argument("--seed", type=int, default=0, help="run seed (episode seeds derive from it)")
     d.add_argument("--out", required=True, help="dataset directory; rerun the same command to resume")
+    d.add_argument("--shard", default="0/1", help="I/N: record every N-th attempt from the I-th (parallel "
+                   "processes, each into its own --out; training reads several datasets)")
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
     add_subcommands(sub)

@@ -38,7 +38,7 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
 
     p = subparsers.add_parser("train", help="train TAO-DA on a demonstration dataset (resumable)")
     p.add_argument("--config", required=True, help=f"registered config: {', '.join(sorted(REGISTRY))}")
-    p.add_argument("--data", required=True, help="dataset directory (DatasetWriter format)")
+    p.add_argument("--data", required=True, help="dataset directory (DatasetWriter format), or several, comma-separated")
     p.add_argument("--out", required=True, help="run directory; rerun the same command to resume")
     p.add_argument("--stop-after", type=int, default=None, help="stop after N head steps in this call")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -16,6 +16,10 @@ import numpy as np
 from taoda_policy.constants import STATE_DIM, STATE_KEYS, VIEW_KEYS, IMAGE_SIZE
 from taoda_policy.errors import ObservationError
 
+TCP_POSE_DIM = 9
+"""A TCP pose in the observation and in task-space chunks: position [m] + 6-D rotation."""
+TCP_KEYS: tuple[str, str] = ("left_tcp", "right_tcp")
+
 RouteSource = Literal["rule", "model", "held", "expert"]
 
 
@@ -23,9 +27,13 @@ RouteSource = Literal["rule", "model", "held", "expert"]
 class ActionChunk:
     """One action chunk for both arms of a G1.
 
-    left, right: (H, 8) float32 = 7 absolute joint-position targets [rad] + gripper
-        command in [0, 1] (0 close, 1 open). An inactive arm's rows repeat its current
-        state (hold position).
+    left, right: per arm, in the chunk's ``space``:
+        "joint": (H, 8) float32 = 7 absolute joint-position targets [rad] + gripper command
+        in [0, 1] (0 close, 1 open);
+        "tcp": (H, 10) float32 = the TCP pose in the torso frame (the base frame raised by the
+        waist lift; position [m] + the first two columns of the rotation matrix) + gripper
+        command; the robot's IK turns it into joint targets.
+        An inactive arm's rows repeat its current state (hold position).
     route: (r_L, r_R), the arms the chunk drives, ∈ {(1,0), (0,1), (1,1)}.
     route_source: which DAIR case chose the route: "rule" (stage 1), "model" (stage 2),
         "held" (previous intent kept by the τ_hold rule), or "expert" (scripted policy).
@@ -37,6 +45,7 @@ class ActionChunk:
     route: tuple[int, int]
     route_source: RouteSource
     progress: float
+    space: Literal["joint", "tcp"] = "joint"
 
     @property
     def horizon(self) -> int:
@@ -61,6 +70,9 @@ def validate_observation(observation: Mapping[str, np.ndarray]) -> None:
 
     Expected keys: `ego`, `left_wrist`, `right_wrist` → (64, 64, 3) uint8;
     `left_state`, `right_state` → (8,) float (7 joints [rad] + gripper in [0, 1]).
+    Optional (checked when present): `left_tcp`, `right_tcp` → (9,) float, each TCP pose in the
+    torso frame (position [m] + 6-D rotation, the robot's forward kinematics of its joints);
+    `base_pose` → (3,) (x [m], y [m], yaw [rad]); `torso_lift` → (1,) [m].
     """
     for key in VIEW_KEYS:
         if key not in observation:
@@ -79,3 +91,8 @@ def validate_observation(observation: Mapping[str, np.ndarray]) -> None:
             raise ObservationError(f"observation[{key!r}] must have shape ({STATE_DIM},); got {st.shape}")
         if not np.all(np.isfinite(st)):
             raise ObservationError(f"observation[{key!r}] contains non-finite values")
+    for key, dim in (("left_tcp", TCP_POSE_DIM), ("right_tcp", TCP_POSE_DIM), ("base_pose", 3), ("torso_lift", 1)):
+        if key in observation:
+            v = np.asarray(observation[key])
+            if v.shape != (dim,) or not np.all(np.isfinite(v)):
+                raise ObservationError(f"observation[{key!r}] must be ({dim},) finite; got {v.shape}")

@@ -17,6 +17,8 @@ from taoda_policy.constants import TASK_NAMES
 from taoda_policy.errors import ConfigError
 
 Variant = Literal["single_tower", "dual_mask", "dual_tower"]
+ACTION_SPACES: tuple[str, ...] = ("joint", "tcp")
+DAE_BACKBONES: tuple[str, ...] = ("dit", "mlp")
 VARIANTS: tuple[str, ...] = ("single_tower", "dual_mask", "dual_tower")
 LR_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
 
@@ -58,6 +60,13 @@ class ModelConfig:
     progress_hidden: int = 64  # GRU width of the task-progress head
     tau_hold: float = 0.2  # τ_hold: above this progress p̂ the previous route is held
     use_progress: bool = True  # False = the "w/o Progress" ablation: no hold, progress reported as 0
+    action_space: str = "joint"  # "joint": 7 joint targets + gripper per arm; "tcp": TCP pose (9) + gripper,
+    #   turned into joint targets by the robot's IK (the state then also carries the TCP pose, 9)
+    dae_backbone: str = "dit"  # "dit": DiT towers (paper); "mlp": residual-MLP towers over the flattened context
+    mlp_hidden: int = 512  # width of an MLP tower
+    mlp_layers: int = 3  # residual blocks of an MLP tower
+    pretrain_from_vl: bool = False  # pretraining regresses its targets from E_VL's visual tokens (not V):
+    #   the features the DAE reads are then the ones trained to localise
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -82,6 +91,31 @@ class ModelConfig:
             raise ValueError(f"tau_hold must be in [0, 1]; got {self.tau_hold}")
         if not isinstance(self.use_progress, bool):
             raise ValueError(f"use_progress must be a bool; got {self.use_progress!r}")
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(f"action_space must be one of {list(ACTION_SPACES)}; got {self.action_space!r}")
+        if self.dae_backbone not in DAE_BACKBONES:
+            raise ValueError(f"dae_backbone must be one of {list(DAE_BACKBONES)}; got {self.dae_backbone!r}")
+        _positive(self, "mlp_hidden", "mlp_layers")
+        if self.mlp_hidden % self.dit_dim != 0:
+            raise ValueError(f"mlp_hidden ({self.mlp_hidden}) must be a multiple of dit_dim ({self.dit_dim}): "
+                             "the progress head reads an MLP tower's last layer as tokens of dit_dim")
+        if not isinstance(self.pretrain_from_vl, bool):
+            raise ValueError(f"pretrain_from_vl must be a bool; got {self.pretrain_from_vl!r}")
+
+    @property
+    def arm_state_dim(self) -> int:
+        """Per-arm state width: 7 joints + gripper (8), + the TCP pose (9) in task space."""
+        return 8 + (9 if self.action_space == "tcp" else 0)
+
+    @property
+    def arm_action_dim(self) -> int:
+        """Per-arm action width: 7 joint targets + gripper (8), or a TCP pose (9) + gripper (10)."""
+        return 10 if self.action_space == "tcp" else 8
+
+    @property
+    def gripper_index(self) -> int:
+        """Index of the gripper command in a per-arm action."""
+        return self.arm_action_dim - 1
 
 
 @dataclass(frozen=True)
@@ -108,9 +142,12 @@ class TrainConfig:
     checkpoint_every: int = 500  # head steps between resumable checkpoints
     threads: int = 2  # torch intra-op threads (2 cores; use 1 when the simulator shares the machine)
     tasks: tuple[str, ...] = ()  # train (and hold out) only episodes of these tasks; () = every task
+    pretrain_frames: int = 6000  # frames sampled (seeded) from the training episodes for encoder pretraining
+    frame_stride: int = 1  # cache (train the heads on) every this many steps of an episode
 
     def __post_init__(self) -> None:
-        _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads")
+        _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads",
+                  "pretrain_frames", "frame_stride")
         if not isinstance(self.pretrain_steps, int) or self.pretrain_steps < 0:
             raise ValueError(f"pretrain_steps must be an int >= 0; got {self.pretrain_steps!r}")
         if not (0.0 <= self.held_out_fraction < 1.0):
@@ -195,6 +232,20 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
+def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 30000) -> TaoDaConfig:
+    # The task-space recipe (README: "Training TAO-DA"): TCP-pose actions turned into joints by the
+    # robot's IK, MLP DAE towers on cached features of an encoder pretrained to localise the task's
+    # props (from E_VL), instructions never truncated (the longest G1 instruction is 18 words).
+    return TaoDaConfig(
+        name=name,
+        model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
+                          pretrain_from_vl=True),
+        train=TrainConfig(pretrain_steps=3000, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
+                          head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",
+                          val_every=1000, checkpoint_every=1000, threads=2, tasks=tasks),
+    )
+
+
 BIMANUAL_TASKS = ("collaborative_tea", "desktop_organization", "take_from_courier")
 """The G1 tasks with dual-arm demonstrations (the dual-to-single transfer study trains on these only)."""
 
@@ -218,6 +269,13 @@ REGISTRY: dict[str, Callable[[], TaoDaConfig]] = {
     # Dual-to-single transfer: bimanual demonstrations only (encoder included); 1000 pretraining and
     # 2000 head steps, as its frames are a sixth of the full set (~60 epochs of the heads).
     "dual_tower_bimanual": lambda: _variant("dual_tower_bimanual", "dual_tower", BIMANUAL_TASKS, 1000, 2000),
+    "dual_tower_tcp": lambda: _tcp_variant("dual_tower_tcp", "dual_tower"),
+    "dual_mask_tcp": lambda: _tcp_variant("dual_mask_tcp", "dual_mask"),
+    "single_tower_tcp": lambda: _tcp_variant("single_tower_tcp", "single_tower"),
+    "tiny_tcp_test": lambda: dataclasses.replace(
+        _tiny_test(), name="tiny_tcp_test",
+        model=dataclasses.replace(_tiny_test().model, action_space="tcp", dae_backbone="mlp", mlp_hidden=64,
+                                  mlp_layers=1, pretrain_from_vl=True, max_text_tokens=20)),
     "tiny_test": _tiny_test,
 }
 """Every named config. The default TAO-DA model is "dual_tower_default" (paper)."""

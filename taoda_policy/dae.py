@@ -157,6 +157,7 @@ class DAE(nn.Module):
     """
 
     horizon: int
+    action_dim: int = ARM_DIM  # per-arm action width (8 joint, 10 task space)
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
         raise NotImplementedError
@@ -189,8 +190,8 @@ class DAE(nn.Module):
         same point at which the progress head is trained (`features_at`).
         """
         b = s_l.shape[0]
-        x_l = torch.randn((b, self.horizon, ARM_DIM), generator=generator)
-        x_r = torch.randn((b, self.horizon, ARM_DIM), generator=generator)
+        x_l = torch.randn((b, self.horizon, self.action_dim), generator=generator)
+        x_r = torch.randn((b, self.horizon, self.action_dim), generator=generator)
         for i in range(steps):
             tau = torch.full((b,), i / steps)
             v_l, v_r, _ = self.velocity(x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route)
@@ -215,11 +216,12 @@ class SingleTowerDAE(DAE):
         super().__init__()
         self.horizon = cfg.horizon
         self.patch = cfg.action_patch
-        n = self.patch * ARM_DIM
-        self.tower = Tower(cfg, 2 * ARM_DIM, 2 * n, 1, cfg.horizon // self.patch)
+        self.action_dim = cfg.arm_action_dim
+        n = self.patch * self.action_dim
+        self.tower = Tower(cfg, 2 * cfg.arm_state_dim, 2 * n, 1, cfg.horizon // self.patch)
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
-        p, n = self.patch, self.patch * ARM_DIM
+        p, n = self.patch, self.patch * self.action_dim
         x = torch.cat([patch(x_l, p), patch(x_r, p)], -1)  # one token: both arms' p steps
         v, feats = self.tower(torch.cat([s_l, s_r], -1)[:, None], x, tau, ctx, ctx_valid)
         return unpatch(v[..., :n], p), unpatch(v[..., n:], p), feats
@@ -233,7 +235,8 @@ class DualMaskDAE(DAE):
         self.horizon = cfg.horizon
         self.patch = cfg.action_patch
         self.heads = cfg.dit_heads
-        self.tower = Tower(cfg, ARM_DIM, self.patch * ARM_DIM, 2, 2 * (cfg.horizon // self.patch))
+        self.action_dim = cfg.arm_action_dim
+        self.tower = Tower(cfg, cfg.arm_state_dim, self.patch * self.action_dim, 2, 2 * (cfg.horizon // self.patch))
         # Arm identity of each token group: the shared weights must know which arm a
         # token belongs to (the positional table alone would also do; this is explicit).
         self.arm_embed = nn.Parameter(torch.zeros(2, cfg.dit_dim))
@@ -242,7 +245,7 @@ class DualMaskDAE(DAE):
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
         p = self.patch
         h = self.horizon // p  # action tokens per arm
-        state = torch.stack([s_l, s_r], dim=1)  # (B, 2, 8)
+        state = torch.stack([s_l, s_r], dim=1)  # (B, 2, S)
         x = torch.cat([patch(x_l, p), patch(x_r, p)], dim=1)  # (B, 2H/p, 8p)
         mask = arm_mode_mask(route, h).repeat_interleave(self.heads, dim=0)
         t = self.tower
@@ -266,7 +269,8 @@ class DualTowerDAE(DAE):
         super().__init__()
         self.horizon = cfg.horizon
         self.patch = p = cfg.action_patch
-        self.towers = nn.ModuleDict({side: Tower(cfg, ARM_DIM, p * ARM_DIM, 1, cfg.horizon // p)
+        self.action_dim = cfg.arm_action_dim
+        self.towers = nn.ModuleDict({side: Tower(cfg, cfg.arm_state_dim, p * self.action_dim, 1, cfg.horizon // p)
                                      for side in ("left", "right")})
 
     def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
@@ -287,6 +291,130 @@ class DualTowerDAE(DAE):
         return outs[0], outs[1], _mix(route, feats[0], feats[1])
 
 
+# === MLP towers ==================================================================================
+# The same three variants over residual MLPs instead of DiTs (`ModelConfig.dae_backbone = "mlp"`).
+# On this 2-core CPU an MLP flow head trained on cached frozen features sees the data ~10x as
+# often per second as a DiT head and reached far better closed-loop precision (FACTS: 78% vs 23%
+# within 2 cm on a reach); the variants keep their defining property: Single-Tower mixes both
+# arms in one network, Dual-Mask shares one network whose inactive-arm inputs are masked out
+# (the arm-mode mask M^(m) on an MLP: nothing of the inactive arm reaches the active arm's
+# output), Dual-Tower runs two parameter-independent networks.
+
+
+def flat_context(ctx: torch.Tensor, ctx_valid: torch.Tensor, num_visual: int) -> torch.Tensor:
+    """Ẽ_VL(r) (B, N, D) → (B, num_visual·D + D): the visual tokens flattened (masked ones zeroed),
+    then the mean of the valid language tokens."""
+    vis = (ctx[:, :num_visual] * ctx_valid[:, :num_visual, None]).flatten(1)
+    txt, tv = ctx[:, num_visual:], ctx_valid[:, num_visual:, None].float()
+    return torch.cat([vis, (txt * tv).sum(1) / tv.sum(1).clamp_min(1.0)], dim=1)
+
+
+class ResBlock(nn.Module):
+    def __init__(self, d: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, d), nn.GELU(), nn.Linear(d, d))
+
+    def forward(self, x):
+        return x + self.net(x)
+
+
+class MlpTower(nn.Module):
+    """Flow velocity of one group of arms: [state, noisy chunk, τ embedding, context] → velocity.
+
+    state (B, sd), x (B, xd) flattened noisy chunk, tau (B,), ctx (B, cd) → (velocity (B, xd),
+    features (B, hidden / d, d): the last hidden layer read as tokens for the progress head).
+    """
+
+    def __init__(self, cfg: ModelConfig, state_dim: int, x_dim: int, ctx_dim: int):
+        super().__init__()
+        h, self.d = cfg.mlp_hidden, cfg.dit_dim
+        self.inp = nn.Linear(state_dim + x_dim + self.d + ctx_dim, h)
+        self.blocks = nn.Sequential(*(ResBlock(h) for _ in range(cfg.mlp_layers)))
+        self.norm = nn.LayerNorm(h)
+        self.out = nn.Linear(h, x_dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, state, x, tau, ctx):
+        z = self.inp(torch.cat([state, x, timestep_embedding(tau, self.d), ctx], dim=-1))
+        z = self.norm(self.blocks(nn.functional.gelu(z)))
+        return self.out(z), z.reshape(z.shape[0], -1, self.d)
+
+
+class _MlpDAE(DAE):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.horizon = cfg.horizon
+        self.action_dim = cfg.arm_action_dim
+        self.state_dim = cfg.arm_state_dim
+        self.num_visual = 3 * cfg.tokens_per_view
+        self.ctx_dim = (self.num_visual + 1) * cfg.vl_dim
+        self.x_dim = cfg.horizon * self.action_dim
+
+    def _ctx(self, ctx, ctx_valid):
+        return flat_context(ctx, ctx_valid, self.num_visual)
+
+
+class MlpSingleTowerDAE(_MlpDAE):
+    """Single-Tower (MLP): one network over both arms' states and chunks."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.tower = MlpTower(cfg, 2 * self.state_dim, 2 * self.x_dim, self.ctx_dim)
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        b = x_l.shape[0]
+        v, f = self.tower(torch.cat([s_l, s_r], -1), torch.cat([x_l.flatten(1), x_r.flatten(1)], -1), tau,
+                          self._ctx(ctx, ctx_valid))
+        return v[:, :self.x_dim].reshape(x_l.shape), v[:, self.x_dim:].reshape(b, *x_r.shape[1:]), f
+
+
+class MlpDualMaskDAE(_MlpDAE):
+    """Dual-Mask (MLP): one shared network; in a single-arm mode the inactive arm's state and chunk
+    inputs are masked to zero and the mode is an input, so the active arm's output does not depend
+    on the inactive arm (M^(m)); in dual mode both arms' inputs are seen."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.tower = MlpTower(cfg, 2 * self.state_dim + 2, 2 * self.x_dim, self.ctx_dim)
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        m_l, m_r = route[:, :1], route[:, 1:]
+        state = torch.cat([s_l * m_l, s_r * m_r, route], -1)
+        x = torch.cat([x_l.flatten(1) * m_l, x_r.flatten(1) * m_r], -1)
+        v, f = self.tower(state, x, tau, self._ctx(ctx, ctx_valid))
+        return v[:, :self.x_dim].reshape(x_l.shape), v[:, self.x_dim:].reshape(x_r.shape), f
+
+
+class MlpDualTowerDAE(_MlpDAE):
+    """Dual-Tower (MLP): parameter-independent networks T_L, T_R, each on its own arm."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.towers = nn.ModuleDict({side: MlpTower(cfg, self.state_dim, self.x_dim, self.ctx_dim)
+                                     for side in ("left", "right")})
+        self.feat_tokens = cfg.mlp_hidden // cfg.dit_dim
+        self.d = cfg.dit_dim
+
+    def velocity(self, x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route):
+        c = self._ctx(ctx, ctx_valid)
+        outs, feats = [], []
+        for k, (name, x, s) in enumerate((("left", x_l, s_l), ("right", x_r, s_r))):
+            v = torch.zeros_like(x)
+            f = x.new_zeros(x.shape[0], self.feat_tokens, self.d)
+            sel = route[:, k] > 0.5
+            if bool(sel.any()):  # an inactive tower is not run: zero gradient, as with the DiT towers
+                vk, fk = self.towers[name](s[sel], x[sel].flatten(1), tau[sel], c[sel])
+                v = v.index_put((sel,), vk.reshape(-1, *x.shape[1:]))
+                f = f.index_put((sel,), fk)
+            outs.append(v)
+            feats.append(f)
+        return outs[0], outs[1], _mix(route, feats[0], feats[1])
+
+
 def make_dae(cfg: ModelConfig) -> DAE:
-    """The DAE variant named by `cfg.variant`."""
+    """The DAE variant named by `cfg.variant`, on the backbone named by `cfg.dae_backbone`."""
+    if cfg.dae_backbone == "mlp":
+        return {"single_tower": MlpSingleTowerDAE, "dual_mask": MlpDualMaskDAE,
+                "dual_tower": MlpDualTowerDAE}[cfg.variant](cfg)
     return {"single_tower": SingleTowerDAE, "dual_mask": DualMaskDAE, "dual_tower": DualTowerDAE}[cfg.variant](cfg)

@@ -1,6 +1,6 @@
 """Demonstration dataset: on-disk format, writer and loader.
 
-Format "taoda-v1" (format_version 1) follows the LeRobot v2 dataset layout without
+Format "taoda-v1" (format_version 2) follows the LeRobot v2 dataset layout without
 videos (images as PNG bytes inside parquet, as LeRobot does for image features)::
 
     <root>/
@@ -16,7 +16,8 @@ videos (images as PNG bytes inside parquet, as LeRobot does for image features):
 `robot_type` ("g1"), `fps` (control rate [Hz], 20), `total_episodes`,
 `total_frames`, `total_tasks`, `chunks_size` (episodes per data chunk, 1000),
 `data_path` (the template of the parquet path), `target_dim` (width of the optional
-pretraining targets, 0 = none) and `features`: name → {"dtype", "shape", "names"?}.
+pretraining targets, 0 = none), `tcp` (whether the task-space columns are present) and
+`features`: name → {"dtype", "shape", "names"?}.
 
 Per-step columns of an episode parquet (T rows, step t = 0..T-1):
 
@@ -25,6 +26,8 @@ Per-step columns of an episode parquet (T rows, step t = 0..T-1):
 | observation.images.ego / .left_wrist / .right_wrist | binary (PNG of (64, 64, 3) uint8 RGB) | the three views |
 | observation.state.left / .right | float32 (8,) | 7 joint angles [rad] + gripper opening [0, 1] |
 | action.left / .right | float32 (8,) | 7 absolute joint targets [rad] + gripper command [0, 1] |
+| observation.state.tcp.left / .right | float32 (9,), only if tcp | TCP pose in the torso frame: position [m] + first two rotation-matrix columns |
+| action.tcp.left / .right | float32 (10,), only if tcp | the TCP pose the joint targets put the hand at (9) + gripper command |
 | observation.targets | float32 (target_dim,), only if target_dim > 0 | simulator-provided pretraining targets (e.g. object / end-effector positions in the camera frame [m]) |
 | progress | float32 | t / (T − 1) ∈ [0, 1], normalised trajectory time |
 | timestamp | float32 | t / fps [s] |
@@ -55,7 +58,7 @@ from taoda_policy.constants import CONTROL_HZ, IMAGE_SIZE, ROUTE_CLASSES, STATE_
 from taoda_policy.errors import DatasetError
 
 CODEBASE_VERSION = "taoda-v1"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 CHUNKS_SIZE = 1000
 DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
 
@@ -63,16 +66,25 @@ IMAGE_COLUMNS = {k: f"observation.images.{k}" for k in VIEW_KEYS}
 STATE_COLUMNS = {"left": "observation.state.left", "right": "observation.state.right"}
 ACTION_COLUMNS = {"left": "action.left", "right": "action.right"}
 TARGET_COLUMN = "observation.targets"
+TCP_STATE_COLUMNS = {"left": "observation.state.tcp.left", "right": "observation.state.tcp.right"}
+TCP_ACTION_COLUMNS = {"left": "action.tcp.left", "right": "action.tcp.right"}
+TCP_STATE_DIM = 9  # TCP position [m] + 6-D rotation, torso frame
+TCP_ACTION_DIM = 10  # commanded TCP pose (9) + gripper command
 _JOINT_NAMES = [f"joint_{i}" for i in range(7)] + ["gripper"]
 
 
-def feature_schema(target_dim: int) -> dict[str, dict]:
-    """The `features` entry of meta/info.json for a dataset with `target_dim` targets."""
+def feature_schema(target_dim: int, tcp: bool = False) -> dict[str, dict]:
+    """The `features` entry of meta/info.json for a dataset with `target_dim` targets (and TCP columns)."""
     feats: dict[str, dict] = {}
     for col in IMAGE_COLUMNS.values():
         feats[col] = {"dtype": "image", "shape": [IMAGE_SIZE, IMAGE_SIZE, 3], "names": ["height", "width", "channel"]}
     for col in (*STATE_COLUMNS.values(), *ACTION_COLUMNS.values()):
         feats[col] = {"dtype": "float32", "shape": [STATE_DIM], "names": _JOINT_NAMES}
+    if tcp:
+        for col in TCP_STATE_COLUMNS.values():
+            feats[col] = {"dtype": "float32", "shape": [TCP_STATE_DIM]}
+        for col in TCP_ACTION_COLUMNS.values():
+            feats[col] = {"dtype": "float32", "shape": [TCP_ACTION_DIM]}
     if target_dim > 0:
         feats[TARGET_COLUMN] = {"dtype": "float32", "shape": [target_dim]}
     feats["progress"] = {"dtype": "float32", "shape": [1]}
@@ -111,7 +123,8 @@ class Episode:
     """A loaded episode: per-step arrays (T = length) plus its meta.
 
     images: view name → (T, 64, 64, 3) uint8; left_state, right_state, left_action,
-    right_action: (T, 8) float32; progress: (T,) float32; targets: (T, K) float32 or None.
+    right_action: (T, 8) float32; progress: (T,) float32; targets: (T, K) float32 or None;
+    tcp_state: side → (T, 9), tcp_action: side → (T, 10) float32, or None (dataset without TCP columns).
     """
 
     meta: EpisodeMeta
@@ -122,6 +135,8 @@ class Episode:
     right_action: np.ndarray
     progress: np.ndarray
     targets: np.ndarray | None
+    tcp_state: dict[str, np.ndarray] | None = None
+    tcp_action: dict[str, np.ndarray] | None = None
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -171,7 +186,7 @@ def _read_info(root: Path) -> dict:
     for key in ("fps", "target_dim", "features", "total_episodes"):
         if key not in info:
             raise DatasetError(f"{path} is missing key {key!r}")
-    if info["features"] != feature_schema(int(info["target_dim"])):
+    if info["features"] != feature_schema(int(info["target_dim"]), bool(info.get("tcp", False))):
         raise DatasetError(f"{path}: feature schema does not match format {CODEBASE_VERSION} "
                            f"with target_dim {info['target_dim']}")
     return info
@@ -196,16 +211,17 @@ class DatasetWriter:
     or target_dim raises `DatasetError`.
     """
 
-    def __init__(self, root: str | Path, fps: float = CONTROL_HZ, target_dim: int = 0):
+    def __init__(self, root: str | Path, fps: float = CONTROL_HZ, target_dim: int = 0, tcp: bool = False):
         self.root = Path(root)
         if target_dim < 0:
             raise ValueError(f"target_dim must be >= 0; got {target_dim}")
         if (self.root / "meta" / "info.json").exists():
             info = _read_info(self.root)
-            if float(info["fps"]) != float(fps) or int(info["target_dim"]) != target_dim:
+            if (float(info["fps"]) != float(fps) or int(info["target_dim"]) != target_dim
+                    or bool(info.get("tcp", False)) != tcp):
                 raise DatasetError(
-                    f"cannot resume {self.root}: it has fps {info['fps']} and target_dim {info['target_dim']}, "
-                    f"the writer was given fps {fps} and target_dim {target_dim}"
+                    f"cannot resume {self.root}: it has fps {info['fps']}, target_dim {info['target_dim']} and "
+                    f"tcp {info.get('tcp', False)}, the writer was given fps {fps}, target_dim {target_dim} and tcp {tcp}"
                 )
             path = self.root / "meta" / "episodes.jsonl"
             self._episodes = [_episode_meta(d, str(path)) for d in _read_jsonl(path)] if path.exists() else []
@@ -216,6 +232,7 @@ class DatasetWriter:
             self._episodes = []
         self.fps = float(fps)
         self.target_dim = int(target_dim)
+        self.tcp = bool(tcp)
         (self.root / "meta").mkdir(parents=True, exist_ok=True)
         self._write_meta()
 
@@ -267,6 +284,8 @@ class DatasetWriter:
         need = [*VIEW_KEYS, "left_state", "right_state", "left_action", "right_action"]
         if self.target_dim > 0:
             need.append("targets")
+        if self.tcp:
+            need += ["left_tcp_state", "right_tcp_state", "left_tcp_action", "right_tcp_action"]
         missing = [k for k in need if k not in steps]
         if missing:
             raise DatasetError(f"episode is missing per-step arrays: {missing}")
@@ -278,7 +297,9 @@ class DatasetWriter:
             if a.shape != (length, IMAGE_SIZE, IMAGE_SIZE, 3) or a.dtype != np.uint8:
                 raise DatasetError(f"{k} must be ({length}, {IMAGE_SIZE}, {IMAGE_SIZE}, 3) uint8; got {a.shape} {a.dtype}")
         for k, dim in [("left_state", 8), ("right_state", 8), ("left_action", 8), ("right_action", 8),
-                       ("targets", self.target_dim)]:
+                       ("targets", self.target_dim), ("left_tcp_state", TCP_STATE_DIM),
+                       ("right_tcp_state", TCP_STATE_DIM), ("left_tcp_action", TCP_ACTION_DIM),
+                       ("right_tcp_action", TCP_ACTION_DIM)]:
             if k not in need:
                 continue
             a = np.asarray(steps[k])
@@ -302,6 +323,10 @@ class DatasetWriter:
         cols[STATE_COLUMNS["right"]] = vec(steps["right_state"], 8)
         cols[ACTION_COLUMNS["left"]] = vec(steps["left_action"], 8)
         cols[ACTION_COLUMNS["right"]] = vec(steps["right_action"], 8)
+        if self.tcp:
+            for side in ("left", "right"):
+                cols[TCP_STATE_COLUMNS[side]] = vec(steps[f"{side}_tcp_state"], TCP_STATE_DIM)
+                cols[TCP_ACTION_COLUMNS[side]] = vec(steps[f"{side}_tcp_action"], TCP_ACTION_DIM)
         if self.target_dim > 0:
             cols[TARGET_COLUMN] = vec(steps["targets"], self.target_dim)
         cols["progress"] = pa.array(progress_labels(length), type=pa.float32())
@@ -322,8 +347,8 @@ class DatasetWriter:
             "codebase_version": CODEBASE_VERSION, "format_version": FORMAT_VERSION, "robot_type": "g1",
             "fps": self.fps, "total_episodes": len(self._episodes),
             "total_frames": sum(m.length for m in self._episodes), "total_tasks": len(TASK_NAMES),
-            "chunks_size": CHUNKS_SIZE, "data_path": DATA_PATH, "target_dim": self.target_dim,
-            "features": feature_schema(self.target_dim),
+            "chunks_size": CHUNKS_SIZE, "data_path": DATA_PATH, "target_dim": self.target_dim, "tcp": self.tcp,
+            "features": feature_schema(self.target_dim, self.tcp),
         }
         _atomic_write_bytes(meta / "info.json", (json.dumps(info, indent=2) + "\n").encode())
 
@@ -350,6 +375,7 @@ class DemoDataset:
                                f"but {path} lists {len(self.episodes)}")
         self.fps = float(self.info["fps"])
         self.target_dim = int(self.info["target_dim"])
+        self.tcp = bool(self.info.get("tcp", False))
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -391,7 +417,7 @@ class DemoDataset:
             raise DatasetError(f"episode {index}: data file is missing: {path}") from None
         except (pa.ArrowInvalid, OSError) as exc:
             raise DatasetError(f"episode {index}: corrupt parquet file {path} ({exc})") from None
-        want = set(feature_schema(self.target_dim))
+        want = set(feature_schema(self.target_dim, self.tcp))
         have = set(table.column_names)
         if want != have:
             raise DatasetError(f"episode {index}: {path} columns do not match meta/info.json: "
@@ -427,4 +453,51 @@ class DemoDataset:
             left_action=vec(ACTION_COLUMNS["left"], 8), right_action=vec(ACTION_COLUMNS["right"], 8),
             progress=table.column("progress").to_numpy().astype(np.float32),
             targets=vec(TARGET_COLUMN, self.target_dim) if self.target_dim > 0 else None,
+            tcp_state={s: vec(c, TCP_STATE_DIM) for s, c in TCP_STATE_COLUMNS.items()} if self.tcp else None,
+            tcp_action={s: vec(c, TCP_ACTION_DIM) for s, c in TCP_ACTION_COLUMNS.items()} if self.tcp else None,
         )
+
+
+class DemoDatasets(DemoDataset):
+    """Several datasets read as one (e.g. the shards that parallel `taoda demos` processes wrote).
+
+    Episodes are numbered in order: the first dataset's, then the next one's. Every dataset
+    must share fps, target width and columns.
+    """
+
+    def __init__(self, roots: list[str | Path]):  # noqa: D107 - DemoDataset's state, built from parts
+        if not roots:
+            raise DatasetError("no dataset given")
+        self.parts = [DemoDataset(r) for r in roots]
+        first = self.parts[0]
+        for p in self.parts[1:]:
+            if (p.fps, p.target_dim, p.tcp) != (first.fps, first.target_dim, first.tcp):
+                raise DatasetError(f"datasets {first.root} and {p.root} differ in fps, target_dim or tcp columns")
+        self.root = first.root
+        self.info = first.info
+        self.fps, self.target_dim, self.tcp = first.fps, first.target_dim, first.tcp
+        self._where: list[tuple[DemoDataset, int]] = []
+        self.episodes = []
+        for p in self.parts:
+            for m in p.episodes:
+                self.episodes.append(EpisodeMeta(len(self._where), m.length, m.instruction, m.route, m.task,
+                                                 m.task_index))
+                self._where.append((p, m.episode_index))
+
+    def episode_path(self, index: int) -> Path:
+        part, i = self._where[index]
+        return part.episode_path(i)
+
+    def episode(self, index: int, images: bool = True) -> Episode:
+        if not 0 <= index < len(self.episodes):
+            raise DatasetError(f"episode {index} out of range: datasets have {len(self.episodes)} episodes")
+        part, i = self._where[index]
+        ep = part.episode(i, images)
+        return Episode(self.episodes[index], ep.images, ep.left_state, ep.right_state, ep.left_action, ep.right_action,
+                       ep.progress, ep.targets, ep.tcp_state, ep.tcp_action)
+
+
+def open_dataset(spec: str | Path | list) -> DemoDataset:
+    """A dataset from a directory, a comma-separated list of directories, or a list of them."""
+    roots = spec if isinstance(spec, (list, tuple)) else [r for r in str(spec).split(",") if r]
+    return DemoDataset(roots[0]) if len(roots) == 1 else DemoDatasets(list(roots))

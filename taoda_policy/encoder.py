@@ -182,6 +182,7 @@ def pretrain_encoder(
     seed: int,
     weight_decay: float = 1e-4,
     on_step: Callable[[int, float], None] | None = None,
+    from_vl: bool = False,
 ) -> list[float]:
     """Pretrain `encoder` on rendered frames, then freeze it (requires_grad False, eval).
 
@@ -190,7 +191,9 @@ def pretrain_encoder(
     object / end-effector positions in the camera frame [m]), regressed from the
     visual tokens after per-dimension standardisation (MSE); task_ids: (N,) int64 task
     ids classified from mean-pooled E_VL (cross-entropy). At least one of targets /
-    task_ids is required. Returns the per-step total loss.
+    task_ids is required. from_vl: regress the targets from E_VL's visual tokens instead of V,
+    so that the fused features the DAE reads are the ones trained to localise. Returns the
+    per-step total loss.
     """
     if targets is None and task_ids is None:
         raise ValueError("pretrain_encoder needs targets or task_ids")
@@ -223,10 +226,11 @@ def pretrain_encoder(
         idx = torch.randint(0, n, (min(batch_size, n),), generator=g)
         vis = encoder.visual_tokens(frames_t[idx])
         loss = torch.zeros(())
+        e, valid = encoder.fuse(vis, ids_t[idx], mask_t[idx]) if (from_vl or "task" in heads) else (None, None)
         if "target" in heads:
-            loss = loss + nn.functional.mse_loss(heads["target"](vis.flatten(1)), t[idx])
+            src = e[:, :nv] if from_vl else vis
+            loss = loss + nn.functional.mse_loss(heads["target"](src.flatten(1)), t[idx])
         if "task" in heads:
-            e, valid = encoder.fuse(vis, ids_t[idx], mask_t[idx])
             pooled = (e * valid[..., None]).sum(1) / valid.sum(1, keepdim=True)
             loss = loss + nn.functional.cross_entropy(heads["task"](pooled), tid[idx])
         opt.zero_grad(set_to_none=True)

@@ -31,7 +31,7 @@ import torch  # noqa: E402
 from taoda_policy.checkpoint import load_checkpoint  # noqa: E402
 from taoda_policy.config import TaoDaConfig  # noqa: E402
 from taoda_policy.constants import ROUTE_NAMES, class_to_route, route_to_class  # noqa: E402
-from taoda_policy.data import DemoDataset  # noqa: E402
+from taoda_policy.data import DemoDataset, open_dataset  # noqa: E402
 from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache  # noqa: E402
 from taoda_policy.model import TaoDaModel  # noqa: E402
 from taoda_policy.routing import RouteHead, hold_rule, parse_arm_intent, route_loss  # noqa: E402
@@ -217,7 +217,7 @@ def evaluate(checkpoint: str | Path, dataset_dir: str | Path, out_dir: str | Pat
     else the seeded 10% split); the rest trains the Multi/Fixed ablation routers.
     """
     model, cfg, extra = load_checkpoint(checkpoint)
-    ds = DemoDataset(dataset_dir)
+    ds = open_dataset(dataset_dir)
     if episodes is None:
         held = extra.get("split", {}).get("held_out")
         episodes = held if held else ds.split(cfg.train.seed, cfg.train.held_out_fraction)[1]
@@ -255,7 +255,7 @@ def evaluate(checkpoint: str | Path, dataset_dir: str | Path, out_dir: str | Pat
 def disturbance_table(checkpoints: dict[str, str | Path], dataset_dir: str | Path, out_dir: str | Path,
                       episodes: list[int] | None = None, noise_std: float = 0.2, seed: int = 0) -> dict[str, Any]:
     """The paper's variant comparison: one disturbance row per checkpoint (name → path)."""
-    ds = DemoDataset(dataset_dir)
+    ds = open_dataset(dataset_dir)
     rows = {}
     for name, path in checkpoints.items():
         model, cfg, extra = load_checkpoint(path)

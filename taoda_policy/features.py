@@ -8,8 +8,8 @@ For each control step of the chosen episodes the cache holds, with N = 3·tpv + 
 | text_ids, text_mask | (F, L) int64 / bool | tokenized instruction |
 | e_full, valid_full | (F, N, D) float16 / (F, N) bool | unmasked E_VL (routing, progress) |
 | e_route, valid_route | (F, N, D) float16 / (F, N) bool | Ẽ_VL(r) for the annotated route (action conditioning) |
-| state | (F, 2, 8) float32 | arm states (L, R) |
-| chunk | (F, 2, H, 8) float32 | action chunk targets a[t : t+H], padded with the last action |
+| state | (F, 2, S) float32 | arm states (L, R); S = 8, or 17 in task space (+ TCP pose) |
+| chunk | (F, 2, H, A) float32 | action chunk targets a[t : t+H], padded with the last action; A = 8, or 10 in task space |
 | route, route_class | (F, 2) float32 / (F,) int64 | annotated r and its class |
 | progress | (F,) float32 | t / (T − 1) |
 | episode, frame, task | (F,) int64 | provenance |
@@ -31,6 +31,7 @@ from safetensors.torch import load_file, save_file
 
 from taoda_policy.constants import route_to_class
 from taoda_policy.data import DemoDataset
+from taoda_policy.errors import DatasetError
 from taoda_policy.model import TaoDaModel
 
 FeatureCache = dict[str, torch.Tensor]
@@ -44,7 +45,7 @@ def action_chunks(actions: np.ndarray, horizon: int) -> np.ndarray:
 
 
 CACHE_FIELDS = ("image_size", "conv_channels", "num_keypoints", "tokens_per_view", "vl_dim", "vl_layers", "vl_heads",
-                "max_text_tokens", "hash_buckets", "horizon")
+                "max_text_tokens", "hash_buckets", "horizon", "action_space")
 """The `ModelConfig` fields a feature cache depends on (encoder shape, tokenizer, chunk length);
 head-only fields (DAE width, action_patch, ...) can change without re-encoding the demos."""
 
@@ -59,17 +60,34 @@ def encoder_fingerprint(model: TaoDaModel) -> str:
 
 
 @torch.no_grad()
+def arm_arrays(model: TaoDaModel, ep) -> tuple[np.ndarray, np.ndarray]:
+    """An episode's per-step states (T, 2, S) and actions (T, 2, A) in the model's action space."""
+    if model.cfg.action_space == "tcp":
+        if ep.tcp_state is None:
+            raise DatasetError("this config acts in task space (action_space 'tcp'); the dataset has no TCP "
+                               "columns (record it again with `taoda demos`)")
+        states = np.stack([np.concatenate([ep.left_state, ep.tcp_state["left"]], 1),
+                           np.concatenate([ep.right_state, ep.tcp_state["right"]], 1)], axis=1)
+        return states, np.stack([ep.tcp_action["left"], ep.tcp_action["right"]], axis=1)
+    return np.stack([ep.left_state, ep.right_state], axis=1), np.stack([ep.left_action, ep.right_action], axis=1)
+
+
+@torch.no_grad()
 def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[int], batch_size: int = 128,
-                        on_episode: Callable[[int], None] | None = None) -> FeatureCache:
-    """Encode `episodes` of `dataset` with the frozen encoder of `model` (see module doc)."""
+                        on_episode: Callable[[int], None] | None = None, frame_stride: int = 1) -> FeatureCache:
+    """Encode `episodes` of `dataset` with the frozen encoder of `model` (see module doc).
+
+    frame_stride: keep every this many steps of each episode (chunks still span H consecutive steps).
+    """
     model.encoder.eval()
     h = model.cfg.horizon
     parts: dict[str, list[torch.Tensor]] = {}
     for ep_id in episodes:
         ep = dataset.episode(ep_id)
-        t = ep.meta.length
+        keep = np.arange(0, ep.meta.length, frame_stride)
+        t = len(keep)
         ids, mask = model.tokenizer.encode(ep.meta.instruction)
-        images = torch.from_numpy(np.stack([ep.images[k] for k in ("ego", "left_wrist", "right_wrist")], axis=1))
+        images = torch.from_numpy(np.stack([ep.images[k][keep] for k in ("ego", "left_wrist", "right_wrist")], axis=1))
         route = torch.tensor([ep.meta.route], dtype=torch.float32).expand(t, 2)
         ids_t = torch.from_numpy(ids)[None].expand(t, -1)
         mask_t = torch.from_numpy(mask)[None].expand(t, -1)
@@ -85,14 +103,15 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
         for k in ("vis", "e_full", "e_route"):
             rec[k] = rec[k].half()  # halves the cache; heads compute in float32
         rec["text_ids"], rec["text_mask"] = ids_t.clone(), mask_t.clone()
-        rec["state"] = torch.from_numpy(np.stack([ep.left_state, ep.right_state], axis=1))
-        rec["chunk"] = torch.from_numpy(np.stack([action_chunks(ep.left_action, h),
-                                                  action_chunks(ep.right_action, h)], axis=1))
+        states, actions = arm_arrays(model, ep)
+        rec["state"] = torch.from_numpy(np.ascontiguousarray(states[keep]))
+        rec["chunk"] = torch.from_numpy(np.ascontiguousarray(np.stack([action_chunks(actions[:, 0], h),
+                                                                       action_chunks(actions[:, 1], h)], axis=1)[keep]))
         rec["route"] = route.clone()
         rec["route_class"] = torch.full((t,), route_to_class(ep.meta.route), dtype=torch.int64)
-        rec["progress"] = torch.from_numpy(ep.progress)
+        rec["progress"] = torch.from_numpy(ep.progress[keep])
         rec["episode"] = torch.full((t,), ep_id, dtype=torch.int64)
-        rec["frame"] = torch.arange(t, dtype=torch.int64)
+        rec["frame"] = torch.from_numpy(keep.astype(np.int64))
         rec["task"] = torch.full((t,), ep.meta.task_index, dtype=torch.int64)
         for k, v in rec.items():
             parts.setdefault(k, []).append(v)

@@ -12,6 +12,9 @@ Action representation inside the DAE: joints as offsets from the current joint s
 (a_t[:7] − s[:7]) [rad], the gripper as its absolute command, each dimension
 standardised with dataset statistics held in buffers (saved in checkpoints). Outputs
 are mapped back to absolute joint targets [rad] and clipped grippers in [0, 1].
+In task space (`action_space = "tcp"`) the state per arm is [7 joints, gripper, TCP pose (9)]
+and an action [TCP pose (9), gripper]; the TCP position is an offset from the current TCP
+position [m], the 6-D rotation and the gripper absolute.
 """
 
 from __future__ import annotations
@@ -59,41 +62,59 @@ class TaoDaModel(nn.Module):
         self.dae = make_dae(cfg)
         self.progress = ProgressHead(cfg)
         # Normalisation statistics, per arm (L, R) × 8 dims; set by `set_normalization`.
-        self.register_buffer("state_mean", torch.zeros(2, 8))
-        self.register_buffer("state_std", torch.ones(2, 8))
-        self.register_buffer("delta_mean", torch.zeros(2, 8))
-        self.register_buffer("delta_std", torch.ones(2, 8))
+        sd, ad = cfg.arm_state_dim, cfg.arm_action_dim
+        self.register_buffer("state_mean", torch.zeros(2, sd))
+        self.register_buffer("state_std", torch.ones(2, sd))
+        self.register_buffer("delta_mean", torch.zeros(2, ad))
+        self.register_buffer("delta_std", torch.ones(2, ad))
 
     # --- normalisation -------------------------------------------------------------
     def set_normalization(self, states: torch.Tensor, chunks: torch.Tensor) -> None:
-        """Fit the statistics: states (N, 2, 8) raw, chunks (N, 2, H, 8) raw targets."""
+        """Fit the statistics: states (N, 2, S) raw, chunks (N, 2, H, A) raw targets."""
+        # A floor on the spread keeps a nearly constant dimension from being amplified into noise;
+        # task-space rotations and grippers live on [-1, 1], so their floor is higher.
+        floor = 1e-2 if self.cfg.action_space == "tcp" else 1e-3
         self.state_mean.copy_(states.mean(0))
-        self.state_std.copy_(states.std(0).clamp_min(1e-3))
+        self.state_std.copy_(states.std(0).clamp_min(floor))
         delta = self._delta(chunks, states)
         self.delta_mean.copy_(delta.mean(dim=(0, 2)))
-        self.delta_std.copy_(delta.std(dim=(0, 2)).clamp_min(1e-3))
+        self.delta_std.copy_(delta.std(dim=(0, 2)).clamp_min(floor))
 
-    @staticmethod
-    def _delta(chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+    def _offset_slices(self) -> tuple[slice, slice]:
+        """(action dims taken as offsets, the state dims they are offsets from)."""
+        if self.cfg.action_space == "tcp":
+            return slice(0, 3), slice(8, 11)  # TCP position from the current TCP position
+        return slice(0, 7), slice(0, 7)  # joint targets from the current joints
+
+    def _delta(self, chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        a, s = self._offset_slices()
         d = chunks.clone()
-        d[..., :7] = chunks[..., :7] - states[:, :, None, :7]
+        d[..., a] = chunks[..., a] - states[:, :, None, s]
         return d
 
     def norm_state(self, states: torch.Tensor) -> torch.Tensor:
-        """(B, 2, 8) raw → standardised."""
+        """(B, 2, S) raw → standardised."""
         return (states - self.state_mean) / self.state_std
 
     def norm_chunk(self, chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-        """Absolute chunks (B, 2, H, 8) → standardised offsets (B, 2, H, 8)."""
+        """Absolute chunks (B, 2, H, A) → standardised offsets (B, 2, H, A)."""
         return (self._delta(chunks, states) - self.delta_mean[:, None]) / self.delta_std[:, None]
 
     def denorm_chunk(self, x: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-        """Inverse of `norm_chunk`: → absolute joint targets [rad], gripper clipped to [0, 1]."""
+        """Inverse of `norm_chunk`: → absolute targets (joints [rad] or TCP pose), gripper clipped to [0, 1]."""
+        a, s = self._offset_slices()
         d = x * self.delta_std[:, None] + self.delta_mean[:, None]
         out = d.clone()
-        out[..., :7] = d[..., :7] + states[:, :, None, :7]
-        out[..., 7] = d[..., 7].clamp(0.0, 1.0)
+        out[..., a] = d[..., a] + states[:, :, None, s]
+        g = self.cfg.gripper_index
+        out[..., g] = d[..., g].clamp(0.0, 1.0)
         return out
+
+    def hold_rows(self, state: torch.Tensor) -> torch.Tensor:
+        """(B, 2, S) states → (B, 2, A) the action that holds each arm where it is."""
+        if self.cfg.action_space == "tcp":
+            return torch.cat([state[..., 8:17], state[..., 7:8]], dim=-1)
+        return state[..., :8]
 
     # --- pieces --------------------------------------------------------------------
     def freeze_encoder(self) -> None:
@@ -160,7 +181,7 @@ class TaoDaModel(nn.Module):
         x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], e_route, valid_route, route, self.cfg.flow_steps,
                                           generator)
         chunks = self.denorm_chunk(torch.stack([x_l, x_r], dim=1), state)
-        hold = state[:, :, None, :].expand_as(chunks)
+        hold = self.hold_rows(state)[:, :, None, :].expand_as(chunks)
         chunks = torch.where(route[:, :, None, None] > 0.5, chunks, hold)
         if self.cfg.use_progress:
             p_hat = self.progress(feats, e_full, valid_full)

@@ -22,16 +22,25 @@ import torch
 from taoda_policy.client import ActionChunk, BasePolicy, validate_observation
 from taoda_policy.config import TaoDaConfig
 from taoda_policy.constants import VIEW_KEYS, class_to_route
+from taoda_policy.errors import ObservationError
 from taoda_policy.model import TaoDaModel
 from taoda_policy.routing import hold_rule, parse_arm_intent
 
 
-def stack_observation(observation: Mapping[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
-    """→ images (1, 3, 64, 64, 3) uint8 in VIEW_KEYS order, state (1, 2, 8) float32."""
+def stack_observation(observation: Mapping[str, np.ndarray], tcp: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """→ images (1, 3, 64, 64, 3) uint8 in VIEW_KEYS order, state (1, 2, S) float32
+    (S = 8, or 17 with ``tcp``: joints, gripper, then the TCP pose)."""
     images = torch.from_numpy(np.stack([np.asarray(observation[k]) for k in VIEW_KEYS]))[None]
-    state = torch.from_numpy(np.stack([np.asarray(observation["left_state"], dtype=np.float32),
-                                       np.asarray(observation["right_state"], dtype=np.float32)]))[None]
-    return images, state
+    arms = []
+    for side in ("left", "right"):
+        parts = [np.asarray(observation[f"{side}_state"], dtype=np.float32)]
+        if tcp:
+            if f"{side}_tcp" not in observation:
+                raise ObservationError(f"observation is missing {side}_tcp: this checkpoint acts in task space "
+                                       "and needs both TCP poses (the robot's forward kinematics)")
+            parts.append(np.asarray(observation[f"{side}_tcp"], dtype=np.float32))
+        arms.append(np.concatenate(parts))
+    return images, torch.from_numpy(np.stack(arms))[None]
 
 
 class TaoDaPolicy(BasePolicy):
@@ -58,10 +67,12 @@ class TaoDaPolicy(BasePolicy):
         self._generator = torch.Generator().manual_seed(self.seed)
 
     def act(self, observation: Mapping[str, np.ndarray], instruction: str) -> ActionChunk:
-        """One chunk: left/right (H, 8) absolute joint targets [rad] + gripper [0, 1]."""
+        """One chunk: left/right (H, 8) absolute joint targets [rad] + gripper [0, 1], or (H, 10) TCP
+        poses + gripper for a task-space checkpoint (``ActionChunk.space``)."""
         validate_observation(observation)
         ids, mask = self.model.tokenizer.encode(instruction)
-        images, state = stack_observation(observation)
+        tcp = self.model.cfg.action_space == "tcp"
+        images, state = stack_observation(observation, tcp)
         ids_t, mask_t = torch.from_numpy(ids)[None], torch.from_numpy(mask)[None]
         with torch.no_grad():
             vis = self.model.encoder.visual_tokens(images)
@@ -76,4 +87,5 @@ class TaoDaPolicy(BasePolicy):
         self._prev_route = route
         self._prev_progress = float(p_hat[0])
         c = chunks[0].numpy().astype(np.float32)
-        return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=float(p_hat[0]))
+        return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=float(p_hat[0]),
+                           space=self.model.cfg.action_space)

@@ -33,15 +33,11 @@ from safetensors.torch import load_file, save_file
 from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
 from taoda_policy.config import TaoDaConfig, load
 from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
-from taoda_policy.data import DemoDataset
+from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache, save_cache
 from taoda_policy.model import TaoDaModel
-
-MAX_PRETRAIN_FRAMES = 6000
-"""Frames sampled (seeded) from the training episodes for encoder pretraining."""
-
 
 @dataclass(frozen=True)
 class TrainResult:
@@ -60,7 +56,7 @@ def _progress(show: bool) -> Progress:
 
 def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids: list[int], show: bool) -> list[float]:
     rng = np.random.default_rng([config.train.seed, 1])
-    per_ep = max(1, MAX_PRETRAIN_FRAMES // max(1, len(train_ids)))
+    per_ep = max(1, config.train.pretrain_frames // max(1, len(train_ids)))
     frames, ids, masks, targets, tasks = [], [], [], [], []
     for e in train_ids:
         ep = ds.episode(e)
@@ -89,7 +85,8 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
             model.encoder, np.concatenate(frames), np.concatenate(ids), np.concatenate(masks),
             np.concatenate(targets) if targets else None, np.concatenate(tasks), len(TASK_NAMES),
             steps=config.train.pretrain_steps, batch_size=config.train.pretrain_batch, lr=config.train.pretrain_lr,
-            seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step)
+            seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step,
+            from_vl=config.model.pretrain_from_vl)
 
 
 def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimizer:
@@ -124,9 +121,10 @@ def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, to
     for g in opt.param_groups:
         g["lr"] = head_lr(config, step)
     std = config.train.state_noise_std
-    if std > 0:
+    if std > 0:  # joint space: the joints [rad]; task space: the TCP position [m]
+        sl = slice(8, 11) if config.model.action_space == "tcp" else slice(0, 7)
         state = batch["state"].clone()
-        state[..., :7] += std * torch.randn(state[..., :7].shape, generator=generator)
+        state[..., sl] += std * torch.randn(state[..., sl].shape, generator=generator)
         batch = {**batch, "state": state}
     loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight)
     opt.zero_grad(set_to_none=True)
@@ -190,7 +188,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     torch.set_num_threads(tc.threads)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ds = DemoDataset(dataset_dir)
+    ds = open_dataset(dataset_dir)
     train_ids, held_ids = ds.split(tc.seed, tc.held_out_fraction)
     if tc.tasks:  # e.g. the dual-to-single transfer study: bimanual demonstrations only
         keep = {i for i, m in enumerate(ds.episodes) if m.task in tc.tasks}
@@ -217,7 +215,8 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
         if cache is None and ids:
             with _progress(show_progress) as bar:
                 t = bar.add_task(f"cache {split} features", total=len(ids), info="")
-                cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1))
+                cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1),
+                                            frame_stride=tc.frame_stride)
             save_cache(cache, path, fp)
         if cache is not None:
             caches[split] = cache

@@ -228,3 +228,44 @@ class BasePathFollower:
         self.s = min(self.length, self.s + (max(self.v, 0.01) if remaining > 0 else 0.0) * self.dt)
         xy = self.point(self.s)
         return np.array([xy[0], xy[1], self.start_yaw + self._yaw_frac() * self.dyaw])
+
+
+TCP_POSE_DIM = 9
+"""Width of a TCP pose in the task-space interface: position [m] + the first two columns of the
+rotation matrix (the continuous 6-D rotation representation), in the torso frame."""
+
+
+def pose9(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(3,) position [m] and (3, 3) rotation → (9,) float32 task-space pose."""
+    return np.r_[pos, rot[:, 0], rot[:, 1]].astype(np.float32)
+
+
+def rotation_from6(r6: np.ndarray) -> np.ndarray:
+    """The rotation matrix nearest the two (unnormalised) columns ``r6`` (6,) (Gram-Schmidt)."""
+    a, b = np.asarray(r6[:3], float), np.asarray(r6[3:6], float)
+    x = a / max(np.linalg.norm(a), 1e-9)
+    b = b - x * float(x @ b)
+    y = b / max(np.linalg.norm(b), 1e-9)
+    return np.stack([x, y, np.cross(x, y)], axis=1)
+
+
+class TcpKinematics:
+    """Both arms' TCP poses in the torso frame, and back to joint targets (the task-space interface).
+
+    The torso frame is the base frame raised by the waist lift: the frame of the arm IK models,
+    whose shoulders sit at the lowest waist setting. ``pose`` is forward kinematics of 7 joints;
+    ``joints`` solves the IK (mink) for a commanded pose, warm-started from ``q_init`` so a
+    slowly moving target costs a few iterations.
+    """
+
+    def __init__(self, config: IKConfig | None = None) -> None:
+        self.ik = {side: ArmIK(side, config or IKConfig(iterations=30)) for side in K.SIDES}
+
+    def pose(self, side: str, q: np.ndarray) -> np.ndarray:
+        """(7,) joints [rad] → (9,) TCP pose (position [m] + 6-D rotation) in the torso frame."""
+        return pose9(*self.ik[side].fk(np.asarray(q, float)[:7]))
+
+    def joints(self, side: str, pose: np.ndarray, q_init: np.ndarray) -> np.ndarray:
+        """(9,) commanded TCP pose → (7,) joint targets [rad]; the best iterate where the pose is out of reach."""
+        pose = np.asarray(pose, float)
+        return self.ik[side].solve(pose[:3], rotation_from6(pose[3:9]), np.asarray(q_init, float)[:7]).q

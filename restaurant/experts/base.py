@@ -48,6 +48,7 @@ class Expert(abc.ABC):
         self.env, self.robot_id, self.task, self.params, self.rng = env, robot_id, task, dict(params), rng
         self.robot = env.robots[robot_id]
         self.failure: str | None = None  # set when the expert cannot go on
+        self.instruction: str | None = None  # the episode's instruction, set by the episode before ``setup``
 
     @abc.abstractmethod
     def setup(self) -> None:

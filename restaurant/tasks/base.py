@@ -89,7 +89,17 @@ class TaskSpec:
     failures: tuple[tuple[str, Predicate], ...]  # (reason, predicate): any True ends the task as failed
     target: Callable[[SceneView, Mapping[str, Any]], str | None] = field(default=lambda view, p: None)
     # ^ body name of the prop the task moves (for experts and tests), or None
+    objects: Callable[[SceneView, Mapping[str, Any]], list[str]] | None = None
+    # ^ the props the task handles, the moved one first (e.g. teapot and cup); None = [target] or [].
+    #   Their poses are the demonstrations' ground-truth targets (encoder pretraining, the ceiling study)
     doc: str = ""  # one line: what "done" means, and what the scene lacks if anything
+
+    def handled_objects(self, view: SceneView, p: Mapping[str, Any]) -> list[str]:
+        """Body names of the props the task handles, the moved one first (see ``objects``)."""
+        if self.objects is not None:
+            return list(self.objects(view, p))
+        t = self.target(view, p)
+        return [t] if t else []
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[a-z][a-z0-9_]*", self.name or ""):
@@ -138,6 +148,8 @@ class TaskSpec:
             raise ValueError(f"TaskSpec.failures of {self.name}: duplicate reasons")
         if not callable(self.target):
             raise ValueError(f"TaskSpec.target of {self.name} must be callable")
+        if self.objects is not None and not callable(self.objects):
+            raise ValueError(f"TaskSpec.objects of {self.name} must be callable or None")
 
     # --- parameters -----------------------------------------------------------------------
     def default_params(self) -> dict[str, Any]:

@@ -258,6 +258,7 @@ def fruit_grasping() -> TaskSpec:
         instructions=("with your {side} hand, put the fruit on the plate", "use your {side} arm to place the fruit on the plate",
                       "put the fruit on the plate", "place the fruit on your {side} onto the plate"),
         success=success, failures=COMMON, target=_fruit,
+        objects=lambda view, p: [_fruit(view, p), _fruit_plate(view, p)],
         doc="a table-1 fruit lies on the table-1 plate")
 
 
@@ -280,7 +281,7 @@ def tea_pouring() -> TaskSpec:
                       "pour tea into the cup", "fill the cup on your {side} with tea"),
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
-        target=_teapot,
+        target=_teapot, objects=lambda view, p: [_teapot(view, p), _bar_cup(view, p)],
         doc="the cup holds FILL_COUNT tea particles and teapot and cup stand upright on the bar "
             "(liquid counted in TaskState: the scene has no tea particles yet)")
 
@@ -298,6 +299,7 @@ def _canister_task(tea: str, side: str) -> TaskSpec:
                       f"use your {side} arm to pick up the {tea} tea canister",
                       f"bring the {tea} tea to the teapot", f"get the {tea} tea ready for brewing"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_canister))),), target=_canister,
+        objects=lambda view, p: [_canister(view, p), _teapot(view, p)],
         doc=f"the {tea} tea canister is held upright over the teapot, ready to add leaves")
 
 
@@ -320,7 +322,7 @@ def collaborative_tea() -> TaskSpec:
                       "hold up the cup and pour tea into it", "pour a cup of tea while holding the cup"),
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
-        target=_bar_cup,
+        target=_bar_cup, objects=lambda view, p: [_bar_cup(view, p), _teapot(view, p)],
         doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
 
 
@@ -354,6 +356,7 @@ def desktop_organization() -> TaskSpec:
                       "with both hands, put everything on table {table} into the {receptacle}",
                       "clear table {table}", "tidy up the table: everything goes into the {receptacle}"),
         success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
+        objects=lambda view, p: [*_table_items(view, p), _receptacle(view, p)],
         doc="every cup, fruit and bottle that started on the table lies inside the bussing bin (the bin "
             "of table 2, brought to the table's service end by the episode setup); each arm clears the "
             "items on its side. Plates (22 cm) do not fit a G1 jaw and are not cleared")
@@ -375,7 +378,7 @@ def take_from_courier() -> TaskSpec:
         instructions=("use both arms to take the cups from the courier", "with both hands, unload the courier's tray",
                       "take the cups off the courier", "unload the courier onto the pass counter"),
         success=success, failures=COMMON + (("tipped", _tipped(_courier_cups)),),
-        target=lambda view, p: _courier_cups(view, p)[0],
+        target=lambda view, p: _courier_cups(view, p)[0], objects=_courier_cups,
         doc="both tea-bar cups stand upright on the pass counter, off every courier tray; one hand takes "
             "each (the episode setup loads them onto the courier's tray: a plate is too wide for one "
             "jaw, and a two-hand squeeze of one plate is fragile)")

@@ -30,7 +30,7 @@ def test_round_trip(tmp_path):
     np.testing.assert_allclose(ep.progress, np.linspace(0, 1, 6), atol=1e-6)
     assert ep.meta.instruction == instr and ep.meta.route == route and ep.meta.task == "bottle_grasping"
     info = json.loads((tmp_path / "d/meta/info.json").read_text())
-    assert info["codebase_version"] == "taoda-v1" and info["format_version"] == 1
+    assert info["codebase_version"] == "taoda-v1" and info["format_version"] == 2
     assert info["total_frames"] == 6 and (tmp_path / "d/data/chunk-000/episode_000000.parquet").is_file()
     assert not list((tmp_path / "d").rglob("*.tmp"))
 
@@ -50,8 +50,8 @@ def test_resume_with_other_schema_is_refused(tmp_path):
     DatasetWriter(tmp_path / "d", target_dim=2)
     with pytest.raises(DatasetError) as exc:
         DatasetWriter(tmp_path / "d", target_dim=3)
-    assert str(exc.value) == (f"cannot resume {tmp_path / 'd'}: it has fps 20.0 and target_dim 2, "
-                              f"the writer was given fps 20.0 and target_dim 3")
+    assert str(exc.value) == (f"cannot resume {tmp_path / 'd'}: it has fps 20.0, target_dim 2 and tcp False, "
+                              f"the writer was given fps 20.0, target_dim 3 and tcp False")
 
 
 def test_split_is_deterministic_trajectory_level(tiny_dataset):

@@ -169,4 +169,5 @@ def test_dual_tower_mixed_batch_zero_gradient_from_inactive_samples():
 def test_parameter_counts_of_registered_configs():
     counts = {name: sum(p.numel() for p in TaoDaModel(REGISTRY[name]().model).parameters()) for name in REGISTRY}
     assert counts["dual_tower_default"] > counts["dual_mask_default"]  # the towers duplicate the arm-level parts
-    assert all(c < 2_000_000 for c in counts.values())
+    # A shipped checkpoint stays under 30 MB of float32 safetensors.
+    assert all(c * 4 < 30e6 for c in counts.values())
