@@ -54,6 +54,8 @@ class PolicyRunConfig:
     init_noise: float = 0.15  # random_init: uniform joint offset bound [rad]
     disturbance_std: float = 0.15  # inactive_disturbance: std of the noise on the inactive arm's joint state [rad]
     tau_done: float = 0.9  # the policy claims the task done once its progress estimate reaches this (scenario default)
+    privileged: bool = False  # the ceiling study only: the observation also carries the ground truth
+    #   (``restaurant.demos.ground_truth``: the task's prop poses and both TCPs); never for a policy's result
 
     def __post_init__(self) -> None:
         if self.exec_steps < 1:
@@ -123,6 +125,11 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                     obs[f"{side}_state"][:7] += self.rng.normal(0.0, cfg.disturbance_std, GK.ARM_DOF).astype(np.float32)
             for side in GK.SIDES:
                 obs[f"{side}_tcp"] = self._kin.pose(side, obs[f"{side}_state"][:7])
+            if cfg.privileged:
+                from restaurant.demos import ground_truth
+
+                obs["ground_truth"] = ground_truth(self.env, self.robot_id, self.task.handled_objects(self.env.view,
+                                                                                                      self.params))
             return obs
 
         def _arm_targets(self, side: str, row: np.ndarray, space: str) -> tuple[np.ndarray, float]:

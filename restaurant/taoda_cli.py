@@ -80,10 +80,13 @@ def _closed_loop(args: argparse.Namespace) -> int:
             policy = TaoDaPolicy.from_checkpoint(ckpt, seed=args.first_seed)
             for task in tasks:
                 for cond in conditions:
+                    privileged = policy.model.cfg.gt_context_dim > 0  # a ceiling-study model reads ground truth
                     r = evaluate_task(env, policy, task, seeds,
                                       PolicyRunConfig(exec_steps=args.exec_steps or policy.model.cfg.exec_steps,
-                                                      latency_s=args.latency, condition=cond))
-                    rows.append({"checkpoint": ckpt, "variant": policy.model.cfg.variant, "task": task,
+                                                      latency_s=args.latency, condition=cond, tau_done=args.tau_done,
+                                                      privileged=privileged))
+                    rows.append({"checkpoint": ckpt, "config": policy.config.name, "privileged": privileged,
+                                 "tau_done": args.tau_done, "variant": policy.model.cfg.variant, "task": task,
                                  "condition": cond, "successes": r.successes, "episodes": r.episodes,
                                  "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons})
                     save()
@@ -126,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, default=20, help="closed loop: seeds per task and condition")
     ev.add_argument("--first-seed", type=int, default=1000, help="closed loop: first seed (demos used others)")
     ev.add_argument("--latency", type=float, default=0.0, help="closed loop: modelled inference latency [s]")
+    ev.add_argument("--tau-done", type=float, default=0.9,
+                    help="closed loop: the policy's episode ends when its progress estimate reaches this")
     ev.add_argument("--exec-steps", type=int, default=None,
                     help="closed loop: chunk steps executed per inference (default: the checkpoint's exec_steps)")
     ev.add_argument("--threads", type=int, default=1, help="torch threads")

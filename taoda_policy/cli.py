@@ -10,6 +10,8 @@ parser with `add_subcommands(subparsers)`; each parsed namespace carries `func`.
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 import sys
 
 from taoda_policy.errors import PolicyError
@@ -18,7 +20,11 @@ from taoda_policy.errors import PolicyError
 def _train(args: argparse.Namespace) -> int:
     from taoda_policy.train import train
 
-    r = train(args.config, args.data, args.out, stop_after=args.stop_after, show_progress=not args.no_progress)
+    from taoda_policy.config import load, with_overrides
+
+    cfg = with_overrides(load(args.config), args.set) if args.set else args.config
+    r = train(cfg, args.data, args.out, stop_after=args.stop_after, show_progress=not args.no_progress,
+              encoder_from=args.encoder_from)
     print(f"step {r.step}, {r.samples_per_s:.0f} samples/s; checkpoint: {r.checkpoint if r.checkpoint.exists() else 'not yet (resume to finish)'}")
     return 0
 
@@ -32,6 +38,18 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _probe(args: argparse.Namespace) -> int:
+    from taoda_policy.evaluate import probe_localisation
+
+    res = probe_localisation(args.run, steps=args.steps)
+    (Path(args.run) / "probe.json").write_text(json.dumps(res, indent=1))
+    print(f"held-out localisation error of the frozen encoder ({res['features']}, {res['held_out_frames']} frames):")
+    for k, v in res.items():
+        if isinstance(v, dict):
+            print(f"  {k:10s} mean {v['mean_cm']:.2f} cm, median {v['median_cm']:.2f} cm, p90 {v['p90_cm']:.2f} cm")
+    return 0
+
+
 def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     """Register `train` and `eval` on an argparse subparsers object."""
     from taoda_policy.config import REGISTRY
@@ -41,6 +59,11 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--data", required=True, help="dataset directory (DatasetWriter format), or several, comma-separated")
     p.add_argument("--out", required=True, help="run directory; rerun the same command to resume")
     p.add_argument("--stop-after", type=int, default=None, help="stop after N head steps in this call")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override one config field (JSON value), e.g. train.episodes_per_task=50; repeatable. "
+                        "The run's config is named NAME+overrides")
+    p.add_argument("--encoder-from", default=None, metavar="RUN_DIR",
+                   help="reuse another run's frozen encoder and feature caches (head-only studies)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
     p = subparsers.add_parser("eval", help="offline evaluation of a checkpoint on a dataset")
@@ -51,6 +74,10 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--noise-std", type=float, default=0.2, help="inactive-arm joint noise std [rad]")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed")
     p.set_defaults(func=_eval)
+    p = subparsers.add_parser("probe", help="held-out localisation error [cm] of a run's frozen encoder")
+    p.add_argument("--run", required=True, help="training run directory (its cache/ is read)")
+    p.add_argument("--steps", type=int, default=3000, help="probe training steps")
+    p.set_defaults(func=_probe)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -67,6 +67,8 @@ class ModelConfig:
     mlp_layers: int = 3  # residual blocks of an MLP tower
     pretrain_from_vl: bool = False  # pretraining regresses its targets from E_VL's visual tokens (not V):
     #   the features the DAE reads are then the ones trained to localise
+    gt_context_dim: int = 0  # > 0: the ceiling study: an MLP DAE conditioned on this many ground-truth numbers
+    #   (the demonstrations' prop and TCP poses, privileged) instead of Ẽ_VL(r); 0 = vision, the policy itself
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -99,6 +101,10 @@ class ModelConfig:
         if self.mlp_hidden % self.dit_dim != 0:
             raise ValueError(f"mlp_hidden ({self.mlp_hidden}) must be a multiple of dit_dim ({self.dit_dim}): "
                              "the progress head reads an MLP tower's last layer as tokens of dit_dim")
+        if not isinstance(self.gt_context_dim, int) or self.gt_context_dim < 0:
+            raise ValueError(f"gt_context_dim must be an int >= 0; got {self.gt_context_dim!r}")
+        if self.gt_context_dim and self.dae_backbone != "mlp":
+            raise ValueError("gt_context_dim needs dae_backbone 'mlp'")
         if not isinstance(self.pretrain_from_vl, bool):
             raise ValueError(f"pretrain_from_vl must be a bool; got {self.pretrain_from_vl!r}")
 
@@ -144,6 +150,7 @@ class TrainConfig:
     tasks: tuple[str, ...] = ()  # train (and hold out) only episodes of these tasks; () = every task
     pretrain_frames: int = 6000  # frames sampled (seeded) from the training episodes for encoder pretraining
     frame_stride: int = 1  # cache (train the heads on) every this many steps of an episode
+    episodes_per_task: int = 0  # train the heads on at most this many training episodes per task; 0 = all
 
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads",
@@ -157,6 +164,8 @@ class TrainConfig:
                 raise ValueError(f"{n} must be > 0; got {getattr(self, n)}")
         if not isinstance(self.pretrain_progress, bool):
             raise ValueError(f"pretrain_progress must be a bool; got {self.pretrain_progress!r}")
+        if not isinstance(self.episodes_per_task, int) or self.episodes_per_task < 0:
+            raise ValueError(f"episodes_per_task must be an int >= 0; got {self.episodes_per_task!r}")
         if not isinstance(self.tasks, tuple) or not all(isinstance(t, str) for t in self.tasks):
             raise ValueError(f"tasks must be a tuple of task names; got {self.tasks!r}")
         unknown = [t for t in self.tasks if t not in TASK_NAMES]
@@ -232,17 +241,17 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
-def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 30000) -> TaoDaConfig:
+def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 24000) -> TaoDaConfig:
     # The task-space recipe (README: "Training TAO-DA"): TCP-pose actions turned into joints by the
     # robot's IK, MLP DAE towers on cached features of an encoder pretrained to localise the task's
     # props (from E_VL), instructions never truncated (the longest G1 instruction is 18 words).
     return TaoDaConfig(
         name=name,
         model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
-                          pretrain_from_vl=True),
+                          pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3),
         train=TrainConfig(pretrain_steps=3000, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
                           head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",
-                          val_every=1000, checkpoint_every=1000, threads=2, tasks=tasks),
+                          val_every=1000, checkpoint_every=1000, threads=1, tasks=tasks),
     )
 
 
@@ -281,6 +290,30 @@ REGISTRY: dict[str, Callable[[], TaoDaConfig]] = {
 """Every named config. The default TAO-DA model is "dual_tower_default" (paper)."""
 
 DEFAULT_CONFIG = "dual_tower_default"
+
+
+def with_overrides(config: TaoDaConfig, overrides: list[str]) -> TaoDaConfig:
+    """``config`` with fields set from ``SECTION.FIELD=VALUE`` strings (VALUE is JSON; a bare word is a
+    string); the result is named ``NAME+SECTION.FIELD=VALUE+...`` so its checkpoint says what it is."""
+    import json
+
+    data = config.to_dict()
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.partition(".")
+        if not sep or not dot or section not in ("model", "train"):
+            raise ConfigError(f"--set {item!r}: expected model.FIELD=VALUE or train.FIELD=VALUE")
+        if name not in data[section]:
+            close = difflib.get_close_matches(name, list(data[section]), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(f"--set {item!r}: {section} config has no field {name!r}{hint}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        data[section][name] = value
+    data["name"] = "+".join([config.name, *overrides])
+    return TaoDaConfig.from_dict(data)
 
 
 def load(name: str) -> TaoDaConfig:

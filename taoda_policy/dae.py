@@ -348,10 +348,13 @@ class _MlpDAE(DAE):
         self.action_dim = cfg.arm_action_dim
         self.state_dim = cfg.arm_state_dim
         self.num_visual = 3 * cfg.tokens_per_view
-        self.ctx_dim = (self.num_visual + 1) * cfg.vl_dim
+        self.gt = cfg.gt_context_dim
+        self.ctx_dim = self.gt or (self.num_visual + 1) * cfg.vl_dim
         self.x_dim = cfg.horizon * self.action_dim
 
     def _ctx(self, ctx, ctx_valid):
+        if self.gt:  # the ceiling study: ctx is (B, 1, gt) standardised ground truth
+            return ctx[:, 0]
         return flat_context(ctx, ctx_valid, self.num_visual)
 
 

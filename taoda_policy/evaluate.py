@@ -30,6 +30,7 @@ import torch  # noqa: E402
 
 from taoda_policy.checkpoint import load_checkpoint  # noqa: E402
 from taoda_policy.config import TaoDaConfig  # noqa: E402
+from taoda_policy.errors import CheckpointError  # noqa: E402
 from taoda_policy.constants import ROUTE_NAMES, class_to_route, route_to_class  # noqa: E402
 from taoda_policy.data import DemoDataset, open_dataset  # noqa: E402
 from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache  # noqa: E402
@@ -283,3 +284,57 @@ def disturbance_table(checkpoints: dict[str, str | Path], dataset_dir: str | Pat
     fig.savefig(out / "disturbance.png", dpi=120)
     plt.close(fig)
     return rows
+
+
+PROBE_GROUPS = {"prop": slice(0, 3), "left TCP": slice(-6, -3), "right TCP": slice(-3, None)}
+"""Ground-truth groups the localisation probe reports (positions [m] in the torso frame): the
+task's first handled prop and both TCPs (``restaurant.demos.ground_truth`` layout)."""
+
+
+def probe_localisation(run_dir: str | Path, steps: int = 3000, seed: int = 0) -> dict[str, Any]:
+    """Held-out localisation error of a run's frozen encoder, in cm.
+
+    A probe (2-layer MLP) is trained on the cached frozen features of the training frames to
+    regress the ground-truth positions, then measured on the held-out trajectories' frames: what
+    the features the DAE reads (E_VL's visual tokens; V when the encoder was pretrained on V) can
+    tell about where the prop and each hand are. Returns {group: {"mean_cm", "median_cm", "p90_cm"}}.
+    """
+    from safetensors.torch import load_file
+
+    run = Path(run_dir)
+    caches = {}
+    for split in ("train", "held_out"):
+        path = run / "cache" / f"{split}.safetensors"
+        if not path.is_file():
+            raise CheckpointError(f"{path} is missing: train the run first")
+        caches[split] = load_file(str(path))
+    if "targets" not in caches["train"]:
+        raise CheckpointError(f"{run}: the cache holds no ground truth (dataset without targets)")
+    cfg = json.loads((run / "last" / "config.json").read_text()) if (run / "last").is_dir() else None
+    from_vl = bool(cfg and cfg["config"]["model"].get("pretrain_from_vl"))
+    nv = caches["train"]["vis"].shape[1]
+
+    def feats(c):
+        return (c["e_full"][:, :nv] if from_vl else c["vis"]).float().flatten(1)
+
+    x_tr, y_tr = feats(caches["train"]), caches["train"]["targets"].float()
+    x_te, y_te = feats(caches["held_out"]), caches["held_out"]["targets"].float()
+    mu, sd = y_tr.mean(0), y_tr.std(0).clamp_min(1e-6)
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    probe = torch.nn.Sequential(torch.nn.Linear(x_tr.shape[1], 256), torch.nn.GELU(), torch.nn.Linear(256, y_tr.shape[1]))
+    opt = torch.optim.AdamW(probe.parameters(), lr=1e-3)
+    for _ in range(steps):
+        idx = torch.randint(0, len(x_tr), (256,), generator=g)
+        loss = torch.nn.functional.mse_loss(probe(x_tr[idx]), (y_tr[idx] - mu) / sd)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = probe(x_te) * sd + mu
+    out: dict[str, Any] = {"held_out_frames": int(len(x_te)), "features": "E_VL visual tokens" if from_vl else "V"}
+    for name, sl in PROBE_GROUPS.items():
+        err = (pred[:, sl] - y_te[:, sl]).norm(dim=1).numpy() * 100.0
+        out[name] = {"mean_cm": float(err.mean()), "median_cm": float(np.median(err)),
+                     "p90_cm": float(np.percentile(err, 90))}
+    return out

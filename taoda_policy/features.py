@@ -12,6 +12,7 @@ For each control step of the chosen episodes the cache holds, with N = 3·tpv + 
 | chunk | (F, 2, H, A) float32 | action chunk targets a[t : t+H], padded with the last action; A = 8, or 10 in task space |
 | route, route_class | (F, 2) float32 / (F,) int64 | annotated r and its class |
 | progress | (F,) float32 | t / (T − 1) |
+| targets | (F, K) float32 | ground-truth prop / TCP poses, when the dataset has them |
 | episode, frame, task | (F,) int64 | provenance |
 
 Stored as one safetensors file; a JSON sidecar records the encoder fingerprint so a
@@ -50,9 +51,15 @@ CACHE_FIELDS = ("image_size", "conv_channels", "num_keypoints", "tokens_per_view
 head-only fields (DAE width, action_patch, ...) can change without re-encoding the demos."""
 
 
+CACHE_VERSION = 2
+"""Bumped when the cache's contents change (2: ground-truth targets, frame stride): older caches are rebuilt."""
+
+
 def encoder_fingerprint(model: TaoDaModel) -> str:
     """SHA-256 over the encoder's weights and the config fields in `CACHE_FIELDS` (cache validity key)."""
-    h = hashlib.sha256(json.dumps({k: getattr(model.cfg, k) for k in CACHE_FIELDS}, sort_keys=True).encode())
+    fields = {k: getattr(model.cfg, k) for k in CACHE_FIELDS}
+    fields["cache_version"] = CACHE_VERSION
+    h = hashlib.sha256(json.dumps(fields, sort_keys=True).encode())
     for k, v in sorted(model.encoder.state_dict().items()):
         h.update(k.encode())
         h.update(v.detach().contiguous().numpy().tobytes())
@@ -110,6 +117,8 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
         rec["route"] = route.clone()
         rec["route_class"] = torch.full((t,), route_to_class(ep.meta.route), dtype=torch.int64)
         rec["progress"] = torch.from_numpy(ep.progress[keep])
+        if ep.targets is not None:  # ground truth: the ceiling study's context and the localisation probe
+            rec["targets"] = torch.from_numpy(np.ascontiguousarray(ep.targets[keep]))
         rec["episode"] = torch.full((t,), ep_id, dtype=torch.int64)
         rec["frame"] = torch.from_numpy(keep.astype(np.int64))
         rec["task"] = torch.full((t,), ep.meta.task_index, dtype=torch.int64)
@@ -148,3 +157,11 @@ def batch_from_cache(cache: FeatureCache, idx: torch.Tensor) -> dict[str, torch.
     for k in ("vis", "e_full", "e_route"):
         out[k] = out[k].float()
     return out
+
+
+def select_episodes(cache: FeatureCache, episodes: set[int]) -> FeatureCache:
+    """The rows of ``cache`` that belong to ``episodes``."""
+    rows = torch.from_numpy(np.isin(cache["episode"].numpy(), sorted(episodes)))
+    if bool(rows.all()):
+        return cache
+    return {k: v[rows] for k, v in cache.items()}

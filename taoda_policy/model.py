@@ -67,9 +67,13 @@ class TaoDaModel(nn.Module):
         self.register_buffer("state_std", torch.ones(2, sd))
         self.register_buffer("delta_mean", torch.zeros(2, ad))
         self.register_buffer("delta_std", torch.ones(2, ad))
+        if cfg.gt_context_dim:
+            self.register_buffer("gt_mean", torch.zeros(cfg.gt_context_dim))
+            self.register_buffer("gt_std", torch.ones(cfg.gt_context_dim))
 
     # --- normalisation -------------------------------------------------------------
-    def set_normalization(self, states: torch.Tensor, chunks: torch.Tensor) -> None:
+    def set_normalization(self, states: torch.Tensor, chunks: torch.Tensor,
+                          targets: torch.Tensor | None = None) -> None:
         """Fit the statistics: states (N, 2, S) raw, chunks (N, 2, H, A) raw targets."""
         # A floor on the spread keeps a nearly constant dimension from being amplified into noise;
         # task-space rotations and grippers live on [-1, 1], so their floor is higher.
@@ -79,6 +83,21 @@ class TaoDaModel(nn.Module):
         delta = self._delta(chunks, states)
         self.delta_mean.copy_(delta.mean(dim=(0, 2)))
         self.delta_std.copy_(delta.std(dim=(0, 2)).clamp_min(floor))
+        if self.cfg.gt_context_dim:
+            if targets is None:
+                raise ValueError("a ground-truth-context model needs the ground-truth targets to normalise")
+            self.gt_mean.copy_(targets.mean(0))
+            self.gt_std.copy_(targets.std(0).clamp_min(1e-3))
+
+    def dae_context(self, e_route: torch.Tensor, valid_route: torch.Tensor,
+                    targets: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the DAE is conditioned on: Ẽ_VL(r), or in the ceiling study the standardised ground truth."""
+        if not self.cfg.gt_context_dim:
+            return e_route, valid_route
+        if targets is None:
+            raise ValueError("this ceiling-study model is conditioned on ground truth; none was given")
+        g = ((targets - self.gt_mean) / self.gt_std)[:, None]
+        return g, torch.ones(g.shape[:2], dtype=torch.bool)
 
     def _offset_slices(self) -> tuple[slice, slice]:
         """(action dims taken as offsets, the state dims they are offsets from)."""
@@ -140,8 +159,8 @@ class TaoDaModel(nn.Module):
         s = self.norm_state(batch["state"])
         a = self.norm_chunk(batch["chunk"], batch["state"])
         route = batch["route"]
-        l_act, fm = self.dae.loss(a[:, 0], a[:, 1], s[:, 0], s[:, 1], batch["e_route"], batch["valid_route"],
-                                  route, generator)
+        ctx, ctx_valid = self.dae_context(batch["e_route"], batch["valid_route"], batch.get("targets"))
+        l_act, fm = self.dae.loss(a[:, 0], a[:, 1], s[:, 0], s[:, 1], ctx, ctx_valid, route, generator)
         total = l_act + route_weight * l_route
         parts = {"L_route": l_route.item(), "L_act": l_act.item(),
                  "L_FM^L": ((fm[:, 0] * route[:, 0]).sum() / route[:, 0].sum().clamp_min(1)).item(),
@@ -150,8 +169,7 @@ class TaoDaModel(nn.Module):
             # The progress head reads DiT features of the clean chunk without back-
             # propagating into the DAE: progress must not supervise an inactive tower.
             with torch.no_grad():
-                feats = self.dae.features_at(a[:, 0], a[:, 1], s[:, 0], s[:, 1], batch["e_route"],
-                                             batch["valid_route"], route)
+                feats = self.dae.features_at(a[:, 0], a[:, 1], s[:, 0], s[:, 1], ctx, ctx_valid, route)
             p_hat = self.progress(feats, batch["e_full"], batch["valid_full"])
             l_prog = nn.functional.mse_loss(p_hat, batch["progress"])
             total = total + progress_weight * l_prog
@@ -172,14 +190,14 @@ class TaoDaModel(nn.Module):
     @torch.no_grad()
     def generate(self, e_route: torch.Tensor, valid_route: torch.Tensor, e_full: torch.Tensor,
                  valid_full: torch.Tensor, state: torch.Tensor, route: torch.Tensor,
-                 generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+                 generator: torch.Generator, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Sample chunks: → (chunks (B, 2, H, 8) absolute, p̂ (B,)).
 
         An inactive arm's rows repeat its current state (hold position).
         """
         s = self.norm_state(state)
-        x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], e_route, valid_route, route, self.cfg.flow_steps,
-                                          generator)
+        ctx, ctx_valid = self.dae_context(e_route, valid_route, targets)
+        x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], ctx, ctx_valid, route, self.cfg.flow_steps, generator)
         chunks = self.denorm_chunk(torch.stack([x_l, x_r], dim=1), state)
         hold = self.hold_rows(state)[:, :, None, :].expand_as(chunks)
         chunks = torch.where(route[:, :, None, None] > 0.5, chunks, hold)

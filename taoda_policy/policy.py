@@ -83,7 +83,13 @@ class TaoDaPolicy(BasePolicy):
             route, source = hold_rule(rule, model_route, self._prev_route, self._prev_progress, tau)
             r = torch.tensor([route], dtype=torch.float32)
             er, vr = self.model.encoder.fuse(vis, ids_t, mask_t, r)
-            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator)
+            gt = None
+            if self.model.cfg.gt_context_dim:  # the ceiling study only: a privileged observation
+                if "ground_truth" not in observation:
+                    raise ObservationError("this checkpoint is a ground-truth ceiling model: the observation needs "
+                                           "'ground_truth' (closed-loop evaluation with privileged inputs)")
+                gt = torch.from_numpy(np.asarray(observation["ground_truth"], np.float32))[None]
+            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator, gt)
         self._prev_route = route
         self._prev_progress = float(p_hat[0])
         c = chunks[0].numpy().astype(np.float32)

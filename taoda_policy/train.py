@@ -36,7 +36,8 @@ from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
 from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
-from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache, save_cache
+from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache,
+                                   save_cache, select_episodes)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -87,6 +88,18 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
             steps=config.train.pretrain_steps, batch_size=config.train.pretrain_batch, lr=config.train.pretrain_lr,
             seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step,
             from_vl=config.model.pretrain_from_vl)
+
+
+def _reuse_encoder(src: Path, out: Path) -> None:
+    """Link another run's encoder and caches into ``out`` (the fingerprint check still guards them)."""
+    for rel in ("encoder.safetensors", "cache/train.safetensors", "cache/train.safetensors.json",
+                "cache/held_out.safetensors", "cache/held_out.safetensors.json"):
+        s, d = src / rel, out / rel
+        if not s.is_file():
+            raise CheckpointError(f"--encoder-from {src}: {rel} is missing (train that run first)")
+        if not d.exists():
+            d.parent.mkdir(parents=True, exist_ok=True)
+            d.symlink_to(s.resolve())
 
 
 def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimizer:
@@ -177,11 +190,14 @@ def _load_train_state(out: Path, opt: torch.optim.Optimizer, gens: dict[str, tor
 
 
 def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Path, *, stop_after: int | None = None,
-          show_progress: bool = True) -> TrainResult:
+          show_progress: bool = True, encoder_from: str | Path | None = None) -> TrainResult:
     """Train TAO-DA on the dataset at `dataset_dir`, writing into `out_dir` (resumable).
 
     config: a registry name or a `TaoDaConfig`; stop_after: stop the heads stage after
-    this many steps *in this call* (the run stays resumable); show_progress: rich bars.
+    this many steps *in this call* (the run stays resumable); show_progress: rich bars;
+    encoder_from: another run's folder whose frozen encoder and feature caches this run reuses
+    (head-only studies: same data, same split; the cache rows are then selected by this
+    config's tasks and episodes_per_task).
     """
     cfg = load(config) if isinstance(config, str) else config
     tc = cfg.train
@@ -195,7 +211,18 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
         train_ids, held_ids = [i for i in train_ids if i in keep], [i for i in held_ids if i in keep]
         if not train_ids:
             raise DatasetError(f"{dataset_dir}: no training episodes of tasks {list(tc.tasks)}")
+    if tc.episodes_per_task:  # the data-scaling study: the first N training episodes of each task
+        seen: dict[str, int] = {}
+        capped = []
+        for i in train_ids:
+            t = ds.episodes[i].task
+            if seen.get(t, 0) < tc.episodes_per_task:
+                seen[t] = seen.get(t, 0) + 1
+                capped.append(i)
+        train_ids = capped
     (out / "split.json").write_text(json.dumps({"train": train_ids, "held_out": held_ids}))
+    if encoder_from is not None:
+        _reuse_encoder(Path(encoder_from), out)
 
     torch.manual_seed(tc.seed)  # module initialisers draw from the global stream; seed it explicitly
     model = TaoDaModel(cfg.model)
@@ -220,8 +247,11 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
             save_cache(cache, path, fp)
         if cache is not None:
             caches[split] = cache
+    caches["train"] = select_episodes(caches["train"], set(train_ids))
+    if "held_out" in caches:
+        caches["held_out"] = select_episodes(caches["held_out"], set(held_ids))
     tr = caches["train"]
-    model.set_normalization(tr["state"], tr["chunk"])
+    model.set_normalization(tr["state"], tr["chunk"], tr.get("targets"))
 
     opt = make_optimizer(model, cfg)
     gens = {"batch": torch.Generator().manual_seed(tc.seed + 1), "flow": torch.Generator().manual_seed(tc.seed + 2)}

@@ -7,7 +7,9 @@ import torch
 from restaurant.closed_loop import PolicyRunConfig, evaluate_task, policy_driven
 from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.experts.base import run_episode
+from restaurant.episode import EpisodeStepper
 from restaurant.experts.registry import EXPERTS
+from restaurant.tasks.registry import load as load_task
 from taoda_policy.config import load
 from taoda_policy.model import TaoDaModel
 from taoda_policy.policy import TaoDaPolicy
@@ -29,9 +31,9 @@ def policy():
 
 def test_policy_drives_the_arms_and_is_scored(env, policy):
     r = evaluate_task(env, policy, "green_tea", [5], PolicyRunConfig(exec_steps=8))
-    assert r.episodes == 1 and 0.0 <= r.route_accuracy <= 1.0
-    # The rule parser routes explicit instructions; green tea's explicit phrasings name the left hand.
-    assert sum(r.reasons.values()) == 1
+    assert r.episodes == 1 and sum(r.reasons.values()) == 1
+    # An untrained policy neither grasps nor claims: the episode runs out its budget.
+    assert r.successes == 0 and r.reasons == {"timeout": 1}
 
 
 def test_latency_delays_the_first_chunk(env, policy):
@@ -84,3 +86,82 @@ def test_inactive_disturbance_noises_only_the_inactive_arms_state_input(env, pol
     right = [t["ctrl"][GM.ACTION_ARM["right"]] for t in truth[1:n]]
     for a in right[1:]:
         np.testing.assert_allclose(a, right[0], atol=1e-6)
+
+
+class Scripted:
+    """A BasePolicy with a fixed answer: hold both arms, route left, a given progress (and a log)."""
+
+    def __init__(self, progress: float, space: str = "joint", shift=(0.0, 0.0, 0.0)):
+        self.progress, self.space, self.shift = progress, space, np.array(shift)
+        self.instructions, self.calls = [], 0
+
+    def reset(self):
+        pass
+
+    def act(self, observation, instruction):
+        from taoda_policy.client import ActionChunk
+
+        self.instructions.append(instruction)
+        self.calls += 1
+        rows = {}
+        for side in ("left", "right"):
+            if self.space == "tcp":
+                pose = np.array(observation[f"{side}_tcp"], np.float32)
+                pose[:3] += self.shift
+                rows[side] = np.tile(np.r_[pose, 1.0].astype(np.float32), (16, 1))
+            else:
+                rows[side] = np.tile(observation[f"{side}_state"], (16, 1)).astype(np.float32)
+        return ActionChunk(rows["left"], rows["right"], (1, 0), "rule", self.progress, space=self.space)
+
+
+def test_the_episode_ends_when_the_policy_claims_it_done(env):
+    from restaurant.episode import SETTLE_S
+
+    pol = Scripted(progress=0.95)
+    res = run_episode(env, "green_tea", 5, policy_driven(EXPERTS["green_tea"], pol, PolicyRunConfig(tau_done=0.9)))
+    # Claimed with the first chunk, at step 0: the settle follows at once (the expert's script lasts ~6 s).
+    assert res.steps == round(SETTLE_S / env.config.control_dt) and pol.calls == 1
+    assert res.reason == "not done" and not res.success
+    assert pol.instructions == [res.instruction]  # the policy is given the instruction the episode records
+
+
+def test_a_policy_that_never_claims_runs_to_the_budget(env):
+    pol = Scripted(progress=0.5)
+    res = run_episode(env, "green_tea", 5, policy_driven(EXPERTS["green_tea"], pol, PolicyRunConfig()))
+    assert res.reason == "timeout" and res.sim_time == pytest.approx(load_task("green_tea").time_budget)
+
+
+def test_latency_delays_route_and_progress_too(env):
+    seen = {}
+
+    def on_step(env, rid, action, expert, k):
+        seen[k] = len(expert.routes)
+
+    pol = Scripted(progress=0.95)
+    res = run_episode(env, "green_tea", 5, policy_driven(EXPERTS["green_tea"], pol, PolicyRunConfig(latency_s=0.3)),
+                      on_step=on_step)
+    # Requested at step 0, it arrives at step 6: its progress (the claim) counts from then.
+    assert [seen[k] for k in range(7)] == [0] * 6 + [1]
+    assert res.steps == 6 + round(0.5 / env.config.control_dt)
+
+
+def test_a_task_space_chunk_goes_through_the_ik(env):
+    from agents.g1 import model as GM
+    from agents.g1.controller import TcpKinematics
+
+    kin, got = TcpKinematics(), {}
+
+    def on_step(env, rid, action, expert, k):
+        if k == 0:
+            got["start"] = kin.pose("left", env.robots[rid].arm_qpos(env.data, "left"))
+        if k == 3:
+            got["target"] = kin.pose("left", action[GM.ACTION_ARM["left"]])
+
+    pol = Scripted(progress=0.0, space="tcp", shift=(0.03, 0.0, -0.02))
+    cls = policy_driven(EXPERTS["green_tea"], pol, PolicyRunConfig(exec_steps=8))
+    stepper = EpisodeStepper(env, "green_tea", 5, cls, on_step=on_step)
+    for _ in range(4):
+        stepper.step()
+    # The joint targets the IK found put the TCP where the chunk said, to within 2 mm and 0.02 rad.
+    np.testing.assert_allclose(got["target"][:3] - got["start"][:3], [0.03, 0.0, -0.02], atol=2e-3)
+    np.testing.assert_allclose(got["target"][3:], got["start"][3:], atol=0.02)

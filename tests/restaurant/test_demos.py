@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from restaurant.demos import ATTEMPTS, TARGET_DIM, g1_tasks, record
+from agents.g1.controller import TcpKinematics
+from restaurant.demos import ATTEMPTS, TARGET_DIM, episode_seed, g1_tasks, record
 from restaurant.errors import RestaurantError
 from taoda_policy.data import DemoDataset
 
@@ -34,6 +35,18 @@ def test_record_resume_and_load_back(tmp_path):
         assert ep.targets.shape == (t, TARGET_DIM)
         np.testing.assert_allclose(ep.progress[[0, -1]], [0.0, 1.0])
         assert ep.images["ego"].std() > 5, "policy views must show the scene"
+        # Views are rendered every IMAGE_EVERY steps and repeated between; the scene moves across renders.
+        np.testing.assert_array_equal(ep.images["ego"][1], ep.images["ego"][0])
+        # Task space: the TCP state is the forward kinematics of the joints, the TCP action that of the
+        # joint targets, and the ground truth's TCP slots are the hands' positions.
+        kin = TcpKinematics()
+        for side, st, act in (("left", ep.left_state, ep.left_action), ("right", ep.right_state, ep.right_action)):
+            k = t // 2
+            np.testing.assert_allclose(ep.tcp_state[side][k], kin.pose(side, st[k, :7]), atol=1e-5)
+            np.testing.assert_allclose(ep.tcp_action[side][k, :9], kin.pose(side, act[k, :7]), atol=1e-5)
+            assert ep.tcp_action[side][k, 9] == act[k, 7]
+        np.testing.assert_allclose(ep.targets[:, -6:-3], ep.tcp_state["left"][:, :3], atol=2e-3)
+        np.testing.assert_allclose(ep.targets[:, -3:], ep.tcp_state["right"][:, :3], atol=2e-3)
 
 
 def test_every_g1_task_with_an_expert_is_recordable():
@@ -45,3 +58,40 @@ def test_bad_requests_are_refused(tmp_path):
         record(["guide_party"], 1, 0, tmp_path, show_progress=False)
     with pytest.raises(RestaurantError, match="--episodes must be >= 1, got 0"):
         record(["bottle_grasping"], 0, 0, tmp_path, show_progress=False)
+
+
+def test_no_g1_instruction_is_cut_by_the_tokenizer():
+    import itertools
+
+    from restaurant.tasks.registry import TASKS, load as load_task
+    from taoda_policy.tokenizer import Tokenizer
+
+    from taoda_policy.config import load
+
+    cfg = load("dual_tower_tcp").model
+    tok = Tokenizer(cfg.max_text_tokens, cfg.hash_buckets)
+    longest = 0
+    for name in TASKS:
+        spec = load_task(name)
+        if "g1" not in spec.robot_types:
+            continue
+        for values in itertools.product(*[p.choices for p in spec.params]):
+            for text in spec.instruction_pool({p.name: v for p, v in zip(spec.params, values)}):
+                longest = max(longest, len(tok.words(text)))
+                _, mask = tok.encode(text)
+                assert int(mask.sum()) == len(tok.words(text)) + 1, text  # BOS + every word
+    assert longest == 18  # the longest G1 instruction; max_text_tokens 20 keeps a spare token
+
+
+def test_shards_split_the_round_robin_of_attempts(tmp_path):
+    record(["bottle_grasping", "green_tea"], 2, seed=3, out=tmp_path / "a", show_progress=False, shard=(0, 2))
+    got = [(json.loads(x)["task"], json.loads(x)["i"]) for x in (tmp_path / "a" / ATTEMPTS).read_text().splitlines()]
+    assert got == [("bottle_grasping", 0), ("bottle_grasping", 1)]  # attempts 0 and 2 of b0 g0 b1 g1
+    with pytest.raises(RestaurantError, match="--shard must be I/N"):
+        record(["bottle_grasping"], 1, seed=3, out=tmp_path / "b", show_progress=False, shard=(2, 2))
+
+
+def test_demonstration_seeds_never_meet_the_evaluation_seeds():
+    # Closed-loop evaluation uses seeds 1000.. (taoda eval --first-seed); demos draw 32-bit seeds.
+    seeds = {episode_seed(0, t, i) for t in g1_tasks() for i in range(1000)}
+    assert len(seeds) == 1000 * len(g1_tasks()) and not seeds & set(range(1000, 2000))

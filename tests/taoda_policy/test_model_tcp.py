@@ -1,0 +1,136 @@
+"""Task-space (TCP) actions and MLP DAE towers: shapes, the variants' isolation properties, the
+ground-truth ceiling context, config overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from taoda_policy.config import load, with_overrides
+from taoda_policy.errors import ConfigError, ObservationError
+from taoda_policy.model import TaoDaModel
+from taoda_policy.policy import TaoDaPolicy
+
+VARIANTS = ["single_tower", "dual_mask", "dual_tower"]
+
+
+def tcp_cfg(variant: str, **model):
+    cfg = load("tiny_tcp_test")
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, variant=variant, **model))
+
+
+def randomised(variant: str, **model) -> TaoDaModel:
+    torch.manual_seed(0)
+    m = TaoDaModel(tcp_cfg(variant, **model).model).eval()
+    with torch.no_grad():  # the output layers start at zero; give every path weight
+        for p in m.dae.parameters():
+            p.add_(0.1 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+    return m
+
+
+def inputs(m: TaoDaModel, b: int = 4):
+    g = torch.Generator().manual_seed(0)
+    h, a, s, n = m.cfg.horizon, m.cfg.arm_action_dim, m.cfg.arm_state_dim, 3 * m.cfg.tokens_per_view + 4
+    return dict(x_l=torch.randn(b, h, a, generator=g), x_r=torch.randn(b, h, a, generator=g),
+                tau=torch.rand(b, generator=g), s_l=torch.randn(b, s, generator=g), s_r=torch.randn(b, s, generator=g),
+                ctx=torch.randn(b, n, m.cfg.vl_dim, generator=g), ctx_valid=torch.ones(b, n, dtype=torch.bool))
+
+
+def tcp_observation(fake_observation, seed=0):
+    obs = fake_observation(seed)
+    rng = np.random.default_rng(seed)
+    for side in ("left", "right"):
+        obs[f"{side}_tcp"] = np.r_[rng.uniform(-0.5, 0.5, 3), 1, 0, 0, 0, 1, 0].astype(np.float32)
+    return obs
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_task_space_chunk_from_a_fake_observation(variant, fake_observation):
+    cfg = tcp_cfg(variant)
+    policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg)
+    obs = tcp_observation(fake_observation)
+    chunk = policy.act(obs, "pick up the bottle with your right hand")
+    assert chunk.space == "tcp" and chunk.left.shape == (16, 10) and chunk.right.shape == (16, 10)
+    assert chunk.route == (0, 1) and chunk.route_source == "rule"
+    # The inactive left arm holds: its TCP pose and its gripper opening, every step.
+    np.testing.assert_array_equal(chunk.left, np.tile(np.r_[obs["left_tcp"], obs["left_state"][7]], (16, 1)))
+    # Untrained output layers are zero: the right arm's rows are the normalisation's mean offset from its pose.
+    assert np.all((chunk.right[:, 9] >= 0) & (chunk.right[:, 9] <= 1))
+
+
+def test_a_task_space_checkpoint_needs_the_tcp_poses(fake_observation):
+    cfg = tcp_cfg("dual_tower")
+    policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg)
+    with pytest.raises(ObservationError, match="missing left_tcp: this checkpoint acts in task space"):
+        policy.act(fake_observation(), "serve the tea")
+
+
+@pytest.mark.parametrize("route,active", [((1.0, 0.0), 0), ((0.0, 1.0), 1)])
+def test_mlp_dual_mask_output_ignores_the_inactive_arm(route, active):
+    m = randomised("dual_mask")
+    inp = inputs(m)
+    r = torch.tensor([route] * 4)
+    other = "r" if active == 0 else "l"
+    pert = dict(inp, **{f"s_{other}": inp[f"s_{other}"] + 5.0, f"x_{other}": inp[f"x_{other}"] + 5.0})
+    torch.testing.assert_close(m.dae.velocity(**pert, route=r)[active], m.dae.velocity(**inp, route=r)[active],
+                               rtol=0, atol=1e-6)
+    both = torch.ones(4, 2)  # in dual mode the other arm does reach it
+    assert not torch.allclose(m.dae.velocity(**pert, route=both)[active], m.dae.velocity(**inp, route=both)[active],
+                              atol=1e-4)
+
+
+def test_mlp_single_tower_is_not_isolated():
+    m = randomised("single_tower")
+    inp = inputs(m)
+    r = torch.tensor([[1.0, 0.0]] * 4)
+    pert = dict(inp, s_r=inp["s_r"] + 5.0)
+    assert not torch.allclose(m.dae.velocity(**pert, route=r)[0], m.dae.velocity(**inp, route=r)[0], atol=1e-4)
+
+
+def test_mlp_dual_tower_inactive_tower_gets_zero_gradient():
+    m = randomised("dual_tower").train()
+    inp = inputs(m, b=6)
+    g = torch.Generator().manual_seed(3)
+    l_act, _ = m.dae.loss(inp["x_l"], inp["x_r"], inp["s_l"], inp["s_r"], inp["ctx"], inp["ctx_valid"],
+                          torch.tensor([[1.0, 0.0]] * 6), g)
+    l_act.backward()
+    assert all(p.grad is None or torch.count_nonzero(p.grad) == 0 for p in m.dae.towers["right"].parameters())
+    assert any(p.grad is not None and torch.count_nonzero(p.grad) > 0 for p in m.dae.towers["left"].parameters())
+
+
+def test_task_space_offsets_round_trip():
+    m = TaoDaModel(tcp_cfg("dual_tower").model)
+    g = torch.Generator().manual_seed(0)
+    states, chunks = torch.randn(50, 2, 17, generator=g), torch.randn(50, 2, 16, 10, generator=g)
+    chunks[..., 9] = chunks[..., 9].clamp(0, 1)
+    m.set_normalization(states, chunks)
+    back = m.denorm_chunk(m.norm_chunk(chunks, states), states)
+    torch.testing.assert_close(back, chunks, atol=1e-4, rtol=1e-4)
+    # The position is an offset from the current TCP position (state dims 8:11), not from the joints.
+    d = m._delta(chunks, states)
+    torch.testing.assert_close(d[..., :3], chunks[..., :3] - states[:, :, None, 8:11])
+
+
+def test_ground_truth_context_needs_ground_truth(fake_observation):
+    cfg = tcp_cfg("dual_tower", gt_context_dim=5)
+    policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg)
+    obs = tcp_observation(fake_observation)
+    with pytest.raises(ObservationError, match="ground-truth ceiling model"):
+        policy.act(obs, "serve the tea")
+    obs["ground_truth"] = np.zeros(5, np.float32)
+    assert policy.act(obs, "serve the tea").left.shape == (16, 10)
+
+
+def test_overrides_name_the_run_and_refuse_unknown_fields():
+    cfg = with_overrides(load("dual_tower_tcp"), ["train.episodes_per_task=50", "model.variant=dual_mask"])
+    assert cfg.train.episodes_per_task == 50 and cfg.model.variant == "dual_mask"
+    assert cfg.name == "dual_tower_tcp+train.episodes_per_task=50+model.variant=dual_mask"
+    with pytest.raises(ConfigError) as exc:
+        with_overrides(load("dual_tower_tcp"), ["train.episodes_per_tsk=5"])
+    assert str(exc.value) == ("--set 'train.episodes_per_tsk=5': train config has no field 'episodes_per_tsk'; "
+                              "did you mean 'episodes_per_task'?")
+    with pytest.raises(ConfigError, match="expected model.FIELD=VALUE"):
+        with_overrides(load("dual_tower_tcp"), ["episodes_per_task=5"])
