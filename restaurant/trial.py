@@ -228,15 +228,17 @@ class PolicyDriver:
 
     uses_policy = True
 
-    def __init__(self, policy, latency_s: float, timers: Timers) -> None:
+    def __init__(self, policy, latency_s: float, timers: Timers, tau_done: float) -> None:
         self.policy = _TimedPolicy(policy, timers)
         self.latency_s = latency_s
+        self.tau_done = tau_done  # the policy's episode ends when its progress reaches the scheduler's tau_done
 
     def expert_cls(self, task: str):
         from restaurant.closed_loop import PolicyRunConfig, policy_driven
         from restaurant.experts.registry import load
 
-        cfg = PolicyRunConfig(exec_steps=self.policy.model.cfg.exec_steps, latency_s=self.latency_s)
+        cfg = PolicyRunConfig(exec_steps=self.policy.model.cfg.exec_steps, latency_s=self.latency_s,
+                              tau_done=self.tau_done)
         return policy_driven(load(task), self.policy, cfg)
 
     @staticmethod
@@ -447,7 +449,8 @@ def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers):
 
         loaded = load_policy(entry.policy, scenario.source)
         # One policy per robot (its own held route, progress and noise), the weights shared.
-        return PolicyDriver(TaoDaPolicy(loaded.model, loaded.config), scenario.latency(entry.id), timers)
+        return PolicyDriver(TaoDaPolicy(loaded.model, loaded.config), scenario.latency(entry.id), timers,
+                            scenario.service.handoff.tau_done)
     return ExpertDriver()
 
 

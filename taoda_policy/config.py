@@ -241,7 +241,7 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
-def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 24000) -> TaoDaConfig:
+def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 16000) -> TaoDaConfig:
     # The task-space recipe (README: "Training TAO-DA"): TCP-pose actions turned into joints by the
     # robot's IK, MLP DAE towers on cached features of an encoder pretrained to localise the task's
     # props (from E_VL), instructions never truncated (the longest G1 instruction is 18 words).
@@ -249,7 +249,7 @@ def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_step
         name=name,
         model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
                           pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3),
-        train=TrainConfig(pretrain_steps=3000, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
+        train=TrainConfig(pretrain_steps=2500, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
                           head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",
                           val_every=1000, checkpoint_every=1000, threads=1, tasks=tasks),
     )

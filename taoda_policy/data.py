@@ -405,8 +405,11 @@ class DemoDataset:
         """Parquet path of episode `index`."""
         return self.root / DATA_PATH.format(episode_chunk=index // CHUNKS_SIZE, episode_index=index)
 
-    def episode(self, index: int, images: bool = True) -> Episode:
-        """Load and decode episode `index` (images skipped if `images` is False)."""
+    def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
+        """Load and decode episode `index` (images skipped if `images` is False).
+
+        image_frames: decode only these steps' views (``images`` then holds len(image_frames) frames);
+        decoding is most of the cost of reading an episode."""
         if not 0 <= index < len(self.episodes):
             raise DatasetError(f"episode {index} out of range: dataset has {len(self.episodes)} episodes")
         meta = self.episodes[index]
@@ -437,7 +440,9 @@ class DemoDataset:
         if images:
             for k, col in IMAGE_COLUMNS.items():
                 frames = []
-                for t, b in enumerate(table.column(col).to_pylist()):
+                column = table.column(col)
+                rows = range(meta.length) if image_frames is None else [int(t) for t in image_frames]
+                for t, b in ((t, column[t].as_py()) for t in rows):
                     try:
                         im = np.asarray(Image.open(io.BytesIO(b)).convert("RGB"))
                     except Exception as exc:  # PIL raises many types on bad bytes
@@ -488,11 +493,11 @@ class DemoDatasets(DemoDataset):
         part, i = self._where[index]
         return part.episode_path(i)
 
-    def episode(self, index: int, images: bool = True) -> Episode:
+    def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
         if not 0 <= index < len(self.episodes):
             raise DatasetError(f"episode {index} out of range: datasets have {len(self.episodes)} episodes")
         part, i = self._where[index]
-        ep = part.episode(i, images)
+        ep = part.episode(i, images, image_frames)
         return Episode(self.episodes[index], ep.images, ep.left_state, ep.right_state, ep.left_action, ep.right_action,
                        ep.progress, ep.targets, ep.tcp_state, ep.tcp_action)
 

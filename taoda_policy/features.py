@@ -46,9 +46,10 @@ def action_chunks(actions: np.ndarray, horizon: int) -> np.ndarray:
 
 
 CACHE_FIELDS = ("image_size", "conv_channels", "num_keypoints", "tokens_per_view", "vl_dim", "vl_layers", "vl_heads",
-                "max_text_tokens", "hash_buckets", "horizon", "action_space")
+                "max_text_tokens", "hash_buckets", "horizon")
 """The `ModelConfig` fields a feature cache depends on (encoder shape, tokenizer, chunk length);
-head-only fields (DAE width, action_patch, ...) can change without re-encoding the demos."""
+head-only fields (DAE width, action_patch, action space: see `restate_cache`) can change without
+re-encoding the demos."""
 
 
 CACHE_VERSION = 2
@@ -90,11 +91,11 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
     h = model.cfg.horizon
     parts: dict[str, list[torch.Tensor]] = {}
     for ep_id in episodes:
-        ep = dataset.episode(ep_id)
-        keep = np.arange(0, ep.meta.length, frame_stride)
+        keep = np.arange(0, dataset.episodes[ep_id].length, frame_stride)
+        ep = dataset.episode(ep_id, image_frames=keep)  # decode only the kept steps' views
         t = len(keep)
         ids, mask = model.tokenizer.encode(ep.meta.instruction)
-        images = torch.from_numpy(np.stack([ep.images[k][keep] for k in ("ego", "left_wrist", "right_wrist")], axis=1))
+        images = torch.from_numpy(np.stack([ep.images[k] for k in ("ego", "left_wrist", "right_wrist")], axis=1))
         route = torch.tensor([ep.meta.route], dtype=torch.float32).expand(t, 2)
         ids_t = torch.from_numpy(ids)[None].expand(t, -1)
         mask_t = torch.from_numpy(mask)[None].expand(t, -1)
@@ -165,3 +166,26 @@ def select_episodes(cache: FeatureCache, episodes: set[int]) -> FeatureCache:
     if bool(rows.all()):
         return cache
     return {k: v[rows] for k, v in cache.items()}
+
+
+def restate_cache(model: TaoDaModel, dataset: DemoDataset, cache: FeatureCache) -> FeatureCache:
+    """``cache`` with its states and chunks in ``model``'s action space (re-read from ``dataset``; no
+    re-encoding): the features depend on the encoder only, so one cache serves joint- and
+    task-space heads (the action-space study)."""
+    if cache["state"].shape[-1] == model.cfg.arm_state_dim and cache["chunk"].shape[-1] == model.cfg.arm_action_dim:
+        return cache
+    h = model.cfg.horizon
+    parts_s, parts_c = [], []
+    episodes, frames = cache["episode"].numpy(), cache["frame"].numpy()
+    for ep_id in np.unique(episodes):
+        rows = np.nonzero(episodes == ep_id)[0]
+        st, act = arm_arrays(model, dataset.episode(int(ep_id), images=False))
+        ch = np.stack([action_chunks(act[:, 0], h), action_chunks(act[:, 1], h)], axis=1)
+        parts_s.append((rows, st[frames[rows]]))
+        parts_c.append((rows, ch[frames[rows]]))
+    n = len(episodes)
+    states = np.zeros((n, 2, model.cfg.arm_state_dim), np.float32)
+    chunks = np.zeros((n, 2, h, model.cfg.arm_action_dim), np.float32)
+    for (rows, s), (_, c) in zip(parts_s, parts_c):
+        states[rows], chunks[rows] = s, c
+    return {**cache, "state": torch.from_numpy(states), "chunk": torch.from_numpy(chunks)}

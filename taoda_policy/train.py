@@ -37,7 +37,7 @@ from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache,
-                                   save_cache, select_episodes)
+                                   restate_cache, save_cache, select_episodes)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -60,9 +60,10 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
     per_ep = max(1, config.train.pretrain_frames // max(1, len(train_ids)))
     frames, ids, masks, targets, tasks = [], [], [], [], []
     for e in train_ids:
-        ep = ds.episode(e)
-        pick = np.sort(rng.choice(ep.meta.length, size=min(per_ep, ep.meta.length), replace=False))
-        frames.append(np.stack([ep.images[k][pick] for k in VIEW_KEYS], axis=1))
+        length = ds.episodes[e].length
+        pick = np.sort(rng.choice(length, size=min(per_ep, length), replace=False))
+        ep = ds.episode(e, image_frames=pick)  # decode only the picked frames' views
+        frames.append(np.stack([ep.images[k] for k in VIEW_KEYS], axis=1))
         i, m = model.tokenizer.encode(ep.meta.instruction)
         ids.append(np.repeat(i[None], len(pick), 0))
         masks.append(np.repeat(m[None], len(pick), 0))
@@ -247,9 +248,9 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
             save_cache(cache, path, fp)
         if cache is not None:
             caches[split] = cache
-    caches["train"] = select_episodes(caches["train"], set(train_ids))
+    caches["train"] = restate_cache(model, ds, select_episodes(caches["train"], set(train_ids)))
     if "held_out" in caches:
-        caches["held_out"] = select_episodes(caches["held_out"], set(held_ids))
+        caches["held_out"] = restate_cache(model, ds, select_episodes(caches["held_out"], set(held_ids)))
     tr = caches["train"]
     model.set_normalization(tr["state"], tr["chunk"], tr.get("targets"))
 
