@@ -6,7 +6,11 @@
 - ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events);
 - ``restaurant report REPORT.json``: print a trial report's summary table, optionally plot it.
 
-Every error the package raises on purpose prints ``restaurant: error: <one line>`` and exits 2.
+Every error the package raises on purpose prints ``restaurant: error: <one line>`` and exits 2;
+every argument and output path is checked before the first trial, so a bad one runs nothing and
+writes nothing. ``run`` exits 3 when the report holds lost trials (a worker process died or
+stopped answering on every attempt; ``--resume`` runs them again). Ctrl-C (or SIGTERM) prints ``restaurant: interrupted; resume with --resume`` and
+exits 130: the report holds every trial finished so far.
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from restaurant.report import Report
-    from restaurant.run import run_trials, with_policies
+    from restaurant.run import check_output_path, check_run_args, run_trials, with_policies
     from restaurant.scenario import SCENARIOS, load_scenario, scenario_path
 
     source = str(scenario_path(args.scenario)) if args.scenario in SCENARIOS else args.scenario
@@ -79,15 +83,27 @@ def _run(args: argparse.Namespace) -> int:
     sc = with_policies(load_scenario(source), policies)  # validate first: a bad file runs nothing, writes nothing
     n = sc.trials if args.trials is None else args.trials
     seed = sc.seed if args.seed is None else args.seed
+    check_run_args(trials=n, workers=args.workers, seed=seed, worker_timeout_s=args.worker_timeout,
+                   trial_timeout_s=args.trial_timeout, max_attempts=args.attempts)
+    if args.resume and args.force:
+        raise RestaurantError("--resume and --force: pass one (continue the report, or start over)")
+    if args.ray is not None and args.workers != 1:
+        raise RestaurantError("--ray and --workers: Ray places the trials itself; pass one")
     tag = "".join(f"_{k}-{Path(v).name}" for k, v in sorted(policies.items()))
     out = Path(args.out) if args.out else Path("out") / f"{sc.name}_seed{seed}{tag}"
+    check_output_path("--out", out, folder=True)
     report_path = out / "report.json"
+    check_output_path("--out", report_path, folder=False)
     if report_path.exists() and not args.resume and not args.force:
         raise RestaurantError(f"{report_path} exists: pass --resume to continue it or --force to start over")
+    for name in ("task_success.png", "gantt.png"):
+        check_output_path("--out", out / name, folder=False)
     console = Console(stderr=True)
     use_ray = args.ray is not None
     if args.rrd is None and sc.record:  # the scenario asks for recordings
         args.rrd = str(out / "trial.rrd")
+    if args.rrd is not None:  # the recordings (FILE-<trial>.rrd with several trials) lie beside it
+        check_output_path("--rrd", args.rrd, folder=False)
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), console=console,
                   disable=args.no_progress, transient=True) as bar:
@@ -98,14 +114,23 @@ def _run(args: argparse.Namespace) -> int:
 
         if args.resume and report_path.exists():
             bar.update(job, completed=Report.load(report_path).n)
+        def on_notice(line: str) -> None:
+            console.print(f"restaurant: {line}", markup=False, highlight=False, soft_wrap=True)
+
         rep = run_trials(source, trials=n, seed=seed, report_path=report_path, workers=args.workers,
                          use_ray=use_ray, ray_address=args.ray or None, resume=args.resume, rrd=args.rrd,
-                         policies=policies, on_trial=on_trial)
+                         policies=policies, on_trial=on_trial, worker_timeout_s=args.worker_timeout,
+                         trial_timeout_s=args.trial_timeout, max_attempts=args.attempts, on_notice=on_notice)
     rep.plot_task_success(out / "task_success.png")
     rep.plot_gantt(out / "gantt.png")
     Console().print(rep.summary_table())
     console.print(f"[green]wrote[/] {report_path}, {out / 'task_success.png'}, {out / 'gantt.png'}"
                   + (f", recordings at {args.rrd}" if args.rrd else ""))
+    lost = rep.lost_indices()
+    if lost:  # recorded with their reason; the exit status tells a script the run is not complete
+        console.print(f"restaurant: {len(lost)} trial(s) lost ({', '.join(map(str, lost))}); --resume runs them again",
+                      markup=False, highlight=False, soft_wrap=True)
+        return 3
     return 0
 
 
@@ -130,12 +155,21 @@ def _report(args: argparse.Namespace) -> int:
 
     from restaurant.report import Report
 
-    rep = Report.load(args.file)
-    Console().print(rep.summary_table())
-    if args.plots:
-        from pathlib import Path
+    from restaurant.run import check_output_path
 
-        d = Path(args.plots)
+    rep = Report.load(args.file)
+    d = Path(args.plots) if args.plots else None
+    # Everything is checked before anything is written: never a half-written set of plots.
+    if args.trial is not None:
+        if d is None:
+            raise RestaurantError("--trial: needs --plots (it picks the trial of the Gantt chart)")
+        rep.gantt_trial(args.trial)
+    if d is not None:
+        check_output_path("--plots", d, folder=True)
+        for name in ("task_success.png", "gantt.png"):
+            check_output_path("--plots", d / name, folder=False)
+    Console().print(rep.summary_table())
+    if d is not None:
         rep.plot_task_success(d / "task_success.png")
         if rep.trials:
             rep.plot_gantt(d / "gantt.png", args.trial)
@@ -162,6 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", action="store_true", help="continue the report in --out: run only missing trials")
     run.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                     help="a worker process silent this long (stopped, frozen) is killed and its trial run again "
+                          "(default 120)")
+    run.add_argument("--trial-timeout", type=float, default=None, metavar="SECONDS",
+                     help="wall-clock limit of one trial in a worker process (default: none)")
+    run.add_argument("--attempts", type=int, default=None,
+                     help="attempts of a trial whose worker process was lost before it is recorded as lost "
+                          "(default 2)")
     run.set_defaults(func=_run)
     d = sub.add_parser("demo", help="build the default scenario, step it, write an overview PNG")
     d.add_argument("--seed", type=int, default=0, help="scenario seed (prop placement, guests)")
@@ -187,13 +229,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt  # a polite kill ends the run like Ctrl-C: workers ended, the report whole
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "run":
+        from restaurant.run import MAX_ATTEMPTS, WORKER_TIMEOUT_S
+
+        args.worker_timeout = WORKER_TIMEOUT_S if args.worker_timeout is None else args.worker_timeout
+        args.attempts = MAX_ATTEMPTS if args.attempts is None else args.attempts
+    import signal
+
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
     try:
         return args.func(args)
     except RestaurantError as err:
         print(f"restaurant: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        hint = "; resume with --resume" if args.command == "run" else ""
+        print(f"restaurant: interrupted{hint}", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

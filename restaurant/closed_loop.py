@@ -187,6 +187,18 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
 
 
 @dataclass(frozen=True)
+class EpisodeOutcome:
+    """One closed-loop episode, scored by ground truth."""
+
+    seed: int
+    success: bool
+    reason: str  # "success", a failure predicate, "not done" (claimed, not done), "timeout" (never claimed)
+    sim_time: float  # [s] until the verdict
+    route_hits: int  # chunks whose route matched the task's label
+    chunks: int
+
+
+@dataclass(frozen=True)
 class ClosedLoopResult:
     task: str
     condition: str
@@ -194,28 +206,108 @@ class ClosedLoopResult:
     episodes: int
     reasons: dict
     route_accuracy: float  # share of chunks whose route matched the task's label
+    outcomes: tuple[EpisodeOutcome, ...] = ()
 
     @property
     def rate(self) -> float:
         return self.successes / self.episodes if self.episodes else 0.0
 
 
+def evaluate_episode(env: RestaurantEnv, policy, task: str, seed: int, cfg: PolicyRunConfig) -> EpisodeOutcome:
+    """Runs ``policy`` on one episode of ``task``; scored by the task's ground-truth predicates."""
+    holder: dict = {}
+
+    def on_step(env, rid, action, expert, k):
+        holder["expert"] = expert
+
+    res: EpisodeResult = run_episode(env, task, seed, policy_driven(EXPERTS[task], policy, cfg), on_step=on_step)
+    ex = holder.get("expert")
+    routes = ex.routes if ex is not None and res.route is not None else []
+    return EpisodeOutcome(int(seed), bool(res.success), res.reason, float(res.sim_time),
+                          sum(tuple(r) == tuple(res.route) for r, _, _ in routes), len(routes))
+
+
+def summarise(task: str, condition: str, outcomes: list[EpisodeOutcome]) -> ClosedLoopResult:
+    """Aggregate episodes of one (task, condition) cell."""
+    reasons: dict[str, int] = {}
+    for o in outcomes:
+        reasons[o.reason] = reasons.get(o.reason, 0) + 1
+    hits, total = sum(o.route_hits for o in outcomes), sum(o.chunks for o in outcomes)
+    return ClosedLoopResult(task, condition, sum(o.success for o in outcomes), len(outcomes), reasons,
+                            hits / total if total else 0.0, tuple(outcomes))
+
+
 def evaluate_task(env: RestaurantEnv, policy, task: str, seeds: list[int], cfg: PolicyRunConfig) -> ClosedLoopResult:
     """Runs ``policy`` on ``task`` for every seed; scored by the task's ground-truth predicates."""
-    cls = policy_driven(EXPERTS[task], policy, cfg)
-    reasons: dict[str, int] = {}
-    ok, hit, total = 0, 0, 0
-    for s in seeds:
-        holder: dict = {}
+    return summarise(task, cfg.condition, [evaluate_episode(env, policy, task, s, cfg) for s in seeds])
 
-        def on_step(env, rid, action, expert, k):
-            holder["expert"] = expert
 
-        res: EpisodeResult = run_episode(env, task, s, cls, on_step=on_step)
-        ok += res.success
-        reasons[res.reason] = reasons.get(res.reason, 0) + 1
-        ex = holder.get("expert")
-        if ex is not None and res.route is not None:
-            hit += sum(tuple(r) == tuple(res.route) for r, _, _ in ex.routes)
-            total += len(ex.routes)
-    return ClosedLoopResult(task, cfg.condition, ok, len(seeds), reasons, hit / total if total else 0.0)
+# -- many cells, in worker processes --------------------------------------------------------
+@dataclass(frozen=True)
+class Cell:
+    """One (checkpoint, task, condition) cell of a closed-loop study."""
+
+    checkpoint: str
+    task: str
+    run: PolicyRunConfig
+
+
+_WORKER: dict = {}
+
+
+def _episode_job(job: tuple[int, Cell, int]) -> tuple[int, EpisodeOutcome]:
+    """Worker side: one episode of one cell (the env and each checkpoint's policy built once per process)."""
+    import torch
+
+    from restaurant.demos import g1_env_config
+    from taoda_policy.policy import TaoDaPolicy
+
+    index, cell, seed = job
+    if "env" not in _WORKER:
+        torch.set_num_threads(_WORKER.get("threads", 1))
+        _WORKER["env"] = RestaurantEnv(g1_env_config())
+        _WORKER["policies"] = {}
+    pols = _WORKER["policies"]
+    if cell.checkpoint not in pols:
+        pols[cell.checkpoint] = TaoDaPolicy.from_checkpoint(cell.checkpoint, seed=_WORKER["policy_seed"])
+    return index, evaluate_episode(_WORKER["env"], pols[cell.checkpoint], cell.task, seed, cell.run)
+
+
+def _init_worker(threads: int, policy_seed: int) -> None:
+    _WORKER.update(threads=threads, policy_seed=policy_seed)
+
+
+def run_cells(cells: list[Cell], seeds: list[int], workers: int = 1, threads: int = 1, policy_seed: int = 0,
+              on_cell=None, on_episode=None) -> list[ClosedLoopResult]:
+    """Evaluates every cell on every seed, episodes spread over ``workers`` processes.
+
+    Each episode depends only on its cell and seed (the env is reset from the seed, the policy's
+    noise restarts from ``policy_seed`` at every episode), so results are the same with any number
+    of workers. ``on_cell(index, result)`` is called as each cell completes, ``on_episode()`` after
+    every episode.
+    """
+    jobs = [(i, c, s) for i, c in enumerate(cells) for s in seeds]
+    got: dict[int, list[EpisodeOutcome]] = {i: [] for i in range(len(cells))}
+    results: dict[int, ClosedLoopResult] = {}
+
+    def collect(i: int, o: EpisodeOutcome) -> None:
+        got[i].append(o)
+        if on_episode is not None:
+            on_episode()
+        if len(got[i]) == len(seeds):
+            outs = sorted(got[i], key=lambda x: x.seed)
+            results[i] = summarise(cells[i].task, cells[i].run.condition, outs)
+            if on_cell is not None:
+                on_cell(i, results[i])
+
+    if workers <= 1:
+        _init_worker(threads, policy_seed)
+        for job in jobs:
+            collect(*_episode_job(job))
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers, _init_worker, (threads, policy_seed)) as pool:
+            for i, o in pool.imap_unordered(_episode_job, jobs):
+                collect(i, o)
+    return [results[i] for i in range(len(cells))]

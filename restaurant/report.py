@@ -14,8 +14,8 @@ import dataclasses
 import json
 import math
 import os
+import secrets
 import statistics
-import tempfile
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -90,6 +90,10 @@ class TrialResult:
     handoffs: int = 0  # tasks handed from one robot's work to the next
     handoffs_progress: int = 0  # of those, triggered by published progress (tau_pre) [-]
     intervals: tuple[Interval, ...] = ()  # robot activity spans, for the Gantt chart
+    # The run could not finish this trial (its worker process died or stopped answering, on
+    # every attempt); failure_reason says why. It counts as a failed trial, is blamed on
+    # "(lost)", and ``--resume`` runs it again.
+    lost: bool = False
 
     def __post_init__(self) -> None:
         if self.index < 0:
@@ -99,8 +103,10 @@ class TrialResult:
         if not 0 <= self.handoffs_progress <= self.handoffs:
             raise ValueError(f"trial {self.index}: handoffs_progress must be in [0, handoffs], "
                              f"got {self.handoffs_progress} of {self.handoffs}")
-        if self.makespan_s < 0:
+        if not self.makespan_s >= 0:  # also refuses NaN
             raise ValueError(f"trial {self.index}: makespan_s must be >= 0, got {self.makespan_s}")
+        if self.lost and (self.success or not self.failure_reason):
+            raise ValueError(f"trial {self.index}: a lost trial is a failure with a reason")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -110,6 +116,7 @@ class TrialResult:
             "makespan_s": self.makespan_s, "busy_s": dict(sorted(self.busy_s.items())),
             "handoffs": self.handoffs, "handoffs_progress": self.handoffs_progress,
             "intervals": [[i.robot, i.start, i.end, i.task] for i in self.intervals],
+            "lost": self.lost,
         }
 
     @classmethod
@@ -121,7 +128,13 @@ class TrialResult:
             busy_s=MappingProxyType({str(k): float(v) for k, v in d["busy_s"].items()}),
             handoffs=int(d["handoffs"]), handoffs_progress=int(d["handoffs_progress"]),
             intervals=tuple(Interval(str(r), float(a), float(b), str(t)) for r, a, b, t in d["intervals"]),
+            lost=bool(d.get("lost", False)),  # reports written before lost trials existed have none
         )
+
+    @classmethod
+    def lost_trial(cls, index: int, seed: int, reason: str) -> TrialResult:
+        """A trial the run could not finish (see ``lost``)."""
+        return cls(index=index, seed=seed, success=False, failure_reason=reason, lost=True)
 
 
 def intervals_from_events(events: Iterable[Any], names: Mapping[str, str], end_time: float) -> tuple[Interval, ...]:
@@ -226,7 +239,7 @@ class Report:
 
     def failure_stages(self) -> dict[str, int]:
         """Failed trials per blamed stage (the first task that failed)."""
-        c = Counter(t.failure_stage or "(no task failed)" for t in self.trials if not t.success)
+        c = Counter("(lost)" if t.lost else (t.failure_stage or "(no task failed)") for t in self.trials if not t.success)
         return dict(sorted(c.items()))
 
     def makespan(self) -> dict[str, float | None]:
@@ -248,7 +261,12 @@ class Report:
         return sum(t.handoffs_progress for t in self.trials) / h if h else None
 
     def done_indices(self) -> frozenset[int]:
-        return frozenset(t.index for t in self.trials)
+        """Indices of the trials that ran to their end (a lost trial is not done: resume reruns it)."""
+        return frozenset(t.index for t in self.trials if not t.lost)
+
+    def lost_indices(self) -> tuple[int, ...]:
+        """Indices of the trials the run could not finish."""
+        return tuple(t.index for t in self.trials if t.lost)
 
     def with_trial(self, trial: TrialResult) -> Report:
         """A new report with ``trial`` added (or replacing the one with its index)."""
@@ -265,7 +283,7 @@ class Report:
                 "trials": self.n, "successes": self.successes, "success_rate": self.success_rate(),
                 "success_wilson95": [lo, hi], "per_task": self.per_task(), "failure_stages": self.failure_stages(),
                 "makespan_s": self.makespan(), "utilisation": self.utilisation(),
-                "progress_handoff_fraction": self.progress_handoff_fraction(),
+                "progress_handoff_fraction": self.progress_handoff_fraction(), "lost": list(self.lost_indices()),
                 "paper": {"successes": PAPER_SUCCESSES, "trials": PAPER_TRIALS,
                           "success_rate": PAPER_SUCCESSES / PAPER_TRIALS},
             },
@@ -277,17 +295,39 @@ class Report:
         return json.dumps(self.to_dict(), sort_keys=True, indent=2, allow_nan=False) + "\n"
 
     def write_json(self, path: str | Path) -> Path:
-        """Write atomically (temp file in the same folder, then ``os.replace``)."""
+        """Write atomically and durably: a temp file in the same folder, fsynced, then ``os.replace``.
+
+        The file gets the user's normal permissions (0666 less the umask, like ``open``), not
+        the 0600 of ``tempfile.mkstemp``; the folder is fsynced too, so after a crash the
+        name holds either the previous report or this one, whole.
+        """
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        tmp = p.with_name(f".{p.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        data = self.to_json().encode("utf-8")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(self.to_json())
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(fd, view):]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
             os.replace(tmp, p)
         except BaseException:
-            Path(tmp).unlink(missing_ok=True)
+            tmp.unlink(missing_ok=True)
             raise
+        try:
+            dfd = os.open(p.parent, os.O_RDONLY)
+        except OSError:
+            return p  # a folder that cannot be opened (some file systems): the file itself is synced
+        try:
+            os.fsync(dfd)
+        except OSError:
+            pass
+        finally:
+            os.close(dfd)
         return p
 
     @classmethod
@@ -299,8 +339,21 @@ class Report:
     def load(cls, path: str | Path) -> Report:
         """Read a report written by :meth:`write_json`; a bad file raises :class:`ReportError`."""
         p = Path(path)
+        def no_nan(word: str):
+            raise ValueError(f"{word} is not a number JSON allows")
+
+        def finite(text: str) -> float:
+            x = float(text)
+            if not math.isfinite(x):
+                raise ValueError(f"{text[:40]} is not a finite number")
+            return x
+
         try:
-            d = json.loads(p.read_text(encoding="utf-8"))
+            d = json.loads(p.read_text(encoding="utf-8"), parse_constant=no_nan, parse_float=finite)
+        except ValueError as err:
+            if isinstance(err, (json.JSONDecodeError, UnicodeDecodeError)):
+                raise ReportError(f"report {str(p)!r} is not JSON ({err})") from None
+            raise ReportError(f"report {str(p)!r} is malformed ({err})") from None
         except OSError as err:
             raise ReportError(f"cannot read report {str(p)!r}: {err.strerror}") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
@@ -309,8 +362,8 @@ class Report:
             raise ReportError(f"report {str(p)!r} is not a version-{REPORT_VERSION} trial report")
         try:
             return cls.from_dict(d)
-        except (KeyError, TypeError, ValueError) as err:
-            raise ReportError(f"report {str(p)!r} is malformed ({type(err).__name__}: {err})") from None
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise ReportError(f"report {str(p)!r} is malformed ({type(err).__name__}: {_short(err)})") from None
 
     # -- presentation -----------------------------------------------------------------
     def summary_table(self):  # -> rich.table.Table
@@ -337,6 +390,8 @@ class Report:
             t.add_row("makespan (successes)", f"{m['mean']:.1f} s (median {m['median']:.1f} s)", "")
         frac = self.progress_handoff_fraction()
         t.add_row("hand-offs triggered by progress", f"{100 * frac:.1f}%" if frac is not None else "-", "")
+        if self.lost_indices():
+            t.add_row("lost trials (rerun with --resume)", ", ".join(map(str, self.lost_indices())), "")
         for stage, c in self.failure_stages().items():
             t.add_row(f"failed at {stage}", str(c), "")
         for name, s in self.per_task().items():
@@ -366,14 +421,19 @@ class Report:
         fig.tight_layout()
         return _save(fig, path)
 
-    def plot_gantt(self, path: str | Path, trial_index: int | None = None) -> Path:
-        """PNG Gantt chart of robot activity in one trial (default: the first)."""
-        plt = _pyplot()
+    def gantt_trial(self, trial_index: int | None = None) -> TrialResult:
+        """The trial a Gantt chart shows (default: the first); :class:`ReportError` if there is none."""
         if not self.trials:
             raise ReportError("no trials to plot")
         trial = self.trials[0] if trial_index is None else next((t for t in self.trials if t.index == trial_index), None)
         if trial is None:
-            raise ReportError(f"no trial {trial_index} in the report (have {sorted(self.done_indices())})")
+            raise ReportError(f"no trial {trial_index} in the report (have {sorted(t.index for t in self.trials)})")
+        return trial
+
+    def plot_gantt(self, path: str | Path, trial_index: int | None = None) -> Path:
+        """PNG Gantt chart of robot activity in one trial (default: the first)."""
+        trial = self.gantt_trial(trial_index)
+        plt = _pyplot()
         robots = sorted({i.robot for i in trial.intervals} | set(trial.busy_s))
         names = sorted({i.task for i in trial.intervals})
         # tab20 then tab20b: 40 distinct colours (the default menu has 23 task types)
@@ -390,6 +450,12 @@ class Report:
             ax.legend(handles, names, fontsize=6, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         fig.tight_layout()
         return _save(fig, path)
+
+
+def _short(err: BaseException, limit: int = 200) -> str:
+    """An exception's message on one line, at most ``limit`` characters."""
+    msg = " ".join(str(err).split())
+    return msg if len(msg) <= limit else msg[: limit - 3] + "..."
 
 
 def _pyplot():

@@ -9,26 +9,33 @@ the fleet, every G1 policy names something that can be loaded.
 
 Every problem raises :class:`restaurant.errors.ScenarioError` with ONE line that starts with
 the dotted path of the field, e.g.
-``robots[2].type: unknown robot type 'g2' (expected one of arm, courier, g1)``.
+``robots[2].type: unknown robot type 'g2' (expected one of arm, courier, g1)``; a value it
+quotes is cut to ``scheduler.config.QUOTE_LIMIT`` characters.
+
+The file itself is read with limits: at most ``MAX_FILE_BYTES`` of text, no duplicate keys
+(the last would silently win), at most ``MAX_VALUES`` values once YAML aliases are expanded
+(an alias bomb is refused, not expanded) and ``MAX_DEPTH`` levels of nesting. Every count and
+size has an upper bound (``MAX_*`` here and in ``scheduler.config``; listed in the README).
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Annotated, Any
 
 import pydantic
 import yaml
-from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
 from restaurant.errors import ScenarioError
-from scheduler.config import TABLE_PLACEHOLDER, ServiceConfig
+from scheduler.config import MAX_ROBOTS, MAX_TIME_S, TABLE_PLACEHOLDER, ServiceConfig, check_service_data, quote
 from scheduler.errors import SchedulerConfigError
 from worlds import constants as WC
 from worlds.layout import Layout, default_layout
@@ -37,20 +44,36 @@ ROBOT_TYPES = ("arm", "courier", "g1")  # sorted: messages list them in this ord
 EXPERT = "expert"  # the scripted oracle policy, available to every robot type
 PHYSICS_DT = 0.002  # the one physics step of the restaurant (env.EnvConfig) [s]
 CHECKPOINT_SUFFIXES = (".safetensors", ".json")
+# The files of a checkpoint folder (taoda_policy.checkpoint CONFIG_FILE / WEIGHTS_FILE; named
+# here so that validating a scenario does not import torch).
+CHECKPOINT_FILES = ("config.json", "model.safetensors")
+
+# Upper bounds (a bigger value is refused; see also scheduler.config's MAX_*).
+MAX_TRIALS = 10_000  # trials of a run (the paper ran 101)
+MAX_SEED = 2**63 - 1  # a scenario seed: a signed 64-bit integer
+MAX_GUESTS = 32  # guest bodies in the MuJoCo scene
+MAX_BARRIER_S = 600.0  # bus.barrier_timeout_s [s wall clock]
+MAX_DELAY_TICKS = 100  # bus.faults.max_delay_ticks [ticks]
+MAX_NAME = 100  # characters of the scenario name
+MAX_FILE_BYTES = 1 << 20  # a scenario file (the default one is ~10 kB)
+MAX_VALUES = 100_000  # values in the parsed file, YAML aliases expanded
+MAX_DEPTH = 32  # nesting levels of the parsed file
 
 
 # -- file boundary: pydantic models ------------------------------------------------------
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 Number = StrictFloat | StrictInt  # YAML writes 1 for 1.0; a string is never a number
+_Str = Annotated[StrictStr, Field(max_length=200)]  # a name: policy, robot id, type, dispatcher
+_PathStr = Annotated[StrictStr, Field(max_length=4096)]  # a file path
 
 
 class _RobotIn(_Strict):
-    id: StrictStr
-    type: StrictStr
-    policy: StrictStr | None = None
+    id: _Str
+    type: _Str
+    policy: _Str | None = None
 
 
 class _BusFaultsIn(_Strict):
@@ -62,25 +85,25 @@ class _BusFaultsIn(_Strict):
 
 
 class _BusIn(_Strict):
-    zenoh_config: StrictStr | None = None
+    zenoh_config: _PathStr | None = None
     barrier_timeout_s: Number = 5.0
     faults: _BusFaultsIn | None = None
 
 
 class _ScenarioIn(_Strict):
-    name: StrictStr
+    name: _Str
     seed: StrictInt
     trials: StrictInt = 101
     robots: list[_RobotIn]
-    policies: dict[StrictStr, StrictStr] = {}
-    policy_latency_s: dict[StrictStr, Number] = {}
+    policies: dict[_Str, _Str] = {}
+    policy_latency_s: dict[_Str, Number] = {}
     control_dt: Number = 0.05
     tick_s: Number = 0.5
-    dispatcher: StrictStr = "earliest_finish"
+    dispatcher: _Str = "earliest_finish"
     trial_time_budget_s: Number
     n_guests: StrictInt = 8
     record: StrictBool = False
-    service: dict[StrictStr, Any]
+    service: dict[_Str, Any]
     bus: _BusIn = _BusIn()
 
 
@@ -116,7 +139,7 @@ def _pydantic_line(err: pydantic.ValidationError, model: type[BaseModel]) -> str
         return f"{path}: required"
     msg = e["msg"]
     msg = msg[0].lower() + msg[1:]
-    return f"{path}: {msg}, got {e['input']!r}"
+    return f"{path}: {msg}, got {quote(e['input'])}"
 
 
 # -- the validated scenario --------------------------------------------------------------
@@ -216,7 +239,7 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
     if policy == EXPERT:
         return
     if rtype != "g1":
-        raise ScenarioError(f"{path}: a {rtype} robot runs the 'expert' policy only, got {policy!r}")
+        raise ScenarioError(f"{path}: a {rtype} robot runs the 'expert' policy only, got {quote(policy)}")
     names = _policy_names()
     if policy in names:
         return
@@ -226,11 +249,16 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
         if not p.is_absolute() and base is not None:
             p = base / p
         if not p.exists():
-            raise ScenarioError(f"{path}: checkpoint {policy!r} does not exist")
+            raise ScenarioError(f"{path}: checkpoint {quote(policy)} does not exist")
+        if not p.is_dir() and p.name not in CHECKPOINT_FILES:
+            # A checkpoint is a folder; naming one of its files stands for the folder. Any other
+            # file would send the loader to the folder it lies in, and its message would name that.
+            raise ScenarioError(f"{path}: {quote(policy)} is not a checkpoint: name a checkpoint folder or its "
+                                f"{' or '.join(CHECKPOINT_FILES)}")
         return
     close = difflib.get_close_matches(policy, names + [EXPERT], n=1, cutoff=0.6)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ScenarioError(f"{path}: unknown policy {policy!r} (expected 'expert', one of {', '.join(names)}, "
+    hint = f"; did you mean {quote(close[0])}?" if close else ""
+    raise ScenarioError(f"{path}: unknown policy {quote(policy)} (expected 'expert', one of {', '.join(names)}, "
                         f"or a checkpoint path){hint}")
 
 
@@ -272,18 +300,18 @@ def _check_service_raw(service: Mapping[str, Any], robots: tuple[RobotEntry, ...
             task = node["task"]
             if task not in known_tasks:
                 close = difflib.get_close_matches(str(task), sorted(known_tasks), n=1, cutoff=0.6)
-                hint = f"; did you mean {close[0]!r}?" if close else ""
-                raise ScenarioError(f"{p}.task: unknown task {task!r} (not in service.capabilities){hint}")
+                hint = f"; did you mean {quote(close[0])}?" if close else ""
+                raise ScenarioError(f"{p}.task: unknown task {quote(task)} (not in service.capabilities){hint}")
             allowed = set(node.get("robot_types") or caps)
             capable = {t for t in caps if task in caps[t] and t in allowed}
             if not capable & present:
-                raise ScenarioError(f"{p}.task: a task with no capable robot: {task!r} needs a robot of type "
+                raise ScenarioError(f"{p}.task: a task with no capable robot: {quote(task)} needs a robot of type "
                                     f"{' or '.join(sorted(capable)) or '(none)'}, the scenario has "
                                     f"{', '.join(sorted(present))}")
             for key in ("station", "dest"):
                 st = node.get(key)
                 if st is not None and st != TABLE_PLACEHOLDER and st not in stations:
-                    raise ScenarioError(f"{p}.{key}: a station that does not exist in the floor plan: {st!r}")
+                    raise ScenarioError(f"{p}.{key}: a station that does not exist in the floor plan: {quote(st)}")
 
 
 # -- building ----------------------------------------------------------------------------
@@ -304,14 +332,22 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     except pydantic.ValidationError as err:
         raise ScenarioError(_pydantic_line(err, _ScenarioIn)) from None
 
-    if not raw.name or not raw.name.replace("_", "").replace("-", "").isalnum():
-        raise ScenarioError(f"name: must be non-empty letters, digits, '_' or '-', got {raw.name!r}")
+    if not raw.name or not raw.name.replace("_", "").replace("-", "").isascii() or \
+            not raw.name.replace("_", "").replace("-", "").isalnum() or len(raw.name) > MAX_NAME:
+        raise ScenarioError(f"name: must be 1 to {MAX_NAME} letters, digits, '_' or '-', got {quote(raw.name)}")
     if raw.seed < 0:
         raise ScenarioError(f"seed: must be >= 0, got {raw.seed}")
+    if raw.seed > MAX_SEED:
+        raise ScenarioError(f"seed: must be <= {MAX_SEED} (a signed 64-bit integer), got {raw.seed}")
     if raw.trials < 1:
         raise ScenarioError(f"trials: must be >= 1, got {raw.trials}")
+    if raw.trials > MAX_TRIALS:
+        raise ScenarioError(f"trials: must be <= {MAX_TRIALS}, got {raw.trials}")
     if not (math.isfinite(raw.trial_time_budget_s) and raw.trial_time_budget_s > 0):
         raise ScenarioError(f"trial_time_budget_s: must be > 0, got {raw.trial_time_budget_s}")
+    if raw.trial_time_budget_s > MAX_TIME_S:
+        raise ScenarioError(f"trial_time_budget_s: must be <= {MAX_TIME_S:g} (a day of sim time), "
+                            f"got {raw.trial_time_budget_s}")
     dt = float(raw.control_dt)
     if not (PHYSICS_DT <= dt <= 1.0 and abs(round(dt / PHYSICS_DT) * PHYSICS_DT - dt) < 1e-9):
         raise ScenarioError(f"control_dt: must be a multiple of the {PHYSICS_DT} s physics step in "
@@ -323,13 +359,20 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
 
     if raw.dispatcher not in DISPATCHERS:
         close = difflib.get_close_matches(raw.dispatcher, sorted(DISPATCHERS), n=1, cutoff=0.6)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ScenarioError(f"dispatcher: unknown dispatcher {raw.dispatcher!r} (expected one of "
+        hint = f"; did you mean {quote(close[0])}?" if close else ""
+        raise ScenarioError(f"dispatcher: unknown dispatcher {quote(raw.dispatcher)} (expected one of "
                             f"{', '.join(sorted(DISPATCHERS))}){hint}")
     if raw.n_guests < 0:
         raise ScenarioError(f"n_guests: must be >= 0, got {raw.n_guests}")
+    if raw.n_guests > MAX_GUESTS:
+        raise ScenarioError(f"n_guests: must be <= {MAX_GUESTS}, got {raw.n_guests}")
     if not (raw.bus.barrier_timeout_s > 0 and math.isfinite(raw.bus.barrier_timeout_s)):
         raise ScenarioError(f"bus.barrier_timeout_s: must be > 0, got {raw.bus.barrier_timeout_s}")
+    if raw.bus.barrier_timeout_s > MAX_BARRIER_S:
+        raise ScenarioError(f"bus.barrier_timeout_s: must be <= {MAX_BARRIER_S:g}, got {raw.bus.barrier_timeout_s}")
+    if raw.bus.faults is not None and raw.bus.faults.max_delay_ticks > MAX_DELAY_TICKS:
+        raise ScenarioError(f"bus.faults.max_delay_ticks: must be <= {MAX_DELAY_TICKS}, "
+                            f"got {raw.bus.faults.max_delay_ticks}")
     faults = None
     if raw.bus.faults is not None:
         from scheduler.bus import FaultSpec
@@ -340,27 +383,32 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         except SchedulerConfigError as err:
             raise ScenarioError(f"bus.{err}") from None
     base = Path(source).parent if source else None
+    zenoh_config = None
     if raw.bus.zenoh_config is not None:
         zp = Path(raw.bus.zenoh_config)
         zp = zp if zp.is_absolute() or base is None else base / zp
         if not zp.is_file():
-            raise ScenarioError(f"bus.zenoh_config: file {raw.bus.zenoh_config!r} does not exist")
+            raise ScenarioError(f"bus.zenoh_config: file {quote(raw.bus.zenoh_config)} does not exist")
+        _check_zenoh_config(zp, raw.bus.zenoh_config)
+        zenoh_config = str(zp.resolve())  # every trial, in any worker, reads this very file
 
     # Robots: types, ids, policies (per type in `policies`, per robot in `robots[i].policy`).
     if not raw.robots:
         raise ScenarioError("robots: need at least one robot")
+    if len(raw.robots) > MAX_ROBOTS:
+        raise ScenarioError(f"robots: at most {MAX_ROBOTS} robots, got {len(raw.robots)}")
     for t in raw.policies:
         if t not in ROBOT_TYPES:
-            raise ScenarioError(f"policies.{t}: unknown robot type {t!r} (expected one of {', '.join(ROBOT_TYPES)})")
+            raise ScenarioError(f"policies.{t}: unknown robot type {quote(t)} (expected one of {', '.join(ROBOT_TYPES)})")
     robots: list[RobotEntry] = []
     seen: set[str] = set()
     for i, r in enumerate(raw.robots):
         if r.type not in ROBOT_TYPES:
-            raise ScenarioError(f"robots[{i}].type: unknown robot type {r.type!r} (expected one of {', '.join(ROBOT_TYPES)})")
+            raise ScenarioError(f"robots[{i}].type: unknown robot type {quote(r.type)} (expected one of {', '.join(ROBOT_TYPES)})")
         if not r.id or "/" in r.id or "*" in r.id:
-            raise ScenarioError(f"robots[{i}].id: must be non-empty without '/' or '*', got {r.id!r}")
+            raise ScenarioError(f"robots[{i}].id: must be non-empty without '/' or '*', got {quote(r.id)}")
         if r.id in seen:
-            raise ScenarioError(f"robots[{i}].id: duplicate robot id {r.id!r}")
+            raise ScenarioError(f"robots[{i}].id: duplicate robot id {quote(r.id)}")
         seen.add(r.id)
         policy = r.policy if r.policy is not None else raw.policies.get(r.type, EXPERT)
         where = f"robots[{i}].policy" if r.policy is not None else f"policies.{r.type}"
@@ -371,7 +419,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     used = {r.policy for r in robots_t}
     for policy, lat in raw.policy_latency_s.items():
         if policy not in used:
-            raise ScenarioError(f"policy_latency_s.{policy}: no robot runs policy {policy!r} "
+            raise ScenarioError(f"policy_latency_s.{policy}: no robot runs policy {quote(policy)} "
                                 f"(policies in use: {', '.join(sorted(used))})")
         if not (math.isfinite(lat) and lat >= 0):
             raise ScenarioError(f"policy_latency_s.{policy}: must be >= 0, got {lat}")
@@ -388,8 +436,13 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     elif isinstance(st, list):
         for k, name in enumerate(st):
             if name not in plan:
-                raise ScenarioError(f"service.stations[{k}]: a station that does not exist in the floor plan: {name!r}")
+                raise ScenarioError(f"service.stations[{k}]: a station that does not exist in the floor plan: {quote(name)}")
         svc["stations"] = {name: list(plan[name]) for name in st}
+    try:
+        check_service_data(svc)  # shape and types first: the checks below read well-formed data
+    except SchedulerConfigError as err:
+        msg = " ".join(str(err).split())
+        raise ScenarioError(msg if msg.startswith("service:") else f"service.{msg}") from None
     _check_service_raw(svc, robots_t, set(plan))
     try:
         service = ServiceConfig.from_dict(svc)
@@ -400,6 +453,15 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     except (TypeError, ValueError, KeyError, AttributeError) as err:
         # from_dict builds dataclasses from the raw values; a wrong shape lands here.
         raise ScenarioError(f"service: malformed section ({type(err).__name__}: {' '.join(str(err).split())})") from None
+    types = {r.id: r.type for r in robots_t}
+    for k, spec in enumerate(service.robots):
+        # A courier and a G1 drive between stations; a station arm is bolted to its home.
+        if types[spec.id] == "arm" and spec.speed_mps != 0:
+            raise ScenarioError(f"service.robots[{k}].speed_mps: an arm is fixed at its home station: must be 0, "
+                                f"got {spec.speed_mps:g}")
+        if types[spec.id] != "arm" and not spec.speed_mps > 0:
+            raise ScenarioError(f"service.robots[{k}].speed_mps: a {types[spec.id]} drives between stations: "
+                                f"must be > 0, got {spec.speed_mps:g}")
     hi = service.arrivals.party_size[1]
     if hi > raw.n_guests:
         raise ScenarioError(f"n_guests: {raw.n_guests} guest bodies cannot seat a party of {hi} "
@@ -409,19 +471,103 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         policy_latency_s=MappingProxyType({k: float(v) for k, v in sorted(raw.policy_latency_s.items())}),
         control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
-        bus=BusSpec(raw.bus.zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
+        bus=BusSpec(zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
     )
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses a key written twice in one mapping (the last would win)."""
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    first: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base`: its keys may be overridden
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        try:
+            seen = first.get(key)
+        except TypeError:  # a list or a mapping as a key
+            raise ScenarioError(f"(file): a key at line {line} is not a name, got {quote(key)}") from None
+        if seen is not None:
+            raise ScenarioError(f"(file): duplicate key {quote(key)} at line {line} (first at line {seen})")
+        first[key] = line
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _check_expanded_size(data: Any) -> None:
+    """Refuses a document whose values, YAML aliases expanded, exceed ``MAX_VALUES`` or ``MAX_DEPTH``.
+
+    PyYAML shares an aliased value rather than copying it, so a "billion laughs" file loads
+    small; everything that walks it (validation, an error message quoting it) would not.
+    Sizes are memoised per shared object, so this walk is as cheap as the file is long.
+    """
+    sizes: dict[int, int] = {}
+    open_: set[int] = set()
+
+    def size(x: Any, depth: int) -> int:
+        if isinstance(x, str):
+            return 1 + len(x) // 100  # a long string counts as many values (it is quoted, copied, compared)
+        if not isinstance(x, (dict, list, tuple, set)):
+            return 1
+        k = id(x)
+        if k in sizes:
+            return sizes[k]
+        if k in open_:
+            raise ScenarioError("(file): a YAML alias refers to a value that contains it (a recursive document)")
+        if depth > MAX_DEPTH:
+            raise ScenarioError(f"(file): nested deeper than {MAX_DEPTH} levels")
+        open_.add(k)
+        items = [v for kv in x.items() for v in kv] if isinstance(x, dict) else list(x)
+        total = 1
+        for v in items:
+            total += size(v, depth + 1)
+            if total > MAX_VALUES:
+                raise ScenarioError(f"(file): the document expands to more than {MAX_VALUES} values (YAML aliases?); "
+                                    f"a scenario is far smaller")
+        open_.discard(k)
+        sizes[k] = total
+        return total
+
+    size(data, 0)
+
+
 def parse_yaml(text: str, source: str = "<string>") -> Any:
-    """YAML text to plain data; a syntax error becomes one line with its position."""
+    """YAML text to plain data; a syntax error becomes one line with its position.
+
+    Refuses text over ``MAX_FILE_BYTES``, a key written twice in a mapping, and a document
+    that expands past ``MAX_VALUES`` values or ``MAX_DEPTH`` levels.
+    """
+    if len(text) > MAX_FILE_BYTES:
+        raise ScenarioError(f"(file): {len(text)} characters; a scenario file is at most {MAX_FILE_BYTES}")
     try:
-        return yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
         raise ScenarioError(f"(file): malformed YAML{where}: {problem}") from None
+    except RecursionError:
+        raise ScenarioError(f"(file): nested deeper than {MAX_DEPTH} levels") from None
+    _check_expanded_size(data)
+    return data
+
+
+def _check_zenoh_config(path: Path, written: str) -> None:
+    """Raises :class:`ScenarioError` unless Zenoh itself accepts ``path`` as a config file."""
+    import zenoh
+
+    try:
+        zenoh.Config.from_file(str(path))
+    except Exception as err:  # noqa: BLE001 - zenoh raises its own ZError
+        detail = " ".join(str(err).split())
+        detail = re.split(r" at /\S+", detail)[0]  # zenoh appends the Rust source location
+        detail = detail if len(detail) <= 120 else detail[:117] + "..."
+        raise ScenarioError(f"bus.zenoh_config: {quote(written)} is not a Zenoh config file ({detail})") from None
 
 
 def load_scenario(path: str | Path, *, layout: Layout | None = None) -> Scenario:
@@ -440,7 +586,7 @@ SCENARIOS = ("default", "smoke")  # files shipped in restaurant/scenarios/
 def scenario_path(name: str) -> Path:
     """Path of a shipped scenario file by name ("default", "smoke")."""
     if name not in SCENARIOS:
-        raise ScenarioError(f"unknown shipped scenario {name!r} (expected one of {', '.join(SCENARIOS)})")
+        raise ScenarioError(f"unknown shipped scenario {quote(name)} (expected one of {', '.join(SCENARIOS)})")
     return Path(str(resources.files("restaurant.scenarios").joinpath(f"{name}.yaml")))
 
 

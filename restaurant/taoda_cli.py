@@ -40,20 +40,18 @@ def _demos(args: argparse.Namespace) -> int:
 
 def _closed_loop(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    import dataclasses
     import json
     from pathlib import Path
 
-    import torch
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table
 
-    from restaurant.closed_loop import CONDITIONS, PolicyRunConfig, evaluate_task
-    from restaurant.demos import g1_env_config, g1_tasks
-    from restaurant.env import RestaurantEnv
-    from taoda_policy.policy import TaoDaPolicy
+    from restaurant.closed_loop import CONDITIONS, Cell, PolicyRunConfig, run_cells
+    from restaurant.demos import g1_tasks
+    from taoda_policy.checkpoint import load_checkpoint
 
-    torch.set_num_threads(args.threads)
     checkpoints = [c for c in args.checkpoint.split(",") if c]
     tasks = g1_tasks() if args.tasks == "all" else [t for t in args.tasks.split(",") if t]
     conditions = [c for c in args.conditions.split(",") if c]
@@ -63,42 +61,42 @@ def _closed_loop(args: argparse.Namespace) -> int:
     unknown = [t for t in tasks if t not in g1_tasks()]
     if unknown:
         raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {g1_tasks()}")
-    env = RestaurantEnv(g1_env_config())
+    if args.workers < 1:
+        raise RestaurantError(f"--workers must be >= 1, got {args.workers}")
+    configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    rows = []
+    cells = [Cell(c, t, PolicyRunConfig(exec_steps=args.exec_steps or configs[c].model.exec_steps,
+                                        latency_s=args.latency, condition=cond, tau_done=args.tau_done,
+                                        privileged=configs[c].model.gt_context_dim > 0))
+             for c in checkpoints for t in tasks for cond in conditions]
+    rows: dict[int, dict] = {}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    def save() -> None:  # after every cell: a long run that is stopped keeps what it measured
+    def on_cell(i: int, r) -> None:  # after every cell: a long run that is stopped keeps what it measured
+        c = cells[i]
+        cfg = configs[c.checkpoint]
+        rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
+                   "tau_done": args.tau_done, "latency_s": args.latency, "variant": cfg.model.variant,
+                   "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
+                   "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
+                   "episodes_detail": [dataclasses.asdict(o) for o in r.outcomes]}
         tmp = out / "closed_loop.json.tmp"
-        tmp.write_text(json.dumps(rows, indent=1, sort_keys=True))
+        tmp.write_text(json.dumps([rows[k] for k in sorted(rows)], indent=1, sort_keys=True))
         tmp.replace(out / "closed_loop.json")
 
     with Progress(transient=True) as bar:
-        job = bar.add_task("closed loop", total=len(checkpoints) * len(tasks) * len(conditions))
-        for ckpt in checkpoints:
-            policy = TaoDaPolicy.from_checkpoint(ckpt, seed=args.first_seed)
-            for task in tasks:
-                for cond in conditions:
-                    privileged = policy.model.cfg.gt_context_dim > 0  # a ceiling-study model reads ground truth
-                    r = evaluate_task(env, policy, task, seeds,
-                                      PolicyRunConfig(exec_steps=args.exec_steps or policy.model.cfg.exec_steps,
-                                                      latency_s=args.latency, condition=cond, tau_done=args.tau_done,
-                                                      privileged=privileged))
-                    rows.append({"checkpoint": ckpt, "config": policy.config.name, "privileged": privileged,
-                                 "tau_done": args.tau_done, "variant": policy.model.cfg.variant, "task": task,
-                                 "condition": cond, "successes": r.successes, "episodes": r.episodes,
-                                 "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons})
-                    save()
-                    bar.advance(job)
+        job = bar.add_task("closed loop", total=len(cells) * len(seeds))
+        run_cells(cells, seeds, workers=args.workers, threads=args.threads, policy_seed=args.first_seed,
+                  on_cell=on_cell, on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
-    for col in ("variant", "task", "condition", "success", "route acc."):
+    for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
         table.add_column(col)
-    for r in rows:
-        table.add_row(r["variant"], r["task"], r["condition"], f"{r['successes']}/{r['episodes']}",
-                      f"{r['route_accuracy']:.2f}")
+    for i in sorted(rows):
+        r = rows[i]
+        table.add_row(r["config"], r["task"], r["condition"], f"{r['successes']}/{r['episodes']}",
+                      f"{r['route_accuracy']:.2f}", ", ".join(f"{k} {v}" for k, v in sorted(r["reasons"].items())))
     Console().print(table)
-    env.close()
     return 0
 
 
@@ -133,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed loop: the policy's episode ends when its progress estimate reaches this")
     ev.add_argument("--exec-steps", type=int, default=None,
                     help="closed loop: chunk steps executed per inference (default: the checkpoint's exec_steps)")
-    ev.add_argument("--threads", type=int, default=1, help="torch threads")
+    ev.add_argument("--threads", type=int, default=1, help="torch threads (per worker)")
+    ev.add_argument("--workers", type=int, default=1, help="closed loop: episodes in this many processes")
     offline = ev.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:

@@ -165,3 +165,15 @@ def test_a_task_space_chunk_goes_through_the_ik(env):
     # The joint targets the IK found put the TCP where the chunk said, to within 2 mm and 0.02 rad.
     np.testing.assert_allclose(got["target"][:3] - got["start"][:3], [0.03, 0.0, -0.02], atol=2e-3)
     np.testing.assert_allclose(got["target"][3:], got["start"][3:], atol=0.02)
+
+
+def test_closed_loop_results_do_not_depend_on_the_number_of_workers(tmp_path, policy):
+    from restaurant.closed_loop import Cell, run_cells
+    from taoda_policy.checkpoint import save_checkpoint
+
+    save_checkpoint(policy.model, policy.config, tmp_path / "ckpt")
+    cells = [Cell(str(tmp_path / "ckpt"), "bottle_grasping", PolicyRunConfig(exec_steps=8, tau_done=0.55))]
+    one = run_cells(cells, [3, 4], workers=1, policy_seed=0)
+    two = run_cells(cells, [3, 4], workers=2, policy_seed=0)
+    assert one == two and [o.seed for o in one[0].outcomes] == [3, 4]
+    assert one[0].episodes == 2 and sum(one[0].reasons.values()) == 2

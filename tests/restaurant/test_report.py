@@ -131,3 +131,64 @@ def test_intervals_from_events() -> None:
     ivs = intervals_from_events(ev, {"p0.guide": "guide_party", "p0.pour": "tea_pouring"}, end_time=9.0)
     assert ivs == (Interval("courier_0", 0.0, 3.0, "guide_party"), Interval("g1_0", 4.0, 6.0, "tea_pouring"),
                    Interval("g1_1", 7.0, 9.0, "tea_pouring"))
+
+
+def test_report_file_has_normal_permissions_and_no_temp_left(tmp_path) -> None:
+    """0666 less the umask, like any file the user writes (mkstemp's 0600 was not), also on overwrite."""
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        p = _report().write_json(tmp_path / "r.json")
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644
+        os.umask(0o002)
+        _report(2).write_json(p)
+        assert stat.S_IMODE(p.stat().st_mode) == 0o664
+    finally:
+        os.umask(old)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["r.json"]
+    assert Report.load(p).n == 2
+
+
+@pytest.mark.parametrize("text,message", [
+    ("NaN", "NaN is not a number JSON allows"),
+    ("Infinity", "Infinity is not a number JSON allows"),
+    ("1e999", "1e999 is not a finite number"),
+])
+def test_a_report_with_a_non_finite_number_is_refused(tmp_path, text, message) -> None:
+    p = _report(1).write_json(tmp_path / "r.json")
+    p.write_text(p.read_text().replace('"makespan_s": 10.0', f'"makespan_s": {text}'))
+    with pytest.raises(ReportError) as ei:
+        Report.load(p)
+    assert str(ei.value) == f"report '{p}' is malformed ({message})"
+
+
+def test_lost_trials_round_trip_count_as_failures_and_are_resumed(tmp_path) -> None:
+    lost = TrialResult.lost_trial(1, 101, "lost: its worker process was killed by SIGKILL, on each of its 2 attempts")
+    rep = Report("smoke", 7, (_trial(0, True), lost, _trial(2, False)))
+    p = rep.write_json(tmp_path / "r.json")
+    back = Report.load(p)
+    assert back == rep and back.trials[1].lost
+    assert (back.n, back.successes, back.lost_indices(), back.done_indices()) == (3, 1, (1,), frozenset({0, 2}))
+    assert back.failure_stages() == {"(lost)": 1, "tea_pouring": 1}
+    assert json.loads(p.read_text())["summary"]["lost"] == [1]
+    assert resume(p, "smoke", 7).done_indices() == {0, 2}  # --resume runs the lost one again
+    with pytest.raises(ValueError, match="trial 3: a lost trial is a failure with a reason"):
+        TrialResult(index=3, seed=0, success=False, lost=True)
+
+
+def test_a_report_written_before_lost_trials_existed_still_loads(tmp_path) -> None:
+    p = _report(2).write_json(tmp_path / "r.json")
+    d = json.loads(p.read_text())
+    for t in d["trials"]:
+        del t["lost"]
+    del d["summary"]["lost"]
+    p.write_text(json.dumps(d))
+    assert Report.load(p) == _report(2)
+
+
+def test_gantt_of_a_missing_trial_names_the_trials_there_are() -> None:
+    with pytest.raises(ReportError) as ei:
+        _report(2).gantt_trial(5)
+    assert str(ei.value) == "no trial 5 in the report (have [0, 1])"

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import copy
 import os
+import time
+from pathlib import Path
 
 import pytest
 import yaml
 
 from restaurant.cli import main
+from taoda_policy.config import REGISTRY
 from restaurant.errors import ScenarioError
 from restaurant.scenario import (
     EXPERT,
@@ -122,9 +125,8 @@ BAD: list[tuple[str, object, str]] = [
      "robots[2].type: unknown robot type 'g2' (expected one of arm, courier, g1)"),
     ("duplicate id", _set("robots.1.id", "g1_0"), "robots[1].id: duplicate robot id 'g1_0'"),
     ("unknown policy name", _set("robots.0.policy", "dual_towr_default"),
-     "robots[0].policy: unknown policy 'dual_towr_default' (expected 'expert', one of dual_mask_default, "
-     "dual_tower_bimanual, "
-     "dual_tower_default, single_tower_default, tiny_test, or a checkpoint path); did you mean 'dual_tower_default'?"),
+     f"robots[0].policy: unknown policy 'dual_towr_default' (expected 'expert', one of {', '.join(sorted(REGISTRY))}, "
+     "or a checkpoint path); did you mean 'dual_tower_default'?"),
     ("learned policy on a courier", _set("policies.courier", "dual_tower_default"),
      "policies.courier: a courier robot runs the 'expert' policy only, got 'dual_tower_default'"),
     ("missing checkpoint", _set("robots.0.policy", "ckpt/none.safetensors"),
@@ -164,12 +166,121 @@ BAD: list[tuple[str, object, str]] = [
     ("robots not a list", _set("robots", "g1_0"), "robots: input should be a valid list, got 'g1_0'"),
     ("too few guest bodies", _set("n_guests", 1),
      "n_guests: 1 guest bodies cannot seat a party of 2 (service.arrivals.party_size)"),
+    # -- issue 14: each class of mistake that used to pass, or to end in a traceback ------------
+    # a list where a name is expected (was: unhashable type: 'list')
+    ("task name is a list", _set(f"{SVC_NODE}.task", ["cook_dumplings"]),
+     "service.menu[0].nodes[2].task: input should be a valid string, got ['cook_dumplings']"),
+    ("station name is a list", _set(f"{SVC_NODE}.station", ["kitchen_0"]),
+     "service.menu[0].nodes[2].station: input should be a valid string, got ['kitchen_0']"),
+    ("capability name is a list", _set("service.capabilities.arm", [["cook_dumplings"]]),
+     "service.capabilities.arm[0]: input should be a valid string, got ['cook_dumplings']"),
+    # cross-field rule of the hand-off thresholds
+    ("tau_pre above tau_done", _set("service.handoff", {"tau_pre": 0.9, "tau_done": 0.8}),
+     "service.handoff.tau_pre: must be below tau_done (0.8), got 0.9"),
+    ("tau_pre equal to tau_done", _set("service.handoff", {"tau_pre": 0.8, "tau_done": 0.8}),
+     "service.handoff.tau_pre: must be below tau_done (0.8), got 0.8"),
+    # NaN and infinity
+    ("NaN first arrival", _set("service.arrivals.first_arrival_s", float("nan")),
+     "service.arrivals.first_arrival_s: input should be a finite number, got nan"),
+    ("infinite timeout factor", _set("service.faults.timeout_factor", float("inf")),
+     "service.faults.timeout_factor: input should be a finite number, got inf"),
+    ("NaN progress epsilon", _set("service.faults.progress_epsilon", float("nan")),
+     "service.faults.progress_epsilon: input should be a finite number, got nan"),
+    ("NaN control_dt", _set("control_dt", float("nan")), "control_dt: input should be a finite number, got nan"),
+    ("infinite trial budget", _set("trial_time_budget_s", float("inf")),
+     "trial_time_budget_s: input should be a finite number, got inf"),
+    ("NaN latency", _set("policy_latency_s.dual_tower_default", float("nan")),
+     "policy_latency_s.dual_tower_default: input should be a finite number, got nan"),
+    # floats where counts belong (were silently truncated)
+    ("float max_retries", _set("service.faults.max_retries", 1.5),
+     "service.faults.max_retries: input should be a valid integer, got 1.5"),
+    ("float party size", _set("service.arrivals.party_size", [1, 2.5]),
+     "service.arrivals.party_size: expected [lo, hi], two whole numbers, got [1, 2.5]"),
+    ("float parties", _set("service.arrivals.parties", 2.5),
+     "service.arrivals.parties: input should be a valid integer, got 2.5"),
+    ("float trials", _set("trials", 1e30), "trials: input should be a valid integer, got 1e+30"),
+    # booleans where numbers belong
+    ("boolean budget_s", _set(f"{SVC_NODE}.budget_s", True),
+     "service.menu[0].nodes[2].budget_s: input should be a valid number, got True"),
+    ("boolean tau_done", _set("service.handoff.tau_done", True),
+     "service.handoff.tau_done: input should be a valid number, got True"),
+    ("boolean seed", _set("seed", True), "seed: input should be a valid integer, got True"),
+    ("boolean wait_s", _set("service.menu.0.nodes.1.wait_s", [True, 3]),
+     "service.menu[0].nodes[1].wait_s: expected [lo, hi], two numbers, got [True, 3]"),
+    ("integer as predispatch", _set(f"{SVC_NODE}.predispatch", 1),
+     "service.menu[0].nodes[2].predispatch: input should be a valid boolean, got 1"),
+    # robot speeds by type
+    ("courier speed 0", _set("service.robots.2.speed_mps", 0),
+     "service.robots[2].speed_mps: a courier drives between stations: must be > 0, got 0"),
+    ("arm that drives", _set("service.robots.4.speed_mps", 0.5),
+     "service.robots[4].speed_mps: an arm is fixed at its home station: must be 0, got 0.5"),
+    ("speed past the bound", _set("service.robots.2.speed_mps", 1000),
+     "service.robots[courier_0].speed_mps: must be <= 10, got 1000.0"),
+    # misleading messages before: letters of a string, "(none)", another node blamed
+    ("string depends_on", _set("service.menu.0.nodes.3.depends_on", "cook"),
+     "service.menu[0].nodes[3].depends_on: input should be a valid list, got 'cook'"),
+    ("string robot_types", _set(f"{SVC_NODE}.robot_types", "arm"),
+     "service.menu[0].nodes[2].robot_types: input should be a valid list, got 'arm'"),
+    ("integer node id", _set(f"{SVC_NODE}.id", 5), "service.menu[0].nodes[2].id: input should be a valid string, got 5"),
+    ("node not a mapping", _set(SVC_NODE, ["x"]), "service.menu[0].nodes[2]: expected a mapping, got list"),
+    ("capabilities not a mapping", _set("service.capabilities", ["g1"]),
+     "service.capabilities: expected a mapping, got list"),
+    ("unknown node key", _set(f"{SVC_NODE}.colour", "red"),
+     "service.menu[0].nodes[2]: unknown key(s) ['colour']; valid keys are ['budget_s', 'depends_on', 'dest', 'id', "
+     "'predispatch', 'robot_types', 'station', 'task', 'wait_s']"),
+    ("a table twice", _set("service.tables", ["table_0", "table_0"]), "service.tables: a table listed twice: ['table_0']"),
+    # upper bounds of every count and size
+    ("n_guests past the bound", _set("n_guests", 10_000_000), "n_guests: must be <= 32, got 10000000"),
+    ("trials past the bound", _set("trials", 10_001), "trials: must be <= 10000, got 10001"),
+    ("parties past the bound", _set("service.arrivals.parties", 1001),
+     "service.arrivals.parties: must be <= 1000, got 1001"),
+    ("party size past the bound", _set("service.arrivals.party_size", [1, 17]),
+     "service.arrivals.party_size: expected finite 1 <= lo <= hi <= 16, got [1, 17]"),
+    ("max_retries past the bound", _set("service.faults.max_retries", 11),
+     "service.faults.max_retries: must be <= 10, got 11"),
+    ("node budget past the bound", _set(f"{SVC_NODE}.budget_s", 1e9),
+     "service.menu[0].nodes[2].budget_s: must be <= 86400, got 1000000000.0"),
+    ("trial budget past the bound", _set("trial_time_budget_s", 1e6),
+     "trial_time_budget_s: must be <= 86400 (a day of sim time), got 1000000.0"),
+    ("seed past the bound", _set("seed", 2**64),
+     "seed: must be <= 9223372036854775807 (a signed 64-bit integer), got 18446744073709551616"),
+    ("barrier past the bound", _set("bus", {"barrier_timeout_s": 1e9}),
+     "bus.barrier_timeout_s: must be <= 600, got 1000000000.0"),
+    ("delay ticks past the bound", _set("bus", {"faults": {"max_delay_ticks": 1000}}),
+     "bus.faults.max_delay_ticks: must be <= 100, got 1000"),
+    ("name past the bound", _set("name", "x" * 100_000),
+     "name: string should have at most 200 characters, got 'xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx...xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx'"),
+    # a bus config that Zenoh cannot read is found at validation, not in every trial
+    ("zenoh config not a zenoh file", _set("bus", {"zenoh_config": str(Path(__file__).resolve().parents[2] / "README.md")}),
+     f"bus.zenoh_config: '{Path(__file__).resolve().parents[2] / 'README.md'}' is not a Zenoh config file "
+     "(Unsupported file type '.md' (.json, .json5 and .yaml are supported))"),
+    # a file that is not a checkpoint's (the loader would have blamed the folder it lies in)
+    ("policy names a stray file", _set("robots.0.policy", str(Path(__file__).resolve())),
+     f"robots[0].policy: '{Path(__file__).resolve()}' is not a checkpoint: name a checkpoint folder or its "
+     "config.json or model.safetensors"),
 ]
+
+def _laughs(levels: int) -> str:
+    """A "billion laughs" YAML document: 9 ** levels strings from a few hundred bytes."""
+    lines = ['l0: &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for k in range(1, levels):
+        lines.append(f"l{k}: &l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]")
+    return "\n".join(lines) + f"\nname: *l{levels - 1}\n"
+
 
 BAD_TEXT: list[tuple[str, str, str]] = [
     ("malformed YAML", "name: [smoke\nseed: 1\n", "(file): malformed YAML at line 2, column 5: expected ',' or ']', but got ':'"),
     ("empty file", "", "(top level): the scenario is empty"),
     ("non-mapping top level", "- a\n- b\n", "(top level): expected a mapping of scenario keys, got list"),
+    ("duplicate key", "name: a\nseed: 1\nname: b\n", "(file): duplicate key 'name' at line 3 (first at line 1)"),
+    ("duplicate nested key", "service:\n  handoff: {tau_pre: 0.5, tau_pre: 0.6}\n",
+     "(file): duplicate key 'tau_pre' at line 2 (first at line 2)"),
+    ("alias bomb", _laughs(9),
+     "(file): the document expands to more than 100000 values (YAML aliases?); a scenario is far smaller"),
+    ("recursive alias", "name: &a [*a]\n", "(file): a YAML alias refers to a value that contains it (a recursive document)"),
+    ("nested too deep", "name: " + "[" * 40 + "]" * 40 + "\n", "(file): nested deeper than 32 levels"),
+    ("a list as a key", "? [a, b]\n: 1\n", "(file): a key at line 1 is not a name, got ['a', 'b']"),
+    ("file too big", "# " + "x" * (1 << 20) + "\n", f"(file): {(1 << 20) + 3} characters; a scenario file is at most 1048576"),
 ]
 
 
@@ -212,3 +323,63 @@ def test_missing_file(tmp_path, capsys) -> None:
 def test_validate_ok(capsys) -> None:
     assert main(["validate", str(scenario_path("default"))]) == 0
     assert capsys.readouterr().out == "ok: default (6 robots, 4 menu items, 23 task types)\n"
+
+
+def test_merge_keys_may_override_without_being_duplicates() -> None:
+    from restaurant.scenario import parse_yaml
+
+    assert parse_yaml("base: &b {x: 1, y: 2}\nother: {<<: *b, x: 3}\n")["other"] == {"x": 3, "y": 2}
+
+
+def test_alias_bomb_is_refused_fast_with_a_short_message(tmp_path, capsys) -> None:
+    """9 ** 9 strings once expanded: refused in well under a second, the message one short line."""
+    f = tmp_path / "bomb.yaml"
+    f.write_text(_laughs(9))
+    t0 = time.perf_counter()
+    assert main(["validate", str(f)]) == 2
+    assert time.perf_counter() - t0 < 2.0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and len(err) < 200
+
+
+def test_quoted_values_are_capped() -> None:
+    """An error quotes at most QUOTE_LIMIT characters of a value, however big the value."""
+    from scheduler.config import QUOTE_LIMIT
+
+    big = [["x" * 1000] * 1000] * 50  # what a smaller alias bomb would hand to a message
+    d = _set(SVC_NODE + ".task", big)(copy.deepcopy(_smoke()))
+    with pytest.raises(ScenarioError) as ei:
+        scenario_from_dict(d)
+    msg = str(ei.value)
+    assert msg.startswith("service.menu[0].nodes[2].task: input should be a valid string, got [")
+    assert len(msg) <= len("service.menu[0].nodes[2].task: input should be a valid string, got ") + QUOTE_LIMIT
+
+
+def test_a_zenoh_config_file_is_read_at_validation_and_resolved(tmp_path) -> None:
+    """A real Zenoh config next to the scenario: accepted, and every trial gets its absolute path."""
+    (tmp_path / "zenoh.json5").write_text('{mode: "peer", scouting: {multicast: {enabled: false}}}\n')
+    d = _smoke()
+    d["bus"] = {"zenoh_config": "zenoh.json5"}
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(d))
+    assert load_scenario(f).bus.zenoh_config == str(tmp_path / "zenoh.json5")
+    (tmp_path / "zenoh.json5").write_text("{mode: \n")  # a JSON5 file Zenoh cannot parse
+    with pytest.raises(ScenarioError, match=r"^bus.zenoh_config: 'zenoh.json5' is not a Zenoh config file \("):
+        load_scenario(f)
+
+
+def test_checkpoint_file_names_match_the_policy_package() -> None:
+    from taoda_policy.checkpoint import CONFIG_FILE, WEIGHTS_FILE
+
+    from restaurant.scenario import CHECKPOINT_FILES
+
+    assert CHECKPOINT_FILES == (CONFIG_FILE, WEIGHTS_FILE)
+
+
+def test_a_scenario_that_validates_builds_its_service_and_env() -> None:
+    """What validate accepts is what a trial runs: the shipped files build every part a trial needs."""
+    for name in SCENARIOS:
+        sc = load_scenario(scenario_path(name))
+        assert isinstance(sc.service.arrivals.parties, int) and isinstance(sc.service.faults.max_retries, int)
+        assert all(isinstance(v, int) for v in sc.service.arrivals.party_size)
+        assert sc.service.handoff.tau_pre < sc.service.handoff.tau_done
