@@ -57,9 +57,13 @@ def g1_tasks() -> list[str]:
     return [t for t in TASK_NAMES if t in EXPERTS]
 
 
-def episode_seed(seed: int, task: str, i: int) -> int:
-    """Seed of episode ``i`` of ``task``: independent streams per task from one run seed."""
-    return int(np.random.SeedSequence([seed, TASK_NAMES.index(task), i]).generate_state(1)[0])
+DART_STREAM = 1  # DART demonstrations draw their episode seeds from a stream of their own
+
+
+def episode_seed(seed: int, task: str, i: int, stream: int = 0) -> int:
+    """Seed of episode ``i`` of ``task``: independent streams per task (and per ``stream``) from one run seed."""
+    key = [seed, TASK_NAMES.index(task), i] + ([stream] if stream else [])
+    return int(np.random.SeedSequence(key).generate_state(1)[0])
 
 
 def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray:
@@ -123,6 +127,27 @@ class _Recorder:
         return {k: np.stack(v) for k, v in self.steps.items()}
 
 
+class DartNoise:
+    """DART: the executed arm joint targets get a smooth random offset while the label stays the expert's.
+
+    Per arm, an Ornstein-Uhlenbeck process n_{k+1} = a·n_k + sqrt(1 − a²)·std·ε (stationary std
+    ``std`` [rad], correlation time ``1 / (1 − a)`` steps): the arm drifts off the demonstrated path
+    the way a policy's errors make it, and the recorded labels say how the expert's plan pulls it
+    back. Grippers, base and waist are not perturbed.
+    """
+
+    def __init__(self, std: float, seed: int, a: float = 0.9) -> None:
+        self.std, self.a = std, a
+        self.rng = np.random.default_rng([seed, 11])
+        self.n = {side: np.zeros(GK.ARM_DOF) for side in GK.SIDES}
+
+    def __call__(self, action: np.ndarray, k: int) -> np.ndarray:
+        for side in GK.SIDES:
+            self.n[side] = self.a * self.n[side] + np.sqrt(1 - self.a ** 2) * self.std * self.rng.normal(size=GK.ARM_DOF)
+            action[GM.ACTION_ARM[side]] += self.n[side]
+        return action
+
+
 def _read_attempts(root: Path) -> list[dict]:
     path = root / ATTEMPTS
     if not path.is_file():
@@ -131,12 +156,14 @@ def _read_attempts(root: Path) -> list[dict]:
 
 
 def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool = True,
-           shard: tuple[int, int] = (0, 1)) -> dict:
+           shard: tuple[int, int] = (0, 1), dart_std: float = 0.0) -> dict:
     """Records ``episodes`` attempts per task into the dataset at ``out`` (resumable); returns a summary.
 
     The summary maps each task to {"kept", "failed", "frames"} and carries "frames_per_s" of
     this call's recording throughput (control steps per wall second). ``shard=(i, n)``: this
     process records attempts i, i + n, ... of the round (others record the rest elsewhere).
+    ``dart_std`` > 0 records DART demonstrations (:class:`DartNoise`, std in rad) from episode seeds of
+    their own stream, so they never repeat the plain demonstrations' episodes.
     """
     import time
 
@@ -147,6 +174,8 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
     if episodes < 1:
         raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    if not (0.0 <= dart_std <= 0.2):
+        raise RestaurantError(f"--dart-std must be in [0, 0.2] rad, got {dart_std}")
     index, count = shard
     if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
         raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
@@ -166,9 +195,11 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         for task, i in todo:
             bar.update(job, description=task)
             rec = _Recorder.new(kin)
-            res: EpisodeResult = run_episode(env, task, episode_seed(seed, task, i), EXPERTS[task], on_step=rec)
+            ep_seed = episode_seed(seed, task, i) if not dart_std else episode_seed(seed, task, i, stream=DART_STREAM)
+            res: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=rec,
+                                             perturb=DartNoise(dart_std, ep_seed) if dart_std else None)
             entry = {"task": task, "i": i, "seed": seed, "success": res.success, "reason": res.reason,
-                     "steps": res.steps}
+                     "steps": res.steps, "dart_std": dart_std}
             if res.success and res.steps >= 2:
                 arrays = rec.arrays()
                 entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)

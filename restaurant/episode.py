@@ -44,11 +44,14 @@ class EpisodeStepper:
         robot_id: the robot that acts; default: the one the parameters name, else the first capable.
         on_step: called every tick before physics with (env, robot, action, expert, k).
         stop_on_failure: end at the first failure predicate (True) or only keep it as the verdict.
+        perturb: ``perturb(action, k) -> action`` maps the robot's action to the one executed (DART
+            demonstrations: the label ``on_step`` saw is the expert's, the executed one is noised).
     """
 
     def __init__(self, env: RestaurantEnv, task_name: str, seed: int, expert_cls: type, *,
                  params: Mapping[str, Any] | None = None, robot_id: str | None = None,
-                 on_step: Callable[..., None] | None = None, stop_on_failure: bool = True) -> None:
+                 on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
+                 perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> None:
         from restaurant.experts.base import pick_robot, sample_params  # base imports this module
 
         self.env, self.task_name, self.seed = env, task_name, int(seed)
@@ -76,6 +79,7 @@ class EpisodeStepper:
         self.settle_steps = int(round(SETTLE_S / self.dt))
         self.on_step = on_step
         self.stop_on_failure = stop_on_failure
+        self.perturb = perturb
         self.k = 0
         self.finished = False
         self.success = False
@@ -97,7 +101,7 @@ class EpisodeStepper:
         if self.on_step is not None:
             self.on_step(env, self.robot_id, action, ex, self.k)
         actions = {a: env.robots[a].hold_action(env.data) for a in env.agents if a != self.robot_id}
-        actions[self.robot_id] = action
+        actions[self.robot_id] = action if self.perturb is None else self.perturb(np.array(action, copy=True), self.k)
         env.advance(actions)  # observations are not read here: experts and policies read the state
         self.k += 1
         if env.failure:

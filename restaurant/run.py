@@ -355,6 +355,22 @@ def check_output_path(option: str, path: str | Path, *, folder: bool) -> None:
         raise RestaurantError(f"{option} {str(p)!r}: cannot write in {str(parent)!r} (permission denied)")
 
 
+def check_bus(scenario: Scenario) -> None:
+    """Opens (and closes) a Zenoh session as a trial would: a bus that cannot work fails the run, not each trial."""
+    from scheduler.bus import BusConfig, open_session
+    from scheduler.errors import SchedulerError
+
+    try:
+        session = open_session(BusConfig(run="preflight", listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
+                                         config_file=scenario.bus.zenoh_config))
+    except SchedulerError as err:
+        import re
+
+        msg = re.sub(r" at /\S+?\.rs:\d+", "", " ".join(str(err).split()))  # zenoh's Rust source locations
+        raise RestaurantError(f"bus: {msg if len(msg) <= 300 else msg[:297] + '...'}") from None
+    session.close()
+
+
 def run_trials(source: str | Path, *, trials: int | None = None, seed: int | None = None, report_path: str | Path,
                workers: int = 1, ray_address: str | None = None, use_ray: bool = False, resume: bool = False,
                rrd: str | Path | None = None, policies: Mapping[str, str] | None = None,
@@ -393,6 +409,8 @@ def run_trials(source: str | Path, *, trials: int | None = None, seed: int | Non
     if rrd is not None:
         check_output_path("--rrd", rrd, folder=False)
     check_policies(scenario)  # a corrupt checkpoint fails the run before any trial
+    if not use_ray:  # on Ray the trials may run on other hosts, with their own network
+        check_bus(scenario)
     fleet = {r.id: r.policy for r in scenario.robots}
     report = (resume_report(report_path, scenario.name, scenario.seed, fleet) if resume
               else Report(scenario.name, scenario.seed, (), fleet))

@@ -25,7 +25,8 @@ def _demos(args: argparse.Namespace) -> int:
             raise ValueError
     except ValueError:
         raise RestaurantError(f"--shard must be I/N (e.g. 0/2), got {args.shard!r}") from None
-    summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress, shard=shard)
+    summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress, shard=shard,
+                     dart_std=args.dart_std)
     table = Table(title=f"demonstrations in {args.out}")
     for col in ("task", "kept", "expert failed", "frames"):
         table.add_column(col, justify="right" if col != "task" else "left")
@@ -112,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", required=True, help="dataset directory; rerun the same command to resume")
     d.add_argument("--shard", default="0/1", help="I/N: record every N-th attempt from the I-th (parallel "
                    "processes, each into its own --out; training reads several datasets)")
+    d.add_argument("--dart-std", type=float, default=0.0,
+                   help="DART: std [rad] of the smooth noise on the executed arm targets (labels stay the expert's)")
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
     add_subcommands(sub)

@@ -204,11 +204,12 @@ def pick_robot(env: RestaurantEnv, task: TaskSpec, params: Mapping[str, Any]) ->
 
 def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[Expert],
                 params: Mapping[str, Any] | None = None,
-                on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None) -> EpisodeResult:
+                on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None,
+                perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> EpisodeResult:
     """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
     from restaurant.episode import EpisodeStepper
 
-    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step)
+    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step, perturb=perturb)
     while not ep.step():
         pass
     return ep.result()

@@ -95,3 +95,30 @@ def test_demonstration_seeds_never_meet_the_evaluation_seeds():
     # Closed-loop evaluation uses seeds 1000.. (taoda eval --first-seed); demos draw 32-bit seeds.
     seeds = {episode_seed(0, t, i) for t in g1_tasks() for i in range(1000)}
     assert len(seeds) == 1000 * len(g1_tasks()) and not seeds & set(range(1000, 2000))
+
+
+def test_dart_executes_the_noised_action_and_records_the_experts(tmp_path):
+    from agents.g1 import model as GM
+    from restaurant.demos import DartNoise, g1_env_config
+    from restaurant.env import RestaurantEnv
+    from restaurant.experts.base import run_episode
+    from restaurant.experts.registry import EXPERTS
+
+    env = RestaurantEnv(g1_env_config())
+    labels, executed = {}, {}
+    noise = DartNoise(0.03, seed=1)
+
+    def on_step(env, rid, action, expert, k):
+        labels[k] = np.array(action[GM.ACTION_ARM["left"]])
+        if k > 0:
+            executed[k - 1] = np.array(env.data.ctrl[env.robots[rid].arms["left"].ctrl])
+
+    run_episode(env, "green_tea", 4, EXPERTS["green_tea"], on_step=on_step, perturb=noise)
+    env.close()
+    diff = np.array([executed[k] - labels[k] for k in sorted(executed)])
+    assert 0.01 < diff.std() < 0.06  # the executed targets carry the noise (std 0.03 rad) ...
+    assert np.abs(np.diff(diff, axis=0)).mean() < diff.std()  # ... smooth in time, not white
+    # ... and a DART run's episode seeds are its own stream, never the plain demonstrations'.
+    assert episode_seed(0, "green_tea", 0, stream=1) != episode_seed(0, "green_tea", 0)
+    with pytest.raises(RestaurantError, match="--dart-std must be in"):
+        record(["green_tea"], 1, seed=0, out=tmp_path, show_progress=False, dart_std=1.0)

@@ -101,3 +101,36 @@ def test_bad_episode_inputs(tmp_path):
         w.add_episode(bad, instr, route, "bottle_grasping")
     assert str(exc.value) == "left_state must have shape (6, 8); got (6, 7)"
     assert w.num_episodes == 0
+
+
+def _tcp_steps(seed: int, length: int = 6):
+    steps, instr, route = _episode(seed, length=length)
+    rng = np.random.default_rng(seed)
+    for side in ("left", "right"):
+        steps[f"{side}_tcp_state"] = rng.normal(size=(length, 9)).astype(np.float32)
+        steps[f"{side}_tcp_action"] = rng.normal(size=(length, 10)).astype(np.float32)
+    return steps, instr, route
+
+
+def test_task_space_columns_round_trip_and_shards_read_as_one(tmp_path):
+    from taoda_policy.data import open_dataset
+
+    for shard, seeds in (("a", (0, 1)), ("b", (2,))):
+        w = DatasetWriter(tmp_path / shard, target_dim=2, tcp=True)
+        for s in seeds:
+            w.add_episode(*_tcp_steps(s), "bottle_grasping")
+    ds = open_dataset(f"{tmp_path / 'a'},{tmp_path / 'b'}")
+    assert len(ds) == 3 and [m.episode_index for m in ds.episodes] == [0, 1, 2]
+    steps, _, _ = _tcp_steps(2)
+    ep = ds.episode(2)  # the first episode of the second shard
+    assert ep.meta.episode_index == 2
+    np.testing.assert_array_equal(ep.tcp_state["right"], steps["right_tcp_state"])
+    np.testing.assert_array_equal(ep.tcp_action["left"], steps["left_tcp_action"])
+    # Views of chosen steps only (what pretraining and the cache decode).
+    part = ds.episode(2, image_frames=np.array([1, 4]))
+    np.testing.assert_array_equal(part.images["ego"], steps["ego"][[1, 4]])
+    with pytest.raises(DatasetError, match="differ in fps, target_dim or tcp columns"):
+        DatasetWriter(tmp_path / "c", target_dim=2).add_episode(*_episode(5), "bottle_grasping")
+        open_dataset([tmp_path / "a", tmp_path / "c"])
+    with pytest.raises(DatasetError, match="missing per-step arrays"):
+        DatasetWriter(tmp_path / "a", target_dim=2, tcp=True).add_episode(*_episode(6), "bottle_grasping")
