@@ -74,6 +74,21 @@ def _closed_loop(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
+    def key(row: dict) -> tuple:
+        return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
+                tuple(o["seed"] for o in row.get("episodes_detail", [])))
+
+    done: dict[tuple, dict] = {}
+    if args.resume and (out / "closed_loop.json").is_file():  # cells measured before are kept, not rerun
+        done = {key(r): r for r in json.loads((out / "closed_loop.json").read_text())}
+    todo = []
+    for i, c in enumerate(cells):
+        k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, tuple(seeds))
+        if k in done:
+            rows[i] = done[k]
+        else:
+            todo.append(i)
+
     def on_cell(i: int, r) -> None:  # after every cell: a long run that is stopped keeps what it measured
         c = cells[i]
         cfg = configs[c.checkpoint]
@@ -87,9 +102,10 @@ def _closed_loop(args: argparse.Namespace) -> int:
         tmp.replace(out / "closed_loop.json")
 
     with Progress(transient=True) as bar:
-        job = bar.add_task("closed loop", total=len(cells) * len(seeds))
-        run_cells(cells, seeds, workers=args.workers, threads=args.threads, policy_seed=args.first_seed,
-                  on_cell=on_cell, on_episode=lambda: bar.advance(job))
+        job = bar.add_task("closed loop", total=len(todo) * len(seeds))
+        run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
+                  policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r),
+                  on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
         table.add_column(col)
@@ -136,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed loop: chunk steps executed per inference (default: the checkpoint's exec_steps)")
     ev.add_argument("--threads", type=int, default=1, help="torch threads (per worker)")
     ev.add_argument("--workers", type=int, default=1, help="closed loop: episodes in this many processes")
+    ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:
