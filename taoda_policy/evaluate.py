@@ -310,8 +310,13 @@ def probe_localisation(run_dir: str | Path, steps: int = 3000, seed: int = 0) ->
         caches[split] = load_file(str(path))
     if "targets" not in caches["train"]:
         raise CheckpointError(f"{run}: the cache holds no ground truth (dataset without targets)")
-    cfg = json.loads((run / "last" / "config.json").read_text()) if (run / "last").is_dir() else None
-    from_vl = bool(cfg and cfg["config"]["model"].get("pretrain_from_vl"))
+    if (run / "run_config.json").is_file():
+        model_cfg = json.loads((run / "run_config.json").read_text())["model"]
+    elif (run / "last").is_dir():
+        model_cfg = json.loads((run / "last" / "config.json").read_text())["config"]["model"]
+    else:
+        raise CheckpointError(f"{run}: no run_config.json or last/ checkpoint: which encoder made the cache is unknown")
+    from_vl = bool(model_cfg.get("pretrain_from_vl"))
     nv = caches["train"]["vis"].shape[1]
 
     def feats(c):

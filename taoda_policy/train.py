@@ -222,6 +222,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                 capped.append(i)
         train_ids = capped
     (out / "split.json").write_text(json.dumps({"train": train_ids, "held_out": held_ids}))
+    (out / "run_config.json").write_text(json.dumps(cfg.to_dict(), indent=1))  # what the run's files were made by
     if encoder_from is not None:
         _reuse_encoder(Path(encoder_from), out)
 
