@@ -76,6 +76,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
 
     def key(row: dict) -> tuple:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
+                row.get("noise_scale", 1.0), row.get("exec_steps"),
                 tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
@@ -83,7 +84,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         done = {key(r): r for r in json.loads((out / "closed_loop.json").read_text())}
     todo = []
     for i, c in enumerate(cells):
-        k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, tuple(seeds))
+        k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, c.run.exec_steps,
+             tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -93,7 +95,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         c = cells[i]
         cfg = configs[c.checkpoint]
         rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
-                   "tau_done": args.tau_done, "latency_s": args.latency, "variant": cfg.model.variant,
+                   "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
+                   "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
                    "episodes_detail": [dataclasses.asdict(o) for o in r.outcomes]}
@@ -104,7 +107,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     with Progress(transient=True) as bar:
         job = bar.add_task("closed loop", total=len(todo) * len(seeds))
         run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
-                  policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r),
+                  policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r), noise_scale=args.noise_scale,
                   on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
@@ -152,6 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed loop: chunk steps executed per inference (default: the checkpoint's exec_steps)")
     ev.add_argument("--threads", type=int, default=1, help="torch threads (per worker)")
     ev.add_argument("--workers", type=int, default=1, help="closed loop: episodes in this many processes")
+    ev.add_argument("--noise-scale", type=float, default=1.0,
+                    help="closed loop: scale of the flow's initial noise (0 = deterministic chunks)")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

@@ -183,15 +183,16 @@ class DAE(nn.Module):
         return l_act, fm
 
     @torch.no_grad()
-    def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator):
+    def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator, noise_scale: float = 1.0):
         """Integrate the flow from noise: → (a_L, a_R (B, H, 8) normalised, feats (B, H / patch, d)).
 
         feats are taken from one extra evaluation at τ = 1 on the final chunk, the
-        same point at which the progress head is trained (`features_at`).
+        same point at which the progress head is trained (`features_at`). noise_scale scales the
+        initial noise (1: the trained prior; 0: the deterministic flow from 0).
         """
         b = s_l.shape[0]
-        x_l = torch.randn((b, self.horizon, self.action_dim), generator=generator)
-        x_r = torch.randn((b, self.horizon, self.action_dim), generator=generator)
+        x_l = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
+        x_r = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
         for i in range(steps):
             tau = torch.full((b,), i / steps)
             v_l, v_r, _ = self.velocity(x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route)

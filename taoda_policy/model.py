@@ -190,14 +190,16 @@ class TaoDaModel(nn.Module):
     @torch.no_grad()
     def generate(self, e_route: torch.Tensor, valid_route: torch.Tensor, e_full: torch.Tensor,
                  valid_full: torch.Tensor, state: torch.Tensor, route: torch.Tensor,
-                 generator: torch.Generator, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                 generator: torch.Generator, targets: torch.Tensor | None = None,
+                 noise_scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
         """Sample chunks: → (chunks (B, 2, H, 8) absolute, p̂ (B,)).
 
         An inactive arm's rows repeat its current state (hold position).
         """
         s = self.norm_state(state)
         ctx, ctx_valid = self.dae_context(e_route, valid_route, targets)
-        x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], ctx, ctx_valid, route, self.cfg.flow_steps, generator)
+        x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], ctx, ctx_valid, route, self.cfg.flow_steps, generator,
+                                          noise_scale)
         chunks = self.denorm_chunk(torch.stack([x_l, x_r], dim=1), state)
         hold = self.hold_rows(state)[:, :, None, :].expand_as(chunks)
         chunks = torch.where(route[:, :, None, None] > 0.5, chunks, hold)

@@ -46,19 +46,21 @@ def stack_observation(observation: Mapping[str, np.ndarray], tcp: bool = False) 
 class TaoDaPolicy(BasePolicy):
     """TAO-DA for one G1. seed: seeds the flow-matching noise (reset restarts it)."""
 
-    def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0):
+    def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0):
         self.model = model.eval()
         self.config = config
         self.seed = seed
+        self.noise_scale = noise_scale  # scale of the flow's initial noise (0: deterministic chunks)
         self.reset()
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None) -> "TaoDaPolicy":
+    def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
+                        noise_scale: float = 1.0) -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`."""
         from taoda_policy.checkpoint import load_checkpoint
 
         model, config, _ = load_checkpoint(path, expected)
-        return cls(model, config, seed)
+        return cls(model, config, seed, noise_scale)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -89,7 +91,7 @@ class TaoDaPolicy(BasePolicy):
                     raise ObservationError("this checkpoint is a ground-truth ceiling model: the observation needs "
                                            "'ground_truth' (closed-loop evaluation with privileged inputs)")
                 gt = torch.from_numpy(np.asarray(observation["ground_truth"], np.float32))[None]
-            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator, gt)
+            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator, gt, self.noise_scale)
         self._prev_route = route
         self._prev_progress = float(p_hat[0])
         c = chunks[0].numpy().astype(np.float32)
