@@ -360,7 +360,7 @@ class DemoDataset:
     `episode(i)` (each check of its parquet against the schema raises `DatasetError`).
     """
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, limit: int | None = None):
         self.root = Path(root)
         self.info = _read_info(self.root)
         path = self.root / "meta" / "episodes.jsonl"
@@ -373,6 +373,10 @@ class DemoDataset:
         if int(self.info["total_episodes"]) != len(self.episodes):
             raise DatasetError(f"{self.root / 'meta' / 'info.json'} says {self.info['total_episodes']} episodes "
                                f"but {path} lists {len(self.episodes)}")
+        if limit is not None:  # the first `limit` episodes only (a dataset as it stood earlier)
+            if not 0 < limit <= len(self.episodes):
+                raise DatasetError(f"{self.root}: cannot take the first {limit} episodes of {len(self.episodes)}")
+            self.episodes = self.episodes[:limit]
         self.fps = float(self.info["fps"])
         self.target_dim = int(self.info["target_dim"])
         self.tcp = bool(self.info.get("tcp", False))
@@ -473,7 +477,7 @@ class DemoDatasets(DemoDataset):
     def __init__(self, roots: list[str | Path]):  # noqa: D107 - DemoDataset's state, built from parts
         if not roots:
             raise DatasetError("no dataset given")
-        self.parts = [DemoDataset(r) for r in roots]
+        self.parts = [_open_one(r) for r in roots]
         first = self.parts[0]
         for p in self.parts[1:]:
             if (p.fps, p.target_dim, p.tcp) != (first.fps, first.target_dim, first.tcp):
@@ -502,7 +506,17 @@ class DemoDatasets(DemoDataset):
                        ep.progress, ep.targets, ep.tcp_state, ep.tcp_action)
 
 
+def _open_one(spec: str | Path) -> DemoDataset:
+    """``DIR`` or ``DIR:N`` (its first N episodes)."""
+    text = str(spec)
+    head, sep, tail = text.rpartition(":")
+    if sep and tail.isdigit() and head:
+        return DemoDataset(head, limit=int(tail))
+    return DemoDataset(text)
+
+
 def open_dataset(spec: str | Path | list) -> DemoDataset:
-    """A dataset from a directory, a comma-separated list of directories, or a list of them."""
+    """A dataset from a directory, a comma-separated list of directories, or a list of them; an entry
+    ``DIR:N`` takes the first N episodes of DIR (a recipe that used a dataset as it stood earlier)."""
     roots = spec if isinstance(spec, (list, tuple)) else [r for r in str(spec).split(",") if r]
-    return DemoDataset(roots[0]) if len(roots) == 1 else DemoDatasets(list(roots))
+    return _open_one(roots[0]) if len(roots) == 1 else DemoDatasets(list(roots))
