@@ -13,11 +13,11 @@ trial_time_budget_s: 1800.0    # an unfinished service fails after 30 min of sim
 n_guests: 8
 record: false
 policies:                      # per robot type; a robot's own `policy` overrides it
-  g1: dual_tower_default
+  g1: dual_tower_tcp
   courier: expert
   arm: expert
 policy_latency_s:              # modelled inference latency per policy [s sim]
-  dual_tower_default: 0.048
+  dual_tower_tcp: 0.037
   expert: 0.0
 robots:
   - {id: g1_0, type: g1}

@@ -8,8 +8,8 @@ control_dt: 0.05
 tick_s: 0.5
 trial_time_budget_s: 240.0
 n_guests: 4
-policies: {g1: dual_tower_default, courier: expert, arm: expert}
-policy_latency_s: {dual_tower_default: 0.048}
+policies: {g1: dual_tower_tcp, courier: expert, arm: expert}
+policy_latency_s: {dual_tower_tcp: 0.037}
 robots:
   - {id: g1_0, type: g1}
   - {id: g1_1, type: g1}

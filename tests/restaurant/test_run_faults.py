@@ -159,7 +159,8 @@ def test_sigint_ends_the_run_in_one_line_and_resume_finishes_it(tiny, reference,
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert time.monotonic() - t0 < 10
+    # Not a speed test (a loaded 2-core machine took 11 s once): a hang would take the whole 60 s.
+    assert time.monotonic() - t0 < 30
     assert proc.returncode == 130, err
     assert "Traceback" not in err and err.endswith("restaurant: interrupted; resume with --resume\n"), err
     assert _gone(ws)
