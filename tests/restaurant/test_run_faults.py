@@ -149,16 +149,19 @@ def test_a_trial_past_its_wall_clock_limit_is_lost_with_the_reason(tiny, tmp_pat
 
 
 def test_sigint_ends_the_run_in_one_line_and_resume_finishes_it(tiny, reference, tmp_path, capsys) -> None:
-    out = tmp_path / "run"
-    proc = _start(tiny, out)
-    ws = _workers(proc)
-    deadline = time.monotonic() + 120
-    while not (out / "report.json").exists():  # the first trial is in
-        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
-    t0 = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    for attempt in range(3):  # on a loaded machine the last trials can finish before the signal lands
+        out = tmp_path / f"run{attempt}"
+        proc = _start(tiny, out)
+        ws = _workers(proc)
+        deadline = time.monotonic() + 120
+        while not (out / "report.json").exists():  # the first trial is in
+            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        if not (proc.returncode == 0 and Report.load(out / "report.json").n == TRIALS):
+            break
     # Not a speed test (a loaded 2-core machine took 11 s once): a hang would take the whole 60 s.
     assert time.monotonic() - t0 < 30
     assert proc.returncode == 130, err

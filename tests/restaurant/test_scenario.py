@@ -42,9 +42,9 @@ def test_default_scenario_covers_task_types_and_floor_plan() -> None:
     assert len(sc.task_types()) >= 20
     # Omitted stations come from the floor plan itself, so a moved counter cannot drift.
     assert dict(sc.service.stations) == floor_plan_stations()
-    assert sc.latency("g1_0") == 0.048 and sc.latency("courier_0") == 0.0
+    assert sc.latency("g1_0") == 0.037 and sc.latency("courier_0") == 0.0
     assert {r.policy for r in sc.robots if r.type != "g1"} == {EXPERT}
-    assert {r.policy for r in sc.robots if r.type == "g1"} == {"dual_tower_default"}
+    assert {r.policy for r in sc.robots if r.type == "g1"} == {"dual_tower_tcp"}
 
 
 def test_trial_seeds_are_fixed_and_distinct() -> None:
@@ -134,7 +134,7 @@ BAD: list[tuple[str, object, str]] = [
     ("negative latency", _set("policy_latency_s", {"expert": -0.1}), "policy_latency_s.expert: must be >= 0, got -0.1"),
     ("latency of an unused policy", _set("policy_latency_s", {"dual_mask_default": 0.048}),
      "policy_latency_s.dual_mask_default: no robot runs policy 'dual_mask_default' (policies in use: "
-     "dual_tower_default, expert)"),
+     "dual_tower_tcp, expert)"),
     ("missing menu", _set("service.menu", DELETE), "service.menu: need at least one order template"),
     ("task with no capable robot", lambda d: (_set("robots", d["robots"][:4])(d), _set("service.robots", d["service"]["robots"][:4])(d))[-1],
      "service.menu[0].nodes[2].task: a task with no capable robot: 'cook_dumplings' needs a robot of type arm, "

@@ -222,9 +222,9 @@ def test_report_names_the_policies_and_resume_refuses_another_fleet(tmp_path) ->
 
     src = _tiny(tmp_path)
     rep = run_trials(src, trials=1, report_path=tmp_path / "r.json")
-    assert rep.policies["g1_0"] == "dual_tower_default" and rep.policies["arm_0"] == "expert"
+    assert rep.policies["g1_0"] == "dual_tower_tcp" and rep.policies["arm_0"] == "expert"
     assert Report.load(tmp_path / "r.json").policies == rep.policies
-    with pytest.raises(ReportError, match=r"its robots ran other policies \(g1_0: dual_tower_default vs expert"):
+    with pytest.raises(ReportError, match=r"its robots ran other policies \(g1_0: dual_tower_tcp vs expert"):
         run_trials(src, trials=2, report_path=tmp_path / "r.json", resume=True, policies={"g1": "expert"})
 
 
