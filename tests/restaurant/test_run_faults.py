@@ -57,8 +57,11 @@ def reference(tiny, tmp_path_factory) -> bytes:
 def _start(tiny: Path, out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "restaurant.cli", "run", str(tiny), "--trials", str(TRIALS), "--workers", "2",
            "--policy", "g1=expert", "--out", str(out), "--no-progress", *extra]
+    # SIGINT as a terminal would deliver it: a test run started in the background (a shell without job
+    # control) inherits SIGINT ignored, and Python then keeps ignoring it in the child.
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "MUJOCO_GL": "egl"})
+                            env={**os.environ, "MUJOCO_GL": "egl"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _workers(proc: subprocess.Popen, n: int = 2, timeout_s: float = 60.0) -> list[psutil.Process]:
@@ -149,19 +152,16 @@ def test_a_trial_past_its_wall_clock_limit_is_lost_with_the_reason(tiny, tmp_pat
 
 
 def test_sigint_ends_the_run_in_one_line_and_resume_finishes_it(tiny, reference, tmp_path, capsys) -> None:
-    for attempt in range(3):  # on a loaded machine the last trials can finish before the signal lands
-        out = tmp_path / f"run{attempt}"
-        proc = _start(tiny, out)
-        ws = _workers(proc)
-        deadline = time.monotonic() + 120
-        while not (out / "report.json").exists():  # the first trial is in
-            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
-            time.sleep(0.05)
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-        if not (proc.returncode == 0 and Report.load(out / "report.json").n == TRIALS):
-            break
+    out = tmp_path / "run"
+    proc = _start(tiny, out)
+    ws = _workers(proc)
+    deadline = time.monotonic() + 120
+    while not (out / "report.json").exists():  # the first trial is in
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
     # Not a speed test (a loaded 2-core machine took 11 s once): a hang would take the whole 60 s.
     assert time.monotonic() - t0 < 30
     assert proc.returncode == 130, err
