@@ -29,6 +29,7 @@ letting a disturbed observation, or gravity sag in the observed joints, walk the
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -68,14 +69,10 @@ class PolicyRunConfig:
             raise ValueError(f"tau_done must be in (0, 1], got {self.tau_done}")
 
 
-_KINEMATICS: list[TcpKinematics] = []
-
-
+@functools.cache
 def _kinematics() -> TcpKinematics:
     """One IK model pair per process (compiling it costs more than an episode's solves)."""
-    if not _KINEMATICS:
-        _KINEMATICS.append(TcpKinematics())
-    return _KINEMATICS[0]
+    return TcpKinematics()
 
 
 def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> type[Expert]:

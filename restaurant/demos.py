@@ -98,6 +98,7 @@ class _Recorder:
 
     steps: dict[str, list]
     kin: TcpKinematics
+    objects: list[str] | None = None  # the task's handled props, looked up once per episode
 
     @classmethod
     def new(cls, kin: TcpKinematics) -> "_Recorder":
@@ -121,7 +122,9 @@ class _Recorder:
             self.steps[f"{side}_action"].append(target)
             self.steps[f"{side}_tcp_state"].append(self.kin.pose(side, state[:7]))
             self.steps[f"{side}_tcp_action"].append(np.r_[self.kin.pose(side, target[:7]), target[7]].astype(np.float32))
-        self.steps["targets"].append(ground_truth(env, rid, expert.task.handled_objects(env.view, expert.params)))
+        if self.objects is None:
+            self.objects = expert.task.handled_objects(env.view, expert.params)
+        self.steps["targets"].append(ground_truth(env, rid, self.objects))
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.stack(v) for k, v in self.steps.items()}

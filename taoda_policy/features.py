@@ -175,17 +175,12 @@ def restate_cache(model: TaoDaModel, dataset: DemoDataset, cache: FeatureCache) 
     if cache["state"].shape[-1] == model.cfg.arm_state_dim and cache["chunk"].shape[-1] == model.cfg.arm_action_dim:
         return cache
     h = model.cfg.horizon
-    parts_s, parts_c = [], []
     episodes, frames = cache["episode"].numpy(), cache["frame"].numpy()
+    states = np.zeros((len(episodes), 2, model.cfg.arm_state_dim), np.float32)
+    chunks = np.zeros((len(episodes), 2, h, model.cfg.arm_action_dim), np.float32)
     for ep_id in np.unique(episodes):
         rows = np.nonzero(episodes == ep_id)[0]
         st, act = arm_arrays(model, dataset.episode(int(ep_id), images=False))
-        ch = np.stack([action_chunks(act[:, 0], h), action_chunks(act[:, 1], h)], axis=1)
-        parts_s.append((rows, st[frames[rows]]))
-        parts_c.append((rows, ch[frames[rows]]))
-    n = len(episodes)
-    states = np.zeros((n, 2, model.cfg.arm_state_dim), np.float32)
-    chunks = np.zeros((n, 2, h, model.cfg.arm_action_dim), np.float32)
-    for (rows, s), (_, c) in zip(parts_s, parts_c):
-        states[rows], chunks[rows] = s, c
+        states[rows] = st[frames[rows]]
+        chunks[rows] = np.stack([action_chunks(act[:, 0], h), action_chunks(act[:, 1], h)], axis=1)[frames[rows]]
     return {**cache, "state": torch.from_numpy(states), "chunk": torch.from_numpy(chunks)}

@@ -134,3 +134,25 @@ def test_task_space_columns_round_trip_and_shards_read_as_one(tmp_path):
         open_dataset([tmp_path / "a", tmp_path / "c"])
     with pytest.raises(DatasetError, match="missing per-step arrays"):
         DatasetWriter(tmp_path / "a", target_dim=2, tcp=True).add_episode(*_episode(6), "bottle_grasping")
+
+
+def test_one_cache_serves_joint_and_task_space_heads(tmp_path):
+    import dataclasses
+
+    from taoda_policy.config import load
+    from taoda_policy.features import build_feature_cache, restate_cache
+    from taoda_policy.model import TaoDaModel
+
+    w = DatasetWriter(tmp_path / "d", target_dim=2, tcp=True)
+    for s in (0, 1):
+        w.add_episode(*_tcp_steps(s, length=9), "bottle_grasping")
+    ds = DemoDataset(tmp_path / "d")
+    tcp_cfg = load("tiny_tcp_test").model
+    cache = build_feature_cache(TaoDaModel(tcp_cfg), ds, [0, 1], frame_stride=2)
+    assert cache["state"].shape == (10, 2, 17) and cache["chunk"].shape == (10, 2, 16, 10)
+    joint = restate_cache(TaoDaModel(dataclasses.replace(tcp_cfg, action_space="joint")), ds, cache)
+    ep = ds.episode(1)
+    rows = (cache["episode"] == 1).numpy()
+    np.testing.assert_array_equal(joint["state"][rows][:, 0].numpy(), ep.left_state[::2])
+    np.testing.assert_array_equal(joint["chunk"][rows][:, 1, 0].numpy(), ep.right_action[::2])
+    assert joint["e_full"] is cache["e_full"]  # the features are shared, not re-encoded

@@ -57,8 +57,12 @@ def test_task_space_chunk_from_a_fake_observation(variant, fake_observation):
     assert chunk.route == (0, 1) and chunk.route_source == "rule"
     # The inactive left arm holds: its TCP pose and its gripper opening, every step.
     np.testing.assert_array_equal(chunk.left, np.tile(np.r_[obs["left_tcp"], obs["left_state"][7]], (16, 1)))
-    # Untrained output layers are zero: the right arm's rows are the normalisation's mean offset from its pose.
-    assert np.all((chunk.right[:, 9] >= 0) & (chunk.right[:, 9] <= 1))
+    # The active arm's position is an offset from its current TCP: with the untrained (zero) output
+    # layers and no flow noise the offset is 0, so every row sits at the observed TCP position.
+    quiet = TaoDaPolicy(TaoDaModel(cfg.model), cfg, noise_scale=0.0)
+    still = quiet.act(obs, "pick up the bottle with your right hand")
+    np.testing.assert_allclose(still.right[:, :3], np.tile(obs["right_tcp"][:3], (16, 1)), atol=1e-6)
+    assert not np.allclose(chunk.right[:, :3], still.right[:, :3])  # with noise the flow starts elsewhere
 
 
 def test_a_task_space_checkpoint_needs_the_tcp_poses(fake_observation):
