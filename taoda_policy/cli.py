@@ -62,8 +62,9 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override one config field (JSON value), e.g. train.episodes_per_task=50; repeatable. "
                         "The run's config is named NAME+overrides")
-    p.add_argument("--encoder-from", default=None, metavar="RUN_DIR",
-                   help="reuse another run's frozen encoder and feature caches (head-only studies)")
+    p.add_argument("--encoder-from", default=None, metavar="RUN_OR_CHECKPOINT",
+                   help="reuse another run's frozen encoder and feature caches (head-only studies), or take "
+                        "a checkpoint's encoder (its caches are built for --data)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
     p = subparsers.add_parser("eval", help="offline evaluation of a checkpoint on a dataset")

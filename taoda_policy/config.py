@@ -138,6 +138,8 @@ class TrainConfig:
     pretrain_progress: bool = False  # also regress normalised trajectory time t/(T-1) in pretraining
     head_steps: int = 3000  # optimiser steps of the heads on cached features
     head_batch: int = 128  # samples per head batch
+    aux_batch: int = 0  # > 0: the router and progress head train on only this many of each batch's samples
+    #   (half the heads' compute at 256; they converge long before the DAE); 0 = the whole batch
     head_lr: float = 3e-4  # AdamW learning rate of the heads (peak, with head_lr_schedule)
     head_lr_schedule: str = "constant"  # "constant" | "cosine" (decays to 5% of head_lr at head_steps)
     state_noise_std: float = 0.0  # std of Gaussian noise on the input joint states during head training [rad]
@@ -155,6 +157,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads",
                   "pretrain_frames", "frame_stride")
+        if not isinstance(self.aux_batch, int) or isinstance(self.aux_batch, bool) or self.aux_batch < 0:
+            raise ValueError(f"aux_batch must be an int >= 0; got {self.aux_batch!r}")
         if not isinstance(self.pretrain_steps, int) or self.pretrain_steps < 0:
             raise ValueError(f"pretrain_steps must be an int >= 0; got {self.pretrain_steps!r}")
         if not (0.0 <= self.held_out_fraction < 1.0):

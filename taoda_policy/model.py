@@ -145,7 +145,8 @@ class TaoDaModel(nn.Module):
         return [*self.router.parameters(), *self.dae.parameters(), *self.progress.parameters()]
 
     def head_loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator,
-                  route_weight: float = 1.0, progress_weight: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+                  route_weight: float = 1.0, progress_weight: float = 1.0,
+                  aux_samples: int = 0) -> tuple[torch.Tensor, dict[str, float]]:
         """Loss of the heads on one batch of cached features.
 
         batch: e_full (B, N, D) unmasked E_VL; valid_full (B, N); e_route (B, N, D)
@@ -153,9 +154,12 @@ class TaoDaModel(nn.Module):
         chunk (B, 2, H, 8) absolute targets; route (B, 2) float; route_class (B,)
         int64; progress (B,) in [0, 1]. Returns (total, parts) with parts L_route,
         L_act, L_FM^L, L_FM^R (mean over samples where active), L_progress.
+        aux_samples > 0: the router and the progress head see only the batch's first
+        aux_samples samples (they are small and learn fast; the DAE is what needs the samples).
         """
-        logits = self.router(batch["e_full"], batch["valid_full"])
-        l_route = route_loss(logits, batch["route_class"])
+        k = aux_samples if 0 < aux_samples < batch["state"].shape[0] else batch["state"].shape[0]
+        logits = self.router(batch["e_full"][:k], batch["valid_full"][:k])
+        l_route = route_loss(logits, batch["route_class"][:k])
         s = self.norm_state(batch["state"])
         a = self.norm_chunk(batch["chunk"], batch["state"])
         route = batch["route"]
@@ -169,9 +173,10 @@ class TaoDaModel(nn.Module):
             # The progress head reads DiT features of the clean chunk without back-
             # propagating into the DAE: progress must not supervise an inactive tower.
             with torch.no_grad():
-                feats = self.dae.features_at(a[:, 0], a[:, 1], s[:, 0], s[:, 1], ctx, ctx_valid, route)
-            p_hat = self.progress(feats, batch["e_full"], batch["valid_full"])
-            l_prog = nn.functional.mse_loss(p_hat, batch["progress"])
+                feats = self.dae.features_at(a[:k, 0], a[:k, 1], s[:k, 0], s[:k, 1], ctx[:k], ctx_valid[:k],
+                                             route[:k])
+            p_hat = self.progress(feats, batch["e_full"][:k], batch["valid_full"][:k])
+            l_prog = nn.functional.mse_loss(p_hat, batch["progress"][:k])
             total = total + progress_weight * l_prog
             parts["L_progress"] = l_prog.item()
         return total, parts

@@ -92,7 +92,18 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
 
 
 def _reuse_encoder(src: Path, out: Path) -> None:
-    """Link another run's encoder and caches into ``out`` (the fingerprint check still guards them)."""
+    """Link another run's encoder and caches into ``out`` (the fingerprint check still guards them);
+    from a checkpoint folder (model.safetensors + config.json) take only its encoder's weights (the
+    caches are then built for this run's data)."""
+    if (src / "model.safetensors").is_file() and not (src / "encoder.safetensors").is_file():
+        dst = out / "encoder.safetensors"
+        if not dst.exists():
+            enc = {k.removeprefix("encoder."): v for k, v in load_file(str(src / "model.safetensors")).items()
+                   if k.startswith("encoder.")}
+            if not enc:
+                raise CheckpointError(f"--encoder-from {src}: model.safetensors holds no encoder weights")
+            save_file(enc, str(dst))
+        return
     for rel in ("encoder.safetensors", "cache/train.safetensors", "cache/train.safetensors.json",
                 "cache/held_out.safetensors", "cache/held_out.safetensors.json"):
         s, d = src / rel, out / rel
@@ -140,7 +151,8 @@ def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, to
         state = batch["state"].clone()
         state[..., sl] += std * torch.randn(state[..., sl].shape, generator=generator)
         batch = {**batch, "state": state}
-    loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight)
+    loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight,
+                                  config.train.aux_batch)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(model.head_parameters(), 1.0)
@@ -198,7 +210,8 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     this many steps *in this call* (the run stays resumable); show_progress: rich bars;
     encoder_from: another run's folder whose frozen encoder and feature caches this run reuses
     (head-only studies: same data, same split; the cache rows are then selected by this
-    config's tasks and episodes_per_task).
+    config's tasks and episodes_per_task), or a checkpoint folder whose encoder this run
+    takes (frozen; the caches are built for this run's data).
     """
     cfg = load(config) if isinstance(config, str) else config
     tc = cfg.train
@@ -230,7 +243,11 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     model = TaoDaModel(cfg.model)
     enc_path = out / "encoder.safetensors"
     if enc_path.is_file():
-        model.encoder.load_state_dict(load_file(str(enc_path)))
+        try:
+            model.encoder.load_state_dict(load_file(str(enc_path)))
+        except RuntimeError as exc:  # another config's encoder (e.g. --encoder-from a mismatched checkpoint)
+            raise CheckpointError(f"{enc_path}: encoder does not fit config {cfg.name!r}: "
+                                  f"{str(exc).splitlines()[0]}") from None
     else:
         _pretrain(model, cfg, ds, train_ids, show_progress)
         save_file({k: v.contiguous() for k, v in model.encoder.state_dict().items()}, str(enc_path))

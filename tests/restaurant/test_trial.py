@@ -16,7 +16,7 @@ from PIL import Image
 
 from restaurant.cli import main
 from restaurant.inspect_rrd import summarize
-from restaurant.report import PAPER_SUCCESSES, Report
+from restaurant.report import PAPER_SUCCESSES, Report, wilson_interval
 from restaurant.run import rrd_path, run_trials
 from restaurant.scenario import scenario_path
 from restaurant.trial import episode_seed
@@ -46,8 +46,9 @@ def test_cli_run_writes_report_plots_and_recordings(cli_run) -> None:
     s = d["summary"]
     assert (d["scenario"], d["seed"], s["trials"]) == ("smoke", 7, 2)
     assert s["paper"]["successes"] == PAPER_SUCCESSES
-    lo, hi = s["success_wilson95"]
-    assert 0.0 <= lo <= (s["success_rate"] or 0.0) <= hi <= 1.0
+    wins = sum(t["success"] for t in d["trials"])
+    assert s["success_rate"] == wins / 2
+    assert tuple(s["success_wilson95"]) == pytest.approx(wilson_interval(wins, 2))
     for t in d["trials"]:
         names = {r["name"] for r in t["tasks"]}
         # every task of both parties' graph ends exactly once, scored by ground truth
@@ -61,7 +62,10 @@ def test_cli_run_writes_report_plots_and_recordings(cli_run) -> None:
         # the guide and the cook are done by the expert-driven courier and arm, in physics
         guide = [r for r in t["tasks"] if r["name"] == "guide_party"]
         assert all(r["robot"].startswith("courier_") for r in guide)
-    assert 0.0 <= s["progress_handoff_fraction"] <= 1.0
+    # the fraction is the trials' progress-triggered hand-offs over all their hand-offs, and some happen
+    handoffs = sum(t["handoffs"] for t in d["trials"])
+    assert handoffs > 0
+    assert s["progress_handoff_fraction"] == pytest.approx(sum(t["handoffs_progress"] for t in d["trials"]) / handoffs)
     for png in ("gantt.png", "task_success.png"):
         im = Image.open(out / png)
         assert im.size[0] > 300 and im.size[1] > 150

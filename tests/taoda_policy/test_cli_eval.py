@@ -24,7 +24,9 @@ def test_cli_train_then_eval(tiny_dataset, tmp_path, capsys):
     m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     assert set(m["routing"]) == {"stage2_every_frame", "dair_with_progress", "dair_without_progress"}
     assert set(m["instructions"]) == {"multi", "fixed"}
-    assert 0 <= m["progress"]["mae"] <= 1
+    # every held-out frame is scored (fewer than the 1,024 cap), and the report states the same MAE
+    assert m["progress"]["samples"] == m["frames"]
+    assert f"MAE of p̂: {m['progress']['mae']:.4f}" in (tmp_path / "ev" / "metrics.md").read_text()
     for arm in ("left", "right"):
         d = m["disturbance"][arm]
         assert d is None or d["ratio"] == pytest.approx(1.0, abs=1e-6)  # Dual-Tower: isolated by construction

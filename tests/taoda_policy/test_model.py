@@ -38,7 +38,11 @@ def test_policy_shapes_from_fake_observation(variant, action_patch, fake_observa
     chunk = policy.act(obs, "pick up the bottle with your left hand")
     assert isinstance(chunk, ActionChunk)
     assert chunk.left.shape == (16, 8) and chunk.right.shape == (16, 8) and chunk.left.dtype == np.float32
-    assert chunk.route == (1, 0) and chunk.route_source == "rule" and 0.0 <= chunk.progress <= 1.0
+    assert chunk.route == (1, 0) and chunk.route_source == "rule"
+    # progress is the head's estimate from this observation, not a constant
+    other = policy.act(fake_observation(1), "pick up the bottle with your left hand")
+    assert isinstance(chunk.progress, float) and chunk.progress != other.progress
+    policy.reset()
     # inactive arm holds its current state
     np.testing.assert_array_equal(chunk.right, np.repeat(obs["right_state"][None], 16, axis=0))
     assert np.all((chunk.left[:, 7] >= 0) & (chunk.left[:, 7] <= 1))

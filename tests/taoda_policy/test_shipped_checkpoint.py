@@ -1,13 +1,59 @@
-"""The shipped checkpoint loads through the checked loader and produces chunks for a G1 observation."""
+"""The shipped checkpoints load through the checked loader and act sensibly on rendered frames.
+
+The scenario's G1 policy (`dual_tower_tcp`) is fed the frames of a recorded expert episode of
+steamer_delivery_left (a seed stream the training demonstrations never used): its route follows
+the instruction, its progress estimate is low at the start and high at the end, and its first
+chunk moves the left hand from where it is, not across the room.
+"""
 
 import numpy as np
+import pytest
 import torch
 
 from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+from taoda_policy.data import DemoDataset
 from taoda_policy.policy import TaoDaPolicy
 
+TCP_CHECKPOINT = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
 
-def test_shipped_checkpoint_acts():
+
+@pytest.fixture(scope="module")
+def steamer_episode(tmp_path_factory):
+    from restaurant.demos import record
+
+    out = tmp_path_factory.mktemp("demo")
+    record(["steamer_delivery_left"], 1, seed=12345, out=out, show_progress=False)
+    ds = DemoDataset(out)
+    assert len(ds) == 1, "the expert failed its episode"
+    return ds.episode(0)
+
+
+def _observation(ep, t: int) -> dict[str, np.ndarray]:
+    obs = {k: ep.images[k][t] for k in ("ego", "left_wrist", "right_wrist")}
+    obs["left_state"], obs["right_state"] = ep.left_state[t], ep.right_state[t]
+    obs["left_tcp"], obs["right_tcp"] = ep.tcp_state["left"][t], ep.tcp_state["right"][t]
+    return obs
+
+
+def test_task_space_checkpoint_on_a_rendered_episode(steamer_episode):
+    torch.set_num_threads(1)
+    policy = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
+    assert policy.model.cfg.action_space == "tcp"
+    ep = steamer_episode
+    frames = [t for t in range(ep.meta.length) if ep.images["ego"][t].any()]  # views are rendered every 2nd step
+    first, last = frames[0], frames[-1]
+    chunk = policy.act(_observation(ep, first), ep.meta.instruction)
+    assert chunk.space == "tcp" and chunk.left.shape == (16, 10)
+    assert tuple(chunk.route) == (1, 0) and chunk.route_source == "rule"
+    assert chunk.progress < 0.3
+    # the first chunk starts near the left hand (TCP position, torso frame [m]); the right arm holds
+    assert np.linalg.norm(chunk.left[0, :3] - ep.tcp_state["left"][first][:3]) < 0.05
+    np.testing.assert_allclose(chunk.right[:, :9], np.repeat(ep.tcp_state["right"][first][None], 16, 0), atol=1e-5)
+    policy.reset()
+    assert policy.act(_observation(ep, last), ep.meta.instruction).progress > 0.7
+
+
+def test_joint_space_checkpoint_acts():
     torch.set_num_threads(1)
     policy = TaoDaPolicy.from_checkpoint(SHIPPED_CHECKPOINT)
     assert policy.model.cfg.variant == "dual_tower"
@@ -20,4 +66,3 @@ def test_shipped_checkpoint_acts():
     assert tuple(chunk.route) == (1, 0) and chunk.route_source == "rule"
     # The inactive (right) arm holds its state.
     np.testing.assert_allclose(chunk.right[:, :7], 0.0, atol=1e-6)
-    assert 0.0 <= chunk.progress <= 1.0

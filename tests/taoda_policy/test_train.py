@@ -78,3 +78,49 @@ def test_train_on_a_task_subset(tiny_dataset, tmp_path):
     train(cfg, tiny_dataset, tmp_path, show_progress=False)
     split = json.loads((tmp_path / "split.json").read_text())
     assert split["train"] and all(ds.episodes[i].task == task for i in split["train"] + split["held_out"])
+
+
+def test_aux_batch_trains_router_and_progress_on_the_first_samples(tiny_dataset):
+    # The router and progress losses of a head step with aux_batch k are those of the batch's first k samples.
+    cfg = load("tiny_test")
+    torch.manual_seed(0)
+    model = TaoDaModel(cfg.model)
+    model.freeze_encoder()
+    ds = DemoDataset(tiny_dataset)
+    cache = build_feature_cache(model, ds, list(range(len(ds))))
+    model.set_normalization(cache["state"], cache["chunk"])
+    model.eval()
+    batch = batch_from_cache(cache, torch.arange(64))
+    head = {k: v[:16] for k, v in batch.items()}
+    with torch.no_grad():
+        _, part = model.head_loss(batch, torch.Generator().manual_seed(0), aux_samples=16)
+        _, first = model.head_loss(head, torch.Generator().manual_seed(0))
+        _, whole = model.head_loss(batch, torch.Generator().manual_seed(0))
+    assert abs(part["L_route"] - first["L_route"]) < 1e-6 and abs(part["L_progress"] - first["L_progress"]) < 1e-6
+    assert abs(part["L_route"] - whole["L_route"]) > 1e-6  # it is not the whole batch's
+    assert abs(part["L_act"] - whole["L_act"]) < 1e-6  # the DAE still sees every sample
+
+
+def test_encoder_from_a_checkpoint_takes_its_encoder_and_builds_new_caches(tiny_dataset, tmp_path):
+    first = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_steps=2, seed=5))
+    train(cfg, tiny_dataset, tmp_path / "b", show_progress=False, encoder_from=first.checkpoint)
+    a = load_checkpoint_tensors(first.checkpoint)
+    b = load_checkpoint_tensors(tmp_path / "b/checkpoint")
+    enc = [k for k in a if k.startswith("encoder.")]
+    assert enc and all(torch.equal(a[k], b[k]) for k in enc)
+    assert not (tmp_path / "b/cache/train.safetensors").is_symlink()  # built for this run, not linked
+    assert any(not torch.equal(a[k], b[k]) for k in a if k.startswith("dae."))
+
+
+def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp_path):
+    import pytest
+
+    from taoda_policy.errors import CheckpointError
+
+    first = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, vl_dim=64))
+    with pytest.raises(CheckpointError, match="encoder does not fit"):
+        train(cfg, tiny_dataset, tmp_path / "b", show_progress=False, encoder_from=first.checkpoint)
