@@ -36,13 +36,13 @@ def measure(config: str = DEFAULT_CONFIG, threads: int = 2, runs: int = 50, warm
     policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg, seed=seed)
     rng = np.random.default_rng(seed)
     obs = {k: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for k in ("ego", "left_wrist", "right_wrist")}
-    from agents.g1 import constants as GK
+    from agents.g1 import constants as g1_consts
     from agents.g1.controller import TcpKinematics
 
     kin = TcpKinematics()
     for side in ("left", "right"):
-        obs[f"{side}_state"] = np.r_[GK.ARM_HOME, 1.0].astype(np.float32)
-        obs[f"{side}_tcp"] = kin.pose(side, np.asarray(GK.ARM_HOME))
+        obs[f"{side}_state"] = np.r_[g1_consts.ARM_HOME, 1.0].astype(np.float32)
+        obs[f"{side}_tcp"] = kin.pose(side, np.asarray(g1_consts.ARM_HOME))
     times, ik_times = [], []
     for i in range(warmup + runs):
         policy.reset()  # stage 2 + both towers every call (dual route is the most work)
@@ -54,7 +54,7 @@ def measure(config: str = DEFAULT_CONFIG, threads: int = 2, runs: int = 50, warm
             # Untrained outputs are arbitrary poses; a trained chunk moves the hand ~1 cm a step (a reach
             # at 0.2 m/s), which is what is timed: the executed steps of such a track from home.
             for side in ("left", "right"):
-                q = np.asarray(GK.ARM_HOME, float)
+                q = np.asarray(g1_consts.ARM_HOME, float)
                 for k in range(1, cfg.model.exec_steps + 1):
                     q = kin.joints(side, obs[f"{side}_tcp"] + np.r_[0.01 * k, 0.0, -0.005 * k, np.zeros(6)], q)
         if i >= warmup:

@@ -177,8 +177,17 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (``PROG: error: ...``) and exit 2, like every
+    other error of the CLI; ``--help`` still prints the full usage."""
+
+    def error(self, message: str):  # type: ignore[override]
+        root = self.prog.split()[0]
+        self.exit(2, f"{root}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="restaurant", description="TAO-DA restaurant simulator")
+    p = OneLineParser(prog="restaurant", description="TAO-DA restaurant simulator")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run full-service trials; report, plots, optional Rerun recording")
     run.add_argument("scenario", nargs="?", default="default",

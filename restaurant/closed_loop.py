@@ -35,10 +35,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.g1 import constants as GK
-from agents.g1 import model as GM
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 from agents.g1.controller import TcpKinematics
-from restaurant.experts.base import EpisodeResult, Expert, run_episode
+from restaurant.episode import EpisodeResult, run_episode
+from restaurant.experts.base import Expert
 from restaurant.experts.registry import EXPERTS
 from restaurant.env import RestaurantEnv
 
@@ -95,13 +96,13 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 raise ValueError("a policy-driven episode needs its instruction (EpisodeStepper sets it)")
             self.routes: list[tuple[tuple[int, int], str, float]] = []  # per arrived chunk: route, source, progress
             label = self.task.route_label(self.params) if self.task.arm_mode is not None else (1, 1)
-            self._disturbed = [side for side, r in zip(GK.SIDES, label) if not r]  # the task's inactive arm
-            robot: GM.G1Robot = self.robot
+            self._disturbed = [side for side, r in zip(g1_consts.SIDES, label) if not r]  # the task's inactive arm
+            robot: g1_model.G1Robot = self.robot
             if cfg.condition == "random_init":
-                lo, hi = np.array(GK.ARM_RANGES).T
-                for side in GK.SIDES:
+                lo, hi = np.array(g1_consts.ARM_RANGES).T
+                for side in g1_consts.SIDES:
                     q = np.clip(robot.arm_qpos(self.env.data, side)
-                                + self.rng.uniform(-cfg.init_noise, cfg.init_noise, GK.ARM_DOF), lo, hi)
+                                + self.rng.uniform(-cfg.init_noise, cfg.init_noise, g1_consts.ARM_DOF), lo, hi)
                     self.env.data.qpos[robot.arms[side].qpos] = q
                     self.env.data.ctrl[robot.arms[side].ctrl] = q
 
@@ -119,8 +120,9 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             obs.update(self.robot.observe_proprio(d))
             if cfg.condition == "inactive_disturbance":
                 for side in self._disturbed:
-                    obs[f"{side}_state"][:7] += self.rng.normal(0.0, cfg.disturbance_std, GK.ARM_DOF).astype(np.float32)
-            for side in GK.SIDES:
+                    obs[f"{side}_state"][:7] += self.rng.normal(0.0, cfg.disturbance_std,
+                                                                g1_consts.ARM_DOF).astype(np.float32)
+            for side in g1_consts.SIDES:
                 obs[f"{side}_tcp"] = self._kin.pose(side, obs[f"{side}_state"][:7])
             if cfg.privileged:
                 from restaurant.demos import ground_truth
@@ -159,23 +161,23 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 self.routes.append((tuple(c.route), c.route_source, float(c.progress)))
             a = base_action.copy()
             hold = self.robot.hold_action(self.env.data)
-            for side in GK.SIDES:  # nothing arrived yet, or an inactive arm: keep the current targets
-                a[GM.ACTION_ARM[side]] = hold[GM.ACTION_ARM[side]]
-                a[GM.ACTION_GRIPPER[side]] = hold[GM.ACTION_GRIPPER[side]]
+            for side in g1_consts.SIDES:  # nothing arrived yet, or an inactive arm: keep the current targets
+                a[g1_model.ACTION_ARM[side]] = hold[g1_model.ACTION_ARM[side]]
+                a[g1_model.ACTION_GRIPPER[side]] = hold[g1_model.ACTION_GRIPPER[side]]
             if self._chunk is not None:
                 c = self._chunk
                 i = min(self._k - self._chunk_start, c.left.shape[0] - 1)
                 space = getattr(c, "space", "joint")
-                for side, arr, active in zip(GK.SIDES, (c.left, c.right), c.route):
+                for side, arr, active in zip(g1_consts.SIDES, (c.left, c.right), c.route):
                     if active:
                         q, g = self._arm_targets(side, arr[i], space)
-                        a[GM.ACTION_ARM[side]] = q
-                        a[GM.ACTION_GRIPPER[side]] = g
+                        a[g1_model.ACTION_ARM[side]] = q
+                        a[g1_model.ACTION_GRIPPER[side]] = g
                 if c.progress >= cfg.tau_done:
                     self._claimed = True
                     self._hold = a.copy()  # arms keep this step's targets; base and waist stop where they are
-                    self._hold[GM.ACTION_BASE] = hold[GM.ACTION_BASE]
-                    self._hold[GM.ACTION_LIFT] = hold[GM.ACTION_LIFT]
+                    self._hold[g1_model.ACTION_BASE] = hold[g1_model.ACTION_BASE]
+                    self._hold[g1_model.ACTION_LIFT] = hold[g1_model.ACTION_LIFT]
             self._k += 1
             return a
 

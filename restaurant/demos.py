@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.g1 import constants as GK
-from agents.g1 import model as GM
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 from agents.g1.controller import TcpKinematics, world_to_base
 from restaurant.env import EnvConfig, RestaurantEnv
+from restaurant.episode import EpisodeResult, run_episode
 from restaurant.errors import RestaurantError
-from restaurant.experts.base import EpisodeResult, run_episode
 from restaurant.experts.registry import EXPERTS
 from restaurant.tasks.registry import load as load_task
 from taoda_policy.constants import TASK_NAMES
@@ -72,7 +72,7 @@ def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray
     Per prop slot: position [m] and (cos, sin) of its yaw relative to the base; then the left and
     right TCP positions [m]. Frame: the base frame raised by the waist lift (the arms' IK frame).
     """
-    robot: GM.G1Robot = env.robots[rid]
+    robot: g1_model.G1Robot = env.robots[rid]
     d = env.data
     base, lift = robot.base_pose(d), robot.torso_lift(d)
     out = []
@@ -87,7 +87,7 @@ def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray
         p, r = world_to_base(base, pos, rot, lift)
         yaw = float(np.arctan2(r[1, 0], r[0, 0]))
         out.append(np.r_[p, np.cos(yaw), np.sin(yaw)])
-    for s in GK.SIDES:
+    for s in g1_consts.SIDES:
         out.append(world_to_base(base, d.site_xpos[robot.grippers[s].tcp_site_id], None, lift)[0])
     return np.concatenate(out).astype(np.float32)
 
@@ -107,7 +107,7 @@ class _Recorder:
         return cls({k: [] for k in keys}, kin)
 
     def __call__(self, env: RestaurantEnv, rid: str, action: np.ndarray, expert, k: int) -> None:
-        robot: GM.G1Robot = env.robots[rid]
+        robot: g1_model.G1Robot = env.robots[rid]
         d = env.data
         if k % IMAGE_EVERY == 0 or not self.steps["ego"]:
             views = env.render_views(rid)
@@ -115,9 +115,9 @@ class _Recorder:
             views = {v: self.steps[v][-1] for v in ("ego", "left_wrist", "right_wrist")}
         for view, img in views.items():
             self.steps[view].append(img)
-        for side in GK.SIDES:
+        for side in g1_consts.SIDES:
             state = robot.arm_state(d, side)
-            target = np.r_[action[GM.ACTION_ARM[side]], action[GM.ACTION_GRIPPER[side]]].astype(np.float32)
+            target = np.r_[action[g1_model.ACTION_ARM[side]], action[g1_model.ACTION_GRIPPER[side]]].astype(np.float32)
             self.steps[f"{side}_state"].append(state)
             self.steps[f"{side}_action"].append(target)
             self.steps[f"{side}_tcp_state"].append(self.kin.pose(side, state[:7]))
@@ -142,12 +142,13 @@ class DartNoise:
     def __init__(self, std: float, seed: int, a: float = 0.9) -> None:
         self.std, self.a = std, a
         self.rng = np.random.default_rng([seed, 11])
-        self.n = {side: np.zeros(GK.ARM_DOF) for side in GK.SIDES}
+        self.n = {side: np.zeros(g1_consts.ARM_DOF) for side in g1_consts.SIDES}
 
     def __call__(self, action: np.ndarray, k: int) -> np.ndarray:
-        for side in GK.SIDES:
-            self.n[side] = self.a * self.n[side] + np.sqrt(1 - self.a ** 2) * self.std * self.rng.normal(size=GK.ARM_DOF)
-            action[GM.ACTION_ARM[side]] += self.n[side]
+        for side in g1_consts.SIDES:
+            self.n[side] = (self.a * self.n[side]
+                            + np.sqrt(1 - self.a ** 2) * self.std * self.rng.normal(size=g1_consts.ARM_DOF))
+            action[g1_model.ACTION_ARM[side]] += self.n[side]
         return action
 
 

@@ -19,10 +19,10 @@ import mujoco
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from restaurant import robots as R
+from restaurant import robots as robot_types
 from restaurant.errors import ScenarioError
-from worlds import constants as WC
-from agents.arm import constants as AK
+from worlds import constants as world_consts
+from agents.arm import constants as arm_consts
 from worlds.guests import GuestPlan, route_to_seat
 from worlds.layout import Layout, default_layout
 from worlds.scene import RobotMount, build_restaurant, rest_qpos, sample_placements
@@ -53,8 +53,8 @@ class EnvConfig:
         if len(set(ids)) != len(ids):
             raise ScenarioError(f"robots: duplicate robot ids in {ids}")
         for rid, rtype in self.robots:
-            if rtype not in R.ROBOT_TYPES:
-                R.load(rtype)
+            if rtype not in robot_types.ROBOT_TYPES:
+                robot_types.load(rtype)
             if not rid or "/" in rid:
                 raise ScenarioError(f"robots: robot id {rid!r} must be non-empty and contain no '/'")
         if not 0.002 <= self.control_dt <= 1.0:
@@ -83,9 +83,9 @@ class RestaurantEnv(ParallelEnv):
         cfg = self.config
         self.possible_agents = [rid for rid, _ in cfg.robots]
         self.agents: list[str] = []
-        types = {rid: R.load(rtype) for rid, rtype in cfg.robots}
+        types = {rid: robot_types.load(rtype) for rid, rtype in cfg.robots}
         self._types = {rid: rtype for rid, rtype in cfg.robots}
-        self._poses = R.start_poses(cfg.layout, list(cfg.robots))
+        self._poses = robot_types.start_poses(cfg.layout, list(cfg.robots))
         # Mobile robots are mounted at the origin: their planar joints then read world
         # coordinates, and reset() puts them at their start pose through qpos.
         mounts = tuple(RobotMount(rid, types[rid].build(), types[rid].root_body,
@@ -189,7 +189,7 @@ class RestaurantEnv(ParallelEnv):
             pos, yaw = self._poses[rid]
             robot = self.robots[rid]
             if self._types[rid] == "arm":
-                robot.set_joint_state(self.data, np.array(AK.HOME_QPOS), 1.0)
+                robot.set_joint_state(self.data, np.array(arm_consts.HOME_QPOS), 1.0)
             elif self._types[rid] == "g1":
                 robot.home(self.model, self.data, (pos[0], pos[1], yaw))
             else:
@@ -255,8 +255,8 @@ class RestaurantEnv(ParallelEnv):
     def render_views(self, rid: str) -> dict[str, np.ndarray]:
         """The three (64, 64, 3) uint8 policy views of G1 ``rid``, rendered without shadows."""
         if self._policy_renderer is None:
-            from agents.g1 import constants as GK
-            w, h = GK.POLICY_RESOLUTION
+            from agents.g1 import constants as g1_consts
+            w, h = g1_consts.POLICY_RESOLUTION
             # Coarser tessellation and no multisampling for 64 px views: software rendering
             # cost grows with drawn triangles. The context copies these at creation, so the
             # model's settings are restored for the overview renderer.
@@ -277,7 +277,7 @@ class RestaurantEnv(ParallelEnv):
             out[view] = r.render().copy()
         return out
 
-    def render(self, camera: str = WC.OVERVIEW_CAMERA) -> np.ndarray | None:
+    def render(self, camera: str = world_consts.OVERVIEW_CAMERA) -> np.ndarray | None:
         """Overview picture (H, W, 3) uint8 with shadows, from ``camera``."""
         if self.render_mode is None:
             return None

@@ -1,10 +1,14 @@
 """One task episode, stepped one control tick at a time.
 
-:class:`EpisodeStepper` is the loop of :func:`restaurant.experts.base.run_episode` turned
-inside out, so that a caller can interleave many episodes with other work (the full-service
-trial steps each working robot's episode between scheduler ticks). Construction resets the
-env, resolves the task's parameters, builds and sets up the expert (or a policy-driven
-expert); :meth:`step` runs one control tick; :meth:`result` scores the episode.
+:func:`run_episode` resets the env, runs the expert, updates the task's counters (the tea
+stream), checks the task's failure and success predicates every tick, and returns one
+:class:`EpisodeResult`. ``on_step`` receives every tick (for demonstration recording).
+
+:class:`EpisodeStepper` is the loop of :func:`run_episode` turned inside out, so that a
+caller can interleave many episodes with other work (the full-service trial steps each
+working robot's episode between scheduler ticks). Construction resets the env, resolves the
+task's parameters, builds and sets up the expert (or a policy-driven expert); :meth:`step`
+runs one control tick; :meth:`result` scores the episode.
 
 Two ways to end, chosen by ``stop_on_failure``:
 
@@ -19,17 +23,53 @@ A physics failure (``env.failure``) or an expert error always ends the episode.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
-from restaurant.tasks.base import TaskState
+from restaurant.experts.base import Expert, ExpertError
+from restaurant.tasks.base import TaskSpec, TaskState
 from restaurant.tasks.registry import load as load_task
 
 SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
 INSTRUCTION_STREAM = 7  # the episode's instruction is drawn from default_rng([seed, INSTRUCTION_STREAM])
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Outcome of one expert episode."""
+
+    task: str
+    seed: int
+    params: dict
+    robot: str
+    success: bool
+    reason: str  # "success", a failure predicate's reason, "timeout", "expert: ...", "physics: ..."
+    steps: int  # control ticks run
+    sim_time: float  # [s]
+    instruction: str
+    route: tuple[int, int] | None  # G1 tasks: [r_L, r_R]
+
+
+def sample_params(task: TaskSpec, rng: np.random.Generator) -> dict[str, Any]:
+    """Episode parameters drawn uniformly from each parameter's choices (variety for demos)."""
+    return {p.name: p.choices[int(rng.integers(len(p.choices)))] for p in task.params}
+
+
+def pick_robot(env: RestaurantEnv, task: TaskSpec, params: Mapping[str, Any]) -> str:
+    """The robot that performs ``task``: the one named by a robot parameter, else the first capable one."""
+    types = dict(env.config.robots)
+    for key in ("courier", "arm"):
+        # A G1 task may name a courier as its hand-off partner: that one does not perform it.
+        if key in params and types.get(str(params[key])) in task.robot_types:
+            return str(params[key])
+    for rid, rtype in env.config.robots:
+        if rtype in task.robot_types:
+            return rid
+    raise ExpertError(f"task {task.name}: no robot of type {task.robot_types} in the scenario")
 
 
 class EpisodeStepper:
@@ -52,8 +92,6 @@ class EpisodeStepper:
                  params: Mapping[str, Any] | None = None, robot_id: str | None = None,
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
                  perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> None:
-        from restaurant.experts.base import pick_robot, sample_params  # base imports this module
-
         self.env, self.task_name, self.seed = env, task_name, int(seed)
         self.task = task = load_task(task_name)
         rng = np.random.default_rng(seed)
@@ -131,8 +169,17 @@ class EpisodeStepper:
     def sim_time(self) -> float:
         return self.k * self.dt
 
-    def result(self):  # -> restaurant.experts.base.EpisodeResult
-        from restaurant.experts.base import EpisodeResult
-
+    def result(self) -> EpisodeResult:
         return EpisodeResult(self.task_name, self.seed, dict(self.params), self.robot_id, self.success, self.reason,
                              self.k, self.k * self.dt, self.instruction, self.route)
+
+
+def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[Expert],
+                params: Mapping[str, Any] | None = None,
+                on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None,
+                perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> EpisodeResult:
+    """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
+    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step, perturb=perturb)
+    while not ep.step():
+        pass
+    return ep.result()

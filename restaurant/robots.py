@@ -13,7 +13,7 @@ from typing import Callable
 import mujoco
 
 from restaurant.errors import ScenarioError
-from worlds import constants as WC
+from worlds import constants as world_consts
 from worlds.layout import Layout
 
 
@@ -29,21 +29,23 @@ class RobotType:
 
 
 def _g1() -> RobotType:
-    from agents.g1 import constants as K
-    from agents.g1 import model as M
-    return RobotType("g1", M.build, K.ROOT_BODY, lambda m, p, dt: M.G1Robot(m, p, control_dt=dt), True)
+    from agents.g1 import constants as g1_consts
+    from agents.g1 import model as g1_model
+    return RobotType("g1", g1_model.build, g1_consts.ROOT_BODY,
+                     lambda m, p, dt: g1_model.G1Robot(m, p, control_dt=dt), True)
 
 
 def _courier() -> RobotType:
-    from agents.courier import constants as K
-    from agents.courier import model as M
-    return RobotType("courier", M.build, K.ROOT_BODY, lambda m, p, dt: M.CourierRobot(m, p), True)
+    from agents.courier import constants as courier_consts
+    from agents.courier import model as courier_model
+    return RobotType("courier", courier_model.build, courier_consts.ROOT_BODY,
+                     lambda m, p, dt: courier_model.CourierRobot(m, p), True)
 
 
 def _arm() -> RobotType:
-    from agents.arm import constants as K
-    from agents.arm import model as M
-    return RobotType("arm", M.build, K.ROOT_BODY, lambda m, p, dt: M.ArmRobot(m, p), False)
+    from agents.arm import constants as arm_consts
+    from agents.arm import model as arm_model
+    return RobotType("arm", arm_model.build, arm_consts.ROOT_BODY, lambda m, p, dt: arm_model.ArmRobot(m, p), False)
 
 
 ROBOT_TYPES: dict[str, Callable[[], RobotType]] = {"g1": _g1, "courier": _courier, "arm": _arm}
@@ -66,7 +68,8 @@ def start_poses(layout: Layout, robots: list[tuple[str, str]]) -> dict[str, tupl
     (G1) or the charging docks (couriers); station arms take the layout's arm mounts in order.
     """
     out = {}
-    g1_spots = [layout.counter(WC.TEA_BAR).approach_point(), layout.counter(WC.PASS_COUNTER).approach_point()]
+    g1_spots = [layout.counter(world_consts.TEA_BAR).approach_point(),
+                layout.counter(world_consts.PASS_COUNTER).approach_point()]
     docks = list(layout.docks)
     mounts = list(layout.arm_mounts)
     for robot_id, rtype in robots:

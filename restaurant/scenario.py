@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, Stri
 from restaurant.errors import ScenarioError
 from scheduler.config import MAX_ROBOTS, MAX_TIME_S, TABLE_PLACEHOLDER, ServiceConfig, check_service_data, quote
 from scheduler.errors import SchedulerConfigError
-from worlds import constants as WC
+from worlds import constants as world_consts
 from worlds.layout import Layout, default_layout
 
 ROBOT_TYPES = ("arm", "courier", "g1")  # sorted: messages list them in this order
@@ -215,15 +215,15 @@ def floor_plan_stations(layout: Layout | None = None) -> dict[str, tuple[float, 
     (these points), or pin points explicitly (a mapping name -> [x, y]).
     """
     layout = layout or default_layout()
-    out: dict[str, tuple[float, float]] = {WC.ENTRANCE: layout.entrance_point}
+    out: dict[str, tuple[float, float]] = {world_consts.ENTRANCE: layout.entrance_point}
     for i, t in enumerate(layout.tables):
         x, y, _ = t.service_pose()
-        out[WC.table_body(i)] = (x, y)
+        out[world_consts.table_body(i)] = (x, y)
     for c in layout.counters:
         x, y, _ = c.approach_point()
         out[c.name] = (x, y)
     for i, (x, y, _) in enumerate(layout.docks):
-        out[WC.dock_site(i)] = (x, y)
+        out[world_consts.dock_site(i)] = (x, y)
     return {k: (round(float(x), 4), round(float(y), 4)) for k, (x, y) in out.items()}
 
 

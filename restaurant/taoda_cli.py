@@ -123,7 +123,9 @@ def _closed_loop(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from taoda_policy.cli import add_subcommands
 
-    p = argparse.ArgumentParser(prog="taoda", description="TAO-DA: demonstrations, training, evaluation")
+    from restaurant.cli import OneLineParser
+
+    p = OneLineParser(prog="taoda", description="TAO-DA: demonstrations, training, evaluation")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demos", help="record scripted-expert demonstrations of G1 tasks (resumable)")
     d.add_argument("--task", default="all", help="task name, comma-separated names, or 'all' (every G1 task with an expert)")

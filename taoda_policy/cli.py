@@ -24,7 +24,10 @@ def _train(args: argparse.Namespace) -> int:
 
     cfg = with_overrides(load(args.config), args.set) if args.set else args.config
     r = train(cfg, args.data, args.out, stop_after=args.stop_after, show_progress=not args.no_progress,
-              encoder_from=args.encoder_from)
+              encoder_from=args.encoder_from, encoder_only=args.encoder_only)
+    if args.encoder_only:
+        print(f"encoder: {Path(args.out) / 'encoder.safetensors'}")
+        return 0
     print(f"step {r.step}, {r.samples_per_s:.0f} samples/s; checkpoint: {r.checkpoint if r.checkpoint.exists() else 'not yet (resume to finish)'}")
     return 0
 
@@ -62,9 +65,11 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override one config field (JSON value), e.g. train.episodes_per_task=50; repeatable. "
                         "The run's config is named NAME+overrides")
-    p.add_argument("--encoder-from", default=None, metavar="RUN_OR_CHECKPOINT",
+    p.add_argument("--encoder-from", default=None, metavar="RUN|CHECKPOINT|ENCODER_FILE",
                    help="reuse another run's frozen encoder and feature caches (head-only studies), or take "
-                        "a checkpoint's encoder (its caches are built for --data)")
+                        "the encoder of a checkpoint or an encoder.safetensors (caches built for --data)")
+    p.add_argument("--encoder-only", action="store_true",
+                   help="stop once the pretrained encoder is saved (OUT/encoder.safetensors)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
     p = subparsers.add_parser("eval", help="offline evaluation of a checkpoint on a dataset")

@@ -136,8 +136,14 @@ class TrainConfig:
     pretrain_batch: int = 64  # frames per pretraining batch
     pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
     pretrain_progress: bool = False  # also regress normalised trajectory time t/(T-1) in pretraining
+    pretrain_relative: bool = False  # also regress each prop's offset from each TCP, squashed (tanh of offset / 5 cm):
+    #   most precise where a grasp needs it (needs the G1 demos' 21-number target layout)
+    pretrain_lr_schedule: str = "constant"  # "constant" | "cosine" (to 5% of pretrain_lr at pretrain_steps)
+    pretrain_shift: int = 0  # random shift of each view by up to this many pixels in pretraining (0 = none)
     head_steps: int = 3000  # optimiser steps of the heads on cached features
     head_batch: int = 128  # samples per head batch
+    balance_tasks: bool = False  # draw each head sample's task uniformly, then a frame of it (short tasks such as
+    #   bottle_grasping, ~100 steps, are otherwise seen a quarter as often as ~350-step ones); False = uniform frames
     aux_batch: int = 0  # > 0: the router and progress head train on only this many of each batch's samples
     #   (half the heads' compute at 256; they converge long before the DAE); 0 = the whole batch
     head_lr: float = 3e-4  # AdamW learning rate of the heads (peak, with head_lr_schedule)
@@ -157,6 +163,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _positive(self, "pretrain_batch", "head_steps", "head_batch", "val_every", "checkpoint_every", "threads",
                   "pretrain_frames", "frame_stride")
+        if not isinstance(self.balance_tasks, bool):
+            raise ValueError(f"balance_tasks must be a bool; got {self.balance_tasks!r}")
         if not isinstance(self.aux_batch, int) or isinstance(self.aux_batch, bool) or self.aux_batch < 0:
             raise ValueError(f"aux_batch must be an int >= 0; got {self.aux_batch!r}")
         if not isinstance(self.pretrain_steps, int) or self.pretrain_steps < 0:
@@ -166,6 +174,14 @@ class TrainConfig:
         for n in ("pretrain_lr", "head_lr"):
             if not getattr(self, n) > 0:
                 raise ValueError(f"{n} must be > 0; got {getattr(self, n)}")
+        if not isinstance(self.pretrain_relative, bool):
+            raise ValueError(f"pretrain_relative must be a bool; got {self.pretrain_relative!r}")
+        if self.pretrain_lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"pretrain_lr_schedule must be one of {list(LR_SCHEDULES)}; "
+                             f"got {self.pretrain_lr_schedule!r}")
+        if not isinstance(self.pretrain_shift, int) or isinstance(self.pretrain_shift, bool) or not (
+                0 <= self.pretrain_shift <= 8):
+            raise ValueError(f"pretrain_shift must be an int in [0, 8]; got {self.pretrain_shift!r}")
         if not isinstance(self.pretrain_progress, bool):
             raise ValueError(f"pretrain_progress must be a bool; got {self.pretrain_progress!r}")
         if not isinstance(self.episodes_per_task, int) or self.episodes_per_task < 0:
@@ -245,17 +261,24 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
-def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = 16000) -> TaoDaConfig:
+HEAD_STEPS_TCP = 60000
+"""Head steps of the task-space recipe."""
+
+
+def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = HEAD_STEPS_TCP) -> TaoDaConfig:
     # The task-space recipe (README: "Training TAO-DA"): TCP-pose actions turned into joints by the
     # robot's IK, MLP DAE towers on cached features of an encoder pretrained to localise the task's
     # props (from E_VL), instructions never truncated (the longest G1 instruction is 18 words).
+    # Heads: many passes over the data (FACTS: a light head must see the data hundreds of times),
+    # tasks drawn equally often, the router and progress head on a quarter of each batch, two threads.
     return TaoDaConfig(
         name=name,
         model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
                           pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3),
         train=TrainConfig(pretrain_steps=2500, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
                           head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",
-                          val_every=1000, checkpoint_every=1000, threads=1, tasks=tasks),
+                          balance_tasks=True, aux_batch=64, val_every=2000, checkpoint_every=2000, threads=2,
+                          tasks=tasks),
     )
 
 

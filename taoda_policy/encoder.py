@@ -18,6 +18,8 @@ result is frozen and its features cached (`taoda_policy.features`).
 
 from __future__ import annotations
 
+import math
+
 from typing import Callable, Protocol
 
 import numpy as np
@@ -183,6 +185,8 @@ def pretrain_encoder(
     weight_decay: float = 1e-4,
     on_step: Callable[[int, float], None] | None = None,
     from_vl: bool = False,
+    lr_schedule: str = "constant",
+    shift: int = 0,
 ) -> list[float]:
     """Pretrain `encoder` on rendered frames, then freeze it (requires_grad False, eval).
 
@@ -192,8 +196,10 @@ def pretrain_encoder(
     visual tokens after per-dimension standardisation (MSE); task_ids: (N,) int64 task
     ids classified from mean-pooled E_VL (cross-entropy). At least one of targets /
     task_ids is required. from_vl: regress the targets from E_VL's visual tokens instead of V,
-    so that the fused features the DAE reads are the ones trained to localise. Returns the
-    per-step total loss.
+    so that the fused features the DAE reads are the ones trained to localise. lr_schedule
+    "cosine" decays the rate to 5% of lr at the last step; shift > 0 moves each view by a random
+    whole number of pixels in [-shift, shift] per axis (edge-padded), a different shift per view
+    and frame. Returns the per-step total loss.
     """
     if targets is None and task_ids is None:
         raise ValueError("pretrain_encoder needs targets or task_ids")
@@ -223,8 +229,14 @@ def pretrain_encoder(
     ids_t, mask_t = torch.as_tensor(text_ids), torch.as_tensor(text_mask)
     losses: list[float] = []
     for step in range(steps):
+        if lr_schedule == "cosine":
+            for group in opt.param_groups:
+                group["lr"] = lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * step / max(1, steps))))
         idx = torch.randint(0, n, (min(batch_size, n),), generator=g)
-        vis = encoder.visual_tokens(frames_t[idx])
+        batch = frames_t[idx]
+        if shift:
+            batch = shift_views(batch, shift, g)
+        vis = encoder.visual_tokens(batch)
         loss = torch.zeros(())
         e, valid = encoder.fuse(vis, ids_t[idx], mask_t[idx]) if (from_vl or "task" in heads) else (None, None)
         if "target" in heads:
@@ -241,6 +253,20 @@ def pretrain_encoder(
             on_step(step, losses[-1])
     freeze(encoder)
     return losses
+
+
+def shift_views(frames: torch.Tensor, shift: int, generator: torch.Generator) -> torch.Tensor:
+    """(B, V, H, W, C) uint8 views, each moved by its own random (dy, dx) in [-shift, shift] pixels,
+    the border repeated (the random-shift augmentation of DrQ and Diffusion Policy)."""
+    b, v, h, w, c = frames.shape
+    padded = torch.nn.functional.pad(frames.permute(0, 1, 4, 2, 3).reshape(b * v, c, h, w).float(),
+                                     (shift, shift, shift, shift), mode="replicate")
+    off = torch.randint(0, 2 * shift + 1, (b * v, 2), generator=generator)
+    rows = off[:, :1] + torch.arange(h)[None]  # (B·V, H)
+    cols = off[:, 1:] + torch.arange(w)[None]  # (B·V, W)
+    k = torch.arange(b * v)[:, None, None]
+    out = padded.permute(0, 2, 3, 1)[k, rows[:, :, None], cols[:, None, :]]  # (B·V, H, W, C)
+    return out.reshape(b, v, h, w, c).to(frames.dtype)
 
 
 def freeze(module: nn.Module) -> None:

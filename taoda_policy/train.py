@@ -55,6 +55,25 @@ def _progress(show: bool) -> Progress:
                     TextColumn("{task.fields[info]}"), disable=not show, transient=False)
 
 
+G1_TARGET_SLOTS = 3
+"""Prop slots in the G1 demonstrations' targets: per slot xyz [m] + cos, sin of yaw; then the left and
+right TCP xyz [m], all in the torso frame (``restaurant.demos.ground_truth``, 21 numbers)."""
+RELATIVE_SCALE_M = 0.05
+"""Offsets from a TCP are squashed as tanh(offset / this): linear within a few cm, saturated far away."""
+
+
+def relative_targets(targets: np.ndarray) -> np.ndarray:
+    """(N, 21) G1 targets → (N, 18): tanh((prop_j − TCP_s) / 5 cm) for each prop slot j and arm s (xyz)."""
+    k = 5 * G1_TARGET_SLOTS + 6
+    if targets.ndim != 2 or targets.shape[1] != k:
+        raise DatasetError(f"relative pretraining targets need the G1 demonstrations' {k}-number targets; "
+                           f"got shape {targets.shape}")
+    tcps = [targets[:, 5 * G1_TARGET_SLOTS + 3 * s:5 * G1_TARGET_SLOTS + 3 * s + 3] for s in range(2)]
+    out = [np.tanh((targets[:, 5 * j:5 * j + 3] - tcp) / RELATIVE_SCALE_M) for tcp in tcps
+           for j in range(G1_TARGET_SLOTS)]
+    return np.concatenate(out, axis=1).astype(np.float32)
+
+
 def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids: list[int], show: bool) -> list[float]:
     rng = np.random.default_rng([config.train.seed, 1])
     per_ep = max(1, config.train.pretrain_frames // max(1, len(train_ids)))
@@ -72,6 +91,10 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
         # (the object sits in front of the base in both); a frozen encoder that cannot, makes
         # the heads confuse "about to start" with "finished, hold still".
         tgt = [ep.targets[pick]] if ep.targets is not None else []
+        if config.train.pretrain_relative:
+            if ep.targets is None:
+                raise DatasetError("train.pretrain_relative needs the dataset's ground-truth targets")
+            tgt.append(relative_targets(ep.targets[pick]))
         if config.train.pretrain_progress:
             tgt.append(ep.progress[pick, None])
         if tgt:
@@ -88,20 +111,24 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
             np.concatenate(targets) if targets else None, np.concatenate(tasks), len(TASK_NAMES),
             steps=config.train.pretrain_steps, batch_size=config.train.pretrain_batch, lr=config.train.pretrain_lr,
             seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step,
-            from_vl=config.model.pretrain_from_vl)
+            from_vl=config.model.pretrain_from_vl, lr_schedule=config.train.pretrain_lr_schedule,
+            shift=config.train.pretrain_shift)
 
 
 def _reuse_encoder(src: Path, out: Path) -> None:
     """Link another run's encoder and caches into ``out`` (the fingerprint check still guards them);
-    from a checkpoint folder (model.safetensors + config.json) take only its encoder's weights (the
-    caches are then built for this run's data)."""
-    if (src / "model.safetensors").is_file() and not (src / "encoder.safetensors").is_file():
-        dst = out / "encoder.safetensors"
+    from an encoder file (a run's encoder.safetensors) or a checkpoint folder (model.safetensors +
+    config.json) take only the encoder's weights: the caches are then built for this run's data."""
+    dst = out / "encoder.safetensors"
+    if src.is_file() or ((src / "model.safetensors").is_file() and not (src / "encoder.safetensors").is_file()):
         if not dst.exists():
-            enc = {k.removeprefix("encoder."): v for k, v in load_file(str(src / "model.safetensors")).items()
-                   if k.startswith("encoder.")}
+            if src.is_file():
+                enc = load_file(str(src))
+            else:
+                enc = {k.removeprefix("encoder."): v for k, v in load_file(str(src / "model.safetensors")).items()
+                       if k.startswith("encoder.")}
             if not enc:
-                raise CheckpointError(f"--encoder-from {src}: model.safetensors holds no encoder weights")
+                raise CheckpointError(f"--encoder-from {src}: holds no encoder weights")
             save_file(enc, str(dst))
         return
     for rel in ("encoder.safetensors", "cache/train.safetensors", "cache/train.safetensors.json",
@@ -112,6 +139,25 @@ def _reuse_encoder(src: Path, out: Path) -> None:
         if not d.exists():
             d.parent.mkdir(parents=True, exist_ok=True)
             d.symlink_to(s.resolve())
+
+
+def sample_weights(cache: FeatureCache, balance_tasks: bool) -> torch.Tensor | None:
+    """Cumulative sampling weights of the cache's rows (None = uniform): with ``balance_tasks`` each task
+    is drawn equally often, and a row uniformly within its task."""
+    if not balance_tasks:
+        return None
+    task = cache["task"]
+    _, inverse, counts = torch.unique(task, return_inverse=True, return_counts=True)
+    w = 1.0 / counts[inverse].double()
+    return torch.cumsum(w / w.sum(), 0)
+
+
+def draw_rows(n: int, batch: int, cumulative: torch.Tensor | None, generator: torch.Generator) -> torch.Tensor:
+    """``batch`` row indices in [0, n): uniform, or by the cumulative weights of `sample_weights`."""
+    if cumulative is None:
+        return torch.randint(0, n, (batch,), generator=generator)
+    u = torch.rand(batch, generator=generator, dtype=torch.float64)
+    return torch.searchsorted(cumulative, u).clamp_max(n - 1)
 
 
 def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimizer:
@@ -203,15 +249,18 @@ def _load_train_state(out: Path, opt: torch.optim.Optimizer, gens: dict[str, tor
 
 
 def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Path, *, stop_after: int | None = None,
-          show_progress: bool = True, encoder_from: str | Path | None = None) -> TrainResult:
+          show_progress: bool = True, encoder_from: str | Path | None = None,
+          encoder_only: bool = False) -> TrainResult:
     """Train TAO-DA on the dataset at `dataset_dir`, writing into `out_dir` (resumable).
 
     config: a registry name or a `TaoDaConfig`; stop_after: stop the heads stage after
     this many steps *in this call* (the run stays resumable); show_progress: rich bars;
     encoder_from: another run's folder whose frozen encoder and feature caches this run reuses
     (head-only studies: same data, same split; the cache rows are then selected by this
-    config's tasks and episodes_per_task), or a checkpoint folder whose encoder this run
-    takes (frozen; the caches are built for this run's data).
+    config's tasks and episodes_per_task), or an encoder file / checkpoint folder whose encoder
+    this run takes (frozen; the caches are built for this run's data); encoder_only: stop once
+    the pretrained encoder is saved (`out/encoder.safetensors`: a recipe may pretrain on a subset
+    of the data and train the heads on all of it).
     """
     cfg = load(config) if isinstance(config, str) else config
     tc = cfg.train
@@ -251,6 +300,8 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     else:
         _pretrain(model, cfg, ds, train_ids, show_progress)
         save_file({k: v.contiguous() for k, v in model.encoder.state_dict().items()}, str(enc_path))
+    if encoder_only:
+        return TrainResult(out / "checkpoint", 0, 0.0, [])
     model.freeze_encoder()
 
     fp = encoder_fingerprint(model)
@@ -280,12 +331,13 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
         model.load_state_dict(last.state_dict())
         step, history = _load_train_state(out, opt, gens)
     n = tr["state"].shape[0]
+    cumulative = sample_weights(tr, tc.balance_tasks)
     end = tc.head_steps if stop_after is None else min(tc.head_steps, step + stop_after)
     t0, s0 = time.perf_counter(), step
     with _progress(show_progress) as bar:
         task = bar.add_task("train heads", total=tc.head_steps, completed=step, info="")
         while step < end:
-            idx = torch.randint(0, n, (tc.head_batch,), generator=gens["batch"])
+            idx = draw_rows(n, tc.head_batch, cumulative, gens["batch"])
             parts = head_step(model, opt, batch_from_cache(tr, idx), gens["flow"], cfg, step)
             step += 1
             bar.update(task, advance=1, info=f"loss {parts['loss']:.4f}")

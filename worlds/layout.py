@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from worlds import constants as C
+from worlds import constants as world_consts
 
 
 class LayoutError(ValueError):
@@ -83,8 +83,8 @@ class CounterSpec:
     approach_distance: float = 0.42  # base centre of a robot working at the counter, from its edge [m]
 
     def __post_init__(self) -> None:
-        if self.name not in C.COUNTER_STATIONS:
-            raise LayoutError(f"unknown station {self.name!r}; expected one of {C.COUNTER_STATIONS}")
+        if self.name not in world_consts.COUNTER_STATIONS:
+            raise LayoutError(f"unknown station {self.name!r}; expected one of {world_consts.COUNTER_STATIONS}")
         if self.half_x <= 0 or self.half_y <= 0:
             raise LayoutError(f"station {self.name}: half extents must be positive")
         if not 0.6 <= self.height <= 1.2:
@@ -113,11 +113,11 @@ class Layout:
         TableSpec(-0.3, -1.7),
     )
     counters: tuple[CounterSpec, ...] = (
-        CounterSpec(C.PASS_COUNTER, 2.3, 0.0, 0.3, 1.0, height=0.9, approach_yaw=math.pi),
-        CounterSpec(C.KITCHEN_0, 4.3, 2.6, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
-        CounterSpec(C.KITCHEN_1, 4.3, -0.2, 0.9, 0.35, height=0.9, approach_yaw=math.pi / 2),
-        CounterSpec(C.TEA_BAR, 1.2, 3.35, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
-        CounterSpec(C.DISH_RETURN, 3.6, -3.35, 0.7, 0.35, height=0.85, approach_yaw=math.pi / 2),
+        CounterSpec(world_consts.PASS_COUNTER, 2.3, 0.0, 0.3, 1.0, height=0.9, approach_yaw=math.pi),
+        CounterSpec(world_consts.KITCHEN_0, 4.3, 2.6, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
+        CounterSpec(world_consts.KITCHEN_1, 4.3, -0.2, 0.9, 0.35, height=0.9, approach_yaw=math.pi / 2),
+        CounterSpec(world_consts.TEA_BAR, 1.2, 3.35, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
+        CounterSpec(world_consts.DISH_RETURN, 3.6, -3.35, 0.7, 0.35, height=0.85, approach_yaw=math.pi / 2),
     )
     docks: tuple[tuple[float, float, float], ...] = (  # (x, y, yaw) charging dock poses
         (-5.0, -3.3, math.pi / 2),
@@ -126,8 +126,8 @@ class Layout:
         (-1.4, -3.3, math.pi / 2),
     )
     arm_mounts: tuple[tuple[str, float, float, float], ...] = (  # (station, dx, dy, yaw) arm bases on counters
-        (C.KITCHEN_0, 0.0, 0.05, -math.pi / 2),
-        (C.TEA_BAR, 0.0, 0.05, -math.pi / 2),
+        (world_consts.KITCHEN_0, 0.0, 0.05, -math.pi / 2),
+        (world_consts.TEA_BAR, 0.0, 0.05, -math.pi / 2),
     )
 
     def __post_init__(self) -> None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from worlds import props as P
+from worlds import props
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class PourConfig:
 def rim_centre(data: mujoco.MjData, cup_body: int) -> np.ndarray:
     """Centre of a cup's opening (3,) [m]: the body origin is the bottom centre, so a tilted
     cup's opening is offset along its axis."""
-    return data.xpos[cup_body] + data.xmat[cup_body].reshape(3, 3)[:, 2] * P.CUP_SPEC.height
+    return data.xpos[cup_body] + data.xmat[cup_body].reshape(3, 3)[:, 2] * props.CUP_SPEC.height
 
 
 class PourModel:
@@ -73,7 +73,7 @@ class PourModel:
         rim = rim_centre(data, self.cup)
         up_z = data.xmat[self.cup].reshape(3, 3)[2, 2]
         radial = math.hypot(spout[0] - rim[0], spout[1] - rim[1])
-        inside = up_z > 0.9 and spout[2] > rim[2] and radial < P.CUP_SPEC.radius - self.cfg.rim_margin
+        inside = up_z > 0.9 and spout[2] > rim[2] and radial < props.CUP_SPEC.radius - self.cfg.rim_margin
         if inside:
             self.in_cup += n
             return n, 0

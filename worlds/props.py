@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from worlds import constants as C
+from worlds import constants as world_consts
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
 CYL = mujoco.mjtGeom.mjGEOM_CYLINDER
@@ -32,22 +32,22 @@ class PropSpec:
     mass: float  # total mass [kg]
 
 
-CUP_SPEC = PropSpec(C.CUP, 0.038, 0.09, 0.25)
-STEAMER_SPEC = PropSpec(C.STEAMER, 0.045, 0.05, 0.20)  # small dim-sum basket with dumplings
-STEAMER_LID_SPEC = PropSpec(C.STEAMER, 0.047, 0.02, 0.05)
+CUP_SPEC = PropSpec(world_consts.CUP, 0.038, 0.09, 0.25)
+STEAMER_SPEC = PropSpec(world_consts.STEAMER, 0.045, 0.05, 0.20)  # small dim-sum basket with dumplings
+STEAMER_LID_SPEC = PropSpec(world_consts.STEAMER, 0.047, 0.02, 0.05)
 # Locating skirt under the lid, inside the basket's wall (inner radius 0.040): radius, height
 # [m], mass [kg]; it ends 1.3 cm above the dumplings.
 STEAMER_LID_SKIRT = (0.038, 0.007, 0.005)
-TEAPOT_SPEC = PropSpec(C.TEAPOT, 0.06, 0.11, 0.60)  # with tea
+TEAPOT_SPEC = PropSpec(world_consts.TEAPOT, 0.06, 0.11, 0.60)  # with tea
 TEAPOT_HANDLE_HALF_LENGTH = 0.04  # the stick handle's half length along -y [m]
 TEAPOT_HANDLE_Z = 0.06  # handle axis height above the pot's bottom [m]
 TEAPOT_FILL_HEIGHT = 0.075  # tea fill line above the bottom: 2 cm below the spout tip, pours past ~20 degrees [m]
-BOTTLE_SPEC = PropSpec(C.BOTTLE, 0.033, 0.20, 0.50)
-FRUIT_SPEC = PropSpec(C.FRUIT, 0.038, 0.076, 0.18)
-PLATE_SPEC = PropSpec(C.PLATE, 0.11, 0.016, 0.40)
-TRAY_SPEC = PropSpec(C.TRAY, 0.22, 0.03, 0.60)
-CANISTER_SPEC = PropSpec(C.TEA_CANISTER, 0.035, 0.10, 0.20)
-BIN_SPEC = PropSpec(C.BIN, 0.16, 0.12, 0.80)
+BOTTLE_SPEC = PropSpec(world_consts.BOTTLE, 0.033, 0.20, 0.50)
+FRUIT_SPEC = PropSpec(world_consts.FRUIT, 0.038, 0.076, 0.18)
+PLATE_SPEC = PropSpec(world_consts.PLATE, 0.11, 0.016, 0.40)
+TRAY_SPEC = PropSpec(world_consts.TRAY, 0.22, 0.03, 0.60)
+CANISTER_SPEC = PropSpec(world_consts.TEA_CANISTER, 0.035, 0.10, 0.20)
+BIN_SPEC = PropSpec(world_consts.BIN, 0.16, 0.12, 0.80)
 SPECS = {s.kind: s for s in (CUP_SPEC, STEAMER_SPEC, TEAPOT_SPEC, BOTTLE_SPEC, FRUIT_SPEC,
                              PLATE_SPEC, TRAY_SPEC, CANISTER_SPEC, BIN_SPEC)}
 
@@ -64,7 +64,7 @@ def _free_body(parent: mujoco.MjsBody, name: str, pos, yaw: float = 0.0) -> mujo
 def _geom(body, gtype, size, pos=(0, 0, 0), mass=0.05, rgba=(0.8, 0.8, 0.8, 1.0), quat=None, name=None):
     kw = dict(type=gtype, size=list(size) + [0.0] * (3 - len(size)), pos=list(pos), mass=mass,
               rgba=list(rgba), friction=list(PROP_FRICTION),
-              contype=C.STATIC_CONTYPE, conaffinity=C.STATIC_CONAFFINITY)
+              contype=world_consts.STATIC_CONTYPE, conaffinity=world_consts.STATIC_CONAFFINITY)
     if quat is not None:
         kw["quat"] = list(quat)
     if name is not None:
@@ -114,7 +114,7 @@ def add_steamer(parent, name, pos, yaw=0.0) -> tuple[mujoco.MjsBody, mujoco.MjsB
         _geom(b, ELLIPSOID, (0.015, 0.015, 0.011), pos=(0.018 * math.cos(a), 0.018 * math.sin(a), 0.019),
               mass=0.02, rgba=(0.97, 0.95, 0.88, 1))
     lid_pos = (pos[0], pos[1], pos[2] + s.height + 0.001)
-    lid = _free_body(parent, f"{name}/{C.STEAMER_LID_SUFFIX}", lid_pos, yaw)
+    lid = _free_body(parent, f"{name}/{world_consts.STEAMER_LID_SUFFIX}", lid_pos, yaw)
     _geom(lid, CYL, (sl.radius, sl.height / 2), pos=(0, 0, sl.height / 2), mass=sl.mass - STEAMER_LID_SKIRT[2],
           rgba=(0.76, 0.6, 0.36, 1))
     # A steamer lid nests in its basket: a flat lid on the 5 mm rim alone crept off it on
@@ -142,7 +142,8 @@ def add_teapot(parent, name, pos, yaw=0.0) -> mujoco.MjsBody:
     # A box handle: box-box contacts give the pads several contact points, so the grip holds torque.
     _geom(b, BOX, (0.009, TEAPOT_HANDLE_HALF_LENGTH, 0.012),
           pos=(0, -s.radius - TEAPOT_HANDLE_HALF_LENGTH + 0.005, TEAPOT_HANDLE_Z), mass=0.03, rgba=clay)
-    b.add_site(name=f"{name}/{C.TEAPOT_SPOUT_SUFFIX}", pos=[s.radius + 0.055, 0, 0.095], size=[0.005, 0, 0], group=5)
+    b.add_site(name=f"{name}/{world_consts.TEAPOT_SPOUT_SUFFIX}", pos=[s.radius + 0.055, 0, 0.095], size=[0.005, 0, 0],
+               group=5)
     return b
 
 

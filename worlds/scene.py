@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from worlds import constants as C
-from worlds import props as P
+from worlds import constants as world_consts
+from worlds import props as world_props
 from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -52,21 +52,23 @@ class SceneManifest:
 def _surface_contents(n_tables: int) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for i in range(n_tables):
-        items = [C.CUP, C.PLATE]
+        items = [world_consts.CUP, world_consts.PLATE]
         if i == 0:
-            items += [C.BOTTLE]
+            items += [world_consts.BOTTLE]
         if i == 1:
-            items += [C.FRUIT, C.FRUIT]
+            items += [world_consts.FRUIT, world_consts.FRUIT]
         if i == 2:
-            items += [C.BIN]
-        out[C.table_body(i)] = items
-    out[C.PASS_COUNTER] = [C.STEAMER, C.STEAMER, C.TRAY]
+            items += [world_consts.BIN]
+        out[world_consts.table_body(i)] = items
+    out[world_consts.PASS_COUNTER] = [world_consts.STEAMER, world_consts.STEAMER, world_consts.TRAY]
     # Kitchen 0 holds the kitchen's station arm: its plating (plate + fruit) and the cup rack (a bin)
     # stand here too, where the arm reaches.
-    out[C.KITCHEN_0] = [C.STEAMER, C.STEAMER, C.PLATE, C.FRUIT, C.FRUIT, C.BIN]
-    out[C.KITCHEN_1] = [C.PLATE, C.FRUIT, C.FRUIT]
-    out[C.TEA_BAR] = [C.TEAPOT, C.CUP, C.CUP, C.TEA_CANISTER, C.TEA_CANISTER, C.BOTTLE]
-    out[C.DISH_RETURN] = [C.BIN]
+    out[world_consts.KITCHEN_0] = [world_consts.STEAMER, world_consts.STEAMER, world_consts.PLATE, world_consts.FRUIT,
+                                   world_consts.FRUIT, world_consts.BIN]
+    out[world_consts.KITCHEN_1] = [world_consts.PLATE, world_consts.FRUIT, world_consts.FRUIT]
+    out[world_consts.TEA_BAR] = [world_consts.TEAPOT, world_consts.CUP, world_consts.CUP, world_consts.TEA_CANISTER,
+                                 world_consts.TEA_CANISTER, world_consts.BOTTLE]
+    out[world_consts.DISH_RETURN] = [world_consts.BIN]
     return out
 
 
@@ -76,7 +78,7 @@ def _quat_yaw(yaw: float) -> list[float]:
 
 def _static(body, gtype, size, pos, rgba, name=None, **kw):
     g = body.add_geom(type=gtype, size=list(size) + [0.0] * (3 - len(size)), pos=list(pos), rgba=list(rgba),
-                      contype=C.STATIC_CONTYPE, conaffinity=C.STATIC_CONAFFINITY, **kw)
+                      contype=world_consts.STATIC_CONTYPE, conaffinity=world_consts.STATIC_CONAFFINITY, **kw)
     if name:
         g.name = name
     return g
@@ -92,73 +94,78 @@ def _add_assets(spec: mujoco.MjSpec) -> None:
 
 def _add_room(spec: mujoco.MjSpec, lay: Layout) -> None:
     wb = spec.worldbody
-    wb.add_geom(name=C.FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
+    wb.add_geom(name=world_consts.FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
                 size=[lay.half_length + 4, lay.half_width + 2, 0.05], material="floor_mat",
-                contype=C.STATIC_CONTYPE, conaffinity=C.STATIC_CONAFFINITY)
+                contype=world_consts.STATIC_CONTYPE, conaffinity=world_consts.STATIC_CONAFFINITY)
     wall = (0.93, 0.9, 0.84, 1)
     t, h = 0.06, lay.wall_height / 2
     L, W = lay.half_length, lay.half_width
-    _static(wb, BOX, (L + t, t, h), (0, W + t, h), wall, f"{C.WALL_PREFIX}_north")
+    _static(wb, BOX, (L + t, t, h), (0, W + t, h), wall, f"{world_consts.WALL_PREFIX}_north")
     # The south wall is a low cut-away so the overview camera sees into the room.
-    _static(wb, BOX, (L + t, t, 0.2), (0, -W - t, 0.2), wall, f"{C.WALL_PREFIX}_south")
-    _static(wb, BOX, (t, W, h), (L + t, 0, h), wall, f"{C.WALL_PREFIX}_east")
+    _static(wb, BOX, (L + t, t, 0.2), (0, -W - t, 0.2), wall, f"{world_consts.WALL_PREFIX}_south")
+    _static(wb, BOX, (t, W, h), (L + t, 0, h), wall, f"{world_consts.WALL_PREFIX}_east")
     seg = (W - lay.entrance_half_width) / 2
     for sgn, tag in ((1, "nw"), (-1, "sw")):
-        _static(wb, BOX, (t, seg, h), (-L - t, sgn * (lay.entrance_half_width + seg), h), wall, f"{C.WALL_PREFIX}_{tag}")
+        _static(wb, BOX, (t, seg, h), (-L - t, sgn * (lay.entrance_half_width + seg), h), wall,
+                f"{world_consts.WALL_PREFIX}_{tag}")
     # Kitchen partition wall north of the pass counter, leaving the pass open.
-    _static(wb, BOX, (t, 0.9, h), (3.0, 3.1, h), wall, f"{C.WALL_PREFIX}_kitchen")
+    _static(wb, BOX, (t, 0.9, h), (3.0, 3.1, h), wall, f"{world_consts.WALL_PREFIX}_kitchen")
     ex, ey = lay.entrance_point
     wb.add_geom(type=BOX, size=[0.5, lay.entrance_half_width * 0.9, 0.002], pos=[ex - 0.3, ey, 0.002],
                 rgba=[0.55, 0.1, 0.1, 1], contype=0, conaffinity=0)
-    wb.add_site(name=C.approach_site(C.ENTRANCE), pos=[ex, ey, 0.0], size=[0.05, 0, 0], group=SITE_GROUP)
+    wb.add_site(name=world_consts.approach_site(world_consts.ENTRANCE), pos=[ex, ey, 0.0], size=[0.05, 0, 0],
+                group=SITE_GROUP)
 
 
 def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
     wood, leg = (0.55, 0.36, 0.22, 1), (0.25, 0.18, 0.12, 1)
-    body = spec.worldbody.add_body(name=C.table_body(i), pos=[t.x, t.y, 0])
+    body = spec.worldbody.add_body(name=world_consts.table_body(i), pos=[t.x, t.y, 0])
     _static(body, BOX, (t.half_x, t.half_y, 0.02), (0, 0, t.height - 0.02), wood)
     _static(body, CYL, (0.05, (t.height - 0.04) / 2), (0, 0, (t.height - 0.04) / 2), leg)
     _static(body, CYL, (0.28, 0.015), (0, 0, 0.015), leg)
-    body.add_site(name=C.table_top_site(i), pos=[0, 0, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
+    body.add_site(name=world_consts.table_top_site(i), pos=[0, 0, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
     chair, cushion = (0.3, 0.2, 0.13, 1), (0.7, 0.18, 0.15, 1)
     for j, (dx, dy, face) in enumerate(t.seat_offsets()):
-        c = spec.worldbody.add_body(name=f"{C.table_body(i)}/chair_{j}", pos=[t.x + dx, t.y + dy, 0], quat=_quat_yaw(face))
+        c = spec.worldbody.add_body(name=f"{world_consts.table_body(i)}/chair_{j}", pos=[t.x + dx, t.y + dy, 0],
+                                    quat=_quat_yaw(face))
         _static(c, BOX, (0.2, 0.2, 0.025), (0, 0, 0.45), cushion)
         # Two leg panels rather than four legs: half the drawn geoms, same footprint.
         for lx in (0.17, -0.17):
             _static(c, BOX, (0.015, 0.18, 0.21), (lx, 0, 0.21), chair)
         _static(c, BOX, (0.02, 0.2, 0.22), (-0.19, 0, 0.7), chair)
-        c.add_site(name=C.seat_site(i, j), pos=[0.02, 0, 0.475], size=[0.02, 0, 0], group=SITE_GROUP)
+        c.add_site(name=world_consts.seat_site(i, j), pos=[0.02, 0, 0.475], size=[0.02, 0, 0], group=SITE_GROUP)
     for j, (px, py) in enumerate(t.place_offsets()):
-        body.add_site(name=C.place_site(i, j), pos=[px, py, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
+        body.add_site(name=world_consts.place_site(i, j), pos=[px, py, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
     sx, sy, syaw = t.service_pose()
-    spec.worldbody.add_site(name=C.approach_site(C.table_body(i)), pos=[sx, sy, 0.0], quat=_quat_yaw(syaw),
-                            size=[0.05, 0, 0], group=SITE_GROUP)
+    spec.worldbody.add_site(name=world_consts.approach_site(world_consts.table_body(i)), pos=[sx, sy, 0.0],
+                            quat=_quat_yaw(syaw), size=[0.05, 0, 0], group=SITE_GROUP)
 
 
 def _add_counter(spec: mujoco.MjSpec, c: CounterSpec) -> None:
     steel, top = (0.6, 0.62, 0.65, 1), (0.82, 0.83, 0.85, 1)
-    if c.name in (C.TEA_BAR,):
+    if c.name in (world_consts.TEA_BAR,):
         steel, top = (0.4, 0.25, 0.15, 1), (0.6, 0.42, 0.26, 1)
     body = spec.worldbody.add_body(name=c.name, pos=[c.x, c.y, 0])
     _static(body, BOX, (c.half_x, c.half_y, c.height / 2 - 0.015), (0, 0, c.height / 2 - 0.015), steel)
     _static(body, BOX, (c.half_x + 0.01, c.half_y + 0.01, 0.015), (0, 0, c.height - 0.015), top)
-    body.add_site(name=C.station_site(c.name), pos=[0, 0, c.height], size=[0.02, 0, 0], group=SITE_GROUP)
+    body.add_site(name=world_consts.station_site(c.name), pos=[0, 0, c.height], size=[0.02, 0, 0], group=SITE_GROUP)
     ax, ay, ayaw = c.approach_point()
-    spec.worldbody.add_site(name=C.approach_site(c.name), pos=[ax, ay, 0.0], quat=_quat_yaw(ayaw), size=[0.05, 0, 0], group=SITE_GROUP)
+    spec.worldbody.add_site(name=world_consts.approach_site(c.name), pos=[ax, ay, 0.0], quat=_quat_yaw(ayaw),
+                            size=[0.05, 0, 0], group=SITE_GROUP)
 
 
 def _add_docks(spec: mujoco.MjSpec, lay: Layout) -> None:
     for i, (x, y, yaw) in enumerate(lay.docks):
         spec.worldbody.add_geom(type=BOX, size=[0.3, 0.3, 0.003], pos=[x, y, 0.003], quat=_quat_yaw(yaw),
                                 rgba=[0.15, 0.45, 0.8, 1], contype=0, conaffinity=0)
-        spec.worldbody.add_site(name=C.dock_site(i), pos=[x, y, 0.0], quat=_quat_yaw(yaw), size=[0.05, 0, 0], group=SITE_GROUP)
+        spec.worldbody.add_site(name=world_consts.dock_site(i), pos=[x, y, 0.0], quat=_quat_yaw(yaw), size=[0.05, 0, 0],
+                                group=SITE_GROUP)
 
 
 def _surface(lay: Layout, name: str) -> tuple[float, float, float, float, float]:
     """(cx, cy, half_x, half_y, top_z) of a surface, with a margin kept from its edges."""
     for i, t in enumerate(lay.tables):
-        if name == C.table_body(i):
+        if name == world_consts.table_body(i):
             return t.x, t.y, t.half_x - 0.08, t.half_y - 0.08, t.height
     c = lay.counter(name)
     return c.x, c.y, c.half_x - 0.07, c.half_y - 0.07, c.height
@@ -189,8 +196,8 @@ def sample_placements(layout: Layout, rng: np.random.Generator,
         cx, cy, hx, hy, z = _surface(layout, surface)
         taken: list[tuple[float, float, float]] = list(keepout.get(surface, []))
         # Largest first: rejection sampling then rarely fails.
-        for kind in sorted(kinds, key=lambda k: -P.SPECS[k].radius):
-            r = P.SPECS[kind].radius + (0.04 if kind == C.TEAPOT else 0.0)
+        for kind in sorted(kinds, key=lambda k: -world_props.SPECS[k].radius):
+            r = world_props.SPECS[kind].radius + (0.04 if kind == world_consts.TEAPOT else 0.0)
             for _ in range(500):
                 x = cx + rng.uniform(-hx + r, hx - r) if hx > r else cx
                 y = cy + rng.uniform(-hy + r, hy - r) if hy > r else cy
@@ -202,11 +209,11 @@ def sample_placements(layout: Layout, rng: np.random.Generator,
             i = counts.get(kind, 0)
             counts[kind] = i + 1
             yaw = float(rng.uniform(-math.pi, math.pi))
-            if kind == C.TEAPOT:  # handle toward the working side, within +-0.4 rad
+            if kind == world_consts.TEAPOT:  # handle toward the working side, within +-0.4 rad
                 yaw = float(rng.uniform(-0.4, 0.4)) + math.pi / 2
-            elif kind in (C.TRAY, C.BIN):
+            elif kind in (world_consts.TRAY, world_consts.BIN):
                 yaw = float(rng.uniform(-0.2, 0.2))
-            out.append(Placement(C.prop_body(kind, i), kind, surface, (x, y, z + 0.0005), yaw))
+            out.append(Placement(world_consts.prop_body(kind, i), kind, surface, (x, y, z + 0.0005), yaw))
     return out
 
 
@@ -215,9 +222,9 @@ def rest_qpos(name: str, pos, yaw: float) -> list[tuple[str, list[float]]]:
     ``pos`` [m] and heading ``yaw`` [rad]; a steamer's lid comes with it, seated on the basket."""
     quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
     out = [(name, [float(pos[0]), float(pos[1]), float(pos[2]), *quat])]
-    if name.startswith(C.STEAMER + "_") and "/" not in name:
-        out.append((f"{name}/{C.STEAMER_LID_SUFFIX}",
-                    [float(pos[0]), float(pos[1]), float(pos[2]) + P.STEAMER_SPEC.height + 0.001, *quat]))
+    if name.startswith(world_consts.STEAMER + "_") and "/" not in name:
+        out.append((f"{name}/{world_consts.STEAMER_LID_SUFFIX}",
+                    [float(pos[0]), float(pos[1]), float(pos[2]) + world_props.STEAMER_SPEC.height + 0.001, *quat]))
     return out
 
 
@@ -227,24 +234,24 @@ def _add_props(spec: mujoco.MjSpec, placements: list[Placement]) -> dict[str, tu
     for pl in placements:
         name, pos, yaw, kind = pl.name, pl.pos, pl.yaw, pl.kind
         i = int(name.rsplit("_", 1)[1])
-        if kind == C.CUP:
-            P.add_cup(wb, name, pos, yaw)
-        elif kind == C.STEAMER:
-            P.add_steamer(wb, name, pos, yaw)
-        elif kind == C.TEAPOT:
-            P.add_teapot(wb, name, pos, yaw)
-        elif kind == C.BOTTLE:
-            P.add_bottle(wb, name, pos, yaw)
-        elif kind == C.FRUIT:
-            P.add_fruit(wb, name, pos, P.FRUIT_COLOURS[i % len(P.FRUIT_COLOURS)])
-        elif kind == C.PLATE:
-            P.add_plate(wb, name, pos)
-        elif kind == C.TRAY:
-            P.add_tray(wb, name, pos, yaw)
-        elif kind == C.TEA_CANISTER:
-            P.add_canister(wb, name, pos, list(P.TEA_COLOURS.values())[i % 2])
-        elif kind == C.BIN:
-            P.add_bin(wb, name, pos, yaw)
+        if kind == world_consts.CUP:
+            world_props.add_cup(wb, name, pos, yaw)
+        elif kind == world_consts.STEAMER:
+            world_props.add_steamer(wb, name, pos, yaw)
+        elif kind == world_consts.TEAPOT:
+            world_props.add_teapot(wb, name, pos, yaw)
+        elif kind == world_consts.BOTTLE:
+            world_props.add_bottle(wb, name, pos, yaw)
+        elif kind == world_consts.FRUIT:
+            world_props.add_fruit(wb, name, pos, world_props.FRUIT_COLOURS[i % len(world_props.FRUIT_COLOURS)])
+        elif kind == world_consts.PLATE:
+            world_props.add_plate(wb, name, pos)
+        elif kind == world_consts.TRAY:
+            world_props.add_tray(wb, name, pos, yaw)
+        elif kind == world_consts.TEA_CANISTER:
+            world_props.add_canister(wb, name, pos, list(world_props.TEA_COLOURS.values())[i % 2])
+        elif kind == world_consts.BIN:
+            world_props.add_bin(wb, name, pos, yaw)
         placed.setdefault(pl.surface, []).append(name)
     return {k: tuple(v) for k, v in placed.items()}
 
@@ -253,9 +260,9 @@ def _add_guests(spec: mujoco.MjSpec, lay: Layout, n: int) -> None:
     """Guests are mocap bodies: kinematic, moved by :mod:`worlds.guests`, felt by robots only."""
     shirts = ((0.2, 0.3, 0.6, 1), (0.6, 0.5, 0.2, 1), (0.3, 0.5, 0.3, 1), (0.5, 0.2, 0.4, 1), (0.7, 0.7, 0.7, 1))
     for i in range(n):
-        b = spec.worldbody.add_body(name=C.guest_body(i), mocap=True,
+        b = spec.worldbody.add_body(name=world_consts.guest_body(i), mocap=True,
                                     pos=[-lay.half_length - GUEST_PARK_X_OFFSET - 0.6 * (i // 6), -2.5 + 0.8 * (i % 6), 0])
-        kw = dict(contype=C.GUEST_CONTYPE, conaffinity=C.GUEST_CONAFFINITY)
+        kw = dict(contype=world_consts.GUEST_CONTYPE, conaffinity=world_consts.GUEST_CONAFFINITY)
         b.add_geom(type=CAPSULE, size=[0.16, 0.3, 0], pos=[0, 0, 0.75], rgba=list(shirts[i % len(shirts)]), **kw)
         b.add_geom(type=SPHERE, size=[0.1, 0, 0], pos=[0, 0, 1.5], rgba=[0.87, 0.72, 0.6, 1], **kw)
         b.add_geom(type=CAPSULE, size=[0.07, 0.25, 0], pos=[0, 0.09, 0.3], rgba=[0.15, 0.15, 0.2, 1], **kw)
@@ -269,8 +276,8 @@ def _add_cameras_and_lights(spec: mujoco.MjSpec, lay: Layout) -> None:
     wb.add_light(name="fill", pos=[3, -2, 4], dir=[-0.3, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=0,
                  diffuse=[0.3, 0.3, 0.3])
     # Overview: from above the south-west corner, looking north-east across the room.
-    wb.add_camera(name=C.OVERVIEW_CAMERA, pos=[-2.0, -8.8, 7.8], xyaxes=[1, 0, 0, 0, 0.62, 0.78], fovy=50)
-    wb.add_camera(name=C.TOPDOWN_CAMERA, pos=[0, 0, 13], xyaxes=[1, 0, 0, 0, 1, 0], fovy=50)
+    wb.add_camera(name=world_consts.OVERVIEW_CAMERA, pos=[-2.0, -8.8, 7.8], xyaxes=[1, 0, 0, 0, 0.62, 0.78], fovy=50)
+    wb.add_camera(name=world_consts.TOPDOWN_CAMERA, pos=[0, 0, 13], xyaxes=[1, 0, 0, 0, 1, 0], fovy=50)
 
 
 def configure_physics(spec: mujoco.MjSpec) -> None:
@@ -286,7 +293,7 @@ def configure_physics(spec: mujoco.MjSpec) -> None:
     opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
 
 
-def add_test_floor(spec: mujoco.MjSpec, half_size: float, name: str = C.FLOOR_GEOM) -> None:
+def add_test_floor(spec: mujoco.MjSpec, half_size: float, name: str = world_consts.FLOOR_GEOM) -> None:
     """A grey floor plane and an overhead light, no shadows: a robot's test bench."""
     spec.visual.quality.shadowsize = 0
     spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half_size, half_size, 0.1],
@@ -345,5 +352,5 @@ def build_restaurant(layout: Layout, seed: int, robots: tuple[RobotMount, ...] =
         attached = frame.attach_body(root, f"{mount.robot_id}/", "")
         # Robots also collide with guests; furniture and props do not.
         for g in attached.find_all(mujoco.mjtObj.mjOBJ_GEOM):
-            g.conaffinity |= C.GUEST_BIT
+            g.conaffinity |= world_consts.GUEST_BIT
     return spec, SceneManifest(props=props, n_guests=n_guests, robots=tuple(ids))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from worlds import constants as C
+from worlds import constants as world_consts
 from worlds.layout import Layout
 from worlds.scene import SceneManifest
 
@@ -30,34 +30,36 @@ class SceneView:
 
     def __init__(self, model: mujoco.MjModel, layout: Layout, manifest: SceneManifest) -> None:
         self.model, self.layout, self.manifest = model, layout, manifest
-        self.overview_camera = model.camera(C.OVERVIEW_CAMERA).id
-        self.topdown_camera = model.camera(C.TOPDOWN_CAMERA).id
-        self.table_tops = np.array([model.site(C.table_top_site(i)).id for i in range(len(layout.tables))])
-        self.seats = {(i, j): model.site(C.seat_site(i, j)).id
+        self.overview_camera = model.camera(world_consts.OVERVIEW_CAMERA).id
+        self.topdown_camera = model.camera(world_consts.TOPDOWN_CAMERA).id
+        self.table_tops = np.array([model.site(world_consts.table_top_site(i)).id for i in range(len(layout.tables))])
+        self.seats = {(i, j): model.site(world_consts.seat_site(i, j)).id
                       for i, t in enumerate(layout.tables) for j in range(t.seats)}
-        self.places = {(i, j): model.site(C.place_site(i, j)).id
+        self.places = {(i, j): model.site(world_consts.place_site(i, j)).id
                        for i, t in enumerate(layout.tables) for j in range(t.seats)}
-        self.station_tops = {c.name: model.site(C.station_site(c.name)).id for c in layout.counters}
-        self.approaches = {c.name: model.site(C.approach_site(c.name)).id for c in layout.counters}
-        self.approaches[C.ENTRANCE] = model.site(C.approach_site(C.ENTRANCE)).id
+        self.station_tops = {c.name: model.site(world_consts.station_site(c.name)).id for c in layout.counters}
+        self.approaches = {c.name: model.site(world_consts.approach_site(c.name)).id for c in layout.counters}
+        self.approaches[world_consts.ENTRANCE] = model.site(world_consts.approach_site(world_consts.ENTRANCE)).id
         for i in range(len(layout.tables)):  # a table's approach is its service end
-            self.approaches[C.table_body(i)] = model.site(C.approach_site(C.table_body(i))).id
-        self.docks = np.array([model.site(C.dock_site(i)).id for i in range(len(layout.docks))])
+            self.approaches[world_consts.table_body(i)] = model.site(
+                world_consts.approach_site(world_consts.table_body(i))).id
+        self.docks = np.array([model.site(world_consts.dock_site(i)).id for i in range(len(layout.docks))])
         self.props: dict[str, PropHandle] = {}
         for surface, names in manifest.props.items():
             for name in names:
                 self._add_prop(name, surface)
-                if name.startswith(C.STEAMER + "_"):
-                    self._add_prop(f"{name}/{C.STEAMER_LID_SUFFIX}", surface)
-        self.guests = np.array([model.body_mocapid[model.body(C.guest_body(i)).id] for i in range(manifest.n_guests)],
-                               dtype=int)
-        self.guest_bodies = np.array([model.body(C.guest_body(i)).id for i in range(manifest.n_guests)], dtype=int)
+                if name.startswith(world_consts.STEAMER + "_"):
+                    self._add_prop(f"{name}/{world_consts.STEAMER_LID_SUFFIX}", surface)
+        self.guests = np.array([model.body_mocapid[model.body(world_consts.guest_body(i)).id]
+                                for i in range(manifest.n_guests)], dtype=int)
+        self.guest_bodies = np.array([model.body(world_consts.guest_body(i)).id for i in range(manifest.n_guests)],
+                                     dtype=int)
         self.prop_qpos = np.array([p.qpos for p in self.props.values()], dtype=int)
 
     def _add_prop(self, name: str, surface: str) -> None:
         b = self.model.body(name).id
         j = self.model.body_jntadr[b]
-        kind = name.rsplit("_", 1)[0] if "/" not in name else C.STEAMER
+        kind = name.rsplit("_", 1)[0] if "/" not in name else world_consts.STEAMER
         self.props[name] = PropHandle(name, kind, b, int(self.model.jnt_qposadr[j]), int(self.model.jnt_dofadr[j]), surface)
 
     def props_of(self, kind: str) -> list[PropHandle]:

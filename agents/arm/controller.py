@@ -13,7 +13,7 @@ import mink
 import mujoco
 import numpy as np
 
-from agents.arm import constants as C
+from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
 from agents.errors import ControlError
 
@@ -83,15 +83,15 @@ class ArmIK:
         self.config = config or IKConfig()
         self.model = arm_model.build().compile()
         self._configuration = mink.Configuration(self.model)
-        self._jids = [self.model.joint(j).id for j in C.ARM_JOINTS]
+        self._jids = [self.model.joint(j).id for j in arm_consts.ARM_JOINTS]
         self._qadr = self.model.jnt_qposadr[self._jids]
         # gain < 1 takes half-steps: slower than Gauss-Newton near the goal, but it does not
         # overshoot into joint limits from a far start.
-        self._task = mink.FrameTask(C.TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5,
+        self._task = mink.FrameTask(arm_consts.TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5,
                                     gain=0.5, lm_damping=1e-3)
         self._posture = mink.PostureTask(self.model, cost=self.config.posture_cost)
         self._limits = [mink.ConfigurationLimit(self.model)]
-        self._tcp = self.model.site(C.TCP_SITE).id
+        self._tcp = self.model.site(arm_consts.TCP_SITE).id
 
     def forward(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP pose in the base frame for joint positions (6,) [rad]: (pos (3,), quat (4,))."""
@@ -155,7 +155,7 @@ class ArmIK:
         """
         q = np.array(q_init, float)
         x, y = float(target_pos[0]), float(target_pos[1])
-        lateral = C.SHOULDER_OFFSET - C.ELBOW_OFFSET + C.WRIST_1_OFFSET
+        lateral = arm_consts.SHOULDER_OFFSET - arm_consts.ELBOW_OFFSET + arm_consts.WRIST_1_OFFSET
         rho2 = x * x + y * y - lateral * lateral
         if rho2 <= 1e-6:
             return q
@@ -190,7 +190,7 @@ class JointInterpolator:
         return self.q_start + (self.q_goal - self.q_start) * blend
 
 
-def move_duration(q_start: np.ndarray, q_goal: np.ndarray, max_speed: float = C.MAX_JOINT_SPEED,
+def move_duration(q_start: np.ndarray, q_goal: np.ndarray, max_speed: float = arm_consts.MAX_JOINT_SPEED,
                   min_duration: float = 0.4) -> float:
     """Duration [s] of a min-jerk move whose peak joint speed stays under max_speed [rad/s]."""
     # Min-jerk peak speed is 1.875 × the mean speed.

@@ -16,7 +16,7 @@ import numpy as np
 
 from worlds.scene import add_test_floor, configure_physics
 from agents import gripper
-from agents.arm import constants as C
+from agents.arm import constants as arm_consts
 from agents.errors import ControlError, ModelError
 
 _S2 = math.sqrt(0.5)
@@ -32,8 +32,8 @@ def _capsule(body: mujoco.MjsBody, p0, p1, radius: float, mass: float, rgba=_ROB
 
 def _revolute(body: mujoco.MjsBody, name: str, axis, index: int) -> None:
     body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(axis),
-                   range=list(C.JOINT_RANGES[index]), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                   armature=C.ARMATURE, damping=C.JOINT_DAMPING)
+                   range=list(arm_consts.JOINT_RANGES[index]), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                   armature=arm_consts.ARMATURE, damping=arm_consts.JOINT_DAMPING)
     body.gravcomp = 1.0
 
 
@@ -42,59 +42,59 @@ def build(gripper_config: gripper.GripperConfig | None = None) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
     spec.modelname = "station_arm"
-    base = spec.worldbody.add_body(name=C.ROOT_BODY)
+    base = spec.worldbody.add_body(name=arm_consts.ROOT_BODY)
     base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.075, 0.045, 0], pos=[0, 0, 0.045],
-                  mass=C.BASE_MASS, rgba=list(_JOINT_RGBA), contype=gripper.ROBOT_CONTYPE,
+                  mass=arm_consts.BASE_MASS, rgba=list(_JOINT_RGBA), contype=gripper.ROBOT_CONTYPE,
                   conaffinity=gripper.ROBOT_CONAFFINITY)
-    base.add_site(name=C.BASE_SITE, pos=[0, 0, 0], size=[0.01, 0, 0], group=4)
-    base.add_camera(name=C.OVERVIEW_CAMERA, pos=[-0.4, 0, 1.1], xyaxes=[0, -1, 0, 0.8, 0, 0.6],
+    base.add_site(name=arm_consts.BASE_SITE, pos=[0, 0, 0], size=[0.01, 0, 0], group=4)
+    base.add_camera(name=arm_consts.OVERVIEW_CAMERA, pos=[-0.4, 0, 1.1], xyaxes=[0, -1, 0, 0.8, 0, 0.6],
                     fovy=70.0)
 
-    m = C.LINK_MASSES
-    shoulder = base.add_body(name=C.SHOULDER_BODY, pos=[0, 0, C.SHOULDER_HEIGHT])
-    _revolute(shoulder, C.SHOULDER_PAN_JOINT, (0, 0, 1), 0)
+    m = arm_consts.LINK_MASSES
+    shoulder = base.add_body(name=arm_consts.SHOULDER_BODY, pos=[0, 0, arm_consts.SHOULDER_HEIGHT])
+    _revolute(shoulder, arm_consts.SHOULDER_PAN_JOINT, (0, 0, 1), 0)
     _capsule(shoulder, (0, 0, -0.07), (0, 0, 0.03), 0.06, m[0], _JOINT_RGBA)
 
-    upper = shoulder.add_body(name=C.UPPER_ARM_BODY, pos=[0, C.SHOULDER_OFFSET, 0],
+    upper = shoulder.add_body(name=arm_consts.UPPER_ARM_BODY, pos=[0, arm_consts.SHOULDER_OFFSET, 0],
                               quat=[_S2, 0, _S2, 0])
-    _revolute(upper, C.SHOULDER_LIFT_JOINT, (0, 1, 0), 1)
+    _revolute(upper, arm_consts.SHOULDER_LIFT_JOINT, (0, 1, 0), 1)
     _capsule(upper, (0, -0.07, 0), (0, 0.03, 0), 0.06, 0.3 * m[1], _JOINT_RGBA)
-    _capsule(upper, (0, 0, 0.05), (0, 0, C.UPPER_ARM_LENGTH - 0.03), 0.05, 0.7 * m[1])
+    _capsule(upper, (0, 0, 0.05), (0, 0, arm_consts.UPPER_ARM_LENGTH - 0.03), 0.05, 0.7 * m[1])
 
-    fore = upper.add_body(name=C.FOREARM_BODY, pos=[0, -C.ELBOW_OFFSET, C.UPPER_ARM_LENGTH])
-    _revolute(fore, C.ELBOW_JOINT, (0, 1, 0), 2)
+    fore = upper.add_body(name=arm_consts.FOREARM_BODY, pos=[0, -arm_consts.ELBOW_OFFSET, arm_consts.UPPER_ARM_LENGTH])
+    _revolute(fore, arm_consts.ELBOW_JOINT, (0, 1, 0), 2)
     _capsule(fore, (0, -0.03, 0), (0, 0.06, 0), 0.05, 0.3 * m[2], _JOINT_RGBA)
-    _capsule(fore, (0, 0, 0.05), (0, 0, C.FOREARM_LENGTH - 0.03), 0.038, 0.7 * m[2])
+    _capsule(fore, (0, 0, 0.05), (0, 0, arm_consts.FOREARM_LENGTH - 0.03), 0.038, 0.7 * m[2])
 
-    w1 = fore.add_body(name=C.WRIST_1_BODY, pos=[0, 0, C.FOREARM_LENGTH], quat=[_S2, 0, _S2, 0])
-    _revolute(w1, C.WRIST_1_JOINT, (0, 1, 0), 3)
+    w1 = fore.add_body(name=arm_consts.WRIST_1_BODY, pos=[0, 0, arm_consts.FOREARM_LENGTH], quat=[_S2, 0, _S2, 0])
+    _revolute(w1, arm_consts.WRIST_1_JOINT, (0, 1, 0), 3)
     _capsule(w1, (0, 0.0, 0), (0, 0.09, 0), 0.04, m[3], _JOINT_RGBA)
 
-    w2 = w1.add_body(name=C.WRIST_2_BODY, pos=[0, C.WRIST_1_OFFSET, 0])
-    _revolute(w2, C.WRIST_2_JOINT, (0, 0, 1), 4)
+    w2 = w1.add_body(name=arm_consts.WRIST_2_BODY, pos=[0, arm_consts.WRIST_1_OFFSET, 0])
+    _revolute(w2, arm_consts.WRIST_2_JOINT, (0, 0, 1), 4)
     _capsule(w2, (0, 0, 0.0), (0, 0, 0.07), 0.04, m[4], _JOINT_RGBA)
 
-    w3 = w2.add_body(name=C.WRIST_3_BODY, pos=[0, 0, C.WRIST_2_LENGTH])
-    _revolute(w3, C.WRIST_3_JOINT, (0, 1, 0), 5)
+    w3 = w2.add_body(name=arm_consts.WRIST_3_BODY, pos=[0, 0, arm_consts.WRIST_2_LENGTH])
+    _revolute(w3, arm_consts.WRIST_3_JOINT, (0, 1, 0), 5)
     _capsule(w3, (0, 0.0, 0), (0, 0.08, 0), 0.035, m[5])
 
-    for name, kp, kv, limit in zip(C.ARM_JOINTS, C.KP, C.KV, C.FORCE_LIMITS):
+    for name, kp, kv, limit in zip(arm_consts.ARM_JOINTS, arm_consts.KP, arm_consts.KV, arm_consts.FORCE_LIMITS):
         act = spec.add_actuator(name=f"{name}_act", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=kp, kv=kv)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.ctrlrange = list(C.JOINT_RANGES[C.ARM_JOINTS.index(name)])
+        act.ctrlrange = list(arm_consts.JOINT_RANGES[arm_consts.ARM_JOINTS.index(name)])
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-limit, limit]
 
     # Flange: the palm's +z (approach) along wrist_3's +y, as the UR tool flange.
     names = gripper.add_parallel_gripper(
-        w3, spec, name_prefix=C.GRIPPER_PREFIX, pos=(0, C.FLANGE_OFFSET, 0),
+        w3, spec, name_prefix=arm_consts.GRIPPER_PREFIX, pos=(0, arm_consts.FLANGE_OFFSET, 0),
         quat=(_S2, -_S2, 0, 0), config=gripper_config)
     for body_name in (names.palm_body, *names.finger_bodies):
         spec.body(body_name).gravcomp = 1.0
     key = spec.add_key(name="home")
-    key.qpos = list(C.HOME_QPOS) + [gripper.GripperConfig().stroke] * 2
-    key.ctrl = list(C.HOME_QPOS) + [gripper.GripperConfig().stroke] * 2
+    key.qpos = list(arm_consts.HOME_QPOS) + [gripper.GripperConfig().stroke] * 2
+    key.ctrl = list(arm_consts.HOME_QPOS) + [gripper.GripperConfig().stroke] * 2
     return spec
 
 
@@ -103,7 +103,7 @@ def standalone_scene(gripper_config: gripper.GripperConfig | None = None) -> muj
     # The robot's own spec plus a floor: no attach, so no empty-prefix warning.
     spec = build(gripper_config)
     configure_physics(spec)
-    add_test_floor(spec, 3, C.FLOOR_GEOM)
+    add_test_floor(spec, 3, arm_consts.FLOOR_GEOM)
     return spec
 
 
@@ -127,13 +127,13 @@ class ArmRobot:
         self.prefix = prefix
         self.gripper_config = gripper_config or gripper.GripperConfig()
         try:
-            jids = [model.joint(prefix + j).id for j in C.ARM_JOINTS]
-            self.arm_actuator_ids = np.array([model.actuator(prefix + a).id for a in C.ARM_ACTUATORS])
+            jids = [model.joint(prefix + j).id for j in arm_consts.ARM_JOINTS]
+            self.arm_actuator_ids = np.array([model.actuator(prefix + a).id for a in arm_consts.ARM_ACTUATORS])
             self.gripper_actuator_ids = np.array(
-                [model.actuator(prefix + a).id for a in C.GRIPPER_ACTUATORS])
-            gjids = [model.joint(prefix + j).id for j in C.GRIPPER_JOINTS]
-            self.tcp_site_id = model.site(prefix + C.TCP_SITE).id
-            self.base_body_id = model.body(prefix + C.ROOT_BODY).id
+                [model.actuator(prefix + a).id for a in arm_consts.GRIPPER_ACTUATORS])
+            gjids = [model.joint(prefix + j).id for j in arm_consts.GRIPPER_JOINTS]
+            self.tcp_site_id = model.site(prefix + arm_consts.TCP_SITE).id
+            self.base_body_id = model.body(prefix + arm_consts.ROOT_BODY).id
         except KeyError as err:
             raise ModelError(f"station arm element missing (prefix {prefix!r}): {err}") from err
         self.qpos_adr = model.jnt_qposadr[jids].copy()

@@ -14,7 +14,7 @@ import enum
 
 import numpy as np
 
-from agents.arm import constants as C
+from agents.arm import constants as arm_consts
 from agents.arm.controller import ArmIK, JointInterpolator, move_duration, top_down_quat
 from agents.errors import ControlError
 
@@ -35,7 +35,7 @@ class PickPlaceConfig:
     """time the gripper gets to close or open while the arm holds still [s]."""
     settle_time: float = 0.25
     """hold at each segment end so the position loops catch up [s]."""
-    max_joint_speed: float = C.MAX_JOINT_SPEED
+    max_joint_speed: float = arm_consts.MAX_JOINT_SPEED
     """peak joint speed of transfer moves [rad/s]."""
 
     def __post_init__(self) -> None:

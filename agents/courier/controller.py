@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from scipy import ndimage
 
-from agents.courier import constants as C
+from agents.courier import constants as courier_consts
 from agents.errors import ControlError, PlanningError
 
 _SQRT2 = math.sqrt(2.0)
@@ -37,13 +37,13 @@ class GridConfig:
 
     resolution: float = 0.05
     """cell size [m]."""
-    robot_radius: float = C.FOOTPRINT_RADIUS
+    robot_radius: float = courier_consts.FOOTPRINT_RADIUS
     """radius of the robot's plan-view bounding circle [m]; cells closer than this to an
     obstacle are blocked."""
     margin: float = 0.12
     """extra clearance the planner prefers [m]; cells inside it cost more but stay usable,
     so docks near furniture remain reachable."""
-    max_height: float = C.HEIGHT + 0.05
+    max_height: float = courier_consts.HEIGHT + 0.05
     """geoms entirely above this height [m] (lamps, shelves) do not block the base."""
     min_height: float = 0.005
     """geoms entirely below this height [m] (floor markings) do not block the base."""
@@ -381,13 +381,13 @@ def plan_path(grid: OccupancyGrid, start_xy, goal_xy, **astar_kwargs) -> np.ndar
 class TrackerConfig:
     """Pure-pursuit path tracking for the differential-drive base."""
 
-    max_speed: float = C.MAX_SPEED
+    max_speed: float = courier_consts.MAX_SPEED
     """[m/s]."""
-    max_yaw_rate: float = C.MAX_YAW_RATE
+    max_yaw_rate: float = courier_consts.MAX_YAW_RATE
     """[rad/s]."""
-    max_accel: float = C.MAX_ACCEL
+    max_accel: float = courier_consts.MAX_ACCEL
     """[m/s²]; also the braking used to slow down at the goal."""
-    max_yaw_accel: float = C.MAX_YAW_ACCEL
+    max_yaw_accel: float = courier_consts.MAX_YAW_ACCEL
     """[rad/s²]."""
     lookahead: float = 0.45
     """pure-pursuit lookahead distance [m]."""

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from worlds.scene import add_test_floor, configure_physics
-from agents.courier import constants as C
+from agents.courier import constants as courier_consts
 from agents.errors import ControlError, ModelError
 
 _BODY_RGBA = [0.95, 0.95, 0.97, 1.0]
@@ -27,53 +27,58 @@ def build() -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
     spec.modelname = "courier"
-    base = spec.worldbody.add_body(name=C.ROOT_BODY)
-    base.add_joint(name=C.BASE_X_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0],
+    base = spec.worldbody.add_body(name=courier_consts.ROOT_BODY)
+    base.add_joint(name=courier_consts.BASE_X_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0],
                    damping=1.0)
-    base.add_joint(name=C.BASE_Y_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0],
+    base.add_joint(name=courier_consts.BASE_Y_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0],
                    damping=1.0)
-    base.add_joint(name=C.BASE_YAW_JOINT, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
+    base.add_joint(name=courier_consts.BASE_YAW_JOINT, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                    damping=0.5)
-    half_h = (C.CHASSIS_TOP - C.CHASSIS_BOTTOM) / 2
-    base.add_geom(name=C.CHASSIS_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                  size=[C.CHASSIS_RADIUS, half_h, 0], pos=[0, 0, C.CHASSIS_BOTTOM + half_h],
-                  mass=C.CHASSIS_MASS, rgba=_BODY_RGBA)
-    col_half = C.COLUMN_HALF
-    base.add_geom(name=C.COLUMN_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(col_half),
-                  pos=[C.COLUMN_X, 0, C.CHASSIS_TOP + col_half[2]], mass=C.COLUMN_MASS,
+    half_h = (courier_consts.CHASSIS_TOP - courier_consts.CHASSIS_BOTTOM) / 2
+    base.add_geom(name=courier_consts.CHASSIS_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                  size=[courier_consts.CHASSIS_RADIUS, half_h, 0], pos=[0, 0, courier_consts.CHASSIS_BOTTOM + half_h],
+                  mass=courier_consts.CHASSIS_MASS, rgba=_BODY_RGBA)
+    col_half = courier_consts.COLUMN_HALF
+    base.add_geom(name=courier_consts.COLUMN_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(col_half),
+                  pos=[courier_consts.COLUMN_X, 0, courier_consts.CHASSIS_TOP + col_half[2]],
+                  mass=courier_consts.COLUMN_MASS,
                   rgba=_BODY_RGBA)
-    base.add_geom(name=C.HEAD_GEOM, type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
-                  size=[0.09, 0.15, C.HEIGHT - C.HEAD_HEIGHT], pos=[C.COLUMN_X + 0.02, 0, C.HEAD_HEIGHT],
-                  mass=C.HEAD_MASS, rgba=_ACCENT_RGBA)
-    tx, ty, tz = C.TRAY_HALF
-    rim_z = C.RIM_HEIGHT / 2
-    for i, top in enumerate(C.TRAY_HEIGHTS):
-        base.add_geom(name=C.TRAY_GEOMS[i], type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz],
-                      pos=[C.TRAY_CENTRE_X, 0, top - tz], mass=C.TRAY_MASS, rgba=_TRAY_RGBA,
-                      friction=[C.TRAY_FRICTION, 0.01, 0.001], condim=4)
-        front, left, right = C.TRAY_RIM_GEOMS[i]
-        t = C.RIM_HALF_THICKNESS
+    base.add_geom(name=courier_consts.HEAD_GEOM, type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+                  size=[0.09, 0.15, courier_consts.HEIGHT - courier_consts.HEAD_HEIGHT],
+                  pos=[courier_consts.COLUMN_X + 0.02, 0, courier_consts.HEAD_HEIGHT],
+                  mass=courier_consts.HEAD_MASS, rgba=_ACCENT_RGBA)
+    tx, ty, tz = courier_consts.TRAY_HALF
+    rim_z = courier_consts.RIM_HEIGHT / 2
+    for i, top in enumerate(courier_consts.TRAY_HEIGHTS):
+        base.add_geom(name=courier_consts.TRAY_GEOMS[i], type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz],
+                      pos=[courier_consts.TRAY_CENTRE_X, 0, top - tz], mass=courier_consts.TRAY_MASS, rgba=_TRAY_RGBA,
+                      friction=[courier_consts.TRAY_FRICTION, 0.01, 0.001], condim=4)
+        front, left, right = courier_consts.TRAY_RIM_GEOMS[i]
+        t = courier_consts.RIM_HALF_THICKNESS
         base.add_geom(name=front, type=mujoco.mjtGeom.mjGEOM_BOX, size=[t, ty, rim_z],
-                      pos=[C.TRAY_CENTRE_X + tx - t, 0, top + rim_z], mass=0.05, rgba=_ACCENT_RGBA)
+                      pos=[courier_consts.TRAY_CENTRE_X + tx - t, 0, top + rim_z], mass=0.05, rgba=_ACCENT_RGBA)
         for name, sign in ((left, 1), (right, -1)):
             base.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, t, rim_z],
-                          pos=[C.TRAY_CENTRE_X, sign * (ty - t), top + rim_z], mass=0.05,
+                          pos=[courier_consts.TRAY_CENTRE_X, sign * (ty - t), top + rim_z], mass=0.05,
                           rgba=_ACCENT_RGBA)
-        base.add_site(name=C.TRAY_SITES[i], pos=[C.TRAY_CENTRE_X, 0, top], size=[0.01, 0, 0],
+        base.add_site(name=courier_consts.TRAY_SITES[i], pos=[courier_consts.TRAY_CENTRE_X, 0, top], size=[0.01, 0, 0],
                       group=4)
-    for name, sign in zip(C.WHEEL_GEOMS, (1, -1)):
+    for name, sign in zip(courier_consts.WHEEL_GEOMS, (1, -1)):
         # Visual only (contype/conaffinity 0): the planar joints carry the weight.
         base.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.07, 0.02, 0],
                       pos=[0, sign * 0.2, 0.07], quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0],
                       contype=0, conaffinity=0, mass=0.0, density=0.0, rgba=[0.1, 0.1, 0.1, 1])
-    base.add_site(name=C.BASE_SITE, pos=[0, 0, 0], size=[0.01, 0, 0], group=4)
-    base.add_camera(name=C.FRONT_CAMERA, pos=[0.05, 0, C.HEAD_HEIGHT + 0.02],
+    base.add_site(name=courier_consts.BASE_SITE, pos=[0, 0, 0], size=[0.01, 0, 0], group=4)
+    base.add_camera(name=courier_consts.FRONT_CAMERA, pos=[0.05, 0, courier_consts.HEAD_HEIGHT + 0.02],
                     xyaxes=[0, -1, 0, 0.35, 0, 0.94], fovy=70.0)
 
     for name, joint, kv, limit in (
-        (C.BASE_X_ACTUATOR, C.BASE_X_JOINT, C.LINEAR_KV, C.LINEAR_FORCE_LIMIT),
-        (C.BASE_Y_ACTUATOR, C.BASE_Y_JOINT, C.LINEAR_KV, C.LINEAR_FORCE_LIMIT),
-        (C.BASE_YAW_ACTUATOR, C.BASE_YAW_JOINT, C.YAW_KV, C.YAW_TORQUE_LIMIT),
+        (courier_consts.BASE_X_ACTUATOR, courier_consts.BASE_X_JOINT, courier_consts.LINEAR_KV,
+         courier_consts.LINEAR_FORCE_LIMIT),
+        (courier_consts.BASE_Y_ACTUATOR, courier_consts.BASE_Y_JOINT, courier_consts.LINEAR_KV,
+         courier_consts.LINEAR_FORCE_LIMIT),
+        (courier_consts.BASE_YAW_ACTUATOR, courier_consts.BASE_YAW_JOINT, courier_consts.YAW_KV,
+         courier_consts.YAW_TORQUE_LIMIT),
     ):
         act = spec.add_actuator(name=name, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_velocity(kv=kv)
@@ -81,7 +86,7 @@ def build() -> mujoco.MjSpec:
         act.forcerange = [-limit, limit]
         # ctrl = joint velocity target; generous bounds so the controller's limits govern.
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        bound = 2 * (C.MAX_YAW_RATE if joint == C.BASE_YAW_JOINT else C.MAX_SPEED)
+        bound = 2 * (courier_consts.MAX_YAW_RATE if joint == courier_consts.BASE_YAW_JOINT else courier_consts.MAX_SPEED)
         act.ctrlrange = [-bound, bound]
     return spec
 
@@ -90,7 +95,7 @@ def standalone_scene() -> mujoco.MjSpec:
     """Floor, light and the courier at the origin; for tests and viewing only."""
     spec = build()
     configure_physics(spec)
-    add_test_floor(spec, 10, C.FLOOR_GEOM)
+    add_test_floor(spec, 10, courier_consts.FLOOR_GEOM)
     return spec
 
 
@@ -111,11 +116,11 @@ class CourierRobot:
     def __init__(self, model: mujoco.MjModel, prefix: str = "") -> None:
         self.prefix = prefix
         try:
-            jids = [model.joint(prefix + j).id for j in C.BASE_JOINTS]
-            self.actuator_ids = np.array([model.actuator(prefix + a).id for a in C.ACTUATORS])
-            self.base_body_id = model.body(prefix + C.ROOT_BODY).id
-            self.tray_geom_ids = np.array([model.geom(prefix + g).id for g in C.TRAY_GEOMS])
-            self.tray_site_ids = np.array([model.site(prefix + s).id for s in C.TRAY_SITES])
+            jids = [model.joint(prefix + j).id for j in courier_consts.BASE_JOINTS]
+            self.actuator_ids = np.array([model.actuator(prefix + a).id for a in courier_consts.ACTUATORS])
+            self.base_body_id = model.body(prefix + courier_consts.ROOT_BODY).id
+            self.tray_geom_ids = np.array([model.geom(prefix + g).id for g in courier_consts.TRAY_GEOMS])
+            self.tray_site_ids = np.array([model.site(prefix + s).id for s in courier_consts.TRAY_SITES])
         except KeyError as err:
             raise ModelError(f"courier element missing (prefix {prefix!r}): {err}") from err
         if model.body_parentid[self.base_body_id] != 0:
@@ -135,7 +140,8 @@ class CourierRobot:
         bq = model.body_quat[self.base_body_id]
         self._placement_yaw = math.atan2(2 * (bq[0] * bq[3] + bq[1] * bq[2]),
                                          1 - 2 * (bq[2] ** 2 + bq[3] ** 2))
-        self.action_space = _box([-C.MAX_SPEED, -C.MAX_YAW_RATE], [C.MAX_SPEED, C.MAX_YAW_RATE])
+        self.action_space = _box([-courier_consts.MAX_SPEED, -courier_consts.MAX_YAW_RATE],
+                                 [courier_consts.MAX_SPEED, courier_consts.MAX_YAW_RATE])
         self.observation_space = gym.spaces.Dict({
             "pose": _box([-np.inf, -np.inf, -np.pi], [np.inf, np.inf, np.pi]),
             "velocity": _box([-np.inf, -np.inf], [np.inf, np.inf]),
@@ -156,8 +162,8 @@ class CourierRobot:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ControlError(f"courier action must have shape (2,), got {a.shape}")
-        v = min(max(a[0], -C.MAX_SPEED), C.MAX_SPEED)
-        w = min(max(a[1], -C.MAX_YAW_RATE), C.MAX_YAW_RATE)
+        v = min(max(a[0], -courier_consts.MAX_SPEED), courier_consts.MAX_SPEED)
+        w = min(max(a[1], -courier_consts.MAX_YAW_RATE), courier_consts.MAX_YAW_RATE)
         yaw = self.heading(data)
         # Velocity along the heading only: the lateral velocity target is always zero.
         slide = self._world_to_slide @ np.array([v * math.cos(yaw), v * math.sin(yaw)])

@@ -15,10 +15,10 @@ import mink
 import mujoco
 import numpy as np
 
-from agents import gripper as G
+from agents import gripper
 from agents.errors import ControlError
-from agents.g1 import constants as K
-from agents.g1 import model as M
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -76,11 +76,11 @@ class ArmIK:
     def __init__(self, side: str, config: IKConfig | None = None) -> None:
         self.side = side
         self.config = config or IKConfig()
-        self.model = M.build_arm_ik_spec(side).compile()
+        self.model = g1_model.build_arm_ik_spec(side).compile()
         self.data = mujoco.MjData(self.model)
-        self.tcp = K.side_prefix(side) + G.TCP_SITE
+        self.tcp = g1_consts.side_prefix(side) + gripper.TCP_SITE
         self.tcp_id = self.model.site(self.tcp).id
-        jids = [self.model.joint(n).id for n in K.arm_joints(side)]
+        jids = [self.model.joint(n).id for n in g1_consts.arm_joints(side)]
         self.qadr = self.model.jnt_qposadr[jids]
         self.configuration = mink.Configuration(self.model)
         self.frame_task = mink.FrameTask(self.tcp, "site", position_cost=1.0,
@@ -88,7 +88,7 @@ class ArmIK:
         self.posture_task = mink.PostureTask(self.model, cost=self.config.posture_cost)
         self.limits = [mink.ConfigurationLimit(self.model)]
         home = self.configuration.q.copy()
-        home[self.qadr] = K.ARM_HOME
+        home[self.qadr] = g1_consts.ARM_HOME
         self.posture_task.set_target(home)
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,8 +103,8 @@ class ArmIK:
         cfg = self.config
         q = self.configuration.q.copy()
         q[:] = 0
-        q[self.qadr] = np.clip(q_init, np.array(K.ARM_RANGES)[:, 0],
-                               np.array(K.ARM_RANGES)[:, 1])
+        q[self.qadr] = np.clip(q_init, np.array(g1_consts.ARM_RANGES)[:, 0],
+                               np.array(g1_consts.ARM_RANGES)[:, 1])
         self.configuration.update(q)
         rot = np.eye(3) if rot is None else np.asarray(rot)
         self.frame_task.set_orientation_cost(cfg.orientation_cost if rot is not None else 0.0)
@@ -126,8 +126,8 @@ class ArmIK:
 
 @dataclass(frozen=True)
 class BaseConfig:
-    max_speed: float = K.BASE_MAX_SPEED  # [m/s]
-    max_yaw_rate: float = K.BASE_MAX_YAW_RATE  # [rad/s]
+    max_speed: float = g1_consts.BASE_MAX_SPEED  # [m/s]
+    max_yaw_rate: float = g1_consts.BASE_MAX_YAW_RATE  # [rad/s]
     position_tolerance: float = 0.02  # [m]
     yaw_tolerance: float = 0.03  # [rad]
 
@@ -192,8 +192,8 @@ class BasePathFollower:
         path = np.asarray(path, dtype=float)
         if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
             raise ControlError(f"path must be (N >= 2, 2) waypoints, got shape {path.shape}")
-        if not (0 < speed <= K.BASE_MAX_SPEED and accel > 0 and dt > 0):
-            raise ControlError(f"need 0 < speed <= {K.BASE_MAX_SPEED}, accel > 0, dt > 0")
+        if not (0 < speed <= g1_consts.BASE_MAX_SPEED and accel > 0 and dt > 0):
+            raise ControlError(f"need 0 < speed <= {g1_consts.BASE_MAX_SPEED}, accel > 0, dt > 0")
         self.path, self.dt, self.speed, self.accel = path, dt, speed, accel
         self.start_yaw = float(start_yaw)
         self.dyaw = wrap_angle(float(goal_yaw) - float(start_yaw))
@@ -201,7 +201,7 @@ class BasePathFollower:
         self.cum = np.r_[0.0, np.cumsum(seg)]
         self.length = float(self.cum[-1])
         # Turning at the yaw-rate limit may need longer than driving at full speed.
-        self.yaw_time = abs(self.dyaw) / (0.8 * K.BASE_MAX_YAW_RATE)
+        self.yaw_time = abs(self.dyaw) / (0.8 * g1_consts.BASE_MAX_YAW_RATE)
         self.s, self.v = 0.0, 0.0
 
     @property
@@ -259,7 +259,7 @@ class TcpKinematics:
     """
 
     def __init__(self, config: IKConfig | None = None) -> None:
-        self.ik = {side: ArmIK(side, config or IKConfig(iterations=30)) for side in K.SIDES}
+        self.ik = {side: ArmIK(side, config or IKConfig(iterations=30)) for side in g1_consts.SIDES}
 
     def pose(self, side: str, q: np.ndarray) -> np.ndarray:
         """(7,) joints [rad] → (9,) TCP pose (position [m] + 6-D rotation) in the torso frame."""

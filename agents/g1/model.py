@@ -17,9 +17,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from agents import gripper as G
+from agents import gripper
 from agents.errors import ModelError
-from agents.g1 import constants as K
+from agents.g1 import constants as g1_consts
 from worlds.scene import add_test_floor, configure_physics
 
 _ARM_RGBA = (0.88, 0.88, 0.9, 1)
@@ -28,7 +28,7 @@ _DARK = (0.2, 0.22, 0.25, 1)
 # 40 N grip with rubber pads, enough to hold a 0.6 kg teapot cantilevered from its handle.
 # The finger gain is stiff enough that a thin handle (a 7 mm finger deflection) is still
 # squeezed with ~20 N; the force limit caps the squeeze on wide objects.
-GRIPPER_CONFIG = G.GripperConfig(with_camera=True, stroke=0.065, kp=3000.0, kv=25.0, force_limit=40.0,
+GRIPPER_CONFIG = gripper.GripperConfig(with_camera=True, stroke=0.065, kp=3000.0, kv=25.0, force_limit=40.0,
                                  pad_torsional_friction=0.03)
 
 
@@ -45,48 +45,49 @@ def _axes(side: str) -> dict[str, list[float]]:
     }
 
 
-def _add_arm(spec: mujoco.MjSpec, parent: mujoco.MjsBody, side: str, pos) -> G.GripperNames:
+def _add_arm(spec: mujoco.MjSpec, parent: mujoco.MjsBody, side: str, pos) -> gripper.GripperNames:
     """Adds one arm (shoulder mount at ``pos`` in ``parent``), its actuators and gripper."""
     axes = _axes(side)
-    mount = parent.add_body(name=K.shoulder_body(side), pos=list(pos))
+    mount = parent.add_body(name=g1_consts.shoulder_body(side), pos=list(pos))
     mount.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.06, 0, 0], rgba=list(_DARK), mass=0.8,
-                   contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+                   contype=gripper.ROBOT_CONTYPE, conaffinity=gripper.ROBOT_CONAFFINITY)
     # (suffix, offset of the body from its parent along x, link length drawn from this body, mass)
     chain = (
         ("shoulder_pitch", 0.0, 0.0, 0.3),
         ("shoulder_yaw", 0.0, 0.0, 0.3),
-        ("upper_arm_roll", 0.0, K.UPPER_ARM, K.ARM_LINK_MASS[0]),
-        ("elbow", K.UPPER_ARM, 0.0, 0.3),
-        ("forearm_roll", 0.0, K.FOREARM, K.ARM_LINK_MASS[2]),
-        ("wrist_pitch", K.FOREARM, 0.0, K.ARM_LINK_MASS[4]),
-        ("wrist_yaw", 0.0, K.WRIST_TO_FLANGE, K.ARM_LINK_MASS[5]),
+        ("upper_arm_roll", 0.0, g1_consts.UPPER_ARM, g1_consts.ARM_LINK_MASS[0]),
+        ("elbow", g1_consts.UPPER_ARM, 0.0, 0.3),
+        ("forearm_roll", 0.0, g1_consts.FOREARM, g1_consts.ARM_LINK_MASS[2]),
+        ("wrist_pitch", g1_consts.FOREARM, 0.0, g1_consts.ARM_LINK_MASS[4]),
+        ("wrist_yaw", 0.0, g1_consts.WRIST_TO_FLANGE, g1_consts.ARM_LINK_MASS[5]),
     )
     body = mount
     for i, (suffix, offset, length, mass) in enumerate(chain):
-        body = body.add_body(name=K.arm_name(side, suffix + "_link"), pos=[offset, 0, 0])
+        body = body.add_body(name=g1_consts.arm_name(side, suffix + "_link"), pos=[offset, 0, 0])
         body.gravcomp = 1.0
-        lo, hi = K.ARM_RANGES[i]
-        body.add_joint(name=K.arm_name(side, suffix), type=mujoco.mjtJoint.mjJNT_HINGE, axis=axes[suffix],
+        lo, hi = g1_consts.ARM_RANGES[i]
+        body.add_joint(name=g1_consts.arm_name(side, suffix), type=mujoco.mjtJoint.mjJNT_HINGE, axis=axes[suffix],
                        range=[lo, hi], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                       armature=K.ARM_ARMATURE[i], damping=0.5)
+                       armature=g1_consts.ARM_ARMATURE[i], damping=0.5)
         if length > 0:
             r = 0.045 if suffix == "upper_arm_roll" else 0.038
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0.05, 0, 0, length - 0.03, 0, 0],
                           size=[r, 0, 0], rgba=list(_ARM_RGBA), mass=mass,
-                          contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
+                          contype=gripper.ROBOT_CONTYPE, conaffinity=gripper.ROBOT_CONAFFINITY)
         else:
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.045, 0, 0], rgba=list(_DARK), mass=mass,
                           contype=0, conaffinity=0)
-        act = spec.add_actuator(name=K.arm_actuators(side)[i], target=K.arm_joints(side)[i],
+        act = spec.add_actuator(name=g1_consts.arm_actuators(side)[i], target=g1_consts.arm_joints(side)[i],
                                 trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_position(kp=K.ARM_KP[i], kv=K.ARM_KV[i])
+        act.set_to_position(kp=g1_consts.ARM_KP[i], kv=g1_consts.ARM_KV[i])
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = [lo, hi]
-    flange = body.add_body(name=K.flange_body(side), pos=[K.WRIST_TO_FLANGE, 0, 0])
+    flange = body.add_body(name=g1_consts.flange_body(side), pos=[g1_consts.WRIST_TO_FLANGE, 0, 0])
     flange.gravcomp = 1.0
     # Gripper approach (+z of the palm) along the flange's +x; fingers close along the flange's y.
     q = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]
-    names = G.add_parallel_gripper(flange, spec, name_prefix=K.side_prefix(side), quat=tuple(q), config=GRIPPER_CONFIG)
+    names = gripper.add_parallel_gripper(flange, spec, name_prefix=g1_consts.side_prefix(side), quat=tuple(q),
+                                         config=GRIPPER_CONFIG)
     for name in (names.palm_body, *names.finger_bodies):
         spec.body(name).gravcomp = 1.0
     return names
@@ -102,53 +103,56 @@ def _new_spec() -> mujoco.MjSpec:
 
 def _shoulder_pos(side: str) -> tuple[float, float, float]:
     sign = 1.0 if side == "left" else -1.0
-    return (K.SHOULDER_X, sign * K.SHOULDER_Y, K.SHOULDER_Z)
+    return (g1_consts.SHOULDER_X, sign * g1_consts.SHOULDER_Y, g1_consts.SHOULDER_Z)
 
 
 def build() -> mujoco.MjSpec:
     """The G1 alone: root body ``base`` at the origin on the floor, facing +x."""
     spec = _new_spec()
     spec.modelname = "g1"
-    base = spec.worldbody.add_body(name=K.ROOT_BODY)
-    for name, jtype, axis in zip(K.BASE_JOINTS, (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_SLIDE,
+    base = spec.worldbody.add_body(name=g1_consts.ROOT_BODY)
+    for name, jtype, axis in zip(g1_consts.BASE_JOINTS, (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_SLIDE,
                                                   mujoco.mjtJoint.mjJNT_HINGE), ([1, 0, 0], [0, 1, 0], [0, 0, 1])):
         base.add_joint(name=name, type=jtype, axis=axis, damping=50.0, armature=1.0)
-    base.add_geom(name=K.CHASSIS_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(K.BASE_HALF),
-                  pos=[0, 0, K.BASE_Z], rgba=[0.95, 0.95, 0.97, 1], mass=K.BASE_MASS,
+    base.add_geom(name=g1_consts.CHASSIS_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(g1_consts.BASE_HALF),
+                  pos=[0, 0, g1_consts.BASE_Z], rgba=[0.95, 0.95, 0.97, 1], mass=g1_consts.BASE_MASS,
                   contype=1, conaffinity=1)  # chassis collides with furniture and other robots
     for x, y in ((0.22, 0.2), (0.22, -0.2), (-0.22, 0.2), (-0.22, -0.2)):
         base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.06, 0.02, 0], pos=[x, y, 0.06],
                       quat=[math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0], rgba=list(_DARK), mass=1.0,
                       contype=0, conaffinity=0)
-    for i, name in enumerate(K.BASE_ACTUATORS):
-        act = spec.add_actuator(name=name, target=K.BASE_JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_position(kp=K.BASE_KP[i], kv=K.BASE_KV[i])
-    torso = base.add_body(name=K.TORSO_BODY, pos=[0, 0, 0])
-    torso.add_joint(name=K.TORSO_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
-                    range=list(K.TORSO_LIFT_RANGE), limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=200.0, armature=1.0)
-    lift = spec.add_actuator(name=K.TORSO_ACTUATOR, target=K.TORSO_JOINT, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    lift.set_to_position(kp=K.TORSO_KP, kv=K.TORSO_KV)
+    for i, name in enumerate(g1_consts.BASE_ACTUATORS):
+        act = spec.add_actuator(name=name, target=g1_consts.BASE_JOINTS[i], trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=g1_consts.BASE_KP[i], kv=g1_consts.BASE_KV[i])
+    torso = base.add_body(name=g1_consts.TORSO_BODY, pos=[0, 0, 0])
+    torso.add_joint(name=g1_consts.TORSO_JOINT, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
+                    range=list(g1_consts.TORSO_LIFT_RANGE), limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=200.0,
+                    armature=1.0)
+    lift = spec.add_actuator(name=g1_consts.TORSO_ACTUATOR, target=g1_consts.TORSO_JOINT,
+                             trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    lift.set_to_position(kp=g1_consts.TORSO_KP, kv=g1_consts.TORSO_KV)
     lift.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    lift.ctrlrange = list(K.TORSO_LIFT_RANGE)
-    column_h = (K.TORSO_HEIGHT - 2 * K.BASE_HALF[2] - 0.02) / 2
+    lift.ctrlrange = list(g1_consts.TORSO_LIFT_RANGE)
+    column_h = (g1_consts.TORSO_HEIGHT - 2 * g1_consts.BASE_HALF[2] - 0.02) / 2
     torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.12, column_h],
-                   pos=[-0.05, 0, 2 * K.BASE_HALF[2] + 0.02 + column_h], rgba=list(_DARK), mass=8.0,
-                   contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
-    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.2, 0.1], pos=[0.0, 0, K.SHOULDER_Z - 0.02],
-                   rgba=[0.95, 0.95, 0.97, 1], mass=6.0, contype=G.ROBOT_CONTYPE, conaffinity=G.ROBOT_CONAFFINITY)
-    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.04, 0.08, 0], pos=[0.0, 0, K.SHOULDER_Z + 0.14],
+                   pos=[-0.05, 0, 2 * g1_consts.BASE_HALF[2] + 0.02 + column_h], rgba=list(_DARK), mass=8.0,
+                   contype=gripper.ROBOT_CONTYPE, conaffinity=gripper.ROBOT_CONAFFINITY)
+    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.2, 0.1], pos=[0.0, 0, g1_consts.SHOULDER_Z - 0.02],
+                   rgba=[0.95, 0.95, 0.97, 1], mass=6.0, contype=gripper.ROBOT_CONTYPE,
+                   conaffinity=gripper.ROBOT_CONAFFINITY)
+    torso.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.04, 0.08, 0], pos=[0.0, 0, g1_consts.SHOULDER_Z + 0.14],
                    rgba=list(_DARK), mass=0.5, contype=0, conaffinity=0)
-    head = torso.add_body(name=K.HEAD_BODY, pos=[0.02, 0, K.HEAD_Z])
+    head = torso.add_body(name=g1_consts.HEAD_BODY, pos=[0.02, 0, g1_consts.HEAD_Z])
     head.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.09, 0.11, 0.1], rgba=[0.95, 0.95, 0.97, 1], mass=2.0,
                   contype=0, conaffinity=0)
     head.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.005, 0.08, 0.04], pos=[0.09, 0, 0.01],
                   rgba=[0.05, 0.05, 0.08, 1], mass=0.1, contype=0, conaffinity=0)
     # Camera looks along its -z with +y up in the image: aim it forward (+x), pitched down.
-    p = K.HEAD_PITCH
-    head.add_camera(name=K.HEAD_CAMERA, pos=[0.1, 0, 0.0], xyaxes=[0, -1, 0, math.sin(p), 0, math.cos(p)],
-                    fovy=K.HEAD_CAMERA_FOVY,
-                    resolution=list(K.POLICY_RESOLUTION))
-    for side in K.SIDES:
+    p = g1_consts.HEAD_PITCH
+    head.add_camera(name=g1_consts.HEAD_CAMERA, pos=[0.1, 0, 0.0], xyaxes=[0, -1, 0, math.sin(p), 0, math.cos(p)],
+                    fovy=g1_consts.HEAD_CAMERA_FOVY,
+                    resolution=list(g1_consts.POLICY_RESOLUTION))
+    for side in g1_consts.SIDES:
         _add_arm(spec, torso, side, _shoulder_pos(side))
     return spec
 
@@ -167,20 +171,21 @@ def standalone_scene() -> mujoco.MjSpec:
     configure_physics(spec)
     add_test_floor(spec, 5)
     robot = build()
-    spec.worldbody.add_frame().attach_body(robot.body(K.ROOT_BODY), "g1/", "")
+    spec.worldbody.add_frame().attach_body(robot.body(g1_consts.ROOT_BODY), "g1/", "")
     return spec
 
 
-GRIPPER_NAMES = {side: G.GripperNames(
-    palm_body=K.side_prefix(side) + G.PALM_BODY,
-    finger_bodies=tuple(K.side_prefix(side) + n for n in (G.LEFT_FINGER_BODY, G.RIGHT_FINGER_BODY)),
-    finger_joints=tuple(K.side_prefix(side) + n for n in G.FINGER_JOINTS),
-    finger_actuators=tuple(K.side_prefix(side) + n for n in G.FINGER_ACTUATORS),
-    pad_geoms=tuple(K.side_prefix(side) + n for n in G.PAD_GEOMS),
-    geoms=tuple(K.side_prefix(side) + n for n in (G.PALM_GEOM, G.LEFT_FINGER_GEOM, G.LEFT_PAD_GEOM,
-                                                   G.RIGHT_FINGER_GEOM, G.RIGHT_PAD_GEOM)),
-    tcp_site=K.side_prefix(side) + G.TCP_SITE, camera=K.side_prefix(side) + G.WRIST_CAMERA,
-    config=GRIPPER_CONFIG) for side in K.SIDES}
+GRIPPER_NAMES = {side: gripper.GripperNames(
+    palm_body=g1_consts.side_prefix(side) + gripper.PALM_BODY,
+    finger_bodies=tuple(g1_consts.side_prefix(side) + n for n in (gripper.LEFT_FINGER_BODY, gripper.RIGHT_FINGER_BODY)),
+    finger_joints=tuple(g1_consts.side_prefix(side) + n for n in gripper.FINGER_JOINTS),
+    finger_actuators=tuple(g1_consts.side_prefix(side) + n for n in gripper.FINGER_ACTUATORS),
+    pad_geoms=tuple(g1_consts.side_prefix(side) + n for n in gripper.PAD_GEOMS),
+    geoms=tuple(g1_consts.side_prefix(side) + n for n in (gripper.PALM_GEOM, gripper.LEFT_FINGER_GEOM,
+                                                          gripper.LEFT_PAD_GEOM, gripper.RIGHT_FINGER_GEOM,
+                                                          gripper.RIGHT_PAD_GEOM)),
+    tcp_site=g1_consts.side_prefix(side) + gripper.TCP_SITE, camera=g1_consts.side_prefix(side) + gripper.WRIST_CAMERA,
+    config=GRIPPER_CONFIG) for side in g1_consts.SIDES}
 
 # Action layout of one G1 [20]: base target (x [m], y [m], yaw [rad]), the waist lift [m],
 # then per arm (left, right) 7 joint targets [rad] and a gripper command in [0, 1] (0 close, 1 open).
@@ -213,34 +218,37 @@ class G1Robot:
             raise ModelError(f"control_dt must be > 0, got {control_dt}")
         self.model, self.prefix = model, prefix
         # The base approaches its target at bounded speed, as the real base's planner would.
-        self._max_step = K.BASE_MAX_SPEED * control_dt
-        self._max_yaw_step = K.BASE_MAX_YAW_RATE * control_dt
-        self._max_lift_step = K.TORSO_MAX_SPEED * control_dt
+        self._max_step = g1_consts.BASE_MAX_SPEED * control_dt
+        self._max_yaw_step = g1_consts.BASE_MAX_YAW_RATE * control_dt
+        self._max_lift_step = g1_consts.TORSO_MAX_SPEED * control_dt
         try:
-            jids = [model.joint(prefix + n).id for n in K.BASE_JOINTS]
-            self.base_ctrl = np.array([model.actuator(prefix + n).id for n in K.BASE_ACTUATORS])
+            jids = [model.joint(prefix + n).id for n in g1_consts.BASE_JOINTS]
+            self.base_ctrl = np.array([model.actuator(prefix + n).id for n in g1_consts.BASE_ACTUATORS])
             self.arms = {}
-            for side in K.SIDES:
-                aj = [model.joint(prefix + n).id for n in K.arm_joints(side)]
+            for side in g1_consts.SIDES:
+                aj = [model.joint(prefix + n).id for n in g1_consts.arm_joints(side)]
                 self.arms[side] = _ArmIds(qpos=model.jnt_qposadr[aj].copy(), dof=model.jnt_dofadr[aj].copy(),
-                                          ctrl=np.array([model.actuator(prefix + n).id for n in K.arm_actuators(side)]))
-            self.grippers = {side: G.GripperHandle(model, GRIPPER_NAMES[side], prefix) for side in K.SIDES}
-            self.root_body = model.body(prefix + K.ROOT_BODY).id
-            self.lift_ctrl = model.actuator(prefix + K.TORSO_ACTUATOR).id
-            self.lift_qpos = model.jnt_qposadr[model.joint(prefix + K.TORSO_JOINT).id]
-            self.head_camera = model.camera(prefix + K.HEAD_CAMERA).id
+                                          ctrl=np.array([model.actuator(prefix + n).id
+                                                         for n in g1_consts.arm_actuators(side)]))
+            self.grippers = {side: gripper.GripperHandle(model, GRIPPER_NAMES[side], prefix) for side in g1_consts.SIDES}
+            self.root_body = model.body(prefix + g1_consts.ROOT_BODY).id
+            self.lift_ctrl = model.actuator(prefix + g1_consts.TORSO_ACTUATOR).id
+            self.lift_qpos = model.jnt_qposadr[model.joint(prefix + g1_consts.TORSO_JOINT).id]
+            self.head_camera = model.camera(prefix + g1_consts.HEAD_CAMERA).id
         except KeyError as err:
             raise ModelError(f"G1 element missing from model (prefix {prefix!r}): {err}") from err
         self.base_qpos = model.jnt_qposadr[jids].copy()
         self.cameras = {"ego": self.head_camera, "left_wrist": self.grippers["left"].camera_id,
                         "right_wrist": self.grippers["right"].camera_id}
-        lo = np.concatenate([[-base_extent[0], -base_extent[1], -4 * math.pi, K.TORSO_LIFT_RANGE[0]]] +
-                            [np.r_[np.array(K.ARM_RANGES)[:, 0], 0.0] for _ in K.SIDES]).astype(np.float32)
-        hi = np.concatenate([[base_extent[0], base_extent[1], 4 * math.pi, K.TORSO_LIFT_RANGE[1]]] +
-                            [np.r_[np.array(K.ARM_RANGES)[:, 1], 1.0] for _ in K.SIDES]).astype(np.float32)
+        lo = np.concatenate([[-base_extent[0], -base_extent[1], -4 * math.pi, g1_consts.TORSO_LIFT_RANGE[0]]] +
+                            [np.r_[np.array(g1_consts.ARM_RANGES)[:, 0], 0.0]
+                             for _ in g1_consts.SIDES]).astype(np.float32)
+        hi = np.concatenate([[base_extent[0], base_extent[1], 4 * math.pi, g1_consts.TORSO_LIFT_RANGE[1]]] +
+                            [np.r_[np.array(g1_consts.ARM_RANGES)[:, 1], 1.0]
+                             for _ in g1_consts.SIDES]).astype(np.float32)
         self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
-        arm_lo, arm_hi = np.array(K.ARM_RANGES, dtype=np.float32).T
-        img = gym.spaces.Box(0, 255, (K.POLICY_RESOLUTION[1], K.POLICY_RESOLUTION[0], 3), dtype=np.uint8)
+        arm_lo, arm_hi = np.array(g1_consts.ARM_RANGES, dtype=np.float32).T
+        img = gym.spaces.Box(0, 255, (g1_consts.POLICY_RESOLUTION[1], g1_consts.POLICY_RESOLUTION[0], 3), dtype=np.uint8)
         state = gym.spaces.Box(np.r_[arm_lo, 0.0].astype(np.float32), np.r_[arm_hi, 1.0].astype(np.float32))
         self.proprio_space = gym.spaces.Dict({
             "base_pose": gym.spaces.Box(lo[:3], hi[:3], dtype=np.float32),
@@ -284,7 +292,7 @@ class G1Robot:
         data.ctrl[self.base_ctrl] = (prev[0] + d[0], prev[1] + d[1], prev[2] + dyaw)
         lift = data.ctrl[self.lift_ctrl]
         data.ctrl[self.lift_ctrl] = lift + min(max(a[ACTION_LIFT] - lift, -self._max_lift_step), self._max_lift_step)
-        for side in K.SIDES:
+        for side in g1_consts.SIDES:
             data.ctrl[self.arms[side].ctrl] = a[ACTION_ARM[side]]
             self.grippers[side].set_command(data, a[ACTION_GRIPPER[side]])
 
@@ -293,7 +301,7 @@ class G1Robot:
         a = np.empty(ACTION_DIM, dtype=np.float32)
         a[ACTION_BASE] = data.ctrl[self.base_ctrl]
         a[ACTION_LIFT] = data.ctrl[self.lift_ctrl]
-        for side in K.SIDES:
+        for side in g1_consts.SIDES:
             a[ACTION_ARM[side]] = data.ctrl[self.arms[side].ctrl]
             a[ACTION_GRIPPER[side]] = data.ctrl[self.grippers[side].actuator_ids[0]] / GRIPPER_CONFIG.stroke
         return a
@@ -309,9 +317,9 @@ class G1Robot:
             data.ctrl[self.base_ctrl] = pose
         else:
             data.ctrl[self.base_ctrl] = data.qpos[self.base_qpos]
-        for side in K.SIDES:
-            data.qpos[self.arms[side].qpos] = K.ARM_HOME
-            data.ctrl[self.arms[side].ctrl] = K.ARM_HOME
+        for side in g1_consts.SIDES:
+            data.qpos[self.arms[side].qpos] = g1_consts.ARM_HOME
+            data.ctrl[self.arms[side].ctrl] = g1_consts.ARM_HOME
             g = self.grippers[side]
             data.qpos[g.qpos_adr] = g.config.stroke
             g.set_command(data, 1.0)

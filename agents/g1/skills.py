@@ -20,8 +20,8 @@ from typing import Callable
 import numpy as np
 
 from agents.errors import ControlError
-from agents.g1 import constants as K
-from agents.g1 import model as M
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 from agents.g1.controller import ArmIK, interpolate_joints, world_to_base
 
 
@@ -92,7 +92,7 @@ class ArmScript:
         iks: per side IK solvers (shared across scripts to avoid recompiling).
     """
 
-    def __init__(self, robot: M.G1Robot, scripts: dict[str, list[Segment]], dt: float,
+    def __init__(self, robot: g1_model.G1Robot, scripts: dict[str, list[Segment]], dt: float,
                  iks: dict[str, ArmIK] | None = None) -> None:
         self.robot, self.dt = robot, dt
         self.iks = iks or {side: ArmIK(side) for side in scripts}
@@ -145,7 +145,7 @@ class ArmScript:
         if self.action is None:
             self.action = self.robot.hold_action(data)
             for side, run in self.runs.items():
-                run.gripper = float(self.action[M.ACTION_GRIPPER[side]])
+                run.gripper = float(self.action[g1_model.ACTION_GRIPPER[side]])
         a = self.action
         for side, run in self.runs.items():
             if run.failed or run.index >= len(run.segments):
@@ -155,10 +155,10 @@ class ArmScript:
                 if run.failed:
                     continue
             seg = run.segments[run.index]
-            a[M.ACTION_ARM[side]] = run.path[run.step]
+            a[g1_model.ACTION_ARM[side]] = run.path[run.step]
             if seg.gripper is not None:  # the gripper moves over the segment, linearly
                 u = (run.step + 1) / len(run.path)
-                a[M.ACTION_GRIPPER[side]] = run.gripper + u * (seg.gripper - run.gripper)
+                a[g1_model.ACTION_GRIPPER[side]] = run.gripper + u * (seg.gripper - run.gripper)
             run.step += 1
             if run.step >= len(run.path):
                 if seg.gripper is not None:
@@ -192,7 +192,7 @@ class PickPlaceTiming:
 def open_command(width: float, clearance: float = 0.035) -> float:
     """Gripper command in [0, 1] whose jaw gap is ``width`` + ``clearance`` [m]: open no wider
     than the object needs, so the fingers do not sweep into its neighbours."""
-    cfg = M.GRIPPER_CONFIG
+    cfg = g1_model.GRIPPER_CONFIG
     return float(np.clip((width + clearance - cfg.closed_gap) / (2 * cfg.stroke), 0.0, 1.0))
 
 
@@ -231,5 +231,5 @@ def pick_place_segments(base_xy: np.ndarray, grasp: np.ndarray, place: np.ndarra
             Segment(timing.retreat, pos=tuple(place - back_off * u_p + [0, 0, 0.03]), rot=r_p, label="retreat"),
         ]
         if go_home:
-            segs.append(Segment(timing.home, q=K.ARM_HOME, label="home"))
+            segs.append(Segment(timing.home, q=g1_consts.ARM_HOME, label="home"))
     return segs

@@ -25,14 +25,14 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from agents.arm import constants as AC
+from agents.arm import constants as arm_consts
 from agents.arm.controller import ArmIK, IKResult, JointInterpolator, move_duration
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
-from restaurant.tasks import library as L
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 from worlds.liquid import PourConfig, PourModel, rim_centre
 
 REACH = (0.35, 0.6)  # objects start this far from the arm's base in plan [m]
@@ -46,11 +46,11 @@ FRUIT_SPACING = 0.045  # the two fruits go this far either side of the plate cen
 # The steamer's lid overhangs its basket by 2 mm: pads centred 3 cm up (top edge at the lid's
 # bottom) squeezed the lid's rim and dragged it off the basket during the carry; 2.5 cm keeps
 # the pads' top edge 5 mm below the lid.
-GRASP_HEIGHT = {WC.STEAMER: 0.025, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.CUP: 0.045}
+GRASP_HEIGHT = {world_consts.STEAMER: 0.025, world_consts.FRUIT: props.FRUIT_SPEC.radius, world_consts.CUP: 0.045}
 # The loose lid rests on the basket's thin rim on friction alone and walked off it under the
 # default carry (1.5 rad/s peak joint speed: 3-4 of 20 seeds ended with the lid 2-3 cm off);
 # a steamer is carried slower.
-CARRY_SPEED = {WC.STEAMER: 0.7}  # peak joint speed of moves while holding this kind [rad/s]
+CARRY_SPEED = {world_consts.STEAMER: 0.7}  # peak joint speed of moves while holding this kind [rad/s]
 
 class WrappingArmIK(ArmIK):
     """``ArmIK`` that retries a failed solve from equivalent warm starts.
@@ -71,7 +71,7 @@ class WrappingArmIK(ArmIK):
         wrapped = q.copy()
         wrapped[[0, 5]] = (wrapped[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
         tries = [super(WrappingArmIK, self).solve(target_pos, target_quat, s, base_pos, base_quat)
-                 for s in (wrapped, np.array(AC.HOME_QPOS))]
+                 for s in (wrapped, np.array(arm_consts.HOME_QPOS))]
         good = [r for r in tries if r.converged]
         return min(good, key=lambda r: float(np.max(np.abs(r.qpos - q)))) if good else res
 
@@ -90,19 +90,19 @@ def shared_ik() -> ArmIK:
 # Footprint radii that differ from PropSpec.radius: the bin's spec gives its half length
 # (0.16 m), but its 32 x 24 cm box reaches its half diagonal.
 # A teapot's stick handle reaches 13.5 cm from its axis (worlds.props.add_teapot).
-FOOTPRINT = {WC.BIN: math.hypot(0.16, 0.12),
-             WC.TEAPOT: WP.TEAPOT_SPEC.radius + 2 * WP.TEAPOT_HANDLE_HALF_LENGTH - 0.005}  # [m]
+FOOTPRINT = {world_consts.BIN: math.hypot(0.16, 0.12),
+             world_consts.TEAPOT: props.TEAPOT_SPEC.radius + 2 * props.TEAPOT_HANDLE_HALF_LENGTH - 0.005}  # [m]
 
 
 def _radius(view, name: str) -> float:
     kind = view.props[name].kind
-    return FOOTPRINT.get(kind, WP.SPECS[kind].radius)
+    return FOOTPRINT.get(kind, props.SPECS[kind].radius)
 
 
 class ArmExpert(SkillQueueExpert):
     """Base of the station-arm experts: free-spot sampling and a queue of pick-place skills."""
 
-    station = WC.KITCHEN_0
+    station = world_consts.KITCHEN_0
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -119,8 +119,8 @@ class ArmExpert(SkillQueueExpert):
             if "/" in n or n in exclude:
                 continue
             pos, _ = prop_pose(d, view, n)
-            top = L.surface_box(view, self.station)[0][2]
-            if abs(pos[2] - top) < 0.05 and L.on_surface(d, view, n, self.station, 0.05):
+            top = task_library.surface_box(view, self.station)[0][2]
+            if abs(pos[2] - top) < 0.05 and task_library.on_surface(d, view, n, self.station, 0.05):
                 out.append((pos[0], pos[1], _radius(view, n)))
         return out
 
@@ -131,7 +131,7 @@ class ArmExpert(SkillQueueExpert):
         the other props' radii + GAP): the way in of a side grasp [m].
         """
         view = self.env.view
-        centre, half = L.surface_box(view, self.station)
+        centre, half = task_library.surface_box(view, self.station)
         r = _radius(view, name)
         others = self._others({name})
         bx, by = self.base_xy()
@@ -207,7 +207,7 @@ class ArmExpert(SkillQueueExpert):
         view, d = self.env.view, self.env.data
         yaw = float(self.rng.uniform(-math.pi, math.pi)) if yaw is None else yaw
         quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-        for n, dz in ((name, 0.0005), (f"{name}/{WC.STEAMER_LID_SUFFIX}", WP.STEAMER_SPEC.height + 0.001)):
+        for n, dz in ((name, 0.0005), (f"{name}/{world_consts.STEAMER_LID_SUFFIX}", props.STEAMER_SPEC.height + 0.001)):
             if n in view.props:
                 h = view.props[n]
                 d.qpos[h.qpos:h.qpos + 7] = [xyz[0], xyz[1], xyz[2] + dz, *quat]
@@ -242,15 +242,15 @@ class CookDumplings(ArmExpert):
     """Steamer from a random spot to the hot spot; wait there COOK_SECONDS (counted by monitor)."""
 
     def spot(self) -> np.ndarray:
-        top = self.env.data.site_xpos[self.env.view.station_tops[WC.KITCHEN_0]]
-        return top + np.array([*L.COOK_SPOT_OFFSET, 0.0])
+        top = self.env.data.site_xpos[self.env.view.station_tops[world_consts.KITCHEN_0]]
+        return top + np.array([*task_library.COOK_SPOT_OFFSET, 0.0])
 
     def setup(self) -> None:
         self.tidy()
         n = self.task.target(self.env.view, self.params)
         spot = self.spot()
         # Nothing else stands on the hot spot at the start (a stove is kept clear).
-        self.clear_disc(spot, WP.STEAMER_SPEC.radius + 0.06, set())  # the steamer is placed below
+        self.clear_disc(spot, props.STEAMER_SPEC.radius + 0.06, set())  # the steamer is placed below
         self._reserved = [(spot[0], spot[1], 0.25)]  # the steamer starts well off the spot
         self.place(n, self.free_spot(n))
         self._reserved = []
@@ -260,13 +260,14 @@ class CookDumplings(ArmExpert):
 
     def monitor(self, state: TaskState, dt: float) -> None:
         d, view = self.env.data, self.env.view
-        if near_site(d, view, self._target, self.spot(), L.COOK_RADIUS) and upright(prop_pose(d, view, self._target)[1]):
+        if (near_site(d, view, self._target, self.spot(), task_library.COOK_RADIUS)
+                and upright(prop_pose(d, view, self._target)[1])):
             state.cook_seconds += dt
         self.cooked = state.cook_seconds
 
     @property
     def done(self) -> bool:
-        return self._finished and self.cooked >= L.COOK_SECONDS + COOK_WAIT_MARGIN
+        return self._finished and self.cooked >= task_library.COOK_SECONDS + COOK_WAIT_MARGIN
 
 
 class PlateFruit(ArmExpert):
@@ -275,8 +276,8 @@ class PlateFruit(ArmExpert):
     def setup(self) -> None:
         self.tidy()
         view = self.env.view
-        plate = started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
-        fruits = started_on(view, WC.FRUIT, WC.KITCHEN_0)
+        plate = started_on(view, world_consts.PLATE, world_consts.KITCHEN_0)[0]
+        fruits = started_on(view, world_consts.FRUIT, world_consts.KITCHEN_0)
         self.place(plate, self.spot_or_relay(plate, (0.4, 0.55)))
         for f in fruits:
             self.place(f, self.free_spot(f))
@@ -294,7 +295,7 @@ class LoadDishRack(ArmExpert):
     def setup(self) -> None:
         self.tidy()
         view = self.env.view
-        rack = L._rack(view)
+        rack = task_library._rack(view)
         cup = self.task.target(view, self.params)
         self.place(rack, self.spot_or_relay(rack, (0.42, 0.55)), float(self.rng.uniform(-0.3, 0.3)))
         self.place(cup, self.free_spot(cup))
@@ -314,12 +315,13 @@ NEAR_ANGLE = math.radians(70)  # a vessel starts within this of its receptacle, 
 SIDE_HIGH = 0.15  # a side grasp's way in starts this far above its start [m]
 SIDE_LIFT = 0.15  # a side-grasped vessel is lifted this far before it is carried [m]
 SIDE_CARRY_SPEED = 1.3  # peak joint speed of moves with a vessel in hand [rad/s]
-SIDE_GRASP_Z = {WC.TEA_CANISTER: 0.06, WC.BOTTLE: 0.09}  # TCP height above the bottom in a side grasp [m]
+# TCP height above the bottom in a side grasp [m]
+SIDE_GRASP_Z = {world_consts.TEA_CANISTER: 0.06, world_consts.BOTTLE: 0.09}
 # Mouths: where leaves or drops leave a tipped vessel. Its axis point at ``height`` plus ``lip``
 # toward the low side of the rim (what pours over first).
 BOTTLE_NECK_RADIUS = 0.013  # worlds.props.add_bottle's neck [m]
-MOUTH = {WC.TEA_CANISTER: (WP.CANISTER_SPEC.height, WP.CANISTER_SPEC.radius),
-         WC.BOTTLE: (WP.BOTTLE_SPEC.height, BOTTLE_NECK_RADIUS)}  # (height, lip) [m]
+MOUTH = {world_consts.TEA_CANISTER: (props.CANISTER_SPEC.height, props.CANISTER_SPEC.radius),
+         world_consts.BOTTLE: (props.BOTTLE_SPEC.height, BOTTLE_NECK_RADIUS)}  # (height, lip) [m]
 # The bottle is nearly full (40 drops of its ~480 ml): the liquid line sits at its shoulder,
 # so it starts to pour at ~80 degrees of tilt; a drop leaves as soon as the lip is below it.
 BOTTLE_FILL_HEIGHT = 0.15  # [m]
@@ -355,7 +357,7 @@ class BottleStream(PourModel):
         super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR)
 
     def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
-        return mouth_point(data, self.vessel, *MOUTH[WC.BOTTLE])
+        return mouth_point(data, self.vessel, *MOUTH[world_consts.BOTTLE])
 
 
 class LeafModel:
@@ -384,9 +386,9 @@ class LeafModel:
                 return
         self._tipped_for = 0.0
         self.remaining -= 1
-        mouth = mouth_point(data, self.canister, *MOUTH[WC.TEA_CANISTER])
+        mouth = mouth_point(data, self.canister, *MOUTH[world_consts.TEA_CANISTER])
         pot_mat = data.xmat[self.pot].reshape(3, 3)
-        top = data.xpos[self.pot] + pot_mat[:, 2] * WP.TEAPOT_SPEC.height
+        top = data.xpos[self.pot] + pot_mat[:, 2] * props.TEAPOT_SPEC.height
         if pot_mat[2, 2] > 0.9 and mouth[2] > top[2] and math.hypot(*(mouth[:2] - top[:2])) <= POT_OPENING:
             self.in_pot += 1
         else:
@@ -431,7 +433,7 @@ class Move:
     # arm sees then); None holds the joints
     gripper: float  # command held during the move, in [0, 1] (0 closed)
     duration: float | None = None  # [s]; None: from the joint distance at ``speed``
-    speed: float = AC.MAX_JOINT_SPEED  # peak joint speed when ``duration`` is None [rad/s]
+    speed: float = arm_consts.MAX_JOINT_SPEED  # peak joint speed when ``duration`` is None [rad/s]
     until: Callable[[], bool] | None = None  # a hold that ends once this holds (``duration`` caps it)
     label: str = ""
     wrap: bool = False  # take the pan and wrist_3 within (-π, π] (a free hand only: they may turn a whole turn)
@@ -532,7 +534,7 @@ class _PathInterpolator:
 class _TipExpert(ArmExpert):
     """Side-grasps a vessel, tips its mouth over a receptacle until the pour is done, puts it back."""
 
-    station = WC.TEA_BAR
+    station = world_consts.TEA_BAR
     tip = 0.0  # tip while pouring [rad]
 
     def tcp(self) -> tuple[np.ndarray, np.ndarray]:
@@ -685,12 +687,12 @@ class BrewTea(_TipExpert):
 
     def setup(self) -> None:
         view, d = self.env.view, self.env.data
-        pot, can = L._teapot(view, self.params), L._canister(view, self.params)
+        pot, can = task_library._teapot(view, self.params), task_library._canister(view, self.params)
         self.begin(set())
         self.place(pot, self.spot_or_relay(pot, (0.42, 0.55)))
         side = float(self.rng.choice((-1.0, 1.0)))
         ppos, _ = prop_pose(d, view, pot)
-        mouth_at = ppos + [0.0, 0.0, WP.TEAPOT_SPEC.height + 0.08]
+        mouth_at = ppos + [0.0, 0.0, props.TEAPOT_SPEC.height + 0.08]
         self.place(can, self.spot_near(can, mouth_at))
         start, _ = prop_pose(d, view, can)
         self.way_clear(start, {pot, can})
@@ -712,7 +714,7 @@ class DispenseDrink(_TipExpert):
 
     def setup(self) -> None:
         view, d = self.env.view, self.env.data
-        cup, bottle = L._bar_cup(view, self.params), L._bar_bottle(view, self.params)
+        cup, bottle = task_library._bar_cup(view, self.params), task_library._bar_bottle(view, self.params)
         self.begin(set())
         self.place(cup, self.spot_or_relay(cup, (0.42, 0.55)))
         side = float(self.rng.choice((-1.0, 1.0)))

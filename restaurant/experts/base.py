@@ -1,4 +1,4 @@
-"""The expert interface and the episode runner that scores an expert against its task.
+"""The expert interface.
 
 An :class:`Expert` performs one task on one robot. ``setup`` builds the episode's initial
 state right after ``env.reset`` (robot at its work pose, task objects at randomised poses:
@@ -6,16 +6,14 @@ this is the only time anything is placed directly); from then on ``act`` returns
 action each control tick, so the expert moves objects only through the robot's actuators,
 as a policy would.
 
-:func:`run_episode` resets the env, runs the expert, updates the task's counters (the tea
-stream), checks the task's failure and success predicates every tick, and returns one
-:class:`EpisodeResult`. ``on_step`` receives every tick (for demonstration recording).
+The episode that runs an expert and scores it against its task is
+:func:`restaurant.episode.run_episode`.
 """
 
 from __future__ import annotations
 
 import abc
-from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 import mujoco
 import numpy as np
@@ -23,9 +21,8 @@ import numpy as np
 from restaurant.env import RestaurantEnv
 from restaurant.errors import RestaurantError
 from restaurant.tasks.base import TaskSpec, TaskState, surface_box
-from worlds import constants as WC
-from worlds import props as WP
-from restaurant.episode import SETTLE_S  # noqa: F401  (re-exported: the settle time of every episode)
+from worlds import constants as world_consts
+from worlds import props
 
 
 class ExpertError(RestaurantError):
@@ -144,7 +141,7 @@ def part_rolling_props(env: RestaurantEnv) -> None:
             if h1 is None or h2 is None:
                 continue
             for fruit, sign in ((h1, -1.0), (h2, 1.0)):  # the normal points from geom1 to geom2
-                if fruit.kind != WC.FRUIT or "/" in fruit.name:
+                if fruit.kind != world_consts.FRUIT or "/" in fruit.name:
                     continue
                 n = sign * np.asarray(c.frame[:3])
                 n[2] = 0.0
@@ -153,7 +150,7 @@ def part_rolling_props(env: RestaurantEnv) -> None:
                 n /= np.linalg.norm(n)
                 q = d.qpos[fruit.qpos:fruit.qpos + 3]
                 centre, half = surface_box(view, fruit.surface)
-                r = WP.FRUIT_SPEC.radius
+                r = props.FRUIT_SPEC.radius
                 xy = q[:2] + n[:2] * (ROLL_CLEAR - c.dist)
                 q[:2] = np.clip(xy, centre[:2] - half + r, centre[:2] + half - r)
                 d.qvel[fruit.dof:fruit.dof + 6] = 0.0
@@ -161,55 +158,3 @@ def part_rolling_props(env: RestaurantEnv) -> None:
         if not moved:
             break
     mujoco.mj_forward(m, d)
-
-
-def hold_actions(env: RestaurantEnv, exclude: str | None = None) -> dict[str, np.ndarray]:
-    """Actions that keep every robot (but ``exclude``) where it is."""
-    return {a: env.robots[a].hold_action(env.data) for a in env.agents if a != exclude}
-
-
-@dataclass(frozen=True)
-class EpisodeResult:
-    """Outcome of one expert episode."""
-
-    task: str
-    seed: int
-    params: dict
-    robot: str
-    success: bool
-    reason: str  # "success", a failure predicate's reason, "timeout", "expert: ...", "physics: ..."
-    steps: int  # control ticks run
-    sim_time: float  # [s]
-    instruction: str
-    route: tuple[int, int] | None  # G1 tasks: [r_L, r_R]
-
-
-def sample_params(task: TaskSpec, rng: np.random.Generator) -> dict[str, Any]:
-    """Episode parameters drawn uniformly from each parameter's choices (variety for demos)."""
-    return {p.name: p.choices[int(rng.integers(len(p.choices)))] for p in task.params}
-
-
-def pick_robot(env: RestaurantEnv, task: TaskSpec, params: Mapping[str, Any]) -> str:
-    """The robot that performs ``task``: the one named by a robot parameter, else the first capable one."""
-    types = dict(env.config.robots)
-    for key in ("courier", "arm"):
-        # A G1 task may name a courier as its hand-off partner: that one does not perform it.
-        if key in params and types.get(str(params[key])) in task.robot_types:
-            return str(params[key])
-    for rid, rtype in env.config.robots:
-        if rtype in task.robot_types:
-            return rid
-    raise ExpertError(f"task {task.name}: no robot of type {task.robot_types} in the scenario")
-
-
-def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[Expert],
-                params: Mapping[str, Any] | None = None,
-                on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None,
-                perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> EpisodeResult:
-    """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
-    from restaurant.episode import EpisodeStepper
-
-    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step, perturb=perturb)
-    while not ep.step():
-        pass
-    return ep.result()

@@ -20,23 +20,23 @@ import math
 import mujoco
 import numpy as np
 
-from agents.courier import constants as CK
+from agents.courier import constants as courier_consts
 from agents.courier.controller import DockController, GridConfig, OccupancyGrid, build_occupancy_grid
 from agents.courier.skills import GoToSkill
-from agents.g1 import constants as GK
+from agents.g1 import constants as g1_consts
 from restaurant.env import RestaurantEnv
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 from worlds.guests import GuestPlan, route_to_seat
 
-START_CLEARANCE = CK.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
+START_CLEARANCE = courier_consts.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
 START_ROBOT_GAP = 0.35  # ... and this between footprints of robots [m]
 TRAY_JITTER = (0.04, 0.05)  # half range of an item's start offset on the tray (depth, width) [m]
 DOCK_STANDOFFS = (0.6, 0.55, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25)  # reverse approach start, in front of the dock [m]
 # ... the longest one whose pose keeps the footprint this clear of furniture: 0.6 m in front of
 # dock 2 lies 8 cm from a table-2 chair, where the courier pinned itself turning [m].
-DOCK_STANDOFF_CLEARANCE = CK.FOOTPRINT_RADIUS + 0.05
+DOCK_STANDOFF_CLEARANCE = courier_consts.FOOTPRINT_RADIUS + 0.05
 
 _GRIDS: dict[int, OccupancyGrid] = {}
 
@@ -58,7 +58,7 @@ def other_robots(env: RestaurantEnv, rid: str) -> tuple[np.ndarray, np.ndarray]:
         robot = env.robots[other]
         pose = robot.base_pose(env.data) if rtype == "g1" else robot.pose(env.data)
         centres.append(np.asarray(pose[:2], float))
-        radii.append(GK.ROBOT_RADIUS if rtype == "g1" else CK.FOOTPRINT_RADIUS)
+        radii.append(g1_consts.ROBOT_RADIUS if rtype == "g1" else courier_consts.FOOTPRINT_RADIUS)
     return np.array(centres).reshape(-1, 2), np.array(radii)
 
 
@@ -99,7 +99,7 @@ class CourierExpert(SkillQueueExpert):
             if grid.clearance_at((x, y)) < START_CLEARANCE:
                 continue
             if len(radii) and np.any(np.hypot(centres[:, 0] - x, centres[:, 1] - y)
-                                     < radii + CK.FOOTPRINT_RADIUS + START_ROBOT_GAP):
+                                     < radii + courier_consts.FOOTPRINT_RADIUS + START_ROBOT_GAP):
                 continue
             self.robot.set_pose(self.env.data, x, y, float(self.rng.uniform(ylo, yhi)))
             mujoco.mj_forward(self.env.model, self.env.data)
@@ -110,23 +110,23 @@ class CourierExpert(SkillQueueExpert):
         """Puts prop ``name`` (and its lid) on the chosen tray at a random offset and yaw."""
         level = self.params["level"]
         x, y, yaw = self.robot.pose(self.env.data)
-        du = self.rng.uniform(-TRAY_JITTER[0], TRAY_JITTER[0]) + CK.TRAY_CENTRE_X
+        du = self.rng.uniform(-TRAY_JITTER[0], TRAY_JITTER[0]) + courier_consts.TRAY_CENTRE_X
         dv = self.rng.uniform(-TRAY_JITTER[1], TRAY_JITTER[1])
-        if name.startswith(WC.PLATE):  # a plate fills the tray: centre it
-            du, dv = CK.TRAY_CENTRE_X - 0.01, 0.0
+        if name.startswith(world_consts.PLATE):  # a plate fills the tray: centre it
+            du, dv = courier_consts.TRAY_CENTRE_X - 0.01, 0.0
         px = x + du * math.cos(yaw) - dv * math.sin(yaw)
         py = y + du * math.sin(yaw) + dv * math.cos(yaw)
-        z = CK.TRAY_HEIGHTS[level] + 0.0005
+        z = courier_consts.TRAY_HEIGHTS[level] + 0.0005
         a = float(self.rng.uniform(-math.pi, math.pi))
         quat = [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
         d, view = self.env.data, self.env.view
         h = view.props[name]
         d.qpos[h.qpos:h.qpos + 7] = [px, py, z, *quat]
         d.qvel[h.dof:h.dof + 6] = 0.0
-        lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+        lid = f"{name}/{world_consts.STEAMER_LID_SUFFIX}"
         if lid in view.props:
             hl = view.props[lid]
-            d.qpos[hl.qpos:hl.qpos + 7] = [px, py, z + WP.STEAMER_SPEC.height + 0.0005, *quat]
+            d.qpos[hl.qpos:hl.qpos + 7] = [px, py, z + props.STEAMER_SPEC.height + 0.0005, *quat]
             d.qvel[hl.dof:hl.dof + 6] = 0.0
         mujoco.mj_forward(self.env.model, d)
 
@@ -138,7 +138,7 @@ class CourierExpert(SkillQueueExpert):
 class DeliveryExpert(CourierExpert):
     """deliver_dishes / deliver_drinks: item on the tray at the source station, drive to the table."""
 
-    source = WC.PASS_COUNTER
+    source = world_consts.PASS_COUNTER
 
     def start_region(self):
         x, y, yaw = self.env.view.approach_pose(self.source)
@@ -149,18 +149,18 @@ class DeliveryExpert(CourierExpert):
         park_guests(self.env)
         self._sample_start()
         self._load_tray(self.task.target(self.env.view, self.params))
-        self._skills = [self.go_to(self.env.view.approach_pose(WC.table_body(self.params["table"])))]
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
 
 
 class DeliverDishes(DeliveryExpert):
-    source = WC.PASS_COUNTER
+    source = world_consts.PASS_COUNTER
 
 
 class DeliverDrinks(DeliveryExpert):
-    source = WC.TEA_BAR
+    source = world_consts.TEA_BAR
 
     def start_region(self):
-        x, y, _ = self.env.view.approach_pose(WC.TEA_BAR)
+        x, y, _ = self.env.view.approach_pose(world_consts.TEA_BAR)
         return (x - 1.4, y - 0.9, x + 1.4, y + 0.2), (-math.pi, math.pi)
 
 
@@ -168,14 +168,14 @@ class ReturnDishes(CourierExpert):
     """return_dishes: the table's plate on the tray at the table, drive to the dish return."""
 
     def start_region(self):
-        x, y, yaw = self.env.view.approach_pose(WC.table_body(self.params["table"]))
+        x, y, yaw = self.env.view.approach_pose(world_consts.table_body(self.params["table"]))
         return (x - 0.1, y - 0.12, x + 0.1, y + 0.12), (yaw - 0.3, yaw + 0.3)
 
     def setup(self) -> None:
         park_guests(self.env)
         self._sample_start()
         self._load_tray(self.task.target(self.env.view, self.params))
-        self._skills = [self.go_to(self.env.view.approach_pose(WC.DISH_RETURN))]
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.DISH_RETURN))]
 
 
 class DockToCharge(CourierExpert):
@@ -232,7 +232,7 @@ class GuideParty(CourierExpert):
                  for k in range(g)] + [self.plan]
         park_guests(self.env, plans)
         self._sample_start()
-        self._skills = [self.go_to(self.env.view.approach_pose(WC.table_body(self.params["table"])))]
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
 
     @property
     def done(self) -> bool:

@@ -15,8 +15,8 @@ import mujoco
 import numpy as np
 
 from agents.courier.controller import GridConfig, OccupancyGrid, build_occupancy_grid, plan_path
-from agents.g1 import constants as GK
-from agents.g1 import model as GM
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 from agents.g1.controller import ArmIK, yaw_matrix
 from agents.g1.skills import ArmScript, Segment
 from restaurant.experts.base import Expert, ExpertError, part_rolling_props
@@ -30,7 +30,7 @@ _GRIDS: dict[int, OccupancyGrid] = {}
 def shared_iks() -> dict[str, ArmIK]:
     """One IK solver per side for the process: compiling the arm model costs ~10 ms."""
     if not _IKS:
-        _IKS.update({side: ArmIK(side) for side in GK.SIDES})
+        _IKS.update({side: ArmIK(side) for side in g1_consts.SIDES})
     return _IKS
 
 
@@ -39,7 +39,8 @@ def g1_grid(env) -> OccupancyGrid:
     key = id(env.model)
     if key not in _GRIDS:
         mujoco.mj_forward(env.model, env.data)
-        _GRIDS[key] = build_occupancy_grid(env.model, env.data, GridConfig(robot_radius=GK.ROBOT_RADIUS, margin=0.08))
+        _GRIDS[key] = build_occupancy_grid(env.model, env.data,
+                                           GridConfig(robot_radius=g1_consts.ROBOT_RADIUS, margin=0.08))
     return _GRIDS[key]
 
 
@@ -94,21 +95,21 @@ def jitter_pose(pose, rng: np.random.Generator, xy: float = 0.03, yaw: float = 0
     return p
 
 
-def park_other_g1s(env, robot: GM.G1Robot) -> None:
+def park_other_g1s(env, robot: g1_model.G1Robot) -> None:
     """Moves every other G1 to a spare charging dock, out of the episode's way: setup only."""
     spare = list(env.config.layout.docks)[::-1]
     for rid, r in env.robots.items():
-        if r is not robot and isinstance(r, GM.G1Robot):
+        if r is not robot and isinstance(r, g1_model.G1Robot):
             r.home(env.model, env.data, spare.pop(0))
 
 
 def lift_for(env, surface: str) -> float:
     """Waist lift [m] for working at ``surface``: tables at 0, counters higher by their extra height."""
     centre, _ = surface_box(env.view, surface)
-    return float(np.clip(centre[2] - env.config.layout.tables[0].height, *GK.TORSO_LIFT_RANGE))
+    return float(np.clip(centre[2] - env.config.layout.tables[0].height, *g1_consts.TORSO_LIFT_RANGE))
 
 
-def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator, lift: float = 0.0) -> None:
+def start_g1(env, robot: g1_model.G1Robot, pose: np.ndarray, rng: np.random.Generator, lift: float = 0.0) -> None:
     """Puts the G1 at ``pose`` with its arms near home (a varied initial state, as teleoperators leave it).
 
     Other G1s are parked at spare docks so that single-robot episodes do not collide, and the
@@ -119,9 +120,9 @@ def start_g1(env, robot: GM.G1Robot, pose: np.ndarray, rng: np.random.Generator,
     park_other_g1s(env, robot)
     part_rolling_props(env)
     robot.home(env.model, env.data, tuple(pose), lift)
-    lo, hi = np.array(GK.ARM_RANGES).T
-    for side in GK.SIDES:
-        q = np.clip(np.array(GK.ARM_HOME) + rng.uniform(-0.06, 0.06, GK.ARM_DOF), lo, hi)
+    lo, hi = np.array(g1_consts.ARM_RANGES).T
+    for side in g1_consts.SIDES:
+        q = np.clip(np.array(g1_consts.ARM_HOME) + rng.uniform(-0.06, 0.06, g1_consts.ARM_DOF), lo, hi)
         env.data.qpos[robot.arms[side].qpos] = q
         env.data.ctrl[robot.arms[side].ctrl] = q
 
@@ -191,9 +192,9 @@ class StagedG1Expert(Expert):
                 self._path.pop(0)
                 target = self._path[0]
             a = self._last.copy()
-            a[GM.ACTION_BASE] = (target[0], target[1], stage.goal[2])
+            a[g1_model.ACTION_BASE] = (target[0], target[1], stage.goal[2])
             if stage.lift is not None:
-                a[GM.ACTION_LIFT] = stage.lift
+                a[g1_model.ACTION_LIFT] = stage.lift
             self._last = a
             yaw_err = abs((pose[2] - stage.goal[2] + math.pi) % (2 * math.pi) - math.pi)
             lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < 0.005

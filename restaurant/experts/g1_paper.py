@@ -13,15 +13,15 @@ import math
 
 import numpy as np
 
-from agents.g1 import constants as GK
+from agents.g1 import constants as g1_consts
 from agents.g1.controller import yaw_matrix
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, lift_for, place_prop, start_g1, work_to_world)
 from restaurant.tasks.base import TaskState, surface_box
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 from worlds.liquid import PourModel, rim_centre
 
 CARRY = np.array([0.42, 0.0, 1.2])  # work-frame TCP point an object is carried at while driving [m]
@@ -29,7 +29,7 @@ CARRY = np.array([0.42, 0.0, 1.2])  # work-frame TCP point an object is carried 
 
 def _station_pose(env, surface: str) -> np.ndarray:
     for i, t in enumerate(env.config.layout.tables):
-        if surface == WC.table_body(i):
+        if surface == world_consts.table_body(i):
             return np.array(t.service_pose())
     return np.array(env.config.layout.counter(surface).approach_point())
 
@@ -43,8 +43,8 @@ def _grasp_z(kind: str) -> float:
     """Height of the side-grasp point above a prop's bottom [m]."""
     # The palm reaches ~2 cm below the TCP in a 15-degree side grasp, so nothing is grasped
     # lower than 3 cm; the steamer is held below its lid's rim (at 5 cm) so the lid rides free.
-    return {WC.STEAMER: 0.03, WC.BOTTLE: 0.08, WC.CUP: 0.05, WC.FRUIT: WP.FRUIT_SPEC.radius,
-            WC.TEA_CANISTER: 0.06}[kind]
+    return {world_consts.STEAMER: 0.03, world_consts.BOTTLE: 0.08, world_consts.CUP: 0.05,
+            world_consts.FRUIT: props.FRUIT_SPEC.radius, world_consts.TEA_CANISTER: 0.06}[kind]
 
 
 class _PickPlaceExpert(StagedG1Expert):
@@ -77,15 +77,15 @@ class _PickPlaceExpert(StagedG1Expert):
 
     def pick_place(self, pose, grasp, place, **kw):
         """Side-grasp segments with randomised timing and a jaw opened just enough for this prop."""
-        width = 2 * WP.SPECS[self.kind].radius
+        width = 2 * props.SPECS[self.kind].radius
         return pick_place_segments(pose[:2], grasp, place, timing=self.timing(), open_cmd=open_command(width), **kw)
 
 
 class SteamerDelivery(_PickPlaceExpert):
     """Steamer from the pass counter to the table's serving strip, with one named arm."""
 
-    kind = WC.STEAMER
-    surface = WC.PASS_COUNTER
+    kind = world_consts.STEAMER
+    surface = world_consts.PASS_COUNTER
 
     def setup(self) -> None:
         self.side = self.task.arm_mode
@@ -99,19 +99,20 @@ class SteamerDelivery(_PickPlaceExpert):
         serve = np.array(table.service_pose())
         serve = jitter_pose(serve, self.rng, 0.02, 0.03)
         # The serving strip must be free: what the table holds moves to the guests' end.
-        clear_work_area(self.env, WC.table_body(self.params["table"]), serve, keep=set())
+        clear_work_area(self.env, world_consts.table_body(self.params["table"]), serve, keep=set())
         (ox, oy), (hx, hy) = table.serving_zone()
         s = lateral_sign(self.side)
         # The serving strip starts 5 cm in from the table end, which is 0.45 m ahead of the base.
         spot = work_to_world(serve, np.array([self.rng.uniform(0.53, 0.6), s * self.rng.uniform(0.08, min(hy, 0.2)),
                                               table.height + _grasp_z(self.kind)]))
         place = self.pick_place(serve, spot, spot)[4:]  # from "transfer" on
-        self.stages = [ArmStage({self.side: pick}), DriveStage(tuple(serve), lift=lift_for(self.env, WC.table_body(0))),
+        self.stages = [ArmStage({self.side: pick}),
+                       DriveStage(tuple(serve), lift=lift_for(self.env, world_consts.table_body(0))),
                        ArmStage({self.side: place})]
 
 
 class BottleGrasping(_PickPlaceExpert):
-    kind = WC.BOTTLE
+    kind = world_consts.BOTTLE
 
     def setup(self) -> None:
         self.side = self.params["side"]
@@ -123,8 +124,8 @@ class BottleGrasping(_PickPlaceExpert):
 
 
 class FruitGrasping(_PickPlaceExpert):
-    kind = WC.FRUIT
-    surface = WC.table_body(1)
+    kind = world_consts.FRUIT
+    surface = world_consts.table_body(1)
 
     def setup(self) -> None:
         self.side = self.params["side"]
@@ -148,8 +149,8 @@ class FruitGrasping(_PickPlaceExpert):
 class CanisterTea(_PickPlaceExpert):
     """Green (left) or black (right) tea canister lifted and held over the teapot."""
 
-    kind = WC.TEA_CANISTER
-    surface = WC.TEA_BAR
+    kind = world_consts.TEA_CANISTER
+    surface = world_consts.TEA_BAR
 
     def sample_object(self, pose) -> np.ndarray:
         # Outboard of the pot (which stands near the midline, or left of it for the right arm).
@@ -171,7 +172,7 @@ class CanisterTea(_PickPlaceExpert):
         pot_w = work_to_world(pose, np.r_[pot_xy, centre[2]])
         place_prop(self.env, pot, pot_w, teapot_yaw(pose, self.rng))
         # Held with its bottom 5 cm above the pot's lid, beside the pot's axis toward the robot.
-        hold = work_to_world(pose, np.r_[pot_xy + [-0.04, s * 0.03], centre[2] + WP.TEAPOT_SPEC.height + 0.06
+        hold = work_to_world(pose, np.r_[pot_xy + [-0.04, s * 0.03], centre[2] + props.TEAPOT_SPEC.height + 0.06
                                          + _grasp_z(self.kind)])
         segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.2)
         d = hold[:2] - pose[:2]
@@ -179,8 +180,8 @@ class CanisterTea(_PickPlaceExpert):
         self.stages = [ArmStage({self.side: segs})]
 
 
-HANDLE_REACH = WP.TEAPOT_SPEC.radius + WP.TEAPOT_HANDLE_HALF_LENGTH - 0.005  # pot axis to handle centre [m]
-SPOUT_OUT = WP.TEAPOT_SPEC.radius + 0.055  # pot axis to spout tip, toward the robot's right [m]
+HANDLE_REACH = props.TEAPOT_SPEC.radius + props.TEAPOT_HANDLE_HALF_LENGTH - 0.005  # pot axis to handle centre [m]
+SPOUT_OUT = props.TEAPOT_SPEC.radius + 0.055  # pot axis to spout tip, toward the robot's right [m]
 POUR_LIFT = 0.13  # the pot is lifted this far to pour over a cup's rim [m]
 POUR_ROLL = math.radians(38)  # wrist roll that tips the spout down to pour [rad]
 POUR_HOLD = 2.2  # time spent tipped [s]
@@ -198,8 +199,8 @@ CUP_GAP = 0.06  # at rest the cup stands this far beyond where the spout will po
 class _TeaExpert(_PickPlaceExpert):
     """Teapot handling shared by the pouring tasks: set the pot and cup out, then pour."""
 
-    kind = WC.TEAPOT
-    surface = WC.TEA_BAR
+    kind = world_consts.TEAPOT
+    surface = world_consts.TEA_BAR
 
     def monitor(self, state: TaskState, dt: float) -> None:
         self.stream.update(self.env.data, dt)
@@ -222,8 +223,9 @@ class _TeaExpert(_PickPlaceExpert):
         place_prop(env, self.pot, work_to_world(pose, np.r_[pot_xy, centre[2]]), yaw)
         place_prop(env, self.cup, work_to_world(pose, np.r_[cup_xy, centre[2]]))
         m = env.model
-        self.stream = PourModel(m, env.view.props[self.pot].body, m.site(f"{self.pot}/{WC.TEAPOT_SPOUT_SUFFIX}").id,
-                                env.view.props[self.cup].body, WP.TEAPOT_FILL_HEIGHT)
+        self.stream = PourModel(m, env.view.props[self.pot].body,
+                                m.site(f"{self.pot}/{world_consts.TEAPOT_SPOUT_SUFFIX}").id,
+                                env.view.props[self.cup].body, props.TEAPOT_FILL_HEIGHT)
         self.bar_z = centre[2]
         return pot_xy, cup_xy
 
@@ -248,7 +250,7 @@ class _TeaExpert(_PickPlaceExpert):
         the pot back. With ``ease`` the untip starts with the spout kept over the cup until the
         stream stops (EASE_ROLL): a held cup is smaller game than the margin a plain untip swings."""
         t = self.timing()
-        z = self.bar_z + WP.TEAPOT_HANDLE_Z
+        z = self.bar_z + props.TEAPOT_HANDLE_Z
         lift = POUR_LIFT + extra_lift
         grasp_xy = pot_xy - [HANDLE_REACH, 0.0]
         w = lambda xy, zz: tuple(work_to_world(pose, np.r_[xy, zz]))
@@ -306,7 +308,7 @@ class _TeaExpert(_PickPlaceExpert):
             Segment(t.lower, pos=w(grasp_xy, z + 0.004), rot=level, label="lower"),
             Segment(t.open, gripper=open_command(0.018, 0.05), label="release"),
             Segment(t.retreat, pos=w(grasp_xy - [0.1, 0.0], z), rot=level, label="retreat"),
-            Segment(t.home, q=GK.ARM_HOME, label="home"),
+            Segment(t.home, q=g1_consts.ARM_HOME, label="home"),
         ]
         return segs
 
@@ -349,7 +351,7 @@ class CollaborativeTea(_TeaExpert):
         # The grasp's own pitch: a hand levelled after a pitched grasp tipped the held cup 14 degrees
         # toward the pot (its rim, and the stream's target, tilted with it).
         rot_hold = side_grasp_rotation(held_w[:2] - pose[:2])
-        cup_open = open_command(2 * WP.CUP_SPEC.radius, 0.025)
+        cup_open = open_command(2 * props.CUP_SPEC.radius, 0.025)
         # The pot pours from 3 cm higher than over a resting cup: its tipped rim must clear the held cup.
         left = self.pour_segments(pose, pot_xy, held_xy, extra_lift=self.HOLD_LIFT + 0.03, hold=self.POUR_HOLD,
                                   ease=True)
@@ -378,7 +380,7 @@ class CollaborativeTea(_TeaExpert):
                   Segment(t.lower, pos=tuple(put_back), rot=rot_hold, label="put down"),
                   Segment(t.open, gripper=cup_open, label="release"),
                   Segment(t.retreat, pos=tuple(put_back - 0.1 * back + [0, 0, 0.03]), rot=rot_hold, label="retreat"),
-                  Segment(t.home, q=GK.ARM_HOME, label="home")]
+                  Segment(t.home, q=g1_consts.ARM_HOME, label="home")]
         self.stages = [ArmStage({"left": left, "right": right})]
 
 

@@ -21,25 +21,26 @@ from typing import Iterator
 import numpy as np
 
 from agents.errors import PlanningError
-from agents.courier import constants as CK
+from agents.courier import constants as courier_consts
 from agents.courier.controller import GridConfig, build_occupancy_grid, plan_path
-from agents.g1 import constants as GK
-from agents.g1 import model as GM
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
 from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, place_prop, start_g1, work_to_world)
-from restaurant.tasks import library as L
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 
 _IKS: dict[str, ArmIK] = {}
 
 # Grasp heights of the TCP above a prop's bottom [m] (side grasp, fingers horizontal).
-GRASP_Z = {WC.CUP: 0.045, WC.FRUIT: WP.FRUIT_SPEC.radius, WC.BOTTLE: 0.08, WC.STEAMER: 0.026}
+GRASP_Z = {world_consts.CUP: 0.045, world_consts.FRUIT: props.FRUIT_SPEC.radius, world_consts.BOTTLE: 0.08,
+           world_consts.STEAMER: 0.026}
 ARM_NOISE = 0.04  # initial arm joints drawn within this of home [rad]
 POSE_NOISE = (0.015, 0.03)  # work pose drawn within (xy [m], yaw [rad]) of the nominal one
 COUNTER_STAND_OFF = 0.42  # base centre from a counter's edge when working at it [m] (chassis half 0.32)
@@ -47,7 +48,7 @@ COUNTER_STAND_OFF = 0.42  # base centre from a counter's edge when working at it
 
 def _iks() -> dict[str, ArmIK]:
     if not _IKS:
-        _IKS.update({side: ArmIK(side) for side in GK.SIDES})
+        _IKS.update({side: ArmIK(side) for side in g1_consts.SIDES})
     return _IKS
 
 
@@ -83,9 +84,9 @@ class _G1Expert(Expert):
         pose = np.asarray(pose, float) + np.r_[self.rng.uniform(-nxy, nxy, 2), self.rng.uniform(-nyaw, nyaw)]
         part_rolling_props(self.env)
         self.robot.home(self.m, self.d, tuple(pose))
-        for side in GK.SIDES:
+        for side in g1_consts.SIDES:
             arm = self.robot.arms[side]
-            q = np.array(GK.ARM_HOME) + self.rng.uniform(-ARM_NOISE, ARM_NOISE, GK.ARM_DOF)
+            q = np.array(g1_consts.ARM_HOME) + self.rng.uniform(-ARM_NOISE, ARM_NOISE, g1_consts.ARM_DOF)
             self.d.qpos[arm.qpos] = q
             self.d.ctrl[arm.ctrl] = q
         return pose
@@ -93,7 +94,7 @@ class _G1Expert(Expert):
     def move_other_g1s(self, spot) -> None:
         """Parks every other G1 at ``spot`` (x, y, yaw) so that it stands clear of the work."""
         for rid, r in self.env.robots.items():
-            if rid != self.robot_id and isinstance(r, GM.G1Robot):
+            if rid != self.robot_id and isinstance(r, g1_model.G1Robot):
                 r.home(self.m, self.d, tuple(spot))
 
     def put(self, name: str, xy, z: float, yaw: float = 0.0) -> None:
@@ -101,20 +102,21 @@ class _G1Expert(Expert):
         h = self.view.props[name]
         self.d.qpos[h.qpos:h.qpos + 7] = [xy[0], xy[1], z + 0.0005, *_quat_yaw(yaw)]
         self.d.qvel[h.dof:h.dof + 6] = 0.0
-        lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+        lid = f"{name}/{world_consts.STEAMER_LID_SUFFIX}"
         if lid in self.view.props:
-            self.put(lid, xy, z + WP.STEAMER_SPEC.height + 0.0005, yaw)
+            self.put(lid, xy, z + props.STEAMER_SPEC.height + 0.0005, yaw)
 
     def scatter(self, names: list[str], lo, hi, z: float, taken: list[tuple[float, float, float]]) -> None:
         """Puts ``names`` at random non-overlapping spots in the box ``lo``..``hi`` (x, y) [m] at height ``z``."""
         for n in names:
-            r = WP.SPECS[self.view.props[n].kind].radius
+            r = props.SPECS[self.view.props[n].kind].radius
             for _ in range(400):
                 x, y = self.rng.uniform(lo[0] + r, hi[0] - r), self.rng.uniform(lo[1] + r, hi[1] - r)
                 if all(math.hypot(x - a, y - b) > r + c + 0.02 for a, b, c in taken):
                     break
             taken.append((x, y, r))
-            yaw = self.rng.uniform(-0.2, 0.2) if self.view.props[n].kind in (WC.BIN, WC.TRAY) else self.rng.uniform(-3, 3)
+            yaw = (self.rng.uniform(-0.2, 0.2) if self.view.props[n].kind in (world_consts.BIN, world_consts.TRAY)
+                   else self.rng.uniform(-3, 3))
             self.put(n, (x, y), z, yaw)
 
     def timing(self) -> PickPlaceTiming:
@@ -160,7 +162,7 @@ class _G1Expert(Expert):
             if base is not None:
                 b = next(base, None)
                 if b is not None:
-                    a[GM.ACTION_BASE] = b
+                    a[g1_model.ACTION_BASE] = b
             yield a
 
     def joint_track(self, side: str, points: np.ndarray, rot: np.ndarray, q0: np.ndarray,
@@ -210,19 +212,20 @@ class WipeTableExpert(_G1Expert):
         self.side = p["side"]
         self.pose = self.place_robot(t.service_pose())
         # Everything on the table goes to its far (guest) half, clear of the strip and the arm.
-        items = [n for n, h in self.view.props.items() if h.surface == WC.table_body(p["table"]) and "/" not in n]
+        items = [n for n, h in self.view.props.items()
+                 if h.surface == world_consts.table_body(p["table"]) and "/" not in n]
         self.scatter(items, (t.x - t.half_x + 0.04, t.y - t.half_y + 0.04), (t.x + 0.05, t.y + t.half_y - 0.04),
                      t.height, [])
-        self.coverage = L.WipeCoverage(self.view, p)
+        self.coverage = task_library.WipeCoverage(self.view, p)
         self.tcp = self.robot.grippers[self.side].tcp_site_id
         self.top = t.height
 
     def run(self) -> Iterator[np.ndarray]:
-        lo, hi = L.wipe_area(self.view, self.params)
+        lo, hi = task_library.wipe_area(self.view, self.params)
         rot = pitched_rotation(_fwd(self.pose[2]), float(self.rng.uniform(0.6, 0.8)))
         h = self.top + float(self.rng.uniform(0.012, 0.018))
-        inset = L.WIPE_RADIUS * 0.5
-        n_strokes = int(math.ceil((hi[0] - lo[0] - 2 * inset) / (1.6 * L.WIPE_RADIUS))) + 1
+        inset = task_library.WIPE_RADIUS * 0.5
+        n_strokes = int(math.ceil((hi[0] - lo[0] - 2 * inset) / (1.6 * task_library.WIPE_RADIUS))) + 1
         xs = np.linspace(hi[0] - inset, lo[0] + inset, n_strokes)  # far edge first (table's +x end is near)
         xs = xs[::-1]  # the service end is +x: start at the strip's far (low x) edge
         y0, y1 = lo[1] + inset, hi[1] - inset
@@ -241,7 +244,7 @@ class WipeTableExpert(_G1Expert):
                 Segment(timing.approach, pos=tuple(pts[0]), rot=rot, label="touch down"),
                 *track,
                 Segment(timing.retreat, pos=tuple(pts[-1] + [0.0, 0.0, 0.08]), rot=rot, label="lift"),
-                Segment(timing.home, q=GK.ARM_HOME, gripper=1.0, label="home")]
+                Segment(timing.home, q=g1_consts.ARM_HOME, gripper=1.0, label="home")]
         yield from self.script({self.side: segs})
 
     def _ik_at(self, pos, rot, q0) -> np.ndarray:
@@ -293,7 +296,7 @@ def _clear_counter(expert: "_G1Expert", station: str, keep: list[str], work: np.
     taken = [(*work, work_r)] + [(x, y, r + 0.02) for x, y, r in expert.env.keepout.get(station, [])]
     for n in keep:
         q = expert.d.qpos[expert.view.props[n].qpos:]
-        taken.append((q[0], q[1], WP.SPECS[expert.view.props[n].kind].radius))
+        taken.append((q[0], q[1], props.SPECS[expert.view.props[n].kind].radius))
     expert.scatter(others, lo, hi, expert.view.layout.counter(station).height, taken)
 
 
@@ -308,31 +311,31 @@ class RestockCupsExpert(_G1Expert):
     def setup(self) -> None:
         p, v = self.params, self.view
         self.side = side = p["side"]
-        self.cup = L._bar_cup(v, p)
+        self.cup = task_library._bar_cup(v, p)
         s = 1.0 if side == "left" else -1.0
         # Off the bar's centre, away from the station arm mounted there, toward the acting arm.
-        nominal = counter_work_pose(v, WC.TEA_BAR, s * float(self.rng.uniform(0.3, 0.4)))
+        nominal = counter_work_pose(v, world_consts.TEA_BAR, s * float(self.rng.uniform(0.3, 0.4)))
         self.pose = self.place_robot(nominal)
-        xy = counter_point(v, WC.TEA_BAR, self.pose, float(self.rng.uniform(0.09, 0.15)),
+        xy = counter_point(v, world_consts.TEA_BAR, self.pose, float(self.rng.uniform(0.09, 0.15)),
                            s * float(self.rng.uniform(0.2, 0.28)))
-        top = v.layout.counter(WC.TEA_BAR).height
+        top = v.layout.counter(world_consts.TEA_BAR).height
         self.put(self.cup, xy, top, float(self.rng.uniform(-3, 3)))
-        _clear_counter(self, WC.TEA_BAR, [self.cup], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.42)
+        _clear_counter(self, world_consts.TEA_BAR, [self.cup], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.42)
         # The pass counter's north end, clear of the other G1 standing at its approach point.
         # The pass counter's north end; the other G1 steps to its south end.
-        self.move_other_g1s(counter_work_pose(v, WC.PASS_COUNTER, -0.65))
-        self.goal = counter_work_pose(v, WC.PASS_COUNTER, float(self.rng.uniform(0.55, 0.65)))
+        self.move_other_g1s(counter_work_pose(v, world_consts.PASS_COUNTER, -0.65))
+        self.goal = counter_work_pose(v, world_consts.PASS_COUNTER, float(self.rng.uniform(0.55, 0.65)))
         self.goal[2] += float(self.rng.uniform(-0.03, 0.03))
-        self.place_xy = counter_point(v, WC.PASS_COUNTER, self.goal, float(self.rng.uniform(0.1, 0.15)),
+        self.place_xy = counter_point(v, world_consts.PASS_COUNTER, self.goal, float(self.rng.uniform(0.1, 0.15)),
                                       s * float(self.rng.uniform(0.2, 0.26)))
-        _clear_counter(self, WC.PASS_COUNTER, [], self.place_xy, 0.3)
+        _clear_counter(self, world_consts.PASS_COUNTER, [], self.place_xy, 0.3)
 
     def _path(self) -> np.ndarray:
-        grid = build_occupancy_grid(self.m, self.d, GridConfig(robot_radius=GK.ROBOT_RADIUS, margin=0.05))
+        grid = build_occupancy_grid(self.m, self.d, GridConfig(robot_radius=g1_consts.ROBOT_RADIUS, margin=0.05))
         others = [r.base_pose(self.d)[:2] for rid, r in self.env.robots.items()
-                  if rid != self.robot_id and isinstance(r, GM.G1Robot)]
+                  if rid != self.robot_id and isinstance(r, g1_model.G1Robot)]
         if others:
-            grid = grid.with_circles(np.array(others), np.full(len(others), GK.ROBOT_RADIUS))
+            grid = grid.with_circles(np.array(others), np.full(len(others), g1_consts.ROBOT_RADIUS))
         start = self.robot.base_pose(self.d)
         back = start[:2] - 0.3 * _fwd(start[2])
         pre = self.goal[:2] - 0.3 * _fwd(self.goal[2])
@@ -345,7 +348,7 @@ class RestockCupsExpert(_G1Expert):
 
     def run(self) -> Iterator[np.ndarray]:
         t, side = self.timing(), self.side
-        bar, pas = (self.view.layout.counter(n).height for n in (WC.TEA_BAR, WC.PASS_COUNTER))
+        bar, pas = (self.view.layout.counter(n).height for n in (world_consts.TEA_BAR, world_consts.PASS_COUNTER))
         grasp = self.grasp_point(self.cup, bar) + self.jitter()
         lift = float(self.rng.uniform(0.08, 0.12))
         segs = pick_place_segments(self.pose[:2], grasp, None, timing=t, lift=lift)
@@ -369,19 +372,19 @@ class RestockCupsExpert(_G1Expert):
         hold = self.robot.hold_action(self.d)
         while not follow.done:
             a = hold.copy()
-            a[GM.ACTION_BASE] = follow.step()
+            a[g1_model.ACTION_BASE] = follow.step()
             yield a
         for _ in range(int(self.rng.integers(6, 12))):  # let the base settle on its target
             yield hold_base(self.robot, self.d, self.goal)
         base = self.robot.base_pose(self.d)
-        place = np.r_[self.place_xy, pas + GRASP_Z[WC.CUP]] + self.jitter()
+        place = np.r_[self.place_xy, pas + GRASP_Z[world_consts.CUP]] + self.jitter()
         r_p = side_grasp_rotation(place[:2] - base[:2])
         u = np.r_[_fwd(float(np.arctan2(*(place[:2] - base[:2])[::-1]))), 0.0]
         segs = [Segment(t.transfer, pos=tuple(place + [0, 0, lift]), rot=r_p, label="transfer"),
                 Segment(t.lower, pos=tuple(place + [0, 0, 0.005]), rot=r_p, label="lower"),
                 Segment(t.open, gripper=1.0, label="release"),
                 Segment(t.retreat, pos=tuple(place - 0.12 * u + [0, 0, 0.03]), rot=r_p, label="retreat"),
-                Segment(t.home, q=GK.ARM_HOME, label="home")]
+                Segment(t.home, q=g1_consts.ARM_HOME, label="home")]
         yield from self.script({side: segs})
 
 
@@ -407,8 +410,8 @@ def courier_tray_spot(cpose: np.ndarray, level: int, inset: float, lateral: floa
     to the courier's left.
     """
     f, left = _fwd(float(cpose[2])), _lateral(float(cpose[2]), "left")
-    xy = cpose[:2] + (CK.TRAY_CENTRE_X + CK.TRAY_HALF[0] - inset) * f + lateral * left
-    return np.r_[xy, CK.TRAY_HEIGHTS[level]]
+    xy = cpose[:2] + (courier_consts.TRAY_CENTRE_X + courier_consts.TRAY_HALF[0] - inset) * f + lateral * left
+    return np.r_[xy, courier_consts.TRAY_HEIGHTS[level]]
 
 
 class _CourierHandoff(StagedG1Expert):
@@ -417,7 +420,7 @@ class _CourierHandoff(StagedG1Expert):
     def poses(self) -> None:
         """Draws the pass-counter work pose and the poses facing the courier, and parks the courier."""
         env, rng = self.env, self.rng
-        c = env.config.layout.counter(WC.PASS_COUNTER)
+        c = env.config.layout.counter(world_consts.PASS_COUNTER)
         counter = np.array(c.approach_point())
         counter[:2] += float(rng.uniform(-0.3, 0.3)) * _lateral(float(counter[2]), "left")
         self.counter_pose = jitter_pose(counter, rng, 0.02, 0.03)
@@ -466,12 +469,12 @@ class HandToCourierExpert(_CourierHandoff):
         self.poses()
         start_g1(env, self.robot, self.counter_pose, rng)
         steamer = self.task.target(env.view, p)
-        clear_work_area(env, WC.PASS_COUNTER, self.counter_pose, keep={steamer})
-        top = env.config.layout.counter(WC.PASS_COUNTER).height
+        clear_work_area(env, world_consts.PASS_COUNTER, self.counter_pose, keep={steamer})
+        top = env.config.layout.counter(world_consts.PASS_COUNTER).height
         obj = work_to_world(self.counter_pose, np.array([rng.uniform(0.5, 0.58), s * rng.uniform(0.1, 0.22), top]))
         place_prop(env, steamer, obj, float(rng.uniform(-math.pi, math.pi)))
         t = PickPlaceTiming().scaled(rng, 0.2)
-        opening = open_command(2 * WP.STEAMER_SPEC.radius)
+        opening = open_command(2 * props.STEAMER_SPEC.radius)
         pick = pick_place_segments(self.counter_pose[:2], obj + [0, 0, STEAMER_GZ], None, timing=t,
                                    lift=0.1, open_cmd=opening)
         carry = self.carry_point(self.counter_pose, side)
@@ -489,7 +492,7 @@ class HandToCourierExpert(_CourierHandoff):
         place = [Segment(t.lower, pos=tuple(spot + [0, 0, 0.006]), rot=r, label="lower"),
                  Segment(t.open, gripper=opening, label="release"),
                  Segment(t.retreat, pos=tuple(out), rot=r, label="back out")]
-        leave = [Segment(t.home, q=GK.ARM_HOME, label="home")]
+        leave = [Segment(t.home, q=g1_consts.ARM_HOME, label="home")]
         self.stages = [ArmStage({side: pick}), *self.turn_to_courier(), ArmStage({side: lower}),
                        DriveStage(tuple(ac)), ArmStage({side: place}), DriveStage(tuple(self.turned)),
                        ArmStage({side: leave})]
@@ -506,19 +509,19 @@ class TakeFromCourierExpert(_CourierHandoff):
         env, p, rng = self.env, self.params, self.rng
         self.poses()
         start_g1(env, self.robot, self.turned, rng)
-        cups = L._courier_cups(env.view, p)
+        cups = task_library._courier_cups(env.view, p)
         t = PickPlaceTiming().scaled(rng, 0.2)
-        opening = open_command(2 * WP.CUP_SPEC.radius)
+        opening = open_command(2 * props.CUP_SPEC.radius)
         inset = float(rng.uniform(*TRAY_INSET))
-        top = env.config.layout.counter(WC.PASS_COUNTER).height
+        top = env.config.layout.counter(world_consts.PASS_COUNTER).height
         ac, tp = self.at_courier, self.turned
         reach, grasp, carry, place = {}, {}, {}, {}
-        for side, cup in zip(GK.SIDES, cups):
+        for side, cup in zip(g1_consts.SIDES, cups):
             s = lateral_sign(side)
             spot = courier_tray_spot(self.cpose, p["level"], inset + float(rng.uniform(-0.01, 0.01)),
                                      -s * float(rng.uniform(0.08, 0.11)))
             place_prop(env, cup, spot + [0, 0, 0.001], float(rng.uniform(-math.pi, math.pi)))
-            g = spot + [0, 0, GRASP_Z[WC.CUP]]
+            g = spot + [0, 0, GRASP_Z[world_consts.CUP]]
             r = side_grasp_rotation(g[:2] - ac[:2])
             u = np.r_[_fwd(float(np.arctan2(*(g[:2] - ac[:2])[::-1]))), 0.0]
             pre = self.held_at(g - 0.1 * u + [0, 0, 0.005])
@@ -530,10 +533,10 @@ class TakeFromCourierExpert(_CourierHandoff):
             c = self.carry_point(tp, side)
             carry[side] = [Segment(t.lift, pos=tuple(c), rot=_level_rot(tp, c), label="carry")]
             dst = work_to_world(self.counter_pose, np.array([rng.uniform(0.5, 0.56), s * rng.uniform(0.14, 0.22),
-                                                             top + GRASP_Z[WC.CUP]]))
+                                                             top + GRASP_Z[world_consts.CUP]]))
             place[side] = pick_place_segments(self.counter_pose[:2], dst, dst, timing=t, lift=0.1,
                                               open_cmd=opening)[4:]
-        clear_work_area(env, WC.PASS_COUNTER, self.counter_pose, keep=set())
+        clear_work_area(env, world_consts.PASS_COUNTER, self.counter_pose, keep=set())
         self.stages = [ArmStage(reach), DriveStage(tuple(ac)), ArmStage(grasp), DriveStage(tuple(tp)),
                        ArmStage(carry), *self.turn_to_counter(), ArmStage(place)]
 
@@ -559,11 +562,11 @@ class DesktopOrganizationExpert(StagedG1Expert):
     def setup(self) -> None:
         env, p, rng, v = self.env, self.params, self.rng, self.env.view
         t = env.config.layout.tables[p["table"]]
-        surface = WC.table_body(p["table"])
+        surface = world_consts.table_body(p["table"])
         pose = jitter_pose(t.service_pose(), rng, 0.02, 0.03)
         start_g1(env, self.robot, pose, rng)
-        items = list(L._table_items(v, p))
-        binn = L._receptacle(v, p)
+        items = list(task_library._table_items(v, p))
+        binn = task_library._receptacle(v, p)
         clear_work_area(env, surface, pose, keep=set(items))
         place_prop(env, binn, work_to_world(pose, np.array([BIN_AT[0] + rng.uniform(-0.01, 0.01),
                                                             BIN_AT[1] + rng.uniform(-0.01, 0.01), t.height])),
@@ -571,9 +574,9 @@ class DesktopOrganizationExpert(StagedG1Expert):
         rng.shuffle(items)
         sides = {"left": [items[0]], "right": [items[1]]}
         for n in items[2:]:
-            sides[GK.SIDES[int(rng.integers(2))]].append(n)
+            sides[g1_consts.SIDES[int(rng.integers(2))]].append(n)
         timing = PickPlaceTiming().scaled(rng, 0.2)
-        wall_top = t.height + L.BIN_INNER[1]
+        wall_top = t.height + task_library.BIN_INNER[1]
         first, then = {}, []
         for side, names in sides.items():
             s = lateral_sign(side)
@@ -585,7 +588,7 @@ class DesktopOrganizationExpert(StagedG1Expert):
                 obj = work_to_world(pose, np.array([x, s * y, t.height]))
                 place_prop(env, n, obj, float(rng.uniform(-math.pi, math.pi)))
                 gz = GRASP_Z[kind]
-                opening = open_command(2 * WP.SPECS[kind].radius)
+                opening = open_command(2 * props.SPECS[kind].radius)
                 grasp = obj + [0, 0, gz]
                 lift = wall_top + DROP_CLEAR - t.height
                 pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
@@ -597,7 +600,7 @@ class DesktopOrganizationExpert(StagedG1Expert):
                 release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
                            Segment(timing.open, gripper=opening, label="release"),
                            Segment(timing.retreat, pos=tuple(drop + [0, 0, 0.06]), rot=r, label="up"),
-                           Segment(timing.home, q=GK.ARM_HOME, label="home")]
+                           Segment(timing.home, q=g1_consts.ARM_HOME, label="home")]
                 if k == 0:
                     first[side] = pick
                     then.append(ArmStage({side: release}))
@@ -608,9 +611,9 @@ class DesktopOrganizationExpert(StagedG1Expert):
         self.stages = [ArmStage(first), *then]
 
 
-def hold_base(robot: GM.G1Robot, data, goal) -> np.ndarray:
+def hold_base(robot: g1_model.G1Robot, data, goal) -> np.ndarray:
     a = robot.hold_action(data)
-    a[GM.ACTION_BASE] = goal
+    a[g1_model.ACTION_BASE] = goal
     return a
 
 

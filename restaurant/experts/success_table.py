@@ -12,7 +12,7 @@ import statistics
 import time
 
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts.base import run_episode
+from restaurant.episode import run_episode
 from restaurant.experts.registry import EXPERTS
 
 

@@ -22,8 +22,8 @@ from typing import Any, Callable, Mapping
 import mujoco
 import numpy as np
 
-from agents.courier import constants as CK
-from worlds import constants as WC
+from agents.courier import constants as courier_consts
+from worlds import constants as world_consts
 from worlds.view import SceneView
 
 ROBOT_TYPES = ("g1", "courier", "arm")
@@ -240,7 +240,7 @@ def surface_box(view: SceneView, surface: str) -> tuple[np.ndarray, np.ndarray]:
     """(centre (3,), half extents (2,)) of a table top or counter top [m]; centre z = top height."""
     lay = view.layout
     for i, t in enumerate(lay.tables):
-        if surface == WC.table_body(i):
+        if surface == world_consts.table_body(i):
             return np.array([t.x, t.y, t.height]), np.array([t.half_x, t.half_y])
     c = lay.counter(surface)
     return np.array([c.x, c.y, c.height]), np.array([c.half_x, c.half_y])
@@ -268,7 +268,8 @@ def near_site(data: mujoco.MjData, view: SceneView, name: str, site_pos: np.ndar
 
 def resting_heights(view: SceneView) -> list[float]:
     """Heights of every surface a prop may legitimately rest on [m]: tables, counters, courier trays."""
-    return [t.height for t in view.layout.tables] + [c.height for c in view.layout.counters] + list(CK.TRAY_HEIGHTS)
+    return ([t.height for t in view.layout.tables] + [c.height for c in view.layout.counters]
+            + list(courier_consts.TRAY_HEIGHTS))
 
 
 def dropped(data: mujoco.MjData, view: SceneView, names: list[str] | None = None,
@@ -294,7 +295,7 @@ def robot_touches_guest(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         return False
     g = data.contact.geom[:data.ncon]
     ct, ca = model.geom_contype, model.geom_conaffinity
-    bit = WC.GUEST_BIT
+    bit = world_consts.GUEST_BIT
     a = ((ct[g[:, 0]] & bit) != 0) & ((ca[g[:, 1]] & bit) != 0)
     b = ((ct[g[:, 1]] & bit) != 0) & ((ca[g[:, 0]] & bit) != 0)
     return bool(np.any(a | b))

@@ -36,8 +36,8 @@ def _check(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from restaurant.env import EnvConfig, RestaurantEnv
+    from restaurant.episode import run_episode
     from restaurant.errors import RestaurantError
-    from restaurant.experts.base import run_episode
     from restaurant.experts.registry import EXPERTS
     from restaurant.tasks.registry import TASKS, load
 

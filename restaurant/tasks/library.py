@@ -12,13 +12,13 @@ import math
 
 import numpy as np
 
-from agents.courier import constants as CK
+from agents.courier import constants as courier_consts
 from restaurant.env import DEFAULT_ROBOTS
 from restaurant.tasks.base import (SIDES, TIPPED_TOL, ParamSpec, TaskSpec, TaskState, dropped, in_container,
                                    near_site, object_in_region, on_surface, prop_pose, robot_touches_guest,
                                    started_on, surface_box, tilt, upright)
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 from worlds.layout import default_layout
 from worlds.view import SceneView
 
@@ -48,8 +48,8 @@ TABLES = tuple(range(len(_LAYOUT.tables)))
 SEATS = tuple(range(min(t.seats for t in _LAYOUT.tables)))
 DOCKS = tuple(range(len(_LAYOUT.docks)))
 COURIERS = tuple(rid for rid, rtype in DEFAULT_ROBOTS if rtype == "courier")
-LEVELS = tuple(range(CK.N_TRAYS))
-TEAS = tuple(WP.TEA_COLOURS)  # canister k has colour TEAS[k % 2] (worlds.scene._add_props)
+LEVELS = tuple(range(courier_consts.N_TRAYS))
+TEAS = tuple(props.TEA_COLOURS)  # canister k has colour TEAS[k % 2] (worlds.scene._add_props)
 
 SIDE = ParamSpec("side", SIDES, "left", "arm whose workspace holds the object (scene tasks)")
 TABLE = ParamSpec("table", TABLES, 0, "dining table index")
@@ -58,20 +58,20 @@ COURIER = ParamSpec("courier", COURIERS, COURIERS[0], "courier robot id")
 LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
 # A G1 reaches the middle and top trays of a courier parked ahead of it; the bottom one (0.46 m)
 # lies under the middle tray, below a pitched side grasp's reach.
-G1_LEVELS = tuple(k for k in LEVELS if CK.TRAY_HEIGHTS[k] >= 0.7)
+G1_LEVELS = tuple(k for k in LEVELS if courier_consts.TRAY_HEIGHTS[k] >= 0.7)
 G1_LEVEL = ParamSpec("level", G1_LEVELS, G1_LEVELS[0], "courier tray a G1 loads or unloads: middle (1) or top (2)")
 
 
 # --- small readers ----------------------------------------------------------------------------
 def _lid(name: str) -> str:
-    return f"{name}/{WC.STEAMER_LID_SUFFIX}"
+    return f"{name}/{world_consts.STEAMER_LID_SUFFIX}"
 
 
 def _lid_on(data, view: SceneView, name: str) -> bool:
     """The steamer's lid sits on its basket: dumplings neither spilled nor exposed."""
     base, _ = prop_pose(data, view, name)
     lid, q = prop_pose(data, view, _lid(name))
-    return (math.hypot(*(lid[:2] - base[:2])) < 0.02 and abs(lid[2] - base[2] - WP.STEAMER_SPEC.height) < 0.015
+    return (math.hypot(*(lid[:2] - base[:2])) < 0.02 and abs(lid[2] - base[2] - props.STEAMER_SPEC.height) < 0.015
             and upright(q))
 
 
@@ -88,16 +88,16 @@ def _lifted(data, view, name, surface) -> bool:
 
 def _courier_pose(model, data, rid: str) -> np.ndarray:
     """(x, y, yaw) of courier ``rid``'s base [m, m, rad] (needs mj_forward / mj_step state)."""
-    b = model.body(f"{rid}/{CK.ROOT_BODY}").id
+    b = model.body(f"{rid}/{courier_consts.ROOT_BODY}").id
     m = data.xmat[b]
     return np.array([data.xpos[b][0], data.xpos[b][1], math.atan2(m[3], m[0])])
 
 
 def _on_courier_tray(model, data, view, name: str, rid: str, level: int) -> bool:
     """Prop ``name`` rests on tray ``level`` of courier ``rid`` (inside the tray plate, in its frame)."""
-    s = model.site(f"{rid}/{CK.TRAY_SITES[level]}").id
+    s = model.site(f"{rid}/{courier_consts.TRAY_SITES[level]}").id
     pos, _ = prop_pose(data, view, name)
-    half = [CK.TRAY_HALF[0], CK.TRAY_HALF[1], 0.02]
+    half = [courier_consts.TRAY_HALF[0], courier_consts.TRAY_HALF[1], 0.02]
     return object_in_region(pos, data.site_xpos[s], half, data.site_xmat[s].reshape(3, 3))
 
 
@@ -107,13 +107,9 @@ def _on_any_courier(model, data, view, name: str) -> bool:
 
 def _courier_near_table(model, data, view, rid: str, table: int) -> bool:
     """The courier stands at the table's service end (its approach site), where guests reach the trays."""
-    ax, ay, _ = view.approach_pose(WC.table_body(table))
+    ax, ay, _ = view.approach_pose(world_consts.table_body(table))
     x, y, _ = _courier_pose(model, data, rid)
     return math.hypot(x - ax, y - ay) <= NEAR_TABLE
-
-
-def _place_pos(data, view, table: int, seat: int) -> np.ndarray:
-    return data.site_xpos[view.places[(table, seat)]]
 
 
 # --- common failures --------------------------------------------------------------------------
@@ -141,31 +137,31 @@ COMMON = (("dropped", _f_dropped), ("guest_contact", _f_guest))
 
 # --- prop pickers (view, params) -> names -------------------------------------------------------
 def _pass_steamer(view, p) -> str:
-    return started_on(view, WC.STEAMER, WC.PASS_COUNTER)[p["item"]]
+    return started_on(view, world_consts.STEAMER, world_consts.PASS_COUNTER)[p["item"]]
 
 
 def _kitchen_steamer(view, p) -> str:
-    return started_on(view, WC.STEAMER, WC.KITCHEN_0)[p["item"]]
+    return started_on(view, world_consts.STEAMER, world_consts.KITCHEN_0)[p["item"]]
 
 
 def _bar_cup(view, p) -> str:
-    return started_on(view, WC.CUP, WC.TEA_BAR)[p["item"]]
+    return started_on(view, world_consts.CUP, world_consts.TEA_BAR)[p["item"]]
 
 
 def _teapot(view, p) -> str:
-    return started_on(view, WC.TEAPOT, WC.TEA_BAR)[0]
+    return started_on(view, world_consts.TEAPOT, world_consts.TEA_BAR)[0]
 
 
 def _canister(view, p) -> str:
-    return WC.prop_body(WC.TEA_CANISTER, TEAS.index(p["tea"]))
+    return world_consts.prop_body(world_consts.TEA_CANISTER, TEAS.index(p["tea"]))
 
 
 def _bar_bottle(view, p) -> str:
-    return started_on(view, WC.BOTTLE, WC.TEA_BAR)[0]
+    return started_on(view, world_consts.BOTTLE, world_consts.TEA_BAR)[0]
 
 
 def _table_plate(view, p) -> str:
-    return started_on(view, WC.PLATE, WC.table_body(p["table"]))[0]
+    return started_on(view, world_consts.PLATE, world_consts.table_body(p["table"]))[0]
 
 
 def _one(f):
@@ -179,7 +175,7 @@ def _in_serving_zone(data, view, name: str, table: int) -> bool:
     (ox, oy), (hx, hy) = t.serving_zone()
     pos, _ = prop_pose(data, view, name)
     return (object_in_region(pos[:2], np.array([t.x + ox, t.y + oy]), np.array([hx, hy]))
-            and on_surface(data, view, name, WC.table_body(table)))
+            and on_surface(data, view, name, world_consts.table_body(table)))
 
 
 def _steamer_delivery(side: str) -> TaskSpec:
@@ -212,11 +208,11 @@ def steamer_delivery_right() -> TaskSpec:
     return _steamer_delivery("right")
 
 
-BOTTLE_SOURCES = (WC.table_body(0), WC.TEA_BAR)  # the two surfaces the scene puts a bottle on
+BOTTLE_SOURCES = (world_consts.table_body(0), world_consts.TEA_BAR)  # the two surfaces the scene puts a bottle on
 
 
 def _bottle(view, p) -> str:
-    return started_on(view, WC.BOTTLE, p["source"])[0]
+    return started_on(view, world_consts.BOTTLE, p["source"])[0]
 
 
 def bottle_grasping() -> TaskSpec:
@@ -234,17 +230,17 @@ def bottle_grasping() -> TaskSpec:
 
 
 def _fruit(view, p) -> str:
-    return started_on(view, WC.FRUIT, WC.table_body(1))[p["item"]]
+    return started_on(view, world_consts.FRUIT, world_consts.table_body(1))[p["item"]]
 
 
 def _fruit_plate(view, p) -> str:
-    return started_on(view, WC.PLATE, WC.table_body(1))[0]
+    return started_on(view, world_consts.PLATE, world_consts.table_body(1))[0]
 
 
 def _on_plate(data, view, item: str, plate: str) -> bool:
     pos, _ = prop_pose(data, view, item)
     ppos, _ = prop_pose(data, view, plate)
-    return math.hypot(*(pos[:2] - ppos[:2])) <= 0.7 * WP.PLATE_SPEC.radius and -0.005 <= pos[2] - ppos[2] <= 0.03
+    return math.hypot(*(pos[:2] - ppos[:2])) <= 0.7 * props.PLATE_SPEC.radius and -0.005 <= pos[2] - ppos[2] <= 0.03
 
 
 def fruit_grasping() -> TaskSpec:
@@ -267,13 +263,13 @@ CUP_ITEM = ParamSpec("item", (0, 1), 0, "which tea-bar cup")
 
 def _tea_done(data, view, p, s: TaskState, cup: str, pourer: str) -> bool:
     return (s.liquid_in_cup >= FILL_COUNT and _upright(data, view, cup) and _upright(data, view, pourer)
-            and on_surface(data, view, pourer, WC.TEA_BAR))
+            and on_surface(data, view, pourer, world_consts.TEA_BAR))
 
 
 def tea_pouring() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         return _tea_done(data, view, p, s, _bar_cup(view, p), _teapot(view, p)) and on_surface(
-            data, view, _bar_cup(view, p), WC.TEA_BAR)
+            data, view, _bar_cup(view, p), world_consts.TEA_BAR)
 
     return TaskSpec(
         name="tea_pouring", robot_types=("g1",), arm_mode="scene", params=(SIDE, CUP_ITEM), time_budget=30.0,
@@ -289,7 +285,7 @@ def tea_pouring() -> TaskSpec:
 def _canister_task(tea: str, side: str) -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         c, pot = _canister(view, p), _teapot(view, p)
-        return _lifted(data, view, c, WC.TEA_BAR) and math.hypot(
+        return _lifted(data, view, c, world_consts.TEA_BAR) and math.hypot(
             *(prop_pose(data, view, c)[0][:2] - prop_pose(data, view, pot)[0][:2])) <= CANISTER_NEAR_POT
 
     return TaskSpec(
@@ -326,20 +322,20 @@ def collaborative_tea() -> TaskSpec:
         doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
 
 
-RECEPTACLES = (WC.BIN,)
+RECEPTACLES = (world_consts.BIN,)
 # What a G1 clears by hand: items one jaw (13.4 cm open) holds. A plate (22 cm) does not fit
 # it and stays on the table, for the rack arm's or a courier's dish run.
-CLEARED_KINDS = (WC.CUP, WC.FRUIT, WC.BOTTLE)
+CLEARED_KINDS = (world_consts.CUP, world_consts.FRUIT, world_consts.BOTTLE)
 # Tables with an item for each arm: table 0 (cup, bottle), table 1 (cup, two fruits).
 CLEAR_TABLES = tuple(i for i in TABLES if i in (0, 1))
 
 
 def _receptacle(view, p) -> str:
-    return started_on(view, WC.BIN, WC.table_body(2))[0]
+    return started_on(view, world_consts.BIN, world_consts.table_body(2))[0]
 
 
 def _table_items(view, p) -> list[str]:
-    return [n for k in CLEARED_KINDS for n in started_on(view, k, WC.table_body(p["table"]))]
+    return [n for k in CLEARED_KINDS for n in started_on(view, k, world_consts.table_body(p["table"]))]
 
 
 def desktop_organization() -> TaskSpec:
@@ -350,7 +346,7 @@ def desktop_organization() -> TaskSpec:
     return TaskSpec(
         name="desktop_organization", robot_types=("g1",), arm_mode="dual",
         params=(ParamSpec("table", CLEAR_TABLES, CLEAR_TABLES[0], "table to clear"),
-                ParamSpec("receptacle", RECEPTACLES, WC.BIN, "where the items go")),
+                ParamSpec("receptacle", RECEPTACLES, world_consts.BIN, "where the items go")),
         time_budget=90.0,
         instructions=("use both arms to clear the table into the {receptacle}",
                       "with both hands, put everything on table {table} into the {receptacle}",
@@ -364,12 +360,12 @@ def desktop_organization() -> TaskSpec:
 
 def _courier_cups(view, p) -> list[str]:
     """The two tea-bar cups a courier brings to the pass counter (loaded by the episode setup)."""
-    return started_on(view, WC.CUP, WC.TEA_BAR)[:2]
+    return started_on(view, world_consts.CUP, world_consts.TEA_BAR)[:2]
 
 
 def take_from_courier() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
-        return all(on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
+        return all(on_surface(data, view, n, world_consts.PASS_COUNTER) and _upright(data, view, n)
                    and not _on_any_courier(model, data, view, n) for n in _courier_cups(view, p))
 
     return TaskSpec(
@@ -454,11 +450,11 @@ class WipeCoverage:
 
 def wipe_table() -> TaskSpec:
     def items(view, p):
-        return [n for n, h in view.props.items() if h.surface == WC.table_body(p["table"]) and "/" not in n]
+        return [n for n, h in view.props.items() if h.surface == world_consts.table_body(p["table"]) and "/" not in n]
 
     def success(model, data, view, p, s) -> bool:
         return s.wiped_fraction >= WIPED_FRACTION and all(
-            on_surface(data, view, n, WC.table_body(p["table"])) for n in items(view, p))
+            on_surface(data, view, n, world_consts.table_body(p["table"])) for n in items(view, p))
 
     return TaskSpec(
         name="wipe_table", robot_types=("g1",), arm_mode="scene", params=(SIDE, TABLE), time_budget=40.0,
@@ -472,7 +468,7 @@ def wipe_table() -> TaskSpec:
 def restock_cups() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _bar_cup(view, p)
-        return on_surface(data, view, n, WC.PASS_COUNTER) and _upright(data, view, n)
+        return on_surface(data, view, n, world_consts.PASS_COUNTER) and _upright(data, view, n)
 
     return TaskSpec(
         name="restock_cups", robot_types=("g1",), arm_mode="scene", params=(SIDE, CUP_ITEM), time_budget=30.0,
@@ -524,12 +520,6 @@ def deliver_drinks() -> TaskSpec:
                              "the courier stands beside the table with the tea-bar cup upright on its tray")
 
 
-def _at_dish_return(data, view, n) -> bool:
-    """On the dish-return counter, or inside its bin (the scene's stand-in for a dish rack)."""
-    binn = started_on(view, WC.BIN, WC.DISH_RETURN)[0]
-    return on_surface(data, view, n, WC.DISH_RETURN) or in_container(data, view, n, binn, *BIN_INNER)
-
-
 def _courier_near_station(model, data, view, rid: str, station: str) -> bool:
     """The courier stands at a counter's approach site (within NEAR_TABLE), where it is unloaded."""
     ax, ay, _ = view.approach_pose(station)
@@ -542,7 +532,8 @@ def return_dishes() -> TaskSpec:
     # where it is unloaded; done is "arrived there with the plate still upright on its tray".
     def success(model, data, view, p, s) -> bool:
         n = _table_plate(view, p)
-        return (_courier_near_station(model, data, view, p["courier"], WC.DISH_RETURN) and _upright(data, view, n)
+        return (_courier_near_station(model, data, view, p["courier"], world_consts.DISH_RETURN)
+                and _upright(data, view, n)
                 and _on_courier_tray(model, data, view, n, p["courier"], p["level"]))
 
     return TaskSpec(
@@ -599,14 +590,15 @@ def _tipped_resting(*targets):
 def cook_dumplings() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _kitchen_steamer(view, p)
-        top = data.site_xpos[view.station_tops[WC.KITCHEN_0]]
+        top = data.site_xpos[view.station_tops[world_consts.KITCHEN_0]]
         spot = top + np.array([*COOK_SPOT_OFFSET, 0.0])
         return (s.cook_seconds >= COOK_SECONDS and near_site(data, view, n, spot, COOK_RADIUS)
                 and _upright(data, view, n) and _lid_on(data, view, n))
 
     return TaskSpec(
         name="cook_dumplings", robot_types=("arm",), arm_mode=None,
-        params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"), _arm_param(WC.KITCHEN_0)), time_budget=40.0,
+        params=(ParamSpec("item", (0, 1), 0, "which kitchen-0 steamer"), _arm_param(world_consts.KITCHEN_0)),
+        time_budget=40.0,
         instructions=("cook the dumplings", "put the steamer on the stove"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_kitchen_steamer))),), target=_kitchen_steamer,
         doc="the steamer has stood COOK_SECONDS, lid on, on the hot spot (no stove in the scene: the spot is the "
@@ -616,12 +608,12 @@ def cook_dumplings() -> TaskSpec:
 def brew_tea() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         c, pot = _canister(view, p), _teapot(view, p)
-        return (s.leaves_in_pot >= 1 and on_surface(data, view, c, WC.TEA_BAR) and _upright(data, view, c)
-                and on_surface(data, view, pot, WC.TEA_BAR) and _upright(data, view, pot))
+        return (s.leaves_in_pot >= 1 and on_surface(data, view, c, world_consts.TEA_BAR) and _upright(data, view, c)
+                and on_surface(data, view, pot, world_consts.TEA_BAR) and _upright(data, view, pot))
 
     return TaskSpec(
         name="brew_tea", robot_types=("arm",), arm_mode=None,
-        params=(ParamSpec("tea", TEAS, TEAS[0], "tea kind"), _arm_param(WC.TEA_BAR)), time_budget=40.0,
+        params=(ParamSpec("tea", TEAS, TEAS[0], "tea kind"), _arm_param(world_consts.TEA_BAR)), time_budget=40.0,
         instructions=("brew a pot of {tea} tea", "add {tea} tea leaves to the teapot"),
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped_resting(_one(_teapot), _one(_canister)))),
@@ -632,19 +624,19 @@ def brew_tea() -> TaskSpec:
 
 
 def _k0_plate(view, p) -> str:
-    return started_on(view, WC.PLATE, WC.KITCHEN_0)[0]
+    return started_on(view, world_consts.PLATE, world_consts.KITCHEN_0)[0]
 
 
 def plate_fruit() -> TaskSpec:
     def fruits(view, p):
-        return started_on(view, WC.FRUIT, WC.KITCHEN_0)
+        return started_on(view, world_consts.FRUIT, world_consts.KITCHEN_0)
 
     def success(model, data, view, p, s) -> bool:
         plate = _k0_plate(view, p)
         return all(_on_plate(data, view, f, plate) for f in fruits(view, p))
 
     return TaskSpec(
-        name="plate_fruit", robot_types=("arm",), arm_mode=None, params=(_arm_param(WC.KITCHEN_0),),
+        name="plate_fruit", robot_types=("arm",), arm_mode=None, params=(_arm_param(world_consts.KITCHEN_0),),
         time_budget=40.0,
         instructions=("plate the fruit", "put the fruit on the plate"),
         success=success, failures=COMMON, target=lambda view, p: fruits(view, p)[0],
@@ -654,10 +646,10 @@ def plate_fruit() -> TaskSpec:
 def dispense_drink() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         return _tea_done(data, view, p, s, _bar_cup(view, p), _bar_bottle(view, p)) and on_surface(
-            data, view, _bar_cup(view, p), WC.TEA_BAR)
+            data, view, _bar_cup(view, p), world_consts.TEA_BAR)
 
     return TaskSpec(
-        name="dispense_drink", robot_types=("arm",), arm_mode=None, params=(CUP_ITEM, _arm_param(WC.TEA_BAR)),
+        name="dispense_drink", robot_types=("arm",), arm_mode=None, params=(CUP_ITEM, _arm_param(world_consts.TEA_BAR)),
         time_budget=30.0,
         instructions=("pour a drink into the cup", "dispense a drink"),
         success=success,
@@ -669,11 +661,11 @@ def dispense_drink() -> TaskSpec:
 
 
 def _rack(view) -> str:
-    return started_on(view, WC.BIN, WC.KITCHEN_0)[0]
+    return started_on(view, world_consts.BIN, world_consts.KITCHEN_0)[0]
 
 
 def _table_cup(view, p) -> str:
-    return started_on(view, WC.CUP, WC.table_body(p["table"]))[0]
+    return started_on(view, world_consts.CUP, world_consts.table_body(p["table"]))[0]
 
 
 def load_dish_rack() -> TaskSpec:
@@ -681,7 +673,7 @@ def load_dish_rack() -> TaskSpec:
         return in_container(data, view, _table_cup(view, p), _rack(view), *BIN_INNER)
 
     return TaskSpec(
-        name="load_dish_rack", robot_types=("arm",), arm_mode=None, params=(TABLE, _arm_param(WC.KITCHEN_0)),
+        name="load_dish_rack", robot_types=("arm",), arm_mode=None, params=(TABLE, _arm_param(world_consts.KITCHEN_0)),
         time_budget=30.0,
         instructions=("load the cup into the rack", "put the used cup in the rack"),
         success=success, failures=COMMON, target=_table_cup,

@@ -10,7 +10,7 @@ import difflib
 from typing import Any, Callable
 
 from restaurant.errors import RestaurantError
-from restaurant.tasks import library as L
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskSpec
 
 
@@ -20,31 +20,31 @@ class UnknownTaskError(RestaurantError):
 
 TASKS: dict[str, Callable[[], TaskSpec]] = {
     # G1 (TAO-DA)
-    "steamer_delivery_left": L.steamer_delivery_left,
-    "steamer_delivery_right": L.steamer_delivery_right,
-    "bottle_grasping": L.bottle_grasping,
-    "fruit_grasping": L.fruit_grasping,
-    "tea_pouring": L.tea_pouring,
-    "green_tea": L.green_tea,
-    "black_tea": L.black_tea,
-    "collaborative_tea": L.collaborative_tea,
-    "desktop_organization": L.desktop_organization,
-    "take_from_courier": L.take_from_courier,
-    "hand_to_courier": L.hand_to_courier,
-    "wipe_table": L.wipe_table,
-    "restock_cups": L.restock_cups,
+    "steamer_delivery_left": task_library.steamer_delivery_left,
+    "steamer_delivery_right": task_library.steamer_delivery_right,
+    "bottle_grasping": task_library.bottle_grasping,
+    "fruit_grasping": task_library.fruit_grasping,
+    "tea_pouring": task_library.tea_pouring,
+    "green_tea": task_library.green_tea,
+    "black_tea": task_library.black_tea,
+    "collaborative_tea": task_library.collaborative_tea,
+    "desktop_organization": task_library.desktop_organization,
+    "take_from_courier": task_library.take_from_courier,
+    "hand_to_courier": task_library.hand_to_courier,
+    "wipe_table": task_library.wipe_table,
+    "restock_cups": task_library.restock_cups,
     # couriers
-    "guide_party": L.guide_party,
-    "deliver_dishes": L.deliver_dishes,
-    "deliver_drinks": L.deliver_drinks,
-    "return_dishes": L.return_dishes,
-    "dock_to_charge": L.dock_to_charge,
+    "guide_party": task_library.guide_party,
+    "deliver_dishes": task_library.deliver_dishes,
+    "deliver_drinks": task_library.deliver_drinks,
+    "return_dishes": task_library.return_dishes,
+    "dock_to_charge": task_library.dock_to_charge,
     # station arms
-    "cook_dumplings": L.cook_dumplings,
-    "brew_tea": L.brew_tea,
-    "plate_fruit": L.plate_fruit,
-    "dispense_drink": L.dispense_drink,
-    "load_dish_rack": L.load_dish_rack,
+    "cook_dumplings": task_library.cook_dumplings,
+    "brew_tea": task_library.brew_tea,
+    "plate_fruit": task_library.plate_fruit,
+    "dispense_drink": task_library.dispense_drink,
+    "load_dish_rack": task_library.load_dish_rack,
 }
 
 

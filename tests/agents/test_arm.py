@@ -8,7 +8,7 @@ import pytest
 
 from worlds.scene import add_test_floor, configure_physics
 from agents import gripper
-from agents.arm import constants as C
+from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
 from agents.arm.controller import ArmIK, IKConfig, JointInterpolator, top_down_quat
 from agents.arm.skills import Phase, PickPlaceSkill
@@ -31,7 +31,7 @@ def _counter_scene(cup_xy: tuple[float, float], base_yaw: float = 0.0) -> mujoco
                      size=[0.6, 0.8, COUNTER_HEIGHT / 2], friction=[0.6, 0.01, 0.001])
     frame = spec.worldbody.add_frame(pos=[0, 0, COUNTER_HEIGHT],
                                      quat=[np.cos(base_yaw / 2), 0, 0, np.sin(base_yaw / 2)])
-    frame.attach_body(arm_model.build().body(C.ROOT_BODY), prefix="arm0/")
+    frame.attach_body(arm_model.build().body(arm_consts.ROOT_BODY), prefix="arm0/")
     cup = spec.worldbody.add_body(name="cup", pos=[*cup_xy, COUNTER_HEIGHT + CUP_HALF_HEIGHT])
     cup.add_freejoint(name="cup_free")
     cup.add_geom(name="cup_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -50,12 +50,12 @@ def test_build_names_and_masses() -> None:
     spec = arm_model.build()
     assert spec.compiler.degree is False
     bodies = [b for b in spec.worldbody.bodies]
-    assert [b.name for b in bodies] == [C.ROOT_BODY]
+    assert [b.name for b in bodies] == [arm_consts.ROOT_BODY]
     model = spec.compile()
-    assert [model.actuator(i).name for i in range(model.nu)] == list(C.ACTUATORS)
-    for name in C.LINK_BODIES:
+    assert [model.actuator(i).name for i in range(model.nu)] == list(arm_consts.ACTUATORS)
+    for name in arm_consts.LINK_BODIES:
         assert model.body(name).mass[0] > 0.1
-    np.testing.assert_allclose(model.jnt_range[model.joint(C.ELBOW_JOINT).id], [-np.pi, np.pi])
+    np.testing.assert_allclose(model.jnt_range[model.joint(arm_consts.ELBOW_JOINT).id], [-np.pi, np.pi])
 
 
 def test_random_control_zero_warnings() -> None:
@@ -63,12 +63,12 @@ def test_random_control_zero_warnings() -> None:
     model = arm_model.standalone_scene().compile()
     data = mujoco.MjData(model)
     robot = arm_model.ArmRobot(model)
-    robot.set_joint_state(data, np.array(C.HOME_QPOS))
+    robot.set_joint_state(data, np.array(arm_consts.HOME_QPOS))
     rng = np.random.default_rng(0)
     for _ in range(20):
         action = robot.action_space.sample() * 0 + rng.uniform(
             robot.action_space.low, robot.action_space.high).astype(np.float32)
-        action[:6] = np.clip(np.array(C.HOME_QPOS) + rng.uniform(-0.5, 0.5, 6), -6, 6)
+        action[:6] = np.clip(np.array(arm_consts.HOME_QPOS) + rng.uniform(-0.5, 0.5, 6), -6, 6)
         robot.apply(data, action)
         _step_checked(model, data, 50)
     assert np.all(np.isfinite(data.qpos))
@@ -78,7 +78,7 @@ def test_adapter_spaces_and_fresh_observations() -> None:
     model = _counter_scene((0.45, 0.0)).compile()
     data = mujoco.MjData(model)
     robot = arm_model.ArmRobot(model, "arm0/")
-    robot.set_joint_state(data, np.array(C.HOME_QPOS))
+    robot.set_joint_state(data, np.array(arm_consts.HOME_QPOS))
     mujoco.mj_forward(model, data)
     obs = robot.observe(data)
     assert robot.observation_space.contains(obs)
@@ -97,9 +97,9 @@ def test_ik_reaches_sampled_targets_within_1cm() -> None:
     errors = []
     for _ in range(40):
         # Reachable by construction: the pose of a random configuration near the work area.
-        q = np.array(C.HOME_QPOS) + rng.uniform(-0.8, 0.8, 6)
+        q = np.array(arm_consts.HOME_QPOS) + rng.uniform(-0.8, 0.8, 6)
         pos, quat = ik.forward(q)
-        res = ik.solve(pos, quat, np.array(C.HOME_QPOS))
+        res = ik.solve(pos, quat, np.array(arm_consts.HOME_QPOS))
         errors.append(res.pos_error)
         ik_pos, _ = ik.forward(res.qpos)
         assert np.linalg.norm(ik_pos - pos) < 0.01
@@ -114,7 +114,7 @@ def test_ik_top_down_targets_in_the_workspace() -> None:
     for _ in range(40):
         r, th, z = rng.uniform(0.3, 0.75), rng.uniform(-np.pi, np.pi), rng.uniform(0.0, 0.5)
         target = np.array([r * np.cos(th), r * np.sin(th), z])
-        res = ik.solve(target, top_down_quat(th), np.array(C.HOME_QPOS))
+        res = ik.solve(target, top_down_quat(th), np.array(arm_consts.HOME_QPOS))
         assert res.converged and res.pos_error < 0.01
 
 
@@ -124,11 +124,11 @@ def test_ik_in_world_frame_with_rotated_base() -> None:
     model = spec.compile()
     data = mujoco.MjData(model)
     robot = arm_model.ArmRobot(model, "arm0/")
-    robot.set_joint_state(data, np.array(C.HOME_QPOS))
+    robot.set_joint_state(data, np.array(arm_consts.HOME_QPOS))
     mujoco.mj_forward(model, data)
     base_pos, base_quat = robot.base_pose(data)
     target = np.array([0.1, 0.5, COUNTER_HEIGHT + 0.2])
-    res = ArmIK().solve(target, top_down_quat(np.pi / 2), np.array(C.HOME_QPOS), base_pos, base_quat)
+    res = ArmIK().solve(target, top_down_quat(np.pi / 2), np.array(arm_consts.HOME_QPOS), base_pos, base_quat)
     data.qpos[robot.qpos_adr] = res.qpos
     mujoco.mj_forward(model, data)
     assert np.linalg.norm(data.site_xpos[robot.tcp_site_id] - target) < 0.01
@@ -152,7 +152,7 @@ def run_pick_place(pick_xy, place_xy, seed: int = 0) -> tuple[np.ndarray, np.nda
     model = spec.compile()
     data = mujoco.MjData(model)
     robot = arm_model.ArmRobot(model, "arm0/")
-    home = np.array(C.HOME_QPOS) + rng.uniform(-0.1, 0.1, 6)
+    home = np.array(arm_consts.HOME_QPOS) + rng.uniform(-0.1, 0.1, 6)
     robot.set_joint_state(data, home)
     mujoco.mj_forward(model, data)
     z = COUNTER_HEIGHT + CUP_HALF_HEIGHT
@@ -192,22 +192,22 @@ def test_arm_in_restaurant_reaches_counter_target() -> None:
     mounts = []
     for i, (station, dx, dy, yaw) in enumerate(lay.arm_mounts):
         c = lay.counter(station)
-        mounts.append(scene.RobotMount(f"arm_{i}", arm_model.build(), C.ROOT_BODY,
+        mounts.append(scene.RobotMount(f"arm_{i}", arm_model.build(), arm_consts.ROOT_BODY,
                                        (c.x + dx, c.y + dy, c.height), yaw))
     spec, _ = scene.build_restaurant(lay, 0, tuple(mounts), n_guests=0)
     model = spec.compile()
     data = mujoco.MjData(model)
     robot = arm_model.ArmRobot(model, "arm_0/")
-    robot.set_joint_state(data, np.array(C.HOME_QPOS))
+    robot.set_joint_state(data, np.array(arm_consts.HOME_QPOS))
     mujoco.mj_forward(model, data)
     base_pos, base_quat = robot.base_pose(data)
     station, _, _, yaw = lay.arm_mounts[0]
     # 0.35 m in front of the base and 0.15 m to its side, 0.2 m above the counter top.
     fwd, side = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
     target = np.array([*(base_pos[:2] + 0.35 * fwd + 0.15 * side), base_pos[2] + 0.2])
-    res = ArmIK().solve(target, top_down_quat(yaw), np.array(C.HOME_QPOS), base_pos, base_quat)
+    res = ArmIK().solve(target, top_down_quat(yaw), np.array(arm_consts.HOME_QPOS), base_pos, base_quat)
     assert res.converged
-    interp = JointInterpolator(np.array(C.HOME_QPOS), res.qpos, 1.5)
+    interp = JointInterpolator(np.array(arm_consts.HOME_QPOS), res.qpos, 1.5)
     for k in range(100):   # 2 s at 50 Hz
         robot.apply(data, np.array([*interp((k + 1) * CONTROL_DT), 1.0], np.float32))
         _step_checked(model, data, 10)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from worlds.scene import add_test_floor, configure_physics
-from agents.courier import constants as C
+from agents.courier import constants as courier_consts
 from agents.courier import model as courier_model
 from agents.courier.controller import (GridConfig, PathTracker, build_occupancy_grid,
                                        plan_path, segment_clear, wrap_angle)
@@ -52,10 +52,10 @@ def _room(cup_on_tray: int | None = None) -> mujoco.MjSpec:
                 size=[0.15, 1.0, 0])
     wb.add_geom(name="lamp", type=box, pos=[2.0, -0.8, 2.4], size=[0.3, 0.3, 0.05])  # overhead
     frame = wb.add_frame(pos=[START[0], START[1], 0])
-    frame.attach_body(courier_model.build().body(C.ROOT_BODY), prefix="c0/")
+    frame.attach_body(courier_model.build().body(courier_consts.ROOT_BODY), prefix="c0/")
     if cup_on_tray is not None:
-        top = C.TRAY_HEIGHTS[cup_on_tray]
-        cup = wb.add_body(name="cup", pos=[START[0] + C.TRAY_CENTRE_X, START[1], top + CUP_HALF_HEIGHT])
+        top = courier_consts.TRAY_HEIGHTS[cup_on_tray]
+        cup = wb.add_body(name="cup", pos=[START[0] + courier_consts.TRAY_CENTRE_X, START[1], top + CUP_HALF_HEIGHT])
         cup.add_freejoint()
         cup.add_geom(name="cup_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                      size=[CUP_RADIUS, CUP_HALF_HEIGHT, 0], mass=CUP_MASS,
@@ -94,11 +94,11 @@ def _run(model, data, robot, skill, max_time: float, courier_geoms=None, on_step
 def test_build_alone_and_random_control_zero_warnings() -> None:
     spec = courier_model.build()
     assert spec.compiler.degree is False
-    assert [b.name for b in spec.worldbody.bodies] == [C.ROOT_BODY]
+    assert [b.name for b in spec.worldbody.bodies] == [courier_consts.ROOT_BODY]
     model = courier_model.standalone_scene().compile()
     data = mujoco.MjData(model)
     robot = courier_model.CourierRobot(model)
-    assert 30.0 < model.body(C.ROOT_BODY).mass[0] < 70.0
+    assert 30.0 < model.body(courier_consts.ROOT_BODY).mass[0] < 70.0
     rng = np.random.default_rng(0)
     for _ in range(20):  # 2 s, a new random command every 0.1 s
         robot.apply(data, rng.uniform(robot.action_space.low, robot.action_space.high))
@@ -141,7 +141,7 @@ def test_footprint_radius_covers_every_geom() -> None:
             phi = np.linspace(0, 2 * np.pi, 73)
             pts = data.geom_xpos[g][:2] + np.stack([ax[0] * np.cos(phi), ax[1] * np.sin(phi)], 1)
             r = np.max(np.linalg.norm(pts, axis=1))
-        assert r <= C.FOOTPRINT_RADIUS + 1e-6, (model.geom(g).name, r)
+        assert r <= courier_consts.FOOTPRINT_RADIUS + 1e-6, (model.geom(g).name, r)
 
 
 def test_adapter_is_non_holonomic_and_observations_fresh() -> None:
@@ -176,9 +176,9 @@ def test_grid_marks_furniture_and_ignores_overhead_and_floor() -> None:
     assert blocked[grid.to_cell((-0.2, 1.5))]           # pillar
     assert blocked[grid.to_cell((0.2, -2.1))]           # counter
     # The overhead lamp at (2.0, -0.8, 2.4) does not block; the pillar's surroundings are tight.
-    assert grid.clearance_at((2.0, -0.8)) > C.FOOTPRINT_RADIUS
+    assert grid.clearance_at((2.0, -0.8)) > courier_consts.FOOTPRINT_RADIUS
     assert grid.clearance_at((-0.2, 1.5 + 0.15 + 0.1)) < 0.15
-    assert not segment_clear(grid, (-1.5, 1.5), (1.5, 1.5), C.FOOTPRINT_RADIUS)  # through the pillar
+    assert not segment_clear(grid, (-1.5, 1.5), (1.5, 1.5), courier_consts.FOOTPRINT_RADIUS)  # through the pillar
     with_robot = grid.with_circles(np.array([[2.0, -0.8]]), np.array([0.3]))
     assert with_robot.blocked()[grid.to_cell((2.0, -0.8))]
     with pytest.raises(PlanningError, match="is outside the grid"):
@@ -195,7 +195,7 @@ def test_path_is_collision_free_on_the_grid() -> None:
     path = plan_path(grid, START[:2], GOAL[:2])
     assert len(path) >= 2
     for a, b in zip(path[:-1], path[1:]):
-        assert segment_clear(grid, a, b, C.FOOTPRINT_RADIUS)
+        assert segment_clear(grid, a, b, courier_consts.FOOTPRINT_RADIUS)
 
 
 def test_go_to_across_the_room_without_touching_furniture() -> None:
@@ -219,7 +219,7 @@ def test_dock_within_tolerance() -> None:
     robot = courier_model.CourierRobot(model, "c0/")
     grid = build_occupancy_grid(model, data)
     # Dock facing the counter's front face, 5 cm closer than the planner's margin allows.
-    dock = (0.5, -2.1 + 0.3 + C.FOOTPRINT_RADIUS + 0.08, -math.pi / 2)
+    dock = (0.5, -2.1 + 0.3 + courier_consts.FOOTPRINT_RADIUS + 0.08, -math.pi / 2)
     skill = DockSkill(dock, grid, CONTROL_DT)
     _run(model, data, robot, skill, 40.0, courier_geoms=set(robot.geom_ids.tolist()))
     assert skill.done
@@ -243,7 +243,8 @@ def test_cup_stays_on_tray_during_delivery(tray: int) -> None:
     def check(t: float) -> None:
         rel = data.xpos[cup] - data.site_xpos[site]
         local = data.site_xmat[site].reshape(3, 3).T @ rel
-        assert abs(local[0]) < C.TRAY_HALF[0] and abs(local[1]) < C.TRAY_HALF[1], f"cup off tray at {t:.2f} s"
+        assert (abs(local[0]) < courier_consts.TRAY_HALF[0]
+                and abs(local[1]) < courier_consts.TRAY_HALF[1]), f"cup off tray at {t:.2f} s"
         assert abs(local[2] - CUP_HALF_HEIGHT) < 0.01, f"cup lifted or tipped at {t:.2f} s"
 
     _run(model, data, robot, skill, 40.0, on_step=check)
@@ -263,7 +264,7 @@ def _restaurant():
     scene = pytest.importorskip("worlds.scene")
     from worlds import layout as world_layout
     lay = world_layout.default_layout()
-    mounts = tuple(scene.RobotMount(f"courier_{i}", courier_model.build(), C.ROOT_BODY, (x, y, 0.0), yaw)
+    mounts = tuple(scene.RobotMount(f"courier_{i}", courier_model.build(), courier_consts.ROOT_BODY, (x, y, 0.0), yaw)
                    for i, (x, y, yaw) in enumerate(lay.docks[:2]))
     spec, _ = scene.build_restaurant(lay, 0, mounts, n_guests=0)
     return lay, spec.compile()
@@ -278,7 +279,7 @@ def test_courier_in_restaurant_dock_to_pass_counter() -> None:
     robot = courier_model.CourierRobot(model, "courier_0/")
     other = courier_model.CourierRobot(model, "courier_1/")
     grid = build_occupancy_grid(model, data).with_circles(
-        other.pose(data)[None, :2], np.array([C.FOOTPRINT_RADIUS]))
+        other.pose(data)[None, :2], np.array([courier_consts.FOOTPRINT_RADIUS]))
     goal = lay.counter("pass_counter").approach_point()
     skill = GoToSkill(goal, grid, CONTROL_DT)
     t = _run(model, data, robot, skill, 40.0, courier_geoms=set(robot.geom_ids.tolist()))

@@ -6,21 +6,21 @@ import mujoco
 import numpy as np
 import pytest
 
-from agents.g1 import constants as K
+from agents.g1 import constants as g1_consts
 from agents.g1 import controller as Ctl
-from agents.g1 import model as M
-from worlds import props as P
+from agents.g1 import model as g1_model
+from worlds import props
 
 DT = 0.05
 PREFIX = "g1/"
 
 
 def _scene_with_cups(cup_xy):
-    spec = M.standalone_scene()
+    spec = g1_model.standalone_scene()
     table = spec.worldbody.add_body(name="table", pos=[0.65, 0, 0])
     table.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.2, 0.4, 0.375], pos=[0, 0, 0.375], rgba=[0.5, 0.3, 0.2, 1])
     for i, (x, y) in enumerate(cup_xy):
-        P.add_cup(spec.worldbody, f"cup_{i}", (x, y, 0.7505))
+        props.add_cup(spec.worldbody, f"cup_{i}", (x, y, 0.7505))
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10
     m = spec.compile()
@@ -38,23 +38,23 @@ def _run(m, d, robot, action, seconds):
 def _follow(m, d, robot, action, side, q_goal, seconds):
     q0 = robot.arm_qpos(d, side)
     for q in Ctl.interpolate_joints(q0, q_goal, seconds, DT):
-        action[M.ACTION_ARM[side]] = q
+        action[g1_model.ACTION_ARM[side]] = q
         _run(m, d, robot, action, DT)
 
 
 def test_builds_alone_with_expected_structure():
-    m = M.build().compile()
-    assert m.nu == 3 + 1 + 2 * (K.ARM_DOF + 2)  # base, waist lift, arms and fingers
-    for side in K.SIDES:
-        lo, hi = m.jnt_range[[m.joint(n).id for n in K.arm_joints(side)]].T
-        np.testing.assert_allclose(np.c_[lo, hi], K.ARM_RANGES)  # radians, not degrees
+    m = g1_model.build().compile()
+    assert m.nu == 3 + 1 + 2 * (g1_consts.ARM_DOF + 2)  # base, waist lift, arms and fingers
+    for side in g1_consts.SIDES:
+        lo, hi = m.jnt_range[[m.joint(n).id for n in g1_consts.arm_joints(side)]].T
+        np.testing.assert_allclose(np.c_[lo, hi], g1_consts.ARM_RANGES)  # radians, not degrees
     assert m.ncam == 3
 
 
 def test_random_control_two_seconds_zero_warnings():
-    m = M.standalone_scene().compile()
+    m = g1_model.standalone_scene().compile()
     d = mujoco.MjData(m)
-    robot = M.G1Robot(m, PREFIX)
+    robot = g1_model.G1Robot(m, PREFIX)
     robot.home(m, d, (0, 0, 0))
     rng = np.random.default_rng(0)
     robot.action_space.seed(0)
@@ -65,20 +65,20 @@ def test_random_control_two_seconds_zero_warnings():
     assert np.all(np.isfinite(d.qpos))
 
 
-@pytest.mark.parametrize("side", K.SIDES)
+@pytest.mark.parametrize("side", g1_consts.SIDES)
 def test_ik_reaches_sampled_targets_within_1cm_in_physics(side):
-    m = M.standalone_scene().compile()
+    m = g1_model.standalone_scene().compile()
     d = mujoco.MjData(m)
-    robot = M.G1Robot(m, PREFIX)
+    robot = g1_model.G1Robot(m, PREFIX)
     robot.home(m, d, (0.3, -0.2, 0.4))
     ik = Ctl.ArmIK(side)
     rng = np.random.default_rng(1 if side == "left" else 2)
-    lo, hi = np.array(K.ARM_RANGES).T
+    lo, hi = np.array(g1_consts.ARM_RANGES).T
     action = robot.hold_action(d)
     errors = []
     for _ in range(6):
         # Reachable by construction: the FK of a joint sample near the working posture.
-        q_sample = np.clip(np.array(K.ARM_HOME) + rng.uniform(-0.6, 0.6, 7), lo, hi)
+        q_sample = np.clip(np.array(g1_consts.ARM_HOME) + rng.uniform(-0.6, 0.6, 7), lo, hi)
         p_base, r_base = ik.fk(q_sample)
         base = robot.base_pose(d)
         target_world = Ctl.base_to_world(base, p_base)
@@ -94,16 +94,16 @@ def test_ik_reaches_sampled_targets_within_1cm_in_physics(side):
 def test_both_grippers_grasp_and_hold_cups_while_base_moves():
     cups = [(0.60, 0.17), (0.60, -0.17)]
     m, d = _scene_with_cups(cups)
-    robot = M.G1Robot(m, PREFIX)
+    robot = g1_model.G1Robot(m, PREFIX)
     robot.home(m, d, (0, 0, 0))
     mujoco.mj_forward(m, d)
     action = robot.hold_action(d)
-    iks = {s: Ctl.ArmIK(s) for s in K.SIDES}
+    iks = {s: Ctl.ArmIK(s) for s in g1_consts.SIDES}
     # Approach along +x, fingers closing along y: palm (x, y, z) = world (-z, y, x).
     grasp_rot = np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], dtype=float)
     z_grasp = 0.75 + 0.05
     plan = []
-    for side, (cx, cy) in zip(K.SIDES, cups):
+    for side, (cx, cy) in zip(g1_consts.SIDES, cups):
         pre = iks[side].solve(np.array([cx - 0.12, cy, z_grasp]), grasp_rot, robot.arm_qpos(d, side))
         at = iks[side].solve(np.array([cx, cy, z_grasp]), grasp_rot, pre.q)
         up = iks[side].solve(np.array([cx, cy, z_grasp + 0.12]), grasp_rot, at.q)
@@ -113,8 +113,8 @@ def test_both_grippers_grasp_and_hold_cups_while_base_moves():
         _follow(m, d, robot, action, side, pre, 1.0)
     for side, _, at, _ in plan:
         _follow(m, d, robot, action, side, at, 1.0)
-    for side in K.SIDES:
-        action[M.ACTION_GRIPPER[side]] = 0.0
+    for side in g1_consts.SIDES:
+        action[g1_model.ACTION_GRIPPER[side]] = 0.0
     _run(m, d, robot, action, 0.8)
     for side, _, _, up in plan:
         _follow(m, d, robot, action, side, up, 1.0)
@@ -126,18 +126,18 @@ def test_both_grippers_grasp_and_hold_cups_while_base_moves():
         sid = robot.grippers[side].tcp_site_id
         return d.site_xmat[sid].reshape(3, 3).T @ (d.xpos[cid] - d.site_xpos[sid])
 
-    held = [in_hand(s, c) for s, c in zip(K.SIDES, cup_ids)]
+    held = [in_hand(s, c) for s, c in zip(g1_consts.SIDES, cup_ids)]
     # Drive the base 0.6 m sideways and turn 0.5 rad with both cups in hand.
     base = Ctl.BaseController()
     goal = np.array([-0.6, 0.4, 0.5])
     target = robot.base_pose(d)
     for _ in range(int(3.0 / DT)):
         target = base.step(target, goal, DT)
-        action[M.ACTION_BASE] = target
+        action[g1_model.ACTION_BASE] = target
         _run(m, d, robot, action, DT)
     _run(m, d, robot, action, 1.0)
     assert np.linalg.norm(robot.base_pose(d)[:2] - goal[:2]) < 0.03
-    for side, cid, before in zip(K.SIDES, cup_ids, held):
+    for side, cid, before in zip(g1_consts.SIDES, cup_ids, held):
         assert d.xpos[cid][2] > 0.75 + 0.08, f"{side} cup dropped"
         slip = np.linalg.norm(in_hand(side, cid) - before)
         assert slip < 0.01, f"{side} cup slipped {slip:.3f} m in the hand"
@@ -149,10 +149,10 @@ def test_g1_in_the_restaurant_reaches_a_target_within_1cm():
     env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=30.0))
     env.reset(seed=0)
     robot = env.robots["g1_1"]
-    assert isinstance(robot, M.G1Robot)
+    assert isinstance(robot, g1_model.G1Robot)
     ik = Ctl.ArmIK("right")
     # Above the pass counter top (0.9 m) in front of g1_1: nothing in the way.
-    q_goal_sample = np.array(K.ARM_HOME) + np.array([-0.3, -0.2, 0.1, -0.2, 0.2, -0.2, 0.0])
+    q_goal_sample = np.array(g1_consts.ARM_HOME) + np.array([-0.3, -0.2, 0.1, -0.2, 0.2, -0.2, 0.0])
     p_base, r_base = ik.fk(q_goal_sample)
     base = robot.base_pose(env.data)
     target = Ctl.base_to_world(base, p_base)
@@ -161,7 +161,7 @@ def test_g1_in_the_restaurant_reaches_a_target_within_1cm():
     action = robot.hold_action(env.data)
     hold = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents if a.startswith("courier")}
     for q in Ctl.interpolate_joints(robot.arm_qpos(env.data, "right"), sol.q, 1.0, env.config.control_dt):
-        action[M.ACTION_ARM["right"]] = q
+        action[g1_model.ACTION_ARM["right"]] = q
         env.step({"g1_1": action, **hold})
     for _ in range(10):
         env.step({"g1_1": action, **hold})

@@ -178,3 +178,24 @@ def test_a_bus_that_cannot_open_fails_the_run_before_any_trial(tmp_path, capsys)
         "restaurant: error: bus: cannot open a Zenoh session (peer, listen=(), connect=()): Can not create a new TCP "
         f"listener bound to tcp/127.0.0.1:{port}: [127.0.0.1:{port}: Address already in use (os error 98).].\n")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["run", "default", "--trials", "1e30"], "argument --trials: invalid int value: '1e30' (see restaurant run --help)"),
+    (["run", "--workers"], "argument --workers: expected one argument"),
+    (["report"], "the following arguments are required"),
+])
+def test_usage_errors_are_one_line(argv, says, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.startswith("restaurant: error: ") and says in err and err.count("\n") == 1
+
+
+def test_taoda_usage_errors_are_one_line(capsys) -> None:
+    from restaurant.taoda_cli import main as taoda_main
+
+    with pytest.raises(SystemExit) as exc:
+        taoda_main(["eval", "--closed-loop", "--seeds", "x"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err == "taoda: error: argument --seeds: invalid int value: 'x' (see taoda eval --help)\n"

@@ -6,8 +6,7 @@ import torch
 
 from restaurant.closed_loop import PolicyRunConfig, evaluate_task, policy_driven
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts.base import run_episode
-from restaurant.episode import EpisodeStepper
+from restaurant.episode import EpisodeStepper, run_episode
 from restaurant.experts.registry import EXPERTS
 from restaurant.tasks.registry import load as load_task
 from taoda_policy.config import load
@@ -81,9 +80,9 @@ def test_inactive_disturbance_noises_only_the_inactive_arms_state_input(env, pol
         np.testing.assert_array_equal(obs["left_state"], t["left"])  # green tea is left-arm: its state is clean
         assert np.abs(obs["right_state"][:7] - t["right"][:7]).max() > 1e-3  # the right arm's input is noised
     # the routed-out right arm keeps its joint targets (a noised observation must not walk it away)
-    from agents.g1 import model as GM
+    from agents.g1 import model as g1_model
 
-    right = [t["ctrl"][GM.ACTION_ARM["right"]] for t in truth[1:n]]
+    right = [t["ctrl"][g1_model.ACTION_ARM["right"]] for t in truth[1:n]]
     for a in right[1:]:
         np.testing.assert_allclose(a, right[0], atol=1e-6)
 
@@ -146,7 +145,7 @@ def test_latency_delays_route_and_progress_too(env):
 
 
 def test_a_task_space_chunk_goes_through_the_ik(env):
-    from agents.g1 import model as GM
+    from agents.g1 import model as g1_model
     from agents.g1.controller import TcpKinematics
 
     kin, got = TcpKinematics(), {}
@@ -155,7 +154,7 @@ def test_a_task_space_chunk_goes_through_the_ik(env):
         if k == 0:
             got["start"] = kin.pose("left", env.robots[rid].arm_qpos(env.data, "left"))
         if k == 3:
-            got["target"] = kin.pose("left", action[GM.ACTION_ARM["left"]])
+            got["target"] = kin.pose("left", action[g1_model.ACTION_ARM["left"]])
 
     pol = Scripted(progress=0.0, space="tcp", shift=(0.03, 0.0, -0.02))
     cls = policy_driven(EXPERTS["green_tea"], pol, PolicyRunConfig(exec_steps=8))

@@ -98,10 +98,10 @@ def test_demonstration_seeds_never_meet_the_evaluation_seeds():
 
 
 def test_dart_executes_the_noised_action_and_records_the_experts(tmp_path):
-    from agents.g1 import model as GM
+    from agents.g1 import model as g1_model
     from restaurant.demos import DartNoise, g1_env_config
     from restaurant.env import RestaurantEnv
-    from restaurant.experts.base import run_episode
+    from restaurant.episode import run_episode
     from restaurant.experts.registry import EXPERTS
 
     env = RestaurantEnv(g1_env_config())
@@ -109,7 +109,7 @@ def test_dart_executes_the_noised_action_and_records_the_experts(tmp_path):
     noise = DartNoise(0.03, seed=1)
 
     def on_step(env, rid, action, expert, k):
-        labels[k] = np.array(action[GM.ACTION_ARM["left"]])
+        labels[k] = np.array(action[g1_model.ACTION_ARM["left"]])
         if k > 0:
             executed[k - 1] = np.array(env.data.ctrl[env.robots[rid].arms["left"].ctrl])
 

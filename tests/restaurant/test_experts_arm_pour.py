@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts import arm as A
-from restaurant.tasks import library as L
+from restaurant.experts import arm as arm_expert
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState, prop_pose, tilt
 from restaurant.tasks.registry import load
-from worlds import props as WP
+from worlds import props
 from worlds.liquid import rim_centre
 
 
@@ -36,26 +36,26 @@ def _tip_quat(angle: float) -> np.ndarray:
 
 
 def hold_mouth_at(env, name: str, angle: float, target: np.ndarray) -> None:
-    """Teleports vessel ``name`` tipped by ``angle`` [rad] with its mouth (A.MOUTH) at ``target`` [m]."""
+    """Teleports vessel ``name`` tipped by ``angle`` [rad] with its mouth (arm_expert.MOUTH) at ``target`` [m]."""
     h = env.view.props[name]
     d = env.data
     d.qpos[h.qpos:h.qpos + 7] = [*target, *_tip_quat(angle)]
     d.qvel[h.dof:h.dof + 6] = 0.0
     mujoco.mj_forward(env.model, d)
-    mouth = A.mouth_point(d, h.body, *A.MOUTH[h.kind])
+    mouth = arm_expert.mouth_point(d, h.body, *arm_expert.MOUTH[h.kind])
     d.qpos[h.qpos:h.qpos + 3] += np.asarray(target) - mouth
     mujoco.mj_forward(env.model, d)
 
 
 def _leaves(env):
     p = load("brew_tea").resolve()
-    can, pot = L._canister(env.view, p), L._teapot(env.view, p)
-    return can, pot, A.LeafModel(env.view.props[can].body, env.view.props[pot].body)
+    can, pot = task_library._canister(env.view, p), task_library._teapot(env.view, p)
+    return can, pot, arm_expert.LeafModel(env.view.props[can].body, env.view.props[pot].body)
 
 
 def _pot_top(env, pot: str) -> np.ndarray:
     pos, _ = prop_pose(env.data, env.view, pot)
-    return pos + [0.0, 0.0, WP.TEAPOT_SPEC.height]
+    return pos + [0.0, 0.0, props.TEAPOT_SPEC.height]
 
 
 def test_leaves_fall_only_when_tipped_past_the_pour_angle(fresh):
@@ -63,77 +63,77 @@ def test_leaves_fall_only_when_tipped_past_the_pour_angle(fresh):
     for _ in range(20):  # upright on the bar
         leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 0)
-    hold_mouth_at(fresh, can, A.LEAF_TILT - math.radians(10), _pot_top(fresh, pot) + [0, 0, 0.05])
+    hold_mouth_at(fresh, can, arm_expert.LEAF_TILT - math.radians(10), _pot_top(fresh, pot) + [0, 0, 0.05])
     leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 0)
 
 
 def test_leaves_over_the_pot_land_in_it_one_portion_per_period(fresh):
     can, pot, leaves = _leaves(fresh)
-    hold_mouth_at(fresh, can, A.CANISTER_TIP, _pot_top(fresh, pot) + [0.01, 0.0, 0.05])
+    hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [0.01, 0.0, 0.05])
     leaves.update(fresh.data, 0.05)  # the first portion falls as soon as it is tipped
     assert (leaves.in_pot, leaves.spilled) == (1, 0)
-    for _ in range(round(A.LEAF_PERIOD / 0.05)):
+    for _ in range(round(arm_expert.LEAF_PERIOD / 0.05)):
         leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (2, 0)
     for _ in range(100):  # the canister holds LEAF_PORTIONS
         leaves.update(fresh.data, 0.05)
-    assert leaves.in_pot == A.LEAF_PORTIONS
+    assert leaves.in_pot == arm_expert.LEAF_PORTIONS
 
 
 def test_leaves_beside_the_pot_or_below_its_top_are_spilled(fresh):
     can, pot, leaves = _leaves(fresh)
-    hold_mouth_at(fresh, can, A.CANISTER_TIP, _pot_top(fresh, pot) + [A.POT_OPENING + 0.01, 0.0, 0.05])
+    hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [arm_expert.POT_OPENING + 0.01, 0.0, 0.05])
     leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 1)
     _, _, leaves = _leaves(fresh)
-    hold_mouth_at(fresh, can, A.CANISTER_TIP, _pot_top(fresh, pot) + [0.0, 0.0, -0.01])
+    hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [0.0, 0.0, -0.01])
     leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 1)
 
 
 def _stream(env):
     p = load("dispense_drink").resolve()
-    cup, bottle = L._bar_cup(env.view, p), L._bar_bottle(env.view, p)
-    return cup, bottle, A.BottleStream(env.model, env.view.props[bottle].body, env.view.props[cup].body)
+    cup, bottle = task_library._bar_cup(env.view, p), task_library._bar_bottle(env.view, p)
+    return cup, bottle, arm_expert.BottleStream(env.model, env.view.props[bottle].body, env.view.props[cup].body)
 
 
 def test_bottle_pours_into_the_cup_only_past_its_shoulder_line(fresh):
     cup, bottle, stream = _stream(fresh)
     rim = rim_centre(fresh.data, fresh.view.props[cup].body)
-    hold_mouth_at(fresh, bottle, math.radians(70), rim + [0, 0, A.POUR_HEIGHT])
+    hold_mouth_at(fresh, bottle, math.radians(70), rim + [0, 0, arm_expert.POUR_HEIGHT])
     for _ in range(20):
         stream.update(fresh.data, 0.05)
     assert (stream.in_cup, stream.spilled) == (0, 0)
-    hold_mouth_at(fresh, bottle, A.BOTTLE_TIP, rim + [0, 0, A.POUR_HEIGHT])
+    hold_mouth_at(fresh, bottle, arm_expert.BOTTLE_TIP, rim + [0, 0, arm_expert.POUR_HEIGHT])
     for _ in range(60):
         stream.update(fresh.data, 0.05)
-    assert stream.in_cup >= L.FILL_COUNT and stream.spilled == 0
+    assert stream.in_cup >= task_library.FILL_COUNT and stream.spilled == 0
 
 
 def test_bottle_poured_beside_the_cup_spills(fresh):
     cup, bottle, stream = _stream(fresh)
     rim = rim_centre(fresh.data, fresh.view.props[cup].body)
-    hold_mouth_at(fresh, bottle, A.BOTTLE_TIP, rim + [WP.CUP_SPEC.radius, 0.0, A.POUR_HEIGHT])
+    hold_mouth_at(fresh, bottle, arm_expert.BOTTLE_TIP, rim + [props.CUP_SPEC.radius, 0.0, arm_expert.POUR_HEIGHT])
     for _ in range(10):
         stream.update(fresh.data, 0.05)
     assert stream.in_cup == 0 and stream.spilled > 0
 
 
-@pytest.mark.parametrize("tip", [0.0, 0.6, A.BOTTLE_TIP, -A.CANISTER_TIP])
+@pytest.mark.parametrize("tip", [0.0, 0.6, arm_expert.BOTTLE_TIP, -arm_expert.CANISTER_TIP])
 def test_side_grasp_frame(tip):
-    mat = A._quat_mat(A.side_grasp_quat(np.array([0.3, -0.4]), tip))
+    mat = arm_expert._quat_mat(arm_expert.side_grasp_quat(np.array([0.3, -0.4]), tip))
     assert np.allclose(mat.T @ mat, np.eye(3), atol=1e-9) and np.linalg.det(mat) == pytest.approx(1.0)
     r = np.array([0.6, -0.8, 0.0])
     if tip == 0.0:
         assert mat[2, 1] == pytest.approx(0.0, abs=1e-9)  # fingers close horizontally
-        assert mat[:, 2] @ r == pytest.approx(math.cos(A.SIDE_PITCH))  # approach pitched down along r
+        assert mat[:, 2] @ r == pytest.approx(math.cos(arm_expert.SIDE_PITCH))  # approach pitched down along r
     # A held upright axis (world z, fixed in the hand) turns by ``tip`` about r, toward -y of the
     # untipped TCP for a positive tip.
-    held = A._quat_mat(A.side_grasp_quat(r[:2])).T @ np.array([0.0, 0.0, 1.0])
+    held = arm_expert._quat_mat(arm_expert.side_grasp_quat(r[:2])).T @ np.array([0.0, 0.0, 1.0])
     u = mat @ held
     assert math.acos(np.clip(u[2], -1, 1)) == pytest.approx(abs(tip), abs=1e-6)
-    y0 = A._quat_mat(A.side_grasp_quat(r[:2]))[:, 1]
+    y0 = arm_expert._quat_mat(arm_expert.side_grasp_quat(r[:2]))[:, 1]
     if tip:
         assert np.sign(u @ y0) == -np.sign(tip)
 
@@ -148,7 +148,7 @@ def test_brew_tea_rejects_leaves_in_with_the_canister_still_held(fresh):
     t = load("brew_tea")
     p, s = t.resolve(), TaskState(leaves_in_pot=1)
     assert t.is_success(fresh.model, fresh.data, fresh.view, p, s)
-    _vessel_aloft(fresh, L._canister(fresh.view, p))
+    _vessel_aloft(fresh, task_library._canister(fresh.view, p))
     assert not t.is_success(fresh.model, fresh.data, fresh.view, p, s)
 
 
@@ -160,10 +160,10 @@ def test_brew_tea_rejects_no_leaves(fresh):
 def test_dispense_drink_rejects_a_short_pour_and_a_bottle_still_held(fresh):
     t = load("dispense_drink")
     p = t.resolve()
-    assert not t.is_success(fresh.model, fresh.data, fresh.view, p, TaskState(liquid_in_cup=L.FILL_COUNT - 1))
-    full = TaskState(liquid_in_cup=L.FILL_COUNT)
+    assert not t.is_success(fresh.model, fresh.data, fresh.view, p, TaskState(liquid_in_cup=task_library.FILL_COUNT - 1))
+    full = TaskState(liquid_in_cup=task_library.FILL_COUNT)
     assert t.is_success(fresh.model, fresh.data, fresh.view, p, full)
-    _vessel_aloft(fresh, L._bar_bottle(fresh.view, p))
+    _vessel_aloft(fresh, task_library._bar_bottle(fresh.view, p))
     assert not t.is_success(fresh.model, fresh.data, fresh.view, p, full)
 
 
@@ -171,8 +171,8 @@ def test_a_held_tipped_bottle_is_not_tipped_over(fresh):
     # Tipped to pour, well above the bar, the bottle has not fallen: no "tipped" failure.
     t = load("dispense_drink")
     p = t.resolve()
-    bottle = L._bar_bottle(fresh.view, p)
-    hold_mouth_at(fresh, bottle, A.BOTTLE_TIP, prop_pose(fresh.data, fresh.view, bottle)[0] + [0, 0, 0.3])
+    bottle = task_library._bar_bottle(fresh.view, p)
+    hold_mouth_at(fresh, bottle, arm_expert.BOTTLE_TIP, prop_pose(fresh.data, fresh.view, bottle)[0] + [0, 0, 0.3])
     assert tilt(prop_pose(fresh.data, fresh.view, bottle)[1]) > math.radians(90)
     assert t.failure(fresh.model, fresh.data, fresh.view, p, TaskState()) is None
 

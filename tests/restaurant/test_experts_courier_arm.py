@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts import arm as A
-from restaurant.experts import courier as C
-from restaurant.experts.base import run_episode
-from restaurant.tasks import library as L
+from restaurant.episode import run_episode
+from restaurant.experts import arm as arm_expert
+from restaurant.experts import courier as courier_expert
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState
 from restaurant.tasks.registry import load
-from worlds import constants as WC
+from worlds import constants as world_consts
 
-COURIER_TASKS = sorted(C.EXPERTS)
-ARM_TASKS = sorted(A.EXPERTS)
+COURIER_TASKS = sorted(courier_expert.EXPERTS)
+ARM_TASKS = sorted(arm_expert.EXPERTS)
 
 
 
@@ -27,7 +27,7 @@ def env():
 
 @pytest.mark.parametrize("name", COURIER_TASKS + ARM_TASKS)
 def test_expert_succeeds(env, name):
-    cls = {**C.EXPERTS, **A.EXPERTS}[name]
+    cls = {**courier_expert.EXPERTS, **arm_expert.EXPERTS}[name]
     for seed in (0, 1, 2):
         r = run_episode(env, name, seed, cls)
         assert r.success, (name, seed, r.reason)
@@ -37,7 +37,7 @@ def _cook_expert(env, seed=0):
     t = load("cook_dumplings")
     p = t.resolve()
     env.reset(seed=seed)
-    ex = A.CookDumplings(env, p["arm"], t, p, np.random.default_rng(seed))
+    ex = arm_expert.CookDumplings(env, p["arm"], t, p, np.random.default_rng(seed))
     ex.setup()
     return t, p, ex
 

@@ -3,12 +3,9 @@
 import pytest
 
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts.base import run_episode
+from restaurant.episode import run_episode
 from restaurant.experts.g1_paper import EXPERTS
 from restaurant.tasks.library import FILL_COUNT
-
-# collaborative_tea is below the 95% bar (see the issue note); it is checked, not asserted 3/3.
-RELIABLE = sorted(set(EXPERTS) - {"collaborative_tea"})
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +15,7 @@ def env():
     e.close()
 
 
-@pytest.mark.parametrize("task", RELIABLE)
+@pytest.mark.parametrize("task", sorted(EXPERTS))
 def test_expert_succeeds_on_seeds_0_1(env, task):
     for seed in (0, 1):
         res = run_episode(env, task, seed, EXPERTS[task])
@@ -45,5 +42,5 @@ def test_tea_pouring_counts_the_stream(env):
 def test_collaborative_tea_pours_with_both_arms(env):
     res, expert = _run_keeping_expert(env, "collaborative_tea", 1)
     assert res.route == (1, 1)
-    assert res.success, res.reason  # seed 1 is one of the 14/30 that succeed (below the bar)
+    assert res.success, res.reason
     assert expert.stream.in_cup >= FILL_COUNT

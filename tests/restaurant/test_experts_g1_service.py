@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from restaurant.env import EnvConfig, RestaurantEnv
-from restaurant.experts import g1_service as S
-from restaurant.experts.base import pick_robot, run_episode
-from restaurant.tasks import library as L
+from restaurant.episode import pick_robot, run_episode
+from restaurant.experts import g1_service
+from restaurant.tasks import library as task_library
 from restaurant.tasks.registry import load
 
 
@@ -20,10 +20,10 @@ def env():
     e.close()
 
 
-@pytest.mark.parametrize("task", sorted(S.EXPERTS))
+@pytest.mark.parametrize("task", sorted(g1_service.EXPERTS))
 def test_expert_succeeds_on_three_seeds(env, task):
     for seed in range(3):
-        r = run_episode(env, task, seed, S.EXPERTS[task])
+        r = run_episode(env, task, seed, g1_service.EXPERTS[task])
         assert r.success, (task, seed, r.reason, r.params)
         assert r.robot.startswith("g1")
 
@@ -36,8 +36,8 @@ def test_a_courier_parameter_does_not_make_the_courier_the_performer(env):
 def test_wipe_coverage_counts_only_a_closed_low_gripper_inside_the_strip(env):
     env.reset(seed=0)
     p = {"table": 1, "side": "left"}
-    cov = L.WipeCoverage(env.view, p)
-    lo, hi = L.wipe_area(env.view, p)
+    cov = task_library.WipeCoverage(env.view, p)
+    lo, hi = task_library.wipe_area(env.view, p)
     top = env.view.layout.tables[1].height
     mid = (lo + hi) / 2
     assert cov.update(np.r_[mid, top + 0.02], closed=False) == 0.0  # open gripper: no wipe
@@ -45,7 +45,7 @@ def test_wipe_coverage_counts_only_a_closed_low_gripper_inside_the_strip(env):
     assert cov.update(np.r_[hi + 0.2, top + 0.02], closed=True) == 0.0  # outside the strip
     one = cov.update(np.r_[mid, top + 0.02], closed=True)
     area = (hi - lo).prod()
-    assert one == pytest.approx(np.pi * L.WIPE_RADIUS**2 / area, rel=0.1)
+    assert one == pytest.approx(np.pi * task_library.WIPE_RADIUS**2 / area, rel=0.1)
     # Sweeping lanes 6 cm apart over the whole strip covers all of it.
     for x in np.arange(lo[0], hi[0] + 0.03, 0.06):
         for y in np.linspace(lo[1], hi[1], 60):
@@ -65,11 +65,11 @@ def test_desktop_organization_clears_an_item_per_arm_and_no_plates(env):
     task = load("desktop_organization")
     table = next(p for p in task.params if p.name == "table")
     for t in table.choices:
-        items = L._table_items(env.view, {"table": t})
+        items = task_library._table_items(env.view, {"table": t})
         assert len(items) >= 2, t
         assert all(env.view.props[n].kind != "plate" for n in items), t
 
 
 def test_take_from_courier_takes_one_cup_per_hand(env):
-    cups = L._courier_cups(env.view, {})
+    cups = task_library._courier_cups(env.view, {})
     assert len(cups) == 2 and all(env.view.props[n].kind == "cup" for n in cups)

@@ -16,11 +16,11 @@ import pytest
 
 from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.errors import RestaurantError
-from restaurant.tasks import library as L
+from restaurant.tasks import library as task_library
 from restaurant.tasks.base import ParamSpec, TaskSpec, TaskState, robot_touches_guest, started_on, upright
 from restaurant.tasks.registry import TASKS, UnknownTaskError, load, task_table
-from worlds import constants as WC
-from worlds import props as WP
+from worlds import constants as world_consts
+from worlds import props
 
 EXPLICIT = re.compile(r"left hand|left arm|right hand|right arm|both arms|both hands", re.I)
 NAMES = sorted(TASKS)
@@ -56,9 +56,9 @@ def put(env, name: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
     h = env.view.props[name]
     env.data.qpos[h.qpos:h.qpos + 7] = [*pos, *quat]
     env.data.qvel[h.dof:h.dof + 6] = 0.0
-    lid = f"{name}/{WC.STEAMER_LID_SUFFIX}"
+    lid = f"{name}/{world_consts.STEAMER_LID_SUFFIX}"
     if lid in env.view.props:
-        put(env, lid, (pos[0], pos[1], pos[2] + WP.STEAMER_SPEC.height + 0.001), quat)
+        put(env, lid, (pos[0], pos[1], pos[2] + props.STEAMER_SPEC.height + 0.001), quat)
 
 
 def pos_of(env, name: str) -> np.ndarray:
@@ -79,12 +79,12 @@ def table_top(env, i: int) -> np.ndarray:
 
 
 def courier_tray(env, rid: str, level: int) -> np.ndarray:
-    from agents.courier import constants as CK
-    return site(env, env.model.site(f"{rid}/{CK.TRAY_SITES[level]}").id)
+    from agents.courier import constants as courier_consts
+    return site(env, env.model.site(f"{rid}/{courier_consts.TRAY_SITES[level]}").id)
 
 
 def courier_to_table(env, rid: str, table: int) -> None:
-    x, y, yaw = env.view.approach_pose(WC.table_body(table))
+    x, y, yaw = env.view.approach_pose(world_consts.table_body(table))
     env.robots[rid].set_pose(env.data, x, y, yaw)
     mujoco.mj_forward(env.model, env.data)
 
@@ -101,22 +101,22 @@ def _s_bottle(env, t, p, s):
 
 
 def _s_fruit(env, t, p, s):
-    plate = started_on(env.view, WC.PLATE, WC.table_body(1))[0]
+    plate = started_on(env.view, world_consts.PLATE, world_consts.table_body(1))[0]
     put(env, t.target(env.view, p), pos_of(env, plate) + [0.01, 0, 0.009])
 
 
 def _s_fill(env, t, p, s):
-    s.liquid_in_cup = L.FILL_COUNT
+    s.liquid_in_cup = task_library.FILL_COUNT
 
 
 def _s_canister(env, t, p, s):
-    pot = started_on(env.view, WC.TEAPOT, WC.TEA_BAR)[0]
+    pot = started_on(env.view, world_consts.TEAPOT, world_consts.TEA_BAR)[0]
     put(env, t.target(env.view, p), pos_of(env, pot) + [0.05, 0.0, 0.2])
 
 
 def _s_desk(env, t, p, s):
-    binn = started_on(env.view, WC.BIN, WC.table_body(2))[0]
-    for k, n in enumerate(L._table_items(env.view, p)):
+    binn = started_on(env.view, world_consts.BIN, world_consts.table_body(2))[0]
+    for k, n in enumerate(task_library._table_items(env.view, p)):
         put(env, n, pos_of(env, binn) + [0.03 * k - 0.03, 0, 0.01])
 
 
@@ -127,8 +127,8 @@ def _s_on(surface):
 
 
 def _s_take(env, t, p, s):
-    for k, n in enumerate(L._courier_cups(env.view, p)):
-        put(env, n, top(env, WC.PASS_COUNTER) + [0.1, 0.15 * k - 0.075, 0.0005])
+    for k, n in enumerate(task_library._courier_cups(env.view, p)):
+        put(env, n, top(env, world_consts.PASS_COUNTER) + [0.1, 0.15 * k - 0.075, 0.0005])
 
 
 def _s_hand_to_courier(env, t, p, s):
@@ -150,7 +150,7 @@ def _s_deliver(env, t, p, s):
 
 
 def _s_return(env, t, p, s):
-    x, y, yaw = env.view.approach_pose(WC.DISH_RETURN)
+    x, y, yaw = env.view.approach_pose(world_consts.DISH_RETURN)
     env.robots[p["courier"]].set_pose(env.data, x, y, yaw)
     mujoco.mj_forward(env.model, env.data)
     put(env, t.target(env.view, p), courier_tray(env, p["courier"], p["level"]) + [0, 0, 0.001])
@@ -161,8 +161,8 @@ def _s_dock(env, t, p, s):
 
 
 def _s_cook(env, t, p, s):
-    put(env, t.target(env.view, p), top(env, WC.KITCHEN_0) + [*L.COOK_SPOT_OFFSET, 0.0005])
-    s.cook_seconds = L.COOK_SECONDS
+    put(env, t.target(env.view, p), top(env, world_consts.KITCHEN_0) + [*task_library.COOK_SPOT_OFFSET, 0.0005])
+    s.cook_seconds = task_library.COOK_SECONDS
 
 
 def _s_leaves(env, t, p, s):
@@ -170,13 +170,13 @@ def _s_leaves(env, t, p, s):
 
 
 def _s_plate_fruit(env, t, p, s):
-    plate = started_on(env.view, WC.PLATE, WC.KITCHEN_0)[0]
-    for k, f in enumerate(started_on(env.view, WC.FRUIT, WC.KITCHEN_0)):
+    plate = started_on(env.view, world_consts.PLATE, world_consts.KITCHEN_0)[0]
+    for k, f in enumerate(started_on(env.view, world_consts.FRUIT, world_consts.KITCHEN_0)):
         put(env, f, pos_of(env, plate) + [0.03 * k - 0.015, 0, 0.009])
 
 
 def _s_rack(env, t, p, s):
-    binn = started_on(env.view, WC.BIN, WC.KITCHEN_0)[0]
+    binn = started_on(env.view, world_consts.BIN, world_consts.KITCHEN_0)[0]
     put(env, t.target(env.view, p), pos_of(env, binn) + [0, 0, 0.01])
 
 
@@ -184,7 +184,7 @@ SUCCESS = {
     "steamer_delivery_left": _s_steamer, "steamer_delivery_right": _s_steamer, "bottle_grasping": _s_bottle,
     "fruit_grasping": _s_fruit, "tea_pouring": _s_fill, "green_tea": _s_canister, "black_tea": _s_canister,
     "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_take,
-    "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(WC.PASS_COUNTER),
+    "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(world_consts.PASS_COUNTER),
     "guide_party": _s_guide, "deliver_dishes": _s_deliver, "deliver_drinks": _s_deliver,
     "return_dishes": _s_return, "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
     "brew_tea": _s_leaves, "plate_fruit": _s_plate_fruit, "dispense_drink": _s_fill, "load_dish_rack": _s_rack,
@@ -347,7 +347,7 @@ def test_hand_made_success(fresh, name):
 def test_target_on_the_wrong_table_is_not_success(fresh, name):
     t, p, s = make_success(fresh, name)
     wrong = 3 if p.get("table", 0) != 3 else 0
-    for n in ([t.target(fresh.view, p)] if name != "desktop_organization" else L._table_items(fresh.view, p)):
+    for n in ([t.target(fresh.view, p)] if name != "desktop_organization" else task_library._table_items(fresh.view, p)):
         put(fresh, n, table_top(fresh, wrong) + [0, 0, 0.0005])
     mujoco.mj_forward(fresh.model, fresh.data)
     assert not t.is_success(fresh.model, fresh.data, fresh.view, p, s)

@@ -112,6 +112,13 @@ def test_encoder_from_a_checkpoint_takes_its_encoder_and_builds_new_caches(tiny_
     assert enc and all(torch.equal(a[k], b[k]) for k in enc)
     assert not (tmp_path / "b/cache/train.safetensors").is_symlink()  # built for this run, not linked
     assert any(not torch.equal(a[k], b[k]) for k in a if k.startswith("dae."))
+    # an encoder-only run stops at its encoder; another run takes that file
+    only = train("tiny_test", tiny_dataset, tmp_path / "c", show_progress=False, encoder_only=True)
+    assert only.step == 0 and sorted(p.name for p in (tmp_path / "c").iterdir()) == [
+        "encoder.safetensors", "run_config.json", "split.json"]
+    train(cfg, tiny_dataset, tmp_path / "d", show_progress=False, encoder_from=tmp_path / "c/encoder.safetensors")
+    d = load_checkpoint_tensors(tmp_path / "d/checkpoint")
+    assert all(torch.equal(a[k], d[k]) for k in enc)  # same data, seed and config: the same encoder
 
 
 def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp_path):
@@ -124,3 +131,60 @@ def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp
     cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, vl_dim=64))
     with pytest.raises(CheckpointError, match="encoder does not fit"):
         train(cfg, tiny_dataset, tmp_path / "b", show_progress=False, encoder_from=first.checkpoint)
+
+
+def test_balanced_sampling_draws_every_task_equally_often():
+    from taoda_policy.train import draw_rows, sample_weights
+
+    task = torch.tensor([0] * 900 + [1] * 100)  # one task has 9x the frames of the other
+    g = torch.Generator().manual_seed(0)
+    assert sample_weights({"task": task}, False) is None
+    uniform = task[draw_rows(1000, 20000, None, g)]
+    balanced = task[draw_rows(1000, 20000, sample_weights({"task": task}, True), g)]
+    assert abs(float((uniform == 1).float().mean()) - 0.1) < 0.01
+    assert abs(float((balanced == 1).float().mean()) - 0.5) < 0.02
+    rows = draw_rows(1000, 20000, sample_weights({"task": task}, True), g)
+    assert len(torch.unique(rows[task[rows] == 1])) == 100  # within a task, every frame is drawn
+
+
+def test_relative_targets_are_squashed_offsets_from_each_tcp():
+    import numpy as np
+    import pytest
+
+    from taoda_policy.errors import DatasetError
+    from taoda_policy.train import relative_targets
+
+    t = np.zeros((1, 21), np.float32)
+    t[0, 0:3] = (0.50, 0.10, 0.0)  # prop slot 0
+    t[0, 15:18] = (0.48, 0.10, 0.03)  # left TCP: 2 cm behind, 3 cm above the prop
+    t[0, 18:21] = (0.50, -0.40, 0.0)  # right TCP far away
+    r = relative_targets(t)
+    assert r.shape == (1, 18)
+    np.testing.assert_allclose(r[0, 0:3], np.tanh(np.array([0.02, 0.0, -0.03]) / 0.05), atol=1e-6)
+    assert r[0, 10] > 0.99  # right arm, slot 0, y: 50 cm away saturates
+    with pytest.raises(DatasetError, match="21-number"):
+        relative_targets(np.zeros((2, 20), np.float32))
+
+
+def test_view_shift_moves_each_view_by_at_most_the_shift():
+    from taoda_policy.encoder import shift_views
+
+    frames = torch.zeros((2, 3, 64, 64, 3), dtype=torch.uint8)
+    frames[:, :, 32, 32] = 255  # one bright pixel per view
+    out = shift_views(frames, 4, torch.Generator().manual_seed(0))
+    assert out.shape == frames.shape and out.dtype == torch.uint8
+    moved = set()
+    for b in range(2):
+        for v in range(3):
+            ys, xs = torch.nonzero(out[b, v, :, :, 0], as_tuple=True)
+            assert len(ys) == 1 and abs(int(ys[0]) - 32) <= 4 and abs(int(xs[0]) - 32) <= 4
+            moved.add((int(ys[0]), int(xs[0])))
+    assert len(moved) > 1  # views are shifted independently
+
+
+def test_pretraining_with_relative_targets_cosine_and_shift_runs(tiny_dataset, tmp_path):
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, pretrain_lr_schedule="cosine",
+                                                             pretrain_shift=2))
+    r = train(cfg, tiny_dataset, tmp_path, show_progress=False, encoder_only=True)
+    assert r.step == 0 and (tmp_path / "encoder.safetensors").is_file()

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from worlds import constants as C
+from worlds import constants as world_consts
 from worlds.guests import GuestPlan, route_to_seat
 from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec, default_layout
 from worlds.scene import build_restaurant, sample_placements
@@ -24,14 +24,14 @@ def test_floor_plan_has_every_station_and_prop_kind():
     lay = default_layout()
     view = SceneView(m, lay, manifest)
     assert len(lay.tables) >= 4 and len(view.seats) >= 16
-    assert set(view.station_tops) == set(C.COUNTER_STATIONS)
+    assert set(view.station_tops) == set(world_consts.COUNTER_STATIONS)
     assert len(view.docks) >= 2
     kinds = {p.kind for p in view.props.values()}
-    assert set(C.PROP_KINDS) <= kinds
-    assert len(view.props_of(C.STEAMER)) == 4 and sum("/lid" in n for n in view.props) == 4
+    assert set(world_consts.PROP_KINDS) <= kinds
+    assert len(view.props_of(world_consts.STEAMER)) == 4 and sum("/lid" in n for n in view.props) == 4
     # Realistic masses [kg]
-    assert 0.2 < m.body_subtreemass[m.body(view.props_of(C.CUP)[0].name).id] < 0.3
-    assert 0.4 < m.body_subtreemass[m.body(view.props_of(C.BOTTLE)[0].name).id] < 0.6
+    assert 0.2 < m.body_subtreemass[m.body(view.props_of(world_consts.CUP)[0].name).id] < 0.3
+    assert 0.4 < m.body_subtreemass[m.body(view.props_of(world_consts.BOTTLE)[0].name).id] < 0.6
 
 
 def test_two_seconds_of_physics_with_zero_warnings_and_props_at_rest():
@@ -49,7 +49,7 @@ def test_overview_camera_renders_the_scene():
     m, d, manifest = _compiled()
     mujoco.mj_forward(m, d)
     r = mujoco.Renderer(m, 120, 160)
-    r.update_scene(d, camera=C.OVERVIEW_CAMERA)
+    r.update_scene(d, camera=world_consts.OVERVIEW_CAMERA)
     img = r.render()
     assert img.std() > 20, "overview must show a scene, not a flat colour"
     r.close()
