@@ -36,6 +36,18 @@ def rrd_path(rrd: str | Path | None, index: int, n_trials: int) -> str | None:
     return str(p.with_name(f"{p.stem}-{index}{p.suffix or '.rrd'}"))
 
 
+def _resolve_policy_path(policy: str) -> str:
+    """A --policy value with its checkpoint or outside-policy file made absolute (from the working directory)."""
+    from restaurant.scenario import OUTSIDE_PREFIX
+
+    if policy.startswith(OUTSIDE_PREFIX):
+        target, _, cls = policy[len(OUTSIDE_PREFIX):].rpartition(":")
+        return f"{OUTSIDE_PREFIX}{Path(target).resolve()}:{cls}" if target.endswith(".py") else policy
+    if "/" in policy or policy.endswith((".safetensors", ".json")):
+        return str(Path(policy).resolve())
+    return policy
+
+
 def with_policies(scenario: Scenario, policies: Mapping[str, str] | None) -> Scenario:
     """The scenario with every robot of a type in ``policies`` (type -> policy name) switched to it."""
     if not policies:
@@ -48,8 +60,7 @@ def with_policies(scenario: Scenario, policies: Mapping[str, str] | None) -> Sce
                                   f"(expected one of {', '.join(ROBOT_TYPES)})")
         check_policy(f"--policy {rtype}", policy, rtype, None)
     # A checkpoint path given here is relative to the working directory, not to the scenario file.
-    resolved = {t: (str(Path(p).resolve()) if "/" in p or p.endswith((".safetensors", ".json")) else p)
-                for t, p in policies.items()}
+    resolved = {t: _resolve_policy_path(p) for t, p in policies.items()}
     robots = tuple(RobotEntry(r.id, r.type, resolved.get(r.type, r.policy)) for r in scenario.robots)
     return replace(scenario, robots=robots)
 

@@ -47,6 +47,7 @@ CHECKPOINT_SUFFIXES = (".safetensors", ".json")
 # The files of a checkpoint folder (taoda_policy.checkpoint CONFIG_FILE / WEIGHTS_FILE; named
 # here so that validating a scenario does not import torch).
 CHECKPOINT_FILES = ("config.json", "model.safetensors")
+OUTSIDE_PREFIX = "py:"  # an outside policy: "py:MODULE:CLASS" or "py:FILE.py:CLASS" (a BasePolicy; G1 only)
 
 # Upper bounds (a bigger value is refused; see also scheduler.config's MAX_*).
 MAX_TRIALS = 10_000  # trials of a run (the paper ran 101)
@@ -243,6 +244,9 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
     names = _policy_names()
     if policy in names:
         return
+    if policy.startswith(OUTSIDE_PREFIX):
+        split_outside_policy(path, policy, base)
+        return
     looks_like_path = "/" in policy or policy.endswith(CHECKPOINT_SUFFIXES)
     if looks_like_path:
         p = Path(policy)
@@ -259,7 +263,33 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
     close = difflib.get_close_matches(policy, names + [EXPERT], n=1, cutoff=0.6)
     hint = f"; did you mean {quote(close[0])}?" if close else ""
     raise ScenarioError(f"{path}: unknown policy {quote(policy)} (expected 'expert', one of {', '.join(names)}, "
-                        f"or a checkpoint path){hint}")
+                        f"a checkpoint path, or {OUTSIDE_PREFIX}MODULE:CLASS / {OUTSIDE_PREFIX}FILE.py:CLASS){hint}")
+
+
+def split_outside_policy(path: str, policy: str, base: Path | None) -> tuple[str, Path | None, str]:
+    """``py:MODULE:CLASS`` or ``py:FILE.py:CLASS`` → (module name, file or None, class name); a file is
+    resolved against ``base`` (the scenario's folder) and must exist, a module must be importable.
+    Raises :class:`ScenarioError` naming ``path`` (nothing is imported here)."""
+    import importlib.util
+
+    target, sep, cls = policy[len(OUTSIDE_PREFIX):].rpartition(":")
+    if not sep or not target or not cls.isidentifier():
+        raise ScenarioError(f"{path}: outside policy {quote(policy)}: expected {OUTSIDE_PREFIX}MODULE:CLASS or "
+                            f"{OUTSIDE_PREFIX}FILE.py:CLASS")
+    if target.endswith(".py"):
+        f = Path(target)
+        if not f.is_absolute() and base is not None:
+            f = base / f
+        if not f.is_file():
+            raise ScenarioError(f"{path}: outside policy {quote(policy)}: no file {quote(str(f))}")
+        return f.stem, f, cls
+    try:
+        found = importlib.util.find_spec(target)
+    except (ImportError, ValueError):
+        found = None
+    if found is None:
+        raise ScenarioError(f"{path}: outside policy {quote(policy)}: no module {quote(target)} on the Python path")
+    return target, None, cls
 
 
 # -- cross-field checks on the raw service section ---------------------------------------

@@ -165,7 +165,12 @@ def checkpoint_path(policy: str, base: str | None = None):
 
 
 def load_policy(policy: str, source: str | None = None):
-    """A TAO-DA policy by scenario name (cached per process); a bad checkpoint raises one clear error."""
+    """A TAO-DA policy by scenario name, or an outside policy's class (cached per process); a bad
+    checkpoint or class raises one clear error."""
+    from restaurant.scenario import OUTSIDE_PREFIX
+
+    if policy.startswith(OUTSIDE_PREFIX):
+        return _outside_policy_class(policy, source)
     import torch
 
     from taoda_policy.policy import TaoDaPolicy
@@ -180,6 +185,39 @@ def load_policy(policy: str, source: str | None = None):
         except Exception as err:  # taoda_policy raises its own errors; any of them is "cannot load"
             raise TrialError(f"policy {policy!r}: cannot load checkpoint {path}: {err}") from None
     return _POLICIES[path]
+
+
+def _outside_policy_class(policy: str, source: str | None):
+    """The class an outside-policy spec names (``py:MODULE:CLASS`` / ``py:FILE.py:CLASS``), imported once."""
+    import importlib
+    import importlib.util
+    import inspect
+    from pathlib import Path
+
+    from restaurant.scenario import split_outside_policy
+
+    if policy in _POLICIES:
+        return _POLICIES[policy]
+    base = Path(source).parent if source and Path(source).is_file() else None
+    try:
+        module_name, file, cls_name = split_outside_policy(f"policy {policy!r}", policy, base)
+    except RestaurantError as err:
+        raise TrialError(str(err)) from None
+    try:
+        if file is not None:
+            spec = importlib.util.spec_from_file_location(f"restaurant_outside_policy_{module_name}", file)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(module_name)
+    except Exception as err:  # noqa: BLE001 - the user's module: any error is "cannot import"
+        raise TrialError(f"policy {policy!r}: cannot import it: {type(err).__name__}: {err}") from None
+    cls = getattr(module, cls_name, None)
+    if not inspect.isclass(cls) or not callable(getattr(cls, "act", None)) or not callable(getattr(cls, "reset", None)):
+        raise TrialError(f"policy {policy!r}: {cls_name} is not a policy class (one with act(observation, "
+                         f"instruction) and reset(), e.g. a taoda_policy.client.BasePolicy)")
+    _POLICIES[policy] = cls
+    return cls
 
 
 def check_policies(scenario: Scenario) -> None:
@@ -223,6 +261,21 @@ class ExpertDriver:
         return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep, budget_s)
 
 
+DEFAULT_EXEC_STEPS = 8
+"""Chunk steps a G1 executes before asking its policy again, unless the policy says (``exec_steps``)."""
+
+
+def policy_exec_steps(policy) -> int:
+    """A policy's receding horizon: its ``exec_steps`` attribute, TAO-DA's config, or the default."""
+    steps = getattr(policy, "exec_steps", None)
+    if steps is None:
+        model = getattr(policy, "model", None)
+        steps = getattr(getattr(model, "cfg", None), "exec_steps", DEFAULT_EXEC_STEPS)
+    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= 64:
+        raise TrialError(f"policy {type(policy).__name__}: exec_steps must be an int in [1, 64], got {steps!r}")
+    return steps
+
+
 class PolicyDriver:
     """TAO-DA drives both arms; base and waist follow the task's own schedule (closed_loop.py)."""
 
@@ -237,7 +290,7 @@ class PolicyDriver:
         from restaurant.closed_loop import PolicyRunConfig, policy_driven
         from restaurant.experts.registry import load
 
-        cfg = PolicyRunConfig(exec_steps=self.policy.model.cfg.exec_steps, latency_s=self.latency_s,
+        cfg = PolicyRunConfig(exec_steps=policy_exec_steps(self.policy), latency_s=self.latency_s,
                               tau_done=self.tau_done)
         return policy_driven(load(task), self.policy, cfg)
 
@@ -448,9 +501,15 @@ def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers):
         from taoda_policy.policy import TaoDaPolicy
 
         loaded = load_policy(entry.policy, scenario.source)
-        # One policy per robot (its own held route, progress and noise), the weights shared.
-        return PolicyDriver(TaoDaPolicy(loaded.model, loaded.config), scenario.latency(entry.id), timers,
-                            scenario.service.handoff.tau_done)
+        if isinstance(loaded, type):  # an outside policy: one instance per robot
+            try:
+                policy = loaded()
+            except Exception as err:  # noqa: BLE001 - the user's constructor
+                raise TrialError(f"policy {entry.policy!r}: {loaded.__name__}() failed: "
+                                 f"{type(err).__name__}: {err}") from None
+        else:  # one TAO-DA per robot (its own held route, progress and noise), the weights shared
+            policy = TaoDaPolicy(loaded.model, loaded.config)
+        return PolicyDriver(policy, scenario.latency(entry.id), timers, scenario.service.handoff.tau_done)
     return ExpertDriver()
 
 
