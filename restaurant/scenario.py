@@ -150,7 +150,7 @@ class RobotEntry:
 
     id: str  # robot id, the same as in the service's fleet (e.g. "g1_0")
     type: str  # robot type: "g1" | "courier" | "arm"
-    policy: str  # "expert", a taoda_policy REGISTRY name, or a checkpoint path (g1 only)
+    policy: str  # "expert", a taoda_policy REGISTRY name, a checkpoint path, or py:FILE.py:CLASS / py:MODULE:CLASS (g1 only)
 
 
 @dataclass(frozen=True)
