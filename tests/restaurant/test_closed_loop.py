@@ -166,6 +166,7 @@ def test_a_task_space_chunk_goes_through_the_ik(env):
     np.testing.assert_allclose(got["target"][3:], got["start"][3:], atol=0.02)
 
 
+@pytest.mark.slow  # worker processes
 def test_closed_loop_results_do_not_depend_on_the_number_of_workers(tmp_path, policy):
     from restaurant.closed_loop import Cell, run_cells
     from taoda_policy.checkpoint import save_checkpoint

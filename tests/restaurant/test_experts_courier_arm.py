@@ -25,6 +25,7 @@ def env():
     return RestaurantEnv(EnvConfig(cameras=False, episode_seconds=200))
 
 
+@pytest.mark.slow  # every courier and arm expert, one full episode each
 @pytest.mark.parametrize("name", COURIER_TASKS + ARM_TASKS)
 def test_expert_succeeds(env, name):
     cls = {**courier_expert.EXPERTS, **arm_expert.EXPERTS}[name]

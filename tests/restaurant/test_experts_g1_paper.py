@@ -15,6 +15,7 @@ def env():
     e.close()
 
 
+@pytest.mark.slow  # every paper-task expert, two full episodes each
 @pytest.mark.parametrize("task", sorted(EXPERTS))
 def test_expert_succeeds_on_seeds_0_1(env, task):
     for seed in (0, 1):

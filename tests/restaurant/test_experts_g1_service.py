@@ -20,6 +20,7 @@ def env():
     e.close()
 
 
+@pytest.mark.slow  # every G1 service expert, three full episodes each
 @pytest.mark.parametrize("task", sorted(g1_service.EXPERTS))
 def test_expert_succeeds_on_three_seeds(env, task):
     for seed in range(3):

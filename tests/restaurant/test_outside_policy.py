@@ -20,6 +20,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "outside_policy.py"
 G1_TASKS = {"hand_to_courier", "steamer_delivery_left", "take_from_courier", "wipe_table"}
 
 
+@pytest.mark.slow  # a whole trial
 def test_the_readme_example_runs_in_a_trial_and_ground_truth_scores_it(tmp_path) -> None:
     spec = f"py:{EXAMPLE}:HoldAndClaim"
     rep = run_trials(scenario_path("smoke"), trials=1, report_path=tmp_path / "report.json", policies={"g1": spec})
@@ -64,6 +65,7 @@ class Boom(BasePolicy):
 '''
 
 
+@pytest.mark.slow  # two whole trials
 def test_a_policy_that_raises_ends_its_trial_with_the_reason_and_the_run_goes_on(tmp_path) -> None:
     (tmp_path / "boom.py").write_text(BOOM)
     rep = run_trials(scenario_path("smoke"), trials=2, report_path=tmp_path / "report.json",

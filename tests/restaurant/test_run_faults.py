@@ -30,7 +30,7 @@ from restaurant.scenario import scenario_path
 TRIALS = 3
 EXPERT = {"g1": "expert"}  # no checkpoint to load: the G1s are idle in this menu anyway
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]  # real worker processes (./run-tests --all)
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,8 @@ from restaurant.run import rrd_path, run_trials
 from restaurant.scenario import scenario_path
 from restaurant.trial import episode_seed
 
+pytestmark = pytest.mark.slow  # end to end: whole trials in worker processes (./run-tests --all)
+
 
 @pytest.fixture(scope="module")
 def cli_run(tmp_path_factory):
