@@ -261,7 +261,7 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
-HEAD_STEPS_TCP = 60000
+HEAD_STEPS_TCP = 90000
 """Head steps of the task-space recipe."""
 
 
