@@ -13,16 +13,21 @@ from taoda_policy.model import TaoDaModel
 from taoda_policy.train import LR_FLOOR, head_lr, head_step, make_optimizer, train
 
 
-def test_one_training_step_lowers_the_loss(tiny_dataset):
-    cfg = load("tiny_test")
-    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_lr=1e-3))
+def _tiny_model_and_batch(tiny_dataset, cfg):
+    """A tiny model with a frozen encoder, normalised on the tiny dataset, and its first 64 cached samples."""
     torch.manual_seed(0)
     model = TaoDaModel(cfg.model)
     model.freeze_encoder()
     ds = DemoDataset(tiny_dataset)
     cache = build_feature_cache(model, ds, list(range(len(ds))))
     model.set_normalization(cache["state"], cache["chunk"])
-    batch = batch_from_cache(cache, torch.arange(64))
+    return model, batch_from_cache(cache, torch.arange(64))
+
+
+def test_one_training_step_lowers_the_loss(tiny_dataset):
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_lr=1e-3))
+    model, batch = _tiny_model_and_batch(tiny_dataset, cfg)
     opt = make_optimizer(model, cfg)
 
     def loss() -> float:
@@ -82,15 +87,8 @@ def test_train_on_a_task_subset(tiny_dataset, tmp_path):
 
 def test_aux_batch_trains_router_and_progress_on_the_first_samples(tiny_dataset):
     # The router and progress losses of a head step with aux_batch k are those of the batch's first k samples.
-    cfg = load("tiny_test")
-    torch.manual_seed(0)
-    model = TaoDaModel(cfg.model)
-    model.freeze_encoder()
-    ds = DemoDataset(tiny_dataset)
-    cache = build_feature_cache(model, ds, list(range(len(ds))))
-    model.set_normalization(cache["state"], cache["chunk"])
+    model, batch = _tiny_model_and_batch(tiny_dataset, load("tiny_test"))
     model.eval()
-    batch = batch_from_cache(cache, torch.arange(64))
     head = {k: v[:16] for k, v in batch.items()}
     with torch.no_grad():
         _, part = model.head_loss(batch, torch.Generator().manual_seed(0), aux_samples=16)
