@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Literal
 
@@ -21,6 +22,16 @@ ACTION_SPACES: tuple[str, ...] = ("joint", "tcp")
 DAE_BACKBONES: tuple[str, ...] = ("dit", "mlp")
 VARIANTS: tuple[str, ...] = ("single_tower", "dual_mask", "dual_tower")
 LR_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
+LR_FLOOR = 0.05
+"""The cosine schedule ends at this fraction of the peak rate."""
+
+
+def scheduled_lr(schedule: str, peak: float, step: int, steps: int) -> float:
+    """Learning rate of step `step` (0-based) of `steps`: constant, or cosine from `peak` to LR_FLOOR·peak."""
+    if schedule == "constant":
+        return peak
+    u = min(1.0, step / max(1, steps))
+    return peak * (LR_FLOOR + (1.0 - LR_FLOOR) * 0.5 * (1.0 + math.cos(math.pi * u)))
 
 
 def _positive(obj: Any, *names: str) -> None:

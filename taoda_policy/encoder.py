@@ -18,15 +18,13 @@ result is frozen and its features cached (`taoda_policy.features`).
 
 from __future__ import annotations
 
-import math
-
 from typing import Callable, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 
-from taoda_policy.config import ModelConfig
+from taoda_policy.config import ModelConfig, scheduled_lr
 
 
 class VisualTokenizer(Protocol):
@@ -229,9 +227,8 @@ def pretrain_encoder(
     ids_t, mask_t = torch.as_tensor(text_ids), torch.as_tensor(text_mask)
     losses: list[float] = []
     for step in range(steps):
-        if lr_schedule == "cosine":
-            for group in opt.param_groups:
-                group["lr"] = lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * step / max(1, steps))))
+        for group in opt.param_groups:
+            group["lr"] = scheduled_lr(lr_schedule, lr, step, steps)
         idx = torch.randint(0, n, (min(batch_size, n),), generator=g)
         batch = frames_t[idx]
         if shift:

@@ -19,7 +19,6 @@ and random streams, giving the same weights as an uninterrupted run.
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from safetensors.torch import load_file, save_file
 
 from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
-from taoda_policy.config import TaoDaConfig, load
+from taoda_policy.config import TaoDaConfig, load, scheduled_lr
 from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
 from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
@@ -165,17 +164,10 @@ def make_optimizer(model: TaoDaModel, config: TaoDaConfig) -> torch.optim.Optimi
     return torch.optim.AdamW(model.head_parameters(), lr=config.train.head_lr, weight_decay=config.train.weight_decay)
 
 
-LR_FLOOR = 0.05
-"""The cosine schedule ends at this fraction of head_lr."""
-
-
 def head_lr(config: TaoDaConfig, step: int) -> float:
     """Learning rate of head step `step` (0-based) under `config.train.head_lr_schedule`."""
     tc = config.train
-    if tc.head_lr_schedule == "constant":
-        return tc.head_lr
-    u = min(1.0, step / tc.head_steps)
-    return tc.head_lr * (LR_FLOOR + (1.0 - LR_FLOOR) * 0.5 * (1.0 + math.cos(math.pi * u)))
+    return scheduled_lr(tc.head_lr_schedule, tc.head_lr, step, tc.head_steps)
 
 
 def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, torch.Tensor],

@@ -40,8 +40,7 @@ def test_task_space_checkpoint_on_a_rendered_episode(steamer_episode):
     policy = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
     assert policy.model.cfg.action_space == "tcp"
     ep = steamer_episode
-    frames = [t for t in range(ep.meta.length) if ep.images["ego"][t].any()]  # views are rendered every 2nd step
-    first, last = frames[0], frames[-1]
+    first, last = 0, ep.meta.length - 1
     chunk = policy.act(_observation(ep, first), ep.meta.instruction)
     assert chunk.space == "tcp" and chunk.left.shape == (16, 10)
     assert tuple(chunk.route) == (1, 0) and chunk.route_source == "rule"

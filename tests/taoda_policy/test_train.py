@@ -6,11 +6,11 @@ import dataclasses
 
 import torch
 
-from taoda_policy.config import load
+from taoda_policy.config import LR_FLOOR, load
 from taoda_policy.data import DemoDataset
 from taoda_policy.features import batch_from_cache, build_feature_cache
 from taoda_policy.model import TaoDaModel
-from taoda_policy.train import LR_FLOOR, head_lr, head_step, make_optimizer, train
+from taoda_policy.train import head_lr, head_step, make_optimizer, train
 
 
 def _tiny_model_and_batch(tiny_dataset, cfg):
