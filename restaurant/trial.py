@@ -19,8 +19,11 @@ derived from the trial seed and the attempt id. Each tick it runs ``tick_s / con
 control steps of that episode, driven by its policy (TAO-DA for a G1 unless the scenario
 says ``expert``; the scripted expert for couriers and station arms), publishes its progress
 estimate (TAO-DA's progress head, or the expert's share of its script done) and, when its
-motion is done, claims completion with that estimate. It never learns the ground truth:
-the scorer alone reads the episode's success and failure predicates.
+motion is done, claims completion with that estimate. When it knows its attempt failed (its
+expert gave up, its episode's time ran out before it was done, the task could not be staged)
+it reports the failure with the reason instead, and the scheduler retries or re-assigns the
+task while the robot takes its next job. It never learns the ground truth: the scorer alone
+reads the episode's success and failure predicates.
 
 What is and is not carried from task to task: the scheduler's task graph carries the
 service (the steamer the arm cooked is the one the courier brings); the physical state is
@@ -261,6 +264,23 @@ class ExpertDriver:
         return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep, budget_s)
 
 
+def known_failure(ep, progress: float) -> str | None:
+    """Why a robot knows its finished episode failed, or None (it claims).
+
+    From the robot's own knowledge only: its expert gave up, or its episode's time ran out before
+    its expert (or its policy, by its progress estimate reaching ``tau_done``) was done. Whether a
+    finished attempt did the task (a tipped cup) is the scorer's ground truth, never the robot's:
+    such an attempt is claimed, and the scheduler accepts or rejects the claim.
+    """
+    if ep.fatal:
+        return None  # a physics failure ends the trial; nothing to report
+    if ep.reason.startswith("expert: "):
+        return ep.reason
+    if not ep.expert.done:
+        return f"episode time ran out at progress {progress:.2f}"
+    return None
+
+
 DEFAULT_EXEC_STEPS = 8
 """Chunk steps a G1 executes before asking its policy again, unless the policy says (``exec_steps``)."""
 
@@ -386,6 +406,9 @@ class SimRobot:
             if self.mode == "done" and self.episode is not None:
                 with self.timers.part("scheduler+bus"):
                     self.link.publish_claim(k, job.attempt or "", self._claim_p)
+            elif self.mode == "failed":
+                with self.timers.part("scheduler+bus"):
+                    self.link.publish_failure(k, job.attempt or "", self._failure)
             elif self.mode == "work":
                 with self.timers.part("scheduler+bus"):
                     self.link.publish_progress(k, job.attempt or "", self._progress)
@@ -430,6 +453,7 @@ class SimRobot:
         self._n_routes = 0
         self._progress = 0.0
         self._claim_p = 0.0
+        self._failure = ""
         with self.timers.part("physics"):
             try:
                 self.episode = EpisodeStepper(env, job.task, seed, self.driver.expert_cls(job.task),
@@ -438,7 +462,7 @@ class SimRobot:
                 self.episode = None
                 self.records.append(AttemptRecord(job.attempt or "", job.task, self.id, seed, False,
                                                   f"setup: {err}", t, t))
-                self.mode, self._claim_p = "done", 0.0
+                self.mode, self._failure = "failed", f"setup: {' '.join(str(err).split())}"
                 return
         if self.recorder is not None:
             task_id, _, n = (job.attempt or "").partition("#")
@@ -466,10 +490,15 @@ class SimRobot:
             self.fatal = f"physics: {ep.reason} ({self.id}, {ep.task_name})"
             self.fatal_task = ep.task_name
         if ep.finished:
-            self._claim_p = self.driver.claim(ep, self.job.budget_s)
             self._record(ep, self._t_work + ep.k * dt)
-            self.mode = "done"
             self.xy = (float(self.job.dest[0]), float(self.job.dest[1]))  # a carry task ends at its destination
+            known = known_failure(ep, self._progress)
+            if known is None:
+                self._claim_p = self.driver.claim(ep, self.job.budget_s)
+                self.mode = "done"
+            else:  # the robot knows it did not finish: it says so, and is free for its next job
+                self._failure = known
+                self.mode = "failed"
 
     def _log_policy(self, t: float, ep) -> None:
         routes = getattr(ep.expert, "routes", None)
@@ -661,32 +690,18 @@ def score_trial(scenario: Scenario, index: int, seed: int, sched: ServiceSchedul
         else:
             reason = failure
     events = sched.events
-    names = {e.task: e.reason.split(" at ")[0] for e in events if e.kind is EventKind.TASK_CREATED}
+    names = {t.id: t.task for t in sched.task_graph() if t.task is not None}
     left = [e.time for e in events if e.kind is EventKind.PARTY_LEFT]
     makespan = max(left) if left and sched.finished else end_t
     intervals: tuple[Interval, ...] = intervals_from_events(events, names, end_t)
     pre = {e.task for e in events if e.kind is EventKind.PRE_DISPATCHED}
     robot_tasks = {o.task for o in sched.outcomes()}
     handoffs = handoffs_progress = 0
-    for node_task, deps in _task_deps(scenario, events).items():
-        if node_task in robot_tasks and any(d in robot_tasks for d in deps):
+    for t in sched.task_graph():
+        if t.id in robot_tasks and any(d in robot_tasks for d in t.depends_on):
             handoffs += 1
-            handoffs_progress += node_task in pre
+            handoffs_progress += t.id in pre
     return TrialResult(index=index, seed=seed, success=success, failure_stage=stage, failure_reason=reason,
                        tasks=tuple(sorted((r for _, r in records), key=lambda r: r.task)), makespan_s=float(makespan),
                        busy_s=busy_from_intervals(intervals), handoffs=handoffs, handoffs_progress=handoffs_progress,
                        intervals=intervals)
-
-
-def _task_deps(scenario: Scenario, events) -> dict[str, list[str]]:
-    """Task id -> ids of the tasks it depends on (from the menu, for every created task)."""
-    orders = {o.name: o for o in scenario.service.menu}
-    party_order: dict[int, str] = {}
-    for e in events:
-        if e.kind is EventKind.PARTY_ARRIVED:
-            party_order[e.party] = e.reason.split("order ")[-1]
-    out: dict[str, list[str]] = {}
-    for party, name in party_order.items():
-        for n in orders[name].nodes:
-            out[f"p{party}.{n.id}"] = [f"p{party}.{d}" for d in n.depends_on]
-    return out

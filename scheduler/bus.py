@@ -6,7 +6,7 @@ deterministic tick protocol:
 1. ``scheduler.advance_to(t_k)`` sends Commands (``SchedulerBus.send``);
 2. ``bus.begin_tick(k, t_k)`` publishes the Clock, which tells robots that every
    Command of tick k is out;
-3. each robot ``poll(k)``-s its Commands, acts, publishes Progress / Claim and last its
+3. each robot ``poll(k)``-s its Commands, acts, publishes Progress / Claim / Failure and last its
    State for tick k;
 4. ``bus.sync(k)`` is the barrier: it waits (wall clock, bounded by
    ``barrier_timeout_s``) until every live robot's State of tick k is in, then releases
@@ -36,6 +36,7 @@ from scheduler.protocol import (
     Claim,
     Clock,
     Command,
+    Failure,
     Gone,
     Inbound,
     Keys,
@@ -360,7 +361,7 @@ class ZenohSchedulerBus(_SchedulerSide):
 
 
 class _RobotSide:
-    """Robot end: Commands in (tick-gated by Clocks), Progress / State / Claim out."""
+    """Robot end: Commands in (tick-gated by Clocks), Progress / Claim / Failure / State out."""
 
     def __init__(self, keys: Keys, robot_id: str, clock_timeout_s: float,
                  injector: FaultInjector | None) -> None:
@@ -445,6 +446,10 @@ class _RobotSide:
         """Claim that ``attempt`` is complete, with the progress estimate at the claim."""
         self._put("claim", Claim(self.robot_id, k, self._next_seq(), attempt, float(p)).encode())
 
+    def publish_failure(self, k: int, attempt: str, reason: str) -> None:
+        """Report that ``attempt`` failed, as far as the robot knows, and why."""
+        self._put("failure", Failure(self.robot_id, k, self._next_seq(), attempt, reason).encode())
+
     def publish_state(self, k: int, mode: str, attempt: str | None, xy: tuple[float, float]) -> None:
         """Heartbeat and end-of-tick marker: publish last in every tick."""
         self._put("state", State(self.robot_id, k, self._next_seq(), mode, attempt, xy).encode())
@@ -468,6 +473,7 @@ class RobotClient(_RobotSide):
         k = self.keys
         self._pubs = {kind: self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                       for kind, key in (("progress", k.progress(robot_id)), ("claim", k.claim(robot_id)),
+                                        ("failure", k.failure(robot_id)),
                                         ("state", k.state(robot_id)))}
         cb = zenoh.handlers.Callback
         self._subs = [self.session.declare_subscriber(k.task(robot_id), cb(self._on_task, indirect=False)),

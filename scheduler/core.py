@@ -8,6 +8,9 @@ scheduler then acts only on what robots publish over the bus:
   are given to robots (``go = False``: drive to the meeting station and wait);
 - *completion*: a claim with progress >= ``tau_done`` from the robot holding the
   task's current attempt ends the task; a lower claim is rejected (the robot repeats);
+- *reported failure*: a robot that knows its attempt failed says so with the reason; the
+  task is taken back and re-assigned (another robot first) like any fault, and the robot
+  stays in the fleet for its next job;
 - *faults*: a started task that outlives ``timeout_factor * budget + travel`` times out;
   a robot whose liveliness token drops, that falls silent for ``heartbeat_timeout_s`` or
   works without progress for ``stall_s`` is marked lost and its tasks are taken back;
@@ -36,7 +39,7 @@ from scheduler.config import TABLE_PLACEHOLDER, NodeSpec, OrderTemplate, RobotSp
 from scheduler.dispatch import Dispatcher, RobotView, TaskRequest, load_dispatcher
 from scheduler.errors import SchedulerError
 from scheduler.events import Event, EventKind, Outcome, TaskOutcome
-from scheduler.protocol import Claim, Command, Gone, Inbound, Progress, State
+from scheduler.protocol import Claim, Command, Failure, Gone, Inbound, Progress, State
 
 
 class SchedulerBus(Protocol):
@@ -94,6 +97,21 @@ class Task:
     @property
     def ready(self) -> bool:
         return all(d.state == DONE for d in self.deps)
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """A task of the service as :meth:`ServiceScheduler.task_graph` reports it."""
+
+    id: str  # "p<party>.<node id>"
+    task: str | None  # task-library name; None for a party activity (order, eat)
+    party: int
+    order: str  # the party's order (menu entry)
+    station: str
+    dest: str
+    depends_on: tuple[str, ...]  # ids of the tasks it waits for
+    state: str  # blocked | pending | assigned | active | done | failed
+    attempts: int
 
 
 @dataclass(eq=False)
@@ -197,6 +215,13 @@ class ServiceScheduler:
 
     def robot_alive(self, robot: str) -> bool:
         return self._robots[robot].alive
+
+    def task_graph(self) -> list[TaskInfo]:
+        """Every task created so far (robot tasks and party activities), in creation order, with the
+        ids of the tasks it depends on: the service's order and dependencies as the scheduler holds them."""
+        return [TaskInfo(t.id, t.node.task, t.party.id, t.party.order.name, t.station, t.dest,
+                         tuple(d.id for d in t.deps), t.state, t.n_attempts)
+                for t in self._tasks.values()]
 
     def end_service(self, reason: str = "service ended") -> None:
         """Fail every open task (end of a trial): nothing stays pending."""
@@ -534,6 +559,8 @@ class ServiceScheduler:
                 self._on_progress(r, m)
             elif isinstance(m, Claim):
                 self._on_claim(r, m)
+            elif isinstance(m, Failure):
+                self._on_failure(r, m)
             elif isinstance(m, State):
                 self._on_state(r, m)
 
@@ -586,6 +613,15 @@ class ServiceScheduler:
         t.attempt = None
         self._end_attempt(a)  # frees the robot: the next Command acknowledges the claim
         self._finish(t, DONE, r.spec.id, "")
+        self._dispatch()
+
+    def _on_failure(self, r: RobotRec, m: Failure) -> None:
+        a = self._current(r, m.attempt)
+        if a is None or not a.go:  # already handled (the robot repeats until acknowledged), or stale
+            self._resend(r)
+            return
+        self._log(EventKind.ATTEMPT_FAILED, r.spec.id, a.task, f"{m.attempt}: {m.reason}")
+        self._fault(a, f"{r.spec.id} reported: {m.reason}", counts=True)  # frees the robot: the next Command acks
         self._dispatch()
 
     def _on_state(self, r: RobotRec, m: State) -> None:

@@ -28,6 +28,7 @@ class EventKind(str, Enum):
     DONE = "done"  # completion claim accepted (progress >= tau_done)
     CLAIM_REJECTED = "claim_rejected"  # claim with progress < tau_done
     CLAIM_IGNORED = "claim_ignored"  # claim for an attempt that is no longer current
+    ATTEMPT_FAILED = "attempt_failed"  # the robot reported its attempt failed (reason: attempt: why)
     TIMED_OUT = "timed_out"
     ROBOT_LOST = "robot_lost"  # liveliness lost, silent, or stalled
     REQUEUED = "requeued"  # task taken back from a robot after a fault, will be re-assigned

@@ -7,6 +7,7 @@ Key expressions (``<run>`` is the trial's run id, ``<id>`` a robot id)::
     restaurant/<run>/robot/<id>/progress   robot -> scheduler  Progress  {"k":12,"s":40,"a":"p0.cook#1","p":0.42}
     restaurant/<run>/robot/<id>/state      robot -> scheduler  State     {"k":12,"s":41,"m":"work","a":"p0.cook#1","xy":[9.5,1.0]}
     restaurant/<run>/robot/<id>/claim      robot -> scheduler  Claim     {"k":12,"s":42,"a":"p0.cook#1","p":1.0}
+    restaurant/<run>/robot/<id>/failure    robot -> scheduler  Failure   {"k":12,"s":43,"a":"p0.cook#1","r":"expert: no grasp"}
     restaurant/<run>/alive/<id>            liveliness token of a robot
 
 Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, readable in
@@ -19,7 +20,11 @@ Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, reada
 - ``a``: attempt id ``<task id>#<n>``; ``null`` in a Command means "no job: stop, idle".
 - ``p``: task progress in [0, 1] as the robot estimates it (for a G1, TAO-DA's head).
 - ``m``: robot mode, one of ``idle`` ``travel`` (to the station) ``wait`` (at the station,
-  not told to go) ``work`` ``done`` (claimed, waiting for acknowledgement).
+  not told to go) ``work`` ``done`` (claimed, waiting for acknowledgement) ``failed``
+  (reported its attempt failed, waiting for acknowledgement).
+- ``r``: why the robot knows its attempt failed (its expert gave up, its episode ran out
+  of time short of done, the task could not be staged): the robot's own knowledge, never
+  the scorer's ground truth.
 - ``xy``: a point on the floor [m]; in a Command the station, in a State the robot.
 - ``d``: destination after the task (carry tasks) [m]; ``n``: task-library name;
   ``b``: time budget [s]; ``go``: dependencies done, start work on arrival.
@@ -27,7 +32,8 @@ Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, reada
 A State is sent once per tick by every robot after its other messages: it is the
 heartbeat and the barrier's end-of-tick marker. A Command is the robot's *whole*
 desired job, so a lost or duplicated one is repaired by the next (idempotent); the next
-Command is also the acknowledgement of a Claim, which the robot repeats until then.
+Command is also the acknowledgement of a Claim or a Failure, which the robot repeats until
+then.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ from dataclasses import dataclass
 from scheduler.errors import SchedulerError
 
 ROOT = "restaurant"
-MODES = ("idle", "travel", "wait", "work", "done")
+MODES = ("idle", "travel", "wait", "work", "done", "failed")
 
 
 class ProtocolError(SchedulerError):
@@ -74,6 +80,9 @@ class Keys:
 
     def claim(self, robot: str) -> str:
         return f"{self.prefix}/robot/{robot}/claim"
+
+    def failure(self, robot: str) -> str:
+        return f"{self.prefix}/robot/{robot}/failure"
 
     def alive(self, robot: str) -> str:
         return f"{self.prefix}/alive/{robot}"
@@ -196,6 +205,26 @@ class Claim:
         return _dumps({"k": self.k, "s": self.seq, "a": self.attempt, "p": round(self.p, 4)})
 
 
+MAX_REASON = 200
+"""Characters of a Failure's reason kept on the wire (a reason is a line for a report, not a log)."""
+
+
+@dataclass(frozen=True)
+class Failure:
+    """The robot knows its attempt failed, and says why (repeated until the next Command)."""
+
+    robot: str
+    k: int
+    seq: int
+    attempt: str
+    reason: str
+
+    kind = "failure"
+
+    def encode(self) -> bytes:
+        return _dumps({"k": self.k, "s": self.seq, "a": self.attempt, "r": self.reason[:MAX_REASON]})
+
+
 @dataclass(frozen=True)
 class State:
     robot: str
@@ -223,8 +252,8 @@ class Gone:
     kind = "gone"
 
 
-Uplink = Progress | Claim | State
-Inbound = Progress | Claim | State | Gone
+Uplink = Progress | Claim | Failure | State
+Inbound = Progress | Claim | Failure | State | Gone
 
 
 def decode_uplink(robot: str, kind: str, data: bytes) -> Uplink:
@@ -235,6 +264,8 @@ def decode_uplink(robot: str, kind: str, data: bytes) -> Uplink:
             return Progress(robot, int(o["k"]), int(o["s"]), str(o["a"]), float(o["p"]))
         if kind == "claim":
             return Claim(robot, int(o["k"]), int(o["s"]), str(o["a"]), float(o["p"]))
+        if kind == "failure":
+            return Failure(robot, int(o["k"]), int(o["s"]), str(o["a"]), str(o["r"])[:MAX_REASON])
         if kind == "state":
             mode = str(o["m"])
             if mode not in MODES:

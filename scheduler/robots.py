@@ -4,7 +4,8 @@ A :class:`TimedRobot` speaks the robot side of the protocol exactly as a real ro
 would (over :class:`RobotClient` or a :class:`LocalRobotLink`): it drives to the
 commanded station, waits for ``go``, works for a duration drawn from a per-task
 distribution while publishing linearly rising progress with seeded noise, then claims
-completion and repeats the claim until the scheduler's next Command acknowledges it.
+completion and repeats the claim until the scheduler's next Command acknowledges it (a
+robot whose attempt failed repeats its Failure report the same way).
 """
 
 from __future__ import annotations
@@ -26,8 +27,12 @@ class RobotLink(Protocol):
     def poll(self, k: int) -> list[Command]: ...
     def publish_progress(self, k: int, attempt: str, p: float) -> None: ...
     def publish_claim(self, k: int, attempt: str, p: float) -> None: ...
+    def publish_failure(self, k: int, attempt: str, reason: str) -> None: ...
     def publish_state(self, k: int, mode: str, attempt: str | None, xy: tuple[float, float]) -> None: ...
     def close(self) -> None: ...
+
+
+FAULT_KINDS = ("stall", "silent", "die", "underclaim", "fail")
 
 
 @dataclass(frozen=True)
@@ -35,14 +40,15 @@ class StandInFault:
     """A scripted misbehaviour of a :class:`TimedRobot`, on its ``on_task``-th task."""
 
     kind: str  # "stall": progress freezes, heartbeats go on; "silent": stops publishing;
-    #            "die": closes its link (liveliness lost); "underclaim": claims below tau
+    #            "die": closes its link (liveliness lost); "underclaim": claims below tau;
+    #            "fail": knows its attempt failed and reports it (then works on, for its next job)
     at_progress: float = 0.5  # true progress at which it strikes [0, 1]
     on_task: int = 1  # which started task (1 = first)
     claim_p: float = 0.5  # progress reported in claims for "underclaim" [0, 1]
 
     def __post_init__(self) -> None:
-        if self.kind not in ("stall", "silent", "die", "underclaim"):
-            raise SchedulerConfigError(f"fault.kind: expected stall|silent|die|underclaim, got {self.kind!r}")
+        if self.kind not in FAULT_KINDS:
+            raise SchedulerConfigError(f"fault.kind: expected {'|'.join(FAULT_KINDS)}, got {self.kind!r}")
         if not (0.0 <= self.at_progress <= 1.0):
             raise SchedulerConfigError(f"fault.at_progress: must be in [0, 1], got {self.at_progress}")
         if self.on_task < 1:
@@ -88,6 +94,7 @@ class TimedRobot:
         self._started = 0  # tasks started (for the fault's on_task)
         self._faulted = False  # the fault has struck
         self.completed: list[str] = []  # attempts it claimed (for tests: who did what)
+        self.failed: list[str] = []  # attempts it reported failed
         self.dead = False
 
     def _draw_duration(self, task: str) -> float:
@@ -148,6 +155,10 @@ class TimedRobot:
                     if f.kind == "stall":
                         frac = f.at_progress
                         self._elapsed = frac * self._duration
+                    if f.kind == "fail":
+                        self.mode = "failed"
+                        self.failed.append(job.attempt or "")
+            if self.mode == "work":
                 # A carry task moves the robot from station to destination as it works.
                 self.xy = (self._start_xy[0] + (job.dest[0] - self._start_xy[0]) * frac,
                            self._start_xy[1] + (job.dest[1] - self._start_xy[1]) * frac)
@@ -161,6 +172,8 @@ class TimedRobot:
                 if f is not None and f.kind == "underclaim" and self._started == f.on_task:
                     p = f.claim_p
                 self.link.publish_claim(k, job.attempt or "", p)
+            if self.mode == "failed":
+                self.link.publish_failure(k, job.attempt or "", f"stand-in fault at progress {f.at_progress:g}")
         self.link.publish_state(k, self.mode, None if job is None else job.attempt, self.xy)
 
     def _move_towards(self, goal: tuple[float, float], dt: float) -> None:

@@ -289,6 +289,8 @@ def disturbance_table(checkpoints: dict[str, str | Path], dataset_dir: str | Pat
 PROBE_GROUPS = {"prop": slice(0, 3), "left TCP": slice(-6, -3), "right TCP": slice(-3, None)}
 """Ground-truth groups the localisation probe reports (positions [m] in the torso frame): the
 task's first handled prop and both TCPs (``restaurant.demos.ground_truth`` layout)."""
+NEAR_M = 0.10
+"""A hand within this distance of the prop is approaching or holding it (the probe's grasp-precision frames)."""
 
 
 def probe_localisation(run_dir: str | Path, steps: int = 3000, seed: int = 0) -> dict[str, Any]:
@@ -297,7 +299,9 @@ def probe_localisation(run_dir: str | Path, steps: int = 3000, seed: int = 0) ->
     A probe (2-layer MLP) is trained on the cached frozen features of the training frames to
     regress the ground-truth positions, then measured on the held-out trajectories' frames: what
     the features the DAE reads (E_VL's visual tokens; V when the encoder was pretrained on V) can
-    tell about where the prop and each hand are. Returns {group: {"mean_cm", "median_cm", "p90_cm"}}.
+    tell about where the prop and each hand are, and the prop's offset from the nearer hand while that
+    hand is within 10 cm (the precision a grasp needs). Returns {group: {"mean_cm", "median_cm", "p90_cm"}}
+    (the near-hand group also holds its "frames" count).
     """
     from safetensors.torch import load_file
 
@@ -338,8 +342,21 @@ def probe_localisation(run_dir: str | Path, steps: int = 3000, seed: int = 0) ->
     with torch.no_grad():
         pred = probe(x_te) * sd + mu
     out: dict[str, Any] = {"held_out_frames": int(len(x_te)), "features": "E_VL visual tokens" if from_vl else "V"}
+    def summary(err: np.ndarray) -> dict[str, float]:
+        return {"mean_cm": float(err.mean()), "median_cm": float(np.median(err)), "p90_cm": float(np.percentile(err, 90))}
+
     for name, sl in PROBE_GROUPS.items():
-        err = (pred[:, sl] - y_te[:, sl]).norm(dim=1).numpy() * 100.0
-        out[name] = {"mean_cm": float(err.mean()), "median_cm": float(np.median(err)),
-                     "p90_cm": float(np.percentile(err, 90))}
+        out[name] = summary((pred[:, sl] - y_te[:, sl]).norm(dim=1).numpy() * 100.0)
+    # What a grasp needs: the prop's offset from the nearer hand, on the frames where that hand is
+    # within NEAR_M of it (the approach and the grasp), as the difference of the two predictions.
+    prop = PROBE_GROUPS["prop"]
+    offsets = torch.stack([y_te[:, prop] - y_te[:, PROBE_GROUPS[h]] for h in ("left TCP", "right TCP")], 1)
+    pred_offsets = torch.stack([pred[:, prop] - pred[:, PROBE_GROUPS[h]] for h in ("left TCP", "right TCP")], 1)
+    dist = offsets.norm(dim=2)  # (N, 2)
+    nearer = dist.argmin(1)
+    rows = torch.arange(len(y_te))
+    near = dist[rows, nearer] < NEAR_M
+    err = (pred_offsets[rows, nearer] - offsets[rows, nearer]).norm(dim=1)[near].numpy() * 100.0
+    key = f"prop from the nearer hand (within {NEAR_M * 100:.0f} cm)"
+    out[key] = {"frames": int(near.sum())} | (summary(err) if len(err) else {})
     return out

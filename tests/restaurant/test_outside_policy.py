@@ -74,3 +74,37 @@ def test_a_policy_that_raises_ends_its_trial_with_the_reason_and_the_run_goes_on
     for t in rep.trials:
         assert not t.success and not t.lost
         assert t.failure_reason.startswith("error: RuntimeError: the policy server went away (g1_")
+
+
+NEVER_DONE = '''
+import numpy as np
+from taoda_policy.client import ActionChunk, BasePolicy
+
+
+class NeverDone(BasePolicy):
+    """Holds still; its progress estimate rises (so no stall watchdog fires) but never reaches tau_done."""
+
+    def reset(self):
+        self.calls = 0
+
+    def act(self, observation, instruction):
+        self.calls += 1
+        hold = {s: np.repeat(np.asarray(observation[f"{s}_state"], np.float32)[None], 16, 0) for s in ("left", "right")}
+        return ActionChunk(left=hold["left"], right=hold["right"], route=(1, 1), route_source="rule",
+                           progress=min(0.6, 0.02 * self.calls))
+'''
+
+
+@pytest.mark.slow  # a whole trial of episodes that run to their time limit
+def test_a_robot_that_knows_its_attempt_failed_says_so_and_stays_in_the_fleet(tmp_path) -> None:
+    (tmp_path / "never.py").write_text(NEVER_DONE)
+    run_trials(scenario_path("smoke"), trials=1, report_path=tmp_path / "report.json",
+               policies={"g1": f"py:{tmp_path / 'never.py'}:NeverDone"})
+    t = json.loads((tmp_path / "report.json").read_text())["trials"][0]
+    assert not t["success"] and t["failure_stage"] == "hand_to_courier"
+    hands = [r for r in t["tasks"] if r["name"] == "hand_to_courier"]
+    assert len(hands) == 2  # both parties': the G1s stayed in the fleet after reporting the first party's
+    for r in hands:
+        # Retried on the other G1, then given up with the robots' own reason; nobody was written off as lost.
+        assert r["reason"] == ("gave up after 2 attempts (max_retries=1): g1_1 reported: episode time ran out at "
+                               "progress 0.60 [g1_0: timeout; g1_1: timeout]")  # [the scorer's view of each attempt]

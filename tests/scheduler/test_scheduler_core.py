@@ -119,6 +119,22 @@ def test_low_claims_are_rejected_then_retries_run_out():
     assert d.s.finished and kinds(ev, "party_left")[0].reason == "failed"
 
 
+def test_a_reported_failure_requeues_the_task_and_counts_as_a_retry():
+    d = Driver(one_task_service(max_retries=1))
+
+    def act(k, r, job, ln):
+        if job and job.go:
+            ln.publish_failure(k, job.attempt, "expert: no grasp")  # repeated until the next Command
+    for _ in range(30):
+        d.tick(act)
+    ev = d.s.events
+    assert [e.reason for e in kinds(ev, "attempt_failed")] == ["p0.cook#1: expert: no grasp", "p0.cook#2: expert: no grasp"]
+    (o,) = d.s.outcomes()
+    assert o.outcome is Outcome.FAILED and o.attempts == 2
+    assert o.reason == "gave up after 2 attempts (max_retries=1): arm_0 reported: expert: no grasp"
+    assert not kinds(ev, "robot_lost") and d.s.robot_alive("arm_0")
+
+
 def test_claim_and_lost_liveliness_in_the_same_tick():
     d = Driver(one_task_service())
 
@@ -237,3 +253,19 @@ def test_dispatcher_choosing_a_non_candidate_is_an_error():
 def test_standin_durations_cover_every_task():
     cfg = ServiceConfig.from_dict(small_service())
     assert set(DURATIONS) >= {n.task for o in cfg.menu for n in o.nodes}
+
+
+def test_the_task_graph_holds_every_party_task_with_its_dependencies():
+    cfg = default_service_config(arrivals={"parties": 3, "mean_interarrival_s": 60.0})
+    s = _local_run(cfg, 0, "nearest_idle")
+    graph = s.task_graph()
+    menu = {o.name: o for o in cfg.menu}
+    assert {g.party for g in graph} == {0, 1, 2}
+    for g in graph:
+        node = next(n for n in menu[g.order].nodes if f"p{g.party}.{n.id}" == g.id)
+        assert g.task == node.task and g.depends_on == tuple(f"p{g.party}.{d}" for d in node.depends_on)
+    # Robot tasks are those with outcomes, each in its final state; activities have no task-library name.
+    outcome = {o.task: o for o in s.outcomes()}
+    assert {g.id for g in graph if g.task is not None} == set(outcome)
+    assert all(g.state == outcome[g.id].outcome.value and g.attempts == outcome[g.id].attempts
+               for g in graph if g.task is not None)

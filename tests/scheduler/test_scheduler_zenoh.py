@@ -114,6 +114,24 @@ def test_stalled_robot_is_detected_and_its_task_reassigned(zenoh_trial):
     assert tr.scheduler.finished
 
 
+def test_a_robot_that_reports_a_failed_attempt_is_retried_and_works_again(zenoh_trial):
+    svc = small_service(arrivals={"parties": 3, "mean_interarrival_s": 5.0})
+    tr = zenoh_trial(svc, seed=2, robot_faults={"courier_0": StandInFault("fail", at_progress=0.4)})
+    tr.run()
+    s = tr.scheduler
+    assert not kinds(s.events, "robot_lost")  # it said so: nobody waited for a stall
+    (failed,) = kinds(s.events, "attempt_failed")
+    task = failed.task
+    assert failed.robot == "courier_0" and failed.reason == f"{task}#1: stand-in fault at progress 0.4"
+    (req,) = kinds(s.events, "requeued")
+    assert (req.task, req.robot, req.reason) == (task, "courier_0", "courier_0 reported: stand-in fault at progress 0.4")
+    out = {o.task: o for o in s.outcomes()}
+    assert out[task].outcome is Outcome.DONE and out[task].attempts == 2 and out[task].robot != "courier_0"
+    # The robot rejoined the fleet: a later task was done by it.
+    assert any(o.robot == "courier_0" and o.time > failed.time for o in s.outcomes())
+    assert s.finished and all(o.outcome is Outcome.DONE for o in s.outcomes())
+
+
 def test_silent_robot_is_marked_lost(zenoh_trial):
     svc = small_service(arrivals={"parties": 1, "mean_interarrival_s": 5.0})
     tr = zenoh_trial(svc, seed=2, robot_faults={"courier_0": StandInFault("silent", at_progress=0.3)},
