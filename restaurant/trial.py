@@ -487,7 +487,7 @@ class SimRobot:
             with self.timers.part("recording"):
                 rec.log_progress(t, self.id, self._progress)
         if ep.fatal:
-            self.fatal = f"physics: {ep.reason} ({self.id}, {ep.task_name})"
+            self.fatal = f"{ep.reason} ({self.id}, {ep.task_name})"  # ep.reason: "physics: ..."
             self.fatal_task = ep.task_name
         if ep.finished:
             self._record(ep, self._t_work + ep.k * dt)

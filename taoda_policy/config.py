@@ -279,14 +279,15 @@ HEAD_STEPS_TCP = 90000
 def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_steps: int = HEAD_STEPS_TCP) -> TaoDaConfig:
     # The task-space recipe (README: "Training TAO-DA"): TCP-pose actions turned into joints by the
     # robot's IK, MLP DAE towers on cached features of an encoder pretrained to localise the task's
-    # props (from E_VL), instructions never truncated (the longest G1 instruction is 18 words).
+    # props and each prop's offset from each hand (from E_VL; cosine rate), instructions never truncated (the longest G1 instruction is 18 words).
     # Heads: many passes over the data (FACTS: a light head must see the data hundreds of times),
     # tasks drawn equally often, the router and progress head on a quarter of each batch, two threads.
     return TaoDaConfig(
         name=name,
         model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
                           pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3),
-        train=TrainConfig(pretrain_steps=2500, pretrain_progress=True, pretrain_frames=40000, frame_stride=2,
+        train=TrainConfig(pretrain_steps=2500, pretrain_progress=True, pretrain_relative=True, pretrain_lr_schedule="cosine",
+                          pretrain_frames=40000, frame_stride=2,
                           head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",
                           balance_tasks=True, aux_batch=64, val_every=2000, checkpoint_every=2000, threads=2,
                           tasks=tasks),

@@ -108,3 +108,33 @@ def test_a_robot_that_knows_its_attempt_failed_says_so_and_stays_in_the_fleet(tm
         # Retried on the other G1, then given up with the robots' own reason; nobody was written off as lost.
         assert r["reason"] == ("gave up after 2 attempts (max_retries=1): g1_1 reported: episode time ran out at "
                                "progress 0.60 [g1_0: timeout; g1_1: timeout]")  # [the scorer's view of each attempt]
+
+
+NAN_ARM = '''
+import numpy as np
+from taoda_policy.client import ActionChunk, BasePolicy
+
+
+class NaNArm(BasePolicy):
+    """A diverged network: its left-arm joint targets are NaN."""
+
+    def reset(self):
+        pass
+
+    def act(self, observation, instruction):
+        hold = {s: np.repeat(np.asarray(observation[f"{s}_state"], np.float32)[None], 16, 0) for s in ("left", "right")}
+        hold["left"][:, :7] = np.nan
+        return ActionChunk(left=hold["left"], right=hold["right"], route=(1, 1), route_source="rule", progress=0.1)
+'''
+
+
+@pytest.mark.slow  # two trials
+def test_a_physics_failure_ends_its_trial_with_the_reason_and_the_run_goes_on(tmp_path) -> None:
+    (tmp_path / "nan.py").write_text(NAN_ARM)
+    rep = run_trials(scenario_path("smoke"), trials=2, report_path=tmp_path / "report.json",
+                     policies={"g1": f"py:{tmp_path / 'nan.py'}:NaNArm"})
+    assert [t.index for t in rep.trials] == [0, 1]
+    for t in rep.trials:  # MuJoCo flags the control; the trial ends at once, with the robot and its task
+        assert not t.success and not t.lost and t.failure_stage == "hand_to_courier"
+        assert t.failure_reason.startswith("physics: mjWARN_BADCTRL by t=") and t.failure_reason.endswith(
+            ", hand_to_courier)")
