@@ -38,8 +38,10 @@ def rrd_path(rrd: str | Path | None, index: int, n_trials: int) -> str | None:
 
 def _resolve_policy_path(policy: str) -> str:
     """A --policy value with its checkpoint or outside-policy file made absolute (from the working directory)."""
-    from restaurant.scenario import OUTSIDE_PREFIX
+    from restaurant.scenario import OUTSIDE_PREFIX, ZENOH_PREFIX
 
+    if policy.startswith(ZENOH_PREFIX):
+        return policy
     if policy.startswith(OUTSIDE_PREFIX):
         target, _, cls = policy[len(OUTSIDE_PREFIX):].rpartition(":")
         return f"{OUTSIDE_PREFIX}{Path(target).resolve()}:{cls}" if target.endswith(".py") else policy

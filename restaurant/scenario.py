@@ -48,6 +48,8 @@ CHECKPOINT_SUFFIXES = (".safetensors", ".json")
 # here so that validating a scenario does not import torch).
 CHECKPOINT_FILES = ("config.json", "model.safetensors")
 OUTSIDE_PREFIX = "py:"  # an outside policy: "py:MODULE:CLASS" or "py:FILE.py:CLASS" (a BasePolicy; G1 only)
+ZENOH_PREFIX = "zenoh:"  # a policy served over Zenoh (`taoda serve`): "zenoh:ENDPOINT" or "zenoh:NAME@ENDPOINT"
+ZENOH_ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s@]+$")
 
 # Upper bounds (a bigger value is refused; see also scheduler.config's MAX_*).
 MAX_TRIALS = 10_000  # trials of a run (the paper ran 101)
@@ -247,6 +249,9 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
     if policy.startswith(OUTSIDE_PREFIX):
         split_outside_policy(path, policy, base)
         return
+    if policy.startswith(ZENOH_PREFIX):
+        split_zenoh_policy(path, policy)
+        return
     looks_like_path = "/" in policy or policy.endswith(CHECKPOINT_SUFFIXES)
     if looks_like_path:
         p = Path(policy)
@@ -263,7 +268,20 @@ def check_policy(path: str, policy: str, rtype: str, base: Path | None) -> None:
     close = difflib.get_close_matches(policy, names + [EXPERT], n=1, cutoff=0.6)
     hint = f"; did you mean {quote(close[0])}?" if close else ""
     raise ScenarioError(f"{path}: unknown policy {quote(policy)} (expected 'expert', one of {', '.join(names)}, "
-                        f"a checkpoint path, or {OUTSIDE_PREFIX}MODULE:CLASS / {OUTSIDE_PREFIX}FILE.py:CLASS){hint}")
+                        f"a checkpoint path, {OUTSIDE_PREFIX}MODULE:CLASS / {OUTSIDE_PREFIX}FILE.py:CLASS, or "
+                        f"{ZENOH_PREFIX}ENDPOINT){hint}")
+
+
+def split_zenoh_policy(path: str, policy: str) -> tuple[str, str]:
+    """``zenoh:ENDPOINT`` or ``zenoh:NAME@ENDPOINT`` → (server name, endpoint); the server is not contacted here."""
+    rest = policy[len(ZENOH_PREFIX):]
+    name, sep, endpoint = rest.rpartition("@")
+    if not sep:
+        name, endpoint = "g1", rest
+    if not ZENOH_ENDPOINT_RE.match(endpoint) or not name or any(c in name for c in "/*$?#@ "):
+        raise ScenarioError(f"{path}: served policy {quote(policy)}: expected {ZENOH_PREFIX}ENDPOINT or "
+                            f"{ZENOH_PREFIX}NAME@ENDPOINT, e.g. {ZENOH_PREFIX}tcp/127.0.0.1:7450")
+    return name, endpoint
 
 
 def split_outside_policy(path: str, policy: str, base: Path | None) -> tuple[str, Path | None, str]:

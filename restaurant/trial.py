@@ -170,10 +170,12 @@ def checkpoint_path(policy: str, base: str | None = None):
 def load_policy(policy: str, source: str | None = None):
     """A TAO-DA policy by scenario name, or an outside policy's class (cached per process); a bad
     checkpoint or class raises one clear error."""
-    from restaurant.scenario import OUTSIDE_PREFIX
+    from restaurant.scenario import OUTSIDE_PREFIX, ZENOH_PREFIX
 
     if policy.startswith(OUTSIDE_PREFIX):
         return _outside_policy_class(policy, source)
+    if policy.startswith(ZENOH_PREFIX):
+        return _served_policy(policy)
     import torch
 
     from taoda_policy.policy import TaoDaPolicy
@@ -188,6 +190,39 @@ def load_policy(policy: str, source: str | None = None):
         except Exception as err:  # taoda_policy raises its own errors; any of them is "cannot load"
             raise TrialError(f"policy {policy!r}: cannot load checkpoint {path}: {err}") from None
     return _POLICIES[path]
+
+
+@dataclass
+class ServedPolicy:
+    """A policy served over Zenoh (``zenoh:[NAME@]ENDPOINT``): one session per process, one client per robot."""
+
+    spec: str
+    name: str
+    endpoint: str
+    session: Any
+
+    def client(self, client: str):
+        from taoda_policy.serving import RemotePolicy
+
+        return RemotePolicy(self.endpoint, name=self.name, client=client, session=self.session)
+
+
+def _served_policy(policy: str) -> ServedPolicy:
+    """The served policy a ``zenoh:`` spec names, once its server has answered (cached per process)."""
+    from restaurant.scenario import split_zenoh_policy
+    from taoda_policy.errors import PolicyError
+    from taoda_policy.serving import RemotePolicy, open_session
+
+    if policy in _POLICIES:
+        return _POLICIES[policy]
+    try:
+        name, endpoint = split_zenoh_policy(f"policy {policy!r}", policy)
+        session = open_session(connect=(endpoint,))
+        RemotePolicy(endpoint, name=name, client="probe", session=session, timeout_s=5.0)  # raises unless it answers
+    except (RestaurantError, PolicyError) as err:
+        raise TrialError(str(err)) from None
+    _POLICIES[policy] = ServedPolicy(policy, name, endpoint, session)
+    return _POLICIES[policy]
 
 
 def _outside_policy_class(policy: str, source: str | None):
@@ -525,12 +560,14 @@ class SimRobot:
 
 
 # -- one trial ----------------------------------------------------------------------------
-def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers):
+def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: str = ""):
     if entry.type == "g1" and entry.policy != EXPERT:
         from taoda_policy.policy import TaoDaPolicy
 
         loaded = load_policy(entry.policy, scenario.source)
-        if isinstance(loaded, type):  # an outside policy: one instance per robot
+        if isinstance(loaded, ServedPolicy):  # its own instance on the server, named by trial and robot
+            policy = loaded.client(f"{client}/{entry.id}")
+        elif isinstance(loaded, type):  # an outside policy: one instance per robot
             try:
                 policy = loaded()
             except Exception as err:  # noqa: BLE001 - the user's constructor
@@ -578,7 +615,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         for entry in scenario.robots:
             spec = svc.robot(entry.id)
             robots.append(SimRobot(entry, links[entry.id], xy=svc.point(spec.home), speed_mps=spec.speed_mps,
-                                   scenario=scenario, trial_seed=seed, driver=_driver_for(scenario, entry, timers),
+                                   scenario=scenario, trial_seed=seed, driver=_driver_for(scenario, entry, timers, run),
                                    stations=stations, timers=timers, recorder=recorder))
         if recorder is not None:  # the furniture, once, from the first robot's restaurant
             env = _env_for(scenario, robots[0].id)

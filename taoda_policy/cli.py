@@ -1,7 +1,8 @@
-"""`taoda` command line: `train` and offline `eval`.
+"""`taoda` command line: `train`, offline `eval`, `probe`, and `serve` (a policy over Zenoh).
 
     taoda train --config NAME --data DIR --out DIR [--stop-after N] [--no-progress]
     taoda eval  --checkpoint DIR --data DIR --out DIR [--router-steps N] [--noise-std RAD]
+    taoda serve --checkpoint DIR | --py FILE.py:CLASS [--listen tcp/127.0.0.1:7450] [--name g1]
 
 A wrapper elsewhere (e.g. the `restaurant` CLI) can mount these subcommands on its own
 parser with `add_subcommands(subparsers)`; each parsed namespace carries `func`.
@@ -48,9 +49,57 @@ def _probe(args: argparse.Namespace) -> int:
     (Path(args.run) / "probe.json").write_text(json.dumps(res, indent=1))
     print(f"held-out localisation error of the frozen encoder ({res['features']}, {res['held_out_frames']} frames):")
     for k, v in res.items():
-        if isinstance(v, dict):
+        if isinstance(v, dict) and "mean_cm" in v:
             print(f"  {k:10s} mean {v['mean_cm']:.2f} cm, median {v['median_cm']:.2f} cm, p90 {v['p90_cm']:.2f} cm")
     return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from taoda_policy.serving import PolicyServer, serve_forever
+
+    if args.checkpoint:
+        from taoda_policy.policy import TaoDaPolicy
+        import torch
+
+        torch.set_num_threads(args.threads)
+        base = TaoDaPolicy.from_checkpoint(args.checkpoint)
+
+        def factory():  # one instance per client (robot), the weights shared
+            return TaoDaPolicy(base.model, base.config)
+    else:
+        factory = _outside_factory(args.py)
+    server = PolicyServer(factory, name=args.name, listen=(args.listen,))
+    serve_forever(server, ready=lambda line: print(f"{line}; listening on {args.listen}", flush=True))
+    return 0
+
+
+def _outside_factory(spec: str):
+    """MODULE:CLASS or FILE.py:CLASS → the class (a BasePolicy), imported here."""
+    import importlib
+    import importlib.util
+    import inspect
+
+    from taoda_policy.client import BasePolicy
+
+    target, sep, name = spec.rpartition(":")
+    if not sep or not target or not name.isidentifier():
+        raise PolicyError(f"--py {spec!r}: expected MODULE:CLASS or FILE.py:CLASS")
+    if target.endswith(".py"):
+        path = Path(target)
+        if not path.is_file():
+            raise PolicyError(f"--py {spec!r}: no file {str(path)!r}")
+        mod_spec = importlib.util.spec_from_file_location(path.stem, path)
+        module = importlib.util.module_from_spec(mod_spec)
+        mod_spec.loader.exec_module(module)
+    else:
+        try:
+            module = importlib.import_module(target)
+        except ImportError as err:
+            raise PolicyError(f"--py {spec!r}: {err}") from None
+    cls = getattr(module, name, None)
+    if not (inspect.isclass(cls) and issubclass(cls, BasePolicy)):
+        raise PolicyError(f"--py {spec!r}: {name} is not a BasePolicy class")
+    return cls
 
 
 def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -84,6 +133,16 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--run", required=True, help="training run directory (its cache/ is read)")
     p.add_argument("--steps", type=int, default=3000, help="probe training steps")
     p.set_defaults(func=_probe)
+
+    p = subparsers.add_parser("serve", help="serve a G1 policy over Zenoh (restaurant run --policy g1=zenoh:ENDPOINT)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="TAO-DA checkpoint directory (model.safetensors + config.json)")
+    src.add_argument("--py", metavar="MODULE:CLASS|FILE.py:CLASS", help="an outside BasePolicy class")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7450", help="Zenoh endpoint to listen on")
+    p.add_argument("--name", default="g1", help="policy name: the key segment taoda/policy/<name>/...")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1: the same arithmetic as an in-process trial worker)")
+    p.set_defaults(func=_serve)
 
 
 def build_parser() -> argparse.ArgumentParser:
