@@ -203,20 +203,26 @@ class RemotePolicy(BasePolicy):
         self.exec_steps = self.info.exec_steps
 
     def _query(self, kind: str, payload: bytes | None, meta: dict | None):
-        """One answered query → (payload bytes, attachment bytes or None); asks again until ``timeout_s``
-        for an answer (a server that is still starting), then raises."""
+        """One answered query → (payload bytes, attachment bytes or None).
+
+        ``info`` asks again until ``timeout_s`` (a server that is still starting); ``reset`` and
+        ``act`` ask once: no answer means the server is gone (Zenoh answers at once when no
+        queryable matches), and the robot must not wait on it.
+        """
         deadline = time.monotonic() + self.timeout_s
         att = None if meta is None else json.dumps(meta).encode()
         while True:
-            replies = self.session.get(self._keys[kind], payload=payload, attachment=att,
-                                       timeout=max(0.1, min(self.timeout_s, deadline - time.monotonic())))
-            for reply in replies:
+            left = max(0.1, deadline - time.monotonic())
+            for reply in self.session.get(self._keys[kind], payload=payload, attachment=att, timeout=left):
                 if reply.ok is not None:
                     sample = reply.ok
                     return sample.payload.to_bytes(), (None if sample.attachment is None
                                                         else sample.attachment.to_bytes())
                 raise PolicyServerError(f"policy server {self.name!r} at {self.endpoint}: "
                                         f"{reply.err.payload.to_bytes().decode(errors='replace')}")
+            if kind != "info":
+                raise PolicyServerError(f"policy server {self.name!r} at {self.endpoint} did not answer {kind} "
+                                        f"(gone, or slower than {self.timeout_s:g} s)")
             if time.monotonic() >= deadline:
                 raise PolicyServerError(f"no policy server {self.name!r} answers at {self.endpoint} "
                                         f"(key {self._keys[kind]}) within {self.timeout_s:g} s")

@@ -161,3 +161,47 @@ def test_a_malformed_served_policy_spec_is_refused(spec, tmp_path, capsys):
                  "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and "expected zenoh:ENDPOINT or zenoh:NAME@ENDPOINT" in err and err.count("\n") == 1
+
+
+DIES = '''
+import os
+import numpy as np
+from taoda_policy.client import ActionChunk, BasePolicy
+
+
+class DiesOnThirdChunk(BasePolicy):
+    calls = 0  # across instances: the server process dies on its third chunk
+
+    def reset(self):
+        pass
+
+    def act(self, observation, instruction):
+        DiesOnThirdChunk.calls += 1
+        if DiesOnThirdChunk.calls == 3:
+            os._exit(1)
+        hold = np.repeat(np.asarray(observation["left_state"], np.float32)[None], 16, 0)
+        return ActionChunk(left=hold, right=hold, route=(1, 1), route_source="rule", progress=0.1)
+'''
+
+
+@pytest.mark.slow  # a smoke trial and a server process
+def test_a_server_that_dies_mid_trial_ends_that_trial_with_the_reason(tmp_path):
+    from restaurant.run import run_trials
+    from restaurant.scenario import scenario_path
+
+    (tmp_path / "dies.py").write_text(DIES)
+    port = _port()
+    server = subprocess.Popen([sys.executable, "-m", "taoda_policy.cli", "serve", "--py",
+                               f"{tmp_path / 'dies.py'}:DiesOnThirdChunk", "--listen", f"tcp/127.0.0.1:{port}"],
+                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert "serving policy 'g1'" in server.stdout.readline()
+        rep = run_trials(scenario_path("smoke"), trials=1, report_path=tmp_path / "report.json",
+                         policies={"g1": f"zenoh:tcp/127.0.0.1:{port}"})
+    finally:
+        server.kill()
+        server.wait(timeout=30)
+    (t,) = rep.trials
+    assert not t.success and not t.lost
+    assert t.failure_reason.startswith("error: PolicyServerError: policy server 'g1' at tcp/127.0.0.1:")
+    assert "did not answer act" in t.failure_reason and t.failure_reason.endswith(", hand_to_courier)")
