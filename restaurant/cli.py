@@ -3,7 +3,8 @@
 - ``restaurant run [SCENARIO]``: full-service trials -> report JSON, plots, optional ``.rrd``;
 - ``restaurant demo``: build the default scenario, step it, write an overview picture;
 - ``restaurant validate FILE``: check a scenario file, run nothing;
-- ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events);
+- ``restaurant inspect FILE.rrd``: summarise a recording (entities, sim-time range, events, layout);
+- ``restaurant view FILE.rrd``: open it in the Rerun viewer, on the layout the file holds;
 - ``restaurant report REPORT.json``: print a trial report's summary table, optionally plot it.
 
 Every error the package raises on purpose prints ``restaurant: error: <one line>`` and exits 2;
@@ -150,6 +151,33 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def viewer_command(path: str, web: bool = False) -> list[str]:
+    """The Rerun viewer command that opens a recording (the ``rerun`` of this environment)."""
+    import shutil
+    from pathlib import Path
+
+    from restaurant.inspect_rrd import InspectError
+
+    p = Path(path)
+    if not p.is_file():
+        raise InspectError(f"no recording at {path!r}")
+    with p.open("rb") as f:
+        if f.read(4) != b"RRF2":
+            raise InspectError(f"{path!r} is not a Rerun recording (.rrd)")
+    exe = Path(sys.executable).with_name("rerun")
+    cmd = [str(exe)] if exe.is_file() else [shutil.which("rerun") or "rerun"]
+    return cmd + (["--web-viewer"] if web else []) + [str(p)]
+
+
+def _view(args: argparse.Namespace) -> int:
+    cmd = viewer_command(args.file, web=args.web)
+    if args.print_command:
+        print(" ".join(cmd))
+        return 0
+    os.execv(cmd[0], cmd)  # the viewer replaces this process (its window, its exit code)
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from rich.console import Console
 
@@ -230,6 +258,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file", help=".rrd file written by a trial")
     i.add_argument("--events", type=int, default=5, help="events to list per robot (the rest are counted)")
     i.set_defaults(func=_inspect)
+    w = sub.add_parser("view", help="open a recording in the Rerun viewer, on the trial's layout (its blueprint)")
+    w.add_argument("file", help=".rrd file written by a trial")
+    w.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
+    w.add_argument("--print-command", action="store_true", help="print the viewer command instead of running it")
+    w.set_defaults(func=_view)
     r = sub.add_parser("report", help="print a trial report's summary (ours beside the paper's 93/101)")
     r.add_argument("file", help="report JSON written by a run")
     r.add_argument("--plots", default=None, help="folder to write task_success.png and gantt.png into")

@@ -35,6 +35,7 @@ class RecordingSummary:
     time_range_s: tuple[float, float] | None  # min and max sim_time [s]; None if nothing is temporal
     events: dict[str, tuple[tuple[float, str], ...]]  # robot id (or "scheduler") -> (sim time [s], text), sorted
     timelines: tuple[str, ...]  # every timeline seen (a clean recording has only sim_time)
+    views: tuple[tuple[str, str], ...] = ()  # the blueprint's views: (kind, name), sorted; () = no blueprint
 
 
 def _one_line(err: BaseException) -> str:
@@ -85,6 +86,7 @@ def summarize(path: str | Path) -> RecordingSummary:
                     for t, txt in zip(ns, texts):
                         for line in txt or ():
                             events.setdefault(who, []).append((t / 1e9, line))
+            views = _blueprint_views(reader)
     except InspectError:
         raise
     except (RuntimeError, ValueError, OSError) as err:
@@ -94,7 +96,29 @@ def summarize(path: str | Path) -> RecordingSummary:
         application_id=store.application_id, recording_id=store.recording_id, entities=ents,
         time_range_s=None if lo is None else (lo, hi),
         events={k: tuple(sorted(v)) for k, v in sorted(events.items())}, timelines=tuple(sorted(timelines)),
+        views=views,
     )
+
+
+def _blueprint_views(reader) -> tuple[tuple[str, str], ...]:
+    """(view kind, display name) of every view in the file's blueprint store, sorted."""
+    out = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            rb = chunk.to_record_batch()
+            if "ViewBlueprint:display_name" not in rb.schema.names:
+                continue
+            kinds = rb.column("ViewBlueprint:class_identifier").to_pylist()
+            names = rb.column("ViewBlueprint:display_name").to_pylist()
+            for k, n in zip(kinds, names):
+                out.append((_first(k), _first(n)))
+    return tuple(sorted(out))
+
+
+def _first(v) -> str:
+    while isinstance(v, list):
+        v = v[0] if v else ""
+    return str(v)
 
 
 def format_summary(s: RecordingSummary, max_events: int = 5) -> str:
@@ -105,6 +129,7 @@ def format_summary(s: RecordingSummary, max_events: int = 5) -> str:
     else:
         out.append(f"{TIMELINE}: {s.time_range_s[0]:.3f} s .. {s.time_range_s[1]:.3f} s")
     out.append(f"timelines: {', '.join(s.timelines) or 'none'}")
+    out.append(f"blueprint: {len(s.views)} views" + (f" ({', '.join(n for _, n in s.views)})" if s.views else ""))
     out.append(f"entities ({len(s.entities)}):")
     for e in s.entities:
         out.append(f"  {e.path}  {e.rows} rows{' static' if e.static else ''}  [{', '.join(e.components)}]")

@@ -10,6 +10,10 @@ is ONE batched call per primitive type per logged tick, static furniture is logg
 static data, shapes and colours of moving geoms once as static components (only centres and
 rotations change), and the per-tick signals are buffered and sent as columns.
 
+A trial's file holds a blueprint (``trial_blueprint``: the restaurant in 3D, each G1's views,
+progress plots, the scheduler's log), so the viewer opens on that layout (``restaurant view``);
+the blueprint store is the SDK's and carries its creation time.
+
 A file is written to ``<path>.tmp`` and renamed to ``<path>`` by :meth:`Recorder.close`; a
 recording that was not closed (a crash, :meth:`Recorder.abort`) never appears under the
 final name.
@@ -50,6 +54,26 @@ PLANE_HALF_EXTENT = 50.0  # an infinite plane (size 0) is drawn this big [m]
 PLANE_HALF_THICKNESS = 0.001  # [m]
 _NS = uuid.UUID("6f1d1c0e-5b4a-4f63-9d0b-7a3c2e1f0a11")  # namespace of recording ids (fixed)
 ROUTE_SOURCES = ("rule", "model", "held")  # DAIR: stage-1 rule, stage-2 model, progress hold
+
+
+def trial_blueprint(g1s: Iterable[str], views: Iterable[str] = ("ego", "left_wrist", "right_wrist")):
+    """The layout a trial recording opens on: the restaurant in 3D above the published progress of
+    every robot; beside them each G1's three policy views, one row per G1, above the scheduler's log."""
+    import rerun.blueprint as rrb
+
+    g1s, views = list(g1s), list(views)
+    cameras = [rrb.Horizontal(*[rrb.Spatial2DView(origin=f"robots/{g}/camera/{v}", name=f"{g} {v}") for v in views],
+                              name=f"{g} views") for g in g1s]
+    log = rrb.TextLogView(origin="/", contents=["scheduler/**", "robots/*/events", "tasks/**", "trial/**"],
+                          name="scheduler log")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.Spatial3DView(origin="world", name="restaurant"),
+                         rrb.TimeSeriesView(origin="robots", contents=["robots/*/progress"], name="progress"),
+                         row_shares=[3, 1]),
+            rrb.Vertical(*cameras, log, row_shares=[1] * len(cameras) + [max(1, len(cameras))]),
+            column_shares=[3, 2]),
+        collapse_panels=True)
 
 
 class RecorderError(RestaurantError):
@@ -179,10 +203,11 @@ class Recorder:
         recording_id: see :func:`recording_id`.
         scene_period_s: log the scene at most this often [s sim]; 0 = every call.
         flush_rows: send buffered columns once this many rows are pending.
+        blueprint: the viewer layout stored in the file (``trial_blueprint``); None = the viewer's guess.
     """
 
     def __init__(self, path: str | Path, recording_id: str, *, application_id: str = APPLICATION_ID,
-                 scene_period_s: float = 0.1, flush_rows: int = 20_000) -> None:
+                 scene_period_s: float = 0.1, flush_rows: int = 20_000, blueprint: Any = None) -> None:
         import rerun as rr
 
         if scene_period_s < 0:
@@ -196,7 +221,7 @@ class Recorder:
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
-        self.rec.save(str(self.tmp))
+        self.rec.save(str(self.tmp), default_blueprint=blueprint)
         self._rr = rr
         self._scenes: dict[str, _Scene] = {}  # prefix -> its moving geoms and last log time
         self._static_logged = False

@@ -598,9 +598,10 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
     recorder = None
     if rrd is not None:
-        from restaurant.recorder import Recorder, recording_id
+        from restaurant.recorder import Recorder, recording_id, trial_blueprint
 
-        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S)
+        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S,
+                            blueprint=trial_blueprint(r.id for r in scenario.robots if r.type == "g1"))
     robots: list[SimRobot] = []
     bus = None
     failure = ""  # a fault that ended the trial

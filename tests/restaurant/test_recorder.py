@@ -8,7 +8,8 @@ import pytest
 
 from restaurant.cli import main
 from restaurant.inspect_rrd import InspectError, format_summary, summarize
-from restaurant.recorder import GeomSnapshot, Recorder, RecorderError, mat_to_quat_xyzw, recording_id, visible_geoms
+from restaurant.recorder import (GeomSnapshot, Recorder, RecorderError, mat_to_quat_xyzw, recording_id, trial_blueprint,
+                                 visible_geoms)
 from restaurant.report import TrialResult
 from scheduler.events import Event, EventKind
 from worlds.layout import default_layout
@@ -129,3 +130,26 @@ def test_inspect_truncated(scene, tmp_path, capsys) -> None:
     cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     assert main(["inspect", str(cut)]) == 2
     assert capsys.readouterr().err.startswith(f"restaurant: error: cannot read '{cut}'")
+
+
+def test_a_recording_opens_on_the_trials_layout(scene, tmp_path, capsys) -> None:
+    model, data = scene
+    path = tmp_path / "trial.rrd"
+    with Recorder(path, recording_id("smoke", 7), blueprint=trial_blueprint(["g1_0", "g1_1"])) as rec:
+        rec.log_scene(0.0, model, data)
+    s = summarize(path)
+    cams = {("2D", f"{g} {v}") for g in ("g1_0", "g1_1") for v in ("ego", "left_wrist", "right_wrist")}
+    assert set(s.views) == cams | {("3D", "restaurant"), ("TimeSeries", "progress"), ("TextLog", "scheduler log")}
+    assert "blueprint: 9 views (" in format_summary(s)
+    # `restaurant view` runs this environment's viewer on the file
+    assert main(["view", str(path), "--print-command"]) == 0
+    cmd = capsys.readouterr().out.split()
+    assert cmd[0].endswith("rerun") and cmd[-1] == str(path)
+
+
+def test_view_refuses_what_is_not_a_recording(tmp_path, capsys) -> None:
+    assert main(["view", str(tmp_path / "none.rrd")]) == 2
+    assert capsys.readouterr().err == f"restaurant: error: no recording at '{tmp_path / 'none.rrd'}'\n"
+    (tmp_path / "report.json").write_text("{}")
+    assert main(["view", str(tmp_path / "report.json")]) == 2
+    assert capsys.readouterr().err == f"restaurant: error: '{tmp_path / 'report.json'}' is not a Rerun recording (.rrd)\n"

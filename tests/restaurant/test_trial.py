@@ -86,6 +86,9 @@ def test_recording_holds_the_trial(cli_run) -> None:
         assert g1s, "no G1 camera views recorded"
         for g in g1s:
             assert {f"/robots/{g}/route", f"/robots/{g}/progress", f"/robots/{g}/camera/left_wrist"} <= paths
+        # it opens on the trial's layout: the restaurant, every G1's views, progress, the scheduler's log
+        assert {("3D", "restaurant"), ("TimeSeries", "progress"), ("TextLog", "scheduler log")} <= set(s.views)
+        assert {("2D", f"{g} ego") for g in g1s} <= set(s.views)
         # each working robot's restaurant is logged under its own prefix
         assert any(p.startswith("/world/courier_") and "/dynamic/" in p for p in paths)
         lo, hi = s.time_range_s
