@@ -112,6 +112,8 @@ class EpisodeStepper:
         route = task.route_label(p) if task.arm_mode is not None else None
         self.route = tuple(route) if route else None
         self.state = TaskState()
+        # The task's own counters (tea, leaves, wiping, cooking): ground truth, whoever acts.
+        self.counter = task.counter(env, p, self.robot_id) if task.counter is not None else None
         self.dt = env.config.control_dt
         self.budget_steps = int(round(task.time_budget / self.dt))
         self.settle_steps = int(round(SETTLE_S / self.dt))
@@ -145,7 +147,9 @@ class EpisodeStepper:
         if env.failure:
             self.fatal = True
             return self._end(env.failure, False)
-        ex.monitor(self.state, self.dt)
+        ex.monitor(self.dt)
+        if self.counter is not None:
+            self.counter.update(env.data, self.state, self.dt)
         if self.failed_predicate is None:
             m, d, view = env.model, env.data, env.view
             self.failed_predicate = next((r for r, pred in self.task.failures if pred(m, d, view, self.params, self.state)),

@@ -56,16 +56,17 @@ def _keys(name: str) -> dict[str, str]:
 
 def open_session(listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) -> zenoh.Session:
     """A peer on the given endpoints, multicast scouting off (nothing leaves the host unless told)."""
-    c = zenoh.Config()
-    c.insert_json5("mode", '"peer"')
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
     try:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
         return zenoh.open(c)
     except Exception as err:  # zenoh raises its own ZError (a bad endpoint, a port in use)
+        why = " ".join(str(err).split(" at /")[0].split())  # without the Rust source location
         raise PolicyServerError(f"cannot open a Zenoh session (listen={list(listen)}, connect={list(connect)}): "
-                                f"{err}") from None
+                                f"{why}") from None
 
 
 def _exec_steps(policy) -> int:

@@ -54,6 +54,9 @@ def _progress(show: bool) -> Progress:
                     TextColumn("{task.fields[info]}"), disable=not show, transient=False)
 
 
+LOG_EVERY = 100
+"""Without progress bars, pretraining prints a line every this many steps (and the heads every validation)."""
+
 G1_TARGET_SLOTS = 3
 """Prop slots in the G1 demonstrations' targets: per slot xyz [m] + cos, sin of yaw; then the left and
 right TCP xyz [m], all in the torso frame (``restaurant.demos.ground_truth``, 21 numbers)."""
@@ -104,6 +107,8 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
 
         def on_step(step: int, loss: float) -> None:
             bar.update(task, advance=1, info=f"loss {loss:.4f}")
+            if not show and (step + 1) % LOG_EVERY == 0:  # no bar (--no-progress, a log file): a line now and then
+                print(f"pretrain encoder: step {step + 1}/{config.train.pretrain_steps}, loss {loss:.4f}", flush=True)
 
         return pretrain_encoder(
             model.encoder, np.concatenate(frames), np.concatenate(ids), np.concatenate(masks),
@@ -307,6 +312,8 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                 cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1),
                                             frame_stride=tc.frame_stride)
             save_cache(cache, path, fp)
+            if not show_progress:
+                print(f"cached {split} features of {len(ids)} episodes", flush=True)
         if cache is not None:
             caches[split] = cache
     caches["train"] = restate_cache(model, ds, select_episodes(caches["train"], set(train_ids)))
@@ -338,6 +345,9 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                 if "held_out" in caches:
                     rec.update(validate(model, caches["held_out"], cfg))
                 history.append(rec)
+                if not show_progress:
+                    print(f"train heads: step {step}/{tc.head_steps}, loss {parts['loss']:.4f}"
+                          + (f", held-out loss {rec['val_loss']:.4f}" if "val_loss" in rec else ""), flush=True)
             if step % tc.checkpoint_every == 0 or step == end:
                 save_checkpoint(model, cfg, out / "last", extra={"step": step})
                 _save_train_state(out, opt, step, gens, history)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from worlds import constants as world_consts
 from worlds import props
 
 
@@ -79,3 +80,77 @@ class PourModel:
             return n, 0
         self.spilled += n
         return 0, n
+
+
+# --- vessels the arms tip (brew_tea, dispense_drink) ---------------------------------------------
+# Mouths: where leaves or drops leave a tipped vessel. Its axis point at ``height`` plus ``lip``
+# toward the low side of the rim (what pours over first).
+BOTTLE_NECK_RADIUS = 0.013  # worlds.props.add_bottle's neck [m]
+MOUTH = {world_consts.TEA_CANISTER: (props.CANISTER_SPEC.height, props.CANISTER_SPEC.radius),
+         world_consts.BOTTLE: (props.BOTTLE_SPEC.height, BOTTLE_NECK_RADIUS)}  # (height, lip) [m]
+# The bottle is nearly full (40 drops of its ~480 ml): the liquid line sits at its shoulder,
+# so it starts to pour at ~80 degrees of tilt; a drop leaves as soon as the lip is below it.
+BOTTLE_FILL_HEIGHT = 0.15  # [m]
+BOTTLE_POUR = PourConfig(onset=0.005)
+
+# Tea leaves: no leaf particles in the scene. A portion slides out of the canister's mouth once
+# the canister is tipped past LEAF_TILT, then one more every LEAF_PERIOD while it stays tipped.
+LEAF_TILT = math.radians(100)  # [rad]
+LEAF_PERIOD = 0.5  # [s]
+LEAF_PORTIONS = 4  # portions a canister holds
+POT_OPENING = 0.04  # a portion lands in the pot within this of its axis at its top [m]
+
+
+def mouth_point(data: mujoco.MjData, body: int, height: float, lip: float) -> np.ndarray:
+    """World point (3,) [m] a tipped vessel pours from: its axis at ``height`` [m] above the
+    bottom, moved ``lip`` [m] toward the rim's lowest side."""
+    mat = data.xmat[body].reshape(3, 3)
+    u = mat[:, 2]
+    low = np.array([0.0, 0.0, -1.0]) + u[2] * u
+    n = float(np.linalg.norm(low))
+    return data.xpos[body] + height * u + (lip * low / n if n > 1e-6 else 0.0)
+
+
+class BottleStream(PourModel):
+    """The drink poured from a bottle: ``PourModel`` with drops leaving the low side of its mouth."""
+
+    def __init__(self, model: mujoco.MjModel, bottle_body: int, cup_body: int) -> None:
+        super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR)
+
+    def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
+        return mouth_point(data, self.vessel, *MOUTH[world_consts.BOTTLE])
+
+
+class LeafModel:
+    """Tea-leaf portions tipped out of a canister (see LEAF_TILT); counted in the pot or spilled.
+
+    A portion lands in the pot when the mouth is above the pot's top and within POT_OPENING of
+    its axis, with the pot upright; anywhere else it is spilled.
+    """
+
+    def __init__(self, canister_body: int, pot_body: int, portions: int = LEAF_PORTIONS) -> None:
+        self.canister, self.pot = canister_body, pot_body
+        self.remaining = portions
+        self.in_pot = 0
+        self.spilled = 0
+        self._tipped_for: float | None = None  # time since the last portion while tipped [s]
+
+    def update(self, data: mujoco.MjData, dt: float) -> None:
+        """Advances the leaves by ``dt`` [s]."""
+        up = data.xmat[self.canister].reshape(3, 3)[2, 2]
+        if math.acos(max(-1.0, min(1.0, up))) < LEAF_TILT or self.remaining <= 0:
+            self._tipped_for = None
+            return
+        if self._tipped_for is not None:
+            self._tipped_for += dt
+            if self._tipped_for < LEAF_PERIOD - 1e-9:  # (sums of control steps)
+                return
+        self._tipped_for = 0.0
+        self.remaining -= 1
+        mouth = mouth_point(data, self.canister, *MOUTH[world_consts.TEA_CANISTER])
+        pot_mat = data.xmat[self.pot].reshape(3, 3)
+        top = data.xpos[self.pot] + pot_mat[:, 2] * props.TEAPOT_SPEC.height
+        if pot_mat[2, 2] > 0.9 and mouth[2] > top[2] and math.hypot(*(mouth[:2] - top[:2])) <= POT_OPENING:
+            self.in_pot += 1
+        else:
+            self.spilled += 1

@@ -6,14 +6,15 @@ them (one that covers the cooking spot is moved off it): that is the episode's i
 state. From the first tick on, the arm acts through its joint targets and gripper command
 only (``agents.arm.skills.PickPlaceSkill``: IK once per segment, minimum-jerk joint moves).
 
-``cook_dumplings`` counts the time the steamer stands upright on the hot spot into
-``TaskState.cook_seconds`` (its monitor), then waits for COOK_SECONDS.
+``cook_dumplings`` times the steamer standing upright on the hot spot (its monitor) and waits
+for COOK_SECONDS.
 
 ``brew_tea`` and ``dispense_drink`` pour: the arm side-grasps the vessel (canister, bottle),
 tips it with its mouth aimed over the pot or cup (:class:`ArmScript` moves; the vessel's pose in
 the hand is measured when each move starts), holds it tipped until its monitor has counted the
-leaves (:class:`LeafModel`) or drink (:class:`BottleStream`) in, and puts it back where it stood.
-The scene has no leaf or liquid particles: those models count into ``TaskState``.
+leaves (``worlds.liquid.LeafModel``) or drink (``BottleStream``) in, and puts it back where it
+stood. The scene has no leaf or liquid particles: what the scorer reads is counted into
+``TaskState`` by the task's own counter (``TaskSpec.counter``), not by the expert.
 """
 
 from __future__ import annotations
@@ -30,10 +31,10 @@ from agents.arm.controller import ArmIK, IKResult, JointInterpolator, move_durat
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from restaurant.tasks import library as task_library
-from restaurant.tasks.base import TaskState, near_site, prop_pose, started_on, upright
+from restaurant.tasks.base import near_site, prop_pose, started_on, upright
 from worlds import constants as world_consts
 from worlds import props
-from worlds.liquid import PourConfig, PourModel, rim_centre
+from worlds.liquid import MOUTH, BottleStream, LeafModel, rim_centre
 
 REACH = (0.35, 0.6)  # objects start this far from the arm's base in plan [m]
 GAP = 0.03  # free space kept between a drawn spot and any other prop [m]
@@ -258,12 +259,11 @@ class CookDumplings(ArmExpert):
         self._skills = [self.pick_place(n, spot)]
         self.cooked = 0.0
 
-    def monitor(self, state: TaskState, dt: float) -> None:
+    def monitor(self, dt: float) -> None:
         d, view = self.env.data, self.env.view
         if (near_site(d, view, self._target, self.spot(), task_library.COOK_RADIUS)
                 and upright(prop_pose(d, view, self._target)[1])):
-            state.cook_seconds += dt
-        self.cooked = state.cook_seconds
+            self.cooked += dt
 
     @property
     def done(self) -> bool:
@@ -317,82 +317,12 @@ SIDE_LIFT = 0.15  # a side-grasped vessel is lifted this far before it is carrie
 SIDE_CARRY_SPEED = 1.3  # peak joint speed of moves with a vessel in hand [rad/s]
 # TCP height above the bottom in a side grasp [m]
 SIDE_GRASP_Z = {world_consts.TEA_CANISTER: 0.06, world_consts.BOTTLE: 0.09}
-# Mouths: where leaves or drops leave a tipped vessel. Its axis point at ``height`` plus ``lip``
-# toward the low side of the rim (what pours over first).
-BOTTLE_NECK_RADIUS = 0.013  # worlds.props.add_bottle's neck [m]
-MOUTH = {world_consts.TEA_CANISTER: (props.CANISTER_SPEC.height, props.CANISTER_SPEC.radius),
-         world_consts.BOTTLE: (props.BOTTLE_SPEC.height, BOTTLE_NECK_RADIUS)}  # (height, lip) [m]
-# The bottle is nearly full (40 drops of its ~480 ml): the liquid line sits at its shoulder,
-# so it starts to pour at ~80 degrees of tilt; a drop leaves as soon as the lip is below it.
-BOTTLE_FILL_HEIGHT = 0.15  # [m]
-BOTTLE_POUR = PourConfig(onset=0.005)
 POUR_HEIGHT = 0.07  # the bottle pours from this far above the cup's rim: its neck and shoulder clear the cup [m]
 POUR_TARGET = 18  # drops the arm pours before it tips the bottle back (FILL_COUNT + a margin)
 BOTTLE_TIP = math.radians(105)  # tip of the bottle while pouring [rad]
 CANISTER_TIP = math.radians(125)  # tip of the canister while leaves fall [rad]
-# Tea leaves: no leaf particles in the scene. A portion slides out of the canister's mouth once
-# the canister is tipped past LEAF_TILT, then one more every LEAF_PERIOD while it stays tipped.
-LEAF_TILT = math.radians(100)  # [rad]
-LEAF_PERIOD = 0.5  # [s]
-LEAF_PORTIONS = 4  # portions a canister holds
 LEAF_TARGET = 2  # portions the arm tips into the pot before it tips the canister back
-POT_OPENING = 0.04  # a portion lands in the pot within this of its axis at its top [m]
 POUR_AIM, POUR_AIMS = 0.8, 6  # the tipped vessel is re-aimed this often [s], at most this many times
-
-
-def mouth_point(data: mujoco.MjData, body: int, height: float, lip: float) -> np.ndarray:
-    """World point (3,) [m] a tipped vessel pours from: its axis at ``height`` [m] above the
-    bottom, moved ``lip`` [m] toward the rim's lowest side."""
-    mat = data.xmat[body].reshape(3, 3)
-    u = mat[:, 2]
-    low = np.array([0.0, 0.0, -1.0]) + u[2] * u
-    n = float(np.linalg.norm(low))
-    return data.xpos[body] + height * u + (lip * low / n if n > 1e-6 else 0.0)
-
-
-class BottleStream(PourModel):
-    """The drink poured from a bottle: ``PourModel`` with drops leaving the low side of its mouth."""
-
-    def __init__(self, model: mujoco.MjModel, bottle_body: int, cup_body: int) -> None:
-        super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR)
-
-    def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
-        return mouth_point(data, self.vessel, *MOUTH[world_consts.BOTTLE])
-
-
-class LeafModel:
-    """Tea-leaf portions tipped out of a canister (see LEAF_TILT); counted in the pot or spilled.
-
-    A portion lands in the pot when the mouth is above the pot's top and within POT_OPENING of
-    its axis, with the pot upright; anywhere else it is spilled.
-    """
-
-    def __init__(self, canister_body: int, pot_body: int, portions: int = LEAF_PORTIONS) -> None:
-        self.canister, self.pot = canister_body, pot_body
-        self.remaining = portions
-        self.in_pot = 0
-        self.spilled = 0
-        self._tipped_for: float | None = None  # time since the last portion while tipped [s]
-
-    def update(self, data: mujoco.MjData, dt: float) -> None:
-        """Advances the leaves by ``dt`` [s]."""
-        up = data.xmat[self.canister].reshape(3, 3)[2, 2]
-        if math.acos(max(-1.0, min(1.0, up))) < LEAF_TILT or self.remaining <= 0:
-            self._tipped_for = None
-            return
-        if self._tipped_for is not None:
-            self._tipped_for += dt
-            if self._tipped_for < LEAF_PERIOD - 1e-9:  # (sums of control steps)
-                return
-        self._tipped_for = 0.0
-        self.remaining -= 1
-        mouth = mouth_point(data, self.canister, *MOUTH[world_consts.TEA_CANISTER])
-        pot_mat = data.xmat[self.pot].reshape(3, 3)
-        top = data.xpos[self.pot] + pot_mat[:, 2] * props.TEAPOT_SPEC.height
-        if pot_mat[2, 2] > 0.9 and mouth[2] > top[2] and math.hypot(*(mouth[:2] - top[:2])) <= POT_OPENING:
-            self.in_pot += 1
-        else:
-            self.spilled += 1
 
 
 def side_grasp_quat(direction: np.ndarray, tip: float = 0.0, pitch: float = SIDE_PITCH) -> np.ndarray:
@@ -701,10 +631,8 @@ class BrewTea(_TipExpert):
         self.leaves = LeafModel(view.props[can].body, view.props[pot].body)
         self.script(can, start, mouth_at, side, lambda: self.leaves.in_pot >= LEAF_TARGET)
 
-    def monitor(self, state: TaskState, dt: float) -> None:
-        self.leaves.update(self.env.data, dt)
-        state.leaves_in_pot = self.leaves.in_pot
-        state.spill_count = self.leaves.spilled
+    def monitor(self, dt: float) -> None:
+        self.leaves.update(self.env.data, dt)  # its own count of the leaves it tipped in: when to stop
 
 
 class DispenseDrink(_TipExpert):
@@ -727,10 +655,8 @@ class DispenseDrink(_TipExpert):
         self.stream = BottleStream(self.env.model, view.props[bottle].body, view.props[cup].body)
         self.script(bottle, start, mouth_at, side, lambda: self.stream.in_cup >= POUR_TARGET)
 
-    def monitor(self, state: TaskState, dt: float) -> None:
-        self.stream.update(self.env.data, dt)
-        state.liquid_in_cup = self.stream.in_cup
-        state.spill_count = self.stream.spilled
+    def monitor(self, dt: float) -> None:
+        self.stream.update(self.env.data, dt)  # its own count of the drops it poured: when to stop
 
 
 EXPERTS: dict[str, type[Expert]] = {

@@ -20,7 +20,7 @@ import numpy as np
 
 from restaurant.env import RestaurantEnv
 from restaurant.errors import RestaurantError
-from restaurant.tasks.base import TaskSpec, TaskState, surface_box
+from restaurant.tasks.base import TaskSpec, surface_box
 from worlds import constants as world_consts
 from worlds import props
 
@@ -60,8 +60,10 @@ class Expert(abc.ABC):
     def done(self) -> bool:
         """The expert has finished its motion."""
 
-    def monitor(self, state: TaskState, dt: float) -> None:
-        """Updates the task's counters (e.g. the tea stream) after a physics step; default: nothing."""
+    def monitor(self, dt: float) -> None:
+        """Updates the expert's own view of the world after a physics step (e.g. how much it has poured,
+        to know when to stop); default: nothing. The task's counters (``TaskSpec.counter``) are the
+        scorer's, not the expert's."""
 
 
 class SkillQueueExpert(Expert):

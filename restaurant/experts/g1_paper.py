@@ -19,7 +19,7 @@ from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, lift_for, place_prop, start_g1, work_to_world)
-from restaurant.tasks.base import TaskState, surface_box
+from restaurant.tasks.base import surface_box
 from worlds import constants as world_consts
 from worlds import props
 from worlds.liquid import PourModel, rim_centre
@@ -201,11 +201,6 @@ class _TeaExpert(_PickPlaceExpert):
 
     kind = world_consts.TEAPOT
     surface = world_consts.TEA_BAR
-
-    def monitor(self, state: TaskState, dt: float) -> None:
-        self.stream.update(self.env.data, dt)
-        state.liquid_in_cup = self.stream.in_cup
-        state.spill_count = self.stream.spilled
 
     def lay_out(self, pose, pot_lat: float, gap: float = CUP_GAP) -> tuple[np.ndarray, np.ndarray]:
         """Places the pot (handle to the robot) at lateral ``pot_lat`` and its cup beyond the spout.

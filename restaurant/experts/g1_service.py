@@ -32,7 +32,6 @@ from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
                                           lateral_sign, place_prop, start_g1, work_to_world)
 from restaurant.tasks import library as task_library
-from restaurant.tasks.base import TaskState
 from worlds import constants as world_consts
 from worlds import props
 
@@ -203,8 +202,8 @@ class WipeTableExpert(_G1Expert):
 
     The gripper is pitched down ~40 deg so that its palm clears the top while the fingertips skim
     it at ~1.5 cm; strokes are spaced under the swept width (2 x WIPE_RADIUS), run back and
-    forth (boustrophedon) from the far edge of the strip toward the robot. ``monitor`` fills
-    ``TaskState.wiped_fraction`` from the TCP track with :class:`restaurant.tasks.library.WipeCoverage`.
+    forth (boustrophedon) from the far edge of the strip toward the robot. The task's counter
+    (:class:`restaurant.tasks.library.WipeCounter`) fills ``TaskState.wiped_fraction`` from the TCP track.
     """
 
     def setup(self) -> None:
@@ -216,8 +215,6 @@ class WipeTableExpert(_G1Expert):
                  if h.surface == world_consts.table_body(p["table"]) and "/" not in n]
         self.scatter(items, (t.x - t.half_x + 0.04, t.y - t.half_y + 0.04), (t.x + 0.05, t.y + t.half_y - 0.04),
                      t.height, [])
-        self.coverage = task_library.WipeCoverage(self.view, p)
-        self.tcp = self.robot.grippers[self.side].tcp_site_id
         self.top = t.height
 
     def run(self) -> Iterator[np.ndarray]:
@@ -250,10 +247,6 @@ class WipeTableExpert(_G1Expert):
     def _ik_at(self, pos, rot, q0) -> np.ndarray:
         p, r = world_to_base(self.robot.base_pose(self.d), pos, rot)
         return self.iks[self.side].solve(p, r, q0).q
-
-    def monitor(self, state: TaskState, dt: float) -> None:
-        closed = self.robot.grippers[self.side].opening(self.d) < 0.2
-        state.wiped_fraction = self.coverage.update(self.d.site_xpos[self.tcp], closed)
 
 
 # === counters =====================================================================================

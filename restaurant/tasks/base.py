@@ -17,7 +17,7 @@ import math
 import re
 import string
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Protocol
 
 import mujoco
 import numpy as np
@@ -45,9 +45,10 @@ Predicate = Callable[[mujoco.MjModel, mujoco.MjData, SceneView, Mapping[str, Any
 class TaskState:
     """Per-episode counters for what the scene does not model as bodies yet.
 
-    Tea and drinks are not particles in the scene yet (FACTS: particles cost ~5x per 20);
-    the pour model that comes with the experts will count what lands in and out of the cup
-    here. Mutable on purpose: the scorer updates it every tick.
+    Tea and drinks are not particles in the scene yet (FACTS: particles cost ~5x per 20): each
+    task's ``counter`` (``worlds.liquid``'s pour and leaf models, the wipe coverage, the cooking
+    timer) counts what lands in and out of the cup here. Mutable on purpose: the episode updates
+    it every tick, whoever acts (expert, TAO-DA or an outside policy).
     """
 
     spill_count: int = 0  # liquid particles (or analytic drops) that landed outside the cup
@@ -55,6 +56,13 @@ class TaskState:
     leaves_in_pot: int = 0  # tea-leaf portions that landed inside the teapot
     wiped_fraction: float = 0.0  # fraction of the table top swept by a gripper, in [0, 1]
     cook_seconds: float = 0.0  # time the steamer has stood on the cooking spot so far [s]
+
+
+class Counter(Protocol):
+    """What a task counts that the scene has no bodies for, from the simulator state (ground truth)."""
+
+    def update(self, data: Any, state: TaskState, dt: float) -> None:
+        """Advance by ``dt`` [s] from ``data`` (an ``mujoco.MjData`` after a step) into ``state``."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,9 @@ class TaskSpec:
     # ^ the props the task handles, the moved one first (e.g. teapot and cup); None = [target] or [].
     #   Their poses are the demonstrations' ground-truth targets (encoder pretraining, the ceiling study)
     doc: str = ""  # one line: what "done" means, and what the scene lacks if anything
+    counter: Callable[[Any, Mapping[str, Any], str], Counter] | None = None
+    # ^ (env, params, robot id) -> what the task counts into TaskState after every physics step (the tea
+    #   stream, the leaves, the swept area, the time on the hot spot): the scorer's, whoever acts
 
     def handled_objects(self, view: SceneView, p: Mapping[str, Any]) -> list[str]:
         """Body names of the props the task handles, the moved one first (see ``objects``)."""

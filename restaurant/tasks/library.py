@@ -20,6 +20,7 @@ from restaurant.tasks.base import (SIDES, TIPPED_TOL, ParamSpec, TaskSpec, TaskS
 from worlds import constants as world_consts
 from worlds import props
 from worlds.layout import default_layout
+from worlds.liquid import BottleStream, LeafModel, PourModel
 from worlds.view import SceneView
 
 # --- thresholds [m] / counts ----------------------------------------------------------------
@@ -261,6 +262,36 @@ def fruit_grasping() -> TaskSpec:
 CUP_ITEM = ParamSpec("item", (0, 1), 0, "which tea-bar cup")
 
 
+# --- counters: what the scene has no bodies for, counted into TaskState from the state -------------
+class LiquidCounter:
+    """Drops a vessel pours into its cup or spills (``worlds.liquid``) → liquid_in_cup, spill_count."""
+
+    def __init__(self, stream: PourModel) -> None:
+        self.stream = stream
+
+    def update(self, data, state: TaskState, dt: float) -> None:
+        self.stream.update(data, dt)
+        state.liquid_in_cup, state.spill_count = self.stream.in_cup, self.stream.spilled
+
+
+class LeafCounter:
+    """Tea-leaf portions tipped into the pot or spilled (``worlds.liquid.LeafModel``) → leaves_in_pot, spill_count."""
+
+    def __init__(self, leaves: LeafModel) -> None:
+        self.leaves = leaves
+
+    def update(self, data, state: TaskState, dt: float) -> None:
+        self.leaves.update(data, dt)
+        state.leaves_in_pot, state.spill_count = self.leaves.in_pot, self.leaves.spilled
+
+
+def _teapot_stream(env, p, robot: str) -> LiquidCounter:
+    pot, cup = _teapot(env.view, p), _bar_cup(env.view, p)
+    return LiquidCounter(PourModel(env.model, env.view.props[pot].body,
+                                   env.model.site(f"{pot}/{world_consts.TEAPOT_SPOUT_SUFFIX}").id,
+                                   env.view.props[cup].body, props.TEAPOT_FILL_HEIGHT))
+
+
 def _tea_done(data, view, p, s: TaskState, cup: str, pourer: str) -> bool:
     return (s.liquid_in_cup >= FILL_COUNT and _upright(data, view, cup) and _upright(data, view, pourer)
             and on_surface(data, view, pourer, world_consts.TEA_BAR))
@@ -277,7 +308,7 @@ def tea_pouring() -> TaskSpec:
                       "pour tea into the cup", "fill the cup on your {side} with tea"),
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
-        target=_teapot, objects=lambda view, p: [_teapot(view, p), _bar_cup(view, p)],
+        target=_teapot, objects=lambda view, p: [_teapot(view, p), _bar_cup(view, p)], counter=_teapot_stream,
         doc="the cup holds FILL_COUNT tea particles and teapot and cup stand upright on the bar "
             "(liquid counted in TaskState: the scene has no tea particles yet)")
 
@@ -318,7 +349,7 @@ def collaborative_tea() -> TaskSpec:
                       "hold up the cup and pour tea into it", "pour a cup of tea while holding the cup"),
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
-        target=_bar_cup, objects=lambda view, p: [_bar_cup(view, p), _teapot(view, p)],
+        target=_bar_cup, objects=lambda view, p: [_bar_cup(view, p), _teapot(view, p)], counter=_teapot_stream,
         doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
 
 
@@ -405,6 +436,7 @@ WIPE_DEPTH = 0.22  # depth of the wiped strip from the service end [m]
 WIPE_LATERAL = (0.03, 0.34)  # lateral span of one arm's half of the strip, from the table's centre line [m]
 WIPE_RADIUS = 0.04  # a closed gripper sweeps a disc of this radius around the TCP [m]
 WIPE_HEIGHT = 0.03  # ... while its TCP is at most this high above the top [m]
+WIPE_CLOSED = 0.2  # ... and its opening below this (0 closed, 1 open)
 WIPE_CELL = 0.01  # coverage grid cell [m]
 
 
@@ -418,6 +450,18 @@ def wipe_area(view: SceneView, p) -> tuple[np.ndarray, np.ndarray]:
     a, b = WIPE_LATERAL
     ys = (t.y - b, t.y - a) if p["side"] == "left" else (t.y + a, t.y + b)
     return np.array([x_hi - WIPE_DEPTH, ys[0]]), np.array([x_hi, ys[1]])
+
+
+class WipeCounter:
+    """The acting gripper's TCP track over the strip, while closed (``WipeCoverage``) → wiped_fraction."""
+
+    def __init__(self, env, p, robot: str) -> None:
+        self.coverage = WipeCoverage(env.view, p)
+        self.gripper = env.robots[robot].grippers[p["side"]]
+
+    def update(self, data, state: TaskState, dt: float) -> None:
+        closed = self.gripper.opening(data) < WIPE_CLOSED
+        state.wiped_fraction = self.coverage.update(data.site_xpos[self.gripper.tcp_site_id], closed)
 
 
 class WipeCoverage:
@@ -460,7 +504,7 @@ def wipe_table() -> TaskSpec:
         name="wipe_table", robot_types=("g1",), arm_mode="scene", params=(SIDE, TABLE), time_budget=40.0,
         instructions=("with your {side} hand, wipe table {table}", "use your {side} arm to wipe the table",
                       "wipe the table", "clean the table on your {side}"),
-        success=success, failures=COMMON, target=lambda view, p: None,
+        success=success, failures=COMMON, target=lambda view, p: None, counter=WipeCounter,
         doc="WIPED_FRACTION of the acting arm's half of the service-end strip (wipe_area) swept, nothing "
             "knocked off (no cloth in the scene: WipeCoverage counts it into TaskState from the gripper track)")
 
@@ -587,11 +631,27 @@ def _tipped_resting(*targets):
     return pred
 
 
+def cook_spot(data, view) -> np.ndarray:
+    """World point (3,) [m] of the hot spot: the kitchen-0 counter's east end (no stove in the scene)."""
+    return data.site_xpos[view.station_tops[world_consts.KITCHEN_0]] + np.array([*COOK_SPOT_OFFSET, 0.0])
+
+
+class CookTimer:
+    """Time the steamer stands upright on the hot spot → cook_seconds."""
+
+    def __init__(self, view: SceneView, p) -> None:
+        self.view, self.steamer = view, _kitchen_steamer(view, p)
+
+    def update(self, data, state: TaskState, dt: float) -> None:
+        if (near_site(data, self.view, self.steamer, cook_spot(data, self.view), COOK_RADIUS)
+                and upright(prop_pose(data, self.view, self.steamer)[1])):
+            state.cook_seconds += dt
+
+
 def cook_dumplings() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _kitchen_steamer(view, p)
-        top = data.site_xpos[view.station_tops[world_consts.KITCHEN_0]]
-        spot = top + np.array([*COOK_SPOT_OFFSET, 0.0])
+        spot = cook_spot(data, view)
         return (s.cook_seconds >= COOK_SECONDS and near_site(data, view, n, spot, COOK_RADIUS)
                 and _upright(data, view, n) and _lid_on(data, view, n))
 
@@ -601,8 +661,9 @@ def cook_dumplings() -> TaskSpec:
         time_budget=40.0,
         instructions=("cook the dumplings", "put the steamer on the stove"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_kitchen_steamer))),), target=_kitchen_steamer,
+        counter=lambda env, p, robot: CookTimer(env.view, p),
         doc="the steamer has stood COOK_SECONDS, lid on, on the hot spot (no stove in the scene: the spot is the "
-            "counter's east end; the expert's monitor counts the time on it into TaskState)")
+            "counter's east end; the task's counter counts the time on it into TaskState)")
 
 
 def brew_tea() -> TaskSpec:
@@ -618,6 +679,8 @@ def brew_tea() -> TaskSpec:
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped_resting(_one(_teapot), _one(_canister)))),
         target=_canister,
+        counter=lambda env, p, robot: LeafCounter(LeafModel(env.view.props[_canister(env.view, p)].body,
+                                                            env.view.props[_teapot(env.view, p)].body)),
         doc="leaves are in the pot and canister and pot stand upright on the bar (no leaf particles: a "
             "portion falls from the canister's mouth when it is tilted past the pour angle, counted into "
             "TaskState as in the pot or spilled)")
@@ -656,8 +719,10 @@ def dispense_drink() -> TaskSpec:
         failures=COMMON + (("spill", _f_spill),
                            ("tipped", _tipped_resting(_one(_bar_bottle), _one(_bar_cup)))),
         target=_bar_bottle,
+        counter=lambda env, p, robot: LiquidCounter(BottleStream(env.model, env.view.props[_bar_bottle(env.view, p)].body,
+                                                                 env.view.props[_bar_cup(env.view, p)].body)),
         doc="the cup on the bar holds FILL_COUNT drops from the bottle, both upright, bottle back on the bar "
-            "(no liquid particles: the expert's monitor counts drops from the bottle's mouth into TaskState)")
+            "(no liquid particles: the task's counter counts drops from the bottle's mouth into TaskState)")
 
 
 def _rack(view) -> str:

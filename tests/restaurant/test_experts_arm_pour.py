@@ -15,6 +15,7 @@ from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState, prop_pose, tilt
 from restaurant.tasks.registry import load
 from worlds import props
+from worlds import liquid
 from worlds.liquid import rim_centre
 
 
@@ -36,13 +37,13 @@ def _tip_quat(angle: float) -> np.ndarray:
 
 
 def hold_mouth_at(env, name: str, angle: float, target: np.ndarray) -> None:
-    """Teleports vessel ``name`` tipped by ``angle`` [rad] with its mouth (arm_expert.MOUTH) at ``target`` [m]."""
+    """Teleports vessel ``name`` tipped by ``angle`` [rad] with its mouth (liquid.MOUTH) at ``target`` [m]."""
     h = env.view.props[name]
     d = env.data
     d.qpos[h.qpos:h.qpos + 7] = [*target, *_tip_quat(angle)]
     d.qvel[h.dof:h.dof + 6] = 0.0
     mujoco.mj_forward(env.model, d)
-    mouth = arm_expert.mouth_point(d, h.body, *arm_expert.MOUTH[h.kind])
+    mouth = liquid.mouth_point(d, h.body, *liquid.MOUTH[h.kind])
     d.qpos[h.qpos:h.qpos + 3] += np.asarray(target) - mouth
     mujoco.mj_forward(env.model, d)
 
@@ -50,7 +51,7 @@ def hold_mouth_at(env, name: str, angle: float, target: np.ndarray) -> None:
 def _leaves(env):
     p = load("brew_tea").resolve()
     can, pot = task_library._canister(env.view, p), task_library._teapot(env.view, p)
-    return can, pot, arm_expert.LeafModel(env.view.props[can].body, env.view.props[pot].body)
+    return can, pot, liquid.LeafModel(env.view.props[can].body, env.view.props[pot].body)
 
 
 def _pot_top(env, pot: str) -> np.ndarray:
@@ -63,7 +64,7 @@ def test_leaves_fall_only_when_tipped_past_the_pour_angle(fresh):
     for _ in range(20):  # upright on the bar
         leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 0)
-    hold_mouth_at(fresh, can, arm_expert.LEAF_TILT - math.radians(10), _pot_top(fresh, pot) + [0, 0, 0.05])
+    hold_mouth_at(fresh, can, liquid.LEAF_TILT - math.radians(10), _pot_top(fresh, pot) + [0, 0, 0.05])
     leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 0)
 
@@ -73,17 +74,17 @@ def test_leaves_over_the_pot_land_in_it_one_portion_per_period(fresh):
     hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [0.01, 0.0, 0.05])
     leaves.update(fresh.data, 0.05)  # the first portion falls as soon as it is tipped
     assert (leaves.in_pot, leaves.spilled) == (1, 0)
-    for _ in range(round(arm_expert.LEAF_PERIOD / 0.05)):
+    for _ in range(round(liquid.LEAF_PERIOD / 0.05)):
         leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (2, 0)
     for _ in range(100):  # the canister holds LEAF_PORTIONS
         leaves.update(fresh.data, 0.05)
-    assert leaves.in_pot == arm_expert.LEAF_PORTIONS
+    assert leaves.in_pot == liquid.LEAF_PORTIONS
 
 
 def test_leaves_beside_the_pot_or_below_its_top_are_spilled(fresh):
     can, pot, leaves = _leaves(fresh)
-    hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [arm_expert.POT_OPENING + 0.01, 0.0, 0.05])
+    hold_mouth_at(fresh, can, arm_expert.CANISTER_TIP, _pot_top(fresh, pot) + [liquid.POT_OPENING + 0.01, 0.0, 0.05])
     leaves.update(fresh.data, 0.05)
     assert (leaves.in_pot, leaves.spilled) == (0, 1)
     _, _, leaves = _leaves(fresh)
@@ -95,7 +96,7 @@ def test_leaves_beside_the_pot_or_below_its_top_are_spilled(fresh):
 def _stream(env):
     p = load("dispense_drink").resolve()
     cup, bottle = task_library._bar_cup(env.view, p), task_library._bar_bottle(env.view, p)
-    return cup, bottle, arm_expert.BottleStream(env.model, env.view.props[bottle].body, env.view.props[cup].body)
+    return cup, bottle, liquid.BottleStream(env.model, env.view.props[bottle].body, env.view.props[cup].body)
 
 
 def test_bottle_pours_into_the_cup_only_past_its_shoulder_line(fresh):

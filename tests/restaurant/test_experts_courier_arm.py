@@ -43,17 +43,18 @@ def _cook_expert(env, seed=0):
     return t, p, ex
 
 
-def test_cook_monitor_counts_only_time_on_the_spot(env):
+def test_the_cook_counter_counts_only_time_on_the_spot(env):
     t, p, ex = _cook_expert(env)
+    counter = t.counter(env, p, p["arm"])  # the task's (the scorer's), not the expert's
     s = TaskState()
     for _ in range(20):  # the steamer starts off the spot: no cooking
-        ex.monitor(s, 0.05)
+        counter.update(env.data, s, 0.05)
     assert s.cook_seconds == 0.0
     ex.place(ex._target, ex.spot())
     for _ in range(20):
-        ex.monitor(s, 0.05)
+        counter.update(env.data, s, 0.05)
     assert s.cook_seconds == pytest.approx(1.0)
     assert not t.is_success(env.model, env.data, env.view, p, s)  # 1 s of 10 is not cooked
     ex.place(ex._target, ex.spot() + np.array([0.3, 0.0, 0.0]) * -1)  # moved off: the count stops
-    ex.monitor(s, 0.05)
+    counter.update(env.data, s, 0.05)
     assert s.cook_seconds == pytest.approx(1.0)

@@ -24,24 +24,25 @@ def test_expert_succeeds_on_seeds_0_1(env, task):
         assert res.route is not None and res.instruction
 
 
-def _run_keeping_expert(env, task, seed):
-    held = {}
+def _run_keeping_state(env, task, seed):
+    """The episode's result and the task's own counts (TaskState, from the task's counter)."""
+    from restaurant.episode import EpisodeStepper
 
-    def on_step(env, rid, action, expert, k):
-        held["expert"] = expert
-
-    return run_episode(env, task, seed, EXPERTS[task], on_step=on_step), held["expert"]
+    ep = EpisodeStepper(env, task, seed, EXPERTS[task])
+    while not ep.step():
+        pass
+    return ep.result(), ep.state, ep.counter
 
 
 def test_tea_pouring_counts_the_stream(env):
-    res, expert = _run_keeping_expert(env, "tea_pouring", 2)
+    res, state, counter = _run_keeping_state(env, "tea_pouring", 2)
     assert res.success, res.reason
-    assert expert.stream.in_cup >= FILL_COUNT and expert.stream.spilled == 0
-    assert expert.stream.remaining < expert.stream.cfg.capacity - FILL_COUNT + 1
+    assert state.liquid_in_cup >= FILL_COUNT and state.spill_count == 0
+    assert counter.stream.remaining < counter.stream.cfg.capacity - FILL_COUNT + 1
 
 
 def test_collaborative_tea_pours_with_both_arms(env):
-    res, expert = _run_keeping_expert(env, "collaborative_tea", 1)
+    res, state, _ = _run_keeping_state(env, "collaborative_tea", 1)
     assert res.route == (1, 1)
     assert res.success, res.reason
-    assert expert.stream.in_cup >= FILL_COUNT
+    assert state.liquid_in_cup >= FILL_COUNT

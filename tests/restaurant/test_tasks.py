@@ -394,3 +394,29 @@ def test_guest_contact_fails_every_task(fresh):
     assert robot_touches_guest(fresh.model, fresh.data)
     for name in NAMES:
         assert load(name).failure(fresh.model, fresh.data, fresh.view) == "guest_contact", name
+
+
+COUNTED = {"cook_dumplings": "cook_seconds", "brew_tea": "leaves_in_pot", "dispense_drink": "liquid_in_cup",
+           "tea_pouring": "liquid_in_cup", "collaborative_tea": "liquid_in_cup", "wipe_table": "wiped_fraction"}
+
+
+def test_tasks_that_count_have_their_own_counter():
+    """What decides these tasks is counted by the task, not by whoever acts (an expert, TAO-DA, a py: policy)."""
+    assert {n for n in NAMES if load(n).counter is not None} == set(COUNTED)
+
+
+def test_a_counter_counts_with_no_expert_behind_it(env):
+    from restaurant.experts.g1_common import place_prop
+
+    t = load("cook_dumplings")
+    p = t.resolve()
+    env.reset(seed=0)
+    counter = t.counter(env, p, p["arm"])
+    s = TaskState()
+    steamer = t.target(env.view, p)
+    place_prop(env, steamer, task_library.cook_spot(env.data, env.view))
+    for _ in range(40):  # nobody acts: the steamer just stands on the hot spot, 2 s of physics
+        mujoco.mj_step(env.model, env.data, nstep=25)
+        counter.update(env.data, s, 0.05)
+    assert s.cook_seconds == pytest.approx(2.0)
+    assert (s.liquid_in_cup, s.leaves_in_pot, s.wiped_fraction) == (0, 0, 0.0)

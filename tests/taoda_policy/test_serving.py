@@ -205,3 +205,18 @@ def test_a_server_that_dies_mid_trial_ends_that_trial_with_the_reason(tmp_path):
     assert not t.success and not t.lost
     assert t.failure_reason.startswith("error: PolicyServerError: policy server 'g1' at tcp/127.0.0.1:")
     assert "did not answer act" in t.failure_reason and t.failure_reason.endswith(", hand_to_courier)")
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--py", "nowhere/missing.py:Policy"], "no file 'nowhere/missing.py'"),
+    (["--py", "json:JSONDecoder"], "JSONDecoder is not a BasePolicy class"),
+    (["--py", "examples/outside_policy.py"], "expected MODULE:CLASS or FILE.py:CLASS"),
+    (["--py", f"{EXAMPLE}:HoldAndClaim", "--listen", "nonsense"], "cannot open a Zenoh session"),
+])
+def test_taoda_serve_refuses_bad_input_with_one_line(args, says, capsys, monkeypatch):
+    from taoda_policy.cli import main
+
+    monkeypatch.chdir(ROOT)
+    assert main(["serve", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("taoda: error: ") and says in err and err.count("\n") == 1

@@ -42,8 +42,12 @@ def test_one_training_step_lowers_the_loss(tiny_dataset):
     assert all(p.grad is None for p in model.encoder.parameters())
 
 
-def test_train_resume_matches_uninterrupted_run(tiny_dataset, tmp_path):
+def test_train_resume_matches_uninterrupted_run(tiny_dataset, tmp_path, capsys):
     full = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    # without bars (a log file) each stage says where it is: tiny_test validates at steps 10 and 20
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("cached train features of ") and lines[-1].startswith("train heads: step 20/20, loss ")
+    assert "held-out loss" in lines[-1]
     part = train("tiny_test", tiny_dataset, tmp_path / "b", stop_after=10, show_progress=False)
     assert part.step == 10 and not (tmp_path / "b/checkpoint").exists()
     resumed = train("tiny_test", tiny_dataset, tmp_path / "b", show_progress=False)
