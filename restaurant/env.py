@@ -10,9 +10,11 @@ that a blow-up is never silently undone.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Callable, ContextManager
 
 import gymnasium as gym
 import mujoco
@@ -70,6 +72,10 @@ class EnvConfig:
 WARNING_NAMES = {int(v): k for k, v in mujoco.mjtWarning.__members__.items() if k != "mjNWARNING"}
 
 
+def _untimed(part: str) -> ContextManager:
+    return contextlib.nullcontext()
+
+
 class RestaurantEnv(ParallelEnv):
     """Six robots of three types in one MuJoCo restaurant (counts and types from the config)."""
 
@@ -114,6 +120,9 @@ class RestaurantEnv(ParallelEnv):
         # it off drops the image keys (observations then no longer match the space): for
         # scripted runs and benchmarks that need no pictures.
         self.policy_views = cfg.cameras
+        # Wall-time attribution of the parts of a step (benchmarks, a trial's timers): a callable that
+        # takes a part's name and returns a context manager; by default nothing is timed.
+        self.profile: Callable[[str], ContextManager] = _untimed
 
     # --- spaces -------------------------------------------------------------------------
     def _make_obs_space(self, rid: str) -> gym.spaces.Space:
@@ -253,7 +262,12 @@ class RestaurantEnv(ParallelEnv):
         return obs
 
     def render_views(self, rid: str) -> dict[str, np.ndarray]:
-        """The three (64, 64, 3) uint8 policy views of G1 ``rid``, rendered without shadows."""
+        """The three (64, 64, 3) uint8 policy views of G1 ``rid``, rendered without shadows
+        (timed as ``profile("render")``: a trial's timers when it sets them)."""
+        with self.profile("render"):
+            return self._render_views(rid)
+
+    def _render_views(self, rid: str) -> dict[str, np.ndarray]:
         if self._policy_renderer is None:
             from agents.g1 import constants as g1_consts
             w, h = g1_consts.POLICY_RESOLUTION

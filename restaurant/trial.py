@@ -95,14 +95,8 @@ class _TimedPolicy:
         with self._timers.part("policy"):
             return self._policy.act(observation, instruction)
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str):  # reads pass through (reset, exec_steps, model, ...)
         return getattr(self._policy, name)
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in ("_policy", "_timers"):
-            object.__setattr__(self, name, value)
-        else:
-            setattr(self._policy, name, value)
 
 
 # -- per-process caches: building a restaurant or loading a checkpoint once per worker ------
@@ -110,8 +104,9 @@ _ENVS: dict[tuple, Any] = {}
 _POLICIES: dict[str, Any] = {}
 
 
-def _env_for(scenario: Scenario, robot_id: str):
-    """This process's restaurant for ``robot_id`` (built once, reset for every episode)."""
+def _env_for(scenario: Scenario, robot_id: str, timers: Timers):
+    """This process's restaurant for ``robot_id`` (built once, reset for every episode), its
+    rendering timed by the running trial's ``timers``."""
     from restaurant.env import RestaurantEnv
 
     cfg = replace(scenario.env_config(), cameras=False)
@@ -119,15 +114,8 @@ def _env_for(scenario: Scenario, robot_id: str):
     key = (cfg.robots, cfg.control_dt, cfg.n_guests, robot_id)
     env = _ENVS.get(key)
     if env is None:
-        env = RestaurantEnv(cfg)
-        raw = env.render_views
-
-        def render_views(rid: str, _raw=raw):
-            with _TIMERS_NOW[0].part("render"):
-                return _raw(rid)
-
-        env.render_views = render_views  # timed; the same images
-        _ENVS[key] = env
+        env = _ENVS[key] = RestaurantEnv(cfg)
+    env.profile = timers.part
     return env
 
 
@@ -144,9 +132,6 @@ def work_robots(fleet: tuple[tuple[str, str], ...], robot_id: str) -> tuple[tupl
     rtype = dict(fleet)[robot_id]
     keep = {"g1": ("courier",), "courier": ("courier",), "arm": ("arm",)}.get(rtype, ())
     return tuple((r, t) for r, t in fleet if r == robot_id or t in keep)
-
-
-_TIMERS_NOW: list[Timers] = [Timers()]  # the running trial's timers (one trial at a time per process)
 
 
 def checkpoint_path(policy: str, base: str | None = None):
@@ -337,6 +322,7 @@ class PolicyDriver:
     uses_policy = True
 
     def __init__(self, policy, latency_s: float, timers: Timers, tau_done: float) -> None:
+        self._raw = policy
         self.policy = _TimedPolicy(policy, timers)
         self.latency_s = latency_s
         self.tau_done = tau_done  # the policy's episode ends when its progress reaches the scheduler's tau_done
@@ -348,6 +334,11 @@ class PolicyDriver:
         cfg = PolicyRunConfig(exec_steps=policy_exec_steps(self.policy), latency_s=self.latency_s,
                               tau_done=self.tau_done)
         return policy_driven(load(task), self.policy, cfg)
+
+    def seed_episode(self, seed: int) -> None:
+        """The episode's seed, for the policy's own randomness: the reset() that begins the episode
+        restarts TAO-DA's flow noise from it (a served policy sends it with its reset)."""
+        self._raw.seed = seed
 
     @staticmethod
     def progress(ep, budget_s: float) -> float:
@@ -479,10 +470,10 @@ class SimRobot:
     def _start(self, job: Command, t: float) -> None:
         from restaurant.episode import EpisodeStepper
 
-        env = _env_for(self.scenario, self.id)
+        env = _env_for(self.scenario, self.id, self.timers)
         seed = episode_seed(self.trial_seed, job.attempt or "")
         if self.driver.uses_policy:
-            self.driver.policy.seed = seed  # reset() restarts the flow noise from the episode's seed
+            self.driver.seed_episode(seed)
         self.mode = "work"
         self._t_work = t
         self._n_routes = 0
@@ -589,7 +580,6 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         timers: collects wall time per part (benchmarks).
     """
     timers = timers or Timers()
-    _TIMERS_NOW[0] = timers
     seed = scenario.trial_seed(index)
     run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"
     bus_cfg = BusConfig(run=run, listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
@@ -619,7 +609,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
                                    scenario=scenario, trial_seed=seed, driver=_driver_for(scenario, entry, timers, run),
                                    stations=stations, timers=timers, recorder=recorder))
         if recorder is not None:  # the furniture, once, from the first robot's restaurant
-            env = _env_for(scenario, robots[0].id)
+            env = _env_for(scenario, robots[0].id, timers)
             env.reset(seed=seed)
             recorder.log_scene(0.0, env.model, env.data, prefix="world/service")
         logged = 0
