@@ -23,7 +23,6 @@ import argparse
 import os
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -39,15 +38,15 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from restaurant.scenario import SCENARIOS, RobotEntry, load_scenario, scenario_path
+    from restaurant.run import with_policies
+    from restaurant.scenario import SCENARIOS, load_scenario, scenario_path
     from restaurant.trial import Timers, run_trial
 
     torch.set_num_threads(1)
     source = str(scenario_path(args.scenario)) if args.scenario in SCENARIOS else args.scenario
     sc = load_scenario(source)
-    if args.g1_policy:
-        sc = replace(sc, robots=tuple(RobotEntry(r.id, r.type, args.g1_policy if r.type == "g1" else r.policy)
-                                      for r in sc.robots))
+    if args.g1_policy:  # as `restaurant run --policy g1=...`: a path from the working directory
+        sc = with_policies(sc, {"g1": args.g1_policy})
     timers = Timers()
     with tempfile.TemporaryDirectory() as tmp:
         rrd = None if args.no_record else str(Path(tmp) / "trial.rrd")
