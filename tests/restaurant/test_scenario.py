@@ -126,7 +126,7 @@ BAD: list[tuple[str, object, str]] = [
     ("duplicate id", _set("robots.1.id", "g1_0"), "robots[1].id: duplicate robot id 'g1_0'"),
     ("unknown policy name", _set("robots.0.policy", "dual_towr_default"),
      f"robots[0].policy: unknown policy 'dual_towr_default' (expected 'expert', one of {', '.join(sorted(REGISTRY))}, "
-     "a checkpoint path, or py:MODULE:CLASS / py:FILE.py:CLASS); did you mean 'dual_tower_default'?"),
+     "a checkpoint path, py:MODULE:CLASS / py:FILE.py:CLASS, or zenoh:ENDPOINT); did you mean 'dual_tower_default'?"),
     ("learned policy on a courier", _set("policies.courier", "dual_tower_default"),
      "policies.courier: a courier robot runs the 'expert' policy only, got 'dual_tower_default'"),
     ("missing checkpoint", _set("robots.0.policy", "ckpt/none.safetensors"),
