@@ -272,7 +272,7 @@ def _variant(name: str, variant: str, tasks: tuple[str, ...] = (), pretrain_step
     )
 
 
-HEAD_STEPS_TCP = 90000
+HEAD_STEPS_TCP = 60000
 """Head steps of the task-space recipe."""
 
 
