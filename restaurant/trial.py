@@ -200,11 +200,14 @@ def _served_policy(policy: str) -> ServedPolicy:
 
     if policy in _POLICIES:
         return _POLICIES[policy]
+    session = None
     try:
         name, endpoint = split_zenoh_policy(f"policy {policy!r}", policy)
         session = open_session(connect=(endpoint,))
         RemotePolicy(endpoint, name=name, client="probe", session=session, timeout_s=5.0)  # raises unless it answers
     except (RestaurantError, PolicyError) as err:
+        if session is not None:
+            session.close()
         raise TrialError(str(err)) from None
     _POLICIES[policy] = ServedPolicy(policy, name, endpoint, session)
     return _POLICIES[policy]
