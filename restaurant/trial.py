@@ -214,34 +214,24 @@ def _served_policy(policy: str) -> ServedPolicy:
 
 
 def _outside_policy_class(policy: str, source: str | None):
-    """The class an outside-policy spec names (``py:MODULE:CLASS`` / ``py:FILE.py:CLASS``), imported once."""
-    import importlib
-    import importlib.util
-    import inspect
+    """The class an outside-policy spec names (``py:MODULE:CLASS`` / ``py:FILE.py:CLASS``), imported once
+    by :func:`taoda_policy.client.load_policy_class` (a file relative to the scenario's folder)."""
     from pathlib import Path
 
-    from restaurant.scenario import split_outside_policy
+    from restaurant.scenario import OUTSIDE_PREFIX, split_outside_policy
+    from taoda_policy.client import load_policy_class
+    from taoda_policy.errors import PolicyError
 
     if policy in _POLICIES:
         return _POLICIES[policy]
     base = Path(source).parent if source and Path(source).is_file() else None
     try:
-        module_name, file, cls_name = split_outside_policy(f"policy {policy!r}", policy, base)
+        split_outside_policy(f"policy {policy!r}", policy, base)  # the scenario's own messages first
+        cls = load_policy_class(policy[len(OUTSIDE_PREFIX):], base)
     except RestaurantError as err:
         raise TrialError(str(err)) from None
-    try:
-        if file is not None:
-            spec = importlib.util.spec_from_file_location(f"restaurant_outside_policy_{module_name}", file)
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
-        else:
-            module = importlib.import_module(module_name)
-    except Exception as err:  # noqa: BLE001 - the user's module: any error is "cannot import"
-        raise TrialError(f"policy {policy!r}: cannot import it: {type(err).__name__}: {err}") from None
-    cls = getattr(module, cls_name, None)
-    if not inspect.isclass(cls) or not callable(getattr(cls, "act", None)) or not callable(getattr(cls, "reset", None)):
-        raise TrialError(f"policy {policy!r}: {cls_name} is not a policy class (one with act(observation, "
-                         f"instruction) and reset(), e.g. a taoda_policy.client.BasePolicy)")
+    except PolicyError as err:
+        raise TrialError(f"policy {err}") from None
     _POLICIES[policy] = cls
     return cls
 
@@ -304,19 +294,15 @@ def known_failure(ep, progress: float) -> str | None:
     return None
 
 
-DEFAULT_EXEC_STEPS = 8
-"""Chunk steps a G1 executes before asking its policy again, unless the policy says (``exec_steps``)."""
-
-
 def policy_exec_steps(policy) -> int:
-    """A policy's receding horizon: its ``exec_steps`` attribute, TAO-DA's config, or the default."""
-    steps = getattr(policy, "exec_steps", None)
-    if steps is None:
-        model = getattr(policy, "model", None)
-        steps = getattr(getattr(model, "cfg", None), "exec_steps", DEFAULT_EXEC_STEPS)
-    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= 64:
-        raise TrialError(f"policy {type(policy).__name__}: exec_steps must be an int in [1, 64], got {steps!r}")
-    return steps
+    """A policy's receding horizon (:func:`taoda_policy.client.policy_exec_steps`), a bad one a TrialError."""
+    from taoda_policy.client import policy_exec_steps as exec_steps
+    from taoda_policy.errors import PolicyError
+
+    try:
+        return exec_steps(policy)
+    except PolicyError as err:
+        raise TrialError(str(err)) from None
 
 
 class PolicyDriver:

@@ -67,39 +67,15 @@ def _serve(args: argparse.Namespace) -> int:
         def factory():  # one instance per client (robot), the weights shared
             return TaoDaPolicy(base.model, base.config)
     else:
-        factory = _outside_factory(args.py)
+        from taoda_policy.client import load_policy_class
+
+        try:
+            factory = load_policy_class(args.py)
+        except PolicyError as err:
+            raise PolicyError(f"--py {err}") from None
     server = PolicyServer(factory, name=args.name, listen=(args.listen,))
     serve_forever(server, ready=lambda line: print(f"{line}; listening on {args.listen}", flush=True))
     return 0
-
-
-def _outside_factory(spec: str):
-    """MODULE:CLASS or FILE.py:CLASS → the class (a BasePolicy), imported here."""
-    import importlib
-    import importlib.util
-    import inspect
-
-    from taoda_policy.client import BasePolicy
-
-    target, sep, name = spec.rpartition(":")
-    if not sep or not target or not name.isidentifier():
-        raise PolicyError(f"--py {spec!r}: expected MODULE:CLASS or FILE.py:CLASS")
-    if target.endswith(".py"):
-        path = Path(target)
-        if not path.is_file():
-            raise PolicyError(f"--py {spec!r}: no file {str(path)!r}")
-        mod_spec = importlib.util.spec_from_file_location(path.stem, path)
-        module = importlib.util.module_from_spec(mod_spec)
-        mod_spec.loader.exec_module(module)
-    else:
-        try:
-            module = importlib.import_module(target)
-        except ImportError as err:
-            raise PolicyError(f"--py {spec!r}: {err}") from None
-    cls = getattr(module, name, None)
-    if not (inspect.isclass(cls) and issubclass(cls, BasePolicy)):
-        raise PolicyError(f"--py {spec!r}: {name} is not a BasePolicy class")
-    return cls
 
 
 def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:

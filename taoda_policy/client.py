@@ -8,13 +8,14 @@ pulling in torch.
 from __future__ import annotations
 
 import abc
+import os
 from dataclasses import dataclass
 from typing import Literal, Mapping
 
 import numpy as np
 
-from taoda_policy.constants import STATE_DIM, STATE_KEYS, VIEW_KEYS, IMAGE_SIZE
-from taoda_policy.errors import ObservationError
+from taoda_policy.constants import DEFAULT_EXEC_STEPS, IMAGE_SIZE, STATE_DIM, STATE_KEYS, VIEW_KEYS
+from taoda_policy.errors import ObservationError, PolicyError
 
 TCP_POSE_DIM = 9
 """A TCP pose in the observation and in task-space chunks: position [m] + 6-D rotation."""
@@ -96,3 +97,56 @@ def validate_observation(observation: Mapping[str, np.ndarray]) -> None:
             v = np.asarray(observation[key])
             if v.shape != (dim,) or not np.all(np.isfinite(v)):
                 raise ObservationError(f"observation[{key!r}] must be ({dim},) finite; got {v.shape}")
+
+
+def policy_exec_steps(policy: object) -> int:
+    """A policy's receding horizon: chunk steps executed before it is asked again.
+
+    Its ``exec_steps`` attribute, else TAO-DA's ``model.cfg.exec_steps``, else
+    `DEFAULT_EXEC_STEPS`. Raises `PolicyError` unless it is an int in [1, 64].
+    """
+    steps = getattr(policy, "exec_steps", None)
+    if steps is None:
+        steps = getattr(getattr(getattr(policy, "model", None), "cfg", None), "exec_steps", DEFAULT_EXEC_STEPS)
+    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= 64:
+        raise PolicyError(f"policy {type(policy).__name__}: exec_steps must be an int in [1, 64], got {steps!r}")
+    return steps
+
+
+def load_policy_class(spec: str, base: "os.PathLike | str | None" = None) -> type:
+    """``MODULE:CLASS`` or ``FILE.py:CLASS`` → the class, imported here (a file relative to ``base``).
+
+    The class must have callable ``act(observation, instruction)`` and ``reset()`` (a
+    `BasePolicy` subclass or a plain class of the same shape). Raises one `PolicyError`
+    naming ``spec`` for a malformed spec, a missing file or module, an import that fails
+    or a class that is not a policy.
+    """
+    import importlib
+    import importlib.util
+    import inspect
+    from pathlib import Path
+
+    target, sep, name = spec.rpartition(":")
+    if not sep or not target or not name.isidentifier():
+        raise PolicyError(f"{spec!r}: expected MODULE:CLASS or FILE.py:CLASS")
+    try:
+        if target.endswith(".py"):
+            path = Path(target)
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise PolicyError(f"{spec!r}: no file {str(path)!r}")
+            mod_spec = importlib.util.spec_from_file_location(f"taoda_outside_policy_{path.stem}", path)
+            module = importlib.util.module_from_spec(mod_spec)
+            mod_spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(target)
+    except PolicyError:
+        raise
+    except Exception as err:  # noqa: BLE001 - the user's module: any error is "cannot import"
+        raise PolicyError(f"{spec!r}: cannot import it: {type(err).__name__}: {err}") from None
+    cls = getattr(module, name, None)
+    if not inspect.isclass(cls) or not callable(getattr(cls, "act", None)) or not callable(getattr(cls, "reset", None)):
+        raise PolicyError(f"{spec!r}: {name} is not a policy class (one with act(observation, instruction) "
+                          f"and reset(), e.g. a taoda_policy.client.BasePolicy)")
+    return cls

@@ -34,7 +34,7 @@ import zenoh
 from safetensors.numpy import load as load_arrays
 from safetensors.numpy import save as save_arrays
 
-from taoda_policy.client import ActionChunk, BasePolicy
+from taoda_policy.client import ActionChunk, BasePolicy, policy_exec_steps
 from taoda_policy.errors import PolicyError
 
 ROOT = "taoda/policy"
@@ -69,13 +69,6 @@ def open_session(listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) ->
                                 f"{why}") from None
 
 
-def _exec_steps(policy) -> int:
-    steps = getattr(policy, "exec_steps", None)
-    if steps is None:
-        steps = getattr(getattr(getattr(policy, "model", None), "cfg", None), "exec_steps", 8)
-    return int(steps)
-
-
 @dataclass(frozen=True)
 class ServerInfo:
     name: str
@@ -98,7 +91,7 @@ class PolicyServer:
         self._keys = _keys(name)
         probe = factory()
         cfg = getattr(getattr(probe, "model", None), "cfg", None)
-        self.info = ServerInfo(name, _exec_steps(probe), int(getattr(probe, "horizon", getattr(cfg, "horizon", 16))),
+        self.info = ServerInfo(name, policy_exec_steps(probe), int(getattr(probe, "horizon", getattr(cfg, "horizon", 16))),
                                str(getattr(cfg, "action_space", getattr(probe, "space", "joint"))))
         self._clients: dict[str, BasePolicy] = {}
         self._lock = threading.Lock()

@@ -209,7 +209,7 @@ def test_a_server_that_dies_mid_trial_ends_that_trial_with_the_reason(tmp_path):
 
 @pytest.mark.parametrize("args, says", [
     (["--py", "nowhere/missing.py:Policy"], "no file 'nowhere/missing.py'"),
-    (["--py", "json:JSONDecoder"], "JSONDecoder is not a BasePolicy class"),
+    (["--py", "json:JSONDecoder"], "JSONDecoder is not a policy class"),
     (["--py", "examples/outside_policy.py"], "expected MODULE:CLASS or FILE.py:CLASS"),
     (["--py", f"{EXAMPLE}:HoldAndClaim", "--listen", "nonsense"], "cannot open a Zenoh session"),
 ])
