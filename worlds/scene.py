@@ -16,6 +16,7 @@ import numpy as np
 
 from worlds import constants as world_consts
 from worlds import props as world_props
+from worlds.geometry import yaw_quat
 from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -72,10 +73,6 @@ def _surface_contents(n_tables: int) -> dict[str, list[str]]:
     return out
 
 
-def _quat_yaw(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
 def _static(body, gtype, size, pos, rgba, name=None, **kw):
     g = body.add_geom(type=gtype, size=list(size) + [0.0] * (3 - len(size)), pos=list(pos), rgba=list(rgba),
                       contype=world_consts.STATIC_CONTYPE, conaffinity=world_consts.STATIC_CONAFFINITY, **kw)
@@ -127,7 +124,7 @@ def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
     chair, cushion = (0.3, 0.2, 0.13, 1), (0.7, 0.18, 0.15, 1)
     for j, (dx, dy, face) in enumerate(t.seat_offsets()):
         c = spec.worldbody.add_body(name=f"{world_consts.table_body(i)}/chair_{j}", pos=[t.x + dx, t.y + dy, 0],
-                                    quat=_quat_yaw(face))
+                                    quat=yaw_quat(face))
         _static(c, BOX, (0.2, 0.2, 0.025), (0, 0, 0.45), cushion)
         # Two leg panels rather than four legs: half the drawn geoms, same footprint.
         for lx in (0.17, -0.17):
@@ -138,7 +135,7 @@ def _add_table(spec: mujoco.MjSpec, i: int, t: TableSpec) -> None:
         body.add_site(name=world_consts.place_site(i, j), pos=[px, py, t.height], size=[0.02, 0, 0], group=SITE_GROUP)
     sx, sy, syaw = t.service_pose()
     spec.worldbody.add_site(name=world_consts.approach_site(world_consts.table_body(i)), pos=[sx, sy, 0.0],
-                            quat=_quat_yaw(syaw), size=[0.05, 0, 0], group=SITE_GROUP)
+                            quat=yaw_quat(syaw), size=[0.05, 0, 0], group=SITE_GROUP)
 
 
 def _add_counter(spec: mujoco.MjSpec, c: CounterSpec) -> None:
@@ -150,15 +147,15 @@ def _add_counter(spec: mujoco.MjSpec, c: CounterSpec) -> None:
     _static(body, BOX, (c.half_x + 0.01, c.half_y + 0.01, 0.015), (0, 0, c.height - 0.015), top)
     body.add_site(name=world_consts.station_site(c.name), pos=[0, 0, c.height], size=[0.02, 0, 0], group=SITE_GROUP)
     ax, ay, ayaw = c.approach_point()
-    spec.worldbody.add_site(name=world_consts.approach_site(c.name), pos=[ax, ay, 0.0], quat=_quat_yaw(ayaw),
+    spec.worldbody.add_site(name=world_consts.approach_site(c.name), pos=[ax, ay, 0.0], quat=yaw_quat(ayaw),
                             size=[0.05, 0, 0], group=SITE_GROUP)
 
 
 def _add_docks(spec: mujoco.MjSpec, lay: Layout) -> None:
     for i, (x, y, yaw) in enumerate(lay.docks):
-        spec.worldbody.add_geom(type=BOX, size=[0.3, 0.3, 0.003], pos=[x, y, 0.003], quat=_quat_yaw(yaw),
+        spec.worldbody.add_geom(type=BOX, size=[0.3, 0.3, 0.003], pos=[x, y, 0.003], quat=yaw_quat(yaw),
                                 rgba=[0.15, 0.45, 0.8, 1], contype=0, conaffinity=0)
-        spec.worldbody.add_site(name=world_consts.dock_site(i), pos=[x, y, 0.0], quat=_quat_yaw(yaw), size=[0.05, 0, 0],
+        spec.worldbody.add_site(name=world_consts.dock_site(i), pos=[x, y, 0.0], quat=yaw_quat(yaw), size=[0.05, 0, 0],
                                 group=SITE_GROUP)
 
 
@@ -348,7 +345,7 @@ def build_restaurant(layout: Layout, seed: int, robots: tuple[RobotMount, ...] =
         root = mount.spec.body(mount.root_body)
         if root is None:
             raise LayoutError(f"robot {mount.robot_id}: spec has no body {mount.root_body!r}")
-        frame = spec.worldbody.add_frame(pos=list(mount.pos), quat=_quat_yaw(mount.yaw))
+        frame = spec.worldbody.add_frame(pos=list(mount.pos), quat=yaw_quat(mount.yaw))
         attached = frame.attach_body(root, f"{mount.robot_id}/", "")
         # Robots also collide with guests; furniture and props do not.
         for g in attached.find_all(mujoco.mjtObj.mjOBJ_GEOM):

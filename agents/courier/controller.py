@@ -17,13 +17,9 @@ from scipy import ndimage
 
 from agents.courier import constants as courier_consts
 from agents.errors import ControlError, PlanningError
+from worlds.geometry import wrap_angle
 
 _SQRT2 = math.sqrt(2.0)
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 # --------------------------------------------------------------------------------------

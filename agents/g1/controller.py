@@ -19,11 +19,11 @@ from agents import gripper
 from agents.errors import ControlError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
+from worlds.geometry import wrap_angle, yaw_matrix
 
 
-def yaw_matrix(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+LEVEL = np.eye(3)
+"""The level hand: the TCP frame aligned with the base frame (what a segment without a rotation asks for)."""
 
 
 def world_to_base(base_pose: np.ndarray, pos: np.ndarray, rot: np.ndarray | None = None, lift: float = 0.0):
@@ -99,28 +99,31 @@ class ArmIK:
         return self.data.site_xpos[self.tcp_id].copy(), self.data.site_xmat[self.tcp_id].reshape(3, 3).copy()
 
     def solve(self, pos: np.ndarray, rot: np.ndarray | None, q_init: np.ndarray) -> IKResult:
-        """Joint targets putting the TCP at ``pos`` (base frame, [m]) with rotation ``rot`` (3x3, or None: position only)."""
+        """Joint targets putting the TCP at ``pos`` (base frame, [m]) with rotation ``rot`` (3x3, or None:
+        position only, the hand's orientation free; :data:`LEVEL` asks for the level hand)."""
         cfg = self.config
         q = self.configuration.q.copy()
         q[:] = 0
         q[self.qadr] = np.clip(q_init, np.array(g1_consts.ARM_RANGES)[:, 0],
                                np.array(g1_consts.ARM_RANGES)[:, 1])
         self.configuration.update(q)
-        rot = np.eye(3) if rot is None else np.asarray(rot)
-        self.frame_task.set_orientation_cost(cfg.orientation_cost if rot is not None else 0.0)
-        self.frame_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rot), np.asarray(pos)))
+        orientation_cost = 0.0 if rot is None else cfg.orientation_cost
+        target_rot = LEVEL if rot is None else np.asarray(rot, dtype=float)  # any rotation: its cost is 0
+        self.frame_task.set_orientation_cost(orientation_cost)
+        self.frame_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(target_rot),
+                                                                          np.asarray(pos)))
         tasks = [self.frame_task, self.posture_task]
         pe = oe = float("inf")
         for _ in range(cfg.iterations):
             err = self.frame_task.compute_error(self.configuration)
             pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-            if pe < cfg.position_tolerance and (cfg.orientation_cost == 0 or oe < cfg.orientation_tolerance):
+            if pe < cfg.position_tolerance and (orientation_cost == 0 or oe < cfg.orientation_tolerance):
                 break
             vel = mink.solve_ik(self.configuration, tasks, cfg.dt, "daqp", damping=cfg.damping, limits=self.limits)
             self.configuration.integrate_inplace(vel, cfg.dt)
         err = self.frame_task.compute_error(self.configuration)
         pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-        ok = pe < 2 * cfg.position_tolerance and (cfg.orientation_cost == 0 or oe < 2 * cfg.orientation_tolerance)
+        ok = pe < 2 * cfg.position_tolerance and (orientation_cost == 0 or oe < 2 * cfg.orientation_tolerance)
         return IKResult(self.configuration.q[self.qadr].copy(), pe, oe, ok)
 
 
@@ -134,10 +137,6 @@ class BaseConfig:
     def __post_init__(self) -> None:
         if self.max_speed <= 0 or self.max_yaw_rate <= 0:
             raise ValueError("BaseConfig speeds must be > 0")
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class BaseController:

@@ -22,7 +22,7 @@ import numpy as np
 from agents.errors import ControlError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
-from agents.g1.controller import ArmIK, interpolate_joints, world_to_base
+from agents.g1.controller import LEVEL, ArmIK, interpolate_joints, world_to_base
 
 
 GRASP_PITCH = math.radians(15)  # side grasps approach this far below horizontal [rad]
@@ -59,7 +59,7 @@ class Segment:
     pos: tuple[float, float, float] | Callable[[], np.ndarray] | None = None
     # ^ TCP target, world frame [m]; a callable is evaluated when the segment starts, so a
     #   target can follow what the robot sees (e.g. the cup's current position)
-    rot: np.ndarray | None = None  # TCP rotation (3x3), world frame
+    rot: np.ndarray | None = None  # TCP rotation (3x3), world frame; None: the level hand (controller.LEVEL)
     q: tuple[float, ...] | None = None  # joint target (7,) [rad]
     gripper: float | None = None  # command at the segment's end in [0, 1] (0 close, 1 open)
     label: str = ""  # phase name, for progress and logs
@@ -126,7 +126,7 @@ class ArmScript:
             base = self.robot.base_pose(data)
             target = np.asarray(seg.pos() if callable(seg.pos) else seg.pos, dtype=float)
             p, r = world_to_base(base, target, seg.rot, self.robot.torso_lift(data))
-            sol = self.iks[side].solve(p, r, q_now)
+            sol = self.iks[side].solve(p, LEVEL if r is None else r, q_now)
             if not sol.converged:
                 run.failed = (f"IK failed for '{seg.label}' at {np.round(target, 3).tolist()} "
                               f"(error {sol.position_error * 100:.1f} cm)")

@@ -17,10 +17,11 @@ import numpy as np
 from agents.courier.controller import GridConfig, OccupancyGrid, build_occupancy_grid, plan_path
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
-from agents.g1.controller import ArmIK, yaw_matrix
+from agents.g1.controller import ArmIK
 from agents.g1.skills import ArmScript, Segment
 from restaurant.experts.base import Expert, ExpertError, part_rolling_props
 from restaurant.tasks.base import surface_box
+from worlds.geometry import yaw_matrix
 from worlds.scene import rest_qpos
 
 _IKS: dict[str, ArmIK] = {}

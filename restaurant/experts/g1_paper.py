@@ -14,7 +14,6 @@ import math
 import numpy as np
 
 from agents.g1 import constants as g1_consts
-from agents.g1.controller import yaw_matrix
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
@@ -22,6 +21,7 @@ from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, 
 from restaurant.tasks.base import surface_box
 from worlds import constants as world_consts
 from worlds import props
+from worlds.geometry import yaw_matrix
 from worlds.liquid import PourModel, rim_centre
 
 CARRY = np.array([0.42, 0.0, 1.2])  # work-frame TCP point an object is carried at while driving [m]

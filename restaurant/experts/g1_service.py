@@ -25,7 +25,7 @@ from agents.courier import constants as courier_consts
 from agents.courier.controller import GridConfig, build_occupancy_grid, plan_path
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
-from agents.g1.controller import ArmIK, BasePathFollower, world_to_base
+from agents.g1.controller import LEVEL, ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, part_rolling_props
@@ -34,6 +34,7 @@ from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, 
 from restaurant.tasks import library as task_library
 from worlds import constants as world_consts
 from worlds import props
+from worlds.geometry import yaw_quat
 
 _IKS: dict[str, ArmIK] = {}
 
@@ -49,10 +50,6 @@ def _iks() -> dict[str, ArmIK]:
     if not _IKS:
         _IKS.update({side: ArmIK(side) for side in g1_consts.SIDES})
     return _IKS
-
-
-def _quat_yaw(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
 
 def _lateral(yaw: float, side: str) -> np.ndarray:
@@ -99,7 +96,7 @@ class _G1Expert(Expert):
     def put(self, name: str, xy, z: float, yaw: float = 0.0) -> None:
         """Places prop ``name`` (and a steamer's lid on it) at rest, bottom at height ``z`` [m]."""
         h = self.view.props[name]
-        self.d.qpos[h.qpos:h.qpos + 7] = [xy[0], xy[1], z + 0.0005, *_quat_yaw(yaw)]
+        self.d.qpos[h.qpos:h.qpos + 7] = [xy[0], xy[1], z + 0.0005, *yaw_quat(yaw)]
         self.d.qvel[h.dof:h.dof + 6] = 0.0
         lid = f"{name}/{world_consts.STEAMER_LID_SUFFIX}"
         if lid in self.view.props:
@@ -178,7 +175,7 @@ class _G1Expert(Expert):
             n = max(1, int(math.ceil(np.linalg.norm(b - a) / (speed * dt))))
             for u in np.linspace(1.0 / n, 1.0, n):
                 p, r = world_to_base(base, a + u * (b - a), rot)
-                sol = self.iks[side].solve(p, r, q)
+                sol = self.iks[side].solve(p, LEVEL if r is None else r, q)
                 if not sol.converged:
                     self.failure = f"{side}: IK failed on the track at {np.round(a + u * (b - a), 3).tolist()}"
                     return segs, q
@@ -246,7 +243,7 @@ class WipeTableExpert(_G1Expert):
 
     def _ik_at(self, pos, rot, q0) -> np.ndarray:
         p, r = world_to_base(self.robot.base_pose(self.d), pos, rot)
-        return self.iks[self.side].solve(p, r, q0).q
+        return self.iks[self.side].solve(p, LEVEL if r is None else r, q0).q
 
 
 # === counters =====================================================================================

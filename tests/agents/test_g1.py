@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from agents.g1 import constants as g1_consts
-from agents.g1 import controller as Ctl
+from agents.g1 import controller as g1_control
 from agents.g1 import model as g1_model
 from worlds import props
+from worlds.geometry import yaw_matrix
 
 DT = 0.05
 PREFIX = "g1/"
@@ -37,7 +38,7 @@ def _run(m, d, robot, action, seconds):
 
 def _follow(m, d, robot, action, side, q_goal, seconds):
     q0 = robot.arm_qpos(d, side)
-    for q in Ctl.interpolate_joints(q0, q_goal, seconds, DT):
+    for q in g1_control.interpolate_joints(q0, q_goal, seconds, DT):
         action[g1_model.ACTION_ARM[side]] = q
         _run(m, d, robot, action, DT)
 
@@ -66,12 +67,32 @@ def test_random_control_two_seconds_zero_warnings():
 
 
 @pytest.mark.parametrize("side", g1_consts.SIDES)
+def test_ik_without_a_rotation_solves_for_position_only(side):
+    """rot=None leaves the hand's orientation free (it used to be replaced by the level hand)."""
+    ik = g1_control.ArmIK(side)
+    rng = np.random.default_rng(3)
+    lo, hi = np.array(g1_consts.ARM_RANGES).T
+    for _ in range(4):
+        q_sample = np.clip(np.array(g1_consts.ARM_HOME) + rng.uniform(-0.6, 0.6, 7), lo, hi)
+        p, r = ik.fk(q_sample)
+        tilt = float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+        assert tilt > 10.0  # this hand is far from level
+        free = ik.solve(p, None, q_sample)  # started where the position already holds: nothing to do
+        assert free.converged and free.position_error < ik.config.position_tolerance
+        np.testing.assert_allclose(free.q, q_sample, atol=1e-9)
+        np.testing.assert_allclose(ik.fk(free.q)[1], r, atol=1e-9)
+        level = ik.solve(p, g1_control.LEVEL, q_sample)  # the level hand is asked for only when named
+        assert level.orientation_error < free.orientation_error
+        assert np.abs(level.q - q_sample).max() > 0.05
+
+
+@pytest.mark.parametrize("side", g1_consts.SIDES)
 def test_ik_reaches_sampled_targets_within_1cm_in_physics(side):
     m = g1_model.standalone_scene().compile()
     d = mujoco.MjData(m)
     robot = g1_model.G1Robot(m, PREFIX)
     robot.home(m, d, (0.3, -0.2, 0.4))
-    ik = Ctl.ArmIK(side)
+    ik = g1_control.ArmIK(side)
     rng = np.random.default_rng(1 if side == "left" else 2)
     lo, hi = np.array(g1_consts.ARM_RANGES).T
     action = robot.hold_action(d)
@@ -81,8 +102,8 @@ def test_ik_reaches_sampled_targets_within_1cm_in_physics(side):
         q_sample = np.clip(np.array(g1_consts.ARM_HOME) + rng.uniform(-0.6, 0.6, 7), lo, hi)
         p_base, r_base = ik.fk(q_sample)
         base = robot.base_pose(d)
-        target_world = Ctl.base_to_world(base, p_base)
-        p, r = Ctl.world_to_base(base, target_world, Ctl.yaw_matrix(base[2]) @ r_base)
+        target_world = g1_control.base_to_world(base, p_base)
+        p, r = g1_control.world_to_base(base, target_world, yaw_matrix(base[2]) @ r_base)
         sol = ik.solve(p, r, robot.arm_qpos(d, side))
         assert sol.converged, sol
         _follow(m, d, robot, action, side, sol.q, 1.0)
@@ -98,7 +119,7 @@ def test_both_grippers_grasp_and_hold_cups_while_base_moves():
     robot.home(m, d, (0, 0, 0))
     mujoco.mj_forward(m, d)
     action = robot.hold_action(d)
-    iks = {s: Ctl.ArmIK(s) for s in g1_consts.SIDES}
+    iks = {s: g1_control.ArmIK(s) for s in g1_consts.SIDES}
     # Approach along +x, fingers closing along y: palm (x, y, z) = world (-z, y, x).
     grasp_rot = np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], dtype=float)
     z_grasp = 0.75 + 0.05
@@ -128,7 +149,7 @@ def test_both_grippers_grasp_and_hold_cups_while_base_moves():
 
     held = [in_hand(s, c) for s, c in zip(g1_consts.SIDES, cup_ids)]
     # Drive the base 0.6 m sideways and turn 0.5 rad with both cups in hand.
-    base = Ctl.BaseController()
+    base = g1_control.BaseController()
     goal = np.array([-0.6, 0.4, 0.5])
     target = robot.base_pose(d)
     for _ in range(int(3.0 / DT)):
@@ -150,17 +171,17 @@ def test_g1_in_the_restaurant_reaches_a_target_within_1cm():
     env.reset(seed=0)
     robot = env.robots["g1_1"]
     assert isinstance(robot, g1_model.G1Robot)
-    ik = Ctl.ArmIK("right")
+    ik = g1_control.ArmIK("right")
     # Above the pass counter top (0.9 m) in front of g1_1: nothing in the way.
     q_goal_sample = np.array(g1_consts.ARM_HOME) + np.array([-0.3, -0.2, 0.1, -0.2, 0.2, -0.2, 0.0])
     p_base, r_base = ik.fk(q_goal_sample)
     base = robot.base_pose(env.data)
-    target = Ctl.base_to_world(base, p_base)
-    sol = ik.solve(*Ctl.world_to_base(base, target, Ctl.yaw_matrix(base[2]) @ r_base), robot.arm_qpos(env.data, "right"))
+    target = g1_control.base_to_world(base, p_base)
+    sol = ik.solve(*g1_control.world_to_base(base, target, yaw_matrix(base[2]) @ r_base), robot.arm_qpos(env.data, "right"))
     assert sol.converged
     action = robot.hold_action(env.data)
     hold = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents if a.startswith("courier")}
-    for q in Ctl.interpolate_joints(robot.arm_qpos(env.data, "right"), sol.q, 1.0, env.config.control_dt):
+    for q in g1_control.interpolate_joints(robot.arm_qpos(env.data, "right"), sol.q, 1.0, env.config.control_dt):
         action[g1_model.ACTION_ARM["right"]] = q
         env.step({"g1_1": action, **hold})
     for _ in range(10):

@@ -21,6 +21,7 @@ from restaurant.tasks.base import ParamSpec, TaskSpec, TaskState, robot_touches_
 from restaurant.tasks.registry import TASKS, UnknownTaskError, load, task_table
 from worlds import constants as world_consts
 from worlds import props
+from worlds.geometry import yaw_quat
 
 EXPLICIT = re.compile(r"left hand|left arm|right hand|right arm|both arms|both hands", re.I)
 NAMES = sorted(TASKS)
@@ -47,10 +48,6 @@ def fresh(env):
 
 
 # --- sim writers ---------------------------------------------------------------------------------
-def _quat_yaw(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
 def put(env, name: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
     """Teleports a prop (and a steamer's lid with it, on top) to ``pos`` [m] at rest."""
     h = env.view.props[name]
@@ -302,7 +299,7 @@ def test_param_spec_validation():
 # --- predicates on ground truth -------------------------------------------------------------------
 def test_predicate_helpers():
     q90 = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
-    assert upright([1, 0, 0, 0]) and upright(_quat_yaw(2.0)) and not upright(q90)
+    assert upright([1, 0, 0, 0]) and upright(yaw_quat(2.0)) and not upright(q90)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 7])
