@@ -7,8 +7,6 @@ first expressed in the arm's base frame.
 
 from __future__ import annotations
 
-import dataclasses
-
 import mink
 import mujoco
 import numpy as np
@@ -16,46 +14,13 @@ import numpy as np
 from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
 from agents.errors import ControlError
+from agents.ik import ChainIK, IKConfig, IKResult
 
 
-@dataclasses.dataclass(frozen=True)
-class IKConfig:
-    """Parameters of the iterative IK solve."""
-
-    max_iters: int = 150
-    """iterations per solve [-] (~0.3 ms each)."""
-    pos_tol: float = 5e-4
-    """position tolerance that ends the solve early [m]."""
-    rot_tol: float = 5e-3
-    """orientation tolerance that ends the solve early [rad]."""
-    step: float = 0.5
-    """integration step of each iteration [s]; with gain 1 a Gauss-Newton-like step."""
-    posture_cost: float = 1e-3
-    """weight pulling toward the current posture, to stay on the same IK branch [-]."""
-    damping: float = 1e-3
-    """Levenberg-Marquardt damping of the QP [-], keeps steps finite near singularities."""
-
-    def __post_init__(self) -> None:
-        if self.max_iters < 1:
-            raise ValueError(f"IKConfig.max_iters must be >= 1, got {self.max_iters}")
-        for f in ("pos_tol", "rot_tol", "step"):
-            if not getattr(self, f) > 0:
-                raise ValueError(f"IKConfig.{f} must be > 0, got {getattr(self, f)}")
-        if self.posture_cost < 0 or self.damping < 0:
-            raise ValueError("IKConfig.posture_cost and damping must be >= 0")
-
-
-@dataclasses.dataclass(frozen=True)
-class IKResult:
-    """Outcome of one IK solve."""
-
-    qpos: np.ndarray
-    """(6,) joint positions [rad]."""
-    pos_error: float
-    """remaining TCP position error [m]."""
-    rot_error: float
-    """remaining TCP orientation error [rad]."""
-    converged: bool
+ARM_IK = IKConfig(iterations=150, step=0.5, position_tolerance=5e-4, orientation_tolerance=5e-3, accept_factor=10.0,
+                  orientation_cost=0.5, posture_cost=1e-3, damping=1e-3, gain=0.5, frame_damping=1e-3, posture="start")
+"""The station arm's IK settings: a Gauss-Newton-like step of 0.5 s at half gain (it does not overshoot into
+joint limits from a far start), tight tolerances, the posture pulled toward the warm start (same IK branch)."""
 
 
 def world_to_base(pos: np.ndarray, quat: np.ndarray, base_pos: np.ndarray,
@@ -76,31 +41,18 @@ def top_down_quat(yaw: float) -> np.ndarray:
     return np.array([0.0, np.cos(yaw / 2), np.sin(yaw / 2), 0.0])
 
 
-class ArmIK:
-    """Solves TCP pose → joint targets on a private copy of the arm's kinematics."""
+class ArmIK(ChainIK):
+    """Solves TCP pose → joint targets on a private copy of the arm's kinematics (:class:`agents.ik.ChainIK`)."""
 
     def __init__(self, config: IKConfig | None = None) -> None:
-        self.config = config or IKConfig()
-        self.model = arm_model.build().compile()
-        self._configuration = mink.Configuration(self.model)
-        self._jids = [self.model.joint(j).id for j in arm_consts.ARM_JOINTS]
-        self._qadr = self.model.jnt_qposadr[self._jids]
-        # gain < 1 takes half-steps: slower than Gauss-Newton near the goal, but it does not
-        # overshoot into joint limits from a far start.
-        self._task = mink.FrameTask(arm_consts.TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5,
-                                    gain=0.5, lm_damping=1e-3)
-        self._posture = mink.PostureTask(self.model, cost=self.config.posture_cost)
-        self._limits = [mink.ConfigurationLimit(self.model)]
-        self._tcp = self.model.site(arm_consts.TCP_SITE).id
+        super().__init__(arm_model.build().compile(), arm_consts.TCP_SITE, arm_consts.ARM_JOINTS, config or ARM_IK)
 
     def forward(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP pose in the base frame for joint positions (6,) [rad]: (pos (3,), quat (4,))."""
-        q = self._full_q(qpos)
-        self._configuration.update(q)
-        d = self._configuration.data
+        pos, rot = self.fk(np.asarray(qpos, float))
         quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[self._tcp])
-        return d.site_xpos[self._tcp].copy(), quat
+        mujoco.mju_mat2Quat(quat, rot.reshape(9))
+        return pos, quat
 
     def solve(self, target_pos: np.ndarray, target_quat: np.ndarray, q_init: np.ndarray,
               base_pos: np.ndarray | None = None, base_quat: np.ndarray | None = None) -> IKResult:
@@ -119,30 +71,10 @@ class ArmIK:
             target_pos, target_quat = world_to_base(
                 target_pos, target_quat, np.asarray(base_pos, float),
                 np.asarray(base_quat if base_quat is not None else (1, 0, 0, 0), float))
-        cfg = self.config
-        q_init = self.seed(target_pos, q_init)
-        q = self._full_q(np.clip(q_init, self.model.jnt_range[self._jids, 0],
-                                 self.model.jnt_range[self._jids, 1]))
-        self._configuration.update(q)
-        self._posture.set_target(q)
         target = mink.SE3.from_rotation_and_translation(
             mink.SO3(np.asarray(target_quat, float) / np.linalg.norm(target_quat)),
             np.asarray(target_pos, float))
-        self._task.set_target(target)
-        tasks = [self._task, self._posture]
-        pe = re = np.inf
-        for _ in range(cfg.max_iters):
-            err = self._task.compute_error(self._configuration)
-            pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-            if pe < cfg.pos_tol and re < cfg.rot_tol:
-                break
-            vel = mink.solve_ik(self._configuration, tasks, cfg.step, solver="daqp",
-                                damping=cfg.damping, limits=self._limits)
-            self._configuration.integrate_inplace(vel, cfg.step)
-        err = self._task.compute_error(self._configuration)
-        pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-        return IKResult(qpos=self._configuration.q[self._qadr].copy(), pos_error=pe,
-                        rot_error=re, converged=pe < 10 * cfg.pos_tol and re < 10 * cfg.rot_tol)
+        return self.solve_target(target, self.seed(target_pos, q_init))
 
     @staticmethod
     def seed(target_pos: np.ndarray, q_init: np.ndarray) -> np.ndarray:
@@ -164,11 +96,6 @@ class ArmIK:
         q[0] += delta
         # Keep the wrist_3 in step with the pan so a top-down yaw needs little wrist turn.
         q[5] += delta
-        return q
-
-    def _full_q(self, arm_q: np.ndarray) -> np.ndarray:
-        q = np.zeros(self.model.nq)
-        q[self._qadr] = arm_q
         return q
 
 

@@ -153,9 +153,9 @@ class PickPlaceSkill:
             if not res.converged:
                 raise ControlError(
                     f"{seg.phase.value}: TCP target {np.round(seg.tcp_pos, 3).tolist()} is not "
-                    f"reachable (IK error {res.pos_error * 100:.1f} cm)")
-            self.max_ik_error = max(self.max_ik_error, res.pos_error)
-            q1 = res.qpos
+                    f"reachable (IK error {res.position_error * 100:.1f} cm)")
+            self.max_ik_error = max(self.max_ik_error, res.position_error)
+            q1 = res.q
         duration = seg.duration or move_duration(q0, q1, self.config.max_joint_speed)
         self._interp = JointInterpolator(q0, q1, duration)
         self._hold_until = duration + self.config.settle_time

@@ -12,13 +12,13 @@ import math
 from dataclasses import dataclass
 
 import mink
-import mujoco
 import numpy as np
 
 from agents import gripper
 from agents.errors import ControlError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
+from agents.ik import ChainIK, IKConfig, IKResult
 from worlds.geometry import wrap_angle, yaw_matrix
 
 
@@ -41,90 +41,25 @@ def base_to_world(base_pose: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return yaw_matrix(float(base_pose[2])) @ np.asarray(pos, dtype=float) + np.array([base_pose[0], base_pose[1], 0.0])
 
 
-@dataclass(frozen=True)
-class IKConfig:
-    """Differential IK settings."""
-
-    dt: float = 0.05  # integration step of one IK iteration [s]
-    iterations: int = 60  # max iterations per solve
-    position_tolerance: float = 0.002  # stop when the TCP is this close [m]
-    orientation_tolerance: float = 0.02  # and the orientation error below this [rad]
-    orientation_cost: float = 0.5  # relative weight of orientation vs position (1.0)
-    posture_cost: float = 1e-3  # pull toward the home posture, resolves the 7th DoF
-    damping: float = 1e-3  # Levenberg-Marquardt damping of the QP
-
-    def __post_init__(self) -> None:
-        if self.dt <= 0 or self.iterations < 1:
-            raise ValueError("IKConfig.dt must be > 0 and iterations >= 1")
-        if self.position_tolerance <= 0 or self.orientation_tolerance <= 0:
-            raise ValueError("IKConfig tolerances must be > 0")
-        if self.orientation_cost < 0 or self.posture_cost < 0:
-            raise ValueError("IKConfig costs must be >= 0")
+G1_IK = IKConfig()
+"""The G1 arms' IK settings (agents.ik's defaults)."""
 
 
-@dataclass(frozen=True)
-class IKResult:
-    q: np.ndarray  # (7,) joint solution [rad]
-    position_error: float  # [m]
-    orientation_error: float  # [rad]
-    converged: bool
-
-
-class ArmIK:
-    """Cartesian IK for one G1 arm in the base frame."""
+class ArmIK(ChainIK):
+    """Cartesian IK for one G1 arm in the base frame (:class:`agents.ik.ChainIK`), posture pulled toward home."""
 
     def __init__(self, side: str, config: IKConfig | None = None) -> None:
         self.side = side
-        self.config = config or IKConfig()
-        self.model = g1_model.build_arm_ik_spec(side).compile()
-        self.data = mujoco.MjData(self.model)
-        self.tcp = g1_consts.side_prefix(side) + gripper.TCP_SITE
-        self.tcp_id = self.model.site(self.tcp).id
-        jids = [self.model.joint(n).id for n in g1_consts.arm_joints(side)]
-        self.qadr = self.model.jnt_qposadr[jids]
-        self.configuration = mink.Configuration(self.model)
-        self.frame_task = mink.FrameTask(self.tcp, "site", position_cost=1.0,
-                                         orientation_cost=self.config.orientation_cost, lm_damping=1.0)
-        self.posture_task = mink.PostureTask(self.model, cost=self.config.posture_cost)
-        self.limits = [mink.ConfigurationLimit(self.model)]
-        home = self.configuration.q.copy()
-        home[self.qadr] = g1_consts.ARM_HOME
-        self.posture_task.set_target(home)
-
-    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """TCP position [m] and rotation matrix in the base frame for arm joints ``q`` (7,)."""
-        self.data.qpos[:] = 0
-        self.data.qpos[self.qadr] = q
-        mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self.tcp_id].copy(), self.data.site_xmat[self.tcp_id].reshape(3, 3).copy()
+        super().__init__(g1_model.build_arm_ik_spec(side).compile(), g1_consts.side_prefix(side) + gripper.TCP_SITE,
+                         g1_consts.arm_joints(side), config or G1_IK, bounds=np.array(g1_consts.ARM_RANGES),
+                         home=np.array(g1_consts.ARM_HOME))
 
     def solve(self, pos: np.ndarray, rot: np.ndarray | None, q_init: np.ndarray) -> IKResult:
         """Joint targets putting the TCP at ``pos`` (base frame, [m]) with rotation ``rot`` (3x3, or None:
         position only, the hand's orientation free; :data:`LEVEL` asks for the level hand)."""
-        cfg = self.config
-        q = self.configuration.q.copy()
-        q[:] = 0
-        q[self.qadr] = np.clip(q_init, np.array(g1_consts.ARM_RANGES)[:, 0],
-                               np.array(g1_consts.ARM_RANGES)[:, 1])
-        self.configuration.update(q)
-        orientation_cost = 0.0 if rot is None else cfg.orientation_cost
         target_rot = LEVEL if rot is None else np.asarray(rot, dtype=float)  # any rotation: its cost is 0
-        self.frame_task.set_orientation_cost(orientation_cost)
-        self.frame_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(target_rot),
-                                                                          np.asarray(pos)))
-        tasks = [self.frame_task, self.posture_task]
-        pe = oe = float("inf")
-        for _ in range(cfg.iterations):
-            err = self.frame_task.compute_error(self.configuration)
-            pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-            if pe < cfg.position_tolerance and (orientation_cost == 0 or oe < cfg.orientation_tolerance):
-                break
-            vel = mink.solve_ik(self.configuration, tasks, cfg.dt, "daqp", damping=cfg.damping, limits=self.limits)
-            self.configuration.integrate_inplace(vel, cfg.dt)
-        err = self.frame_task.compute_error(self.configuration)
-        pe, oe = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-        ok = pe < 2 * cfg.position_tolerance and (orientation_cost == 0 or oe < 2 * cfg.orientation_tolerance)
-        return IKResult(self.configuration.q[self.qadr].copy(), pe, oe, ok)
+        target = mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(target_rot), np.asarray(pos))
+        return self.solve_target(target, q_init, position_only=rot is None)
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,9 @@ import mujoco
 import numpy as np
 
 from agents.arm import constants as arm_consts
-from agents.arm.controller import ArmIK, IKResult, JointInterpolator, move_duration
+from agents.arm.controller import ArmIK, JointInterpolator, move_duration
 from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
+from agents.ik import IKResult
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import near_site, prop_pose, started_on, upright
@@ -74,7 +75,7 @@ class WrappingArmIK(ArmIK):
         tries = [super(WrappingArmIK, self).solve(target_pos, target_quat, s, base_pos, base_quat)
                  for s in (wrapped, np.array(arm_consts.HOME_QPOS))]
         good = [r for r in tries if r.converged]
-        return min(good, key=lambda r: float(np.max(np.abs(r.qpos - q)))) if good else res
+        return min(good, key=lambda r: float(np.max(np.abs(r.q - q)))) if good else res
 
 
 _IK: ArmIK | None = None
@@ -427,8 +428,8 @@ class ArmScript:
             res = self.ik.solve(pos, quat, q, np.asarray(obs["base_pos"], float), np.asarray(obs["base_quat"], float))
             if not res.converged:
                 raise ExpertError(f"{m.label}: TCP target {np.round(pos, 3).tolist()} is not reachable "
-                                  f"(IK error {res.pos_error * 100:.1f} cm)")
-            q = res.qpos
+                                  f"(IK error {res.position_error * 100:.1f} cm)")
+            q = res.q
             if m.wrap:
                 # The same pose with the pan and wrist_3 a whole turn nearer zero: room to turn either way.
                 q = q.copy()

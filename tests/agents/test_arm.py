@@ -10,7 +10,8 @@ from worlds.scene import add_test_floor, configure_physics
 from agents import gripper
 from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
-from agents.arm.controller import ArmIK, IKConfig, JointInterpolator, top_down_quat
+from agents.arm.controller import ArmIK, JointInterpolator, top_down_quat
+from agents.ik import IKConfig
 from agents.arm.skills import Phase, PickPlaceSkill
 from agents.errors import ControlError
 
@@ -100,11 +101,11 @@ def test_ik_reaches_sampled_targets_within_1cm() -> None:
         q = np.array(arm_consts.HOME_QPOS) + rng.uniform(-0.8, 0.8, 6)
         pos, quat = ik.forward(q)
         res = ik.solve(pos, quat, np.array(arm_consts.HOME_QPOS))
-        errors.append(res.pos_error)
-        ik_pos, _ = ik.forward(res.qpos)
+        errors.append(res.position_error)
+        ik_pos, _ = ik.forward(res.q)
         assert np.linalg.norm(ik_pos - pos) < 0.01
-        assert np.all(res.qpos >= ik.model.jnt_range[:6, 0] - 1e-9)
-        assert np.all(res.qpos <= ik.model.jnt_range[:6, 1] + 1e-9)
+        assert np.all(res.q >= ik.model.jnt_range[:6, 0] - 1e-9)
+        assert np.all(res.q <= ik.model.jnt_range[:6, 1] + 1e-9)
     assert max(errors) < 0.01, f"max IK error {max(errors):.4f} m"
 
 
@@ -115,7 +116,7 @@ def test_ik_top_down_targets_in_the_workspace() -> None:
         r, th, z = rng.uniform(0.3, 0.75), rng.uniform(-np.pi, np.pi), rng.uniform(0.0, 0.5)
         target = np.array([r * np.cos(th), r * np.sin(th), z])
         res = ik.solve(target, top_down_quat(th), np.array(arm_consts.HOME_QPOS))
-        assert res.converged and res.pos_error < 0.01
+        assert res.converged and res.position_error < 0.01
 
 
 def test_ik_in_world_frame_with_rotated_base() -> None:
@@ -129,7 +130,7 @@ def test_ik_in_world_frame_with_rotated_base() -> None:
     base_pos, base_quat = robot.base_pose(data)
     target = np.array([0.1, 0.5, COUNTER_HEIGHT + 0.2])
     res = ArmIK().solve(target, top_down_quat(np.pi / 2), np.array(arm_consts.HOME_QPOS), base_pos, base_quat)
-    data.qpos[robot.qpos_adr] = res.qpos
+    data.qpos[robot.qpos_adr] = res.q
     mujoco.mj_forward(model, data)
     assert np.linalg.norm(data.site_xpos[robot.tcp_site_id] - target) < 0.01
 
@@ -141,8 +142,8 @@ def test_interpolator_and_config_validation() -> None:
     np.testing.assert_allclose(interp(5.0), 1.0)
     with pytest.raises(ControlError, match="interpolation duration must be > 0 s, got 0.0"):
         JointInterpolator(np.zeros(2), np.ones(2), 0.0)
-    with pytest.raises(ValueError, match="IKConfig.max_iters must be >= 1, got 0"):
-        IKConfig(max_iters=0)
+    with pytest.raises(ValueError, match="IKConfig.iterations must be >= 1, got 0"):
+        IKConfig(iterations=0)
 
 
 def run_pick_place(pick_xy, place_xy, seed: int = 0) -> tuple[np.ndarray, np.ndarray, PickPlaceSkill]:
@@ -207,7 +208,7 @@ def test_arm_in_restaurant_reaches_counter_target() -> None:
     target = np.array([*(base_pos[:2] + 0.35 * fwd + 0.15 * side), base_pos[2] + 0.2])
     res = ArmIK().solve(target, top_down_quat(yaw), np.array(arm_consts.HOME_QPOS), base_pos, base_quat)
     assert res.converged
-    interp = JointInterpolator(np.array(arm_consts.HOME_QPOS), res.qpos, 1.5)
+    interp = JointInterpolator(np.array(arm_consts.HOME_QPOS), res.q, 1.5)
     for k in range(100):   # 2 s at 50 Hz
         robot.apply(data, np.array([*interp((k + 1) * CONTROL_DT), 1.0], np.float32))
         _step_checked(model, data, 10)
