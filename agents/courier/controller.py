@@ -1,4 +1,4 @@
-"""Navigation for the courier: occupancy grid, A*, path smoothing, tracking, docking.
+"""Navigation for the courier: occupancy grid, A* (networkx), path smoothing, tracking, docking.
 
 Everything here is plain numpy on plan-view geometry; nothing steps the physics. The
 controllers take the courier's observation (``CourierRobot.observe``: ``pose`` (3,) and
@@ -8,10 +8,11 @@ controllers take the courier's observation (``CourierRobot.observe``: ``pose`` (
 from __future__ import annotations
 
 import dataclasses
-import heapq
+import hashlib
 import math
 
 import mujoco
+import networkx as nx
 import numpy as np
 from scipy import ndimage
 
@@ -69,6 +70,8 @@ class OccupancyGrid:
     resolution: float
     clearance: np.ndarray
     config: GridConfig
+    base: "OccupancyGrid | None" = None
+    """the static grid this one adds obstacles to (:meth:`with_circles`), whose search graph it shares."""
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -108,7 +111,7 @@ class OccupancyGrid:
         for (cx, cy), r in zip(np.atleast_2d(centres), np.atleast_1d(radii)):
             d = np.hypot(xs - cx, ys - cy) - r
             np.minimum(clearance, np.maximum(d, 0.0), out=clearance)
-        return dataclasses.replace(self, clearance=clearance)
+        return dataclasses.replace(self, clearance=clearance, base=self.base or self)
 
 
 def static_obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
@@ -222,9 +225,6 @@ def build_occupancy_grid(model: mujoco.MjModel, data: mujoco.MjData,
 # A* and smoothing
 # --------------------------------------------------------------------------------------
 
-_MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-          (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2)]
-
 
 def _cell_costs(grid: OccupancyGrid, margin_weight: float) -> np.ndarray:
     cfg = grid.config
@@ -253,12 +253,50 @@ def _nearest_free(grid: OccupancyGrid, cell: tuple[int, int], max_cells: int) ->
     return None
 
 
+_GRAPHS: "dict[tuple, nx.Graph]" = {}
+_MAX_GRAPHS = 4  # static grids whose search graph a process keeps
+
+
+def grid_graph(grid: OccupancyGrid) -> nx.Graph:
+    """The 8-connected lattice of ``grid``'s free cells as a networkx graph (cached per static grid).
+
+    Nodes are (row, col) cells; each edge carries ``step``, its length in cells (1 or √2). A
+    diagonal edge exists only where both cells beside it are free too (no corner cutting). A
+    grid made by :meth:`OccupancyGrid.with_circles` shares its static grid's graph: its extra
+    obstacles are excluded at search time by :func:`astar`'s edge weights.
+    """
+    static = grid.base or grid
+    free = ~static.blocked()
+    key = (static.shape, tuple(np.round(static.origin, 9)), static.resolution,
+           hashlib.blake2b(np.packbits(free).tobytes(), digest_size=16).digest())
+    graph = _GRAPHS.get(key)
+    if graph is None:
+        graph = nx.Graph()
+        h, w = free.shape
+        for dr, dc, step in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, _SQRT2), (1, -1, _SQRT2)):
+            c0, c1 = max(0, -dc), w - max(0, dc)
+            ok = free[0:h - dr, c0:c1] & free[dr:h, c0 + dc:c1 + dc]
+            if dr and dc:
+                ok &= free[0:h - dr, c0 + dc:c1 + dc] & free[dr:h, c0:c1]
+            rows, cols = np.nonzero(ok)
+            cols = cols + c0
+            graph.add_edges_from(zip(zip(rows.tolist(), cols.tolist()),
+                                     zip((rows + dr).tolist(), (cols + dc).tolist())), step=step)
+        while len(_GRAPHS) >= _MAX_GRAPHS:
+            _GRAPHS.pop(next(iter(_GRAPHS)))
+        _GRAPHS[key] = graph
+    return graph
+
+
 def astar(grid: OccupancyGrid, start_xy, goal_xy, *, margin_weight: float = 4.0,
           snap_distance: float = 0.15) -> np.ndarray:
-    """8-connected A* from start to goal on the grid; returns world waypoints (N, 2) [m].
+    """Least-cost path from start to goal on the grid (networkx A* over :func:`grid_graph`);
+    returns world waypoints (N, 2) [m].
 
     Cells within the robot radius of an obstacle are impassable; cells inside the margin
-    cost up to ``1 + margin_weight`` times more, so paths keep their distance where they can.
+    cost up to ``1 + margin_weight`` times more, so paths keep their distance where they can
+    (an edge costs its length times the mean of its two cells' costs; the heuristic is the
+    octile distance, admissible since every cost is at least 1).
     A start or goal inside a blocked cell is snapped to the nearest free cell within
     ``snap_distance`` [m] (the robot may stand slightly inside the inflation at a dock).
     The first and last waypoints are the exact start and goal.
@@ -266,14 +304,14 @@ def astar(grid: OccupancyGrid, start_xy, goal_xy, *, margin_weight: float = 4.0,
     Raises:
       PlanningError: start/goal off the grid or blocked beyond the snap distance, or no path.
     """
-    cost = _cell_costs(grid, margin_weight)
+    cost_array = _cell_costs(grid, margin_weight)
     snap = int(math.ceil(snap_distance / grid.resolution))
     ends = []
     for label, xy in (("start", start_xy), ("goal", goal_xy)):
         cell = grid.to_cell(xy)
         if not grid.inside(cell):
             raise PlanningError(f"{label} {np.round(xy, 3).tolist()} is outside the grid")
-        if not np.isfinite(cost[cell]):
+        if not np.isfinite(cost_array[cell]):
             snapped = _nearest_free(grid, cell, snap)
             if snapped is None:
                 raise PlanningError(
@@ -282,45 +320,29 @@ def astar(grid: OccupancyGrid, start_xy, goal_xy, *, margin_weight: float = 4.0,
             cell = snapped
         ends.append(cell)
     start, goal = ends
-    h, w = grid.shape
-    g_score = np.full((h, w), np.inf)
-    parent = np.full((h, w, 2), -1, dtype=np.int32)
-    closed = np.zeros((h, w), bool)
-    g_score[start] = 0.0
+    cost = cost_array.tolist()  # nested lists: fast scalar reads in the weight callback
+    inf = math.inf
 
-    def heuristic(r: int, c: int) -> float:
-        dr, dc = abs(r - goal[0]), abs(c - goal[1])
+    def weight(u: tuple[int, int], v: tuple[int, int], edge: dict) -> float | None:
+        cu, cv = cost[u[0]][u[1]], cost[v[0]][v[1]]
+        if cu == inf or cv == inf:
+            return None  # blocked in this grid (another robot): the edge is hidden
+        if edge["step"] > 1.0 and (cost[u[0]][v[1]] == inf or cost[v[0]][u[1]] == inf):
+            return None  # no corner cutting past a blocked cell
+        return edge["step"] * 0.5 * (cu + cv)
+
+    def heuristic(a: tuple[int, int], b: tuple[int, int]) -> float:
+        dr, dc = abs(a[0] - b[0]), abs(a[1] - b[1])
         return (dr + dc) + (_SQRT2 - 2) * min(dr, dc)
 
-    frontier = [(heuristic(*start), 0.0, start)]
-    while frontier:
-        _, g, (r, c) = heapq.heappop(frontier)
-        if closed[r, c]:
-            continue
-        closed[r, c] = True
-        if (r, c) == goal:
-            break
-        for dr, dc, step in _MOVES:
-            nr, nc = r + dr, c + dc
-            if not (0 <= nr < h and 0 <= nc < w) or closed[nr, nc]:
-                continue
-            cc = cost[nr, nc]
-            if cc == math.inf:
-                continue
-            if dr and dc and (cost[r, nc] == math.inf or cost[nr, c] == math.inf):
-                continue  # no corner cutting past a blocked cell
-            ng = g + step * 0.5 * (cost[r, c] + cc)
-            if ng < g_score[nr, nc]:
-                g_score[nr, nc] = ng
-                parent[nr, nc] = (r, c)
-                heapq.heappush(frontier, (ng + heuristic(nr, nc), ng, (nr, nc)))
-    if not closed[goal]:
-        raise PlanningError(
-            f"no path from {np.round(start_xy, 3).tolist()} to {np.round(goal_xy, 3).tolist()}")
-    cells = [goal]
-    while cells[-1] != start:
-        cells.append(tuple(parent[cells[-1]]))
-    cells.reverse()
+    if start == goal:
+        cells = [start]
+    else:
+        try:
+            cells = nx.astar_path(grid_graph(grid), start, goal, heuristic=heuristic, weight=weight)
+        except (nx.NetworkXNoPath, nx.NodeNotFound):
+            raise PlanningError(
+                f"no path from {np.round(start_xy, 3).tolist()} to {np.round(goal_xy, 3).tolist()}") from None
     pts = grid.to_world(np.array(cells))
     pts[0] = start_xy[:2]
     pts[-1] = goal_xy[:2]

@@ -12,10 +12,11 @@ import pytest
 from worlds.scene import add_test_floor, configure_physics
 from agents.courier import constants as courier_consts
 from agents.courier import model as courier_model
-from agents.courier.controller import (GridConfig, PathTracker, build_occupancy_grid,
-                                       plan_path, segment_clear, wrap_angle)
+from agents.courier.controller import (GridConfig, PathTracker, astar, build_occupancy_grid, grid_graph,
+                                       plan_path, segment_clear)
 from agents.courier.skills import DockSkill, GoToSkill
 from agents.errors import ControlError, PlanningError
+from worlds.geometry import wrap_angle
 
 CONTROL_DT = 0.02   # [s]
 ROOM = (6.0, 5.0)   # [m] interior size (x, y), centred at the origin
@@ -185,6 +186,32 @@ def test_grid_marks_furniture_and_ignores_overhead_and_floor() -> None:
         plan_path(grid, (-2.0, -1.5), (9.0, 0.0))
     with pytest.raises(PlanningError, match="is blocked"):
         plan_path(grid, (-2.0, -1.5), (-0.2, 1.5))
+
+
+def test_search_graph_is_the_free_lattice_shared_with_added_robots() -> None:
+    """networkx A* on the free cells' 8-connected lattice; another robot hides cells, not the graph."""
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    grid = build_occupancy_grid(model, data)
+    graph = grid_graph(grid)
+    free = ~grid.blocked()
+    assert graph.number_of_nodes() <= int(free.sum()) and all(free[n] for n in graph.nodes)
+    for (r, c), (r2, c2), step in graph.edges(data="step"):
+        assert max(abs(r - r2), abs(c - c2)) == 1 and step == pytest.approx(np.hypot(r - r2, c - c2))
+        if r != r2 and c != c2:  # a diagonal never cuts the corner of a blocked cell
+            assert free[r, c2] and free[r2, c]
+    straight = astar(grid, START[:2], GOAL[:2])
+    robot_xy = straight[len(straight) // 2]  # another robot stands in the middle of the free path
+    with_robot = grid.with_circles(np.array([robot_xy]), np.array([0.3]))
+    assert grid_graph(with_robot) is graph  # no rebuild for a grid with other robots on it
+    around = astar(with_robot, START[:2], GOAL[:2])
+    blocked = with_robot.blocked()
+    assert not any(blocked[with_robot.to_cell(p)] for p in around[1:-1])
+    assert min(np.hypot(*(around - robot_xy).T)) > 0.3 + courier_consts.FOOTPRINT_RADIUS - with_robot.resolution
+    walled = grid.with_circles(np.array([GOAL[:2]]), np.array([1.0]))  # the goal buried inside another robot
+    with pytest.raises(PlanningError, match="is blocked"):
+        astar(walled, START[:2], GOAL[:2])
 
 
 def test_path_is_collision_free_on_the_grid() -> None:
