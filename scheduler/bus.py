@@ -481,6 +481,11 @@ class RobotClient(_RobotSide):
         self._token = self.session.liveliness().declare_token(k.alive(robot_id))
         self._closed = False
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` ran (as :attr:`LocalRobotLink.closed`)."""
+        return self._closed
+
     def wait_matched(self, timeout_s: float = 10.0) -> None:
         """Block until the scheduler subscribes to what this robot publishes."""
         _SchedulerSide._wait_matched(list(self._pubs.values()), f"robot {self.robot_id}", timeout_s)

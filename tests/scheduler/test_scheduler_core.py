@@ -1,8 +1,10 @@
-"""Scheduler decisions on the in-memory bus, with robots driven message by message.
+"""Scheduler decisions with robots driven message by message, on both buses.
 
-The in-memory bus has the Zenoh bus's payloads and barrier; the network itself is
-covered in test_scheduler_zenoh.py. Here the point is exact control of what arrives
-in which tick.
+Every message-by-message test runs twice: on the in-memory bus (``LocalBus``, the Zenoh
+bus's payloads and barrier without the network) and on real Zenoh sessions over loopback
+TCP (the product's bus). The whole-service scenarios run on the in-memory bus, and one
+test shows that each of them gives the same event log on Zenoh. The network's own
+failure modes are in test_scheduler_zenoh.py.
 """
 
 from __future__ import annotations
@@ -14,19 +16,23 @@ from scheduler_testkit import DT, DURATIONS, kinds, small_service
 
 from scheduler import (
     DISPATCHERS,
+    BusConfig,
     Choice,
     Dispatcher,
     FaultInjector,
     FaultSpec,
     LocalBus,
     Outcome,
+    RobotClient,
     SchedulerError,
     ServiceConfig,
     ServiceScheduler,
     StandInFault,
     UnknownNameError,
+    ZenohSchedulerBus,
     build_standins,
     default_service_config,
+    free_tcp_port,
     load_dispatcher,
     run_lockstep,
 )
@@ -45,12 +51,50 @@ def one_task_service(**faults):
     return ServiceConfig.from_dict(d)
 
 
-class Driver:
-    """Ticks a scheduler on a LocalBus; robots are links the test speaks through."""
+class Buses:
+    """Opens one kind of bus, ``"local"`` or ``"zenoh"``, with a link per robot; closes all it opened."""
 
-    def __init__(self, cfg, dispatcher="nearest_idle"):
-        self.bus = LocalBus("drv")
-        self.links = {r.id: self.bus.link(r.id) for r in cfg.robots}
+    def __init__(self) -> None:
+        self.opened: list = []
+
+    def open(self, kind: str, robot_ids, run: str = "c", injector: FaultInjector | None = None):
+        if kind == "local":
+            bus = LocalBus(run, injector=injector)
+            links = {r: bus.link(r) for r in robot_ids}
+        else:
+            ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+            bus = ZenohSchedulerBus(BusConfig(run=run, listen=(ep,), barrier_timeout_s=1.0), injector=injector)
+            links = {r: RobotClient(BusConfig(run=run, listen=(), connect=(ep,)), r) for r in robot_ids}
+            for c in links.values():
+                c.wait_matched(timeout_s=10)
+            bus.wait_for_robots(list(links), timeout_s=10)
+        self.opened.append((bus, links))
+        return bus, links
+
+    def close(self) -> None:
+        for bus, links in self.opened:
+            for ln in links.values():
+                ln.close()
+            bus.close()
+
+
+@pytest.fixture
+def buses():
+    b = Buses()
+    yield b
+    b.close()
+
+
+@pytest.fixture(params=("local", "zenoh"))
+def bus_kind(request) -> str:
+    return request.param
+
+
+class Driver:
+    """Ticks a scheduler on a bus; robots are links the test speaks through."""
+
+    def __init__(self, cfg, buses: Buses, kind: str, dispatcher="nearest_idle"):
+        self.bus, self.links = buses.open(kind, [r.id for r in cfg.robots], run="drv")
         self.s = ServiceScheduler(cfg, self.bus, dispatcher, seed=0)
         self.job = {r: None for r in self.links}
         self.k = 0
@@ -75,8 +119,8 @@ class Driver:
         self.k += 1
 
 
-def test_claim_at_the_timeout_instant_wins_and_there_is_one_outcome():
-    d = Driver(one_task_service())
+def test_claim_at_the_timeout_instant_wins_and_there_is_one_outcome(buses, bus_kind):
+    d = Driver(one_task_service(), buses, bus_kind)
     # The task starts at t=0 with a 1.0 s limit; the claim is published in the tick at t=1.0.
     for _ in range(12):
         d.tick(lambda k, r, job, ln: ln.publish_claim(k, job.attempt, 1.0) if k == 10 and job and job.go else None)
@@ -86,8 +130,8 @@ def test_claim_at_the_timeout_instant_wins_and_there_is_one_outcome():
     assert [(o.task, o.outcome) for o in d.s.outcomes()] == [("p0.cook", Outcome.DONE)]
 
 
-def test_claim_after_the_timeout_is_ignored_and_the_retry_counts():
-    d = Driver(one_task_service())
+def test_claim_after_the_timeout_is_ignored_and_the_retry_counts(buses, bus_kind):
+    d = Driver(one_task_service(), buses, bus_kind)
     first = {}
 
     def act(k, r, job, ln):
@@ -107,8 +151,8 @@ def test_claim_after_the_timeout_is_ignored_and_the_retry_counts():
     assert o.outcome is Outcome.DONE and o.attempts == 2 and o.time == pytest.approx(1.4)
 
 
-def test_low_claims_are_rejected_then_retries_run_out():
-    d = Driver(one_task_service(max_retries=1))
+def test_low_claims_are_rejected_then_retries_run_out(buses, bus_kind):
+    d = Driver(one_task_service(max_retries=1), buses, bus_kind)
     for _ in range(40):
         d.tick(lambda k, r, job, ln: ln.publish_claim(k, job.attempt, 0.8) if job and job.go else None)
     ev = d.s.events
@@ -119,8 +163,8 @@ def test_low_claims_are_rejected_then_retries_run_out():
     assert d.s.finished and kinds(ev, "party_left")[0].reason == "failed"
 
 
-def test_a_reported_failure_requeues_the_task_and_counts_as_a_retry():
-    d = Driver(one_task_service(max_retries=1))
+def test_a_reported_failure_requeues_the_task_and_counts_as_a_retry(buses, bus_kind):
+    d = Driver(one_task_service(max_retries=1), buses, bus_kind)
 
     def act(k, r, job, ln):
         if job and job.go:
@@ -135,8 +179,8 @@ def test_a_reported_failure_requeues_the_task_and_counts_as_a_retry():
     assert not kinds(ev, "robot_lost") and d.s.robot_alive("arm_0")
 
 
-def test_claim_and_lost_liveliness_in_the_same_tick():
-    d = Driver(one_task_service())
+def test_claim_and_lost_liveliness_in_the_same_tick(buses, bus_kind):
+    d = Driver(one_task_service(), buses, bus_kind)
 
     def act(k, r, job, ln):
         if k == 5 and job and job.go:
@@ -152,9 +196,9 @@ def test_claim_and_lost_liveliness_in_the_same_tick():
     assert o.outcome is Outcome.DONE
 
 
-def test_task_nobody_can_take_fails_with_reason_and_so_do_its_dependents():
+def test_task_nobody_can_take_fails_with_reason_and_so_do_its_dependents(buses, bus_kind):
     cfg = ServiceConfig.from_dict(small_service(arrivals={"parties": 1, "mean_interarrival_s": 1.0}))
-    d = Driver(cfg)
+    d = Driver(cfg, buses, bus_kind)
     for ln in ("courier_0", "courier_1"):
         d.links[ln].close()
 
@@ -171,9 +215,9 @@ def test_task_nobody_can_take_fails_with_reason_and_so_do_its_dependents():
     assert len(out) == 4 and d.s.finished and not d.s.open_tasks()
 
 
-def test_end_service_fails_open_tasks():
+def test_end_service_fails_open_tasks(buses, bus_kind):
     cfg = ServiceConfig.from_dict(small_service())
-    d = Driver(cfg)
+    d = Driver(cfg, buses, bus_kind)
     for _ in range(3):
         d.tick()
     d.s.end_service("trial ended")
@@ -182,14 +226,40 @@ def test_end_service_fails_open_tasks():
     assert reasons["trial ended at t=0.20 s"] >= 1
 
 
-def _local_run(cfg, seed, dispatcher, faults=None, spec=None, dt=0.5):
+def _run(cfg, seed, dispatcher, faults=None, spec=None, dt=0.5, *, kind="local", buses=None):
+    """A whole service with stand-in robots on one kind of bus (``buses`` needed for "zenoh")."""
     inj = FaultInjector(spec, seed) if spec else None
-    bus = LocalBus("c", injector=inj)
-    links = {r.id: bus.link(r.id) for r in cfg.robots}
+    if kind == "local":
+        bus = LocalBus("c", injector=inj)
+        links = {r.id: bus.link(r.id) for r in cfg.robots}
+    else:
+        bus, links = buses.open(kind, [r.id for r in cfg.robots], injector=inj)
     s = ServiceScheduler(cfg, bus, dispatcher, seed=seed)
     robots = build_standins(cfg, links, seed, faults=faults)
     run_lockstep(s, bus, robots, dt=dt, max_ticks=200_000)
     return s
+
+
+_local_run = _run
+
+SERVICES = {  # the whole-service scenarios of this file: (parties, interarrival, seed, dispatcher, robot faults, bus faults)
+    **{f"default_{name}": (6, 60.0, 3, name, None, None) for name in sorted(DISPATCHERS)},
+    "busy_earliest_finish": (8, 20.0, 1, "earliest_finish", None, None),
+    "duplicates_reordered": (3, 60.0, 2, "nearest_idle", None, FaultSpec(duplicate=0.5, reorder=1.0)),
+    "g1_1_dies": (4, 60.0, 0, "nearest_idle", {"g1_1": StandInFault("die", at_progress=0.5)}, None),
+    "courier_0_fails_once": (2, 60.0, 0, "nearest_idle", {"courier_0": StandInFault("fail", at_progress=0.3)}, None),
+}
+
+
+@pytest.mark.parametrize("scenario", [  # one in the fast suite, the rest with the slow tests (~30 s)
+    name if name == "courier_0_fails_once" else pytest.param(name, marks=pytest.mark.slow) for name in sorted(SERVICES)])
+def test_zenoh_and_the_in_memory_bus_give_the_same_event_log(scenario, buses):
+    parties, gap, seed, dispatcher, faults, spec = SERVICES[scenario]
+    cfg = default_service_config(arrivals={"parties": parties, "mean_interarrival_s": gap})
+    local = _run(cfg, seed, dispatcher, faults, spec)
+    zen = _run(cfg, seed, dispatcher, faults, spec, kind="zenoh", buses=buses)
+    assert local.finished and zen.finished
+    assert zen.events == local.events and zen.outcomes() == local.outcomes()
 
 
 @pytest.mark.parametrize("name", sorted(DISPATCHERS))
@@ -236,7 +306,7 @@ def test_dispatcher_contract_checked_at_definition():
                 return None
 
 
-def test_dispatcher_choosing_a_non_candidate_is_an_error():
+def test_dispatcher_choosing_a_non_candidate_is_an_error(buses, bus_kind):
     class Rogue(Dispatcher):
         name = "rogue"
 
@@ -245,7 +315,7 @@ def test_dispatcher_choosing_a_non_candidate_is_an_error():
 
     cfg = ServiceConfig.from_dict(small_service())
     with pytest.raises(SchedulerError, match="dispatcher 'rogue' chose 'nobody', not a candidate"):
-        d = Driver(cfg, Rogue())
+        d = Driver(cfg, buses, bus_kind, Rogue())
         for _ in range(3):
             d.tick()
 
