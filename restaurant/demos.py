@@ -32,7 +32,7 @@ from restaurant.episode import EpisodeResult, run_episode
 from restaurant.errors import RestaurantError
 from restaurant.experts.registry import EXPERTS
 from restaurant.tasks.registry import load as load_task
-from taoda_policy.constants import TASK_NAMES
+from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS
 from taoda_policy.data import DatasetWriter
 
 OBJECT_SLOTS = 3  # handled props in the ground truth (fewer: the last one repeats; none: the base)
@@ -53,8 +53,9 @@ def g1_env_config() -> EnvConfig:
 
 
 def g1_tasks() -> list[str]:
-    """G1 tasks that have an expert, in the policy's task order."""
-    return [t for t in TASK_NAMES if t in EXPERTS]
+    """G1 tasks that have an expert, in the policy's task order: what ``--task all`` means (the
+    transfer study's one-arm modes, ``TRANSFER_TASKS``, are named explicitly when wanted)."""
+    return [t for t in TASK_NAMES if t in EXPERTS and t not in TRANSFER_TASKS]
 
 
 DART_STREAM = 1  # DART demonstrations draw their episode seeds from a stream of their own

@@ -54,8 +54,14 @@ TASK_NAMES: tuple[str, ...] = (
     "hand_to_courier",
     "wipe_table",
     "restock_cups",
+    "desktop_organization_left",
+    "desktop_organization_right",
 )
-"""G1 task names; a task's index here is its task id."""
+"""G1 task names; a task's index here is its task id (new tasks are appended: ids never move)."""
+
+TRANSFER_TASKS: tuple[str, ...] = ("desktop_organization_left", "desktop_organization_right")
+"""One-arm modes of a bimanual task, for the dual-to-single transfer study: evaluated, never in the
+default recipe's demonstrations (``taoda demos --task all`` and ``taoda eval --tasks all`` leave them out)."""
 
 
 def route_to_class(route: tuple[int, int] | list[int]) -> int:

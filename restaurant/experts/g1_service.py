@@ -546,8 +546,11 @@ class DesktopOrganizationExpert(StagedG1Expert):
 
     The bin stands at the service end on the robot's midline; the items stand outboard of it,
     one or two per side. Both arms pick and lift at once, then drop in turn (the hands would
-    meet over the bin), releasing each item DROP_CLEAR above the walls.
+    meet over the bin), releasing each item DROP_CLEAR above the walls. ``ONLY`` names the one
+    arm of a one-arm mode: every item stands on its side and it clears them one after the other.
     """
+
+    ONLY: str | None = None
 
     def setup(self) -> None:
         env, p, rng, v = self.env, self.params, self.rng, self.env.view
@@ -562,9 +565,12 @@ class DesktopOrganizationExpert(StagedG1Expert):
                                                             BIN_AT[1] + rng.uniform(-0.01, 0.01), t.height])),
                    float(pose[2] + rng.uniform(-0.05, 0.05)))
         rng.shuffle(items)
-        sides = {"left": [items[0]], "right": [items[1]]}
-        for n in items[2:]:
-            sides[g1_consts.SIDES[int(rng.integers(2))]].append(n)
+        if self.ONLY is not None:
+            sides = {self.ONLY: items}
+        else:
+            sides = {"left": [items[0]], "right": [items[1]]}
+            for n in items[2:]:
+                sides[g1_consts.SIDES[int(rng.integers(2))]].append(n)
         timing = PickPlaceTiming().scaled(rng, 0.2)
         wall_top = t.height + task_library.BIN_INNER[1]
         first, then = {}, []
@@ -601,6 +607,14 @@ class DesktopOrganizationExpert(StagedG1Expert):
         self.stages = [ArmStage(first), *then]
 
 
+class DesktopOrganizationLeftExpert(DesktopOrganizationExpert):
+    ONLY = "left"
+
+
+class DesktopOrganizationRightExpert(DesktopOrganizationExpert):
+    ONLY = "right"
+
+
 def hold_base(robot: g1_model.G1Robot, data, goal) -> np.ndarray:
     a = robot.hold_action(data)
     a[g1_model.ACTION_BASE] = goal
@@ -613,4 +627,6 @@ EXPERTS: dict[str, type[Expert]] = {
     "hand_to_courier": HandToCourierExpert,
     "take_from_courier": TakeFromCourierExpert,
     "desktop_organization": DesktopOrganizationExpert,
+    "desktop_organization_left": DesktopOrganizationLeftExpert,
+    "desktop_organization_right": DesktopOrganizationRightExpert,
 }

@@ -389,6 +389,40 @@ def desktop_organization() -> TaskSpec:
             "items on its side. Plates (22 cm) do not fit a G1 jaw and are not cleared")
 
 
+SINGLE_ARM_CLEAR_TABLE = 0
+"""The table of the one-arm desktop_organization modes: its two items (cup, bottle) both stand on the
+working arm's side, at the near and the far spot the bimanual expert uses for an arm's second item."""
+
+
+def _desktop_organization_one_arm(side: str) -> TaskSpec:
+    def success(model, data, view, p, s) -> bool:
+        r = _receptacle(view, p)
+        return all(in_container(data, view, n, r, *BIN_INNER) for n in _table_items(view, p))
+
+    return TaskSpec(
+        name=f"desktop_organization_{side}", robot_types=("g1",), arm_mode=side,
+        params=(ParamSpec("table", (SINGLE_ARM_CLEAR_TABLE,), SINGLE_ARM_CLEAR_TABLE, "table to clear"),
+                ParamSpec("receptacle", RECEPTACLES, world_consts.BIN, "where the items go")),
+        time_budget=90.0,
+        instructions=(f"with your {side} hand, clear the table into the {{receptacle}}",
+                      f"use only your {side} arm to put everything on table {{table}} into the {{receptacle}}",
+                      f"with the {side} arm, tidy up the table: everything goes into the {{receptacle}}",
+                      "put the cup and the bottle into the {receptacle}"),
+        success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
+        objects=lambda view, p: [*_table_items(view, p), _receptacle(view, p)],
+        doc=f"desktop_organization with the {side} arm alone: both items of table {SINGLE_ARM_CLEAR_TABLE} "
+            f"(cup, bottle) stand on the {side} side and go into the bin. For the dual-to-single transfer "
+            "study (a policy trained on the bimanual task only); kept out of `taoda demos --task all`")
+
+
+def desktop_organization_left() -> TaskSpec:
+    return _desktop_organization_one_arm("left")
+
+
+def desktop_organization_right() -> TaskSpec:
+    return _desktop_organization_one_arm("right")
+
+
 def _courier_cups(view, p) -> list[str]:
     """The two tea-bar cups a courier brings to the pass counter (loaded by the episode setup)."""
     return started_on(view, world_consts.CUP, world_consts.TEA_BAR)[:2]

@@ -29,6 +29,8 @@ TASKS: dict[str, Callable[[], TaskSpec]] = {
     "black_tea": task_library.black_tea,
     "collaborative_tea": task_library.collaborative_tea,
     "desktop_organization": task_library.desktop_organization,
+    "desktop_organization_left": task_library.desktop_organization_left,  # one-arm modes: the transfer study
+    "desktop_organization_right": task_library.desktop_organization_right,
     "take_from_courier": task_library.take_from_courier,
     "hand_to_courier": task_library.hand_to_courier,
     "wipe_table": task_library.wipe_table,

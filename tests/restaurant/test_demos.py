@@ -51,6 +51,8 @@ def test_record_resume_and_load_back(tmp_path):
 
 def test_every_g1_task_with_an_expert_is_recordable():
     assert {"steamer_delivery_left", "tea_pouring", "wipe_table"} <= set(g1_tasks())
+    # 'all' is the recipe's 13 tasks: the one-arm transfer modes have experts but are only named explicitly
+    assert len(g1_tasks()) == 13 and not set(g1_tasks()) & {"desktop_organization_left", "desktop_organization_right"}
 
 
 def test_bad_requests_are_refused(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.g1 import model as g1_model
 from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.episode import pick_robot, run_episode
 from restaurant.experts import g1_service
@@ -69,6 +70,25 @@ def test_desktop_organization_clears_an_item_per_arm_and_no_plates(env):
         items = task_library._table_items(env.view, {"table": t})
         assert len(items) >= 2, t
         assert all(env.view.props[n].kind != "plate" for n in items), t
+
+
+@pytest.mark.parametrize("side", ("left", "right"))
+def test_one_arm_desktop_organization_is_done_by_that_arm_alone(env, side):
+    """The transfer study's one-arm mode: both items on the working arm's side, the other arm never moves."""
+    task = f"desktop_organization_{side}"
+    assert load(task).arm_mode == side
+    other = "right" if side == "left" else "left"
+    idle, working = [], []
+
+    def on_step(e, robot_id, action, expert, k):
+        idle.append(np.array(action[g1_model.ACTION_ARM[other]]))
+        working.append(np.array(action[g1_model.ACTION_ARM[side]]))
+
+    r = run_episode(env, task, 0, g1_service.EXPERTS[task], on_step=on_step)
+    assert r.success, (r.reason, r.params)
+    assert len(task_library._table_items(env.view, r.params)) == 2
+    assert np.ptp(np.array(idle), axis=0).max() == 0.0  # the other arm's targets never change
+    assert np.ptp(np.array(working), axis=0).max() > 0.5  # while the working arm reaches both items
 
 
 def test_take_from_courier_takes_one_cup_per_hand(env):

@@ -180,7 +180,8 @@ def _s_rack(env, t, p, s):
 SUCCESS = {
     "steamer_delivery_left": _s_steamer, "steamer_delivery_right": _s_steamer, "bottle_grasping": _s_bottle,
     "fruit_grasping": _s_fruit, "tea_pouring": _s_fill, "green_tea": _s_canister, "black_tea": _s_canister,
-    "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "take_from_courier": _s_take,
+    "collaborative_tea": _s_fill, "desktop_organization": _s_desk, "desktop_organization_left": _s_desk,
+    "desktop_organization_right": _s_desk, "take_from_courier": _s_take,
     "hand_to_courier": _s_hand_to_courier, "wipe_table": _s_wipe, "restock_cups": _s_on(world_consts.PASS_COUNTER),
     "guide_party": _s_guide, "deliver_dishes": _s_deliver, "deliver_drinks": _s_deliver,
     "return_dishes": _s_return, "dock_to_charge": _s_dock, "cook_dumplings": _s_cook,
@@ -344,7 +345,8 @@ def test_hand_made_success(fresh, name):
 def test_target_on_the_wrong_table_is_not_success(fresh, name):
     t, p, s = make_success(fresh, name)
     wrong = 3 if p.get("table", 0) != 3 else 0
-    for n in ([t.target(fresh.view, p)] if name != "desktop_organization" else task_library._table_items(fresh.view, p)):
+    for n in ([t.target(fresh.view, p)] if not name.startswith("desktop_organization")
+              else task_library._table_items(fresh.view, p)):
         put(fresh, n, table_top(fresh, wrong) + [0, 0, 0.0005])
     mujoco.mj_forward(fresh.model, fresh.data)
     assert not t.is_success(fresh.model, fresh.data, fresh.view, p, s)
