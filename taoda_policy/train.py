@@ -31,7 +31,7 @@ from safetensors.torch import load_file, save_file
 
 from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
 from taoda_policy.config import TaoDaConfig, load, scheduled_lr
-from taoda_policy.constants import TASK_NAMES, VIEW_KEYS
+from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS, VIEW_KEYS
 from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
@@ -110,9 +110,14 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
             if not show and (step + 1) % LOG_EVERY == 0:  # no bar (--no-progress, a log file): a line now and then
                 print(f"pretrain encoder: step {step + 1}/{config.train.pretrain_steps}, loss {loss:.4f}", flush=True)
 
+        task_ids = np.concatenate(tasks)
+        # A class per task id up to the largest in the data, at least the 13 service tasks: the recipe's
+        # task head (and so the random stream of its initialisation) is the same as before the
+        # transfer study's one-arm tasks were appended to TASK_NAMES.
+        num_tasks = max(len(TASK_NAMES) - len(TRANSFER_TASKS), int(task_ids.max()) + 1)
         return pretrain_encoder(
             model.encoder, np.concatenate(frames), np.concatenate(ids), np.concatenate(masks),
-            np.concatenate(targets) if targets else None, np.concatenate(tasks), len(TASK_NAMES),
+            np.concatenate(targets) if targets else None, task_ids, num_tasks,
             steps=config.train.pretrain_steps, batch_size=config.train.pretrain_batch, lr=config.train.pretrain_lr,
             seed=config.train.seed, weight_decay=config.train.weight_decay, on_step=on_step,
             from_vl=config.model.pretrain_from_vl, lr_schedule=config.train.pretrain_lr_schedule,
