@@ -130,24 +130,45 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
     return {k: torch.cat(v) for k, v in parts.items()}
 
 
-def save_cache(cache: FeatureCache, path: Path, fingerprint: str) -> None:
-    """Write a cache (safetensors) and its fingerprint sidecar (`<path>.json`)."""
+def episode_keys(dataset: DemoDataset, episodes) -> dict[int, str]:
+    """What each episode id of ``dataset`` stands for: its parquet file (resolved) and length.
+
+    A cache row names its episode by id; the same id in another dataset list (more shards,
+    other files) is another episode, so a cache is reused only where these keys match.
+    """
+    return {int(i): f"{dataset.episode_path(int(i)).resolve()}#{dataset.episodes[int(i)].length}" for i in episodes}
+
+
+def save_cache(cache: FeatureCache, path: Path, fingerprint: str, episodes: dict[int, str]) -> None:
+    """Write a cache (safetensors) and its sidecar (`<path>.json`: the encoder fingerprint and the
+    :func:`episode_keys` of the episodes it holds). A symlinked cache (another run's) is replaced, never
+    written through."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     save_file({k: v.contiguous() for k, v in cache.items()}, str(tmp))
     tmp.replace(path)
-    path.with_name(path.name + ".json").write_text(json.dumps({"fingerprint": fingerprint}))
+    side = path.with_name(path.name + ".json")
+    tmp = side.with_name(side.name + ".tmp")
+    tmp.write_text(json.dumps({"fingerprint": fingerprint, "episodes": {str(k): v for k, v in sorted(episodes.items())}}))
+    tmp.replace(side)
 
 
-def load_cache(path: Path, fingerprint: str) -> FeatureCache | None:
-    """Read a cache if it exists and was made by the encoder with `fingerprint`; else None."""
+def load_cache(path: Path, fingerprint: str, episodes: dict[int, str]) -> FeatureCache | None:
+    """The cache at ``path`` restricted to ``episodes`` (id → :func:`episode_keys` key), if it was made by
+    the encoder with ``fingerprint`` and holds every one of them as the same episode; else None (rebuild).
+
+    A cache may hold more episodes than asked for (a study on a subset of a run's data reuses the
+    run's cache); it is never used for episodes it does not hold.
+    """
     side = path.with_name(path.name + ".json")
     if not path.is_file() or not side.is_file():
         return None
     try:
-        if json.loads(side.read_text()).get("fingerprint") != fingerprint:
+        meta = json.loads(side.read_text())
+        held = meta.get("episodes") or {}
+        if meta.get("fingerprint") != fingerprint or any(held.get(str(i)) != key for i, key in episodes.items()):
             return None
-        return load_file(str(path))
+        return select_episodes(load_file(str(path)), set(episodes))
     except Exception:  # a damaged cache is rebuilt, it holds nothing that cannot be recomputed
         return None
 

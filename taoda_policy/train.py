@@ -35,8 +35,8 @@ from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS, VIEW_KEYS
 from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
-from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint, load_cache,
-                                   restate_cache, save_cache, select_episodes)
+from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint,
+                                   episode_keys, load_cache, restate_cache, save_cache, select_episodes)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -310,13 +310,14 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     caches: dict[str, FeatureCache] = {}
     for split, ids in (("train", train_ids), ("held_out", held_ids)):
         path = out / "cache" / f"{split}.safetensors"
-        cache = load_cache(path, fp)
+        keys = episode_keys(ds, ids)
+        cache = load_cache(path, fp, keys)
         if cache is None and ids:
             with _progress(show_progress) as bar:
                 t = bar.add_task(f"cache {split} features", total=len(ids), info="")
                 cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1),
                                             frame_stride=tc.frame_stride)
-            save_cache(cache, path, fp)
+            save_cache(cache, path, fp, keys)
             if not show_progress:
                 print(f"cached {split} features of {len(ids)} episodes", flush=True)
         if cache is not None:

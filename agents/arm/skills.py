@@ -1,16 +1,19 @@
-"""Scripted pick-and-place for the station arm, as a step-wise controller.
+"""Scripted station-arm skills: one runner of TCP moves (:class:`ArmScript`) and what is built on it.
 
 A skill is built once with the task (where the object is, where it goes) and then called
 once per control tick with the arm's observation (``ArmRobot.observe``); it returns the
-arm action (7,) until ``done``. Each motion segment solves IK once at its start (warm-started
-from the previous segment's joint goal, so the arm stays on one IK branch) and then follows a
-minimum-jerk joint trajectory; the physics is never touched.
+arm action (7,) until ``done``. Each move solves IK once at its start (warm-started from the
+previous move's joint goal, so the arm stays on one IK branch) and then follows a minimum-jerk
+joint trajectory; the physics is never touched. :class:`PickPlaceSkill` is the top-down
+pick-and-place as eight moves; the pouring experts write their own moves (side grasps, tips).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import math
+from typing import Callable
 
 import numpy as np
 
@@ -60,15 +63,127 @@ class Phase(enum.Enum):
 
 
 @dataclasses.dataclass(frozen=True)
-class _Segment:
-    phase: Phase
-    tcp_pos: np.ndarray | None   # world target of the TCP [m]; None: hold the arm
-    gripper: float               # command held during the segment, in [0, 1]
-    duration: float | None       # [s]; None: from the joint distance
+class Move:
+    """One segment of an :class:`ArmScript`."""
+
+    target: Callable[[], tuple | list[tuple]] | None
+    """TCP (pos (3,) [m], quat (4,) wxyz), world frame, or a list of them passed through in turn (a
+    path); evaluated when the move starts (so it can aim at what the arm sees then); None holds the joints."""
+    gripper: float
+    """command held during the move, in [0, 1] (0 closed)."""
+    duration: float | None = None
+    """[s]; None: from the joint distance at ``speed``."""
+    speed: float = arm_consts.MAX_JOINT_SPEED
+    """peak joint speed when ``duration`` is None [rad/s]."""
+    until: Callable[[], bool] | None = None
+    """a hold that ends once this holds (``duration`` caps it)."""
+    label: str = ""
+    wrap: bool = False
+    """take the pan and wrist_3 within (-π, π] (a free hand only: they may turn a whole turn)."""
+
+
+class ArmScript:
+    """The station arm's one skill runner: :class:`Move` s in order (``step(obs) -> action (7,)``, ``done``).
+
+    Each move solves IK once at its start (warm-started from the previous move's joint goal, so the
+    arm stays on one IK branch), then follows a minimum-jerk joint trajectory (through the IK
+    waypoints of a path) and holds ``settle`` [s] so the position loops catch up; a hold (no
+    target) keeps the joints for its duration. An unreachable target raises :class:`ControlError`.
+    """
+
+    SETTLE = 0.15  # default hold after each move [s]
+
+    def __init__(self, moves: list[Move], dt: float, ik: ArmIK, settle: float = SETTLE) -> None:
+        if dt <= 0:
+            raise ControlError(f"control period dt must be > 0 s, got {dt}")
+        self.moves, self.dt, self.ik, self.settle = list(moves), float(dt), ik, float(settle)
+        self._i = -1
+        self._t = 0.0
+        self._end = 0.0
+        self._q: np.ndarray | None = None
+        self._interp: JointInterpolator | _PathInterpolator | None = None
+        self.max_ik_error = 0.0  # largest TCP position error of a move's IK [m]
+
+    @property
+    def done(self) -> bool:
+        return self._i >= len(self.moves)
+
+    @property
+    def label(self) -> str:
+        return "done" if self.done else self.moves[max(self._i, 0)].label
+
+    def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Action (7,) float32 for this tick from an ``ArmRobot`` observation."""
+        if self._q is None:  # first tick: start from the measured joints
+            self._q = np.asarray(obs["qpos"], float).copy()
+            self._next(obs)
+        elif not self.done:
+            m = self.moves[self._i]
+            if (m.until is not None and m.until()) or self._t >= self._end:
+                self._next(obs)
+        if self.done:
+            return np.array([*self._q, self.moves[-1].gripper], np.float32)
+        self._t += self.dt
+        q = self._interp(self._t) if self._interp is not None else self._q
+        return np.array([*q, self.moves[self._i].gripper], np.float32)
+
+    def _next(self, obs) -> None:
+        self._i += 1
+        self._t = 0.0
+        if self.done:
+            return
+        m = self.moves[self._i]
+        if m.target is None:
+            self._interp = None
+            self._end = m.duration or 0.0
+            return
+        poses = m.target()
+        if not isinstance(poses, list):
+            poses = [poses]
+        qs, q = [self._q], self._q
+        for pos, quat in poses:
+            res = self.ik.solve(pos, quat, q, np.asarray(obs["base_pos"], float), np.asarray(obs["base_quat"], float))
+            if not res.converged:
+                raise ControlError(f"{m.label}: TCP target {np.round(pos, 3).tolist()} is not reachable "
+                                   f"(IK error {res.position_error * 100:.1f} cm)")
+            self.max_ik_error = max(self.max_ik_error, res.position_error)
+            q = res.q
+            if m.wrap:
+                # The same pose with the pan and wrist_3 a whole turn nearer zero: room to turn either way.
+                q = q.copy()
+                q[[0, 5]] = (q[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
+            qs.append(q)
+        duration = m.duration or move_duration(self._q, q, m.speed)
+        self._interp = JointInterpolator(self._q, q, duration) if len(qs) == 2 else _PathInterpolator(qs, duration)
+        self._end = duration + self.settle
+        self._q = q
+
+
+class _PathInterpolator:
+    """Minimum-jerk timing along a piecewise-linear joint path through IK waypoints (n+1, 6) [rad].
+
+    The waypoints are close together (a TCP path, e.g. a tip that keeps the mouth on its aim),
+    so following them in joint space keeps the tool near the Cartesian path between them.
+    """
+
+    def __init__(self, qs: list[np.ndarray], duration: float) -> None:
+        self.qs = np.asarray(qs, float)
+        seg = np.max(np.abs(np.diff(self.qs, axis=0)), axis=1)
+        self.cum = np.r_[0.0, np.cumsum(seg)] / max(float(seg.sum()), 1e-9)
+        self.duration = float(duration)
+
+    def __call__(self, t: float) -> np.ndarray:
+        s = min(max(t / self.duration, 0.0), 1.0)
+        u = s ** 3 * (10 - 15 * s + 6 * s * s)
+        i = int(np.clip(np.searchsorted(self.cum, u, side="right") - 1, 0, len(self.qs) - 2))
+        w = (u - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-9)
+        return self.qs[i] + (self.qs[i + 1] - self.qs[i]) * min(max(w, 0.0), 1.0)
 
 
 class PickPlaceSkill:
-    """Top-down pick of an upright object at ``pick_pos`` and place at ``place_pos``.
+    """Top-down pick of an upright object at ``pick_pos`` and place at ``place_pos``: eight
+    :class:`Move` s (approach, descend, close, lift, transfer, lower, open, retreat) run by an
+    :class:`ArmScript` with ``config.settle_time``.
 
     Args:
       pick_pos: (3,) world position [m] where the TCP grasps (e.g. the cup's centre).
@@ -84,80 +199,54 @@ class PickPlaceSkill:
                  config: PickPlaceConfig | None = None, ik: ArmIK | None = None) -> None:
         if dt <= 0:
             raise ControlError(f"control period dt must be > 0 s, got {dt}")
-        self.config = cfg = config or PickPlaceConfig()
+        self.config = config or PickPlaceConfig()
         self.dt = float(dt)
         self.pick_pos = np.asarray(pick_pos, float).reshape(3)
         self.place_pos = np.asarray(place_pos, float).reshape(3)
         self.yaw = yaw
         self.ik = ik or ArmIK()
+        self._script: ArmScript | None = None
+
+    def moves(self, base_pos: np.ndarray) -> list[Move]:
+        """The eight moves for an arm based at ``base_pos`` (its mount: the radial yaw faces away from it)."""
+        cfg = self.config
+        yaw = self.yaw
+        if yaw is None:
+            rel = self.pick_pos[:2] - np.asarray(base_pos, float)[:2]
+            yaw = float(np.arctan2(rel[1], rel[0]))
+        quat = top_down_quat(yaw)
         up = np.array([0.0, 0.0, 1.0])
-        place_release = self.place_pos + up * cfg.place_clearance
-        self._segments = [
-            _Segment(Phase.APPROACH, self.pick_pos + up * cfg.approach_height, 1.0, None),
-            _Segment(Phase.DESCEND, self.pick_pos, 1.0, cfg.descend_time),
-            _Segment(Phase.CLOSE, None, 0.0, cfg.grip_time),
-            _Segment(Phase.LIFT, self.pick_pos + up * cfg.lift_height, 0.0, cfg.descend_time),
-            _Segment(Phase.TRANSFER, place_release + up * cfg.lift_height, 0.0, None),
-            _Segment(Phase.LOWER, place_release, 0.0, cfg.descend_time),
-            _Segment(Phase.OPEN, None, 1.0, cfg.grip_time),
-            _Segment(Phase.RETREAT, place_release + up * cfg.approach_height, 1.0,
-                     cfg.descend_time),
-        ]
-        self._index = -1
-        self._t = 0.0
-        self._interp: JointInterpolator | None = None
-        self._q_goal: np.ndarray | None = None
-        self._hold_until = 0.0
-        self.max_ik_error = 0.0   # largest TCP position error of a segment's IK [m]
+        release = self.place_pos + up * cfg.place_clearance
+        hold = cfg.grip_time + cfg.settle_time  # a hold's settle is part of its duration
+
+        def at(p: np.ndarray):
+            return lambda: (p, quat)
+
+        speed = cfg.max_joint_speed
+        return [Move(at(self.pick_pos + up * cfg.approach_height), 1.0, None, speed, label=Phase.APPROACH.value),
+                Move(at(self.pick_pos), 1.0, cfg.descend_time, speed, label=Phase.DESCEND.value),
+                Move(None, 0.0, hold, label=Phase.CLOSE.value),
+                Move(at(self.pick_pos + up * cfg.lift_height), 0.0, cfg.descend_time, speed, label=Phase.LIFT.value),
+                Move(at(release + up * cfg.lift_height), 0.0, None, speed, label=Phase.TRANSFER.value),
+                Move(at(release), 0.0, cfg.descend_time, speed, label=Phase.LOWER.value),
+                Move(None, 1.0, hold, label=Phase.OPEN.value),
+                Move(at(release + up * cfg.approach_height), 1.0, cfg.descend_time, speed, label=Phase.RETREAT.value)]
 
     @property
     def phase(self) -> Phase:
-        return Phase.DONE if self.done else (
-            self._segments[max(self._index, 0)].phase)
+        return Phase.APPROACH if self._script is None else Phase(self._script.label)
 
     @property
     def done(self) -> bool:
-        return self._index >= len(self._segments)
+        return self._script is not None and self._script.done
+
+    @property
+    def max_ik_error(self) -> float:
+        """Largest TCP position error of a segment's IK so far [m]."""
+        return 0.0 if self._script is None else self._script.max_ik_error
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (7,) float32 for this tick from an ``ArmRobot`` observation."""
-        if self._q_goal is None:
-            # First tick: start from the measured joints.
-            self._q_goal = np.asarray(obs["qpos"], float).copy()
-            self._start_next(obs)
-        elif not self.done and self._t >= self._hold_until:
-            self._start_next(obs)
-        if self.done:
-            return np.array([*self._q_goal, self._segments[-1].gripper], np.float32)
-        seg = self._segments[self._index]
-        self._t += self.dt
-        return np.array([*self._interp(self._t), seg.gripper], np.float32)
-
-    def _start_next(self, obs: dict[str, np.ndarray]) -> None:
-        self._index += 1
-        self._t = 0.0
-        if self.done:
-            return
-        seg = self._segments[self._index]
-        q0 = self._q_goal
-        if seg.tcp_pos is None:
-            q1 = q0
-        else:
-            base_pos = np.asarray(obs["base_pos"], float)
-            base_quat = np.asarray(obs["base_quat"], float)
-            yaw = self.yaw
-            if yaw is None:
-                rel = self.pick_pos[:2] - base_pos[:2]
-                yaw = float(np.arctan2(rel[1], rel[0]))
-            res = self.ik.solve(seg.tcp_pos, top_down_quat(yaw), q0, base_pos, base_quat)
-            if not res.converged:
-                raise ControlError(
-                    f"{seg.phase.value}: TCP target {np.round(seg.tcp_pos, 3).tolist()} is not "
-                    f"reachable (IK error {res.position_error * 100:.1f} cm)")
-            self.max_ik_error = max(self.max_ik_error, res.position_error)
-            q1 = res.q
-        duration = seg.duration or move_duration(q0, q1, self.config.max_joint_speed)
-        self._interp = JointInterpolator(q0, q1, duration)
-        self._hold_until = duration + self.config.settle_time
-        self._q_goal = q1
-
+        if self._script is None:
+            self._script = ArmScript(self.moves(obs["base_pos"]), self.dt, self.ik, settle=self.config.settle_time)
+        return self._script.step(obs)

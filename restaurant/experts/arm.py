@@ -10,7 +10,7 @@ only (``agents.arm.skills.PickPlaceSkill``: IK once per segment, minimum-jerk jo
 for COOK_SECONDS.
 
 ``brew_tea`` and ``dispense_drink`` pour: the arm side-grasps the vessel (canister, bottle),
-tips it with its mouth aimed over the pot or cup (:class:`ArmScript` moves; the vessel's pose in
+tips it with its mouth aimed over the pot or cup (``agents.arm.skills.ArmScript`` moves; the vessel's pose in
 the hand is measured when each move starts), holds it tipped until its monitor has counted the
 leaves (``worlds.liquid.LeafModel``) or drink (``BottleStream``) in, and puts it back where it
 stood. The scene has no leaf or liquid particles: what the scorer reads is counted into
@@ -20,15 +20,14 @@ stood. The scene has no leaf or liquid particles: what the scorer reads is count
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import mujoco
 import numpy as np
 
 from agents.arm import constants as arm_consts
-from agents.arm.controller import ArmIK, JointInterpolator, move_duration
-from agents.arm.skills import PickPlaceConfig, PickPlaceSkill
+from agents.arm.controller import ArmIK
+from agents.arm.skills import ArmScript, Move, PickPlaceConfig, PickPlaceSkill
 from agents.ik import IKResult
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from restaurant.tasks import library as task_library
@@ -353,113 +352,6 @@ def _quat_mat(q: np.ndarray) -> np.ndarray:
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, np.asarray(q, float))
     return m.reshape(3, 3)
-
-
-@dataclass(frozen=True)
-class Move:
-    """One segment of an :class:`ArmScript`."""
-
-    target: Callable[[], tuple | list[tuple]] | None  # TCP (pos (3,) [m], quat (4,)) world, or a list of them
-    # passed through in turn (a path), evaluated when the move starts (so it can aim at what the
-    # arm sees then); None holds the joints
-    gripper: float  # command held during the move, in [0, 1] (0 closed)
-    duration: float | None = None  # [s]; None: from the joint distance at ``speed``
-    speed: float = arm_consts.MAX_JOINT_SPEED  # peak joint speed when ``duration`` is None [rad/s]
-    until: Callable[[], bool] | None = None  # a hold that ends once this holds (``duration`` caps it)
-    label: str = ""
-    wrap: bool = False  # take the pan and wrist_3 within (-π, π] (a free hand only: they may turn a whole turn)
-
-
-class ArmScript:
-    """Runs :class:`Move` s in order as a step-wise skill (``step(obs) -> action (7,)``, ``done``).
-
-    Like ``agents.arm.skills.PickPlaceSkill`` (IK once per move, warm-started from the last
-    joint goal; minimum-jerk joint moves; a settle hold after each), for moves in any TCP
-    orientation: side grasps, tipping a vessel to pour.
-    """
-
-    SETTLE = 0.15  # hold after each move so the position loops catch up [s]
-
-    def __init__(self, moves: list[Move], dt: float, ik: ArmIK) -> None:
-        self.moves, self.dt, self.ik = list(moves), float(dt), ik
-        self._i = -1
-        self._t = 0.0
-        self._end = 0.0
-        self._q: np.ndarray | None = None
-        self._interp: JointInterpolator | None = None
-
-    @property
-    def done(self) -> bool:
-        return self._i >= len(self.moves)
-
-    @property
-    def label(self) -> str:
-        return "done" if self.done else self.moves[max(self._i, 0)].label
-
-    def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        if self._q is None:
-            self._q = np.asarray(obs["qpos"], float).copy()
-            self._next(obs)
-        elif not self.done:
-            m = self.moves[self._i]
-            if (m.until is not None and m.until()) or self._t >= self._end:
-                self._next(obs)
-        if self.done:
-            return np.array([*self._q, self.moves[-1].gripper], np.float32)
-        self._t += self.dt
-        q = self._interp(self._t) if self._interp is not None else self._q
-        return np.array([*q, self.moves[self._i].gripper], np.float32)
-
-    def _next(self, obs) -> None:
-        self._i += 1
-        self._t = 0.0
-        if self.done:
-            return
-        m = self.moves[self._i]
-        if m.target is None:
-            self._interp = None
-            self._end = m.duration or 0.0
-            return
-        poses = m.target()
-        if not isinstance(poses, list):
-            poses = [poses]
-        qs, q = [self._q], self._q
-        for pos, quat in poses:
-            res = self.ik.solve(pos, quat, q, np.asarray(obs["base_pos"], float), np.asarray(obs["base_quat"], float))
-            if not res.converged:
-                raise ExpertError(f"{m.label}: TCP target {np.round(pos, 3).tolist()} is not reachable "
-                                  f"(IK error {res.position_error * 100:.1f} cm)")
-            q = res.q
-            if m.wrap:
-                # The same pose with the pan and wrist_3 a whole turn nearer zero: room to turn either way.
-                q = q.copy()
-                q[[0, 5]] = (q[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
-            qs.append(q)
-        duration = m.duration or move_duration(self._q, q, m.speed)
-        self._interp = JointInterpolator(self._q, q, duration) if len(qs) == 2 else _PathInterpolator(qs, duration)
-        self._end = duration + self.SETTLE
-        self._q = q
-
-
-class _PathInterpolator:
-    """Minimum-jerk timing along a piecewise-linear joint path through IK waypoints (n+1, 6) [rad].
-
-    The waypoints are close together (a TCP path, e.g. a tip that keeps the mouth on its aim),
-    so following them in joint space keeps the tool near the Cartesian path between them.
-    """
-
-    def __init__(self, qs: list[np.ndarray], duration: float) -> None:
-        self.qs = np.asarray(qs, float)
-        seg = np.max(np.abs(np.diff(self.qs, axis=0)), axis=1)
-        self.cum = np.r_[0.0, np.cumsum(seg)] / max(float(seg.sum()), 1e-9)
-        self.duration = float(duration)
-
-    def __call__(self, t: float) -> np.ndarray:
-        s = min(max(t / self.duration, 0.0), 1.0)
-        u = s ** 3 * (10 - 15 * s + 6 * s * s)
-        i = int(np.clip(np.searchsorted(self.cum, u, side="right") - 1, 0, len(self.qs) - 2))
-        w = (u - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-9)
-        return self.qs[i] + (self.qs[i + 1] - self.qs[i]) * min(max(w, 0.0), 1.0)
 
 
 class _TipExpert(ArmExpert):

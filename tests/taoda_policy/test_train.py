@@ -123,6 +123,33 @@ def test_encoder_from_a_checkpoint_takes_its_encoder_and_builds_new_caches(tiny_
     assert all(torch.equal(a[k], d[k]) for k in enc)  # same data, seed and config: the same encoder
 
 
+def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp_path):
+    """--encoder-from a run on more data: its cache does not hold the new episodes, so it is rebuilt
+    (it used to be narrowed silently to the episodes both had); on a subset of its data it is reused."""
+    import json
+
+    from taoda_policy.synthetic import write_synthetic_dataset
+
+    first = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    more = write_synthetic_dataset(tmp_path / "more", num_episodes=6, length=20, seed=1)
+    both = f"{tiny_dataset},{more}"
+    train("tiny_test", both, tmp_path / "b", show_progress=False, encoder_from=tmp_path / "a")
+    b_cache = tmp_path / "b/cache/train.safetensors"
+    assert not b_cache.is_symlink()  # rebuilt for this run's episodes, the linked one left as it was
+    held = json.loads((tmp_path / "b/cache/train.safetensors.json").read_text())["episodes"]
+    split = json.loads((tmp_path / "b/split.json").read_text())
+    assert sorted(map(int, held)) == split["train"] and any(i >= 12 for i in split["train"])
+    assert str(more) in " ".join(held.values())
+    a_side = json.loads((tmp_path / "a/cache/train.safetensors.json").read_text())
+    assert all(str(more) not in k for k in a_side["episodes"].values())
+    # A study on the first run's own data with fewer head steps reuses its cache (still a link).
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_steps=2))
+    train(cfg, tiny_dataset, tmp_path / "c", show_progress=False, encoder_from=tmp_path / "a")
+    assert (tmp_path / "c/cache/train.safetensors").is_symlink()
+    assert first.checkpoint.is_dir()
+
+
 def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp_path):
     import pytest
 
