@@ -18,7 +18,8 @@ staged from the task's initial state (objects where the task expects them) with 
 derived from the trial seed and the attempt id. Each tick it runs ``tick_s / control_dt``
 control steps of that episode, driven by its policy (TAO-DA for a G1 unless the scenario
 says ``expert``; the scripted expert for couriers and station arms), publishes its progress
-estimate (TAO-DA's progress head, or the expert's share of its script done) and, when its
+estimate (TAO-DA's progress head, or what the expert measures of its own work: see
+:meth:`ExpertDriver.progress`) and, when its
 motion is done, claims completion with that estimate. When it knows its attempt failed (its
 expert gave up, its episode's time ran out before it was done, the task could not be staged)
 it reports the failure with the reason instead, and the scheduler retries or re-assigns the
@@ -259,19 +260,14 @@ class ExpertDriver:
 
         return load(task)
 
-    TIME_CAP = 0.9  # the time-based part of the estimate never claims completion by itself
-
     def progress(self, ep, budget_s: float) -> float:
-        """The expert's share of its script done, floored by its working time against the task's budget.
-
-        The script share alone moves in steps (a courier's drive is one skill), which the
-        scheduler's stall watchdog would take for a stuck robot; the time floor rises while
-        the robot works and stops at ``TIME_CAP``, so a robot past its budget does look stuck.
-        """
+        """What the expert measures of its own work (``Expert.progress``): skills or stages finished
+        plus the running one's share (path driven, planned move time, time cooked), never the
+        episode's time against the task's budget. ``budget_s`` is unused: a robot past its budget
+        knows only that its time ran out (:func:`known_failure`)."""
         if ep.expert.done:
             return 1.0
-        p = float(getattr(ep.expert, "progress", 0.0) or 0.0)
-        return max(p, min(self.TIME_CAP, ep.sim_time / budget_s if budget_s > 0 else 0.0))
+        return min(max(float(getattr(ep.expert, "progress", 0.0) or 0.0), 0.0), 1.0)
 
     def claim(self, ep, budget_s: float) -> float:
         return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep, budget_s)

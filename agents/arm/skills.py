@@ -112,6 +112,17 @@ class ArmScript:
     def label(self) -> str:
         return "done" if self.done else self.moves[max(self._i, 0)].label
 
+    @property
+    def progress(self) -> float:
+        """Moves finished plus the running one's share of its planned time (its motion and settle, or
+        a hold's cap), over the number of moves, in [0, 1]."""
+        if self.done:
+            return 1.0
+        if self._i < 0:
+            return 0.0
+        part = min(1.0, self._t / self._end) if self._end > 0 else 0.0
+        return (self._i + part) / len(self.moves)
+
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (7,) float32 for this tick from an ``ArmRobot`` observation."""
         if self._q is None:  # first tick: start from the measured joints
@@ -239,6 +250,11 @@ class PickPlaceSkill:
     @property
     def done(self) -> bool:
         return self._script is not None and self._script.done
+
+    @property
+    def progress(self) -> float:
+        """The script's :attr:`ArmScript.progress` (0 before the first tick)."""
+        return 0.0 if self._script is None else self._script.progress
 
     @property
     def max_ik_error(self) -> float:

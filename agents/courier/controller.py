@@ -463,6 +463,15 @@ class PathTracker:
         self._seg = 0
         self._at_goal = False
         self.done = False
+        self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        self.remaining = self.length  # path length still ahead [m], as of the last step
+
+    @property
+    def fraction(self) -> float:
+        """Share of the path behind the robot, in [0, 1] (1 once done)."""
+        if self.done:
+            return 1.0
+        return 0.0 if self.length <= 1e-9 else float(np.clip(1.0 - self.remaining / self.length, 0.0, 1.0))
 
     def _progress(self, xy: np.ndarray) -> tuple[np.ndarray, float]:
         """Lookahead point and remaining path length [m] from the closest point on the path."""
@@ -503,9 +512,11 @@ class PathTracker:
         goal = self.path[-1]
         if not self._at_goal:
             target, remaining = self._progress(xy)
+            self.remaining = min(self.remaining, remaining)
             dist_goal = float(np.linalg.norm(goal - xy))
             if dist_goal < cfg.goal_tolerance or (remaining < cfg.goal_tolerance):
                 self._at_goal = True
+                self.remaining = 0.0
             else:
                 if np.linalg.norm(target - xy) < 1e-6:
                     target = goal

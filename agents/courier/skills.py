@@ -38,6 +38,15 @@ class GoToSkill:
     def done(self) -> bool:
         return self._tracker is not None and self._tracker.done
 
+    PATH_SHARE = 0.9  # of the skill's progress: the path; the final turn and stop the rest
+
+    @property
+    def progress(self) -> float:
+        """Share of the planned path driven (0 before it is planned), then 1 once stopped at the goal."""
+        if self.done:
+            return 1.0
+        return 0.0 if self._tracker is None else self.PATH_SHARE * self._tracker.fraction
+
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (2,) float32 (v [m/s], omega [rad/s])."""
         if self._tracker is None:
@@ -66,6 +75,13 @@ class DockSkill:
     @property
     def phase(self) -> str:
         return "done" if self.done else ("dock" if self.go_to.done else "go_to")
+
+    DRIVE_SHARE = 0.8  # of the skill's progress: the drive to the pre-dock pose; the docking the rest
+
+    @property
+    def progress(self) -> float:
+        """The drive's share of its path, then docking (counted whole once docked), in [0, 1]."""
+        return 1.0 if self.done else self.DRIVE_SHARE * self.go_to.progress
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (2,) float32 (v [m/s], omega [rad/s])."""

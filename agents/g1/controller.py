@@ -142,6 +142,11 @@ class BasePathFollower:
     def done(self) -> bool:
         return self.s >= self.length - 1e-9 and self._yaw_frac() >= 1.0 - 1e-9
 
+    @property
+    def progress(self) -> float:
+        """Share of the path the target has covered, in [0, 1]."""
+        return 1.0 if self.done else self._yaw_frac()
+
     def _yaw_frac(self) -> float:
         if self.length <= 1e-9:
             return 1.0

@@ -269,6 +269,14 @@ class CookDumplings(ArmExpert):
     def done(self) -> bool:
         return self._finished and self.cooked >= task_library.COOK_SECONDS + COOK_WAIT_MARGIN
 
+    MOVE_SHARE = 0.6  # of the progress: putting the steamer on the spot; the cooking wait the rest
+
+    @property
+    def progress(self) -> float:
+        """The pick-and-place's share, then the time cooked so far against the time it waits."""
+        cooked = min(1.0, getattr(self, "cooked", 0.0) / (task_library.COOK_SECONDS + COOK_WAIT_MARGIN))
+        return 1.0 if self.done else self.MOVE_SHARE * super().progress + (1 - self.MOVE_SHARE) * cooked
+
 
 class PlateFruit(ArmExpert):
     """Plate and both fruits at random spots; each fruit onto the plate, either side of its centre."""

@@ -91,12 +91,14 @@ class SkillQueueExpert(Expert):
 
     @property
     def progress(self) -> float:
-        """The expert's own estimate of how far it is: the share of its skills finished [0, 1]."""
+        """The expert's own measure of how far it is, in [0, 1]: skills finished plus the running
+        skill's own share (``skill.progress``: path driven, planned move time), over the skills."""
         if self._finished:
             return 1.0
         if not self._n_skills:
             return 0.0
-        return (self._n_skills - len(self._skills)) / self._n_skills
+        running = float(getattr(self._skills[0], "progress", 0.0)) if self._skills else 0.0
+        return (self._n_skills - len(self._skills) + min(max(running, 0.0), 1.0)) / self._n_skills
 
     def act(self) -> np.ndarray:
         obs = self.robot.observe(self.env.data)

@@ -239,6 +239,13 @@ class GuideParty(CourierExpert):
         # Done once at the table and the guest has sat down (the courier waits for them).
         return self._finished and self.env.data.time >= self.plan.t_seated + 0.1
 
+    DRIVE_SHARE = 0.8  # of the progress: the drive to the table; the guest sitting down the rest
+
+    @property
+    def progress(self) -> float:
+        """The drive's share; the rest once the party it waits for is seated."""
+        return 1.0 if self.done else self.DRIVE_SHARE * super().progress
+
 
 EXPERTS: dict[str, type[Expert]] = {
     "guide_party": GuideParty,

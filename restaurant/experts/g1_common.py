@@ -149,6 +149,8 @@ class StagedG1Expert(Expert):
         self._i = 0
         self._script: ArmScript | None = None
         self._path: list[np.ndarray] | None = None
+        self._drive_length = 0.0  # the running drive's planned path length [m]
+        self._driven = 0.0  # the largest share of it covered so far (the base may sway back a little)
         self._last: np.ndarray | None = None
         self._t = 0.0
         self._settle = 0
@@ -159,7 +161,16 @@ class StagedG1Expert(Expert):
 
     @property
     def progress(self) -> float:
-        return min(1.0, self._i / max(1, len(self.stages)))
+        """Stages finished plus the running one's share (its arm script's planned time, or the drive's
+        distance covered), over the stages, in [0, 1]."""
+        if self._i >= len(self.stages):
+            return 1.0
+        part = 0.0
+        if self._script is not None:
+            part = self._script.progress
+        elif self._path is not None:
+            part = self._driven
+        return (self._i + part) / len(self.stages)
 
     def act(self) -> np.ndarray:
         env, robot, data = self.env, self.robot, self.env.data
@@ -187,11 +198,18 @@ class StagedG1Expert(Expert):
                 start = robot.base_pose(data)
                 pts = plan_path(g1_grid(env), start[:2], np.asarray(stage.goal[:2]))
                 self._path = [np.asarray(p) for p in pts[1:]] or [np.asarray(stage.goal[:2])]
+                self._drive_length = float(np.linalg.norm(np.diff(np.vstack([start[:2], *self._path]), axis=0),
+                                                          axis=1).sum())
+                self._driven = 0.0
             pose = robot.base_pose(data)
             target = self._path[0]
             if len(self._path) > 1 and np.linalg.norm(pose[:2] - target) < 0.15:
                 self._path.pop(0)
                 target = self._path[0]
+            if self._drive_length > 0:
+                left = float(np.linalg.norm(self._path[0] - pose[:2])) + sum(
+                    float(np.linalg.norm(b - a)) for a, b in zip(self._path[:-1], self._path[1:]))
+                self._driven = max(self._driven, min(max(1.0 - left / self._drive_length, 0.0), 1.0))
             a = self._last.copy()
             a[g1_model.ACTION_BASE] = (target[0], target[1], stage.goal[2])
             if stage.lift is not None:

@@ -63,7 +63,14 @@ def _fwd(yaw: float) -> np.ndarray:
 
 
 class _G1Expert(Expert):
-    """Shared setup helpers and a generator-driven ``act`` for the G1 service experts."""
+    """Shared setup helpers and a generator-driven ``act`` for the G1 service experts.
+
+    ``run`` goes through ``PARTS`` parts (an arm script, a base drive); each sets ``self._part`` to
+    what it runs (anything with a ``progress`` in [0, 1]) and counts itself done, which is how the
+    expert measures its own progress.
+    """
+
+    PARTS = 1
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -71,7 +78,21 @@ class _G1Expert(Expert):
         self._gen: Iterator[np.ndarray] | None = None
         self._finished = False
         self._last: np.ndarray | None = None
+        self._parts_done = 0
+        self._part = None
         self.m, self.d, self.view = self.env.model, self.env.data, self.env.view
+
+    @property
+    def progress(self) -> float:
+        """Parts finished plus the running part's own share, over ``PARTS``, in [0, 1]."""
+        if self._finished:
+            return 1.0
+        running = 0.0 if self._part is None else min(max(float(self._part.progress), 0.0), 1.0)
+        return min(1.0, (self._parts_done + running) / self.PARTS)
+
+    def _part_done(self) -> None:
+        self._parts_done += 1
+        self._part = None
 
     # --- setup helpers ------------------------------------------------------------------
     def place_robot(self, pose) -> np.ndarray:
@@ -150,6 +171,7 @@ class _G1Expert(Expert):
                ) -> Iterator[np.ndarray]:
         """Runs arm scripts to their end (the base follows ``base`` targets while they last)."""
         s = ArmScript(self.robot, scripts, self.env.config.control_dt, self.iks)
+        self._part = s
         while not s.done:
             a = s.step(self.d)
             if s.failure:
@@ -160,6 +182,7 @@ class _G1Expert(Expert):
                 if b is not None:
                     a[g1_model.ACTION_BASE] = b
             yield a
+        self._part_done()
 
     def joint_track(self, side: str, points: np.ndarray, rot: np.ndarray, q0: np.ndarray,
                     speed: float) -> tuple[list[Segment], np.ndarray]:
@@ -298,6 +321,8 @@ class RestockCupsExpert(_G1Expert):
     end, where the cup goes down on the acting arm's side.
     """
 
+    PARTS = 3  # carry the cup, drive to the pass, place it
+
     def setup(self) -> None:
         p, v = self.params, self.view
         self.side = side = p["side"]
@@ -359,11 +384,13 @@ class RestockCupsExpert(_G1Expert):
             return
         follow = BasePathFollower(path, float(self.robot.base_pose(self.d)[2]), float(self.goal[2]),
                                   self.env.config.control_dt, speed=float(self.rng.uniform(0.3, 0.45)), accel=0.4)
+        self._part = follow
         hold = self.robot.hold_action(self.d)
         while not follow.done:
             a = hold.copy()
             a[g1_model.ACTION_BASE] = follow.step()
             yield a
+        self._part_done()
         for _ in range(int(self.rng.integers(6, 12))):  # let the base settle on its target
             yield hold_base(self.robot, self.d, self.goal)
         base = self.robot.base_pose(self.d)
