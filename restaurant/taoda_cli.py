@@ -52,6 +52,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     from restaurant.closed_loop import CONDITIONS, Cell, PolicyRunConfig, run_cells
     from restaurant.demos import g1_tasks
     from taoda_policy.checkpoint import load_checkpoint
+    from taoda_policy.constants import TRANSFER_TASKS
 
     checkpoints = [c for c in args.checkpoint.split(",") if c]
     tasks = g1_tasks() if args.tasks == "all" else [t for t in args.tasks.split(",") if t]
@@ -59,9 +60,10 @@ def _closed_loop(args: argparse.Namespace) -> int:
     bad = [c for c in conditions if c not in CONDITIONS]
     if bad:
         raise RestaurantError(f"--conditions: unknown {bad}; expected some of {list(CONDITIONS)}")
-    unknown = [t for t in tasks if t not in g1_tasks()]
+    valid = g1_tasks() + list(TRANSFER_TASKS)  # 'all' is the recipe's tasks; the one-arm modes by name
+    unknown = [t for t in tasks if t not in valid]
     if unknown:
-        raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {g1_tasks()}")
+        raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {valid}")
     if args.workers < 1:
         raise RestaurantError(f"--workers must be >= 1, got {args.workers}")
     configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
@@ -76,7 +78,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
 
     def key(row: dict) -> tuple:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
-                row.get("noise_scale", 1.0), row.get("exec_steps"),
+                row.get("noise_scale", 1.0), row.get("noise", "fresh"), row.get("exec_steps"),
                 tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
@@ -84,8 +86,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         done = {key(r): r for r in json.loads((out / "closed_loop.json").read_text())}
     todo = []
     for i, c in enumerate(cells):
-        k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, c.run.exec_steps,
-             tuple(seeds))
+        k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
+             c.run.exec_steps, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -96,6 +98,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         cfg = configs[c.checkpoint]
         rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
                    "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
+                   "noise": args.noise,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -108,7 +111,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         job = bar.add_task("closed loop", total=len(todo) * len(seeds))
         run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
                   policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r), noise_scale=args.noise_scale,
-                  on_episode=lambda: bar.advance(job))
+                  noise=args.noise, on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
         table.add_column(col)
@@ -159,6 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=1, help="closed loop: episodes in this many processes")
     ev.add_argument("--noise-scale", type=float, default=1.0,
                     help="closed loop: scale of the flow's initial noise (0 = deterministic chunks)")
+    ev.add_argument("--noise", choices=("fresh", "episode"), default="fresh",
+                    help="closed loop: the flow's initial noise drawn anew for every chunk, or once per episode "
+                         "(every chunk of an episode starts from the same draw)")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

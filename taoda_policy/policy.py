@@ -43,24 +43,36 @@ def stack_observation(observation: Mapping[str, np.ndarray], tcp: bool = False) 
     return images, torch.from_numpy(np.stack(arms))[None]
 
 
-class TaoDaPolicy(BasePolicy):
-    """TAO-DA for one G1. seed: seeds the flow-matching noise (reset restarts it)."""
+NOISE_MODES = ("fresh", "episode")
 
-    def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0):
+
+class TaoDaPolicy(BasePolicy):
+    """TAO-DA for one G1. seed: seeds the flow-matching noise (reset restarts it).
+
+    noise: "fresh" draws the flow's initial noise anew for every chunk; "episode" starts every chunk
+    of an episode from the same draw (the chunks then differ only by what the policy sees, not by
+    switching between samples of the action distribution).
+    """
+
+    def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
+                 noise: str = "fresh"):
+        if noise not in NOISE_MODES:
+            raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
         self.model = model.eval()
         self.config = config
         self.seed = seed
         self.noise_scale = noise_scale  # scale of the flow's initial noise (0: deterministic chunks)
+        self.noise = noise
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
-                        noise_scale: float = 1.0) -> "TaoDaPolicy":
+                        noise_scale: float = 1.0, noise: str = "fresh") -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`."""
         from taoda_policy.checkpoint import load_checkpoint
 
         model, config, _ = load_checkpoint(path, expected)
-        return cls(model, config, seed, noise_scale)
+        return cls(model, config, seed, noise_scale, noise)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -91,7 +103,8 @@ class TaoDaPolicy(BasePolicy):
                     raise ObservationError("this checkpoint is a ground-truth ceiling model: the observation needs "
                                            "'ground_truth' (closed-loop evaluation with privileged inputs)")
                 gt = torch.from_numpy(np.asarray(observation["ground_truth"], np.float32))[None]
-            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, self._generator, gt, self.noise_scale)
+            gen = self._generator if self.noise == "fresh" else torch.Generator().manual_seed(self.seed)
+            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, gen, gt, self.noise_scale)
         self._prev_route = route
         self._prev_progress = float(p_hat[0])
         c = chunks[0].numpy().astype(np.float32)

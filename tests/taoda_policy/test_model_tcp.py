@@ -65,6 +65,24 @@ def test_task_space_chunk_from_a_fake_observation(variant, fake_observation):
     assert not np.allclose(chunk.right[:, :3], still.right[:, :3])  # with noise the flow starts elsewhere
 
 
+def test_episode_noise_starts_every_chunk_of_an_episode_from_the_same_draw(fake_observation):
+    """--noise episode: with the untrained (zero) output layers a chunk is its initial noise moved by
+    nothing, so the same observation gives the same chunk every time; fresh noise gives new ones."""
+    cfg = tcp_cfg("dual_tower")
+    model = TaoDaModel(cfg.model)
+    obs = tcp_observation(fake_observation)
+    instr = "pick up the bottle with your right hand"
+    same = TaoDaPolicy(model, cfg, seed=3, noise="episode")
+    a, b = same.act(obs, instr), same.act(obs, instr)
+    np.testing.assert_array_equal(a.right, b.right)
+    fresh = TaoDaPolicy(model, cfg, seed=3)
+    c, d = fresh.act(obs, instr), fresh.act(obs, instr)
+    np.testing.assert_array_equal(a.right, c.right)  # the episode's draw is the fresh stream's first one
+    assert not np.allclose(c.right, d.right)
+    with pytest.raises(ValueError, match="noise must be one of"):
+        TaoDaPolicy(model, cfg, noise="sometimes")
+
+
 def test_a_task_space_checkpoint_needs_the_tcp_poses(fake_observation):
     cfg = tcp_cfg("dual_tower")
     policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg)
