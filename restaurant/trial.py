@@ -260,17 +260,17 @@ class ExpertDriver:
 
         return load(task)
 
-    def progress(self, ep, budget_s: float) -> float:
+    def progress(self, ep) -> float:
         """What the expert measures of its own work (``Expert.progress``): skills or stages finished
         plus the running one's share (path driven, planned move time, time cooked), never the
-        episode's time against the task's budget. ``budget_s`` is unused: a robot past its budget
-        knows only that its time ran out (:func:`known_failure`)."""
+        episode's time against the task's budget (a robot past its budget knows only that its time
+        ran out: :func:`known_failure`)."""
         if ep.expert.done:
             return 1.0
         return min(max(float(getattr(ep.expert, "progress", 0.0) or 0.0), 0.0), 1.0)
 
-    def claim(self, ep, budget_s: float) -> float:
-        return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep, budget_s)
+    def claim(self, ep) -> float:
+        return 1.0 if ep.expert.done and not ep.expert.failure else self.progress(ep)
 
 
 def known_failure(ep, progress: float) -> str | None:
@@ -326,13 +326,13 @@ class PolicyDriver:
         self._raw.seed = seed
 
     @staticmethod
-    def progress(ep, budget_s: float) -> float:
+    def progress(ep) -> float:
         """TAO-DA's progress head on the newest chunk (0 before the first)."""
         routes = getattr(ep.expert, "routes", None)
         return float(routes[-1][2]) if routes else 0.0
 
-    def claim(self, ep, budget_s: float) -> float:
-        return self.progress(ep, budget_s)
+    def claim(self, ep) -> float:
+        return self.progress(ep)
 
 
 # -- the robot side of the protocol, working in MuJoCo --------------------------------------
@@ -493,7 +493,7 @@ class SimRobot:
                     self._log_policy(ts, ep)
             if ended:
                 break
-        self._progress = self.driver.progress(ep, self.job.budget_s)
+        self._progress = self.driver.progress(ep)
         if rec is not None:
             with self.timers.part("recording"):
                 rec.log_progress(t, self.id, self._progress)
@@ -505,7 +505,7 @@ class SimRobot:
             self.xy = (float(self.job.dest[0]), float(self.job.dest[1]))  # a carry task ends at its destination
             known = known_failure(ep, self._progress)
             if known is None:
-                self._claim_p = self.driver.claim(ep, self.job.budget_s)
+                self._claim_p = self.driver.claim(ep)
                 self.mode = "done"
             else:  # the robot knows it did not finish: it says so, and is free for its next job
                 self._failure = known

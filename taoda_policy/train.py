@@ -36,7 +36,7 @@ from taoda_policy.data import DemoDataset, open_dataset
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint,
-                                   episode_keys, load_cache, restate_cache, save_cache, select_episodes)
+                                   episode_keys, load_cache, restate_cache, save_cache)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -322,9 +322,9 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                 print(f"cached {split} features of {len(ids)} episodes", flush=True)
         if cache is not None:
             caches[split] = cache
-    caches["train"] = restate_cache(model, ds, select_episodes(caches["train"], set(train_ids)))
+    caches["train"] = restate_cache(model, ds, caches["train"])  # load_cache / the build hold exactly these ids
     if "held_out" in caches:
-        caches["held_out"] = restate_cache(model, ds, select_episodes(caches["held_out"], set(held_ids)))
+        caches["held_out"] = restate_cache(model, ds, caches["held_out"])
     tr = caches["train"]
     model.set_normalization(tr["state"], tr["chunk"], tr.get("targets"))
 

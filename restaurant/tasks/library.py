@@ -369,11 +369,17 @@ def _table_items(view, p) -> list[str]:
     return [n for k in CLEARED_KINDS for n in started_on(view, k, world_consts.table_body(p["table"]))]
 
 
-def desktop_organization() -> TaskSpec:
-    def success(model, data, view, p, s) -> bool:
-        r = _receptacle(view, p)
-        return all(in_container(data, view, n, r, *BIN_INNER) for n in _table_items(view, p))
+def _table_cleared(model, data, view, p, s) -> bool:
+    """Every cup, fruit and bottle that started on the table lies inside the bussing bin."""
+    r = _receptacle(view, p)
+    return all(in_container(data, view, n, r, *BIN_INNER) for n in _table_items(view, p))
 
+
+def _table_objects(view, p) -> list[str]:
+    return [*_table_items(view, p), _receptacle(view, p)]
+
+
+def desktop_organization() -> TaskSpec:
     return TaskSpec(
         name="desktop_organization", robot_types=("g1",), arm_mode="dual",
         params=(ParamSpec("table", CLEAR_TABLES, CLEAR_TABLES[0], "table to clear"),
@@ -382,8 +388,8 @@ def desktop_organization() -> TaskSpec:
         instructions=("use both arms to clear the table into the {receptacle}",
                       "with both hands, put everything on table {table} into the {receptacle}",
                       "clear table {table}", "tidy up the table: everything goes into the {receptacle}"),
-        success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
-        objects=lambda view, p: [*_table_items(view, p), _receptacle(view, p)],
+        success=_table_cleared, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
+        objects=_table_objects,
         doc="every cup, fruit and bottle that started on the table lies inside the bussing bin (the bin "
             "of table 2, brought to the table's service end by the episode setup); each arm clears the "
             "items on its side. Plates (22 cm) do not fit a G1 jaw and are not cleared")
@@ -395,10 +401,6 @@ working arm's side, at the near and the far spot the bimanual expert uses for an
 
 
 def _desktop_organization_one_arm(side: str) -> TaskSpec:
-    def success(model, data, view, p, s) -> bool:
-        r = _receptacle(view, p)
-        return all(in_container(data, view, n, r, *BIN_INNER) for n in _table_items(view, p))
-
     return TaskSpec(
         name=f"desktop_organization_{side}", robot_types=("g1",), arm_mode=side,
         params=(ParamSpec("table", (SINGLE_ARM_CLEAR_TABLE,), SINGLE_ARM_CLEAR_TABLE, "table to clear"),
@@ -408,8 +410,8 @@ def _desktop_organization_one_arm(side: str) -> TaskSpec:
                       f"use only your {side} arm to put everything on table {{table}} into the {{receptacle}}",
                       f"with the {side} arm, tidy up the table: everything goes into the {{receptacle}}",
                       "put the cup and the bottle into the {receptacle}"),
-        success=success, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
-        objects=lambda view, p: [*_table_items(view, p), _receptacle(view, p)],
+        success=_table_cleared, failures=COMMON, target=lambda view, p: _table_items(view, p)[0],
+        objects=_table_objects,
         doc=f"desktop_organization with the {side} arm alone: both items of table {SINGLE_ARM_CLEAR_TABLE} "
             f"(cup, bottle) stand on the {side} side and go into the bin. For the dual-to-single transfer "
             "study (a policy trained on the bimanual task only); kept out of `taoda demos --task all`")

@@ -64,4 +64,4 @@ def test_the_robot_publishes_the_experts_measure_not_its_time_against_the_budget
         expert = Half()
         sim_time = 1e3  # far past any budget: the old time floor would have said 0.9
 
-    assert ExpertDriver().progress(Ep(), budget_s=10.0) == 0.25
+    assert ExpertDriver().progress(Ep()) == 0.25

@@ -240,8 +240,6 @@ def _run(cfg, seed, dispatcher, faults=None, spec=None, dt=0.5, *, kind="local",
     return s
 
 
-_local_run = _run
-
 SERVICES = {  # the whole-service scenarios of this file: (parties, interarrival, seed, dispatcher, robot faults, bus faults)
     **{f"default_{name}": (6, 60.0, 3, name, None, None) for name in sorted(DISPATCHERS)},
     "busy_earliest_finish": (8, 20.0, 1, "earliest_finish", None, None),
@@ -265,7 +263,7 @@ def test_zenoh_and_the_in_memory_bus_give_the_same_event_log(scenario, buses):
 @pytest.mark.parametrize("name", sorted(DISPATCHERS))
 def test_every_dispatcher_serves_the_default_service_deterministically(name):
     cfg = default_service_config(arrivals={"parties": 6, "mean_interarrival_s": 60.0})
-    a, b = _local_run(cfg, 3, name), _local_run(cfg, 3, name)
+    a, b = _run(cfg, 3, name), _run(cfg, 3, name)
     assert a.finished and a.events == b.events
     outs = a.outcomes()
     assert len({o.task for o in outs}) == len(outs) and all(o.outcome is Outcome.DONE for o in outs)
@@ -274,20 +272,20 @@ def test_every_dispatcher_serves_the_default_service_deterministically(name):
 
 def test_earliest_finish_queues_behind_busy_robots():
     cfg = default_service_config(arrivals={"parties": 8, "mean_interarrival_s": 20.0})
-    s = _local_run(cfg, 1, "earliest_finish")
+    s = _run(cfg, 1, "earliest_finish")
     assert s.finished and kinds(s.events, "queued")
 
 
 def test_duplicates_and_reordering_change_nothing_but_the_counters():
     cfg = default_service_config(arrivals={"parties": 3, "mean_interarrival_s": 60.0})
-    s = _local_run(cfg, 2, "nearest_idle", spec=FaultSpec(duplicate=0.5, reorder=1.0))
+    s = _run(cfg, 2, "nearest_idle", spec=FaultSpec(duplicate=0.5, reorder=1.0))
     assert s.finished and all(o.outcome is Outcome.DONE for o in s.outcomes())
     assert s.stats["duplicates"] > 100
 
 
 def test_default_service_lost_g1_keeps_serving_with_the_other():
     cfg = default_service_config(arrivals={"parties": 4, "mean_interarrival_s": 60.0})
-    s = _local_run(cfg, 0, "nearest_idle", faults={"g1_1": StandInFault("die", at_progress=0.5)})
+    s = _run(cfg, 0, "nearest_idle", faults={"g1_1": StandInFault("die", at_progress=0.5)})
     assert [e.robot for e in kinds(s.events, "robot_lost")] == ["g1_1"]
     assert s.finished and all(o.outcome is Outcome.DONE for o in s.outcomes())
 
@@ -327,7 +325,7 @@ def test_standin_durations_cover_every_task():
 
 def test_the_task_graph_holds_every_party_task_with_its_dependencies():
     cfg = default_service_config(arrivals={"parties": 3, "mean_interarrival_s": 60.0})
-    s = _local_run(cfg, 0, "nearest_idle")
+    s = _run(cfg, 0, "nearest_idle")
     graph = s.task_graph()
     menu = {o.name: o for o in cfg.menu}
     assert {g.party for g in graph} == {0, 1, 2}

@@ -130,7 +130,7 @@ def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp
 
     from taoda_policy.synthetic import write_synthetic_dataset
 
-    first = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
     more = write_synthetic_dataset(tmp_path / "more", num_episodes=6, length=20, seed=1)
     both = f"{tiny_dataset},{more}"
     train("tiny_test", both, tmp_path / "b", show_progress=False, encoder_from=tmp_path / "a")
@@ -147,7 +147,6 @@ def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_steps=2))
     train(cfg, tiny_dataset, tmp_path / "c", show_progress=False, encoder_from=tmp_path / "a")
     assert (tmp_path / "c/cache/train.safetensors").is_symlink()
-    assert first.checkpoint.is_dir()
 
 
 def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp_path):
