@@ -79,7 +79,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     def key(row: dict) -> tuple:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
                 row.get("noise_scale", 1.0), row.get("noise", "fresh"), row.get("exec_steps"),
-                tuple(o["seed"] for o in row.get("episodes_detail", [])))
+                row.get("progress_cap", False), tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
     if args.resume and (out / "closed_loop.json").is_file():  # cells measured before are kept, not rerun
@@ -87,7 +87,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     todo = []
     for i, c in enumerate(cells):
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
-             c.run.exec_steps, tuple(seeds))
+             c.run.exec_steps, not args.no_progress_cap, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -98,7 +98,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         cfg = configs[c.checkpoint]
         rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
                    "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
-                   "noise": args.noise,
+                   "noise": args.noise, "progress_cap": not args.no_progress_cap,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -111,7 +111,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         job = bar.add_task("closed loop", total=len(todo) * len(seeds))
         run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
                   policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r), noise_scale=args.noise_scale,
-                  noise=args.noise, on_episode=lambda: bar.advance(job))
+                  noise=args.noise, progress_cap=not args.no_progress_cap, on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
         table.add_column(col)
@@ -165,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--noise", choices=("fresh", "episode"), default="fresh",
                     help="closed loop: the flow's initial noise drawn anew for every chunk, or once per episode "
                          "(every chunk of an episode starts from the same draw)")
+    ev.add_argument("--no-progress-cap", action="store_true",
+                    help="closed loop: publish the progress head's raw estimate (no cap on its rise per step)")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

@@ -538,8 +538,6 @@ class SimRobot:
 # -- one trial ----------------------------------------------------------------------------
 def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: str = ""):
     if entry.type == "g1" and entry.policy != EXPERT:
-        from taoda_policy.policy import TaoDaPolicy
-
         loaded = load_policy(entry.policy, scenario.source)
         if isinstance(loaded, ServedPolicy):  # its own instance on the server, named by trial and robot
             policy = loaded.client(f"{client}/{entry.id}")
@@ -550,7 +548,7 @@ def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: s
                 raise TrialError(f"policy {entry.policy!r}: {loaded.__name__}() failed: "
                                  f"{type(err).__name__}: {err}") from None
         else:  # one TAO-DA per robot (its own held route, progress and noise), the weights shared
-            policy = TaoDaPolicy(loaded.model, loaded.config)
+            policy = loaded.spawn()
         return PolicyDriver(policy, scenario.latency(entry.id), timers, scenario.service.handoff.tau_done)
     return ExpertDriver()
 

@@ -65,7 +65,7 @@ def _serve(args: argparse.Namespace) -> int:
         base = TaoDaPolicy.from_checkpoint(args.checkpoint)
 
         def factory():  # one instance per client (robot), the weights shared
-            return TaoDaPolicy(base.model, base.config)
+            return base.spawn()
     else:
         from taoda_policy.client import load_policy_class
 

@@ -101,6 +101,17 @@ def progress_labels(length: int) -> np.ndarray:
     return (np.arange(length, dtype=np.float32) / np.float32(length - 1)).astype(np.float32)
 
 
+def progress_rate(lengths: list[int]) -> float:
+    """The fastest rise of :func:`progress_labels` over episodes of these lengths, per step:
+    1 / (T_min − 1). The policy's published progress rises no faster (``TaoDaPolicy``)."""
+    if not lengths:
+        raise DatasetError("no episodes to take a progress rate from")
+    shortest = min(lengths)
+    if shortest < 2:
+        raise DatasetError(f"an episode needs at least 2 steps; got {shortest}")
+    return 1.0 / (shortest - 1)
+
+
 @dataclass(frozen=True)
 class EpisodeMeta:
     """One line of meta/episodes.jsonl."""

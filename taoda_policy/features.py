@@ -153,24 +153,60 @@ def save_cache(cache: FeatureCache, path: Path, fingerprint: str, episodes: dict
     tmp.replace(side)
 
 
-def load_cache(path: Path, fingerprint: str, episodes: dict[int, str]) -> FeatureCache | None:
-    """The cache at ``path`` restricted to ``episodes`` (id → :func:`episode_keys` key), if it was made by
-    the encoder with ``fingerprint`` and holds every one of them as the same episode; else None (rebuild).
+def load_cache(paths: Path | list[Path], fingerprint: str,
+               episodes: dict[int, str]) -> tuple[FeatureCache | None, list[int]]:
+    """The rows of ``episodes`` (id → :func:`episode_keys` key) that the caches at ``paths`` hold →
+    (those rows in (episode, frame) order, or None if none; the ids no cache holds, to be built).
 
-    A cache may hold more episodes than asked for (a study on a subset of a run's data reuses the
-    run's cache); it is never used for episodes it does not hold.
+    A cache serves an episode only if it was made by the encoder with ``fingerprint`` and holds that
+    id as the same episode (a study on a subset of a run's data reuses the run's cache; a run on
+    more data builds only the new episodes). A damaged cache serves nothing: its rows can be rebuilt.
+    Rows are built per episode (``build_feature_cache`` batches within an episode), so a cache merged
+    from others equals one built anew.
     """
+    wanted = dict(episodes)
+    parts: list[FeatureCache] = []
+    for path in [paths] if isinstance(paths, Path) else paths:
+        side = path.with_name(path.name + ".json")
+        if not wanted or not path.is_file() or not side.is_file():
+            continue
+        try:
+            meta = json.loads(side.read_text())
+            held = meta.get("episodes") or {}
+            if meta.get("fingerprint") != fingerprint:
+                continue
+            here = {i for i, key in wanted.items() if held.get(str(i)) == key}
+            if here:
+                parts.append(select_episodes(load_file(str(path)), here))
+                wanted = {i: k for i, k in wanted.items() if i not in here}
+        except Exception:  # noqa: BLE001 - a damaged cache holds nothing that cannot be recomputed
+            continue
+    return merge_caches(parts), sorted(wanted)
+
+
+def cache_holds(path: Path, fingerprint: str, episodes: dict[int, str]) -> bool:
+    """Whether the cache at ``path`` alone serves every one of ``episodes`` (see :func:`load_cache`)."""
     side = path.with_name(path.name + ".json")
-    if not path.is_file() or not side.is_file():
-        return None
     try:
         meta = json.loads(side.read_text())
-        held = meta.get("episodes") or {}
-        if meta.get("fingerprint") != fingerprint or any(held.get(str(i)) != key for i, key in episodes.items()):
-            return None
-        return select_episodes(load_file(str(path)), set(episodes))
-    except Exception:  # a damaged cache is rebuilt, it holds nothing that cannot be recomputed
+    except (OSError, ValueError):
+        return False
+    held = meta.get("episodes") or {}
+    return (path.is_file() and meta.get("fingerprint") == fingerprint
+            and all(held.get(str(i)) == key for i, key in episodes.items()))
+
+
+def merge_caches(parts: list[FeatureCache]) -> FeatureCache | None:
+    """One cache of ``parts`` (disjoint episodes), rows in (episode, frame) order; None if no parts."""
+    parts = [c for c in parts if c is not None and c["episode"].numel()]
+    if not parts:
         return None
+    merged = parts[0] if len(parts) == 1 else {k: torch.cat([c[k] for c in parts]) for k in parts[0]}
+    order = np.lexsort((merged["frame"].numpy(), merged["episode"].numpy()))
+    if np.array_equal(order, np.arange(len(order))):
+        return merged
+    idx = torch.from_numpy(order)
+    return {k: v[idx] for k, v in merged.items()}
 
 
 def batch_from_cache(cache: FeatureCache, idx: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -9,6 +9,13 @@ Per call of `act(observation, instruction)`:
    progress predicted with the previous chunk;
 3. Ẽ_VL(r̂_t) with the inactive wrist view masked; the DAE samples the chunk; the
    inactive arm holds its current state; the progress head gives p̂_t.
+4. The published progress rises at most ``progress_rate`` per control step since the previous
+   chunk (``exec_steps`` steps): p_t = min(p̂_t, p_{t−1} + progress_rate · exec_steps), p_0 = 0.
+   ``progress_rate`` is the fastest rise the training demonstrations show, 1 / (T_min − 1) for
+   their shortest episode of T_min steps (labels are t / (T − 1)); training stores it in the
+   checkpoint. A single frame can look like the end of its task (at the start of wiping or
+   pouring the arms rest where they end), and the head's estimate for it may be near 1; the
+   policy's own history says it cannot be done yet. It may fall freely.
 """
 
 from __future__ import annotations
@@ -55,24 +62,35 @@ class TaoDaPolicy(BasePolicy):
     """
 
     def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
-                 noise: str = "fresh"):
+                 noise: str = "fresh", progress_rate: float = 0.0):
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
+        if not (isinstance(progress_rate, (int, float)) and 0.0 <= progress_rate <= 1.0):
+            raise ValueError(f"progress_rate must be in [0, 1] per control step (0: no cap), got {progress_rate!r}")
         self.model = model.eval()
         self.config = config
         self.seed = seed
         self.noise_scale = noise_scale  # scale of the flow's initial noise (0: deterministic chunks)
         self.noise = noise
+        self.progress_rate = float(progress_rate)  # max rise of the published progress per control step (0: none)
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
-                        noise_scale: float = 1.0, noise: str = "fresh") -> "TaoDaPolicy":
-        """Load a checkpoint written by `save_checkpoint` / `train`."""
+                        noise_scale: float = 1.0, noise: str = "fresh",
+                        progress_cap: bool = True) -> "TaoDaPolicy":
+        """Load a checkpoint written by `save_checkpoint` / `train`. progress_cap: apply the
+        checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints)."""
         from taoda_policy.checkpoint import load_checkpoint
 
-        model, config, _ = load_checkpoint(path, expected)
-        return cls(model, config, seed, noise_scale, noise)
+        model, config, extra = load_checkpoint(path, expected)
+        rate = float(extra.get("progress_rate", 0.0)) if progress_cap else 0.0
+        return cls(model, config, seed, noise_scale, noise, rate)
+
+    def spawn(self) -> "TaoDaPolicy":
+        """A policy of its own (route, progress and noise state) sharing these weights and settings:
+        one per robot."""
+        return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -105,8 +123,11 @@ class TaoDaPolicy(BasePolicy):
                 gt = torch.from_numpy(np.asarray(observation["ground_truth"], np.float32))[None]
             gen = self._generator if self.noise == "fresh" else torch.Generator().manual_seed(self.seed)
             chunks, p_hat = self.model.generate(er, vr, e, v, state, r, gen, gt, self.noise_scale)
+        progress = float(p_hat[0])
+        if self.progress_rate > 0.0:
+            progress = min(progress, self._prev_progress + self.progress_rate * self.model.cfg.exec_steps)
         self._prev_route = route
-        self._prev_progress = float(p_hat[0])
+        self._prev_progress = progress
         c = chunks[0].numpy().astype(np.float32)
-        return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=float(p_hat[0]),
+        return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=progress,
                            space=self.model.cfg.action_space)

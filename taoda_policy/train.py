@@ -32,11 +32,12 @@ from safetensors.torch import load_file, save_file
 from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
 from taoda_policy.config import TaoDaConfig, load, scheduled_lr
 from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS, VIEW_KEYS
-from taoda_policy.data import DemoDataset, open_dataset
+from taoda_policy.data import DemoDataset, open_dataset, progress_rate
 from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint,
-                                   episode_keys, load_cache, restate_cache, save_cache)
+                                   cache_holds, episode_keys, load_cache, merge_caches, restate_cache,
+                                   save_cache)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -258,8 +259,8 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     config: a registry name or a `TaoDaConfig`; stop_after: stop the heads stage after
     this many steps *in this call* (the run stays resumable); show_progress: rich bars;
     encoder_from: another run's folder whose frozen encoder and feature caches this run reuses
-    (head-only studies: same data, same split; the cache rows are then selected by this
-    config's tasks and episodes_per_task), or an encoder file / checkpoint folder whose encoder
+    (head-only studies: the cache rows are selected by this run's split, tasks and
+    episodes_per_task; on more data only the episodes its caches lack are encoded), or an encoder file / checkpoint folder whose encoder
     this run takes (frozen; the caches are built for this run's data); encoder_only: stop once
     the pretrained encoder is saved (`out/encoder.safetensors`: a recipe may pretrain on a subset
     of the data and train the heads on all of it).
@@ -308,18 +309,22 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
 
     fp = encoder_fingerprint(model)
     caches: dict[str, FeatureCache] = {}
+    sources = [out / "cache" / f"{split}.safetensors" for split in ("train", "held_out")]
     for split, ids in (("train", train_ids), ("held_out", held_ids)):
         path = out / "cache" / f"{split}.safetensors"
         keys = episode_keys(ds, ids)
-        cache = load_cache(path, fp, keys)
-        if cache is None and ids:
+        cache, missing = load_cache(sources, fp, keys)  # either split's cache may hold an episode (a new split)
+        if missing:
             with _progress(show_progress) as bar:
-                t = bar.add_task(f"cache {split} features", total=len(ids), info="")
-                cache = build_feature_cache(model, ds, ids, on_episode=lambda _: bar.update(t, advance=1),
+                t = bar.add_task(f"cache {split} features", total=len(missing), info="")
+                built = build_feature_cache(model, ds, missing, on_episode=lambda _: bar.update(t, advance=1),
                                             frame_stride=tc.frame_stride)
+            cache = merge_caches([cache, built])
+        if missing or (cache is not None and not cache_holds(path, fp, keys)):
             save_cache(cache, path, fp, keys)
             if not show_progress:
-                print(f"cached {split} features of {len(ids)} episodes", flush=True)
+                print(f"cached {split} features of {len(missing)} episodes ({len(ids) - len(missing)} reused)",
+                      flush=True)
         if cache is not None:
             caches[split] = cache
     caches["train"] = restate_cache(model, ds, caches["train"])  # load_cache / the build hold exactly these ids
@@ -360,6 +365,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     elapsed = time.perf_counter() - t0
     sps = (step - s0) * tc.head_batch / elapsed if step > s0 else 0.0
     if step >= tc.head_steps:
-        save_checkpoint(model, cfg, out / "checkpoint", extra={"step": step, "history": history,
+        rate = progress_rate([ds.episodes[i].length for i in train_ids])
+        save_checkpoint(model, cfg, out / "checkpoint", extra={"step": step, "history": history, "progress_rate": rate,
                                                                "samples_per_s": sps, "split": {"held_out": held_ids}})
     return TrainResult(out / "checkpoint", step, sps, history)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from taoda_policy.data import DatasetWriter, DemoDataset, progress_labels
+from taoda_policy.data import DatasetWriter, DemoDataset, progress_labels, progress_rate
 from taoda_policy.errors import DatasetError, PolicyError
 from taoda_policy.synthetic import synthetic_episode
 
@@ -67,6 +67,15 @@ def test_progress_labels():
     np.testing.assert_allclose(progress_labels(5), [0, 0.25, 0.5, 0.75, 1.0])
     with pytest.raises(DatasetError):
         progress_labels(1)
+
+
+def test_progress_rate_is_the_steepest_label_slope():
+    # the labels of the shortest episode rise fastest: 1 / (T_min - 1) per step
+    assert progress_rate([5, 9, 3]) == pytest.approx(np.diff(progress_labels(3)).max()) == 0.5
+    with pytest.raises(DatasetError, match="no episodes"):
+        progress_rate([])
+    with pytest.raises(DatasetError, match="at least 2 steps"):
+        progress_rate([1, 10])
 
 
 def test_corrupt_and_mismatched_files(tmp_path):

@@ -156,3 +156,33 @@ def test_overrides_name_the_run_and_refuse_unknown_fields():
                               "did you mean 'episodes_per_task'?")
     with pytest.raises(ConfigError, match="expected model.FIELD=VALUE"):
         with_overrides(load("dual_tower_tcp"), ["episodes_per_task=5"])
+
+
+def test_published_progress_rises_no_faster_than_the_demonstrations_did(fake_observation):
+    """A frame that looks finished (the head says ~1) cannot end an episode that just began: the
+    published progress climbs at most progress_rate per control step; without the cap it is the raw
+    estimate, and a lower raw estimate passes through unchanged."""
+    cfg = tcp_cfg("dual_tower")
+    model = TaoDaModel(cfg.model)
+    with torch.no_grad():
+        model.progress.out[-1].bias.fill_(8.0)  # the head says "done" for everything: sigmoid(8) = 0.9997
+    obs, instr = tcp_observation(fake_observation), "pick up the bottle with your right hand"
+    raw = TaoDaPolicy(model, cfg, seed=1)
+    assert raw.act(obs, instr).progress > 0.999
+    rate = 1.0 / 83  # the shipped checkpoint's: its shortest demonstration has 84 steps
+    capped = TaoDaPolicy(model, cfg, seed=1, progress_rate=rate)
+    per_chunk = rate * cfg.model.exec_steps
+    got = [capped.act(obs, instr).progress for _ in range(12)]
+    np.testing.assert_allclose(got[:10], per_chunk * np.arange(1, 11), rtol=1e-6)
+    assert got[10] > 0.999 and got[11] > 0.999  # the cap has risen above the estimate: it passes as it is
+    capped.reset()  # a new episode starts from nothing again
+    assert capped.act(obs, instr).progress == pytest.approx(per_chunk)
+    spawned = capped.spawn()  # a robot's own copy: the same weights and settings, its own state
+    assert spawned.model is model and spawned.progress_rate == rate
+    assert spawned.act(obs, instr).progress == pytest.approx(per_chunk)
+    with torch.no_grad():
+        model.progress.out[-1].bias.fill_(-8.0)  # a low estimate is published as it is
+    low = TaoDaPolicy(model, cfg, seed=1, progress_rate=rate).act(obs, instr).progress
+    assert low == pytest.approx(TaoDaPolicy(model, cfg, seed=1).act(obs, instr).progress) and low < per_chunk
+    with pytest.raises(ValueError, match="progress_rate must be in"):
+        TaoDaPolicy(model, cfg, progress_rate=-0.1)

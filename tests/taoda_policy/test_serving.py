@@ -103,7 +103,7 @@ def test_served_tao_da_gives_the_in_process_chunks_bit_for_bit():
     torch.set_num_threads(1)
     local = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
     port = _port()
-    with PolicyServer(lambda: TaoDaPolicy(local.model, local.config), listen=(f"tcp/127.0.0.1:{port}",)):
+    with PolicyServer(local.spawn, listen=(f"tcp/127.0.0.1:{port}",)):
         remote = RemotePolicy(f"tcp/127.0.0.1:{port}", client="g1_0", timeout_s=30)
         assert remote.exec_steps == local.model.cfg.exec_steps and remote.info.space == "tcp"
         for policy in (local, remote):

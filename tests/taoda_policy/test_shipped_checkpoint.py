@@ -48,8 +48,14 @@ def test_task_space_checkpoint_on_a_rendered_episode(steamer_episode):
     # the first chunk starts near the left hand (TCP position, torso frame [m]); the right arm holds
     assert np.linalg.norm(chunk.left[0, :3] - ep.tcp_state["left"][first][:3]) < 0.05
     np.testing.assert_allclose(chunk.right[:, :9], np.repeat(ep.tcp_state["right"][first][None], 16, 0), atol=1e-5)
+    # the head reads the last frame as (nearly) done; published on an episode's first chunk it is capped
+    # at what the fastest demonstration could have done in one chunk
+    raw = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, progress_cap=False)
+    assert raw.act(_observation(ep, last), ep.meta.instruction).progress > 0.7
     policy.reset()
-    assert policy.act(_observation(ep, last), ep.meta.instruction).progress > 0.7
+    assert policy.act(_observation(ep, last), ep.meta.instruction).progress == pytest.approx(
+        policy.progress_rate * policy.model.cfg.exec_steps)
+    assert 0.005 < policy.progress_rate < 0.05  # 1 / (T_min - 1): the shortest demonstrations run 20-200 steps
 
 
 def test_joint_space_checkpoint_acts():

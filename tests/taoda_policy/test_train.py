@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
+import pytest
 import torch
 
+from taoda_policy.checkpoint import load_checkpoint
 from taoda_policy.config import LR_FLOOR, load
 from taoda_policy.data import DemoDataset
 from taoda_policy.features import batch_from_cache, build_feature_cache
 from taoda_policy.model import TaoDaModel
+from taoda_policy.policy import TaoDaPolicy
 from taoda_policy.train import head_lr, head_step, make_optimizer, train
 
 
@@ -87,6 +91,12 @@ def test_train_on_a_task_subset(tiny_dataset, tmp_path):
     train(cfg, tiny_dataset, tmp_path, show_progress=False)
     split = json.loads((tmp_path / "split.json").read_text())
     assert split["train"] and all(ds.episodes[i].task == task for i in split["train"] + split["held_out"])
+    # the checkpoint carries the fastest progress rise of the episodes it was trained on
+    _, _, extra = load_checkpoint(tmp_path / "checkpoint")
+    shortest = min(ds.episodes[i].length for i in split["train"])
+    assert extra["progress_rate"] == pytest.approx(1.0 / (shortest - 1))
+    assert TaoDaPolicy.from_checkpoint(tmp_path / "checkpoint").progress_rate == extra["progress_rate"]
+    assert TaoDaPolicy.from_checkpoint(tmp_path / "checkpoint", progress_cap=False).progress_rate == 0.0
 
 
 def test_aux_batch_trains_router_and_progress_on_the_first_samples(tiny_dataset):
@@ -123,19 +133,33 @@ def test_encoder_from_a_checkpoint_takes_its_encoder_and_builds_new_caches(tiny_
     assert all(torch.equal(a[k], d[k]) for k in enc)  # same data, seed and config: the same encoder
 
 
-def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp_path):
-    """--encoder-from a run on more data: its cache does not hold the new episodes, so it is rebuilt
-    (it used to be narrowed silently to the episodes both had); on a subset of its data it is reused."""
+def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp_path, capsys):
+    """--encoder-from a run on more data: its cache does not hold the new episodes, so only those are
+    built (it used to be narrowed silently to the episodes both had), and the merged cache equals one
+    built anew; on a subset of its data it is reused."""
     import json
 
+    from safetensors.torch import load_file
+
+    from taoda_policy.data import open_dataset
     from taoda_policy.synthetic import write_synthetic_dataset
 
     train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
     more = write_synthetic_dataset(tmp_path / "more", num_episodes=6, length=20, seed=1)
     both = f"{tiny_dataset},{more}"
+    capsys.readouterr()
     train("tiny_test", both, tmp_path / "b", show_progress=False, encoder_from=tmp_path / "a")
     b_cache = tmp_path / "b/cache/train.safetensors"
-    assert not b_cache.is_symlink()  # rebuilt for this run's episodes, the linked one left as it was
+    assert not b_cache.is_symlink()  # written for this run's episodes, the linked one left as it was
+    log = capsys.readouterr().out.splitlines()
+    built, reused = map(int, re.match(r"cached train features of (\d+) episodes \((\d+) reused\)", log[0]).groups())
+    assert built >= 1 and reused >= 1  # only what the linked caches lack is encoded
+    model = TaoDaModel(load("tiny_test").model)
+    model.encoder.load_state_dict(load_file(str(tmp_path / "a/encoder.safetensors")))
+    fresh = build_feature_cache(model, open_dataset(both), json.loads((tmp_path / "b/split.json").read_text())["train"],
+                                frame_stride=load("tiny_test").train.frame_stride)
+    merged = load_file(str(b_cache))
+    assert fresh.keys() == merged.keys() and all(torch.equal(fresh[k], merged[k]) for k in fresh)
     held = json.loads((tmp_path / "b/cache/train.safetensors.json").read_text())["episodes"]
     split = json.loads((tmp_path / "b/split.json").read_text())
     assert sorted(map(int, held)) == split["train"] and any(i >= 12 for i in split["train"])
