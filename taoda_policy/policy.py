@@ -10,7 +10,8 @@ Per call of `act(observation, instruction)`:
 3. Ẽ_VL(r̂_t) with the inactive wrist view masked; the DAE samples the chunk; the
    inactive arm holds its current state; the progress head gives p̂_t.
 4. The published progress rises at most ``progress_rate`` per control step since the previous
-   chunk (``exec_steps`` steps): p_t = min(p̂_t, p_{t−1} + progress_rate · exec_steps), p_0 = 0.
+   chunk (``exec_steps`` steps, the policy's call period: the config's unless the runner executes
+   chunks otherwise): p_t = min(p̂_t, p_{t−1} + progress_rate · exec_steps), p_0 = 0.
    ``progress_rate`` is the fastest rise the training demonstrations show, 1 / (T_min − 1) for
    their shortest episode of T_min steps (labels are t / (T − 1)); training stores it in the
    checkpoint. A single frame can look like the end of its task (at the start of wiping or
@@ -62,7 +63,7 @@ class TaoDaPolicy(BasePolicy):
     """
 
     def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
-                 noise: str = "fresh", progress_rate: float = 0.0):
+                 noise: str = "fresh", progress_rate: float = 0.0, exec_steps: int | None = None):
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
         if not (isinstance(progress_rate, (int, float)) and 0.0 <= progress_rate <= 1.0):
@@ -73,6 +74,10 @@ class TaoDaPolicy(BasePolicy):
         self.noise_scale = noise_scale  # scale of the flow's initial noise (0: deterministic chunks)
         self.noise = noise
         self.progress_rate = float(progress_rate)  # max rise of the published progress per control step (0: none)
+        steps = model.cfg.exec_steps if exec_steps is None else exec_steps
+        if not (isinstance(steps, int) and 1 <= steps <= model.cfg.horizon):
+            raise ValueError(f"exec_steps must be an int in [1, {model.cfg.horizon}], got {exec_steps!r}")
+        self.exec_steps = steps  # control steps between calls (runners read it: client.policy_exec_steps)
         self.reset()
 
     @classmethod
@@ -90,7 +95,8 @@ class TaoDaPolicy(BasePolicy):
     def spawn(self) -> "TaoDaPolicy":
         """A policy of its own (route, progress and noise state) sharing these weights and settings:
         one per robot."""
-        return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate)
+        return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate,
+                           self.exec_steps)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -125,7 +131,7 @@ class TaoDaPolicy(BasePolicy):
             chunks, p_hat = self.model.generate(er, vr, e, v, state, r, gen, gt, self.noise_scale)
         progress = float(p_hat[0])
         if self.progress_rate > 0.0:
-            progress = min(progress, self._prev_progress + self.progress_rate * self.model.cfg.exec_steps)
+            progress = min(progress, self._prev_progress + self.progress_rate * self.exec_steps)
         self._prev_route = route
         self._prev_progress = progress
         c = chunks[0].numpy().astype(np.float32)

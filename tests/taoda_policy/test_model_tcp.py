@@ -186,3 +186,11 @@ def test_published_progress_rises_no_faster_than_the_demonstrations_did(fake_obs
     assert low == pytest.approx(TaoDaPolicy(model, cfg, seed=1).act(obs, instr).progress) and low < per_chunk
     with pytest.raises(ValueError, match="progress_rate must be in"):
         TaoDaPolicy(model, cfg, progress_rate=-0.1)
+    # a runner that calls it every 4 steps instead of the config's 8 halves the rise per call
+    assert TaoDaPolicy(model, cfg, seed=1, progress_rate=rate, exec_steps=4).act(obs, instr).progress == pytest.approx(low)
+    with torch.no_grad():
+        model.progress.out[-1].bias.fill_(8.0)
+    half = TaoDaPolicy(model, cfg, progress_rate=rate, exec_steps=4)
+    assert half.act(obs, instr).progress == pytest.approx(rate * 4) and half.spawn().exec_steps == 4
+    with pytest.raises(ValueError, match="exec_steps must be an int in"):
+        TaoDaPolicy(model, cfg, exec_steps=0)
