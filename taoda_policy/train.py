@@ -309,11 +309,15 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
 
     fp = encoder_fingerprint(model)
     caches: dict[str, FeatureCache] = {}
-    sources = [out / "cache" / f"{split}.safetensors" for split in ("train", "held_out")]
-    for split, ids in (("train", train_ids), ("held_out", held_ids)):
+    splits = {"train": train_ids, "held_out": held_ids}
+    sources = [out / "cache" / f"{split}.safetensors" for split in splits]
+    # Either split's cache may hold an episode of either split (more data: a new split); both are
+    # read before either is rewritten.
+    found = {split: load_cache(sources, fp, episode_keys(ds, ids)) for split, ids in splits.items()}
+    for split, ids in splits.items():
         path = out / "cache" / f"{split}.safetensors"
         keys = episode_keys(ds, ids)
-        cache, missing = load_cache(sources, fp, keys)  # either split's cache may hold an episode (a new split)
+        cache, missing = found.pop(split)
         if missing:
             with _progress(show_progress) as bar:
                 t = bar.add_task(f"cache {split} features", total=len(missing), info="")

@@ -152,16 +152,23 @@ def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp
     b_cache = tmp_path / "b/cache/train.safetensors"
     assert not b_cache.is_symlink()  # written for this run's episodes, the linked one left as it was
     log = capsys.readouterr().out.splitlines()
-    built, reused = map(int, re.match(r"cached train features of (\d+) episodes \((\d+) reused\)", log[0]).groups())
-    assert built >= 1 and reused >= 1  # only what the linked caches lack is encoded
+    split = json.loads((tmp_path / "b/split.json").read_text())
+    n_first = len(DemoDataset(tiny_dataset))
+    assert len(log) >= 2
+    for line, ids in zip(log, (split["train"], split["held_out"])):  # train, then held-out
+        built, reused = map(int, re.match(r"cached \w+ features of (\d+) episodes \((\d+) reused\)", line).groups())
+        # only what the linked caches lack is encoded: the first run held every one of its episodes
+        # in one of its two caches, whichever split it had them in
+        assert reused == sum(i < n_first for i in ids) and built == len(ids) - reused
+    # the case that needs both caches read before either is rewritten: held out now, trained on then
+    assert set(split["held_out"]) & set(json.loads((tmp_path / "a/split.json").read_text())["train"])
     model = TaoDaModel(load("tiny_test").model)
     model.encoder.load_state_dict(load_file(str(tmp_path / "a/encoder.safetensors")))
-    fresh = build_feature_cache(model, open_dataset(both), json.loads((tmp_path / "b/split.json").read_text())["train"],
+    fresh = build_feature_cache(model, open_dataset(both), split["train"],
                                 frame_stride=load("tiny_test").train.frame_stride)
     merged = load_file(str(b_cache))
     assert fresh.keys() == merged.keys() and all(torch.equal(fresh[k], merged[k]) for k in fresh)
     held = json.loads((tmp_path / "b/cache/train.safetensors.json").read_text())["episodes"]
-    split = json.loads((tmp_path / "b/split.json").read_text())
     assert sorted(map(int, held)) == split["train"] and any(i >= 12 for i in split["train"])
     assert str(more) in " ".join(held.values())
     a_side = json.loads((tmp_path / "a/cache/train.safetensors.json").read_text())
