@@ -14,9 +14,9 @@ Per call of `act(observation, instruction)`:
    chunks otherwise): p_t = min(p̂_t, p_{t−1} + progress_rate · exec_steps), p_0 = 0.
    ``progress_rate`` is the fastest rise the training demonstrations show, 1 / (T_min − 1) for
    their shortest episode of T_min steps (labels are t / (T − 1)); training stores it in the
-   checkpoint. A single frame can look like the end of its task (at the start of wiping or
-   pouring the arms rest where they end), and the head's estimate for it may be near 1; the
-   policy's own history says it cannot be done yet. It may fall freely.
+   checkpoint. A single frame can look like the end of its task (at the start of wiping the arms
+   rest where they rest when it is done: the head read wipe_table's first frame as 0.96 done), and
+   the policy's own history says it cannot be done yet. It may fall freely.
 """
 
 from __future__ import annotations
