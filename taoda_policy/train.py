@@ -323,7 +323,11 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                 t = bar.add_task(f"cache {split} features", total=len(missing), info="")
                 built = build_feature_cache(model, ds, missing, on_episode=lambda _: bar.update(t, advance=1),
                                             frame_stride=tc.frame_stride)
-            cache = merge_caches([cache, built])
+            try:
+                cache = merge_caches([cache, built])
+            except ValueError:  # the reused rows lack a field the new ones have (or the reverse): build all
+                cache = build_feature_cache(model, ds, ids, frame_stride=tc.frame_stride)
+                missing = list(ids)
         if missing or (cache is not None and not cache_holds(path, fp, keys)):
             save_cache(cache, path, fp, keys)
             if not show_progress:

@@ -247,3 +247,20 @@ def test_pretraining_with_relative_targets_cosine_and_shift_runs(tiny_dataset, t
                                                              pretrain_shift=2))
     r = train(cfg, tiny_dataset, tmp_path, show_progress=False, encoder_only=True)
     assert r.step == 0 and (tmp_path / "encoder.safetensors").is_file()
+
+
+def test_merged_caches_are_in_episode_and_frame_order_and_must_share_fields():
+    from taoda_policy.features import merge_caches
+
+    def part(episodes, frames, extra=()):
+        c = {"episode": torch.tensor(episodes), "frame": torch.tensor(frames),
+             "x": torch.tensor([10 * e + f for e, f in zip(episodes, frames)], dtype=torch.float32)}
+        c.update({k: torch.zeros(len(episodes)) for k in extra})
+        return c
+
+    merged = merge_caches([part([3, 3], [0, 2]), None, part([1, 1, 2], [0, 2, 0])])
+    assert merged["episode"].tolist() == [1, 1, 2, 3, 3] and merged["frame"].tolist() == [0, 2, 0, 0, 2]
+    assert merged["x"].tolist() == [10, 12, 20, 30, 32]  # every field moved with its row
+    assert merge_caches([None]) is None
+    with pytest.raises(ValueError, match=r"different fields cannot be merged: \['targets'\]"):
+        merge_caches([part([1], [0]), part([2], [0], extra=("targets",))])
