@@ -169,7 +169,7 @@ def test_published_progress_rises_no_faster_than_the_demonstrations_did(fake_obs
     obs, instr = tcp_observation(fake_observation), "pick up the bottle with your right hand"
     raw = TaoDaPolicy(model, cfg, seed=1)
     assert raw.act(obs, instr).progress > 0.999
-    rate = 1.0 / 83  # the shipped checkpoint's: its shortest demonstration has 84 steps
+    rate = 1.0 / 83  # a shortest demonstration of 84 steps (the first DART checkpoint's)
     capped = TaoDaPolicy(model, cfg, seed=1, progress_rate=rate)
     per_chunk = rate * cfg.model.exec_steps
     got = [capped.act(obs, instr).progress for _ in range(12)]
