@@ -83,6 +83,8 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
     class PolicyDriven(expert_cls):  # type: ignore[misc, valid-type]
         def setup(self) -> None:
             super().setup()
+            if hasattr(policy, "exec_steps"):  # its call period here (a TAO-DA's progress cap counts it)
+                policy.exec_steps = cfg.exec_steps
             policy.reset()
             self._k = 0
             self._chunk = None
@@ -272,9 +274,7 @@ def _episode_job(job: tuple[int, Cell, int]) -> tuple[int, EpisodeOutcome]:
                                                             noise_scale=_WORKER.get("noise_scale", 1.0),
                                                             noise=_WORKER.get("noise", "fresh"),
                                                             progress_cap=_WORKER.get("progress_cap", True))
-    policy = pols[cell.checkpoint]
-    policy.exec_steps = cell.run.exec_steps  # its call period in this cell (--exec-steps): its progress cap counts it
-    return index, evaluate_episode(_WORKER["env"], policy, cell.task, seed, cell.run)
+    return index, evaluate_episode(_WORKER["env"], pols[cell.checkpoint], cell.task, seed, cell.run)
 
 
 def _init_worker(threads: int, policy_seed: int, noise_scale: float = 1.0, noise: str = "fresh",

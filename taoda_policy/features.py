@@ -201,9 +201,9 @@ def merge_caches(parts: list[FeatureCache]) -> FeatureCache | None:
     parts = [c for c in parts if c is not None and c["episode"].numel()]
     if not parts:
         return None
-    if any(c.keys() != parts[0].keys() for c in parts):  # e.g. one from a dataset without ground truth
-        raise ValueError("caches with different fields cannot be merged: "
-                         f"{sorted(set().union(*(c.keys() for c in parts)) - set.intersection(*(set(c) for c in parts)))}")
+    odd = set().union(*(set(c) ^ set(parts[0]) for c in parts))
+    if odd:  # e.g. one from a dataset without ground truth
+        raise ValueError(f"caches with different fields cannot be merged: {sorted(odd)}")
     merged = parts[0] if len(parts) == 1 else {k: torch.cat([c[k] for c in parts]) for k in parts[0]}
     order = np.lexsort((merged["frame"].numpy(), merged["episode"].numpy()))
     if np.array_equal(order, np.arange(len(order))):

@@ -37,7 +37,7 @@ from taoda_policy.encoder import pretrain_encoder
 from taoda_policy.errors import CheckpointError, DatasetError
 from taoda_policy.features import (FeatureCache, batch_from_cache, build_feature_cache, encoder_fingerprint,
                                    cache_holds, episode_keys, load_cache, merge_caches, restate_cache,
-                                   save_cache)
+                                   save_cache, select_episodes)
 from taoda_policy.model import TaoDaModel
 
 @dataclass(frozen=True)
@@ -311,13 +311,16 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     caches: dict[str, FeatureCache] = {}
     splits = {"train": train_ids, "held_out": held_ids}
     sources = [out / "cache" / f"{split}.safetensors" for split in splits]
-    # Either split's cache may hold an episode of either split (more data: a new split); both are
-    # read before either is rewritten.
-    found = {split: load_cache(sources, fp, episode_keys(ds, ids)) for split, ids in splits.items()}
+    # Either split's cache may hold an episode of either split (more data: a new split): both are
+    # read once, for both splits, before either is rewritten.
+    reused, _ = load_cache(sources, fp, episode_keys(ds, train_ids + held_ids))
+    held_rows = set() if reused is None else set(reused["episode"].unique().tolist())
     for split, ids in splits.items():
         path = out / "cache" / f"{split}.safetensors"
         keys = episode_keys(ds, ids)
-        cache, missing = found.pop(split)
+        mine = set(ids) & held_rows
+        cache = select_episodes(reused, mine) if mine else None
+        missing = [i for i in ids if i not in mine]
         if missing:
             with _progress(show_progress) as bar:
                 t = bar.add_task(f"cache {split} features", total=len(missing), info="")
@@ -335,6 +338,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
                       flush=True)
         if cache is not None:
             caches[split] = cache
+    del reused
     caches["train"] = restate_cache(model, ds, caches["train"])  # load_cache / the build hold exactly these ids
     if "held_out" in caches:
         caches["held_out"] = restate_cache(model, ds, caches["held_out"])

@@ -177,3 +177,12 @@ def test_closed_loop_results_do_not_depend_on_the_number_of_workers(tmp_path, po
     two = run_cells(cells, [3, 4], workers=2, policy_seed=0)
     assert one == two and [o.seed for o in one[0].outcomes] == [3, 4]
     assert one[0].episodes == 2 and sum(one[0].reasons.values()) == 2
+
+
+def test_the_run_tells_the_policy_its_call_period(env, policy):
+    """The progress cap counts control steps per call: a run executing 4 steps of each chunk says so."""
+    try:
+        EpisodeStepper(env, "green_tea", 5, policy_driven(EXPERTS["green_tea"], policy, PolicyRunConfig(exec_steps=4)))
+        assert policy.exec_steps == 4
+    finally:
+        policy.exec_steps = policy.model.cfg.exec_steps
