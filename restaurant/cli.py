@@ -36,8 +36,16 @@ def _demo(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     if args.seconds <= 0:
         raise RestaurantError(f"--seconds must be > 0, got {args.seconds}")
+    from worlds import constants as world_consts
+    from worlds.layout import LayoutError, layout_by_name
+
+    try:
+        layout = layout_by_name(args.layout)
+    except LayoutError as err:
+        raise RestaurantError(f"--layout: {err}") from None
+    camera = {"overview": world_consts.OVERVIEW_CAMERA, "top": world_consts.TOPDOWN_CAMERA}[args.camera]
     env = RestaurantEnv(EnvConfig(episode_seconds=args.seconds + 1.0, cameras=False,
-                                  render_width=args.width, render_height=args.height))
+                                  render_width=args.width, render_height=args.height, layout=layout))
     env.reset(seed=args.seed)
     steps = int(round(args.seconds / env.config.control_dt))
     hold = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
@@ -57,7 +65,7 @@ def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp.png")
-    Image.fromarray(env.render()).save(tmp)
+    Image.fromarray(env.render(camera)).save(tmp)
     tmp.replace(out)  # atomic: never a half-written picture
     env.close()
     console.print(f"[green]wrote[/] {out}  ({len(env.possible_agents)} robots: {', '.join(env.possible_agents)}; "
@@ -219,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run full-service trials; report, plots, optional Rerun recording")
     run.add_argument("scenario", nargs="?", default="default",
-                     help="scenario file, or a shipped scenario name (default, smoke)")
+                     help="scenario file, or a shipped scenario name (default, north_kitchen, smoke)")
     run.add_argument("--trials", type=int, default=None, help="number of trials (default: the scenario's)")
     run.add_argument("--seed", type=int, default=None, help="scenario seed (default: the scenario's)")
     run.add_argument("--workers", type=int, default=1, help="trials in parallel worker processes")
@@ -242,12 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="attempts of a trial whose worker process was lost before it is recorded as lost "
                           "(default 2)")
     run.set_defaults(func=_run)
-    d = sub.add_parser("demo", help="build the default scenario, step it, write an overview PNG")
+    d = sub.add_parser("demo", help="build the restaurant, step it, write an overview PNG")
     d.add_argument("--seed", type=int, default=0, help="scenario seed (prop placement, guests)")
     d.add_argument("--seconds", type=float, default=12.0, help="sim time to step before the picture [s]")
     d.add_argument("--out", default="out/overview.png", help="PNG to write")
     d.add_argument("--width", type=int, default=960)
     d.add_argument("--height", type=int, default=720)
+    d.add_argument("--layout", default="default", help="floor plan: a shipped layout's name (default, north_kitchen)")
+    d.add_argument("--camera", choices=("overview", "top"), default="overview",
+                   help="overview (from the south-west, with shadows) or top (straight down)")
     d.set_defaults(func=_demo)
     from restaurant.tasks.cli import add_subcommand as add_tasks
     add_tasks(sub)

@@ -93,7 +93,7 @@ class EpisodeStepper:
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
                  perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
-        self.task = task = load_task(task_name)
+        self.task = task = load_task(task_name, env.config.layout)
         rng = np.random.default_rng(seed)
         drawn = sample_params(task, rng)  # drawn first, always: overrides keep the rng stream
         if params is not None:

@@ -24,7 +24,7 @@ import difflib
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -38,7 +38,7 @@ from restaurant.errors import ScenarioError
 from scheduler.config import MAX_ROBOTS, MAX_TIME_S, TABLE_PLACEHOLDER, ServiceConfig, check_service_data, quote
 from scheduler.errors import SchedulerConfigError
 from worlds import constants as world_consts
-from worlds.layout import Layout, default_layout
+from worlds.layout import LAYOUTS, CounterSpec, Layout, LayoutError, TableSpec, default_layout, layout_by_name
 
 ROBOT_TYPES = ("arm", "courier", "g1")  # sorted: messages list them in this order
 EXPERT = "expert"  # the scripted oracle policy, available to every robot type
@@ -61,6 +61,7 @@ MAX_NAME = 100  # characters of the scenario name
 MAX_FILE_BYTES = 1 << 20  # a scenario file (the default one is ~10 kB)
 MAX_VALUES = 100_000  # values in the parsed file, YAML aliases expanded
 MAX_DEPTH = 32  # nesting levels of the parsed file
+MAX_LAYOUT_PARTS = 64  # tables, counters, docks, arm mounts or interior walls of a floor plan written in the file
 
 
 # -- file boundary: pydantic models ------------------------------------------------------
@@ -93,6 +94,54 @@ class _BusIn(_Strict):
     faults: _BusFaultsIn | None = None
 
 
+class _TableIn(_Strict):
+    x: Number
+    y: Number
+    half_x: Number = 0.6
+    half_y: Number = 0.4
+    height: Number = 0.75
+    seats: StrictInt = 4
+    service_distance: Number = 0.45
+
+
+class _CounterIn(_Strict):
+    name: _Str
+    x: Number
+    y: Number
+    half_x: Number
+    half_y: Number
+    height: Number = 0.9
+    approach_yaw: Number = 0.0
+    approach_distance: Number = 0.42
+
+
+_Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
+_Vec4 = Annotated[list[Number], Field(min_length=4, max_length=4)]
+
+
+class _ArmMountIn(_Strict):
+    station: _Str
+    dx: Number = 0.0
+    dy: Number = 0.05
+    yaw: Number = -math.pi / 2
+
+
+class _LayoutIn(_Strict):
+    """A floor plan written in the file: a shipped plan (``base``) with any of its parts replaced."""
+
+    base: _Str = "default"
+    half_length: Number | None = None
+    half_width: Number | None = None
+    wall_height: Number | None = None
+    entrance_half_width: Number | None = None
+    tables: Annotated[list[_TableIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    counters: Annotated[list[_CounterIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    docks: Annotated[list[_Vec3], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    arm_mounts: Annotated[list[_ArmMountIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    partitions: Annotated[list[_Vec4], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    dining_area: _Vec4 | None = None
+
+
 class _ScenarioIn(_Strict):
     name: _Str
     seed: StrictInt
@@ -108,6 +157,7 @@ class _ScenarioIn(_Strict):
     record: StrictBool = False
     service: dict[_Str, Any]
     bus: _BusIn = _BusIn()
+    layout: Any = "default"  # a shipped plan's name or a _LayoutIn mapping: checked by build_layout
 
 
 def _loc(loc: tuple[Any, ...]) -> str:
@@ -182,6 +232,8 @@ class Scenario:
     service: ServiceConfig  # the scheduler's service (stations, menu, arrivals, rules)
     bus: BusSpec  # the Zenoh bus settings
     source: str | None = None  # file it was read from; None for a built one
+    layout: Layout = field(default_factory=default_layout)  # the floor plan the restaurant is built from
+    layout_name: str = "default"  # the shipped plan it is, or "custom (base NAME)" for one the file writes
 
     def latency(self, robot_id: str) -> float:
         """Inference latency of ``robot_id``'s policy [s sim]; 0 when not configured."""
@@ -205,7 +257,8 @@ class Scenario:
         from restaurant.env import EnvConfig
 
         return EnvConfig(robots=tuple((r.id, r.type) for r in self.robots), control_dt=self.control_dt,
-                         episode_seconds=self.trial_time_budget_s, n_guests=self.n_guests, cameras=True)
+                         episode_seconds=self.trial_time_budget_s, n_guests=self.n_guests, cameras=True,
+                         layout=self.layout)
 
 
 # -- floor plan --------------------------------------------------------------------------
@@ -362,6 +415,59 @@ def _check_service_raw(service: Mapping[str, Any], robots: tuple[RobotEntry, ...
                     raise ScenarioError(f"{p}.{key}: a station that does not exist in the floor plan: {quote(st)}")
 
 
+# -- the floor plan ----------------------------------------------------------------------
+def build_layout(data: Any) -> tuple[Layout, str]:
+    """The scenario's floor plan and its name: a shipped plan by name, or a ``base`` plan with the
+    parts the file writes replaced (each part checked by :class:`worlds.layout.Layout`)."""
+    from dataclasses import replace
+
+    def shipped(name: str, where: str) -> Layout:
+        if name not in LAYOUTS:
+            close = difflib.get_close_matches(name, sorted(LAYOUTS), n=1, cutoff=0.6)
+            hint = f"; did you mean {quote(close[0])}?" if close else ""
+            raise ScenarioError(f"{where}: unknown layout {quote(name)} (shipped: {', '.join(sorted(LAYOUTS))}){hint}")
+        return layout_by_name(name)
+
+    if isinstance(data, str):
+        return shipped(data, "layout"), data
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"layout: expected a shipped layout's name ({', '.join(sorted(LAYOUTS))}) or a mapping "
+                            f"of floor-plan parts, got {quote(data)}")
+    try:
+        raw = _LayoutIn.model_validate(dict(data))
+    except pydantic.ValidationError as err:
+        raise ScenarioError(f"layout.{_pydantic_line(err, _LayoutIn)}") from None
+    base = shipped(raw.base, "layout.base")
+    parts: dict[str, Any] = {}
+    for key in ("half_length", "half_width", "wall_height", "entrance_half_width"):
+        if getattr(raw, key) is not None:
+            parts[key] = float(getattr(raw, key))
+    def part(where: str, build):
+        try:
+            return build()
+        except LayoutError as err:
+            raise ScenarioError(f"{where}: {' '.join(str(err).split())}") from None
+
+    if raw.tables is not None:
+        parts["tables"] = tuple(part(f"layout.tables[{i}]", lambda t=t: TableSpec(
+            float(t.x), float(t.y), float(t.half_x), float(t.half_y), float(t.height), t.seats,
+            float(t.service_distance))) for i, t in enumerate(raw.tables))
+    if raw.counters is not None:
+        parts["counters"] = tuple(part(f"layout.counters[{i}]", lambda c=c: CounterSpec(
+            c.name, float(c.x), float(c.y), float(c.half_x), float(c.half_y), float(c.height), float(c.approach_yaw),
+            float(c.approach_distance))) for i, c in enumerate(raw.counters))
+    if raw.docks is not None:
+        parts["docks"] = tuple(tuple(float(v) for v in d) for d in raw.docks)
+    if raw.arm_mounts is not None:
+        parts["arm_mounts"] = tuple((m.station, float(m.dx), float(m.dy), float(m.yaw)) for m in raw.arm_mounts)
+    if raw.partitions is not None:
+        parts["partitions"] = tuple(tuple(float(v) for v in w) for w in raw.partitions)
+    if raw.dining_area is not None:
+        parts["dining_area"] = tuple(float(v) for v in raw.dining_area)
+    layout = part("layout", lambda: replace(base, **parts))
+    return layout, f"custom (base {raw.base})"
+
+
 # -- building ----------------------------------------------------------------------------
 def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout | None = None) -> Scenario:
     """Validate plain data (a parsed YAML file) into a :class:`Scenario`.
@@ -369,7 +475,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     Args:
         data: the parsed file; must be a mapping.
         source: file name, for relative checkpoint paths and for messages.
-        layout: the floor plan stations are checked against (default: the default layout).
+        layout: a floor plan that replaces the file's ``layout`` (default: the file's, else the default plan).
     """
     if data is None:
         raise ScenarioError("(top level): the scenario is empty")
@@ -474,6 +580,10 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         if lat >= raw.trial_time_budget_s:
             raise ScenarioError(f"policy_latency_s.{policy}: {lat} s is not below trial_time_budget_s")
 
+    if layout is None:
+        layout, layout_name = build_layout(raw.layout)
+    else:  # a caller's plan overrides the file's
+        layout_name = "custom (given)"
     plan = floor_plan_stations(layout)
     svc = dict(raw.service)
     # Station points come from the floor plan unless the file pins them: a plan that moves
@@ -520,6 +630,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
         bus=BusSpec(zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
+        layout=layout, layout_name=layout_name,
     )
 
 
@@ -628,11 +739,11 @@ def load_scenario(path: str | Path, *, layout: Layout | None = None) -> Scenario
     return scenario_from_dict(parse_yaml(text, str(p)), source=str(p), layout=layout)
 
 
-SCENARIOS = ("default", "smoke")  # files shipped in restaurant/scenarios/
+SCENARIOS = ("default", "north_kitchen", "smoke")  # files shipped in restaurant/scenarios/
 
 
 def scenario_path(name: str) -> Path:
-    """Path of a shipped scenario file by name ("default", "smoke")."""
+    """Path of a shipped scenario file by name (:data:`SCENARIOS`)."""
     if name not in SCENARIOS:
         raise ScenarioError(f"unknown shipped scenario {quote(name)} (expected one of {', '.join(SCENARIOS)})")
     return Path(str(resources.files("restaurant.scenarios").joinpath(f"{name}.yaml")))

@@ -112,7 +112,7 @@ def _env_for(scenario: Scenario, robot_id: str, timers: Timers):
 
     cfg = replace(scenario.env_config(), cameras=False)
     cfg = replace(cfg, robots=work_robots(cfg.robots, robot_id))
-    key = (cfg.robots, cfg.control_dt, cfg.n_guests, robot_id)
+    key = (cfg.robots, cfg.control_dt, cfg.n_guests, cfg.layout, robot_id)
     env = _ENVS.get(key)
     if env is None:
         env = _ENVS[key] = RestaurantEnv(cfg)
@@ -447,7 +447,7 @@ class SimRobot:
             out["guest"] = seed % self.scenario.n_guests
         from restaurant.tasks.registry import load as load_task
 
-        spec = load_task(job.task)
+        spec = load_task(job.task, self.scenario.layout)
         # Only values the task offers: a table the task is not staged for keeps a drawn one.
         choices = {p.name: p.choices for p in spec.params}
         return {k: v for k, v in out.items() if k in choices and v in choices[k]}

@@ -5,7 +5,15 @@ an ``MjSpec``. Coordinates are world metres, ``x`` east, ``y`` north, yaw about 
 The default plan (12 m x 8 m): entrance in the west wall, a 2 x 2 grid of four-seat tables in
 the dining room, the pass counter between dining room and kitchen, two kitchen stations and
 the tea bar along the walls, the dish return in the south-east, charging docks in the
-south-west.
+south-west. :data:`LAYOUTS` names the shipped plans (a scenario's ``layout`` key picks one or
+writes its own): ``default`` and ``north_kitchen`` (three tables, the kitchen behind a pass
+along the north wall, the dish return on the east wall, the docks in the south-east).
+
+What every plan must hold (checked here, one :class:`LayoutError` naming the part): the five
+counter stations (the task library works at each), at least three tables (the scene's
+table props stand on tables 0-2), station arms on the kitchen_0 and tea_bar counters only
+(the station tasks' counters), nothing overlapping, every robot work pose (a table's
+service pose, a counter's approach point, a dock) inside the room and clear of furniture.
 """
 
 from __future__ import annotations
@@ -18,6 +26,12 @@ from worlds import constants as world_consts
 
 class LayoutError(ValueError):
     """A floor plan that cannot be built (overlap, bad size, unknown station)."""
+
+
+MIN_TABLES = 3  # the scene's table props: a bottle on table 0, fruit on table 1, a bussing bin on table 2
+MAX_TABLES = 16
+ARM_STATIONS = (world_consts.KITCHEN_0, world_consts.TEA_BAR)  # where the station tasks work
+POSE_CLEARANCE = 0.3  # a work pose keeps this from furniture and walls [m] (a G1's footprint radius ~0.3)
 
 
 @dataclass(frozen=True)
@@ -129,21 +143,70 @@ class Layout:
         (world_consts.KITCHEN_0, 0.0, 0.05, -math.pi / 2),
         (world_consts.TEA_BAR, 0.0, 0.05, -math.pi / 2),
     )
+    # Interior walls (x, y, half_x, half_y) [m], floor to wall height: the kitchen partition north of the pass.
+    partitions: tuple[tuple[float, float, float, float], ...] = ((3.0, 3.1, 0.06, 0.9),)
+    # (xmin, ymin, xmax, ymax) [m] of the dining room's open floor: where a courier may be anywhere
+    # (dock_to_charge starts from a random pose in it).
+    dining_area: tuple[float, float, float, float] = (-5.2, -2.6, 1.2, 2.8)
 
     def __post_init__(self) -> None:
-        if self.half_length < 3 or self.half_width < 3:
-            raise LayoutError("room must be at least 6 m x 6 m")
-        if len(self.tables) < 1:
-            raise LayoutError("layout needs at least one dining table")
+        if not (3 <= self.half_length <= 30 and 3 <= self.half_width <= 30):
+            raise LayoutError("room must be at least 6 m x 6 m and at most 60 m x 60 m")
+        if not 0.3 <= self.entrance_half_width < self.half_width - 0.5:
+            raise LayoutError(f"entrance_half_width must be in [0.3, {self.half_width - 0.5:g}) m, "
+                              f"got {self.entrance_half_width}")
+        if not MIN_TABLES <= len(self.tables) <= MAX_TABLES:
+            raise LayoutError(f"layout needs {MIN_TABLES} to {MAX_TABLES} dining tables (the scene's table props "
+                              f"stand on tables 0-2), got {len(self.tables)}")
         names = [c.name for c in self.counters]
         if len(set(names)) != len(names):
             raise LayoutError(f"duplicate station names in {names}")
+        missing = [n for n in world_consts.COUNTER_STATIONS if n not in names]
+        if missing:
+            raise LayoutError(f"layout lacks the counter station(s) {', '.join(missing)} (every task station "
+                              f"must exist: {', '.join(world_consts.COUNTER_STATIONS)})")
         for station, *_ in self.arm_mounts:
             if station not in names:
                 raise LayoutError(f"arm mount on unknown station {station!r}; stations are {names}")
+        mounted = [m[0] for m in self.arm_mounts]
+        if mounted != list(ARM_STATIONS[:len(mounted)]):
+            # The station tasks name their arm by mount order (the scenario's arms take the mounts in order).
+            raise LayoutError(f"arm_mounts must be on {', then '.join(ARM_STATIONS)} in that order "
+                              f"(the station tasks' counters), got {', '.join(mounted) or 'none'}")
         for t in self.tables:
             if abs(t.x) + t.half_x + 0.8 > self.half_length or abs(t.y) + t.half_y + 0.8 > self.half_width:
                 raise LayoutError(f"table at ({t.x}, {t.y}) does not fit in the room with its chairs")
+        if not self.docks:
+            raise LayoutError("layout needs at least one charging dock")
+        x0, y0, x1, y1 = self.dining_area
+        if not (x0 < x1 and y0 < y1 and -self.half_length < x0 and x1 < self.half_length
+                and -self.half_width < y0 and y1 < self.half_width):
+            raise LayoutError(f"dining_area {self.dining_area} must be a non-empty box inside the room")
+        boxes = self.footprints()
+        for i, (a, ba) in enumerate(boxes):
+            for b, bb in boxes[i + 1:]:
+                if _overlap(ba, bb, 0.0):
+                    raise LayoutError(f"{a} overlaps {b}")
+        poses = [(f"table_{i} service pose", t.service_pose()) for i, t in enumerate(self.tables)]
+        poses += [(f"{c.name} approach point", c.approach_point()) for c in self.counters]
+        poses += [(f"dock {i}", d) for i, d in enumerate(self.docks)]
+        for what, (x, y, _) in poses:
+            m = POSE_CLEARANCE
+            if abs(x) > self.half_length - m or abs(y) > self.half_width - m:
+                raise LayoutError(f"{what} ({x:.2f}, {y:.2f}) lies outside the room or against a wall")
+            hit = next((n for n, box in boxes if _overlap((x, y, 0.0, 0.0), box, m)), None)
+            if hit is not None:
+                raise LayoutError(f"{what} ({x:.2f}, {y:.2f}) is within {m} m of {hit}")
+
+    def footprints(self) -> list[tuple[str, tuple[float, float, float, float]]]:
+        """(name, (x, y, half_x, half_y)) of every piece of furniture on the floor [m]: table tops
+        with their chairs, counters, interior walls."""
+        out = []
+        for i, t in enumerate(self.tables):
+            out.append((f"table_{i}", (t.x, t.y, t.half_x, t.half_y + 0.52)))  # chairs 0.32 out, 0.2 deep
+        out += [(c.name, (c.x, c.y, c.half_x, c.half_y)) for c in self.counters]
+        out += [(f"partition {i}", tuple(p)) for i, p in enumerate(self.partitions)]
+        return out
 
     def counter(self, name: str) -> CounterSpec:
         for c in self.counters:
@@ -157,5 +220,44 @@ class Layout:
         return (-self.half_length + 0.6, 0.0)
 
 
+def _overlap(a: tuple[float, float, float, float], b: tuple[float, float, float, float], margin: float) -> bool:
+    """Whether two axis-aligned boxes (x, y, half_x, half_y) come closer than ``margin`` [m]."""
+    return abs(a[0] - b[0]) < a[2] + b[2] + margin and abs(a[1] - b[1]) < a[3] + b[3] + margin
+
+
 def default_layout() -> Layout:
     return Layout()
+
+
+def north_kitchen_layout() -> Layout:
+    """The second shipped plan: three tables (two four-seat, one two-seat) in other places, the
+    kitchen along the north wall behind a long pass counter, the tea bar beside it east of the
+    kitchen's wall, the dish return on the east wall and the docks along the south wall's east half."""
+    return Layout(
+        tables=(TableSpec(-3.4, -1.5), TableSpec(-0.4, -1.9), TableSpec(2.4, -1.5, seats=2)),
+        counters=(
+            CounterSpec(world_consts.PASS_COUNTER, -1.2, 1.55, 1.0, 0.3, height=0.9, approach_yaw=-math.pi / 2),
+            # 0.65 m clear of the north wall: the kitchen arm swings its load behind its base (a counter
+            # against the wall had its wrist hit the wall: cook_dumplings 16/20 against 20/20).
+            CounterSpec(world_consts.KITCHEN_0, -3.2, 3.0, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
+            CounterSpec(world_consts.KITCHEN_1, -0.9, 3.0, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
+            CounterSpec(world_consts.TEA_BAR, 1.3, 3.35, 0.9, 0.35, height=0.9, approach_yaw=-math.pi / 2),
+            CounterSpec(world_consts.DISH_RETURN, 5.35, -0.6, 0.35, 0.7, height=0.85, approach_yaw=math.pi),
+        ),
+        docks=((1.8, -3.3, math.pi / 2), (2.9, -3.3, math.pi / 2), (4.0, -3.3, math.pi / 2), (5.1, -3.3, math.pi / 2)),
+        # The kitchen's east wall: between the kitchen counters and the tea bar.
+        partitions=((0.2, 3.0, 0.06, 1.0),),
+        dining_area=(-5.2, -2.6, 4.6, 0.6),
+    )
+
+
+# Shipped floor plans by name (a scenario's ``layout: NAME``): the whole list, nothing registers itself.
+LAYOUTS = {"default": default_layout, "north_kitchen": north_kitchen_layout}
+
+
+def layout_by_name(name: str) -> Layout:
+    """A shipped floor plan; an unknown name raises :class:`LayoutError` listing the names."""
+    try:
+        return LAYOUTS[name]()
+    except KeyError:
+        raise LayoutError(f"unknown layout {name!r} (shipped: {', '.join(sorted(LAYOUTS))})") from None

@@ -105,8 +105,9 @@ def _add_room(spec: mujoco.MjSpec, lay: Layout) -> None:
     for sgn, tag in ((1, "nw"), (-1, "sw")):
         _static(wb, BOX, (t, seg, h), (-L - t, sgn * (lay.entrance_half_width + seg), h), wall,
                 f"{world_consts.WALL_PREFIX}_{tag}")
-    # Kitchen partition wall north of the pass counter, leaving the pass open.
-    _static(wb, BOX, (t, 0.9, h), (3.0, 3.1, h), wall, f"{world_consts.WALL_PREFIX}_kitchen")
+    # Interior walls (the default plan's kitchen partition north of the pass counter, leaving the pass open).
+    for i, (px, py, phx, phy) in enumerate(lay.partitions):
+        _static(wb, BOX, (phx, phy, h), (px, py, h), wall, f"{world_consts.WALL_PREFIX}_kitchen" + (f"_{i}" if i else ""))
     ex, ey = lay.entrance_point
     wb.add_geom(type=BOX, size=[0.5, lay.entrance_half_width * 0.9, 0.002], pos=[ex - 0.3, ey, 0.002],
                 rgba=[0.55, 0.1, 0.1, 1], contype=0, conaffinity=0)
@@ -168,6 +169,13 @@ def _surface(lay: Layout, name: str) -> tuple[float, float, float, float, float]
     return c.x, c.y, c.half_x - 0.07, c.half_y - 0.07, c.height
 
 
+def _working_side_yaw(lay: Layout, surface: str) -> float:
+    """Yaw [rad] of a teapot on ``surface`` (a counter) with its spout (body +x) pointing away from
+    the robot that works there and its handle (body -y) to that robot's right: the counter's
+    approach yaw turned half round (the default tea bar, worked from the south, gives pi/2)."""
+    return lay.counter(surface).approach_yaw + math.pi
+
+
 @dataclass(frozen=True)
 class Placement:
     """Where one prop starts: surface, position of its body origin [m] and yaw [rad]."""
@@ -207,7 +215,7 @@ def sample_placements(layout: Layout, rng: np.random.Generator,
             counts[kind] = i + 1
             yaw = float(rng.uniform(-math.pi, math.pi))
             if kind == world_consts.TEAPOT:  # handle toward the working side, within +-0.4 rad
-                yaw = float(rng.uniform(-0.4, 0.4)) + math.pi / 2
+                yaw = float(rng.uniform(-0.4, 0.4)) + _working_side_yaw(layout, surface)
             elif kind in (world_consts.TRAY, world_consts.BIN):
                 yaw = float(rng.uniform(-0.2, 0.2))
             out.append(Placement(world_consts.prop_body(kind, i), kind, surface, (x, y, z + 0.0005), yaw))

@@ -182,8 +182,7 @@ class DockToCharge(CourierExpert):
     """dock_to_charge: from anywhere in the dining room to the dock, backing in for the last 0.25-0.6 m."""
 
     def start_region(self):
-        lay = self.env.config.layout
-        return (-lay.half_length + 0.8, -2.6, 1.2, 2.8), (-math.pi, math.pi)
+        return self.env.config.layout.dining_area, (-math.pi, math.pi)
 
     def setup(self) -> None:
         park_guests(self.env)

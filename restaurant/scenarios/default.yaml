@@ -12,6 +12,8 @@ dispatcher: earliest_finish    # uses the progress robots publish to estimate wh
 trial_time_budget_s: 1800.0    # an unfinished service fails after 30 min of sim time
 n_guests: 8
 record: false
+layout: default                # a shipped floor plan (worlds.layout.LAYOUTS: default, north_kitchen), or a
+                               # mapping of its parts over a `base` plan (restaurant/scenario.py, _LayoutIn)
 policies:                      # per robot type; a robot's own `policy` overrides it
   g1: dual_tower_tcp
   courier: expert

@@ -13,6 +13,7 @@ surface has body ``z`` ≈ the surface height.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import string
@@ -65,16 +66,33 @@ class Counter(Protocol):
         """Advance by ``dt`` [s] from ``data`` (an ``mujoco.MjData`` after a step) into ``state``."""
 
 
+LAYOUT_INDEXES = ("tables", "seats", "docks")  # what a per-layout parameter indexes
+
+
+def layout_choices(what: str, layout) -> tuple[int, ...]:
+    """The indexes a ``per_layout`` parameter takes on ``layout`` (a :class:`worlds.layout.Layout`):
+    every table, the seats every table has, every dock."""
+    if what == "tables":
+        return tuple(range(len(layout.tables)))
+    if what == "seats":
+        return tuple(range(min(t.seats for t in layout.tables)))
+    return tuple(range(len(layout.docks)))
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """One episode parameter of a task: its allowed values and default."""
 
     name: str  # parameter name, a Python identifier ("table", "side", ...)
-    choices: tuple  # every allowed value
+    choices: tuple  # every allowed value (of the default floor plan, for a ``per_layout`` one)
     default: Any  # value used when an episode does not set it; one of ``choices``
     doc: str = ""  # what it selects, with units where it has any
+    per_layout: str | None = None  # "tables" / "seats" / "docks": an index whose choices the floor plan sets
 
     def __post_init__(self) -> None:
+        if self.per_layout not in (None, *LAYOUT_INDEXES):
+            raise ValueError(f"ParamSpec.per_layout of {self.name!r} must be one of {LAYOUT_INDEXES} or None, "
+                             f"got {self.per_layout!r}")
         if not self.name.isidentifier():
             raise ValueError(f"ParamSpec.name must be an identifier, got {self.name!r}")
         if not isinstance(self.choices, tuple) or not self.choices:
@@ -104,6 +122,19 @@ class TaskSpec:
     counter: Callable[[Any, Mapping[str, Any], str], Counter] | None = None
     # ^ (env, params, robot id) -> what the task counts into TaskState after every physics step (the tea
     #   stream, the leaves, the swept area, the time on the hot spot): the scorer's, whoever acts
+
+    def for_layout(self, layout) -> "TaskSpec":
+        """This task on floor plan ``layout``: each ``per_layout`` parameter takes the plan's indexes
+        (the default plan's are the ones written in the library, so there nothing changes); a default
+        the plan lacks becomes its last index."""
+        params = []
+        for p in self.params:
+            if p.per_layout is not None:
+                choices = layout_choices(p.per_layout, layout)
+                p = dataclasses.replace(p, choices=choices, default=p.default if p.default in choices else choices[-1])
+            params.append(p)
+        params_t = tuple(params)
+        return self if params_t == self.params else dataclasses.replace(self, params=params_t)
 
     def handled_objects(self, view: SceneView, p: Mapping[str, Any]) -> list[str]:
         """Body names of the props the task handles, the moved one first (see ``objects``)."""

@@ -43,10 +43,16 @@ def _check(args: argparse.Namespace) -> int:
 
     if args.seeds < 1:
         raise RestaurantError(f"--seeds must be >= 1, got {args.seeds}")
+    from worlds.layout import LayoutError, layout_by_name
+
+    try:
+        layout = layout_by_name(args.layout)
+    except LayoutError as err:
+        raise RestaurantError(f"--layout: {err}") from None
     names = args.task or list(TASKS)
     for n in names:
         load(n)  # an unknown name fails here, with the valid names
-    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0))
+    env = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=600.0, layout=layout))
     rows = []
     columns = [TextColumn("[bold]check[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
@@ -63,7 +69,7 @@ def _check(args: argparse.Namespace) -> int:
                 bar.advance(job)
             rows.append((name, sum(r.success for r in results), [r.sim_time for r in results if r.success],
                          collections.Counter(r.reason for r in results if not r.success)))
-    table = Table(title=f"expert success over {args.seeds} seeds (bar {BAR:.0%})")
+    table = Table(title=f"expert success over {args.seeds} seeds (bar {BAR:.0%}, layout {args.layout})")
     for col, kw in (("task", {}), ("success", {"justify": "right"}), ("rate", {"justify": "right"}),
                     ("median sim t \\[s]", {"justify": "right"}), ("failures", {})):
         table.add_column(col, **kw)
@@ -96,5 +102,7 @@ def add_subcommand(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--seeds", type=int, default=50, help="seeds per task for --check")
     p.add_argument("--first-seed", type=int, default=0, help="first seed for --check")
     p.add_argument("--task", action="append", help="check only this task (repeatable)")
+    p.add_argument("--layout", default="default", help="floor plan for --check: a shipped layout's name "
+                   "(worlds.layout.LAYOUTS: default, north_kitchen)")
     p.set_defaults(func=_tasks)
     return p

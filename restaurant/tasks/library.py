@@ -44,6 +44,8 @@ COOK_SECONDS = 10.0  # [s]
 BIN_INNER = ((0.15, 0.11), 0.12)
 TRAY_INNER = ((0.19, 0.14), 0.03)
 
+# Index parameters (tables, seats, docks) are written for the default floor plan; a task on another
+# plan takes that plan's indexes (TaskSpec.for_layout, restaurant.tasks.registry.load(name, layout)).
 _LAYOUT = default_layout()
 TABLES = tuple(range(len(_LAYOUT.tables)))
 SEATS = tuple(range(min(t.seats for t in _LAYOUT.tables)))
@@ -53,8 +55,8 @@ LEVELS = tuple(range(courier_consts.N_TRAYS))
 TEAS = tuple(props.TEA_COLOURS)  # canister k has colour TEAS[k % 2] (worlds.scene._add_props)
 
 SIDE = ParamSpec("side", SIDES, "left", "arm whose workspace holds the object (scene tasks)")
-TABLE = ParamSpec("table", TABLES, 0, "dining table index")
-SEAT = ParamSpec("seat", SEATS, 0, "seat index at the table")
+TABLE = ParamSpec("table", TABLES, 0, "dining table index", per_layout="tables")
+SEAT = ParamSpec("seat", SEATS, 0, "seat index at the table", per_layout="seats")
 COURIER = ParamSpec("courier", COURIERS, COURIERS[0], "courier robot id")
 LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
 # A G1 reaches the middle and top trays of a courier parked ahead of it; the bottom one (0.46 m)
@@ -635,7 +637,7 @@ def dock_to_charge() -> TaskSpec:
     return TaskSpec(
         name="dock_to_charge", robot_types=("courier",), arm_mode=None,
         # Default dock 2: couriers start on docks 0 and 1, so the default episode has work to do.
-        params=(COURIER, ParamSpec("dock", DOCKS, 2, "charging dock index")), time_budget=60.0,
+        params=(COURIER, ParamSpec("dock", DOCKS, 2, "charging dock index", per_layout="docks")), time_budget=60.0,
         instructions=("go to dock {dock} and charge", "dock to charge"),
         success=success, failures=COMMON,
         doc="the courier's yaw axis is on the dock site, heading aligned")

@@ -12,6 +12,7 @@ from typing import Any, Callable
 from restaurant.errors import RestaurantError
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskSpec
+from worlds.layout import Layout
 
 
 class UnknownTaskError(RestaurantError):
@@ -50,8 +51,9 @@ TASKS: dict[str, Callable[[], TaskSpec]] = {
 }
 
 
-def load(name: str) -> TaskSpec:
-    """The task called ``name``; an unknown name raises :class:`UnknownTaskError` with a close match."""
+def load(name: str, layout: Layout | None = None) -> TaskSpec:
+    """The task called ``name``, on floor plan ``layout`` (default: the default plan; see
+    :meth:`TaskSpec.for_layout`); an unknown name raises :class:`UnknownTaskError` with a close match."""
     try:
         factory = TASKS[name]
     except KeyError:
@@ -61,7 +63,7 @@ def load(name: str) -> TaskSpec:
     spec = factory()
     if spec.name != name:  # a factory filed under the wrong key would score the wrong task
         raise RestaurantError(f"task registry: {name!r} builds a task named {spec.name!r}")
-    return spec
+    return spec if layout is None else spec.for_layout(layout)
 
 
 def task_table() -> list[dict[str, Any]]:

@@ -104,8 +104,30 @@ SVC_NODE = "service.menu.0.nodes.2"
 
 BAD: list[tuple[str, object, str]] = [
     ("unknown key", _set("colour", "red"),
-     "colour: unknown key (valid keys: bus, control_dt, dispatcher, n_guests, name, policies, policy_latency_s, "
-     "record, robots, seed, service, tick_s, trial_time_budget_s, trials)"),
+     "colour: unknown key (valid keys: bus, control_dt, dispatcher, layout, n_guests, name, policies, "
+     "policy_latency_s, record, robots, seed, service, tick_s, trial_time_budget_s, trials)"),
+    ("unknown layout", _set("layout", "north_kitchn"),
+     "layout: unknown layout 'north_kitchn' (shipped: default, north_kitchen); did you mean 'north_kitchen'?"),
+    ("layout not a name or mapping", _set("layout", 3),
+     "layout: expected a shipped layout's name (default, north_kitchen) or a mapping of floor-plan parts, got 3"),
+    ("unknown layout key", _set("layout", {"tabels": []}),
+     "layout.tabels: unknown key (valid keys: arm_mounts, base, counters, dining_area, docks, entrance_half_width, "
+     "half_length, half_width, partitions, tables, wall_height)"),
+    ("unknown layout base", _set("layout", {"base": "attic"}),
+     "layout.base: unknown layout 'attic' (shipped: default, north_kitchen)"),
+    ("short dock", _set("layout", {"docks": [[0.0, 0.0]]}),
+     "layout.docks[0]: list should have at least 3 items after validation, not 2, got [0.0, 0.0]"),
+    ("bad table part", _set("layout", {"tables": [{"x": -3.2, "y": 1.7}, {"x": -0.3, "y": 1.7, "seats": 3},
+                                                  {"x": -3.2, "y": -1.7}]}),
+     "layout.tables[1]: table seats must be 2 or 4, got 3"),
+    ("too few tables", _set("layout", {"tables": [{"x": -3.2, "y": 1.7}, {"x": -0.3, "y": 1.7}]}),
+     "layout: layout needs 3 to 16 dining tables (the scene's table props stand on tables 0-2), got 2"),
+    ("layout part in the way", _set("layout", {"partitions": [[-3.2, 1.7, 0.1, 0.1]]}),
+     "layout: table_0 overlaps partition 0"),
+    ("NaN in a layout", _set("layout", {"half_width": float("nan")}),
+     "layout.half_width: input should be a finite number, got nan"),
+    ("a station the layout lacks", _set("layout", {"docks": [[-5.0, -3.3, 1.5708]]}),
+     "service.stations[8]: a station that does not exist in the floor plan: 'dock_1'"),
     ("tick not a multiple of control_dt", _set("tick_s", 0.33),
      "tick_s: must be a multiple of control_dt (0.05 s) in [0.05, 10] s, got 0.33"),
     ("unknown dispatcher", _set("dispatcher", "earliest_finsh"),
@@ -383,3 +405,28 @@ def test_a_scenario_that_validates_builds_its_service_and_env() -> None:
         assert isinstance(sc.service.arrivals.parties, int) and isinstance(sc.service.faults.max_retries, int)
         assert all(isinstance(v, int) for v in sc.service.arrivals.party_size)
         assert sc.service.handoff.tau_pre < sc.service.handoff.tau_done
+
+
+def test_the_layout_key_builds_the_restaurant_and_its_stations() -> None:
+    """``layout`` picks the floor plan: station points, the env's plan and the tasks' index parameters
+    follow it; a mapping replaces parts of a base plan."""
+    from restaurant.tasks.registry import load as load_task
+    from worlds.layout import north_kitchen_layout
+
+    sc = load_scenario(scenario_path("north_kitchen"))
+    lay = north_kitchen_layout()
+    assert sc.layout == lay and sc.layout_name == "north_kitchen" and sc.env_config().layout == lay
+    assert sc.service.stations["pass_counter"] == pytest.approx(lay.counter("pass_counter").approach_point()[:2])
+    assert sc.service.stations["table_2"] == pytest.approx(lay.tables[2].service_pose()[:2])
+    assert "table_3" not in sc.service.stations
+    guide = load_task("guide_party", sc.layout)
+    assert dict((p.name, p.choices) for p in guide.params)["table"] == (0, 1, 2)
+    assert dict((p.name, p.choices) for p in guide.params)["seat"] == (0, 1)  # table 2 seats two
+    for name in ("guide_party", "dock_to_charge", "wipe_table"):  # the default plan: the library's own params
+        assert load_task(name, default_scenario().layout).params == load_task(name).params
+    d = _smoke()
+    d["layout"] = {"base": "default", "docks": [[-5.0, -3.3, 1.5708], [-4.0, -3.3, 1.5708]]}
+    custom = scenario_from_dict(d)
+    assert custom.layout.docks == ((-5.0, -3.3, 1.5708), (-4.0, -3.3, 1.5708)) and custom.layout_name == "custom (base default)"
+    assert dict((p.name, p.choices) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == (0, 1)
+    assert dict((p.name, p.default) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == 1

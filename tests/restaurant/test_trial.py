@@ -246,3 +246,19 @@ def test_policy_override_path_is_relative_to_the_working_directory(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     sc = with_policies(load_scenario(scenario_path("smoke")), {"g1": "ck/model.safetensors"})
     assert {r.policy for r in sc.robots if r.type == "g1"} == {str(tmp_path / "ck" / "model.safetensors")}
+
+
+def test_a_service_runs_on_the_second_floor_plan(tmp_path) -> None:
+    """The smoke service on the north_kitchen plan (kitchen on the north wall, three tables elsewhere)
+    with the expert fleet: every task is done at that plan's stations, and the trial is scored a success."""
+    d = yaml.safe_load(scenario_path("smoke").read_text())
+    d["layout"] = "north_kitchen"
+    d["policies"] = {"g1": "expert", "courier": "expert", "arm": "expert"}
+    d["policy_latency_s"] = {}
+    p = tmp_path / "nk.yaml"
+    p.write_text(yaml.safe_dump(d))
+    rep = run_trials(p, trials=1, report_path=tmp_path / "r.json")
+    trial = rep.trials[0]
+    assert trial.success, trial.failure_reason
+    assert {t.name for t in trial.tasks} >= {"guide_party", "cook_dumplings", "hand_to_courier", "deliver_dishes",
+                                              "take_from_courier", "steamer_delivery_left"}

@@ -8,7 +8,7 @@ import pytest
 
 from worlds import constants as world_consts
 from worlds.guests import GuestPlan, route_to_seat
-from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec, default_layout
+from worlds.layout import LAYOUTS, CounterSpec, Layout, LayoutError, TableSpec, default_layout, layout_by_name
 from worlds.scene import build_restaurant, sample_placements
 from worlds.view import SceneView
 
@@ -74,8 +74,19 @@ def test_placement_is_seeded_and_never_overlaps():
 @pytest.mark.parametrize("make, message", [
     (lambda: TableSpec(0, 0, height=2.0), "table height must be in [0.5, 1.1] m, got 2.0"),
     (lambda: CounterSpec("bar", 0, 0, 0.5, 0.5), "unknown station 'bar'; expected one of"),
-    (lambda: Layout(tables=()), "layout needs at least one dining table"),
-    (lambda: Layout(tables=(TableSpec(5.8, 0.0),)), "table at (5.8, 0.0) does not fit in the room with its chairs"),
+    (lambda: Layout(tables=()), "layout needs 3 to 16 dining tables (the scene's table props stand on tables 0-2), got 0"),
+    (lambda: Layout(tables=(TableSpec(5.8, 0.0),) * 3), "table at (5.8, 0.0) does not fit in the room with its chairs"),
+    (lambda: Layout(tables=(TableSpec(-3.2, 1.7), TableSpec(-2.8, 1.7), TableSpec(-0.3, -1.7))),
+     "table_0 overlaps table_1"),
+    (lambda: Layout(counters=default_layout().counters[1:]), "layout lacks the counter station(s) pass_counter"),
+    (lambda: Layout(arm_mounts=default_layout().arm_mounts[::-1]),
+     "arm_mounts must be on kitchen_0, then tea_bar in that order (the station tasks' counters), got tea_bar, kitchen_0"),
+    (lambda: Layout(docks=()), "layout needs at least one charging dock"),
+    (lambda: Layout(docks=((5.9, 0.0, 0.0),)), "dock 0 (5.90, 0.00) lies outside the room or against a wall"),
+    (lambda: Layout(docks=((2.3, 0.3, 0.0),)), "dock 0 (2.30, 0.30) is within 0.3 m of pass_counter"),
+    (lambda: Layout(partitions=((-3.2, 1.7, 0.1, 0.1),)), "table_0 overlaps partition 0"),
+    (lambda: Layout(dining_area=(1.0, 0.0, 0.0, 1.0)), "dining_area (1.0, 0.0, 0.0, 1.0) must be a non-empty box"),
+    (lambda: layout_by_name("attic"), "unknown layout 'attic' (shipped: default, north_kitchen)"),
 ])
 def test_bad_layouts_are_rejected(make, message):
     with pytest.raises(LayoutError) as err:
@@ -95,3 +106,40 @@ def test_guest_walks_in_sits_and_leaves():
     assert np.allclose(plan.pose_at(plan.t_gone + 1)[0][:2], (-9.0, 0.0))
     with pytest.raises(LayoutError, match="before being seated"):
         GuestPlan(t_arrive=5.0, t_leave=6.0, waypoints=wps, seat_yaw=yaw, park=(-9.0, 0.0))
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_shipped_layouts_build_with_their_walls_and_stations(name):
+    """Each shipped plan compiles; its interior walls, counters and table sites stand where the plan
+    says (the scene reads the plan, nothing of the default is hard-wired)."""
+    import mujoco
+
+    lay = layout_by_name(name)
+    spec, manifest = build_restaurant(lay, seed=0)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    walls = [model.geom(i) for i in range(model.ngeom) if model.geom(i).name.startswith("wall_kitchen")]
+    assert len(walls) == len(lay.partitions)
+    for g, (x, y, hx, hy) in zip(walls, lay.partitions):
+        assert np.allclose(data.geom_xpos[g.id][:2], (x, y)) and np.allclose(g.size[:2], (hx, hy))
+    for c in lay.counters:
+        assert np.allclose(data.site(world_consts.station_site(c.name)).xpos, (c.x, c.y, c.height))
+    assert len([b for b in manifest.props if b.startswith("table_")]) == len(lay.tables)
+
+
+def test_the_teapot_faces_the_robot_at_any_tea_bar():
+    """The teapot's spout points away from the robot that works the tea bar, its handle to the robot's
+    right, whichever way the bar faces (the default bar is worked from the south)."""
+    from dataclasses import replace
+
+    lay = default_layout()
+    east = replace(lay.counter("tea_bar"), x=5.45, y=1.1, half_x=0.35, half_y=0.9, approach_yaw=math.pi)
+    turned = replace(lay, counters=tuple(east if c.name == "tea_bar" else c for c in lay.counters),
+                     arm_mounts=((lay.arm_mounts[0]),))
+    for plan in (lay, turned):
+        c = plan.counter("tea_bar")
+        pot = next(p for p in sample_placements(plan, np.random.default_rng(3)) if p.kind == "teapot")
+        robot_facing = c.approach_yaw + math.pi  # the robot faces the counter
+        spout = np.array([math.cos(pot.yaw), math.sin(pot.yaw)])
+        assert spout @ np.array([math.cos(robot_facing), math.sin(robot_facing)]) > math.cos(0.41)
