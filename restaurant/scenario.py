@@ -95,24 +95,28 @@ class _BusIn(_Strict):
 
 
 class _TableIn(_Strict):
+    """A table: its centre; the other fields default to :class:`worlds.layout.TableSpec`'s."""
+
     x: Number
     y: Number
-    half_x: Number = 0.6
-    half_y: Number = 0.4
-    height: Number = 0.75
-    seats: StrictInt = 4
-    service_distance: Number = 0.45
+    half_x: Number | None = None
+    half_y: Number | None = None
+    height: Number | None = None
+    seats: StrictInt | None = None
+    service_distance: Number | None = None
 
 
 class _CounterIn(_Strict):
+    """A counter station: name, centre and half extents; the rest default to :class:`worlds.layout.CounterSpec`'s."""
+
     name: _Str
     x: Number
     y: Number
     half_x: Number
     half_y: Number
-    height: Number = 0.9
-    approach_yaw: Number = 0.0
-    approach_distance: Number = 0.42
+    height: Number | None = None
+    approach_yaw: Number | None = None
+    approach_distance: Number | None = None
 
 
 _Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
@@ -120,10 +124,10 @@ _Vec4 = Annotated[list[Number], Field(min_length=4, max_length=4)]
 
 
 class _ArmMountIn(_Strict):
-    station: _Str
-    dx: Number = 0.0
-    dy: Number = 0.05
-    yaw: Number = -math.pi / 2
+    station: _Str  # the counter the arm is bolted to
+    dx: Number  # base offset from the counter's centre [m]
+    dy: Number
+    yaw: Number  # base heading [rad]
 
 
 class _LayoutIn(_Strict):
@@ -448,14 +452,16 @@ def build_layout(data: Any) -> tuple[Layout, str]:
         except LayoutError as err:
             raise ScenarioError(f"{where}: {' '.join(str(err).split())}") from None
 
+    def given(m: BaseModel) -> dict[str, Any]:  # the fields the file wrote, numbers as floats (seats stays whole)
+        return {k: (v if isinstance(v, (str, bool)) or k == "seats" else float(v))
+                for k, v in m.model_dump(exclude_none=True).items()}
+
     if raw.tables is not None:
-        parts["tables"] = tuple(part(f"layout.tables[{i}]", lambda t=t: TableSpec(
-            float(t.x), float(t.y), float(t.half_x), float(t.half_y), float(t.height), t.seats,
-            float(t.service_distance))) for i, t in enumerate(raw.tables))
+        parts["tables"] = tuple(part(f"layout.tables[{i}]", lambda t=t: TableSpec(**given(t)))
+                                for i, t in enumerate(raw.tables))
     if raw.counters is not None:
-        parts["counters"] = tuple(part(f"layout.counters[{i}]", lambda c=c: CounterSpec(
-            c.name, float(c.x), float(c.y), float(c.half_x), float(c.half_y), float(c.height), float(c.approach_yaw),
-            float(c.approach_distance))) for i, c in enumerate(raw.counters))
+        parts["counters"] = tuple(part(f"layout.counters[{i}]", lambda c=c: CounterSpec(**given(c)))
+                                  for i, c in enumerate(raw.counters))
     if raw.docks is not None:
         parts["docks"] = tuple(tuple(float(v) for v in d) for d in raw.docks)
     if raw.arm_mounts is not None:

@@ -430,3 +430,11 @@ def test_the_layout_key_builds_the_restaurant_and_its_stations() -> None:
     assert custom.layout.docks == ((-5.0, -3.3, 1.5708), (-4.0, -3.3, 1.5708)) and custom.layout_name == "custom (base default)"
     assert dict((p.name, p.choices) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == (0, 1)
     assert dict((p.name, p.default) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == 1
+    from worlds.layout import default_layout
+
+    counters = [{"name": c.name, "x": c.x, "y": c.y, "half_x": c.half_x, "half_y": c.half_y,
+                 "approach_yaw": c.approach_yaw} for c in default_layout().counters]
+    counters[-1].update(x=4.4, height=0.8)  # the dish return 0.8 m east and lower; the rest as written
+    d["layout"] = {"base": "default", "counters": counters}
+    moved = scenario_from_dict(d).layout.counter("dish_return")
+    assert (moved.x, moved.height, moved.approach_distance) == (4.4, 0.8, 0.42)
