@@ -271,22 +271,21 @@ def _episode_job(job: tuple[int, Cell, int]) -> tuple[int, EpisodeOutcome]:
     pols = _WORKER["policies"]
     if cell.checkpoint not in pols:
         pols[cell.checkpoint] = TaoDaPolicy.from_checkpoint(cell.checkpoint, seed=_WORKER["policy_seed"],
-                                                            noise_scale=_WORKER.get("noise_scale", 1.0),
-                                                            noise=_WORKER.get("noise", "fresh"),
-                                                            progress_cap=_WORKER.get("progress_cap", True))
+                                                            **_WORKER["policy_kw"])
     return index, evaluate_episode(_WORKER["env"], pols[cell.checkpoint], cell.task, seed, cell.run)
 
 
-def _init_worker(threads: int, policy_seed: int, noise_scale: float = 1.0, noise: str = "fresh",
-                 progress_cap: bool = True) -> None:
-    _WORKER.update(threads=threads, policy_seed=policy_seed, noise_scale=noise_scale, noise=noise,
-                   progress_cap=progress_cap)
+def _init_worker(threads: int, policy_seed: int, policy_kw: dict) -> None:
+    _WORKER.update(threads=threads, policy_seed=policy_seed, policy_kw=dict(policy_kw))
 
 
 def run_cells(cells: list[Cell], seeds: list[int], workers: int = 1, threads: int = 1, policy_seed: int = 0,
-              on_cell=None, on_episode=None, noise_scale: float = 1.0, noise: str = "fresh",
-              progress_cap: bool = True) -> list[ClosedLoopResult]:
+              on_cell=None, on_episode=None, policy_kw: dict | None = None) -> list[ClosedLoopResult]:
     """Evaluates every cell on every seed, episodes spread over ``workers`` processes.
+
+    ``policy_kw``: the inference settings every checkpoint is loaded with
+    (:meth:`taoda_policy.policy.TaoDaPolicy.from_checkpoint`: noise_scale, noise, progress_cap,
+    blend_steps); default: the policy's own defaults.
 
     Each episode depends only on its cell and seed (the env is reset from the seed, the policy's
     noise restarts from ``policy_seed`` at every episode), so results are the same with any number
@@ -308,14 +307,13 @@ def run_cells(cells: list[Cell], seeds: list[int], workers: int = 1, threads: in
                 on_cell(i, results[i])
 
     if workers <= 1:
-        _init_worker(threads, policy_seed, noise_scale, noise, progress_cap)
+        _init_worker(threads, policy_seed, policy_kw or {})
         for job in jobs:
             collect(*_episode_job(job))
     else:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(workers, _init_worker, (threads, policy_seed, noise_scale, noise,
-                                                                  progress_cap)) as pool:
+        with mp.get_context("spawn").Pool(workers, _init_worker, (threads, policy_seed, policy_kw or {})) as pool:
             for i, o in pool.imap_unordered(_episode_job, jobs):
                 collect(i, o)
     return [results[i] for i in range(len(cells))]

@@ -67,6 +67,11 @@ def _closed_loop(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise RestaurantError(f"--workers must be >= 1, got {args.workers}")
     configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
+    for c, cfg in configs.items():
+        overlap = cfg.model.horizon - (args.exec_steps or cfg.model.exec_steps)
+        if not 0 <= args.blend_steps <= overlap:
+            raise RestaurantError(f"--blend-steps must be in [0, {overlap}] (the rows a chunk shares with the next "
+                                  f"for {c}), got {args.blend_steps}")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     cells = [Cell(c, t, PolicyRunConfig(exec_steps=args.exec_steps or configs[c].model.exec_steps,
                                         latency_s=args.latency, condition=cond, tau_done=args.tau_done,
@@ -79,7 +84,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
     def key(row: dict) -> tuple:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
                 row.get("noise_scale", 1.0), row.get("noise", "fresh"), row.get("exec_steps"),
-                row.get("progress_cap", False), tuple(o["seed"] for o in row.get("episodes_detail", [])))
+                row.get("progress_cap", False), row.get("blend_steps", 0),
+                tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
     if args.resume and (out / "closed_loop.json").is_file():  # cells measured before are kept, not rerun
@@ -87,7 +93,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     todo = []
     for i, c in enumerate(cells):
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
-             c.run.exec_steps, not args.no_progress_cap, tuple(seeds))
+             c.run.exec_steps, not args.no_progress_cap, args.blend_steps, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -98,7 +104,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         cfg = configs[c.checkpoint]
         rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
                    "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
-                   "noise": args.noise, "progress_cap": not args.no_progress_cap,
+                   "noise": args.noise, "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -110,8 +116,10 @@ def _closed_loop(args: argparse.Namespace) -> int:
     with Progress(transient=True) as bar:
         job = bar.add_task("closed loop", total=len(todo) * len(seeds))
         run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
-                  policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r), noise_scale=args.noise_scale,
-                  noise=args.noise, progress_cap=not args.no_progress_cap, on_episode=lambda: bar.advance(job))
+                  policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r),
+                  policy_kw={"noise_scale": args.noise_scale, "noise": args.noise,
+                             "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps},
+                  on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
         table.add_column(col)
@@ -167,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(every chunk of an episode starts from the same draw)")
     ev.add_argument("--no-progress-cap", action="store_true",
                     help="closed loop: publish the progress head's raw estimate (no cap on its rise per step)")
+    ev.add_argument("--blend-steps", type=int, default=0,
+                    help="closed loop: crossfade this many first steps of each chunk from the previous chunk's "
+                         "rows for the same steps (temporal ensembling; 0 = none)")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

@@ -17,6 +17,12 @@ Per call of `act(observation, instruction)`:
    checkpoint. A single frame can look like the end of its task (at the start of wiping the arms
    rest where they rest when it is done: the head read wipe_table's first frame as 0.96 done), and
    the policy's own history says it cannot be done yet. It may fall freely.
+5. Optional chunk blending (``blend_steps`` = B > 0, off by default): a chunk's first B rows are
+   crossfaded from the previous chunk's rows for the same control steps (that chunk's rows
+   ``exec_steps`` + i), out_i = a_i new_i + (1 − a_i) prev_{exec+i}, a_i = (i + 1) / (B + 1), for
+   every arm both chunks drive. This is temporal ensembling of overlapping chunks (as ACT does
+   with exponential weights): consecutive chunks start from different flow noise, and without it
+   the commands jump at every switch (a gripper's release has been seen to flip between chunks).
 """
 
 from __future__ import annotations
@@ -63,7 +69,8 @@ class TaoDaPolicy(BasePolicy):
     """
 
     def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
-                 noise: str = "fresh", progress_rate: float = 0.0, exec_steps: int | None = None):
+                 noise: str = "fresh", progress_rate: float = 0.0, exec_steps: int | None = None,
+                 blend_steps: int = 0):
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
         if not (isinstance(progress_rate, (int, float)) and 0.0 <= progress_rate <= 1.0):
@@ -78,31 +85,48 @@ class TaoDaPolicy(BasePolicy):
         if not (isinstance(steps, int) and 1 <= steps <= model.cfg.horizon):
             raise ValueError(f"exec_steps must be an int in [1, {model.cfg.horizon}], got {exec_steps!r}")
         self.exec_steps = steps  # control steps between calls (runners read it: client.policy_exec_steps)
+        if not (isinstance(blend_steps, int) and 0 <= blend_steps <= model.cfg.horizon - steps):
+            raise ValueError(f"blend_steps must be an int in [0, {model.cfg.horizon - steps}] (the rows a chunk "
+                             f"shares with the next), got {blend_steps!r}")
+        self.blend_steps = blend_steps  # step 5 of the module docstring (0: off)
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
                         noise_scale: float = 1.0, noise: str = "fresh",
-                        progress_cap: bool = True) -> "TaoDaPolicy":
+                        progress_cap: bool = True, blend_steps: int = 0) -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`. progress_cap: apply the
-        checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints)."""
+        checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints);
+        blend_steps: step 5."""
         from taoda_policy.checkpoint import load_checkpoint
 
         model, config, extra = load_checkpoint(path, expected)
         rate = float(extra.get("progress_rate", 0.0)) if progress_cap else 0.0
-        return cls(model, config, seed, noise_scale, noise, rate)
+        return cls(model, config, seed, noise_scale, noise, rate, blend_steps=blend_steps)
 
     def spawn(self) -> "TaoDaPolicy":
         """A policy of its own (route, progress and noise state) sharing these weights and settings:
         one per robot."""
         return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate,
-                           self.exec_steps)
+                           self.exec_steps, self.blend_steps)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
         self._prev_route: tuple[int, int] | None = None
         self._prev_progress = 0.0
+        self._prev_chunk: np.ndarray | None = None  # (2, H, A) rows of the previous chunk (blending)
         self._generator = torch.Generator().manual_seed(self.seed)
+
+    def _blend(self, c: np.ndarray, route: tuple[int, int], prev_route: tuple[int, int]) -> np.ndarray:
+        """Step 5: the first ``blend_steps`` rows of chunk ``c`` (2, H, A) crossfaded from the previous
+        chunk's rows for the same control steps, for each arm both chunks drive."""
+        out = c.copy()
+        b, e = self.blend_steps, self.exec_steps
+        a = (np.arange(1, b + 1, dtype=np.float32) / (b + 1))[:, None]
+        for arm in (0, 1):
+            if route[arm] and prev_route[arm]:
+                out[arm, :b] = a * c[arm, :b] + (1.0 - a) * self._prev_chunk[arm, e:e + b]
+        return out
 
     def act(self, observation: Mapping[str, np.ndarray], instruction: str) -> ActionChunk:
         """One chunk: left/right (H, 8) absolute joint targets [rad] + gripper [0, 1], or (H, 10) TCP
@@ -132,8 +156,12 @@ class TaoDaPolicy(BasePolicy):
         progress = float(p_hat[0])
         if self.progress_rate > 0.0:
             progress = min(progress, self._prev_progress + self.progress_rate * self.exec_steps)
+        prev_route = self._prev_route
         self._prev_route = route
         self._prev_progress = progress
         c = chunks[0].numpy().astype(np.float32)
+        if self.blend_steps and self._prev_chunk is not None and prev_route is not None:
+            c = self._blend(c, route, prev_route)
+        self._prev_chunk = c
         return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=progress,
                            space=self.model.cfg.action_space)

@@ -194,3 +194,28 @@ def test_published_progress_rises_no_faster_than_the_demonstrations_did(fake_obs
     assert half.act(obs, instr).progress == pytest.approx(rate * 4) and half.spawn().exec_steps == 4
     with pytest.raises(ValueError, match="exec_steps must be an int in"):
         TaoDaPolicy(model, cfg, exec_steps=0)
+
+
+def test_chunk_blending_crossfades_the_rows_two_chunks_share(fake_observation):
+    """blend_steps B: a chunk's first B rows are a_i new_i + (1 - a_i) prev_{exec+i}, a_i = (i+1)/(B+1),
+    for the arm both chunks drive; the rest of the chunk, the first chunk of an episode and an arm
+    the previous chunk did not drive are the flow's own rows."""
+    cfg = tcp_cfg("dual_tower")
+    model = randomised("dual_tower")
+    obs = tcp_observation(fake_observation)
+    instr = "pick up the bottle with your right hand"
+    raw, blended = TaoDaPolicy(model, cfg, seed=5), TaoDaPolicy(model, cfg, seed=5, blend_steps=4)
+    first, first_b = raw.act(obs, instr), blended.act(obs, instr)
+    np.testing.assert_array_equal(first.right, first_b.right)  # nothing to blend with yet
+    second, second_b = raw.act(obs, instr), blended.act(obs, instr)
+    e = raw.exec_steps
+    a = (np.arange(1, 5) / 5.0)[:, None]
+    np.testing.assert_allclose(second_b.right[:4], a * second.right[:4] + (1 - a) * first.right[e:e + 4], atol=1e-6)
+    np.testing.assert_array_equal(second_b.right[4:], second.right[4:])
+    assert not np.allclose(second_b.right[:4], second.right[:4])  # the two samples differ: blending moved them
+    np.testing.assert_array_equal(second_b.left, second.left)  # the inactive arm holds, unblended
+    raw.reset(), blended.reset()
+    np.testing.assert_array_equal(raw.act(obs, instr).right, blended.act(obs, instr).right)  # a new episode
+    assert blended.spawn().blend_steps == 4
+    with pytest.raises(ValueError, match="blend_steps must be an int in"):
+        TaoDaPolicy(model, cfg, blend_steps=cfg.model.horizon)
