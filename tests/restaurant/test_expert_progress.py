@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.episode import run_episode
 from restaurant.experts.registry import load
 from restaurant.tasks.registry import TASKS
@@ -21,13 +20,6 @@ from restaurant.trial import ExpertDriver
 from scheduler.config import FaultRules
 
 TAU_DONE = 0.9  # the default scenario's handoff.tau_done
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=200), render_mode=None)
-    yield e
-    e.close()
 
 
 FAMILIES = ("deliver_dishes", "cook_dumplings", "steamer_delivery_left", "restock_cups")

@@ -9,7 +9,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.experts import arm as arm_expert
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState, prop_pose, tilt
@@ -17,13 +16,6 @@ from restaurant.tasks.registry import load
 from worlds import props
 from worlds import liquid
 from worlds.liquid import rim_centre
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = RestaurantEnv(EnvConfig(cameras=False), render_mode=None)
-    yield e
-    e.close()
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.episode import run_episode
 from restaurant.experts import arm as arm_expert
 from restaurant.experts import courier as courier_expert
@@ -18,11 +17,6 @@ from worlds import constants as world_consts
 COURIER_TASKS = sorted(courier_expert.EXPERTS)
 ARM_TASKS = sorted(arm_expert.EXPERTS)
 
-
-
-@pytest.fixture(scope="module")
-def env():
-    return RestaurantEnv(EnvConfig(cameras=False, episode_seconds=200))
 
 
 @pytest.mark.slow  # every courier and arm expert, one full episode each

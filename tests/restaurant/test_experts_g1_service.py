@@ -7,18 +7,10 @@ import numpy as np
 import pytest
 
 from agents.g1 import model as g1_model
-from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.episode import pick_robot, run_episode
 from restaurant.experts import g1_service
 from restaurant.tasks import library as task_library
 from restaurant.tasks.registry import load
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=200), render_mode=None)
-    yield e
-    e.close()
 
 
 @pytest.mark.slow  # every G1 service expert, three full episodes each

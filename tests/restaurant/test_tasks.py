@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.errors import RestaurantError
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import ParamSpec, TaskSpec, TaskState, robot_touches_guest, started_on, upright
@@ -32,13 +31,6 @@ SCHEDULER_NAMES = {
     "return_dishes", "dock_to_charge", "cook_dumplings", "brew_tea", "plate_fruit", "dispense_drink",
     "load_dish_rack"}
 ROUTES = {"left": {(1, 0)}, "right": {(0, 1)}, "dual": {(1, 1)}, "scene": {(1, 0), (0, 1)}}
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = RestaurantEnv(EnvConfig(cameras=False), render_mode=None)
-    yield e
-    e.close()
 
 
 @pytest.fixture
