@@ -25,6 +25,7 @@ from restaurant import robots as robot_types
 from restaurant.errors import ScenarioError
 from worlds import constants as world_consts
 from agents.arm import constants as arm_consts
+from worlds import liquid
 from worlds.guests import GuestPlan, route_to_seat
 from worlds.layout import Layout, default_layout
 from worlds.scene import RobotMount, build_restaurant, rest_qpos, sample_placements
@@ -113,6 +114,9 @@ class RestaurantEnv(ParallelEnv):
         self._policy_renderer: mujoco.Renderer | None = None
         self._overview_renderer: mujoco.Renderer | None = None
         self._guest_plans: list[GuestPlan] = []
+        # Tea poured into each cup (cup body id -> drops), kept by the scoring stream (worlds.liquid) and
+        # drawn by the renderers: no liquid bodies in the scene, but a camera sees a cup's fill.
+        self.tea: dict[int, int] = {}
         self._steps = 0
         self._max_steps = int(math.ceil(cfg.episode_seconds / cfg.control_dt))
         self._failure: str | None = None
@@ -193,6 +197,7 @@ class RestaurantEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         rng = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
+        self.tea.clear()  # every episode's cups start empty
         self._place_props(rng)
         for rid in self.possible_agents:
             pos, yaw = self._poses[rid]
@@ -288,6 +293,7 @@ class RestaurantEnv(ParallelEnv):
         out = {}
         for view, cam in zip(G1_VIEWS, (self.robots[rid].cameras[v] for v in G1_VIEWS)):
             r.update_scene(self.data, camera=cam)
+            liquid.draw_tea(r.scene, self.data, self.tea)
             out[view] = r.render().copy()
         return out
 
@@ -298,6 +304,7 @@ class RestaurantEnv(ParallelEnv):
         if self._overview_renderer is None:
             self._overview_renderer = mujoco.Renderer(self.model, self.config.render_height, self.config.render_width)
         self._overview_renderer.update_scene(self.data, camera=camera)
+        liquid.draw_tea(self._overview_renderer.scene, self.data, self.tea)
         return self._overview_renderer.render().copy()
 
     @property

@@ -5,11 +5,17 @@ spout is below that line (tilting the pot lowers the spout). Each poured drop fa
 down from the spout site; it lands *in* a cup when it falls within the cup's opening (radius
 minus a rim margin) with the spout above the rim, otherwise it is *spilled*. Counts are in
 drops (1 drop ~ 10 ml).
+
+The poured tea is seen, not only counted: the stream an episode scores with keeps the scene's
+cup fills (``fills``: ``RestaurantEnv.tea``, emptied at every reset), and the env's renderers draw
+each filled cup's tea with ``draw_tea`` (a disc on the cup's top, its area the poured share of a
+served cup), so a camera tells an empty cup from a poured one.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, MutableMapping
 from dataclasses import dataclass
 
 import mujoco
@@ -17,6 +23,29 @@ import numpy as np
 
 from worlds import constants as world_consts
 from worlds import props
+
+
+SERVED_DROPS = 15  # a served cup of tea (150 ml): its drawn tea surface is full from here on
+MIN_DRAWN_SHARE = 0.15  # the drawn surface's radius share at the first drop (a smaller disc is a pixel)
+TEA_RADIUS = props.CUP_SPEC.radius - 0.006  # the drawn tea surface of a served cup [m]
+TEA_RGBA = np.array([0.55, 0.33, 0.1, 1.0], np.float32)
+
+
+def draw_tea(scene: mujoco.MjvScene, data: mujoco.MjData, fills: Mapping[int, int]) -> None:
+    """Adds the tea of every cup in ``fills`` (cup body id -> drops) to a scene built by
+    ``mjv_updateScene``: a disc on the cup's top (the cup is drawn as a solid cylinder) whose area
+    is the share of SERVED_DROPS, at least MIN_DRAWN_SHARE of the radius, full from SERVED_DROPS on.
+    Drawing only: the model is untouched, so physics and the pictures of empty cups stay as they are."""
+    for body, drops in sorted(fills.items()):
+        if drops <= 0 or scene.ngeom >= scene.maxgeom:
+            continue
+        share = max(MIN_DRAWN_SHARE, math.sqrt(min(1.0, drops / SERVED_DROPS)))
+        mat = data.xmat[body].reshape(3, 3)
+        pos = data.xpos[body] + mat[:, 2] * (props.CUP_SPEC.height + 0.0012)
+        g = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([TEA_RADIUS * share, 0.001, 0.0]),
+                            pos, mat.reshape(9), TEA_RGBA)
+        scene.ngeom += 1
 
 
 @dataclass(frozen=True)
@@ -44,8 +73,13 @@ class PourModel:
     """Counts drops poured from a vessel (spout site) into a cup body, or spilled, over time."""
 
     def __init__(self, model: mujoco.MjModel, vessel_body: int, spout_site: int, cup_body: int,
-                 fill_height: float, config: PourConfig | None = None) -> None:
+                 fill_height: float, config: PourConfig | None = None,
+                 fills: MutableMapping[int, int] | None = None) -> None:
         self.cfg = config or PourConfig()
+        # fills: the scene's cup fills (cup body id -> drops; RestaurantEnv.tea), kept up to date for
+        # drawing; the stream an episode scores with keeps them, a second copy (an expert's own
+        # estimate of what it poured) does not.
+        self._fills = fills
         self.vessel, self.spout, self.cup = vessel_body, spout_site, cup_body
         self.fill_height = fill_height  # fill line above the vessel's body origin [m]
         self.remaining = float(self.cfg.capacity)
@@ -77,6 +111,8 @@ class PourModel:
         inside = up_z > 0.9 and spout[2] > rim[2] and radial < props.CUP_SPEC.radius - self.cfg.rim_margin
         if inside:
             self.in_cup += n
+            if self._fills is not None:
+                self._fills[self.cup] = self._fills.get(self.cup, 0) + n
             return n, 0
         self.spilled += n
         return 0, n
@@ -114,8 +150,9 @@ def mouth_point(data: mujoco.MjData, body: int, height: float, lip: float) -> np
 class BottleStream(PourModel):
     """The drink poured from a bottle: ``PourModel`` with drops leaving the low side of its mouth."""
 
-    def __init__(self, model: mujoco.MjModel, bottle_body: int, cup_body: int) -> None:
-        super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR)
+    def __init__(self, model: mujoco.MjModel, bottle_body: int, cup_body: int,
+                 fills: MutableMapping[int, int] | None = None) -> None:
+        super().__init__(model, bottle_body, -1, cup_body, BOTTLE_FILL_HEIGHT, BOTTLE_POUR, fills=fills)
 
     def spout_pos(self, data: mujoco.MjData) -> np.ndarray:
         return mouth_point(data, self.vessel, *MOUTH[world_consts.BOTTLE])

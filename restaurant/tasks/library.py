@@ -18,7 +18,7 @@ from restaurant.tasks.base import (SIDES, TIPPED_TOL, ParamSpec, TaskSpec, TaskS
                                    near_site, object_in_region, on_surface, prop_pose, robot_touches_guest,
                                    started_on, surface_box, tilt, upright)
 from worlds import constants as world_consts
-from worlds import props
+from worlds import liquid, props
 from worlds.layout import default_layout
 from worlds.liquid import BottleStream, LeafModel, PourModel
 from worlds.view import SceneView
@@ -26,7 +26,7 @@ from worlds.view import SceneView
 # --- thresholds [m] / counts ----------------------------------------------------------------
 PLACE_RADIUS = 0.12  # a served dish counts as at a place setting within this of the place site [m]
 LIFT_HEIGHT = 0.05  # a grasped prop counts as lifted this far above its start surface [m]
-FILL_COUNT = 15  # liquid particles in the cup that make a served drink
+FILL_COUNT = liquid.SERVED_DROPS  # drops in the cup that make a served drink (15, 150 ml)
 NEAR_TABLE = 0.5  # a courier serves a table from within this of the table's approach site [m]
 SEATED_RADIUS = 0.3  # a guest counts as seated within this of the seat site in plan [m]
 DOCK_RADIUS = 0.1  # a docked courier's yaw axis is within this of the dock site [m]
@@ -291,7 +291,7 @@ def _teapot_stream(env, p, robot: str) -> LiquidCounter:
     pot, cup = _teapot(env.view, p), _bar_cup(env.view, p)
     return LiquidCounter(PourModel(env.model, env.view.props[pot].body,
                                    env.model.site(f"{pot}/{world_consts.TEAPOT_SPOUT_SUFFIX}").id,
-                                   env.view.props[cup].body, props.TEAPOT_FILL_HEIGHT))
+                                   env.view.props[cup].body, props.TEAPOT_FILL_HEIGHT, fills=env.tea))
 
 
 def _tea_done(data, view, p, s: TaskState, cup: str, pourer: str) -> bool:
@@ -311,8 +311,8 @@ def tea_pouring() -> TaskSpec:
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
         target=_teapot, objects=lambda view, p: [_teapot(view, p), _bar_cup(view, p)], counter=_teapot_stream,
-        doc="the cup holds FILL_COUNT tea particles and teapot and cup stand upright on the bar "
-            "(liquid counted in TaskState: the scene has no tea particles yet)")
+        doc="the cup holds FILL_COUNT drops of tea and teapot and cup stand upright on the bar "
+            "(no liquid particles: the task's counter counts the drops into TaskState and draws the cup's fill)")
 
 
 def _canister_task(tea: str, side: str) -> TaskSpec:
@@ -352,7 +352,7 @@ def collaborative_tea() -> TaskSpec:
         success=success,
         failures=COMMON + (("spill", _f_spill), ("tipped", _tipped(_one(_teapot), _one(_bar_cup)))),
         target=_bar_cup, objects=lambda view, p: [_bar_cup(view, p), _teapot(view, p)], counter=_teapot_stream,
-        doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT particles, both upright, pot back on the bar")
+        doc="one arm holds the cup, the other pours: the cup holds FILL_COUNT drops, both upright, pot back on the bar")
 
 
 RECEPTACLES = (world_consts.BIN,)
@@ -758,9 +758,11 @@ def dispense_drink() -> TaskSpec:
                            ("tipped", _tipped_resting(_one(_bar_bottle), _one(_bar_cup)))),
         target=_bar_bottle,
         counter=lambda env, p, robot: LiquidCounter(BottleStream(env.model, env.view.props[_bar_bottle(env.view, p)].body,
-                                                                 env.view.props[_bar_cup(env.view, p)].body)),
+                                                                 env.view.props[_bar_cup(env.view, p)].body,
+                                                                 fills=env.tea)),
         doc="the cup on the bar holds FILL_COUNT drops from the bottle, both upright, bottle back on the bar "
-            "(no liquid particles: the task's counter counts drops from the bottle's mouth into TaskState)")
+            "(no liquid particles: the task's counter counts drops from the bottle's mouth into TaskState "
+            "and draws the cup's fill)")
 
 
 def _rack(view) -> str:

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from restaurant.env import EnvConfig, RestaurantEnv
 from restaurant.experts import arm as arm_expert
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import TaskState, prop_pose, tilt
@@ -169,3 +170,43 @@ def test_a_held_tipped_bottle_is_not_tipped_over(fresh):
     assert tilt(prop_pose(fresh.data, fresh.view, bottle)[1]) > math.radians(90)
     assert t.failure(fresh.model, fresh.data, fresh.view, p, TaskState()) is None
 
+
+
+def test_the_poured_tea_is_drawn_and_only_then():
+    """The scoring stream keeps the scene's cup fills; the renderers draw a filled cup's tea (its
+    pixels turn tea-coloured) and nothing else: the picture of an empty cup, the model and the
+    physics are untouched, and a reset empties every cup."""
+    from worlds import constants as world_consts
+
+    env = RestaurantEnv(EnvConfig(cameras=False, render_width=320, render_height=240))
+    env.reset(seed=4)
+    t = load("dispense_drink")
+    p = t.resolve()
+    cup = env.view.props[task_library._bar_cup(env.view, p)].body
+    counter = t.counter(env, p, p["arm"])
+    model_before = (env.model.geom_rgba.copy(), env.model.geom_size.copy(), env.model.ngeom)
+    at_reset = env.render(world_consts.TOPDOWN_CAMERA)
+    stream = counter.stream
+    bottle = task_library._bar_bottle(env.view, p)
+    rim = rim_centre(env.data, cup)
+    hold_mouth_at(env, bottle, arm_expert.BOTTLE_TIP, rim + [0, 0, arm_expert.POUR_HEIGHT])
+    empty = env.render(world_consts.TOPDOWN_CAMERA)
+    empty_ego = env.render_views("g1_0")["ego"]  # g1_0 starts at the tea bar, facing it
+    qpos = env.data.qpos.copy()
+    state = TaskState()
+    for _ in range(60):
+        counter.update(env.data, state, 0.05)
+    assert env.tea == {cup: state.liquid_in_cup} and state.liquid_in_cup >= task_library.FILL_COUNT
+    assert stream.in_cup == state.liquid_in_cup
+    filled = env.render(world_consts.TOPDOWN_CAMERA)
+    changed = np.any(filled != empty, axis=-1)
+    assert 0 < changed.sum() < 200  # the cup's opening, a few pixels from 13 m up, nothing else
+    tea = filled[changed].astype(float).mean(axis=0)
+    assert tea[0] > tea[1] > tea[2]  # brown: red over green over blue
+    assert (env.render_views("g1_0")["ego"] != empty_ego).any()  # a policy's camera sees it too
+    np.testing.assert_array_equal(env.data.qpos, qpos)  # counting and drawing move nothing
+    assert (env.model.geom_rgba == model_before[0]).all() and (env.model.geom_size == model_before[1]).all()
+    env.reset(seed=4)
+    assert env.tea == {}
+    np.testing.assert_array_equal(env.render(world_consts.TOPDOWN_CAMERA), at_reset)
+    env.close()
