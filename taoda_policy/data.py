@@ -42,10 +42,11 @@ next episode of the same index).
 
 from __future__ import annotations
 
+
 import io
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping
 
@@ -371,7 +372,7 @@ class DemoDataset:
     `episode(i)` (each check of its parquet against the schema raises `DatasetError`).
     """
 
-    def __init__(self, root: str | Path, limit: int | None = None):
+    def __init__(self, root: str | Path, limit: int | None = None, exclude_tasks: tuple[str, ...] = ()):
         self.root = Path(root)
         self.info = _read_info(self.root)
         path = self.root / "meta" / "episodes.jsonl"
@@ -388,6 +389,17 @@ class DemoDataset:
             if not 0 < limit <= len(self.episodes):
                 raise DatasetError(f"{self.root}: cannot take the first {limit} episodes of {len(self.episodes)}")
             self.episodes = self.episodes[:limit]
+        # The episodes of these tasks are left out (a task re-recorded elsewhere); the rest are numbered
+        # 0.. in order, each still read from its own file.
+        unknown = [t for t in exclude_tasks if t not in TASK_NAMES]
+        if unknown:
+            raise DatasetError(f"{self.root}: cannot leave out unknown task(s) {unknown}; valid tasks: {list(TASK_NAMES)}")
+        self._files = [m.episode_index for m in self.episodes if m.task not in exclude_tasks]
+        if exclude_tasks:
+            kept = [m for m in self.episodes if m.task not in exclude_tasks]
+            if not kept:
+                raise DatasetError(f"{self.root}: leaving out {list(exclude_tasks)} leaves no episode")
+            self.episodes = [replace(m, episode_index=j) for j, m in enumerate(kept)]
         self.fps = float(self.info["fps"])
         self.target_dim = int(self.info["target_dim"])
         self.tcp = bool(self.info.get("tcp", False))
@@ -418,7 +430,8 @@ class DemoDataset:
 
     def episode_path(self, index: int) -> Path:
         """Parquet path of episode `index`."""
-        return self.root / DATA_PATH.format(episode_chunk=index // CHUNKS_SIZE, episode_index=index)
+        f = self._files[index]
+        return self.root / DATA_PATH.format(episode_chunk=f // CHUNKS_SIZE, episode_index=f)
 
     def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
         """Load and decode episode `index` (images skipped if `images` is False).
@@ -518,16 +531,18 @@ class DemoDatasets(DemoDataset):
 
 
 def _open_one(spec: str | Path) -> DemoDataset:
-    """``DIR`` or ``DIR:N`` (its first N episodes)."""
-    text = str(spec)
+    """``DIR``, ``DIR:N`` (its first N episodes), either followed by ``!TASK`` for each task whose
+    episodes are left out (``out/demos:685!tea_pouring``: a task re-recorded in another dataset)."""
+    text, *exclude = str(spec).split("!")
     head, sep, tail = text.rpartition(":")
     if sep and tail.isdigit() and head:
-        return DemoDataset(head, limit=int(tail))
-    return DemoDataset(text)
+        return DemoDataset(head, limit=int(tail), exclude_tasks=tuple(exclude))
+    return DemoDataset(text, exclude_tasks=tuple(exclude))
 
 
 def open_dataset(spec: str | Path | list) -> DemoDataset:
     """A dataset from a directory, a comma-separated list of directories, or a list of them; an entry
-    ``DIR:N`` takes the first N episodes of DIR (a recipe that used a dataset as it stood earlier)."""
+    ``DIR:N`` takes the first N episodes of DIR (a recipe that used a dataset as it stood earlier),
+    ``DIR!TASK`` (or ``DIR:N!TASK!TASK``) leaves those tasks' episodes out."""
     roots = spec if isinstance(spec, (list, tuple)) else [r for r in str(spec).split(",") if r]
     return _open_one(roots[0]) if len(roots) == 1 else DemoDatasets(list(roots))

@@ -9,7 +9,7 @@ drops (1 drop ~ 10 ml).
 The poured tea is seen, not only counted: the stream an episode scores with keeps the scene's
 cup fills (``fills``: ``RestaurantEnv.tea``, emptied at every reset), and the env's renderers draw
 each filled cup's tea with ``draw_tea`` (a disc on the cup's top, its area the poured share of a
-served cup), so a camera tells an empty cup from a poured one.
+vessel's content), so a camera tells an empty cup from a poured one, and sees a pour go on.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from worlds import constants as world_consts
 from worlds import props
 
 
-SERVED_DROPS = 15  # a served cup of tea (150 ml): its drawn tea surface is full from here on
 MIN_DRAWN_SHARE = 0.15  # the drawn surface's radius share at the first drop (a smaller disc is a pixel)
 TEA_RADIUS = props.CUP_SPEC.radius - 0.006  # the drawn tea surface of a served cup [m]
 TEA_RGBA = np.array([0.55, 0.33, 0.1, 1.0], np.float32)
@@ -34,12 +33,13 @@ TEA_RGBA = np.array([0.55, 0.33, 0.1, 1.0], np.float32)
 def draw_tea(scene: mujoco.MjvScene, data: mujoco.MjData, fills: Mapping[int, int]) -> None:
     """Adds the tea of every cup in ``fills`` (cup body id -> drops) to a scene built by
     ``mjv_updateScene``: a disc on the cup's top (the cup is drawn as a solid cylinder) whose area
-    is the share of SERVED_DROPS, at least MIN_DRAWN_SHARE of the radius, full from SERVED_DROPS on.
+    is the share of FULL_DRAWN_DROPS, at least MIN_DRAWN_SHARE of the radius: it keeps growing while
+    a vessel pours out (a camera sees the pour go on, and end).
     Drawing only: the model is untouched, so physics and the pictures of empty cups stay as they are."""
     for body, drops in sorted(fills.items()):
         if drops <= 0 or scene.ngeom >= scene.maxgeom:
             continue
-        share = max(MIN_DRAWN_SHARE, math.sqrt(min(1.0, drops / SERVED_DROPS)))
+        share = max(MIN_DRAWN_SHARE, math.sqrt(min(1.0, drops / FULL_DRAWN_DROPS)))
         mat = data.xmat[body].reshape(3, 3)
         pos = data.xpos[body] + mat[:, 2] * (props.CUP_SPEC.height + 0.0012)
         g = scene.geoms[scene.ngeom]
@@ -61,6 +61,9 @@ class PourConfig:
     def __post_init__(self) -> None:
         if self.onset < 0 or self.rate <= 0 or self.max_rate <= 0 or self.capacity <= 0:
             raise ValueError("PourConfig: onset must be >= 0 and rate, max_rate, capacity > 0")
+
+
+FULL_DRAWN_DROPS = PourConfig.capacity  # the drawn tea surface is full when a cup holds a whole vessel
 
 
 def rim_centre(data: mujoco.MjData, cup_body: int) -> np.ndarray:

@@ -18,7 +18,7 @@ from restaurant.tasks.base import (SIDES, TIPPED_TOL, ParamSpec, TaskSpec, TaskS
                                    near_site, object_in_region, on_surface, prop_pose, robot_touches_guest,
                                    started_on, surface_box, tilt, upright)
 from worlds import constants as world_consts
-from worlds import liquid, props
+from worlds import props
 from worlds.layout import default_layout
 from worlds.liquid import BottleStream, LeafModel, PourModel
 from worlds.view import SceneView
@@ -26,7 +26,7 @@ from worlds.view import SceneView
 # --- thresholds [m] / counts ----------------------------------------------------------------
 PLACE_RADIUS = 0.12  # a served dish counts as at a place setting within this of the place site [m]
 LIFT_HEIGHT = 0.05  # a grasped prop counts as lifted this far above its start surface [m]
-FILL_COUNT = liquid.SERVED_DROPS  # drops in the cup that make a served drink (15, 150 ml)
+FILL_COUNT = 15  # drops in the cup that make a served drink (150 ml)
 NEAR_TABLE = 0.5  # a courier serves a table from within this of the table's approach site [m]
 SEATED_RADIUS = 0.3  # a guest counts as seated within this of the seat site in plan [m]
 DOCK_RADIUS = 0.1  # a docked courier's yaw axis is within this of the dock site [m]

@@ -194,16 +194,17 @@ def test_the_poured_tea_is_drawn_and_only_then():
     empty_ego = env.render_views("g1_0")["ego"]  # g1_0 starts at the tea bar, facing it
     qpos = env.data.qpos.copy()
     state = TaskState()
-    for _ in range(60):
+    for _ in range(200):  # the whole bottle: the drawn tea is full
         counter.update(env.data, state, 0.05)
-    assert env.tea == {cup: state.liquid_in_cup} and state.liquid_in_cup >= task_library.FILL_COUNT
+    assert env.tea == {cup: state.liquid_in_cup} and state.liquid_in_cup == liquid.FULL_DRAWN_DROPS
     assert stream.in_cup == state.liquid_in_cup
     filled = env.render(world_consts.TOPDOWN_CAMERA)
     changed = np.any(filled != empty, axis=-1)
     assert 0 < changed.sum() < 200  # the cup's opening, a few pixels from 13 m up, nothing else
-    tea = filled[changed].astype(float).mean(axis=0)
-    assert tea[0] > tea[1] > tea[2]  # brown: red over green over blue
-    assert (env.render_views("g1_0")["ego"] != empty_ego).any()  # a policy's camera sees it too
+    ego = env.render_views("g1_0")["ego"]  # a policy's camera sees it too
+    seen = np.any(ego != empty_ego, axis=-1)
+    tea = ego[seen].astype(float).mean(axis=0)
+    assert seen.any() and tea[0] > tea[1] > tea[2]  # brown: red over green over blue
     np.testing.assert_array_equal(env.data.qpos, qpos)  # counting and drawing move nothing
     assert (env.model.geom_rgba == model_before[0]).all() and (env.model.geom_size == model_before[1]).all()
     env.reset(seed=4)

@@ -165,3 +165,26 @@ def test_one_cache_serves_joint_and_task_space_heads(tmp_path):
     np.testing.assert_array_equal(joint["state"][rows][:, 0].numpy(), ep.left_state[::2])
     np.testing.assert_array_equal(joint["chunk"][rows][:, 1, 0].numpy(), ep.right_action[::2])
     assert joint["e_full"] is cache["e_full"]  # the features are shared, not re-encoded
+
+
+def test_a_task_can_be_left_out_of_a_dataset(tmp_path):
+    """``DIR!TASK`` (and ``DIR:N!TASK``) leaves a task's episodes out: the rest are numbered 0.. and each
+    is still read from its own file; an unknown task or an empty remainder is a clear error."""
+    from taoda_policy.data import open_dataset
+
+    w = DatasetWriter(tmp_path / "a", target_dim=2)
+    tasks = ["bottle_grasping", "steamer_delivery_left", "fruit_grasping", "steamer_delivery_left"]
+    for i, t in enumerate(tasks):
+        w.add_episode(*_episode(i, t), t)
+    ds = open_dataset(f"{tmp_path / 'a'}!steamer_delivery_left")
+    assert [m.task for m in ds.episodes] == ["bottle_grasping", "fruit_grasping"]
+    assert [m.episode_index for m in ds.episodes] == [0, 1]
+    assert ds.episode_path(1).name == "episode_000002.parquet"
+    np.testing.assert_array_equal(ds.episode(1).left_state, _episode(2, "fruit_grasping")[0]["left_state"])
+    two = open_dataset(f"{tmp_path / 'a'}:2!steamer_delivery_left,{tmp_path / 'a'}!bottle_grasping!fruit_grasping")
+    assert [m.task for m in two.episodes] == ["bottle_grasping", "steamer_delivery_left", "steamer_delivery_left"]
+    assert two.episode_path(2).name == "episode_000003.parquet"
+    with pytest.raises(DatasetError, match="cannot leave out unknown task"):
+        open_dataset(f"{tmp_path / 'a'}!steamer_delivery_lef")
+    with pytest.raises(DatasetError, match="leaves no episode"):
+        open_dataset(f"{tmp_path / 'a'}:1!bottle_grasping")
