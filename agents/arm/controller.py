@@ -15,24 +15,13 @@ from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
 from agents.errors import ControlError
 from agents.ik import ChainIK, IKConfig, IKResult
+from worlds.geometry import pose_in_frame
 
 
 ARM_IK = IKConfig(iterations=150, step=0.5, position_tolerance=5e-4, orientation_tolerance=5e-3, accept_factor=10.0,
                   orientation_cost=0.5, posture_cost=1e-3, damping=1e-3, gain=0.5, frame_damping=1e-3, posture="start")
 """The station arm's IK settings: a Gauss-Newton-like step of 0.5 s at half gain (it does not overshoot into
 joint limits from a far start), tight tolerances, the posture pulled toward the warm start (same IK branch)."""
-
-
-def world_to_base(pos: np.ndarray, quat: np.ndarray, base_pos: np.ndarray,
-                  base_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Express a world pose (pos (3,) [m], quat (4,) wxyz) in the base frame."""
-    inv = np.zeros(4)
-    mujoco.mju_negQuat(inv, base_quat)
-    p = np.zeros(3)
-    mujoco.mju_rotVecQuat(p, np.asarray(pos, float) - base_pos, inv)
-    q = np.zeros(4)
-    mujoco.mju_mulQuat(q, inv, np.asarray(quat, float))
-    return p, q
 
 
 def top_down_quat(yaw: float) -> np.ndarray:
@@ -68,7 +57,7 @@ class ArmIK(ChainIK):
         if q_init.shape != (6,):
             raise ControlError(f"q_init must have shape (6,), got {q_init.shape}")
         if base_pos is not None:
-            target_pos, target_quat = world_to_base(
+            target_pos, target_quat = pose_in_frame(
                 target_pos, target_quat, np.asarray(base_pos, float),
                 np.asarray(base_quat if base_quat is not None else (1, 0, 0, 0), float))
         target = mink.SE3.from_rotation_and_translation(
