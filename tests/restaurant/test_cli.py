@@ -199,3 +199,18 @@ def test_taoda_usage_errors_are_one_line(capsys) -> None:
         taoda_main(["eval", "--closed-loop", "--seeds", "x"])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and err == "taoda: error: argument --seeds: invalid int value: 'x' (see taoda eval --help)\n"
+
+
+def test_taoda_closed_loop_blend_steps_are_checked_before_any_episode(tmp_path, capsys) -> None:
+    """--blend-steps past the rows two chunks share (16 - 8 for the shipped checkpoint) is one line,
+    exit 2, nothing written."""
+    from restaurant.taoda_cli import main as taoda_main
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+
+    out = tmp_path / "cl"
+    code = taoda_main(["eval", "--closed-loop", "--checkpoint", str(SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"),
+                       "--tasks", "bottle_grasping", "--seeds", "1", "--blend-steps", "9", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "--blend-steps must be in [0, 8] (the rows a chunk shares with the next" in err and "got 9" in err
+    assert not out.exists()
