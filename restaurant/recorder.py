@@ -232,14 +232,15 @@ class Recorder:
 
     # -- scene ----------------------------------------------------------------------
     def log_scene(self, t: float, model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.ndarray | None = None,
-                  prefix: str = "world") -> bool:
+                  prefix: str = "world", tea: Mapping[int, int] | None = None) -> bool:
         """Log geom poses at sim time ``t`` [s] (throttled to ``scene_period_s`` per prefix).
 
         The first call logs the geoms welded to the world once, as static data (under
         ``world/static``, whatever the prefix: the furniture is the same in every copy of the
         restaurant), and the shapes of the moving ones under ``<prefix>/dynamic``. A trial logs
         each working robot's restaurant under its own prefix (``world/<robot>``). Returns
-        whether this call logged.
+        whether this call logged. ``tea`` (``RestaurantEnv.tea``): the cups' poured tea, drawn as the
+        renderers draw it (``<prefix>/tea``, one disc per filled cup).
         """
         sc = self._scenes.get(prefix)
         if sc is not None and t < sc.last + self.scene_period_s - 1e-9:
@@ -256,8 +257,23 @@ class Recorder:
         else:
             moving = GeomSnapshot.from_mujoco(model, data, sc.ids)
         self.log_snapshot(t, moving, prefix)
+        if tea is not None:
+            self._log_tea(prefix, data, tea)
         sc.last = t
         return True
+
+    def _log_tea(self, prefix: str, data: mujoco.MjData, tea: Mapping[int, int]) -> None:
+        import rerun as rr
+
+        from worlds import liquid
+
+        surfaces = liquid.tea_surfaces(data, tea)
+        mats = np.array([m.reshape(9) for _, m, _ in surfaces]).reshape(-1, 9)
+        self.rec.log(f"{prefix}/tea", rr.Cylinders3D(
+            centers=np.array([p for p, _, _ in surfaces], np.float32).reshape(-1, 3),
+            quaternions=mat_to_quat_xyzw(mats), radii=np.array([r for _, _, r in surfaces], np.float32),
+            lengths=np.full(len(surfaces), liquid.TEA_THICKNESS, np.float32),
+            colors=np.tile(np.round(liquid.TEA_RGBA * 255).astype(np.uint8), (len(surfaces), 1))))
 
     def log_snapshot(self, t: float, moving: GeomSnapshot, prefix: str = "world") -> None:
         """Log the poses of the moving geoms (the order of :meth:`log_scene`'s first call for ``prefix``)."""

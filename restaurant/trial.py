@@ -489,7 +489,7 @@ class SimRobot:
             ts = self._t_work + ep.k * dt
             if rec is not None:
                 with self.timers.part("recording"):
-                    rec.log_scene(ts, ep.env.model, ep.env.data, prefix=f"world/{self.id}")
+                    rec.log_scene(ts, ep.env.model, ep.env.data, prefix=f"world/{self.id}", tea=ep.env.tea)
                     self._log_policy(ts, ep)
             if ended:
                 break

@@ -28,23 +28,34 @@ from worlds import props
 MIN_DRAWN_SHARE = 0.15  # the drawn surface's radius share at the first drop (a smaller disc is a pixel)
 TEA_RADIUS = props.CUP_SPEC.radius - 0.006  # the drawn tea surface of a served cup [m]
 TEA_RGBA = np.array([0.55, 0.33, 0.1, 1.0], np.float32)
+TEA_THICKNESS = 0.002  # the drawn disc [m]
+TEA_LIFT = 0.0012  # its centre above the cup's top [m]: just clear of the cup's drawn top face
 
 
-def draw_tea(scene: mujoco.MjvScene, data: mujoco.MjData, fills: Mapping[int, int]) -> None:
-    """Adds the tea of every cup in ``fills`` (cup body id -> drops) to a scene built by
-    ``mjv_updateScene``: a disc on the cup's top (the cup is drawn as a solid cylinder) whose area
-    is the share of FULL_DRAWN_DROPS, at least MIN_DRAWN_SHARE of the radius: it keeps growing while
-    a vessel pours out (a camera sees the pour go on, and end).
-    Drawing only: the model is untouched, so physics and the pictures of empty cups stay as they are."""
+def tea_surfaces(data: mujoco.MjData, fills: Mapping[int, int]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(centre (3,) [m], rotation (3, 3), radius [m]) of each filled cup's drawn tea, cups in body order:
+    a disc on the cup's top (the cup is drawn as a solid cylinder) whose area is the poured share of
+    FULL_DRAWN_DROPS, at least MIN_DRAWN_SHARE of the radius: it keeps growing while a vessel pours out
+    (a camera sees the pour go on, and end)."""
+    out = []
     for body, drops in sorted(fills.items()):
-        if drops <= 0 or scene.ngeom >= scene.maxgeom:
+        if drops <= 0:
             continue
         share = max(MIN_DRAWN_SHARE, math.sqrt(min(1.0, drops / FULL_DRAWN_DROPS)))
         mat = data.xmat[body].reshape(3, 3)
-        pos = data.xpos[body] + mat[:, 2] * (props.CUP_SPEC.height + 0.0012)
-        g = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([TEA_RADIUS * share, 0.001, 0.0]),
-                            pos, mat.reshape(9), TEA_RGBA)
+        out.append((data.xpos[body] + mat[:, 2] * (props.CUP_SPEC.height + TEA_LIFT), mat, TEA_RADIUS * share))
+    return out
+
+
+def draw_tea(scene: mujoco.MjvScene, data: mujoco.MjData, fills: Mapping[int, int]) -> None:
+    """Adds the tea of every cup in ``fills`` (cup body id -> drops; :func:`tea_surfaces`) to a scene
+    built by ``mjv_updateScene``. Drawing only: the model is untouched, so physics and the pictures
+    of empty cups stay as they are."""
+    for pos, mat, radius in tea_surfaces(data, fills):
+        if scene.ngeom >= scene.maxgeom:
+            return
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_CYLINDER,
+                            np.array([radius, TEA_THICKNESS / 2, 0.0]), pos, mat.reshape(9), TEA_RGBA)
         scene.ngeom += 1
 
 

@@ -153,3 +153,27 @@ def test_view_refuses_what_is_not_a_recording(tmp_path, capsys) -> None:
     (tmp_path / "report.json").write_text("{}")
     assert main(["view", str(tmp_path / "report.json")]) == 2
     assert capsys.readouterr().err == f"restaurant: error: '{tmp_path / 'report.json'}' is not a Rerun recording (.rrd)\n"
+
+
+def test_the_poured_tea_is_in_the_recording(scene, tmp_path) -> None:
+    """A scene logged with the cups' tea (``RestaurantEnv.tea``) holds ``<prefix>/tea``: one disc per
+    filled cup, as the renderers draw it (radius grows with the drops), none while the cups are empty."""
+    from rerun.chunk import RrdReader
+
+    from worlds import liquid
+
+    model, data = scene
+    cup = next(model.body(b).id for b in range(model.nbody) if model.body(b).name.startswith("cup_"))
+    path = tmp_path / "tea.rrd"
+    with Recorder(path, recording_id("smoke", 7, 0), scene_period_s=0.1) as rec:
+        for k in range(6):  # logged at ticks 0, 2, 4 (0.1 s throttle): 0, 10, 20 drops
+            rec.log_scene(k * 0.05, model, data, prefix="world/g1_0", tea={cup: 5 * k})
+    reader = RrdReader(path)
+    radii = []
+    for chunk in reader.stream(store=reader.recordings()[0]):
+        if chunk.entity_path == "/world/g1_0/tea":
+            col = chunk.to_record_batch().column("Cylinders3D:radii").to_pylist()
+            radii += [list(r or []) for r in col]
+    want = [r for _, _, r in liquid.tea_surfaces(data, {cup: 10})] + [r for _, _, r in liquid.tea_surfaces(data, {cup: 20})]
+    assert radii[0] == [] and [x for row in radii[1:] for x in row] == pytest.approx(want)
+    assert want[0] < want[1] <= liquid.TEA_RADIUS
