@@ -42,7 +42,6 @@ next episode of the same index).
 
 from __future__ import annotations
 
-
 import io
 import json
 import os
@@ -394,12 +393,11 @@ class DemoDataset:
         unknown = [t for t in exclude_tasks if t not in TASK_NAMES]
         if unknown:
             raise DatasetError(f"{self.root}: cannot leave out unknown task(s) {unknown}; valid tasks: {list(TASK_NAMES)}")
-        self._files = [m.episode_index for m in self.episodes if m.task not in exclude_tasks]
-        if exclude_tasks:
-            kept = [m for m in self.episodes if m.task not in exclude_tasks]
-            if not kept:
-                raise DatasetError(f"{self.root}: leaving out {list(exclude_tasks)} leaves no episode")
-            self.episodes = [replace(m, episode_index=j) for j, m in enumerate(kept)]
+        kept = [m for m in self.episodes if m.task not in exclude_tasks]
+        if exclude_tasks and not kept:
+            raise DatasetError(f"{self.root}: leaving out {list(exclude_tasks)} leaves no episode")
+        self._files = [m.episode_index for m in kept]  # each kept episode's own file
+        self.episodes = [replace(m, episode_index=j) for j, m in enumerate(kept)]
         self.fps = float(self.info["fps"])
         self.target_dim = int(self.info["target_dim"])
         self.tcp = bool(self.info.get("tcp", False))
