@@ -11,8 +11,8 @@ along the north wall, the dish return on the east wall, the docks in the south-e
 
 What every plan must hold (checked here, one :class:`LayoutError` naming the part): the five
 counter stations (the task library works at each), at least three tables (the scene's
-table props stand on tables 0-2), station arms on the kitchen_0 and tea_bar counters only
-(the station tasks' counters), nothing overlapping, every robot work pose (a table's
+table props stand on tables 0-2), station arms on kitchen_0 then tea_bar (the station tasks'
+counters, in the order the scenario's arms take the mounts), nothing overlapping, every robot work pose (a table's
 service pose, a counter's approach point, a dock) inside the room and clear of furniture.
 """
 
