@@ -224,6 +224,7 @@ class Recorder:
         self.rec.save(str(self.tmp), default_blueprint=blueprint)
         self._rr = rr
         self._scenes: dict[str, _Scene] = {}  # prefix -> its moving geoms and last log time
+        self._tea_shown: set[str] = set()  # prefixes whose last tea log drew a cup (an emptying clears them)
         self._static_logged = False
         self._scalars: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._texts: dict[str, tuple[list[float], list[str], list[str]]] = defaultdict(lambda: ([], [], []))
@@ -268,6 +269,11 @@ class Recorder:
         from worlds import liquid
 
         surfaces = liquid.tea_surfaces(data, tea)
+        if not surfaces and prefix not in self._tea_shown:
+            return  # nothing poured, nothing to clear (most episodes: no entity at all)
+        self._tea_shown.discard(prefix)
+        if surfaces:
+            self._tea_shown.add(prefix)
         mats = np.array([m.reshape(9) for _, m, _ in surfaces]).reshape(-1, 9)
         self.rec.log(f"{prefix}/tea", rr.Cylinders3D(
             centers=np.array([p for p, _, _ in surfaces], np.float32).reshape(-1, 3),

@@ -237,7 +237,6 @@ class Scenario:
     bus: BusSpec  # the Zenoh bus settings
     source: str | None = None  # file it was read from; None for a built one
     layout: Layout = field(default_factory=default_layout)  # the floor plan the restaurant is built from
-    layout_name: str = "default"  # the shipped plan it is, or "custom (base NAME)" for one the file writes
 
     def latency(self, robot_id: str) -> float:
         """Inference latency of ``robot_id``'s policy [s sim]; 0 when not configured."""
@@ -420,9 +419,9 @@ def _check_service_raw(service: Mapping[str, Any], robots: tuple[RobotEntry, ...
 
 
 # -- the floor plan ----------------------------------------------------------------------
-def build_layout(data: Any) -> tuple[Layout, str]:
-    """The scenario's floor plan and its name: a shipped plan by name, or a ``base`` plan with the
-    parts the file writes replaced (each part checked by :class:`worlds.layout.Layout`)."""
+def build_layout(data: Any) -> Layout:
+    """The scenario's floor plan: a shipped plan by name, or a ``base`` plan with the parts the file
+    writes replaced (each part checked by :class:`worlds.layout.Layout`)."""
     from dataclasses import replace
 
     def shipped(name: str, where: str) -> Layout:
@@ -433,7 +432,7 @@ def build_layout(data: Any) -> tuple[Layout, str]:
         return layout_by_name(name)
 
     if isinstance(data, str):
-        return shipped(data, "layout"), data
+        return shipped(data, "layout")
     if not isinstance(data, Mapping):
         raise ScenarioError(f"layout: expected a shipped layout's name ({', '.join(sorted(LAYOUTS))}) or a mapping "
                             f"of floor-plan parts, got {quote(data)}")
@@ -452,15 +451,13 @@ def build_layout(data: Any) -> tuple[Layout, str]:
         except LayoutError as err:
             raise ScenarioError(f"{where}: {' '.join(str(err).split())}") from None
 
-    def given(m: BaseModel) -> dict[str, Any]:  # the fields the file wrote, numbers as floats (seats stays whole)
-        return {k: (v if isinstance(v, (str, bool)) or k == "seats" else float(v))
-                for k, v in m.model_dump(exclude_none=True).items()}
-
+    # A table's or counter's fields the file leaves out take the dataclass's own defaults.
     if raw.tables is not None:
-        parts["tables"] = tuple(part(f"layout.tables[{i}]", lambda t=t: TableSpec(**given(t)))
+        parts["tables"] = tuple(part(f"layout.tables[{i}]", lambda t=t: TableSpec(**t.model_dump(exclude_none=True)))
                                 for i, t in enumerate(raw.tables))
     if raw.counters is not None:
-        parts["counters"] = tuple(part(f"layout.counters[{i}]", lambda c=c: CounterSpec(**given(c)))
+        parts["counters"] = tuple(part(f"layout.counters[{i}]",
+                                       lambda c=c: CounterSpec(**c.model_dump(exclude_none=True)))
                                   for i, c in enumerate(raw.counters))
     if raw.docks is not None:
         parts["docks"] = tuple(tuple(float(v) for v in d) for d in raw.docks)
@@ -470,8 +467,7 @@ def build_layout(data: Any) -> tuple[Layout, str]:
         parts["partitions"] = tuple(tuple(float(v) for v in w) for w in raw.partitions)
     if raw.dining_area is not None:
         parts["dining_area"] = tuple(float(v) for v in raw.dining_area)
-    layout = part("layout", lambda: replace(base, **parts))
-    return layout, f"custom (base {raw.base})"
+    return part("layout", lambda: replace(base, **parts))
 
 
 # -- building ----------------------------------------------------------------------------
@@ -586,10 +582,8 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         if lat >= raw.trial_time_budget_s:
             raise ScenarioError(f"policy_latency_s.{policy}: {lat} s is not below trial_time_budget_s")
 
-    if layout is None:
-        layout, layout_name = build_layout(raw.layout)
-    else:  # a caller's plan overrides the file's
-        layout_name = "custom (given)"
+    if layout is None:  # a caller's plan overrides the file's
+        layout = build_layout(raw.layout)
     plan = floor_plan_stations(layout)
     svc = dict(raw.service)
     # Station points come from the floor plan unless the file pins them: a plan that moves
@@ -636,7 +630,7 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
         control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
         bus=BusSpec(zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
-        layout=layout, layout_name=layout_name,
+        layout=layout,
     )
 
 

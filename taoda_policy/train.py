@@ -314,11 +314,11 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     # Either split's cache may hold an episode of either split (more data: a new split): both are
     # read once, for both splits, before either is rewritten.
     reused, _ = load_cache(sources, fp, episode_keys(ds, train_ids + held_ids))
-    held_rows = set() if reused is None else set(reused["episode"].unique().tolist())
+    reused_ids = set() if reused is None else set(reused["episode"].unique().tolist())
     for split, ids in splits.items():
         path = out / "cache" / f"{split}.safetensors"
         keys = episode_keys(ds, ids)
-        mine = set(ids) & held_rows
+        mine = set(ids) & reused_ids
         cache = select_episodes(reused, mine) if mine else None
         missing = [i for i in ids if i not in mine]
         if missing:

@@ -157,7 +157,8 @@ def test_view_refuses_what_is_not_a_recording(tmp_path, capsys) -> None:
 
 def test_the_poured_tea_is_in_the_recording(scene, tmp_path) -> None:
     """A scene logged with the cups' tea (``RestaurantEnv.tea``) holds ``<prefix>/tea``: one disc per
-    filled cup, as the renderers draw it (radius grows with the drops), none while the cups are empty."""
+    filled cup, as the renderers draw it (radius grows with the drops); empty cups log nothing until
+    a cup has been drawn, and then clear it."""
     from rerun.chunk import RrdReader
 
     from worlds import liquid
@@ -166,14 +167,18 @@ def test_the_poured_tea_is_in_the_recording(scene, tmp_path) -> None:
     cup = next(model.body(b).id for b in range(model.nbody) if model.body(b).name.startswith("cup_"))
     path = tmp_path / "tea.rrd"
     with Recorder(path, recording_id("smoke", 7, 0), scene_period_s=0.1) as rec:
-        for k in range(6):  # logged at ticks 0, 2, 4 (0.1 s throttle): 0, 10, 20 drops
-            rec.log_scene(k * 0.05, model, data, prefix="world/g1_0", tea={cup: 5 * k})
+        for k in range(8):  # logged at ticks 0, 2, 4, 6 (0.1 s throttle): 0, 10, 20 drops, then emptied
+            rec.log_scene(k * 0.05, model, data, prefix="world/g1_0", tea={cup: 5 * k} if k < 6 else {})
+        rec.log_scene(0.0, model, data, prefix="world/courier_0", tea={})  # never poured: no tea entity
     reader = RrdReader(path)
     radii = []
+    paths = set()
     for chunk in reader.stream(store=reader.recordings()[0]):
+        paths.add(chunk.entity_path)
         if chunk.entity_path == "/world/g1_0/tea":
             col = chunk.to_record_batch().column("Cylinders3D:radii").to_pylist()
             radii += [list(r or []) for r in col]
     want = [r for _, _, r in liquid.tea_surfaces(data, {cup: 10})] + [r for _, _, r in liquid.tea_surfaces(data, {cup: 20})]
-    assert radii[0] == [] and [x for row in radii[1:] for x in row] == pytest.approx(want)
+    assert [x for row in radii[:2] for x in row] == pytest.approx(want) and radii[2] == []  # drawn, then cleared
+    assert len(radii) == 3 and "/world/courier_0/tea" not in paths
     assert want[0] < want[1] <= liquid.TEA_RADIUS

@@ -411,11 +411,11 @@ def test_the_layout_key_builds_the_restaurant_and_its_stations() -> None:
     """``layout`` picks the floor plan: station points, the env's plan and the tasks' index parameters
     follow it; a mapping replaces parts of a base plan."""
     from restaurant.tasks.registry import load as load_task
-    from worlds.layout import north_kitchen_layout
+    from worlds.layout import default_layout, north_kitchen_layout
 
     sc = load_scenario(scenario_path("north_kitchen"))
     lay = north_kitchen_layout()
-    assert sc.layout == lay and sc.layout_name == "north_kitchen" and sc.env_config().layout == lay
+    assert sc.layout == lay and sc.env_config().layout == lay
     assert sc.service.stations["pass_counter"] == pytest.approx(lay.counter("pass_counter").approach_point()[:2])
     assert sc.service.stations["table_2"] == pytest.approx(lay.tables[2].service_pose()[:2])
     assert "table_3" not in sc.service.stations
@@ -427,11 +427,10 @@ def test_the_layout_key_builds_the_restaurant_and_its_stations() -> None:
     d = _smoke()
     d["layout"] = {"base": "default", "docks": [[-5.0, -3.3, 1.5708], [-4.0, -3.3, 1.5708]]}
     custom = scenario_from_dict(d)
-    assert custom.layout.docks == ((-5.0, -3.3, 1.5708), (-4.0, -3.3, 1.5708)) and custom.layout_name == "custom (base default)"
+    assert custom.layout.docks == ((-5.0, -3.3, 1.5708), (-4.0, -3.3, 1.5708))
+    assert custom.layout.tables == default_layout().tables  # the parts the file did not write: the base's
     assert dict((p.name, p.choices) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == (0, 1)
     assert dict((p.name, p.default) for p in load_task("dock_to_charge", custom.layout).params)["dock"] == 1
-    from worlds.layout import default_layout
-
     counters = [{"name": c.name, "x": c.x, "y": c.y, "half_x": c.half_x, "half_y": c.half_y,
                  "approach_yaw": c.approach_yaw} for c in default_layout().counters]
     counters[-1].update(x=4.4, height=0.8)  # the dish return 0.8 m east and lower; the rest as written
