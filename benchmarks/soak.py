@@ -67,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
             samples.append({"trial": i, "rss_mb": round(rss, 2), "peak_mb": round(peak, 2), "success": result.success,
                             "wall_s": round(time.perf_counter() - t0, 2)})
             bar.update(task, advance=1, description=f"soak: trial {i}, RSS {rss:.0f} MB")
+            if args.out:  # after every trial: a run cut short still shows its samples
+                Path(args.out).write_text(json.dumps({"scenario": sc.name, "samples": samples}, indent=1))
     first, last = samples[0]["rss_mb"], samples[-1]["rss_mb"]
     start = samples[-args.window - 1]["rss_mb"]
     growth = (last - start) / start
@@ -76,8 +78,6 @@ def main(argv: list[str] | None = None) -> int:
           f"peak {samples[-1]['peak_mb']:.1f} MB")
     print(f"growth over the last {args.window} trials: {last - start:+.1f} MB = {100 * growth:+.2f}% "
           f"({per_trial:+.3f} MB a trial); goal at most +5%: {'met' if growth <= 0.05 else 'MISSED'}")
-    if args.out:
-        Path(args.out).write_text(json.dumps({"scenario": sc.name, "samples": samples}, indent=1))
     if args.plot:
         import matplotlib
 

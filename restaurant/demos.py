@@ -34,9 +34,11 @@ from restaurant.experts.registry import EXPERTS
 from restaurant.tasks.registry import load as load_task
 from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS
 from taoda_policy.data import DatasetWriter
+from worlds import liquid
 
 OBJECT_SLOTS = 3  # handled props in the ground truth (fewer: the last one repeats; none: the base)
-TARGET_DIM = 5 * OBJECT_SLOTS + 6  # per prop xyz [m] + cos, sin of its yaw; left, right TCP xyz [m]; torso frame
+TARGET_DIM = 5 * OBJECT_SLOTS + 7  # per prop xyz [m] + cos, sin of its yaw; left, right TCP xyz [m]; torso frame;
+# the poured tea's share (0 before any pour, 1 when the cups hold a whole vessel: what the drawn tea shows)
 IMAGE_EVERY = 2  # views are rendered every this many control steps, and repeated in between
 ATTEMPTS = "meta/demos_attempts.jsonl"
 
@@ -71,7 +73,10 @@ def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray
     """(TARGET_DIM,) float32: the task's handled props and both TCPs in the torso frame of ``rid``.
 
     Per prop slot: position [m] and (cos, sin) of its yaw relative to the base; then the left and
-    right TCP positions [m]. Frame: the base frame raised by the waist lift (the arms' IK frame).
+    right TCP positions [m]. Frame: the base frame raised by the waist lift (the arms' IK frame). Last,
+    the tea poured so far as a share of a vessel (``RestaurantEnv.tea`` over ``FULL_DRAWN_DROPS``, at
+    most 1): the fill the cameras see drawn, which positions alone cannot tell (a pour's start and its
+    end hold the pot at the same place).
     """
     robot: g1_model.G1Robot = env.robots[rid]
     d = env.data
@@ -90,6 +95,7 @@ def ground_truth(env: RestaurantEnv, rid: str, objects: list[str]) -> np.ndarray
         out.append(np.r_[p, np.cos(yaw), np.sin(yaw)])
     for s in g1_consts.SIDES:
         out.append(world_to_base(base, d.site_xpos[robot.grippers[s].tcp_site_id], None, lift)[0])
+    out.append([min(1.0, sum(env.tea.values()) / liquid.FULL_DRAWN_DROPS)])
     return np.concatenate(out).astype(np.float32)
 
 

@@ -148,7 +148,9 @@ class TrainConfig:
     pretrain_lr: float = 1e-3  # AdamW learning rate of pretraining
     pretrain_progress: bool = False  # also regress normalised trajectory time t/(T-1) in pretraining
     pretrain_relative: bool = False  # also regress each prop's offset from each TCP, squashed (tanh of offset / 5 cm):
-    #   most precise where a grasp needs it (needs the G1 demos' 21-number target layout)
+    #   most precise where a grasp needs it (needs the G1 demos' 22-number target layout)
+    pretrain_tea: bool = False  # also regress the poured tea's share (the G1 targets' last number): the frozen
+    #   features then carry how full the drawn cup is, which a pour's end depends on
     pretrain_lr_schedule: str = "constant"  # "constant" | "cosine" (to 5% of pretrain_lr at pretrain_steps)
     pretrain_shift: int = 0  # random shift of each view by up to this many pixels in pretraining (0 = none)
     head_steps: int = 3000  # optimiser steps of the heads on cached features
@@ -193,6 +195,8 @@ class TrainConfig:
         if not isinstance(self.pretrain_shift, int) or isinstance(self.pretrain_shift, bool) or not (
                 0 <= self.pretrain_shift <= 8):
             raise ValueError(f"pretrain_shift must be an int in [0, 8]; got {self.pretrain_shift!r}")
+        if not isinstance(self.pretrain_tea, bool):
+            raise ValueError(f"pretrain_tea must be a bool; got {self.pretrain_tea!r}")
         if not isinstance(self.pretrain_progress, bool):
             raise ValueError(f"pretrain_progress must be a bool; got {self.pretrain_progress!r}")
         if not isinstance(self.episodes_per_task, int) or self.episodes_per_task < 0:

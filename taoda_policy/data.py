@@ -1,43 +1,46 @@
 """Demonstration dataset: on-disk format, writer and loader.
 
-Format "taoda-v1" (format_version 2) follows the LeRobot v2 dataset layout without
-videos (images as PNG bytes inside parquet, as LeRobot does for image features)::
+The format is LeRobot's dataset format v3.0 (``codebase_version`` "v3.0"), so that LeRobot's own
+``LeRobotDataset`` opens it (tested with LeRobot's reader in its own environment:
+``tests/taoda_policy/test_lerobot_format.py``), and our training reads the same files::
 
     <root>/
-      meta/info.json          format + feature schema + totals (see below)
-      meta/episodes.jsonl     one line per episode: {"episode_index", "length",
-                              "instruction", "route": [r_L, r_R], "task",
-                              "task_index", "tasks": [instruction]}
-      meta/tasks.jsonl        one line per task: {"task_index", "task"}; task_index is
-                              the index in `taoda_policy.constants.TASK_NAMES`
-      data/chunk-000/episode_000000.parquet   one row per control step
+      meta/info.json                         LeRobot's info: fps, features, totals, paths, splits
+      meta/stats.json                        per feature: min, max, mean, std, count over every frame
+                                             (images: per channel, in [0, 1], over every 4th frame)
+      meta/tasks.parquet                     the task texts (the episodes' instructions), pandas-indexed
+                                             by text, column task_index
+      meta/episodes/chunk-000/file-000.parquet   one row per episode (see below)
+      data/chunk-CCC/file-FFF.parquet        the frames, one file per episode (episode = CCC * 1000 + FFF)
 
-`meta/info.json` holds `codebase_version` ("taoda-v1"), `format_version` (1),
-`robot_type` ("g1"), `fps` (control rate [Hz], 20), `total_episodes`,
-`total_frames`, `total_tasks`, `chunks_size` (episodes per data chunk, 1000),
-`data_path` (the template of the parquet path), `target_dim` (width of the optional
-pretraining targets, 0 = none), `tcp` (whether the task-space columns are present) and
-`features`: name → {"dtype", "shape", "names"?}.
+LeRobot packs episodes into files up to 100 MB; a reader finds each episode's rows through its
+``data/chunk_index``, ``data/file_index`` and ``dataset_from_index`` / ``dataset_to_index``, so one
+episode per file is the same format, and lets an interrupted recording resume by appending files.
 
-Per-step columns of an episode parquet (T rows, step t = 0..T-1):
+Per-frame features (T rows per episode, step t = 0..T-1):
 
-| column | dtype / shape | meaning |
+| feature | dtype / shape | meaning |
 |---|---|---|
-| observation.images.ego / .left_wrist / .right_wrist | binary (PNG of (64, 64, 3) uint8 RGB) | the three views |
-| observation.state.left / .right | float32 (8,) | 7 joint angles [rad] + gripper opening [0, 1] |
-| action.left / .right | float32 (8,) | 7 absolute joint targets [rad] + gripper command [0, 1] |
-| observation.state.tcp.left / .right | float32 (9,), only if tcp | TCP pose in the torso frame: position [m] + first two rotation-matrix columns |
-| action.tcp.left / .right | float32 (10,), only if tcp | the TCP pose the joint targets put the hand at (9) + gripper command |
-| observation.targets | float32 (target_dim,), only if target_dim > 0 | simulator-provided pretraining targets (e.g. object / end-effector positions in the camera frame [m]) |
-| progress | float32 | t / (T − 1) ∈ [0, 1], normalised trajectory time |
+| observation.images.ego / .left_wrist / .right_wrist | image (64, 64, 3) (PNG bytes, LeRobot's image struct) | the three views |
+| observation.state | float32 (16,) | left arm: 7 joint angles [rad] + gripper opening [0, 1]; then the right arm |
+| action | float32 (16,) | left arm: 7 absolute joint targets [rad] + gripper command [0, 1]; then the right arm |
+| observation.state.tcp | float32 (18,), only if tcp | each arm's TCP pose in the torso frame: position [m] + first two rotation-matrix columns (left, right) |
+| action.tcp | float32 (20,), only if tcp | each arm's TCP pose the joint targets put the hand at (9) + gripper command (left, right) |
+| observation.targets | float32 (target_dim,), only if target_dim > 0 | simulator ground truth for encoder pretraining (``restaurant.demos.ground_truth``) |
+| progress | float32 | t / (T - 1) in [0, 1], normalised trajectory time |
 | timestamp | float32 | t / fps [s] |
-| frame_index, episode_index, index, task_index | int64 | step in episode, episode, global step, task id |
+| frame_index, episode_index, index, task_index | int64 | step in episode, episode, global frame, row of meta/tasks.parquet |
 
-Writes are atomic per file: a file is written to `<name>.tmp` then renamed, parquet
-first, then `episodes.jsonl`, then `info.json`. The writer resumes an existing dataset:
-`meta/episodes.jsonl` is the truth; it rewrites `info.json` totals from it, so a crash
-between the renames leaves a readable dataset (an orphan parquet is overwritten by the
-next episode of the same index).
+Per-episode rows of ``meta/episodes``: LeRobot's ``episode_index``, ``tasks`` (the instruction),
+``length``, ``data/chunk_index``, ``data/file_index``, ``dataset_from_index``, ``dataset_to_index``,
+``meta/episodes/chunk_index``, ``meta/episodes/file_index`` and ``stats/<feature>/<stat>``; and ours:
+``taoda/task`` (the task's name in ``taoda_policy.constants.TASK_NAMES``) and ``taoda/route``
+([r_L, r_R], the DAIR label).
+
+Writes are atomic per file (``<name>.tmp``, fsync, rename): the episode's data file first, then
+the episodes table, tasks, stats and info. The episodes table is the truth: a writer resuming a
+dataset reads it, and a crash between renames leaves a readable dataset (an orphan data file is
+overwritten by the next episode of the same index).
 """
 
 from __future__ import annotations
@@ -57,41 +60,69 @@ from PIL import Image
 from taoda_policy.constants import CONTROL_HZ, IMAGE_SIZE, ROUTE_CLASSES, STATE_DIM, TASK_NAMES, VIEW_KEYS
 from taoda_policy.errors import DatasetError
 
-CODEBASE_VERSION = "taoda-v1"
-FORMAT_VERSION = 2
-CHUNKS_SIZE = 1000
-DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+CODEBASE_VERSION = "v3.0"  # LeRobot's dataset format
+CHUNKS_SIZE = 1000  # files per chunk directory (LeRobot's default)
+DATA_FILE_SIZE_MB = 100  # LeRobot's limit per data file; ours hold one episode each, far below it
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+TASKS_PATH = "meta/tasks.parquet"
+IMAGE_STATS_EVERY = 4  # image stats sample every this many frames of an episode
 
 IMAGE_COLUMNS = {k: f"observation.images.{k}" for k in VIEW_KEYS}
-STATE_COLUMNS = {"left": "observation.state.left", "right": "observation.state.right"}
-ACTION_COLUMNS = {"left": "action.left", "right": "action.right"}
+STATE_COLUMN, ACTION_COLUMN = "observation.state", "action"
+TCP_STATE_COLUMN, TCP_ACTION_COLUMN = "observation.state.tcp", "action.tcp"
 TARGET_COLUMN = "observation.targets"
-TCP_STATE_COLUMNS = {"left": "observation.state.tcp.left", "right": "observation.state.tcp.right"}
-TCP_ACTION_COLUMNS = {"left": "action.tcp.left", "right": "action.tcp.right"}
 TCP_STATE_DIM = 9  # TCP position [m] + 6-D rotation, torso frame
 TCP_ACTION_DIM = 10  # commanded TCP pose (9) + gripper command
-_JOINT_NAMES = [f"joint_{i}" for i in range(7)] + ["gripper"]
+INDEX_COLUMNS = ("frame_index", "episode_index", "index", "task_index")
+_JOINT_NAMES = [f"{side}_{j}" for side in ("left", "right") for j in [*(f"joint_{i}" for i in range(7)), "gripper"]]
+_TCP_STATE_NAMES = [f"{side}_{n}" for side in ("left", "right")
+                    for n in ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21")]
+_TCP_ACTION_NAMES = [f"{side}_{n}" for side in ("left", "right")
+                     for n in ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21", "gripper")]
 
 
 def feature_schema(target_dim: int, tcp: bool = False) -> dict[str, dict]:
     """The `features` entry of meta/info.json for a dataset with `target_dim` targets (and TCP columns)."""
     feats: dict[str, dict] = {}
     for col in IMAGE_COLUMNS.values():
-        feats[col] = {"dtype": "image", "shape": [IMAGE_SIZE, IMAGE_SIZE, 3], "names": ["height", "width", "channel"]}
-    for col in (*STATE_COLUMNS.values(), *ACTION_COLUMNS.values()):
-        feats[col] = {"dtype": "float32", "shape": [STATE_DIM], "names": _JOINT_NAMES}
+        feats[col] = {"dtype": "image", "shape": [IMAGE_SIZE, IMAGE_SIZE, 3], "names": ["height", "width", "channels"]}
+    feats[STATE_COLUMN] = {"dtype": "float32", "shape": [2 * STATE_DIM], "names": _JOINT_NAMES}
+    feats[ACTION_COLUMN] = {"dtype": "float32", "shape": [2 * STATE_DIM], "names": _JOINT_NAMES}
     if tcp:
-        for col in TCP_STATE_COLUMNS.values():
-            feats[col] = {"dtype": "float32", "shape": [TCP_STATE_DIM]}
-        for col in TCP_ACTION_COLUMNS.values():
-            feats[col] = {"dtype": "float32", "shape": [TCP_ACTION_DIM]}
+        feats[TCP_STATE_COLUMN] = {"dtype": "float32", "shape": [2 * TCP_STATE_DIM], "names": _TCP_STATE_NAMES}
+        feats[TCP_ACTION_COLUMN] = {"dtype": "float32", "shape": [2 * TCP_ACTION_DIM], "names": _TCP_ACTION_NAMES}
     if target_dim > 0:
-        feats[TARGET_COLUMN] = {"dtype": "float32", "shape": [target_dim]}
-    feats["progress"] = {"dtype": "float32", "shape": [1]}
-    feats["timestamp"] = {"dtype": "float32", "shape": [1]}
-    for col in ("frame_index", "episode_index", "index", "task_index"):
-        feats[col] = {"dtype": "int64", "shape": [1]}
+        feats[TARGET_COLUMN] = {"dtype": "float32", "shape": [target_dim], "names": None}
+    feats["progress"] = {"dtype": "float32", "shape": [1], "names": None}
+    feats["timestamp"] = {"dtype": "float32", "shape": [1], "names": None}
+    for col in INDEX_COLUMNS:
+        feats[col] = {"dtype": "int64", "shape": [1], "names": None}
     return feats
+
+
+def _schema_of(features: dict[str, dict]) -> tuple[int, bool]:
+    """(target_dim, tcp) of a TAO-DA feature schema, or a DatasetError naming what differs."""
+    target_dim = int(features[TARGET_COLUMN]["shape"][0]) if TARGET_COLUMN in features else 0
+    tcp = TCP_STATE_COLUMN in features
+    if features != feature_schema(target_dim, tcp):
+        want, have = set(feature_schema(target_dim, tcp)), set(features)
+        raise DatasetError(f"feature schema is not a TAO-DA dataset's: missing {sorted(want - have)}, "
+                           f"unexpected {sorted(have - want)}, or a feature's dtype, shape or names differ")
+    return target_dim, tcp
+
+
+def _hf_features(features: dict[str, dict]) -> bytes:
+    """The Hugging Face ``datasets`` schema a data file carries (its parquet metadata), as LeRobot writes it."""
+    out = {}
+    for name, f in features.items():
+        if f["dtype"] == "image":
+            out[name] = {"_type": "Image"}
+        elif f["shape"] == [1]:
+            out[name] = {"dtype": f["dtype"], "_type": "Value"}
+        else:
+            out[name] = {"feature": {"dtype": f["dtype"], "_type": "Value"}, "length": f["shape"][0], "_type": "List"}
+    return json.dumps({"info": {"features": out}}).encode()
 
 
 def progress_labels(length: int) -> np.ndarray:
@@ -114,19 +145,14 @@ def progress_rate(lengths: list[int]) -> float:
 
 @dataclass(frozen=True)
 class EpisodeMeta:
-    """One line of meta/episodes.jsonl."""
+    """One episode's row of meta/episodes (the fields training uses)."""
 
     episode_index: int
     length: int  # T [steps]
     instruction: str
     route: tuple[int, int]  # (r_L, r_R)
     task: str  # a name in TASK_NAMES
-    task_index: int
-
-    def to_json(self) -> dict:
-        return {"episode_index": self.episode_index, "length": self.length, "instruction": self.instruction,
-                "route": list(self.route), "task": self.task, "task_index": self.task_index,
-                "tasks": [self.instruction]}
+    task_index: int  # its index in TASK_NAMES (not LeRobot's task_index, which numbers the instructions)
 
 
 @dataclass(frozen=True)
@@ -151,6 +177,7 @@ class Episode:
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
         f.write(data)
@@ -159,26 +186,16 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def _parquet_bytes(table: pa.Table) -> bytes:
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf)
+    return buf.getvalue().to_pybytes()
+
+
 def _encode_png(img: np.ndarray) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(img, mode="RGB").save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
-
-
-def _read_jsonl(path: Path) -> list[dict]:
-    out = []
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise DatasetError(f"dataset file is missing: {path}") from None
-    for n, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{path} line {n} is not valid JSON: {exc.msg}") from None
-    return out
 
 
 def _read_info(root: Path) -> dict:
@@ -189,29 +206,103 @@ def _read_info(root: Path) -> dict:
         raise DatasetError(f"not a TAO-DA dataset: {path} is missing") from None
     except json.JSONDecodeError as exc:
         raise DatasetError(f"{path} is not valid JSON: {exc.msg}") from None
-    if info.get("codebase_version") != CODEBASE_VERSION or info.get("format_version") != FORMAT_VERSION:
-        raise DatasetError(
-            f"{path}: unsupported dataset format {info.get('codebase_version')!r} version "
-            f"{info.get('format_version')!r}; expected {CODEBASE_VERSION!r} version {FORMAT_VERSION}"
-        )
-    for key in ("fps", "target_dim", "features", "total_episodes"):
+    if not isinstance(info, dict) or info.get("codebase_version") != CODEBASE_VERSION:
+        got = info.get("codebase_version") if isinstance(info, dict) else None
+        raise DatasetError(f"{path}: unsupported dataset format {got!r}; expected LeRobot's {CODEBASE_VERSION!r}")
+    for key in ("fps", "features", "total_episodes", "data_path"):
         if key not in info:
             raise DatasetError(f"{path} is missing key {key!r}")
-    if info["features"] != feature_schema(int(info["target_dim"]), bool(info.get("tcp", False))):
-        raise DatasetError(f"{path}: feature schema does not match format {CODEBASE_VERSION} "
-                           f"with target_dim {info['target_dim']}")
+    if info["data_path"] != DATA_PATH:
+        raise DatasetError(f"{path}: data_path {info['data_path']!r} is not {DATA_PATH!r}")
+    try:
+        info["target_dim"], info["tcp"] = _schema_of(info["features"])
+    except (KeyError, TypeError, IndexError):
+        raise DatasetError(f"{path}: malformed features entry") from None
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
     return info
+
+
+def _read_episodes(root: Path) -> list[dict]:
+    """The rows of meta/episodes (no stats columns), checked to be this format's."""
+    path = root / EPISODES_PATH
+    if not path.exists():
+        return []
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DatasetError(f"corrupt parquet file {path} ({exc})") from None
+    need = ["episode_index", "length", "tasks", "taoda/task", "taoda/route", "dataset_from_index",
+            "data/chunk_index", "data/file_index"]
+    missing = [c for c in need if c not in table.column_names]
+    if missing:
+        raise DatasetError(f"{path}: not a TAO-DA episodes table (missing columns {missing})")
+    rows = table.select([c for c in table.column_names if not c.startswith("stats/")]).to_pylist()
+    for i, r in enumerate(rows):
+        if r["episode_index"] != i:
+            raise DatasetError(f"{path}: episode {i} is listed with index {r['episode_index']}")
+    return rows
 
 
 def _episode_meta(d: dict, where: str) -> EpisodeMeta:
     try:
-        meta = EpisodeMeta(int(d["episode_index"]), int(d["length"]), str(d["instruction"]),
-                           (int(d["route"][0]), int(d["route"][1])), str(d["task"]), int(d["task_index"]))
-    except (KeyError, IndexError, TypeError, ValueError) as exc:
-        raise DatasetError(f"{where}: malformed episode entry {d!r} ({type(exc).__name__}: {exc})") from None
+        task = str(d["taoda/task"])
+        meta = EpisodeMeta(int(d["episode_index"]), int(d["length"]), str(d["tasks"][0]),
+                           (int(d["taoda/route"][0]), int(d["taoda/route"][1])), task, TASK_NAMES.index(task))
+    except ValueError:
+        raise DatasetError(f"{where}: episode {d.get('episode_index')} has unknown task {d.get('taoda/task')!r}") from None
+    except (KeyError, IndexError, TypeError) as exc:
+        raise DatasetError(f"{where}: malformed episode entry ({type(exc).__name__}: {exc})") from None
     if meta.route not in ROUTE_CLASSES:
         raise DatasetError(f"{where}: episode {meta.episode_index} has invalid route {list(meta.route)}")
     return meta
+
+
+def _stats(a: np.ndarray) -> dict[str, list]:
+    """min, max, mean, std, count over the first axis (LeRobot's per-episode stats)."""
+    a = np.asarray(a, dtype=np.float64)
+    return {"min": a.min(0).tolist(), "max": a.max(0).tolist(), "mean": a.mean(0).tolist(),
+            "std": a.std(0).tolist(), "count": [int(a.shape[0])]}
+
+
+def _image_stats(frames: np.ndarray) -> dict[str, list]:
+    """Per channel over (frames, height, width), pixels in [0, 1]: shape (3, 1, 1) as LeRobot keeps them."""
+    x = np.asarray(frames[::IMAGE_STATS_EVERY], dtype=np.float64).transpose(3, 0, 1, 2).reshape(3, -1) / 255.0
+
+    def c(v: np.ndarray) -> list:
+        return v.reshape(3, 1, 1).tolist()
+
+    return {"min": c(x.min(1)), "max": c(x.max(1)), "mean": c(x.mean(1)), "std": c(x.std(1)),
+            "count": [int(x.shape[1] // (frames.shape[1] * frames.shape[2]))]}
+
+
+def _aggregate(parts: list[dict[str, list]]) -> dict[str, list]:
+    """Stats over episodes from their own: count-weighted mean, the pooled variance, extreme min / max."""
+    n = np.array([p["count"][0] for p in parts], np.float64)
+    mean = np.array([p["mean"] for p in parts], np.float64)
+    var = np.array([p["std"] for p in parts], np.float64) ** 2
+    w = (n / n.sum()).reshape((-1,) + (1,) * (mean.ndim - 1))
+    total = (w * mean).sum(0)
+    pooled = (w * (var + (mean - total) ** 2)).sum(0)
+    return {"min": np.min([p["min"] for p in parts], 0).tolist(), "max": np.max([p["max"] for p in parts], 0).tolist(),
+            "mean": total.tolist(), "std": np.sqrt(pooled).tolist(), "count": [int(n.sum())]}
+
+
+def _tasks_table(texts: list[str]) -> pa.Table:
+    """meta/tasks.parquet as pandas writes it (LeRobot reads it with pandas: the text is the index)."""
+    pandas_meta = {
+        "index_columns": ["__index_level_0__"],
+        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "str",
+                            "metadata": {"encoding": "UTF-8"}}],
+        "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64",
+                     "metadata": None},
+                    {"name": None, "field_name": "__index_level_0__", "pandas_type": "object", "numpy_type": "str",
+                     "metadata": None}],
+        "attributes": {}, "creator": {"library": "pyarrow", "version": pa.__version__},
+    }
+    table = pa.table({"task_index": pa.array(range(len(texts)), pa.int64()),
+                      "__index_level_0__": pa.array(texts, pa.large_string())})
+    return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
 
 
 class DatasetWriter:
@@ -226,25 +317,25 @@ class DatasetWriter:
         self.root = Path(root)
         if target_dim < 0:
             raise ValueError(f"target_dim must be >= 0; got {target_dim}")
+        if float(fps) != int(fps) or fps <= 0:
+            raise ValueError(f"fps must be a positive whole number (LeRobot's info keeps an int); got {fps}")
+        self._rows: list[dict] = []  # every column of meta/episodes, stats included
         if (self.root / "meta" / "info.json").exists():
             info = _read_info(self.root)
             if (float(info["fps"]) != float(fps) or int(info["target_dim"]) != target_dim
-                    or bool(info.get("tcp", False)) != tcp):
+                    or bool(info["tcp"]) != tcp):
                 raise DatasetError(
-                    f"cannot resume {self.root}: it has fps {info['fps']}, target_dim {info['target_dim']} and "
-                    f"tcp {info.get('tcp', False)}, the writer was given fps {fps}, target_dim {target_dim} and tcp {tcp}"
+                    f"cannot resume {self.root}: it has fps {float(info['fps'])}, target_dim {info['target_dim']} and "
+                    f"tcp {info['tcp']}, the writer was given fps {float(fps)}, target_dim {target_dim} and tcp {tcp}"
                 )
-            path = self.root / "meta" / "episodes.jsonl"
-            self._episodes = [_episode_meta(d, str(path)) for d in _read_jsonl(path)] if path.exists() else []
-            for i, m in enumerate(self._episodes):
-                if m.episode_index != i:
-                    raise DatasetError(f"{path}: episode {i} is listed with index {m.episode_index}")
-        else:
-            self._episodes = []
-        self.fps = float(fps)
+            _read_episodes(self.root)  # checked
+            path = self.root / EPISODES_PATH
+            if path.exists():
+                self._rows = pq.read_table(path).to_pylist()
+        self._episodes = [_episode_meta(r, str(self.root / EPISODES_PATH)) for r in self._rows]
+        self.fps = int(fps)
         self.target_dim = int(target_dim)
         self.tcp = bool(tcp)
-        (self.root / "meta").mkdir(parents=True, exist_ok=True)
         self._write_meta()
 
     @property
@@ -268,8 +359,8 @@ class DatasetWriter:
         steps: per-step arrays over T >= 2 steps — `ego`, `left_wrist`, `right_wrist`
         (T, 64, 64, 3) uint8; `left_state`, `right_state`, `left_action`,
         `right_action` (T, 8) float; and `targets` (T, target_dim) float when the
-        dataset has targets. instruction: non-empty str; route: [r_L, r_R] ∈
-        {[1,0],[0,1],[1,1]}; task: a name in `TASK_NAMES`.
+        dataset has targets. instruction: non-empty str (the episode's LeRobot task text); route:
+        [r_L, r_R] ∈ {[1,0],[0,1],[1,1]}; task: a name in `TASK_NAMES`.
         """
         if not isinstance(instruction, str) or not instruction.strip():
             raise DatasetError(f"instruction must be a non-empty str; got {instruction!r}")
@@ -280,16 +371,37 @@ class DatasetWriter:
             raise DatasetError(f"unknown task {task!r}; valid tasks: {list(TASK_NAMES)}")
         length = self._check_steps(steps)
         index = len(self._episodes)
-        task_index = TASK_NAMES.index(task)
-        table = self._table(steps, length, index, task_index)
-        path = self.root / DATA_PATH.format(episode_chunk=index // CHUNKS_SIZE, episode_index=index)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        buf = pa.BufferOutputStream()
-        pq.write_table(table, buf)
-        _atomic_write_bytes(path, buf.getvalue().to_pybytes())
-        self._episodes.append(EpisodeMeta(index, length, instruction, route_t, task, task_index))
+        texts = self._task_texts()
+        text_index = texts.index(instruction) if instruction in texts else len(texts)
+        start = sum(m.length for m in self._episodes)
+        arrays = self._arrays(steps, length, index, start, text_index)
+        cols = self._columns(steps, arrays)
+        chunk, file = divmod(index, CHUNKS_SIZE)
+        table = pa.table(cols).replace_schema_metadata({b"huggingface": _hf_features(self.features)})
+        _atomic_write_bytes(self.root / DATA_PATH.format(chunk_index=chunk, file_index=file), _parquet_bytes(table))
+        row = {"episode_index": index, "tasks": [instruction], "length": length, "data/chunk_index": chunk,
+               "data/file_index": file, "dataset_from_index": start, "dataset_to_index": start + length,
+               "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+               "taoda/task": task, "taoda/route": list(route_t)}
+        for name, f in self.features.items():
+            st = _image_stats(np.asarray(steps[name.rsplit(".", 1)[1]])) if f["dtype"] == "image" else _stats(arrays[name])
+            row.update({f"stats/{name}/{k}": v for k, v in st.items()})
+        self._rows.append(row)
+        self._episodes.append(EpisodeMeta(index, length, instruction, route_t, task, TASK_NAMES.index(task)))
         self._write_meta()
         return index
+
+    @property
+    def features(self) -> dict[str, dict]:
+        return feature_schema(self.target_dim, self.tcp)
+
+    def _task_texts(self) -> list[str]:
+        """meta/tasks.parquet's texts in order of first use (LeRobot's task_index is a row of it)."""
+        out: list[str] = []
+        for m in self._episodes:
+            if m.instruction not in out:
+                out.append(m.instruction)
+        return out
 
     def _check_steps(self, steps: Mapping[str, np.ndarray]) -> int:
         need = [*VIEW_KEYS, "left_state", "right_state", "left_action", "right_action"]
@@ -320,48 +432,56 @@ class DatasetWriter:
                 raise DatasetError(f"{k} contains non-finite values")
         return length
 
-    def _table(self, steps: Mapping[str, np.ndarray], length: int, index: int, task_index: int) -> pa.Table:
-        start = sum(m.length for m in self._episodes)
-        cols: dict[str, pa.Array] = {}
-        for k, col in IMAGE_COLUMNS.items():
-            cols[col] = pa.array([_encode_png(im) for im in np.asarray(steps[k])], type=pa.binary())
+    def _arrays(self, steps: Mapping[str, np.ndarray], length: int, index: int, start: int,
+                text_index: int) -> dict[str, np.ndarray]:
+        """Every non-image feature of the episode as a (T, width) array."""
 
-        def vec(a: np.ndarray, dim: int) -> pa.Array:
-            flat = pa.array(np.asarray(a, dtype=np.float32).reshape(-1), type=pa.float32())
-            return pa.FixedSizeListArray.from_arrays(flat, dim)
+        def cat(*parts: str) -> np.ndarray:
+            return np.concatenate([np.asarray(steps[p], dtype=np.float32) for p in parts], axis=1)
 
-        cols[STATE_COLUMNS["left"]] = vec(steps["left_state"], 8)
-        cols[STATE_COLUMNS["right"]] = vec(steps["right_state"], 8)
-        cols[ACTION_COLUMNS["left"]] = vec(steps["left_action"], 8)
-        cols[ACTION_COLUMNS["right"]] = vec(steps["right_action"], 8)
+        out = {STATE_COLUMN: cat("left_state", "right_state"), ACTION_COLUMN: cat("left_action", "right_action")}
         if self.tcp:
-            for side in ("left", "right"):
-                cols[TCP_STATE_COLUMNS[side]] = vec(steps[f"{side}_tcp_state"], TCP_STATE_DIM)
-                cols[TCP_ACTION_COLUMNS[side]] = vec(steps[f"{side}_tcp_action"], TCP_ACTION_DIM)
+            out[TCP_STATE_COLUMN] = cat("left_tcp_state", "right_tcp_state")
+            out[TCP_ACTION_COLUMN] = cat("left_tcp_action", "right_tcp_action")
         if self.target_dim > 0:
-            cols[TARGET_COLUMN] = vec(steps["targets"], self.target_dim)
-        cols["progress"] = pa.array(progress_labels(length), type=pa.float32())
-        cols["timestamp"] = pa.array(np.arange(length, dtype=np.float32) / np.float32(self.fps), type=pa.float32())
-        cols["frame_index"] = pa.array(np.arange(length, dtype=np.int64))
-        cols["episode_index"] = pa.array(np.full(length, index, dtype=np.int64))
-        cols["index"] = pa.array(np.arange(start, start + length, dtype=np.int64))
-        cols["task_index"] = pa.array(np.full(length, task_index, dtype=np.int64))
-        return pa.table(cols)
+            out[TARGET_COLUMN] = cat("targets")
+        out["progress"] = progress_labels(length)[:, None]
+        out["timestamp"] = (np.arange(length, dtype=np.float32) / np.float32(self.fps))[:, None]
+        out["frame_index"] = np.arange(length, dtype=np.int64)[:, None]
+        out["episode_index"] = np.full((length, 1), index, dtype=np.int64)
+        out["index"] = np.arange(start, start + length, dtype=np.int64)[:, None]
+        out["task_index"] = np.full((length, 1), text_index, dtype=np.int64)
+        return out
+
+    def _columns(self, steps: Mapping[str, np.ndarray], arrays: Mapping[str, np.ndarray]) -> dict[str, pa.Array]:
+        cols: dict[str, pa.Array] = {}
+        image = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+        for k, col in IMAGE_COLUMNS.items():
+            cols[col] = pa.array([{"bytes": _encode_png(im), "path": None} for im in np.asarray(steps[k])], type=image)
+        for name, a in arrays.items():
+            if self.features[name]["shape"] == [1]:  # LeRobot keeps a feature of shape (1,) as a scalar column
+                cols[name] = pa.array(a[:, 0])
+            else:
+                cols[name] = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1), type=pa.float32()), a.shape[1])
+        return {name: cols[name] for name in self.features}
 
     def _write_meta(self) -> None:
-        meta = self.root / "meta"
-        lines = "".join(json.dumps(m.to_json()) + "\n" for m in self._episodes)
-        _atomic_write_bytes(meta / "episodes.jsonl", lines.encode())
-        tasks = "".join(json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(TASK_NAMES))
-        _atomic_write_bytes(meta / "tasks.jsonl", tasks.encode())
+        texts = self._task_texts()
+        if self._rows:
+            _atomic_write_bytes(self.root / EPISODES_PATH, _parquet_bytes(pa.Table.from_pylist(self._rows)))
+            stats = {name: _aggregate([{k: r[f"stats/{name}/{k}"] for k in ("min", "max", "mean", "std", "count")}
+                                       for r in self._rows]) for name in self.features}
+            _atomic_write_bytes(self.root / "meta" / "stats.json", (json.dumps(stats, indent=1) + "\n").encode())
+        _atomic_write_bytes(self.root / TASKS_PATH, _parquet_bytes(_tasks_table(texts)))
+        n = len(self._episodes)
         info = {
-            "codebase_version": CODEBASE_VERSION, "format_version": FORMAT_VERSION, "robot_type": "g1",
-            "fps": self.fps, "total_episodes": len(self._episodes),
-            "total_frames": sum(m.length for m in self._episodes), "total_tasks": len(TASK_NAMES),
-            "chunks_size": CHUNKS_SIZE, "data_path": DATA_PATH, "target_dim": self.target_dim, "tcp": self.tcp,
-            "features": feature_schema(self.target_dim, self.tcp),
+            "codebase_version": CODEBASE_VERSION, "robot_type": "g1", "total_episodes": n,
+            "total_frames": sum(m.length for m in self._episodes), "total_tasks": len(texts),
+            "chunks_size": CHUNKS_SIZE, "data_files_size_in_mb": DATA_FILE_SIZE_MB, "video_files_size_in_mb": 200,
+            "fps": self.fps, "splits": {"train": f"0:{n}"} if n else {}, "data_path": DATA_PATH, "video_path": None,
+            "features": self.features,
         }
-        _atomic_write_bytes(meta / "info.json", (json.dumps(info, indent=2) + "\n").encode())
+        _atomic_write_bytes(self.root / "meta" / "info.json", (json.dumps(info, indent=2) + "\n").encode())
 
 
 class DemoDataset:
@@ -374,13 +494,9 @@ class DemoDataset:
     def __init__(self, root: str | Path, limit: int | None = None, exclude_tasks: tuple[str, ...] = ()):
         self.root = Path(root)
         self.info = _read_info(self.root)
-        path = self.root / "meta" / "episodes.jsonl"
-        self.episodes = [_episode_meta(d, str(path)) for d in _read_jsonl(path)]
-        for i, m in enumerate(self.episodes):
-            if m.episode_index != i:
-                raise DatasetError(f"{path}: episode {i} is listed with index {m.episode_index}")
-            if m.task not in TASK_NAMES or TASK_NAMES.index(m.task) != m.task_index:
-                raise DatasetError(f"{path}: episode {i} has task {m.task!r} with index {m.task_index}")
+        path = self.root / EPISODES_PATH
+        self._rows = _read_episodes(self.root)
+        self.episodes = [_episode_meta(d, str(path)) for d in self._rows]
         if int(self.info["total_episodes"]) != len(self.episodes):
             raise DatasetError(f"{self.root / 'meta' / 'info.json'} says {self.info['total_episodes']} episodes "
                                f"but {path} lists {len(self.episodes)}")
@@ -396,11 +512,11 @@ class DemoDataset:
         kept = [m for m in self.episodes if m.task not in exclude_tasks]
         if exclude_tasks and not kept:
             raise DatasetError(f"{self.root}: leaving out {list(exclude_tasks)} leaves no episode")
-        self._files = [m.episode_index for m in kept]  # each kept episode's own file
+        self._files = [m.episode_index for m in kept]  # each kept episode's row of meta/episodes
         self.episodes = [replace(m, episode_index=j) for j, m in enumerate(kept)]
         self.fps = float(self.info["fps"])
         self.target_dim = int(self.info["target_dim"])
-        self.tcp = bool(self.info.get("tcp", False))
+        self.tcp = bool(self.info["tcp"])
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -427,9 +543,9 @@ class DemoDataset:
         return sorted(int(i) for i in perm[n_held:]), sorted(int(i) for i in perm[:n_held])
 
     def episode_path(self, index: int) -> Path:
-        """Parquet path of episode `index`."""
-        f = self._files[index]
-        return self.root / DATA_PATH.format(episode_chunk=f // CHUNKS_SIZE, episode_index=f)
+        """Parquet path of the file that holds episode `index`."""
+        row = self._rows[self._files[index]]
+        return self.root / DATA_PATH.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
 
     def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
         """Load and decode episode `index` (images skipped if `images` is False).
@@ -439,25 +555,32 @@ class DemoDataset:
         if not 0 <= index < len(self.episodes):
             raise DatasetError(f"episode {index} out of range: dataset has {len(self.episodes)} episodes")
         meta = self.episodes[index]
+        own = self._files[index]
         path = self.episode_path(index)
+        want = feature_schema(self.target_dim, self.tcp)
+        columns = [c for c in want if images or c not in IMAGE_COLUMNS.values()]
         try:
             table = pq.read_table(path)
         except FileNotFoundError:
             raise DatasetError(f"episode {index}: data file is missing: {path}") from None
         except (pa.ArrowInvalid, OSError) as exc:
             raise DatasetError(f"episode {index}: corrupt parquet file {path} ({exc})") from None
-        want = set(feature_schema(self.target_dim, self.tcp))
         have = set(table.column_names)
-        if want != have:
+        if set(want) != have:
             raise DatasetError(f"episode {index}: {path} columns do not match meta/info.json: "
-                               f"missing {sorted(want - have)}, unexpected {sorted(have - want)}")
+                               f"missing {sorted(set(want) - have)}, unexpected {sorted(have - set(want))}")
+        ep_col = table.column("episode_index").to_numpy()
+        if not (ep_col == own).all():  # a file LeRobot packed with several episodes: this one's rows
+            table = table.filter(pa.array(ep_col == own))
+        table = table.select(columns)
         if table.num_rows != meta.length:
             raise DatasetError(f"episode {index}: {path} has {table.num_rows} rows, "
-                               f"meta/episodes.jsonl says {meta.length}")
+                               f"meta/episodes says {meta.length}")
 
         def vec(col: str, dim: int) -> np.ndarray:
             arr = table.column(col).combine_chunks()
-            flat = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float32)
+            flat = (arr.flatten() if pa.types.is_list(arr.type) or pa.types.is_fixed_size_list(arr.type) else arr)
+            flat = flat.to_numpy(zero_copy_only=False).astype(np.float32)
             if flat.size != meta.length * dim:
                 raise DatasetError(f"episode {index}: column {col} has width {flat.size // max(meta.length, 1)}, expected {dim}")
             return flat.reshape(meta.length, dim)
@@ -466,7 +589,7 @@ class DemoDataset:
         if images:
             for k, col in IMAGE_COLUMNS.items():
                 frames = []
-                column = table.column(col)
+                column = table.column(col).combine_chunks().field("bytes")
                 rows = range(meta.length) if image_frames is None else [int(t) for t in image_frames]
                 for t, b in ((t, column[t].as_py()) for t in rows):
                     try:
@@ -478,14 +601,19 @@ class DemoDataset:
                                            f"expected ({IMAGE_SIZE}, {IMAGE_SIZE}, 3)")
                     frames.append(im)
                 imgs[k] = np.stack(frames)
+        state, action = vec(STATE_COLUMN, 2 * STATE_DIM), vec(ACTION_COLUMN, 2 * STATE_DIM)
+        tcp_state = tcp_action = None
+        if self.tcp:
+            ts, ta = vec(TCP_STATE_COLUMN, 2 * TCP_STATE_DIM), vec(TCP_ACTION_COLUMN, 2 * TCP_ACTION_DIM)
+            tcp_state = {"left": ts[:, :TCP_STATE_DIM], "right": ts[:, TCP_STATE_DIM:]}
+            tcp_action = {"left": ta[:, :TCP_ACTION_DIM], "right": ta[:, TCP_ACTION_DIM:]}
         return Episode(
             meta=meta, images=imgs,
-            left_state=vec(STATE_COLUMNS["left"], 8), right_state=vec(STATE_COLUMNS["right"], 8),
-            left_action=vec(ACTION_COLUMNS["left"], 8), right_action=vec(ACTION_COLUMNS["right"], 8),
+            left_state=state[:, :STATE_DIM], right_state=state[:, STATE_DIM:],
+            left_action=action[:, :STATE_DIM], right_action=action[:, STATE_DIM:],
             progress=table.column("progress").to_numpy().astype(np.float32),
             targets=vec(TARGET_COLUMN, self.target_dim) if self.target_dim > 0 else None,
-            tcp_state={s: vec(c, TCP_STATE_DIM) for s, c in TCP_STATE_COLUMNS.items()} if self.tcp else None,
-            tcp_action={s: vec(c, TCP_ACTION_DIM) for s, c in TCP_ACTION_COLUMNS.items()} if self.tcp else None,
+            tcp_state=tcp_state, tcp_action=tcp_action,
         )
 
 

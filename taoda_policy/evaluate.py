@@ -286,7 +286,7 @@ def disturbance_table(checkpoints: dict[str, str | Path], dataset_dir: str | Pat
     return rows
 
 
-PROBE_GROUPS = {"prop": slice(0, 3), "left TCP": slice(-6, -3), "right TCP": slice(-3, None)}
+PROBE_GROUPS = {"prop": slice(0, 3), "left TCP": slice(15, 18), "right TCP": slice(18, 21)}
 """Ground-truth groups the localisation probe reports (positions [m] in the torso frame): the
 task's first handled prop and both TCPs (``restaurant.demos.ground_truth`` layout)."""
 NEAR_M = 0.10

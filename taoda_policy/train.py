@@ -59,15 +59,17 @@ LOG_EVERY = 100
 """Without progress bars, pretraining prints a line every this many steps (and the heads every validation)."""
 
 G1_TARGET_SLOTS = 3
+G1_TARGET_DIM = 5 * G1_TARGET_SLOTS + 7
 """Prop slots in the G1 demonstrations' targets: per slot xyz [m] + cos, sin of yaw; then the left and
-right TCP xyz [m], all in the torso frame (``restaurant.demos.ground_truth``, 21 numbers)."""
+right TCP xyz [m], all in the torso frame; last the poured tea's share of a vessel
+(``restaurant.demos.ground_truth``, 22 numbers)."""
 RELATIVE_SCALE_M = 0.05
 """Offsets from a TCP are squashed as tanh(offset / this): linear within a few cm, saturated far away."""
 
 
 def relative_targets(targets: np.ndarray) -> np.ndarray:
-    """(N, 21) G1 targets → (N, 18): tanh((prop_j − TCP_s) / 5 cm) for each prop slot j and arm s (xyz)."""
-    k = 5 * G1_TARGET_SLOTS + 6
+    """(N, 22) G1 targets → (N, 18): tanh((prop_j − TCP_s) / 5 cm) for each prop slot j and arm s (xyz)."""
+    k = G1_TARGET_DIM
     if targets.ndim != 2 or targets.shape[1] != k:
         raise DatasetError(f"relative pretraining targets need the G1 demonstrations' {k}-number targets; "
                            f"got shape {targets.shape}")
@@ -75,6 +77,18 @@ def relative_targets(targets: np.ndarray) -> np.ndarray:
     out = [np.tanh((targets[:, 5 * j:5 * j + 3] - tcp) / RELATIVE_SCALE_M) for tcp in tcps
            for j in range(G1_TARGET_SLOTS)]
     return np.concatenate(out, axis=1).astype(np.float32)
+
+
+def pretrain_targets(targets: np.ndarray, tea: bool) -> np.ndarray:
+    """The dataset's targets the encoder regresses: all of them with ``tea``; without, the G1 layout's
+    last column (the poured tea's share) is left out (the shipped recipe predates it). Other layouts
+    are used whole, and cannot say tea."""
+    if targets.ndim == 2 and targets.shape[1] == G1_TARGET_DIM:
+        return targets if tea else targets[:, :-1]
+    if tea:
+        raise DatasetError(f"train.pretrain_tea needs the G1 demonstrations' {G1_TARGET_DIM}-number targets; "
+                           f"got shape {targets.shape}")
+    return targets
 
 
 def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids: list[int], show: bool) -> list[float]:
@@ -93,7 +107,7 @@ def _pretrain(model: TaoDaModel, config: TaoDaConfig, ds: DemoDataset, train_ids
         # normalised trajectory time. Positions alone cannot tell a task's start from its end
         # (the object sits in front of the base in both); a frozen encoder that cannot, makes
         # the heads confuse "about to start" with "finished, hold still".
-        tgt = [ep.targets[pick]] if ep.targets is not None else []
+        tgt = [pretrain_targets(ep.targets[pick], config.train.pretrain_tea)] if ep.targets is not None else []
         if config.train.pretrain_relative:
             if ep.targets is None:
                 raise DatasetError("train.pretrain_relative needs the dataset's ground-truth targets")

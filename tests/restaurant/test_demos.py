@@ -45,8 +45,22 @@ def test_record_resume_and_load_back(tmp_path):
             np.testing.assert_allclose(ep.tcp_state[side][k], kin.pose(side, st[k, :7]), atol=1e-5)
             np.testing.assert_allclose(ep.tcp_action[side][k, :9], kin.pose(side, act[k, :7]), atol=1e-5)
             assert ep.tcp_action[side][k, 9] == act[k, 7]
-        np.testing.assert_allclose(ep.targets[:, -6:-3], ep.tcp_state["left"][:, :3], atol=2e-3)
-        np.testing.assert_allclose(ep.targets[:, -3:], ep.tcp_state["right"][:, :3], atol=2e-3)
+        np.testing.assert_allclose(ep.targets[:, 15:18], ep.tcp_state["left"][:, :3], atol=2e-3)
+        np.testing.assert_allclose(ep.targets[:, 18:21], ep.tcp_state["right"][:, :3], atol=2e-3)
+        assert not ep.targets[:, -1].any(), "no tea is poured in these tasks"
+
+
+@pytest.mark.slow
+def test_a_pour_demonstration_says_how_full_the_cup_is(tmp_path):
+    from restaurant.tasks.library import FILL_COUNT
+    from worlds.liquid import FULL_DRAWN_DROPS
+
+    record(["tea_pouring"], 1, seed=3, out=tmp_path, show_progress=False)
+    tea = DemoDataset(tmp_path).episode(0).targets[:, -1]
+    assert tea[0] == 0.0 and tea[-1] >= FILL_COUNT / FULL_DRAWN_DROPS
+    assert np.all(np.diff(tea) >= 0), "poured tea only grows"
+    first, full = int(np.argmax(tea > 0)), int(np.argmax(tea >= tea[-1]))
+    assert first > 0 and full - first > 10, "the cup fills over the pour (tens of steps), not at once"
 
 
 def test_every_g1_task_with_an_expert_is_recordable():

@@ -30,9 +30,26 @@ def test_round_trip(tmp_path):
     np.testing.assert_allclose(ep.progress, np.linspace(0, 1, 6), atol=1e-6)
     assert ep.meta.instruction == instr and ep.meta.route == route and ep.meta.task == "bottle_grasping"
     info = json.loads((tmp_path / "d/meta/info.json").read_text())
-    assert info["codebase_version"] == "taoda-v1" and info["format_version"] == 2
-    assert info["total_frames"] == 6 and (tmp_path / "d/data/chunk-000/episode_000000.parquet").is_file()
+    assert info["codebase_version"] == "v3.0" and info["splits"] == {"train": "0:1"}
+    assert info["total_frames"] == 6 and (tmp_path / "d/data/chunk-000/file-000.parquet").is_file()
     assert not list((tmp_path / "d").rglob("*.tmp"))
+    # LeRobot's stats: over every frame, the two arms side by side in one state vector
+    stats = json.loads((tmp_path / "d/meta/stats.json").read_text())
+    both = np.concatenate([steps["left_state"], steps["right_state"]], axis=1)
+    np.testing.assert_allclose(stats["observation.state"]["mean"], both.mean(0), rtol=1e-5)
+    assert stats["observation.state"]["count"] == [6] and np.array(stats["observation.images.ego"]["mean"]).shape == (3, 1, 1)
+
+
+def test_stats_over_episodes_are_those_of_all_frames(tmp_path):
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    eps = [_episode(i, length=4 + 3 * i) for i in range(3)]
+    for steps, instr, route in eps:
+        w.add_episode(steps, instr, route, "bottle_grasping")
+    stats = json.loads((tmp_path / "d/meta/stats.json").read_text())
+    every = np.concatenate([np.concatenate([s["left_action"], s["right_action"]], axis=1) for s, _, _ in eps])
+    for k, v in (("mean", every.mean(0)), ("std", every.std(0)), ("min", every.min(0)), ("max", every.max(0))):
+        np.testing.assert_allclose(stats["action"][k], v, rtol=1e-5, atol=1e-6)
+    assert stats["action"]["count"] == [len(every)] and stats["frame_index"]["max"] == [9.0]
 
 
 def test_resume_continues_indices(tmp_path):
@@ -81,7 +98,7 @@ def test_progress_rate_is_the_steepest_label_slope():
 def test_corrupt_and_mismatched_files(tmp_path):
     w = DatasetWriter(tmp_path / "d", target_dim=2)
     w.add_episode(*_episode(0), "bottle_grasping")
-    path = tmp_path / "d/data/chunk-000/episode_000000.parquet"
+    path = tmp_path / "d/data/chunk-000/file-000.parquet"
     path.write_bytes(b"not parquet")
     ds = DemoDataset(tmp_path / "d")
     with pytest.raises(DatasetError, match=r"^episode 0: corrupt parquet file "):
@@ -179,11 +196,11 @@ def test_a_task_can_be_left_out_of_a_dataset(tmp_path):
     ds = open_dataset(f"{tmp_path / 'a'}!steamer_delivery_left")
     assert [m.task for m in ds.episodes] == ["bottle_grasping", "fruit_grasping"]
     assert [m.episode_index for m in ds.episodes] == [0, 1]
-    assert ds.episode_path(1).name == "episode_000002.parquet"
+    assert ds.episode_path(1).name == "file-002.parquet"
     np.testing.assert_array_equal(ds.episode(1).left_state, _episode(2, "fruit_grasping")[0]["left_state"])
     two = open_dataset(f"{tmp_path / 'a'}:2!steamer_delivery_left,{tmp_path / 'a'}!bottle_grasping!fruit_grasping")
     assert [m.task for m in two.episodes] == ["bottle_grasping", "steamer_delivery_left", "steamer_delivery_left"]
-    assert two.episode_path(2).name == "episode_000003.parquet"
+    assert two.episode_path(2).name == "file-003.parquet"
     with pytest.raises(DatasetError, match="cannot leave out unknown task"):
         open_dataset(f"{tmp_path / 'a'}!steamer_delivery_lef")
     with pytest.raises(DatasetError, match="leaves no episode"):

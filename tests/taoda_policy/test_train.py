@@ -213,7 +213,7 @@ def test_relative_targets_are_squashed_offsets_from_each_tcp():
     from taoda_policy.errors import DatasetError
     from taoda_policy.train import relative_targets
 
-    t = np.zeros((1, 21), np.float32)
+    t = np.zeros((1, 22), np.float32)
     t[0, 0:3] = (0.50, 0.10, 0.0)  # prop slot 0
     t[0, 15:18] = (0.48, 0.10, 0.03)  # left TCP: 2 cm behind, 3 cm above the prop
     t[0, 18:21] = (0.50, -0.40, 0.0)  # right TCP far away
@@ -221,8 +221,24 @@ def test_relative_targets_are_squashed_offsets_from_each_tcp():
     assert r.shape == (1, 18)
     np.testing.assert_allclose(r[0, 0:3], np.tanh(np.array([0.02, 0.0, -0.03]) / 0.05), atol=1e-6)
     assert r[0, 10] > 0.99  # right arm, slot 0, y: 50 cm away saturates
-    with pytest.raises(DatasetError, match="21-number"):
-        relative_targets(np.zeros((2, 20), np.float32))
+    with pytest.raises(DatasetError, match="22-number"):
+        relative_targets(np.zeros((2, 21), np.float32))
+
+
+def test_the_poured_tea_is_a_pretraining_target_only_when_asked():
+    import numpy as np
+    import pytest
+
+    from taoda_policy.errors import DatasetError
+    from taoda_policy.train import pretrain_targets
+
+    t = np.arange(44, dtype=np.float32).reshape(2, 22)
+    np.testing.assert_array_equal(pretrain_targets(t, tea=True), t)
+    np.testing.assert_array_equal(pretrain_targets(t, tea=False), t[:, :21])  # the shipped recipe's 21
+    other = np.zeros((2, 2), np.float32)  # another dataset's targets are used whole, and hold no tea
+    np.testing.assert_array_equal(pretrain_targets(other, tea=False), other)
+    with pytest.raises(DatasetError, match="pretrain_tea needs"):
+        pretrain_targets(other, tea=True)
 
 
 def test_view_shift_moves_each_view_by_at_most_the_shift():
