@@ -1,0 +1,309 @@
+"""Robots that share the floor: drives between stations in one world, negotiated, their separation measured.
+
+The first part of the one-world trial (issue 11): every mobile robot (G1s and couriers) drives in
+the same ``RestaurantEnv`` with its own controller, along a path planned on the floor plan with
+networkx A* (``agents.courier.controller.plan_path``, the couriers' planner) over the static
+occupancy grid (the first plan sees the furniture only: the others move). Three rules keep them apart:
+
+- **wait**: a driving robot holds while another robot's footprint comes within ``SAFETY_M`` of its
+  own anywhere on the next stretch of its path (``LOOK_M`` plus its stopping distance at its
+  current speed: a courier brakes gently, cups ride its tray by friction), where the other is
+  heading over its own next stretch counted (robots see where the drives of the same world go);
+- **yield**: of two robots in each other's way, the one later in the fleet order holds; the
+  earlier one, after ``REPLAN_S / 2``, plans again with every other robot as a disc (radius +
+  ``SAFETY_M``) and goes round it. The later one goes round only after ``3 * REPLAN_S`` (the other
+  stands working, or cannot pass). A robot that has waited ``GIVE_UP_S`` with no way round fails
+  its drive ("blocked by ...");
+- **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's, closer
+  than it is, is not taken (two robots passing side by side on detours).
+
+:class:`Separation` measures the smallest gap between any two robots' footprints over a run
+(the trial's report will carry it). Nothing here reads the wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.courier import constants as courier_consts
+from agents.courier.controller import PathTracker, plan_path
+from agents.errors import PlanningError
+from agents.g1 import constants as g1_consts
+from agents.g1 import model as g1_model
+from restaurant.env import RestaurantEnv
+from restaurant.experts.courier import static_grid
+from restaurant.experts.g1_common import g1_grid
+from worlds.geometry import wrap_angle
+
+SAFETY_M = 0.15  # the least gap two robots' footprints keep [m]
+LOOK_M = 0.35  # how far ahead of its footprint a driving robot looks for another [m]
+REPLAN_S = 1.0  # waiting this long, a robot plans round the others [s]
+GIVE_UP_S = 20.0  # waiting this long with no way round, its drive fails [s]
+BRAKE_FRACTION = 0.8  # a courier brakes at this share of its acceleration limit (its tracker's own braking)
+G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
+
+RADIUS = {"g1": g1_consts.ROBOT_RADIUS, "courier": courier_consts.FOOTPRINT_RADIUS}
+"""Plan-view footprint radius of each mobile robot type [m] (station arms stand on counters: furniture)."""
+
+
+def mobile_robots(env: RestaurantEnv) -> list[str]:
+    """Ids of the robots that drive, in fleet order."""
+    return [rid for rid, rtype in env.config.robots if rtype in RADIUS]
+
+
+def robot_pose(env: RestaurantEnv, rid: str) -> np.ndarray:
+    """(x, y, yaw) of a mobile robot's base in the world [m, m, rad]."""
+    robot = env.robots[rid]
+    return robot.base_pose(env.data) if isinstance(robot, g1_model.G1Robot) else robot.pose(env.data)
+
+
+def _rtype(env: RestaurantEnv, rid: str) -> str:
+    return dict(env.config.robots)[rid]
+
+
+class Separation:
+    """The smallest gap between two mobile robots' footprints seen so far [m], and when and between whom."""
+
+    def __init__(self, env: RestaurantEnv) -> None:
+        self.env = env
+        self.ids = mobile_robots(env)
+        self.radii = np.array([RADIUS[_rtype(env, r)] for r in self.ids])
+        self.min_gap = math.inf
+        self.pair: tuple[str, str] | None = None
+        self.t = 0.0
+
+    def update(self, t: float) -> float:
+        """Measures the current gaps at sim time ``t`` [s]; returns the smallest of them."""
+        xy = np.array([robot_pose(self.env, r)[:2] for r in self.ids])
+        gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) - self.radii[:, None] - self.radii[None]
+        np.fill_diagonal(gaps, np.inf)
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        now = float(gaps[i, j])
+        if now < self.min_gap:
+            self.min_gap, self.pair, self.t = now, (self.ids[min(i, j)], self.ids[max(i, j)]), float(t)
+        return now
+
+
+@dataclass(frozen=True)
+class DriveResult:
+    robot: str
+    arrived: bool
+    reason: str  # "arrived" or why not
+    waited_s: float  # time spent holding for another robot [s]
+    replans: int
+
+
+class Drive:
+    """One mobile robot driving to ``goal`` (x, y, yaw) in the shared world; ``act()`` each control step.
+
+    Progress is what the robot knows: the share of its planned path behind it (:attr:`fraction`).
+    """
+
+    def __init__(self, env: RestaurantEnv, rid: str, goal, tolerance: float = 0.05,
+                 traffic: dict[str, "Drive"] | None = None) -> None:
+        if rid not in mobile_robots(env):
+            raise ValueError(f"{rid!r} is not a mobile robot of this restaurant (mobile: {mobile_robots(env)})")
+        self.env, self.id, self.type = env, rid, _rtype(env, rid)
+        self.goal = np.asarray(goal, dtype=float)
+        self.tolerance = tolerance
+        self.dt = env.config.control_dt
+        self.radius = RADIUS[self.type]
+        self.rank = mobile_robots(env).index(rid)  # the fleet order decides who swerves
+        self.done = False
+        self.failure = ""
+        self.waited_s = 0.0
+        self._waiting = 0.0  # the current wait [s]
+        self.replans = 0
+        self.no_way = ""  # why the last detour could not be planned
+        # The drives under way in the same world (this one joins): a robot sees where another is heading.
+        self.traffic = traffic if traffic is not None else {}
+        self.traffic[rid] = self
+        self._plan(around_all=False)
+
+    # planning ----------------------------------------------------------------------------------
+    def _others(self) -> tuple[np.ndarray, np.ndarray]:
+        """Discs of the other mobile robots where they stand now: radius + SAFETY_M, less where this robot
+        is already closer than that (its own start must stay free to plan from)."""
+        others = [r for r in mobile_robots(self.env) if r != self.id]
+        xy = robot_pose(self.env, self.id)[:2]
+        centres = np.array([robot_pose(self.env, r)[:2] for r in others]).reshape(-1, 2)
+        room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
+        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M for r in others])
+        return centres, np.maximum(np.minimum(radii, room), 0.0)
+
+    def _plan(self, around_all: bool) -> bool:
+        """A path on the floor plan; ``around_all``: round every other robot as it stands now (a
+        detour: if there is none, for instance the goal is taken, the robot keeps its path and waits).
+        The first plan sees only the furniture: the others move, and the wait rule keeps them apart."""
+        grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
+        if around_all:
+            grid = grid.with_circles(*self._others())
+        start = robot_pose(self.env, self.id)
+        try:
+            path = plan_path(grid, start[:2], self.goal[:2])
+        except PlanningError as err:
+            if not around_all:
+                raise
+            self.no_way = str(err)
+            return False
+        self.path = np.vstack([start[:2], path[1:]]) if len(path) > 1 else np.vstack([start[:2], self.goal[:2]])
+        self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        self._k = 1
+        if self.type == "courier":
+            self.tracker = PathTracker(self.path, self.dt, goal_yaw=float(self.goal[2]))
+        return True
+
+    @property
+    def fraction(self) -> float:
+        """Share of the planned path behind the robot, in [0, 1]."""
+        if self.done:
+            return 1.0
+        xy = robot_pose(self.env, self.id)[:2]
+        left = float(np.linalg.norm(self.goal[:2] - xy))
+        return float(np.clip(1.0 - left / max(self.length, 1e-9), 0.0, 1.0))
+
+    # driving -----------------------------------------------------------------------------------
+    def stopping_m(self) -> float:
+        """How far this robot runs on once it starts to brake [m]: a courier at its gentle deceleration,
+        a G1's position-driven base within a control step or two."""
+        if self.type == "courier":
+            v = abs(float(self.env.robots[self.id].velocity(self.env.data)[0]))
+            return v * v / (2 * BRAKE_FRACTION * courier_consts.MAX_ACCEL) + v * self.dt
+        return 2 * g1_consts.BASE_MAX_SPEED * self.dt
+
+    def ahead(self, dist: float) -> np.ndarray:
+        """(N, 2) points every 5 cm along the planned path from the robot's nearest point on it, ``dist`` [m] on."""
+        xy, p = robot_pose(self.env, self.id)[:2], self.path
+        best, k, t = math.inf, 0, 0.0
+        for i in range(len(p) - 1):
+            ab = p[i + 1] - p[i]
+            l2 = float(ab @ ab)
+            u = 0.0 if l2 == 0 else float(np.clip((xy - p[i]) @ ab / l2, 0.0, 1.0))
+            d = float(np.linalg.norm(p[i] + u * ab - xy))
+            if d < best:
+                best, k, t = d, i, u
+        pts, left, pos = [xy], dist, p[k] + t * (p[k + 1] - p[k])
+        while left > 0 and k < len(p) - 1:
+            seg = p[k + 1] - pos
+            n = float(np.linalg.norm(seg))
+            take = min(n, left)
+            if n > 1e-9:
+                pts.extend(pos + seg / n * s for s in np.arange(0.05, take + 1e-9, 0.05))
+            left -= take
+            pos, k = p[k + 1], k + 1
+        return np.array(pts)
+
+    def blocker(self) -> str | None:
+        """The robot whose footprint comes within the safety distance of this one's, anywhere on the next
+        stretch of its path (its look-ahead plus stopping distance), if any: nearest first."""
+        sweep = self.ahead(LOOK_M + self.stopping_m())
+        near = []
+        for other in mobile_robots(self.env):
+            if other == self.id:
+                continue
+            reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+            theirs = self.traffic[other].sweep() if other in self.traffic else robot_pose(self.env, other)[None, :2]
+            d = float(np.linalg.norm(sweep[:, None] - theirs[None], axis=2).min())
+            here = float(np.linalg.norm(sweep[0] - theirs[0]))
+            # Already within reach and not coming closer along the path (moving off): not in the way.
+            if d < reach and not (here < reach and d >= here - 1e-6):
+                near.append((d, other))
+        return min(near)[1] if near else None
+
+    def sweep(self) -> np.ndarray:
+        """Where this robot will be over its next stretch (its position alone once arrived, failed or holding)."""
+        if self.done or self.failure or self._waiting > 0:
+            return robot_pose(self.env, self.id)[None, :2]
+        return self.ahead(LOOK_M + self.stopping_m())
+
+    def act(self) -> np.ndarray:
+        """This control step's action for the robot (it holds once done or failed)."""
+        robot, data = self.env.robots[self.id], self.env.data
+        if self.done or self.failure:
+            return self._hold()
+        pose = robot_pose(self.env, self.id)
+        at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
+        if not at_goal:
+            other = self.blocker()
+            if other is not None:
+                self._waiting += self.dt
+                self.waited_s += self.dt
+                # The robot earlier in the fleet order goes round the one in its way soon; the later one
+                # holds (it is yielding) and goes round only if the other does not come by.
+                patience = REPLAN_S * (0.5 if self.rank < mobile_robots(self.env).index(other) else 3)
+                if self._waiting >= patience and self._waiting - self.dt < patience:
+                    self.replans += 1
+                    self._plan(around_all=True)
+                if self._waiting >= GIVE_UP_S:
+                    self.failure = f"blocked by {other} for {GIVE_UP_S:g} s" + (f" ({self.no_way})" if self.no_way else "")
+                return self._hold()
+            self._waiting = 0.0
+        if self.type == "courier":
+            a = self.tracker.step(robot.observe(data))
+            heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
+            if self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m())):
+                self.tracker.limiter.last[:] = 0.0  # the tracker starts again from rest
+                return self._hold()
+            self.done = bool(self.tracker.done)
+            return a
+        # G1: the base adapter moves toward the commanded pose at its bounded speed.
+        while self._k < len(self.path) - 1 and float(np.linalg.norm(self.path[self._k] - pose[:2])) < G1_WAYPOINT_M:
+            self._k += 1
+        a = robot.hold_action(data)
+        target = self.path[self._k]
+        step = target - pose[:2]
+        n = float(np.linalg.norm(step))
+        if n > 1e-9 and self._closes_in(pose[:2] + step / n * min(n, g1_consts.BASE_MAX_SPEED * self.dt * 4)):
+            return self._hold()
+        a[g1_model.ACTION_BASE] = (target[0], target[1], self.goal[2])
+        yaw_err = abs(wrap_angle(pose[2] - self.goal[2]))
+        if at_goal and yaw_err < 0.03:
+            self.done = True
+        return a
+
+    def _closes_in(self, next_xy: np.ndarray) -> bool:
+        """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""
+        xy = robot_pose(self.env, self.id)[:2]
+        for other in mobile_robots(self.env):
+            if other == self.id:
+                continue
+            o = robot_pose(self.env, other)[:2]
+            reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+            after = float(np.linalg.norm(next_xy - o))
+            if after < reach and after < float(np.linalg.norm(xy - o)):
+                return True
+        return False
+
+    def _hold(self) -> np.ndarray:
+        robot, data = self.env.robots[self.id], self.env.data
+        if self.type == "courier":
+            return self.tracker.limiter(np.zeros(2)).astype(np.float32)
+        a = robot.hold_action(data)
+        a[g1_model.ACTION_BASE] = robot.base_pose(data)  # stop where it is
+        return a
+
+    def result(self) -> DriveResult:
+        reason = "arrived" if self.done else (self.failure or "still driving")
+        return DriveResult(self.id, self.done, reason, round(self.waited_s, 3), self.replans)
+
+
+def drive_all(env: RestaurantEnv, goals: dict[str, tuple[float, float, float]], max_s: float = 60.0,
+              separation: Separation | None = None) -> dict[str, DriveResult]:
+    """Drives each robot of ``goals`` to its goal at once in ``env`` (the others hold), until all have
+    arrived or failed or ``max_s`` of sim time; ``separation`` (if given) is updated every step."""
+    traffic: dict[str, Drive] = {}
+    drives = {rid: Drive(env, rid, g, traffic=traffic) for rid, g in goals.items()}
+    sep = separation or Separation(env)
+    t = 0.0
+    while t < max_s and not all(d.done or d.failure for d in drives.values()):
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions.update({rid: d.act() for rid, d in drives.items()})
+        env.advance(actions)
+        t += env.config.control_dt
+        sep.update(t)
+        if env.failure:
+            raise RuntimeError(env.failure)
+    return {rid: d.result() for rid, d in drives.items()}

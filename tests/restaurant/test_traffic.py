@@ -1,0 +1,69 @@
+"""Robots sharing the floor of one restaurant: drives planned on the floor plan, negotiated, kept apart."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from restaurant.traffic import SAFETY_M, Drive, Separation, drive_all, robot_pose
+
+
+def _place(env, poses: dict[str, tuple[float, float, float]]) -> None:
+    """The test's initial state: robots put at these floor poses, at rest (then the others where reset left them)."""
+    import mujoco
+
+    env.reset(seed=0)
+    for rid, (x, y, yaw) in poses.items():
+        robot = env.robots[rid]
+        if rid.startswith("g1"):
+            robot.home(env.model, env.data, (x, y, yaw))
+        else:
+            robot.set_pose(env.data, x, y, yaw)
+    mujoco.mj_forward(env.model, env.data)
+
+
+def _crosses(a0, a1, b0, b1) -> bool:
+    """Whether segments a0-a1 and b0-b1 intersect (plan view)."""
+    def side(p, q, r):
+        return np.sign((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+    return side(a0, a1, b0) != side(a0, a1, b1) and side(b0, b1, a0) != side(b0, b1, a1)
+
+
+def test_two_robots_meeting_head_on_pass_each_other_apart(env):
+    """A G1 and a courier swap ends of the aisle between the tables: one waits, goes round, both arrive,
+    and their footprints never come within the safety distance."""
+    _place(env, {"courier_0": (-2.0, 0.0, 0.0), "g1_1": (1.0, 0.0, math.pi)})
+    sep = Separation(env)
+    res = drive_all(env, {"g1_1": (-2.3, 0.0, math.pi), "courier_0": (1.0, 0.0, 0.0)}, max_s=60, separation=sep)
+    assert all(r.arrived for r in res.values()), res
+    assert sum(r.replans for r in res.values()) >= 1 and max(r.waited_s for r in res.values()) > 0
+    assert sep.pair == ("g1_1", "courier_0") and SAFETY_M <= sep.min_gap < 1.0, (sep.min_gap, sep.pair)
+    np.testing.assert_allclose(robot_pose(env, "courier_0")[:2], (1.0, 0.0), atol=0.06)
+    np.testing.assert_allclose(robot_pose(env, "g1_1")[:2], (-2.3, 0.0), atol=0.06)
+
+
+def test_paths_that_cross_keep_the_safety_distance(env):
+    """Two couriers whose straight lines cross in the dining room at the same time: neither touches the other."""
+    starts = {"courier_0": (-3.9, 0.0, 0.0), "courier_1": (-1.75, -2.3, math.pi / 2)}
+    goals = {"courier_0": (0.4, 0.0, 0.0), "courier_1": (-1.75, 2.5, math.pi / 2)}
+    assert _crosses(starts["courier_0"][:2], goals["courier_0"][:2], starts["courier_1"][:2], goals["courier_1"][:2])
+    _place(env, starts)
+    sep = Separation(env)
+    res = drive_all(env, goals, max_s=60, separation=sep)
+    assert all(r.arrived for r in res.values()), res
+    assert sep.pair == ("courier_0", "courier_1") and SAFETY_M <= sep.min_gap < 1.0, (sep.min_gap, sep.pair)
+
+
+def test_a_robot_whose_goal_is_taken_waits_then_says_why(env):
+    """The goal stands occupied by a robot that does not move: no detour reaches it, the drive fails, with the reason."""
+    _place(env, {"g1_1": (0.6, 0.0, math.pi), "courier_1": (-1.6, 0.0, 0.0)})
+    res = drive_all(env, {"g1_1": (-1.6, 0.0, math.pi)}, max_s=40)
+    assert not res["g1_1"].arrived and res["g1_1"].reason.startswith("blocked by courier_1 for 20 s"), res
+    assert res["g1_1"].waited_s == pytest.approx(20.0, abs=0.06)
+
+
+def test_only_a_mobile_robot_drives(env):
+    with pytest.raises(ValueError, match="'arm_0' is not a mobile robot"):
+        Drive(env, "arm_0", (0.0, 0.0, 0.0))
