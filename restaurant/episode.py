@@ -18,6 +18,14 @@ Two ways to end, chosen by ``stop_on_failure``:
   until its own motion is done; the first failure predicate that held is kept as the verdict.
 
 A physics failure (``env.failure``) or an expert error always ends the episode.
+
+``world=True`` runs the task in the world as it stands (the one-world trial, issue 11): the env is
+not reset and nothing is staged; the expert binds to the bodies where they are (``Expert.bind``)
+and a precondition that does not hold fails the episode with its reason. Several such episodes
+(and drives, ``restaurant.traffic``) then share one env: each control step, :meth:`act` gives the
+robot's action, the caller steps the env once with every robot's action, and :meth:`observe`
+books the step (counters, predicates, the verdict). :meth:`step` is the two with the env stepped
+in between, for an episode alone.
 """
 
 from __future__ import annotations
@@ -31,7 +39,8 @@ import numpy as np
 
 from restaurant.env import RestaurantEnv
 from restaurant.experts.base import Expert, ExpertError
-from restaurant.tasks.base import TaskSpec, TaskState
+from restaurant.tasks.base import TaskSpec, TaskState, dropped
+from worlds import constants as world_consts
 from restaurant.tasks.registry import load as load_task
 
 SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
@@ -91,7 +100,7 @@ class EpisodeStepper:
     def __init__(self, env: RestaurantEnv, task_name: str, seed: int, expert_cls: type, *,
                  params: Mapping[str, Any] | None = None, robot_id: str | None = None,
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
-                 perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> None:
+                 perturb: Callable[[np.ndarray, int], np.ndarray] | None = None, world: bool = False) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
         self.task = task = load_task(task_name, env.config.layout)
         rng = np.random.default_rng(seed)
@@ -99,19 +108,28 @@ class EpisodeStepper:
         if params is not None:
             drawn.update({k: v for k, v in params.items() if k in drawn})
         self.params = p = task.resolve(drawn)
-        env.reset(seed=seed)
+        self.world = world
+        if not world:
+            env.reset(seed=seed)
         self.robot_id = robot_id if robot_id is not None else pick_robot(env, task, p)
         # The instruction has its own stream, drawn before the expert exists, so that a policy-driven
         # expert is given the very instruction the episode records (and scores routing against).
         self.instruction = task.sample_instruction(np.random.default_rng([int(seed), INSTRUCTION_STREAM]), p)
         self.expert = expert_cls(env, self.robot_id, task, p, rng)
         self.expert.instruction = self.instruction
-        self.expert.setup()
+        self.precondition: str | None = None  # world: why the task cannot start from the world as it is
+        if world:
+            self.precondition = self.expert.bind()
+        else:
+            self.expert.setup()
         task.sample_instruction(rng, p)  # the draw the instruction once took here: experts' streams stay as measured
         mujoco.mj_forward(env.model, env.data)
         route = task.route_label(p) if task.arm_mode is not None else None
         self.route = tuple(route) if route else None
         self.state = TaskState()
+        # The task's failure predicates; in a shared world the common ones see only this task's own
+        # props (not one another task dropped before) and this robot's contacts with guests.
+        self.failures = self._world_failures() if world else task.failures
         # The task's own counters (tea, leaves, wiping, cooking): ground truth, whoever acts.
         self.counter = task.counter(env, p, self.robot_id) if task.counter is not None else None
         self.dt = env.config.control_dt
@@ -127,22 +145,41 @@ class EpisodeStepper:
         self.failed_predicate: str | None = None  # first failure predicate that held
         self.fatal = False  # physics failure: the episode's world cannot go on
         self._settled = 0
+        if self.precondition:
+            self._end(f"precondition: {self.precondition}", False)
 
     def step(self) -> bool:
-        """Runs one control tick; returns whether the episode has ended."""
-        if self.finished:
+        """Runs one control tick (the env stepped with the other robots holding); returns whether the episode has ended."""
+        action = self.act()
+        if action is None:
             return True
+        env = self.env
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents if a != self.robot_id}
+        actions[self.robot_id] = action
+        env.advance(actions)  # observations are not read here: experts and policies read the state
+        return self.observe()
+
+    def act(self) -> np.ndarray | None:
+        """The robot's action for this control step, or None once the episode has ended (then it holds)."""
+        if self.finished:
+            return None
         if self.k >= self.budget_steps:
-            return self._end(self.failed_predicate or "timeout", False)
+            self._end(self.failed_predicate or "timeout", False)
+            return None
         env, ex = self.env, self.expert
         action = ex.act()
         if ex.failure:
-            return self._end(f"expert: {ex.failure}", False)
+            self._end(f"expert: {ex.failure}", False)
+            return None
         if self.on_step is not None:
             self.on_step(env, self.robot_id, action, ex, self.k)
-        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents if a != self.robot_id}
-        actions[self.robot_id] = action if self.perturb is None else self.perturb(np.array(action, copy=True), self.k)
-        env.advance(actions)  # observations are not read here: experts and policies read the state
+        return action if self.perturb is None else self.perturb(np.array(action, copy=True), self.k)
+
+    def observe(self) -> bool:
+        """Books the control step just taken (the env stepped after :meth:`act`); returns whether the episode has ended."""
+        if self.finished:
+            return True
+        env, ex = self.env, self.expert
         self.k += 1
         if env.failure:
             self.fatal = True
@@ -152,7 +189,7 @@ class EpisodeStepper:
             self.counter.update(env.data, self.state, self.dt)
         if self.failed_predicate is None:
             m, d, view = env.model, env.data, env.view
-            self.failed_predicate = next((r for r, pred in self.task.failures if pred(m, d, view, self.params, self.state)),
+            self.failed_predicate = next((r for r, pred in self.failures if pred(m, d, view, self.params, self.state)),
                                          None)
             if self.failed_predicate and self.stop_on_failure:
                 return self._end(self.failed_predicate, False)
@@ -164,6 +201,28 @@ class EpisodeStepper:
                 ok = bool(self.task.success(env.model, env.data, env.view, self.params, self.state))
                 return self._end("success" if ok else "not done", ok)
         return False
+
+    def _world_failures(self) -> tuple:
+        """The task's failure predicates, the common ones scoped to this episode (see ``__init__``)."""
+        env, view = self.env, self.env.view
+        down = set(dropped(env.data, view))
+        mine = [n for n in self.task.handled_objects(view, self.params) if n not in down]
+        model = env.model
+        own = np.array([model.body(b).name.startswith(f"{self.robot_id}/") for b in range(model.nbody)])
+        own_geom = own[model.geom_bodyid]
+
+        def dropped_mine(m, d, v, p, st) -> bool:
+            return bool(dropped(d, v, mine))
+
+        def touches_guest(m, d, v, p, st) -> bool:
+            if d.ncon == 0:
+                return False
+            g = d.contact.geom[:d.ncon]
+            guest = (m.geom_contype & world_consts.GUEST_BIT) != 0
+            return bool(np.any((guest[g[:, 0]] & own_geom[g[:, 1]]) | (guest[g[:, 1]] & own_geom[g[:, 0]])))
+
+        scoped = {"dropped": dropped_mine, "guest_contact": touches_guest}
+        return tuple((r, scoped.get(r, pred)) for r, pred in self.task.failures)
 
     def _end(self, reason: str, success: bool) -> bool:
         self.finished, self.reason, self.success = True, reason, success

@@ -227,6 +227,17 @@ class ArmExpert(SkillQueueExpert):
         return PickPlaceSkill(pos + up, np.asarray(goal_bottom, float) + up, self.dt, yaw=yaw, ik=shared_ik(),
                               config=config)
 
+    def missing(self, *names: str) -> str | None:
+        """World: why the props ``names`` cannot be worked on where they stand (not standing upright on
+        this station), or None."""
+        d, view = self.env.data, self.env.view
+        for n in names:
+            if not task_library.on_surface(d, view, n, self.station):
+                return f"{n} is not on {self.station}"
+            if not upright(prop_pose(d, view, n)[1]):
+                return f"{n} is not upright"
+        return None
+
     # --- Expert -------------------------------------------------------------------------
     def shape(self, action: np.ndarray) -> np.ndarray:
         return self._ramp(action)
@@ -255,6 +266,24 @@ class CookDumplings(ArmExpert):
         self._reserved = [(spot[0], spot[1], 0.25)]  # the steamer starts well off the spot
         self.place(n, self.free_spot(n))
         self._reserved = []
+        self._plan(n, spot)
+
+    def bind(self) -> str | None:
+        view, d = self.env.view, self.env.data
+        n, spot = self.task.target(view, self.params), self.spot()
+        why = self.missing(n)
+        if why:
+            return why
+        for k, h in view.props.items():  # the hot spot must be free for the steamer
+            if "/" in k or k == n or h.surface is None:
+                continue
+            if task_library.on_surface(d, view, k, self.station) and math.dist(
+                    prop_pose(d, view, k)[0][:2], spot[:2]) < props.STEAMER_SPEC.radius + _radius(view, k):
+                return f"{k} stands on the hot spot"
+        self._plan(n, spot)
+        return None
+
+    def _plan(self, n: str, spot: np.ndarray) -> None:
         self._target = n
         self._skills = [self.pick_place(n, spot)]
         self.cooked = 0.0
@@ -289,7 +318,20 @@ class PlateFruit(ArmExpert):
         self.place(plate, self.spot_or_relay(plate, (0.4, 0.55)))
         for f in fruits:
             self.place(f, self.free_spot(f))
-        ppos, _ = prop_pose(self.env.data, view, plate)
+        self._plan(plate, fruits)
+
+    def bind(self) -> str | None:
+        view = self.env.view
+        plate = started_on(view, world_consts.PLATE, world_consts.KITCHEN_0)[0]
+        fruits = started_on(view, world_consts.FRUIT, world_consts.KITCHEN_0)
+        why = self.missing(plate, *fruits)
+        if why:
+            return why
+        self._plan(plate, fruits)
+        return None
+
+    def _plan(self, plate: str, fruits: list[str]) -> None:
+        ppos, _ = prop_pose(self.env.data, self.env.view, plate)
         rel = ppos[:2] - self.base_xy()
         v = np.array([*(rel / np.linalg.norm(rel)), 0.0])
         yaw = float(math.atan2(v[1], v[0]))  # fingers close across v: clear of the fruit beside
@@ -529,6 +571,21 @@ class BrewTea(_TipExpert):
         self.way_clear(start, {pot, can})
         self.pour_clear(mouth_at, side, 0.04, {pot, can})
         self._reserved = []
+        self._plan(pot, can, side)
+
+    def bind(self) -> str | None:
+        view = self.env.view
+        pot, can = task_library._teapot(view, self.params), task_library._canister(view, self.params)
+        why = self.missing(pot, can)
+        if why:
+            return why
+        self._plan(pot, can, float(self.rng.choice((-1.0, 1.0))))
+        return None
+
+    def _plan(self, pot: str, can: str, side: float) -> None:
+        view, d = self.env.view, self.env.data
+        start, _ = prop_pose(d, view, can)
+        mouth_at = prop_pose(d, view, pot)[0] + [0.0, 0.0, props.TEAPOT_SPEC.height + 0.08]
         self.leaves = LeafModel(view.props[can].body, view.props[pot].body)
         self.script(can, start, mouth_at, side, lambda: self.leaves.in_pot >= LEAF_TARGET)
 
@@ -553,6 +610,21 @@ class DispenseDrink(_TipExpert):
         self.way_clear(start, {cup, bottle})
         self.pour_clear(mouth_at, side, 0.12, {cup, bottle})
         self._reserved = []
+        self._plan(cup, bottle, side)
+
+    def bind(self) -> str | None:
+        view = self.env.view
+        cup, bottle = task_library._bar_cup(view, self.params), task_library._bar_bottle(view, self.params)
+        why = self.missing(cup, bottle)
+        if why:
+            return why
+        self._plan(cup, bottle, float(self.rng.choice((-1.0, 1.0))))
+        return None
+
+    def _plan(self, cup: str, bottle: str, side: float) -> None:
+        view, d = self.env.view, self.env.data
+        start, _ = prop_pose(d, view, bottle)
+        mouth_at = rim_centre(d, view.props[cup].body) + [0.0, 0.0, POUR_HEIGHT]
         self.stream = BottleStream(self.env.model, view.props[bottle].body, view.props[cup].body)
         self.script(bottle, start, mouth_at, side, lambda: self.stream.in_cup >= POUR_TARGET)
 

@@ -51,6 +51,13 @@ class Expert(abc.ABC):
     def setup(self) -> None:
         """Builds the initial state of the episode (called once, before the first tick)."""
 
+    def bind(self) -> str | None:
+        """Plans the task from the world as it stands (the one-world trial): nothing is placed, the
+        robot is where it drove to and the task's bodies are where the last task left them. Returns
+        why the task cannot start from there (a precondition that does not hold), or None. An expert
+        that cannot work in a shared world yet says so."""
+        return f"{self.task.name} is not yet performed in a shared world (its expert only stages its own scene)"
+
     @abc.abstractmethod
     def act(self) -> np.ndarray:
         """This tick's action for ``robot_id``."""

@@ -26,6 +26,7 @@ from agents.courier.skills import GoToSkill
 from agents.g1 import constants as g1_consts
 from restaurant.env import RestaurantEnv
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
+from restaurant.tasks.base import prop_pose
 from worlds import constants as world_consts
 from worlds import props
 from worlds.guests import GuestPlan, route_to_seat
@@ -33,6 +34,7 @@ from worlds.guests import GuestPlan, route_to_seat
 START_CLEARANCE = courier_consts.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
 START_ROBOT_GAP = 0.35  # ... and this between footprints of robots [m]
 TRAY_JITTER = (0.04, 0.05)  # half range of an item's start offset on the tray (depth, width) [m]
+TRAY_Z_TOL = 0.03  # an item rides a tray when its bottom is this close to the tray top [m]
 DOCK_STANDOFFS = (0.6, 0.55, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25)  # reverse approach start, in front of the dock [m]
 # ... the longest one whose pose keeps the footprint this clear of furniture: 0.6 m in front of
 # dock 2 lies 8 cm from a table-2 chair, where the courier pinned itself turning [m].
@@ -133,6 +135,18 @@ class CourierExpert(SkillQueueExpert):
     def go_to(self, pose) -> GoToSkill:
         return GoToSkill(np.asarray(pose, float), self._grid(), self.dt)
 
+    def off_tray(self, name: str) -> str | None:
+        """World: why prop ``name`` is not riding the chosen tray (``params['level']``), or None."""
+        level = self.params["level"]
+        x, y, yaw = self.robot.pose(self.env.data)
+        p, _ = prop_pose(self.env.data, self.env.view, name)
+        c, s = math.cos(yaw), math.sin(yaw)
+        du, dv = c * (p[0] - x) + s * (p[1] - y), -s * (p[0] - x) + c * (p[1] - y)
+        if (abs(du - courier_consts.TRAY_CENTRE_X) > courier_consts.TRAY_HALF[0] or abs(dv) > courier_consts.TRAY_HALF[1]
+                or abs(p[2] - courier_consts.TRAY_HEIGHTS[level]) > TRAY_Z_TOL):
+            return f"{name} is not on {self.robot_id}'s tray {level}"
+        return None
+
 
 
 class DeliveryExpert(CourierExpert):
@@ -150,6 +164,13 @@ class DeliveryExpert(CourierExpert):
         self._sample_start()
         self._load_tray(self.task.target(self.env.view, self.params))
         self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
+
+    def bind(self) -> str | None:
+        why = self.off_tray(self.task.target(self.env.view, self.params))
+        if why:
+            return why
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
+        return None
 
 
 class DeliverDishes(DeliveryExpert):
@@ -177,6 +198,13 @@ class ReturnDishes(CourierExpert):
         self._load_tray(self.task.target(self.env.view, self.params))
         self._skills = [self.go_to(self.env.view.approach_pose(world_consts.DISH_RETURN))]
 
+    def bind(self) -> str | None:
+        why = self.off_tray(self.task.target(self.env.view, self.params))
+        if why:
+            return why
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.DISH_RETURN))]
+        return None
+
 
 class DockToCharge(CourierExpert):
     """dock_to_charge: from anywhere in the dining room to the dock, backing in for the last 0.25-0.6 m."""
@@ -202,6 +230,19 @@ class DockToCharge(CourierExpert):
                 taken.add(free[0])
         mujoco.mj_forward(self.env.model, self.env.data)
         self._sample_start()
+        self._plan(dpose)
+
+    def bind(self) -> str | None:
+        dock = self.params["dock"]
+        dpose = self.env.view.dock_pose(dock)
+        for r, t in self.env.config.robots:
+            if t == "courier" and r != self.robot_id and math.dist(self.env.robots[r].pose(self.env.data)[:2],
+                                                                    dpose[:2]) < 0.3:
+                return f"dock {dock} is taken by {r}"
+        self._plan(dpose)
+        return None
+
+    def _plan(self, dpose) -> None:
         c, s = math.cos(dpose[2]), math.sin(dpose[2])
         grid = static_grid(self.env)
         standoff = next((r for r in DOCK_STANDOFFS

@@ -1,0 +1,72 @@
+"""Tasks in one shared world (the one-world trial's episodes): no reset, nothing staged, several robots at once."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from restaurant.env import EnvConfig, RestaurantEnv
+from restaurant.episode import EpisodeStepper
+from restaurant.experts.registry import load
+from restaurant.traffic import Drive, Separation
+
+
+def _world():
+    return RestaurantEnv(EnvConfig(cameras=False, n_guests=0, episode_seconds=600), render_mode=None)
+
+
+def _run(env, eps, drives=(), max_s=60.0):
+    """Steps ``env`` once per control step with every episode's and drive's action (the others hold)."""
+    sep, t = Separation(env), 0.0
+    while not (all(e.finished for e in eps) and all(d.done or d.failure for d in drives)) and t < max_s:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        for e in eps:
+            a = e.act()
+            if a is not None:
+                actions[e.robot_id] = a
+        actions.update({d.id: d.act() for d in drives})
+        env.advance(actions)
+        t += env.config.control_dt
+        for e in eps:
+            e.observe()
+        sep.update(t)
+    return sep
+
+
+def test_three_robots_work_at_once_in_one_world_and_a_missing_load_is_a_precondition():
+    env = _world()
+    env.reset(seed=2)  # the opening: every prop where the scene put it; from here on nothing is placed
+    before = env.data.qpos.copy()
+    jobs = [("plate_fruit", "arm_0", {"arm": "arm_0"}), ("dispense_drink", "arm_1", {"arm": "arm_1"}),
+            ("dock_to_charge", "courier_1", {"courier": "courier_1", "dock": 3}),
+            ("deliver_dishes", "courier_0", {"courier": "courier_0"})]
+    eps = [EpisodeStepper(env, task, 100 + i, load(task), robot_id=rid, params=p, world=True, stop_on_failure=False)
+           for i, (task, rid, p) in enumerate(jobs)]
+    np.testing.assert_array_equal(env.data.qpos, before)  # binding moved nothing
+    drive = Drive(env, "g1_1", env.config.layout.tables[3].service_pose())
+    sep = _run(env, eps, [drive])
+    reasons = {e.task_name: e.reason for e in eps}
+    assert reasons == {"plate_fruit": "success", "dispense_drink": "success", "dock_to_charge": "success",
+                       "deliver_dishes": "precondition: steamer_0 is not on courier_0's tray 0"}, reasons
+    assert drive.done and sep.min_gap > 0.15
+    # One world, one clock: the episodes ran side by side from the opening, not one after another.
+    longest = max(e.sim_time for e in eps[:3])
+    assert abs(env.data.time - longest) < 1e-6 and longest < 0.6 * sum(e.sim_time for e in eps[:3])
+
+
+def test_a_prop_another_task_dropped_does_not_fail_this_one():
+    """In a shared world the common 'dropped' failure counts this task's own props, not what lay on the floor."""
+    env = _world()
+    env.reset(seed=2)
+    cup = next(n for n in env.view.props if n.startswith("cup_") and "/" not in n)
+    h = env.view.props[cup]
+    env.data.qpos[h.qpos:h.qpos + 3] = (-2.0, -2.6, 0.04)  # someone dropped it on the floor
+    import mujoco
+
+    mujoco.mj_forward(env.model, env.data)
+    ep = EpisodeStepper(env, "dock_to_charge", 7, load("dock_to_charge"), robot_id="courier_1",
+                        params={"courier": "courier_1", "dock": 3}, world=True, stop_on_failure=False)
+    _run(env, [ep])
+    assert ep.reason == "success"
+    staged = EpisodeStepper(env, "dock_to_charge", 7, load("dock_to_charge"), robot_id="courier_1",
+                            params={"courier": "courier_1", "dock": 3})  # staged: a fresh reset, all props judged
+    assert [r for r, _ in staged.failures] == [r for r, _ in ep.failures]
