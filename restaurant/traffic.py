@@ -43,6 +43,7 @@ LOOK_M = 0.35  # how far ahead of its footprint a driving robot looks for anothe
 REPLAN_S = 1.0  # waiting this long, a robot plans round the others [s]
 GIVE_UP_S = 20.0  # waiting this long with no way round, its drive fails [s]
 BRAKE_FRACTION = 0.8  # a courier brakes at this share of its acceleration limit (its tracker's own braking)
+APPROACH_M = 0.5  # a drive up to a hand-off partner ends with a straight leg this long [m]
 G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
 
 RADIUS = {"g1": g1_consts.ROBOT_RADIUS, "courier": courier_consts.FOOTPRINT_RADIUS}
@@ -103,7 +104,7 @@ class Drive:
     """
 
     def __init__(self, env: RestaurantEnv, rid: str, goal, tolerance: float = 0.05,
-                 traffic: dict[str, "Drive"] | None = None) -> None:
+                 traffic: dict[str, "Drive"] | None = None, partner: str | None = None) -> None:
         if rid not in mobile_robots(env):
             raise ValueError(f"{rid!r} is not a mobile robot of this restaurant (mobile: {mobile_robots(env)})")
         self.env, self.id, self.type = env, rid, _rtype(env, rid)
@@ -118,6 +119,9 @@ class Drive:
         self._waiting = 0.0  # the current wait [s]
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
+        # A hand-off's partner: the robot this one drives up to (its goal lies within the partner's
+        # safety distance by design), left out of the wait, yield and gap rules.
+        self.partner = partner
         # The drives under way in the same world (this one joins): a robot sees where another is heading.
         self.traffic = traffic if traffic is not None else {}
         self.traffic[rid] = self
@@ -127,7 +131,7 @@ class Drive:
     def _others(self) -> tuple[np.ndarray, np.ndarray]:
         """Discs of the other mobile robots where they stand now: radius + SAFETY_M, less where this robot
         is already closer than that (its own start must stay free to plan from)."""
-        others = [r for r in mobile_robots(self.env) if r != self.id]
+        others = [r for r in mobile_robots(self.env) if r not in (self.id, self.partner)]
         xy = robot_pose(self.env, self.id)[:2]
         centres = np.array([robot_pose(self.env, r)[:2] for r in others]).reshape(-1, 2)
         room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
@@ -142,13 +146,22 @@ class Drive:
         if around_all:
             grid = grid.with_circles(*self._others())
         start = robot_pose(self.env, self.id)
+        goal, last = self.goal[:2], []
+        if self.partner is not None:
+            # Up to a hand-off: round the partner to a point APPROACH_M behind the goal, then straight in,
+            # heading as the goal does (the partner's footprint circle overlaps the goal's by design).
+            goal = self.goal[:2] - APPROACH_M * np.array([math.cos(self.goal[2]), math.sin(self.goal[2])])
+            last = [self.goal[:2]]
+            grid = grid.with_circles(robot_pose(self.env, self.partner)[None, :2],
+                                     np.array([RADIUS[_rtype(self.env, self.partner)] + SAFETY_M]))
         try:
-            path = plan_path(grid, start[:2], self.goal[:2])
+            path = plan_path(grid, start[:2], goal)
         except PlanningError as err:
             if not around_all:
                 raise
             self.no_way = str(err)
             return False
+        path = np.vstack([path, *last]) if last else path
         self.path = np.vstack([start[:2], path[1:]]) if len(path) > 1 else np.vstack([start[:2], self.goal[:2]])
         self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
         self._k = 1
@@ -202,7 +215,7 @@ class Drive:
         sweep = self.ahead(LOOK_M + self.stopping_m())
         near = []
         for other in mobile_robots(self.env):
-            if other == self.id:
+            if other in (self.id, self.partner):
                 continue
             reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
             theirs = self.traffic[other].sweep() if other in self.traffic else robot_pose(self.env, other)[None, :2]
@@ -268,7 +281,7 @@ class Drive:
         """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""
         xy = robot_pose(self.env, self.id)[:2]
         for other in mobile_robots(self.env):
-            if other == self.id:
+            if other in (self.id, self.partner):
                 continue
             o = robot_pose(self.env, other)[:2]
             reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
@@ -291,11 +304,13 @@ class Drive:
 
 
 def drive_all(env: RestaurantEnv, goals: dict[str, tuple[float, float, float]], max_s: float = 60.0,
-              separation: Separation | None = None) -> dict[str, DriveResult]:
+              separation: Separation | None = None, partners: dict[str, str] | None = None) -> dict[str, DriveResult]:
     """Drives each robot of ``goals`` to its goal at once in ``env`` (the others hold), until all have
-    arrived or failed or ``max_s`` of sim time; ``separation`` (if given) is updated every step."""
+    arrived or failed or ``max_s`` of sim time; ``separation`` (if given) is updated every step;
+    ``partners``: robot -> the hand-off partner it drives up to."""
     traffic: dict[str, Drive] = {}
-    drives = {rid: Drive(env, rid, g, traffic=traffic) for rid, g in goals.items()}
+    partners = partners or {}
+    drives = {rid: Drive(env, rid, g, traffic=traffic, partner=partners.get(rid)) for rid, g in goals.items()}
     sep = separation or Separation(env)
     t = 0.0
     while t < max_s and not all(d.done or d.failure for d in drives.values()):

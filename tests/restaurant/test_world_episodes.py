@@ -70,3 +70,37 @@ def test_a_prop_another_task_dropped_does_not_fail_this_one():
     staged = EpisodeStepper(env, "dock_to_charge", 7, load("dock_to_charge"), robot_id="courier_1",
                             params={"courier": "courier_1", "dock": 3})  # staged: a fresh reset, all props judged
     assert [r for r, _ in staged.failures] == [r for r, _ in ep.failures]
+
+
+def test_the_steamer_the_g1_hands_over_is_the_one_the_courier_delivers():
+    """State carries: at opening the steamer stands on the pass; the G1 drives to it, the courier drives up
+    beside the G1, the G1 sets the steamer on the tray (nothing staged), and the courier carries that very
+    body to the table. A courier that is not at the hand-off spot is a failed precondition."""
+    from restaurant.tasks.base import prop_pose, started_on
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant, pass_handoff_poses
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 1)
+    steamer = started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER)[0]
+    body = env.view.props[steamer].body
+    g1_pose, courier_pose = pass_handoff_poses(env, steamer, "right")
+    assert drive_all(env, {"g1_1": g1_pose})["g1_1"].arrived
+    hand = dict(side="right", courier="courier_0", level=1, item=0)
+    early = EpisodeStepper(env, "hand_to_courier", 5, load("hand_to_courier"), robot_id="g1_1", params=hand,
+                           world=True, stop_on_failure=False)
+    assert early.reason == "precondition: courier_0 is not waiting at the hand-off spot beside g1_1"
+    assert drive_all(env, {"courier_0": courier_pose}, partners={"courier_0": "g1_1"})["courier_0"].arrived
+    ep = EpisodeStepper(env, "hand_to_courier", 5, load("hand_to_courier"), robot_id="g1_1", params=hand,
+                        world=True, stop_on_failure=False)
+    assert ep.precondition is None
+    _run(env, [ep])
+    assert ep.reason == "success", ep.reason
+    deliver = EpisodeStepper(env, "deliver_dishes", 6, load("deliver_dishes"), robot_id="courier_0",
+                             params=dict(courier="courier_0", level=1, item=0, table=2), world=True, stop_on_failure=False)
+    assert deliver.task.target(env.view, deliver.params) == steamer and env.view.props[steamer].body == body
+    _run(env, [deliver])
+    assert deliver.reason == "success", deliver.reason
+    table = env.view.approach_pose(world_consts.table_body(2))
+    assert np.linalg.norm(prop_pose(env.data, env.view, steamer)[0][:2] - np.asarray(table[:2])) < 0.6
