@@ -26,7 +26,7 @@ from agents.courier.skills import GoToSkill
 from agents.g1 import constants as g1_consts
 from restaurant.env import RestaurantEnv
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
-from restaurant.tasks.base import prop_pose
+from restaurant.tasks import library as task_library
 from worlds import constants as world_consts
 from worlds import props
 from worlds.guests import GuestPlan, route_to_seat
@@ -34,7 +34,6 @@ from worlds.guests import GuestPlan, route_to_seat
 START_CLEARANCE = courier_consts.FOOTPRINT_RADIUS + 0.12  # a sampled start keeps this from furniture [m]
 START_ROBOT_GAP = 0.35  # ... and this between footprints of robots [m]
 TRAY_JITTER = (0.04, 0.05)  # half range of an item's start offset on the tray (depth, width) [m]
-TRAY_Z_TOL = 0.03  # an item rides a tray when its bottom is this close to the tray top [m]
 DOCK_STANDOFFS = (0.6, 0.55, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25)  # reverse approach start, in front of the dock [m]
 # ... the longest one whose pose keeps the footprint this clear of furniture: 0.6 m in front of
 # dock 2 lies 8 cm from a table-2 chair, where the courier pinned itself turning [m].
@@ -138,12 +137,7 @@ class CourierExpert(SkillQueueExpert):
     def off_tray(self, name: str) -> str | None:
         """World: why prop ``name`` is not riding the chosen tray (``params['level']``), or None."""
         level = self.params["level"]
-        x, y, yaw = self.robot.pose(self.env.data)
-        p, _ = prop_pose(self.env.data, self.env.view, name)
-        c, s = math.cos(yaw), math.sin(yaw)
-        du, dv = c * (p[0] - x) + s * (p[1] - y), -s * (p[0] - x) + c * (p[1] - y)
-        if (abs(du - courier_consts.TRAY_CENTRE_X) > courier_consts.TRAY_HALF[0] or abs(dv) > courier_consts.TRAY_HALF[1]
-                or abs(p[2] - courier_consts.TRAY_HEIGHTS[level]) > TRAY_Z_TOL):
+        if not task_library._on_courier_tray(self.env.model, self.env.data, self.env.view, name, self.robot_id, level):
             return f"{name} is not on {self.robot_id}'s tray {level}"
         return None
 

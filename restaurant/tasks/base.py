@@ -57,6 +57,7 @@ class TaskState:
     leaves_in_pot: int = 0  # tea-leaf portions that landed inside the teapot
     wiped_fraction: float = 0.0  # fraction of the table top swept by a gripper, in [0, 1]
     cook_seconds: float = 0.0  # time the steamer has stood on the cooking spot so far [s]
+    carried_seconds: float = 0.0  # time a courier's load has ridden its tray so far [s]
 
 
 class Counter(Protocol):

@@ -578,7 +578,22 @@ def guide_party() -> TaskSpec:
         doc="the courier is beside the table and the guest sits at the seat")
 
 
+class TrayRide:
+    """Time the delivery's load rides the courier's chosen tray → carried_seconds."""
+
+    def __init__(self, env, p, pick) -> None:
+        self.model, self.view, self.item, self.courier, self.level = env.model, env.view, pick(env.view, p), \
+            p["courier"], p["level"]
+
+    def update(self, data, state: TaskState, dt: float) -> None:
+        if _on_courier_tray(self.model, data, self.view, self.item, self.courier, self.level):
+            state.carried_seconds += dt
+
+
 def _courier_delivery(name: str, pick, kind_words: str, doc: str) -> TaskSpec:
+    def off_tray(model, data, view, p, s: TaskState) -> bool:  # it rode the tray, and no longer does
+        return s.carried_seconds > 0 and not _on_courier_tray(model, data, view, pick(view, p), p["courier"], p["level"])
+
     def success(model, data, view, p, s) -> bool:
         n = pick(view, p)
         return (_courier_near_table(model, data, view, p["courier"], p["table"]) and _upright(data, view, n)
@@ -589,7 +604,9 @@ def _courier_delivery(name: str, pick, kind_words: str, doc: str) -> TaskSpec:
         params=(COURIER, LEVEL, TABLE, ParamSpec("item", (0, 1), 0, "which prop of the source counter")),
         time_budget=60.0,
         instructions=(f"deliver the {kind_words} to table {{table}}", f"bring the {kind_words} to table {{table}}"),
-        success=success, failures=COMMON + (("tipped", _tipped(_one(pick))),), target=pick, doc=doc)
+        # A load that slides off the tray on the way ends the delivery with that reason (before it hits the floor).
+        success=success, failures=(("off_tray", off_tray),) + COMMON + (("tipped", _tipped(_one(pick))),),
+        target=pick, counter=lambda env, p, robot: TrayRide(env, p, pick), doc=doc)
 
 
 def deliver_dishes() -> TaskSpec:

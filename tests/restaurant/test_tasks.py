@@ -388,7 +388,8 @@ def test_guest_contact_fails_every_task(fresh):
 
 
 COUNTED = {"cook_dumplings": "cook_seconds", "brew_tea": "leaves_in_pot", "dispense_drink": "liquid_in_cup",
-           "tea_pouring": "liquid_in_cup", "collaborative_tea": "liquid_in_cup", "wipe_table": "wiped_fraction"}
+           "tea_pouring": "liquid_in_cup", "collaborative_tea": "liquid_in_cup", "wipe_table": "wiped_fraction",
+           "deliver_dishes": "carried_seconds", "deliver_drinks": "carried_seconds"}
 
 
 def test_tasks_that_count_have_their_own_counter():

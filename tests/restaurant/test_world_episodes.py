@@ -104,3 +104,21 @@ def test_the_steamer_the_g1_hands_over_is_the_one_the_courier_delivers():
     assert deliver.reason == "success", deliver.reason
     table = env.view.approach_pose(world_consts.table_body(2))
     assert np.linalg.norm(prop_pose(env.data, env.view, steamer)[0][:2] - np.asarray(table[:2])) < 0.6
+
+
+def test_a_load_that_slides_off_the_tray_fails_the_delivery_with_that_reason(env):
+    """The steamer is knocked toward the tray's open back on the way (a bump): it leaves the tray, and
+    the delivery ends 'off_tray' (the rims hold it on the other three sides)."""
+    from restaurant.episode import run_episode
+
+    def shove(env_, rid, action, expert, k):
+        if k == 40:  # under way
+            name = expert.task.target(env_.view, expert.params)
+            h = env_.view.props[name]
+            yaw = env_.robots[rid].pose(env_.data)[2]
+            env_.data.qvel[h.dof:h.dof + 3] = (-1.5 * np.cos(yaw), -1.5 * np.sin(yaw), 0.5)
+
+    plain = run_episode(env, "deliver_dishes", 3, load("deliver_dishes"))
+    bumped = run_episode(env, "deliver_dishes", 3, load("deliver_dishes"), on_step=shove)
+    assert plain.reason == "success" and bumped.reason == "off_tray", (plain, bumped)
+    assert bumped.steps < plain.steps
