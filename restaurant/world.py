@@ -6,8 +6,8 @@ scene's reset draws every prop's pose on its surface at random (``worlds.scene.s
 good clutter for staged episodes, but a station's props may then stand where its robot cannot
 work on them (a pass-counter steamer at the kitchen-side edge, beyond a G1's reach). Opening the
 restaurant is the staff's mise en place after that reset: :func:`open_restaurant` lays out the
-props of the stations whose tasks work from the world (so far the pass counter) where those
-tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
+props of the stations whose tasks work from the world (so far the pass counter and the tables'
+serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
-from restaurant.experts.g1_common import place_prop
+from restaurant.experts.g1_common import clear_work_area, place_prop
+from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import HandToCourierExpert
 from restaurant.tasks.base import started_on
 from worlds import constants as world_consts
@@ -33,6 +34,13 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
     _lay_out_pass(env, rng)
+    _lay_out_tables(env)
+
+
+def _lay_out_tables(env: RestaurantEnv) -> None:
+    """Every table's props at its guests' end: the serving end, where a G1 or a courier serves, is clear."""
+    for i, table in enumerate(env.config.layout.tables):
+        clear_work_area(env, world_consts.table_body(i), np.array(table.service_pose()), keep=set(), reach=SERVING_CLEAR)
 
 
 def _lay_out_pass(env: RestaurantEnv, rng: np.random.Generator) -> None:

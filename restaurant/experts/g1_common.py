@@ -104,6 +104,40 @@ def park_other_g1s(env, robot: g1_model.G1Robot) -> None:
             r.home(env.model, env.data, spare.pop(0))
 
 
+HAND_LATERAL = 0.16  # a prop is taken this far to the working hand's side of the base [m]
+WORK_END_MARGIN = 0.25  # a G1 working along a counter stands at least this far in from its ends [m]
+
+
+def counter_work_pose_for(env, station: str, prop_xy, side: str) -> np.ndarray:
+    """Where a G1 stands to take a prop at ``prop_xy`` off counter ``station`` with its ``side`` hand: on
+    the counter's approach line, the prop HAND_LATERAL to that side (the staged episodes draw it
+    0.1-0.24 m out) and at most WORK_END_MARGIN in from the counter's ends [x, y, yaw]."""
+    c = env.config.layout.counter(station)
+    pose = np.array(c.approach_point())
+    left = np.array([-math.sin(pose[2]), math.cos(pose[2])])
+    along = float((np.asarray(prop_xy[:2]) - pose[:2]) @ left)
+    half = abs(math.sin(c.approach_yaw)) * c.half_x + abs(math.cos(c.approach_yaw)) * c.half_y  # along the counter
+    reach = half - WORK_END_MARGIN
+    pose[:2] += float(np.clip(along - lateral_sign(side) * HAND_LATERAL, -reach, reach)) * left
+    return pose
+
+
+def at_work_pose(robot: g1_model.G1Robot, data, want: np.ndarray) -> bool:
+    """Whether the G1's base stands at ``want`` (within 8 cm and 0.08 rad): where a bound task starts."""
+    pose = robot.base_pose(data)
+    yaw_err = abs((pose[2] - want[2] + math.pi) % (2 * math.pi) - math.pi)
+    return math.dist(pose[:2], want[:2]) <= 0.08 and yaw_err <= 0.08
+
+
+def reach_problem(pose: np.ndarray, obj: np.ndarray, side: str, name: str) -> str | None:
+    """Why the ``side`` hand of a G1 at ``pose`` cannot side-grasp a prop at ``obj`` (world, bottom centre)
+    as the staged episodes do (0.42-0.66 m ahead, 0.05-0.32 m to that side), or None."""
+    q = yaw_matrix(-float(pose[2])) @ np.array([obj[0] - pose[0], obj[1] - pose[1], 0.0])
+    if not (0.42 <= q[0] <= 0.66 and 0.05 <= lateral_sign(side) * q[1] <= 0.32):
+        return f"{name} is out of the {side} hand's reach"
+    return None
+
+
 def lift_for(env, surface: str) -> float:
     """Waist lift [m] for working at ``surface``: tables at 0, counters higher by their extra height."""
     centre, _ = surface_box(env.view, surface)
@@ -138,6 +172,8 @@ class DriveStage:
     goal: tuple[float, float, float]  # base goal (x, y, yaw) [m, m, rad]
     tolerance: float = 0.03  # [m]
     lift: float | None = None  # waist lift to take on the way [m]; None keeps the current one
+    lift_tolerance: float = 0.005  # the stage ends with the waist this close to ``lift`` [m] (at the top of its
+    #   range it sags ~9 mm under the arms' weight)
 
 
 class StagedG1Expert(Expert):
@@ -216,7 +252,7 @@ class StagedG1Expert(Expert):
                 a[g1_model.ACTION_LIFT] = stage.lift
             self._last = a
             yaw_err = abs((pose[2] - stage.goal[2] + math.pi) % (2 * math.pi) - math.pi)
-            lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < 0.005
+            lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < stage.lift_tolerance
             if len(self._path) == 1 and np.linalg.norm(pose[:2] - target) < stage.tolerance and yaw_err < 0.03 and lifted:
                 self._path = None
                 self._i += 1

@@ -16,9 +16,10 @@ import numpy as np
 from agents.g1 import constants as g1_consts
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
-from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
-                                          lateral_sign, lift_for, place_prop, start_g1, work_to_world)
-from restaurant.tasks.base import surface_box
+from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
+                                          counter_work_pose_for, jitter_pose, lateral_sign, lift_for, place_prop,
+                                          reach_problem, start_g1, work_to_world)
+from restaurant.tasks.base import on_surface, prop_pose, surface_box
 from worlds import constants as world_consts
 from worlds import props
 from worlds.geometry import yaw_matrix
@@ -45,6 +46,10 @@ def _grasp_z(kind: str) -> float:
     # lower than 3 cm; the steamer is held below its lid's rim (at 5 cm) so the lid rides free.
     return {world_consts.STEAMER: 0.03, world_consts.BOTTLE: 0.08, world_consts.CUP: 0.05,
             world_consts.FRUIT: props.FRUIT_SPEC.radius, world_consts.TEA_CANISTER: 0.06}[kind]
+
+
+SERVING_CLEAR = 0.72  # a table's serving end is free when no prop on it lies this close to the service pose [m]
+#   (a G1 at the service pose places within 0.53-0.6 m ahead, 0.08-0.2 m to the side)
 
 
 class _PickPlaceExpert(StagedG1Expert):
@@ -90,6 +95,36 @@ class SteamerDelivery(_PickPlaceExpert):
     def setup(self) -> None:
         self.side = self.task.arm_mode
         pose, obj = self.begin()
+        self._plan(pose, obj, staged=True)
+
+    @classmethod
+    def work_pose(cls, env, steamer: str, side: str) -> np.ndarray:
+        """Where a G1 stands to take ``steamer`` off the pass counter with its ``side`` hand [x, y, yaw]."""
+        return counter_work_pose_for(env, cls.surface, prop_pose(env.data, env.view, steamer)[0], side)
+
+    def bind(self) -> str | None:
+        env = self.env
+        self.side = self.task.arm_mode
+        steamer = self.task.target(env.view, self.params)
+        if not on_surface(env.data, env.view, steamer, self.surface):
+            return f"{steamer} is not on the {self.surface}"
+        if not at_work_pose(self.robot, env.data, self.work_pose(env, steamer, self.side)):
+            return f"{self.robot_id} is not at the {self.surface}'s work pose for {steamer}"
+        pose = self.robot.base_pose(env.data)
+        obj = prop_pose(env.data, env.view, steamer)[0].copy()
+        why = reach_problem(pose, obj, self.side, steamer)
+        if why:
+            return why
+        table = world_consts.table_body(self.params["table"])
+        taken = [n for n, h in env.view.props.items() if "/" not in n and on_surface(env.data, env.view, n, table)
+                 and math.dist(prop_pose(env.data, env.view, n)[0][:2], env.config.layout.tables[
+                     self.params["table"]].service_pose()[:2]) < SERVING_CLEAR]
+        if taken:
+            return f"{table}'s serving end is taken by {', '.join(taken)}"
+        self._plan(pose, obj, staged=False)
+        return None
+
+    def _plan(self, pose: np.ndarray, obj: np.ndarray, staged: bool) -> None:
         grasp = obj + [0, 0, _grasp_z(self.kind)]
         pick = self.pick_place(pose, grasp, None)
         carry_y = lateral_sign(self.side) * 0.18
@@ -98,8 +133,8 @@ class SteamerDelivery(_PickPlaceExpert):
         table = self.env.config.layout.tables[self.params["table"]]
         serve = np.array(table.service_pose())
         serve = jitter_pose(serve, self.rng, 0.02, 0.03)
-        # The serving strip must be free: what the table holds moves to the guests' end.
-        clear_work_area(self.env, world_consts.table_body(self.params["table"]), serve, keep=set())
+        if staged:  # the serving strip must be free: what the table holds moves to the guests' end
+            clear_work_area(self.env, world_consts.table_body(self.params["table"]), serve, keep=set())
         (ox, oy), (hx, hy) = table.serving_zone()
         s = lateral_sign(self.side)
         # The serving strip starts 5 cm in from the table end, which is 0.45 m ahead of the base.
@@ -109,6 +144,8 @@ class SteamerDelivery(_PickPlaceExpert):
         self.stages = [ArmStage({self.side: pick}),
                        DriveStage(tuple(serve), lift=lift_for(self.env, world_consts.table_body(0))),
                        ArmStage({self.side: place})]
+        if not staged:  # the waist rises to the counter's height where the robot stands (staged: it starts there)
+            self.stages.insert(0, DriveStage(tuple(pose), lift=lift_for(self.env, self.surface), lift_tolerance=0.015))
 
 
 class BottleGrasping(_PickPlaceExpert):

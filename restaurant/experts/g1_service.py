@@ -29,8 +29,9 @@ from agents.g1.controller import LEVEL, ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, part_rolling_props
-from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, clear_work_area, jitter_pose,
-                                          lateral_sign, place_prop, start_g1, work_to_world)
+from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
+                                          counter_work_pose_for, jitter_pose, lateral_sign, place_prop, reach_problem,
+                                          start_g1, work_to_world)
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose
 from worlds import constants as world_consts
@@ -418,7 +419,6 @@ TURN_BACK = 0.12  # the G1 backs off the pass counter this far before it turns [
 TURN_CLEAR = 0.2  # ... and stands this much farther from the courier while it turns and lifts [m]
 HANDOFF_CARRY = np.array([0.4, 0.2, 1.06])  # work-frame TCP while turning, level (y: the arm's side) [m]
 OVER_RIM = 0.04  # an item rides this far above the tray while it moves over the rim [m]
-WORK_END_MARGIN = 0.25  # a G1 working along a counter stands at least this far in from its ends [m]
 STEAMER_GZ = 0.038  # side-grasp TCP above a steamer's bottom: above the palm's reach, under the lid [m]
 
 
@@ -495,20 +495,10 @@ class HandToCourierExpert(_CourierHandoff):
         self._plan(obj)
 
     # -- the one world: the hand-off from where the G1, the steamer and the courier stand --------------
-    HAND_LATERAL = 0.16  # the steamer is taken this far to the working hand's side of the base [m]
-
-    @classmethod
-    def work_pose(cls, env, steamer: str, side: str) -> np.ndarray:
-        """Where a G1 stands to take ``steamer`` off the pass counter with its ``side`` hand: on the
-        counter's approach line, the steamer HAND_LATERAL to that side (as staged: 0.1-0.22 m) [x, y, yaw]."""
-        c = env.config.layout.counter(world_consts.PASS_COUNTER)
-        pose = np.array(c.approach_point())
-        left = _lateral(float(pose[2]), "left")
-        along = float((prop_pose(env.data, env.view, steamer)[0][:2] - pose[:2]) @ left)
-        half = abs(np.sin(c.approach_yaw)) * c.half_x + abs(np.cos(c.approach_yaw)) * c.half_y  # along the counter
-        reach = half - WORK_END_MARGIN
-        pose[:2] += float(np.clip(along - lateral_sign(side) * cls.HAND_LATERAL, -reach, reach)) * left
-        return pose
+    @staticmethod
+    def work_pose(env, steamer: str, side: str) -> np.ndarray:
+        """Where a G1 stands to take ``steamer`` off the pass counter with its ``side`` hand [x, y, yaw]."""
+        return counter_work_pose_for(env, world_consts.PASS_COUNTER, prop_pose(env.data, env.view, steamer)[0], side)
 
     @staticmethod
     def courier_pose(g1_pose: np.ndarray, turn: float) -> np.ndarray:
@@ -523,12 +513,11 @@ class HandToCourierExpert(_CourierHandoff):
         self.side = p["side"]
         steamer = self.task.target(env.view, p)
         pose = self.robot.base_pose(env.data)
-        want = self.work_pose(env, steamer, self.side)
-        if math.dist(pose[:2], want[:2]) > 0.08 or abs(wrap_angle(pose[2] - want[2])) > 0.08:
+        if not at_work_pose(self.robot, env.data, self.work_pose(env, steamer, self.side)):
             return f"{self.robot_id} is not at the pass counter's work pose for {steamer}"
-        local = world_to_base(pose, prop_pose(env.data, env.view, steamer)[0])[0]
-        if not (0.42 <= local[0] <= 0.66 and 0.05 <= lateral_sign(self.side) * local[1] <= 0.32):
-            return f"{steamer} is out of the {self.side} hand's reach from the pass counter"
+        why = reach_problem(pose, prop_pose(env.data, env.view, steamer)[0], self.side, steamer)
+        if why:
+            return f"{why} from the pass counter"
         cpose = env.robots[p["courier"]].pose(env.data)
         turn = next((t for t in (-1.0, 1.0) if math.dist(cpose[:2], self.courier_pose(pose, t)[:2]) < 0.1 and abs(
             wrap_angle(cpose[2] - self.courier_pose(pose, t)[2])) < 0.2), None)

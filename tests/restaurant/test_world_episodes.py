@@ -122,3 +122,31 @@ def test_a_load_that_slides_off_the_tray_fails_the_delivery_with_that_reason(env
     bumped = run_episode(env, "deliver_dishes", 3, load("deliver_dishes"), on_step=shove)
     assert plain.reason == "success" and bumped.reason == "off_tray", (plain, bumped)
     assert bumped.steps < plain.steps
+
+
+def test_a_g1_carries_a_steamer_from_the_pass_to_a_table_in_the_world():
+    """The paper's steamer delivery from the world as opened: the G1 drives to the steamer's work pose at the
+    pass, raises its waist there, takes the steamer, drives to the table and serves it; bound to the
+    steamer standing there, nothing staged. Elsewhere than its work pose the task does not start."""
+    from restaurant.experts.g1_paper import SERVING_CLEAR, SteamerDelivery
+    from restaurant.tasks.base import on_surface, prop_pose, started_on
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 4)
+    table = env.config.layout.tables[2]
+    on_table = [n for n in env.view.props if "/" not in n and on_surface(env.data, env.view, n, world_consts.table_body(2))]
+    assert on_table and all(np.linalg.norm(prop_pose(env.data, env.view, n)[0][:2] - np.asarray(table.service_pose()[:2]))
+                            >= SERVING_CLEAR for n in on_table), "the opening clears every table's serving end"
+    steamer = started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER)[1]
+    task = "steamer_delivery_right"
+    away = EpisodeStepper(env, task, 9, load(task), robot_id="g1_0", params={"item": 1, "table": 2}, world=True)
+    assert away.reason == f"precondition: g1_0 is not at the pass_counter's work pose for {steamer}"
+    assert drive_all(env, {"g1_1": SteamerDelivery.work_pose(env, steamer, "right")})["g1_1"].arrived
+    ep = EpisodeStepper(env, task, 9, load(task), robot_id="g1_1", params={"item": 1, "table": 2}, world=True,
+                        stop_on_failure=False)
+    _run(env, [ep])
+    assert ep.reason == "success", ep.reason
+    assert on_surface(env.data, env.view, steamer, world_consts.table_body(2))
