@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
-from restaurant.experts.g1_common import clear_work_area, place_prop
+from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
 from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import HandToCourierExpert
 from restaurant.tasks.base import started_on
@@ -68,5 +68,5 @@ def pass_handoff_poses(env: RestaurantEnv, steamer: str, side: str, turn: float 
     """(G1 work pose, courier waiting pose) for handing ``steamer`` from the pass counter to a courier
     with the ``side`` hand, the G1 turning by ``turn`` (+-1) to the courier: where the trial sends
     the two robots before the hand-off binds (``HandToCourierExpert.bind`` checks them)."""
-    g1 = HandToCourierExpert.work_pose(env, steamer, side)
+    g1 = prop_work_pose(env, world_consts.PASS_COUNTER, steamer, side)
     return g1, HandToCourierExpert.courier_pose(g1, turn)

@@ -122,6 +122,11 @@ def counter_work_pose_for(env, station: str, prop_xy, side: str) -> np.ndarray:
     return pose
 
 
+def prop_work_pose(env, station: str, prop: str, side: str) -> np.ndarray:
+    """:func:`counter_work_pose_for` the prop ``prop`` where it stands now."""
+    return counter_work_pose_for(env, station, env.data.xpos[env.view.props[prop].body], side)
+
+
 def at_work_pose(robot: g1_model.G1Robot, data, want: np.ndarray) -> bool:
     """Whether the G1's base stands at ``want`` (within 8 cm and 0.08 rad): where a bound task starts."""
     pose = robot.base_pose(data)

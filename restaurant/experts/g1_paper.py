@@ -17,7 +17,7 @@ from agents.g1 import constants as g1_consts
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          counter_work_pose_for, jitter_pose, lateral_sign, lift_for, place_prop,
+                                          jitter_pose, lateral_sign, lift_for, place_prop, prop_work_pose,
                                           reach_problem, start_g1, work_to_world)
 from restaurant.tasks.base import on_surface, prop_pose, surface_box
 from worlds import constants as world_consts
@@ -97,18 +97,13 @@ class SteamerDelivery(_PickPlaceExpert):
         pose, obj = self.begin()
         self._plan(pose, obj, staged=True)
 
-    @classmethod
-    def work_pose(cls, env, steamer: str, side: str) -> np.ndarray:
-        """Where a G1 stands to take ``steamer`` off the pass counter with its ``side`` hand [x, y, yaw]."""
-        return counter_work_pose_for(env, cls.surface, prop_pose(env.data, env.view, steamer)[0], side)
-
     def bind(self) -> str | None:
         env = self.env
         self.side = self.task.arm_mode
         steamer = self.task.target(env.view, self.params)
         if not on_surface(env.data, env.view, steamer, self.surface):
             return f"{steamer} is not on the {self.surface}"
-        if not at_work_pose(self.robot, env.data, self.work_pose(env, steamer, self.side)):
+        if not at_work_pose(self.robot, env.data, prop_work_pose(env, self.surface, steamer, self.side)):
             return f"{self.robot_id} is not at the {self.surface}'s work pose for {steamer}"
         pose = self.robot.base_pose(env.data)
         obj = prop_pose(env.data, env.view, steamer)[0].copy()

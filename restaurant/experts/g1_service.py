@@ -30,7 +30,7 @@ from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          counter_work_pose_for, jitter_pose, lateral_sign, place_prop, reach_problem,
+                                          jitter_pose, lateral_sign, place_prop, prop_work_pose, reach_problem,
                                           start_g1, work_to_world)
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose
@@ -443,13 +443,19 @@ class _CourierHandoff(StagedG1Expert):
         counter = np.array(c.approach_point())
         counter[:2] += float(rng.uniform(-0.3, 0.3)) * _lateral(float(counter[2]), "left")
         self.counter_pose = jitter_pose(counter, rng, 0.02, 0.03)
-        yaw = float(self.counter_pose[2]) + float(rng.choice([-1.0, 1.0])) * math.pi / 2
-        back = self.counter_pose[:2] - TURN_BACK * _fwd(float(self.counter_pose[2]))
-        self.at_courier = np.r_[back, yaw]
-        self.turned = np.r_[back - TURN_CLEAR * _fwd(yaw), yaw]
+        back, yaw = self.turn_poses(float(rng.choice([-1.0, 1.0])))
         cxy = back + float(rng.uniform(*COURIER_AHEAD)) * _fwd(yaw)
         self.cpose = np.r_[cxy, yaw + math.pi + float(rng.uniform(-0.05, 0.05))]
         env.robots[self.params["courier"]].set_pose(env.data, *self.cpose)
+
+    def turn_poses(self, turn: float) -> tuple[np.ndarray, float]:
+        """Sets the poses at and turned clear of the courier for a quarter turn ``turn`` (+-1) from the
+        counter pose; returns (the backed-off base point (2,), the turned yaw)."""
+        yaw = float(self.counter_pose[2]) + turn * math.pi / 2
+        back = self.counter_pose[:2] - TURN_BACK * _fwd(float(self.counter_pose[2]))
+        self.at_courier = np.r_[back, yaw]
+        self.turned = np.r_[back - TURN_CLEAR * _fwd(yaw), yaw]
+        return back, yaw
 
     def turn_to_courier(self) -> list[DriveStage]:
         """Counter pose -> backed off -> turned in place, clear of the courier."""
@@ -496,11 +502,6 @@ class HandToCourierExpert(_CourierHandoff):
 
     # -- the one world: the hand-off from where the G1, the steamer and the courier stand --------------
     @staticmethod
-    def work_pose(env, steamer: str, side: str) -> np.ndarray:
-        """Where a G1 stands to take ``steamer`` off the pass counter with its ``side`` hand [x, y, yaw]."""
-        return counter_work_pose_for(env, world_consts.PASS_COUNTER, prop_pose(env.data, env.view, steamer)[0], side)
-
-    @staticmethod
     def courier_pose(g1_pose: np.ndarray, turn: float) -> np.ndarray:
         """Where the courier waits for the hand-off from a G1 at ``g1_pose``: ahead of the G1 once it has
         backed off and turned by ``turn`` (+-1: a quarter turn left or right), facing it [x, y, yaw]."""
@@ -513,7 +514,7 @@ class HandToCourierExpert(_CourierHandoff):
         self.side = p["side"]
         steamer = self.task.target(env.view, p)
         pose = self.robot.base_pose(env.data)
-        if not at_work_pose(self.robot, env.data, self.work_pose(env, steamer, self.side)):
+        if not at_work_pose(self.robot, env.data, prop_work_pose(env, world_consts.PASS_COUNTER, steamer, self.side)):
             return f"{self.robot_id} is not at the pass counter's work pose for {steamer}"
         why = reach_problem(pose, prop_pose(env.data, env.view, steamer)[0], self.side, steamer)
         if why:
@@ -524,10 +525,7 @@ class HandToCourierExpert(_CourierHandoff):
         if turn is None:
             return f"{p['courier']} is not waiting at the hand-off spot beside {self.robot_id}"
         self.counter_pose = pose
-        yaw = float(pose[2]) + turn * math.pi / 2
-        back = pose[:2] - TURN_BACK * _fwd(float(pose[2]))
-        self.at_courier = np.r_[back, yaw]
-        self.turned = np.r_[back - TURN_CLEAR * _fwd(yaw), yaw]
+        self.turn_poses(turn)
         self.cpose = cpose
         obj = prop_pose(env.data, env.view, steamer)[0].copy()
         self._plan(obj)

@@ -128,7 +128,8 @@ def test_a_g1_carries_a_steamer_from_the_pass_to_a_table_in_the_world():
     """The paper's steamer delivery from the world as opened: the G1 drives to the steamer's work pose at the
     pass, raises its waist there, takes the steamer, drives to the table and serves it; bound to the
     steamer standing there, nothing staged. Elsewhere than its work pose the task does not start."""
-    from restaurant.experts.g1_paper import SERVING_CLEAR, SteamerDelivery
+    from restaurant.experts.g1_common import prop_work_pose
+    from restaurant.experts.g1_paper import SERVING_CLEAR
     from restaurant.tasks.base import on_surface, prop_pose, started_on
     from restaurant.traffic import drive_all
     from restaurant.world import open_restaurant
@@ -144,7 +145,7 @@ def test_a_g1_carries_a_steamer_from_the_pass_to_a_table_in_the_world():
     task = "steamer_delivery_right"
     away = EpisodeStepper(env, task, 9, load(task), robot_id="g1_0", params={"item": 1, "table": 2}, world=True)
     assert away.reason == f"precondition: g1_0 is not at the pass_counter's work pose for {steamer}"
-    assert drive_all(env, {"g1_1": SteamerDelivery.work_pose(env, steamer, "right")})["g1_1"].arrived
+    assert drive_all(env, {"g1_1": prop_work_pose(env, world_consts.PASS_COUNTER, steamer, "right")})["g1_1"].arrived
     ep = EpisodeStepper(env, task, 9, load(task), robot_id="g1_1", params={"item": 1, "table": 2}, world=True,
                         stop_on_failure=False)
     _run(env, [ep])
