@@ -14,6 +14,7 @@ import numpy as np
 from agents.arm import constants as arm_consts
 from agents.arm import model as arm_model
 from agents.errors import ControlError
+from agents.motion import min_jerk
 from agents.ik import ChainIK, IKConfig, IKResult
 from worlds.geometry import pose_in_frame
 
@@ -101,9 +102,7 @@ class JointInterpolator:
 
     def __call__(self, t: float) -> np.ndarray:
         """Target (n,) [rad] at time t [s] since the start (held at the goal after duration)."""
-        s = np.clip(t / self.duration, 0.0, 1.0)
-        blend = s ** 3 * (10 - 15 * s + 6 * s * s)
-        return self.q_start + (self.q_goal - self.q_start) * blend
+        return self.q_start + (self.q_goal - self.q_start) * min_jerk(np.clip(t / self.duration, 0.0, 1.0))
 
 
 def move_duration(q_start: np.ndarray, q_goal: np.ndarray, max_speed: float = arm_consts.MAX_JOINT_SPEED,

@@ -20,6 +20,7 @@ import numpy as np
 from agents.arm import constants as arm_consts
 from agents.arm.controller import ArmIK, JointInterpolator, move_duration, top_down_quat
 from agents.errors import ControlError
+from agents.motion import min_jerk
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,8 +185,7 @@ class _PathInterpolator:
         self.duration = float(duration)
 
     def __call__(self, t: float) -> np.ndarray:
-        s = min(max(t / self.duration, 0.0), 1.0)
-        u = s ** 3 * (10 - 15 * s + 6 * s * s)
+        u = float(min_jerk(min(max(t / self.duration, 0.0), 1.0)))
         i = int(np.clip(np.searchsorted(self.cum, u, side="right") - 1, 0, len(self.qs) - 2))
         w = (u - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-9)
         return self.qs[i] + (self.qs[i + 1] - self.qs[i]) * min(max(w, 0.0), 1.0)

@@ -16,6 +16,7 @@ import numpy as np
 
 from agents import gripper
 from agents.errors import ControlError
+from agents.motion import min_jerk
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
 from agents.ik import ChainIK, IKConfig, IKResult
@@ -107,8 +108,7 @@ def interpolate_joints(q_from: np.ndarray, q_to: np.ndarray, duration: float, dt
         raise ControlError(f"duration and dt must be > 0, got {duration}, {dt}")
     n = max(1, int(round(duration / dt)))
     s = np.linspace(1.0 / n, 1.0, n)[:, None]
-    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
-    return q_from + (q_to - q_from) * blend
+    return q_from + (q_to - q_from) * min_jerk(s)
 
 
 class BasePathFollower:
