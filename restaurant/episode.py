@@ -93,6 +93,9 @@ class EpisodeStepper:
         robot_id: the robot that acts; default: the one the parameters name, else the first capable.
         on_step: called every tick before physics with (env, robot, action, expert, k).
         stop_on_failure: end at the first failure predicate (True) or only keep it as the verdict.
+        world: run in the world as it stands (see the module docstring).
+        bodies: with ``world``, role -> body name: the bodies the trial bound to the task's roles (the
+            cooked steamer is the one to hand over, wherever the opening put it).
         perturb: ``perturb(action, k) -> action`` maps the robot's action to the one executed (DART
             demonstrations: the label ``on_step`` saw is the expert's, the executed one is noised).
     """
@@ -100,7 +103,8 @@ class EpisodeStepper:
     def __init__(self, env: RestaurantEnv, task_name: str, seed: int, expert_cls: type, *,
                  params: Mapping[str, Any] | None = None, robot_id: str | None = None,
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
-                 perturb: Callable[[np.ndarray, int], np.ndarray] | None = None, world: bool = False) -> None:
+                 perturb: Callable[[np.ndarray, int], np.ndarray] | None = None, world: bool = False,
+                 bodies: Mapping[str, str] | None = None) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
         self.task = task = load_task(task_name, env.config.layout)
         rng = np.random.default_rng(seed)
@@ -108,6 +112,13 @@ class EpisodeStepper:
         if params is not None:
             drawn.update({k: v for k, v in params.items() if k in drawn})
         self.params = p = task.resolve(drawn)
+        if bodies:  # the one world: the bodies a trial bound to the task's roles (tasks.library.bound)
+            if not world:
+                raise ValueError("bodies are bound only in a shared world (world=True)")
+            unknown = [b for b in bodies.values() if b not in env.view.props]
+            if unknown:
+                raise ExpertError(f"task {task_name}: no prop named {unknown[0]!r} to bind")
+            self.params = p = {**p, "bodies": dict(bodies)}
         self.world = world
         if not world:
             env.reset(seed=seed)

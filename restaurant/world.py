@@ -6,8 +6,8 @@ scene's reset draws every prop's pose on its surface at random (``worlds.scene.s
 good clutter for staged episodes, but a station's props may then stand where its robot cannot
 work on them (a pass-counter steamer at the kitchen-side edge, beyond a G1's reach). Opening the
 restaurant is the staff's mise en place after that reset: :func:`open_restaurant` lays out the
-props of the stations whose tasks work from the world (so far the pass counter and the tables'
-serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
+props of the stations whose tasks work from the world (so far the pass counter, kitchen 0 and the
+tables' serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
 """
 
 from __future__ import annotations
@@ -16,10 +16,14 @@ import mujoco
 import numpy as np
 
 from restaurant.env import RestaurantEnv
+from agents.courier import constants as courier_consts
+from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
 from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import HandToCourierExpert
-from restaurant.tasks.base import started_on
+from restaurant.tasks.base import started_on, surface_box
+from restaurant.tasks.library import cook_spot
+from restaurant.traffic import APPROACH_M
 from worlds import constants as world_consts
 from worlds import props
 
@@ -34,7 +38,40 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
     _lay_out_pass(env, rng)
+    _lay_out_kitchen(env, rng)
     _lay_out_tables(env)
+
+
+KITCHEN_REACH = (0.35, 0.6)  # kitchen 0's props stand this far from its arm's base, as the arm's tasks stage them [m]
+KITCHEN_GAP = 0.03  # ... this far apart [m]
+HOT_SPOT_CLEAR = 0.06  # ... and this far clear of the hot spot's steamer [m]
+
+
+def _lay_out_kitchen(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """Kitchen 0's props within its arm's reach, apart, and the hot spot free (what the arm's tasks start from)."""
+    view, d = env.view, env.data
+    station = world_consts.KITCHEN_0
+    arm = next(rid for rid, rtype in env.config.robots if rtype == "arm")  # the first arm takes kitchen 0's mount
+    bx, by = env.robots[arm].base_pose(d)[0][:2]
+    centre, half = surface_box(view, station)
+    spot = cook_spot(d, view)
+    names = sorted((n for n, h in view.props.items() if "/" not in n and h.surface == station),
+                   key=lambda n: -props.SPECS[view.props[n].kind].radius)
+    taken = [(spot[0], spot[1], props.STEAMER_SPEC.radius + HOT_SPOT_CLEAR)]
+    for n in names:
+        r = props.SPECS[view.props[n].kind].radius
+        reach = KITCHEN_REACH if view.props[n].kind != world_consts.BIN else (0.3, 0.9)
+        for _ in range(5000):
+            rho, a = rng.uniform(*reach), rng.uniform(-np.pi, np.pi)
+            x, y = bx + rho * np.cos(a), by + rho * np.sin(a)
+            if abs(x - centre[0]) > half[0] - r - 0.02 or abs(y - centre[1]) > half[1] - r - 0.02:
+                continue
+            if all(np.hypot(x - ox, y - oy) > r + orad + KITCHEN_GAP for ox, oy, orad in taken):
+                break
+        else:
+            raise RuntimeError(f"the opening found no place for {n} on {station}")
+        taken.append((x, y, r))
+        place_prop(env, n, np.array([x, y, centre[2]]), float(rng.uniform(-np.pi, np.pi)))
 
 
 def _lay_out_tables(env: RestaurantEnv) -> None:
@@ -64,9 +101,17 @@ def _lay_out_pass(env: RestaurantEnv, rng: np.random.Generator) -> None:
     mujoco.mj_forward(env.model, env.data)
 
 
-def pass_handoff_poses(env: RestaurantEnv, steamer: str, side: str, turn: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """(G1 work pose, courier waiting pose) for handing ``steamer`` from the pass counter to a courier
-    with the ``side`` hand, the G1 turning by ``turn`` (+-1) to the courier: where the trial sends
-    the two robots before the hand-off binds (``HandToCourierExpert.bind`` checks them)."""
-    g1 = prop_work_pose(env, world_consts.PASS_COUNTER, steamer, side)
-    return g1, HandToCourierExpert.courier_pose(g1, turn)
+def handoff_poses(env: RestaurantEnv, station: str, steamer: str, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """(G1 work pose, courier waiting pose) for handing ``steamer`` from counter ``station`` to a courier with
+    the ``side`` hand: where the trial sends the two robots before the hand-off binds
+    (``HandToCourierExpert.bind`` checks them). The G1 turns to whichever side leaves the courier's spot
+    and its straight approach leg (``traffic.APPROACH_M``) clear of furniture and walls."""
+    g1 = prop_work_pose(env, station, steamer, side)
+    grid = static_grid(env)
+    need = courier_consts.FOOTPRINT_RADIUS + 0.05
+    for turn in (1.0, -1.0):
+        cp = HandToCourierExpert.courier_pose(g1, turn)
+        pre = cp[:2] - APPROACH_M * np.array([np.cos(cp[2]), np.sin(cp[2])])
+        if grid.clearance_at(cp[:2]) >= need and grid.clearance_at(pre) >= need:
+            return g1, cp
+    raise RuntimeError(f"no room for a courier beside a G1 at {np.round(g1, 2).tolist()} ({station})")

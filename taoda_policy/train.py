@@ -155,11 +155,17 @@ def _reuse_encoder(src: Path, out: Path) -> None:
                 raise CheckpointError(f"--encoder-from {src}: holds no encoder weights")
             save_file(enc, str(dst))
         return
-    for rel in ("encoder.safetensors", "cache/train.safetensors", "cache/train.safetensors.json",
-                "cache/held_out.safetensors", "cache/held_out.safetensors.json"):
+    if not (src / "encoder.safetensors").is_file():
+        raise CheckpointError(f"--encoder-from {src}: encoder.safetensors is missing (train that run first)")
+    # A run stopped after its encoder (--encoder-only) has no caches yet: they are built here, for this
+    # run's data; a finished run's caches are shared (linked).
+    rels = ["encoder.safetensors"]
+    cached = ("cache/train.safetensors", "cache/train.safetensors.json", "cache/held_out.safetensors",
+              "cache/held_out.safetensors.json")
+    if all((src / rel).is_file() for rel in cached):
+        rels += cached
+    for rel in rels:
         s, d = src / rel, out / rel
-        if not s.is_file():
-            raise CheckpointError(f"--encoder-from {src}: {rel} is missing (train that run first)")
         if not d.exists():
             d.parent.mkdir(parents=True, exist_ok=True)
             d.symlink_to(s.resolve())

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from agents.arm import constants as arm_consts
-from agents.arm.controller import ArmIK
+from agents.arm.controller import ArmIK, JointInterpolator, move_duration
 from agents.arm.skills import ArmScript, Move, PickPlaceConfig, PickPlaceSkill
 from agents.ik import IKResult
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
@@ -98,6 +98,31 @@ FOOTPRINT = {world_consts.BIN: math.hypot(0.16, 0.12),
 def _radius(view, name: str) -> float:
     kind = view.props[name].kind
     return FOOTPRINT.get(kind, props.SPECS[kind].radius)
+
+
+class StowSkill:
+    """The arm's joints back to HOME_QPOS, gripper open (minimum-jerk at the joints' speed limit): in a shared
+    world a station arm that is done leaves its counter's working area to the robots that come next."""
+
+    label = "stow"
+
+    def __init__(self, dt: float) -> None:
+        self.dt, self._interp, self._t, self._end = dt, None, 0.0, 0.0
+        self.done = False
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.done else (min(1.0, self._t / self._end) if self._end > 0 else 0.0)
+
+    def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        home = np.array(arm_consts.HOME_QPOS)
+        if self._interp is None:
+            q0 = np.asarray(obs["qpos"], float)
+            self._end = move_duration(q0, home)
+            self._interp = JointInterpolator(q0, home, self._end)
+        self._t += self.dt
+        self.done = self._t >= self._end
+        return np.array([*self._interp(self._t), 1.0], np.float32)
 
 
 class ArmExpert(SkillQueueExpert):
@@ -254,8 +279,7 @@ class CookDumplings(ArmExpert):
     """Steamer from a random spot to the hot spot; wait there COOK_SECONDS (counted by monitor)."""
 
     def spot(self) -> np.ndarray:
-        top = self.env.data.site_xpos[self.env.view.station_tops[world_consts.KITCHEN_0]]
-        return top + np.array([*task_library.COOK_SPOT_OFFSET, 0.0])
+        return task_library.cook_spot(self.env.data, self.env.view)
 
     def setup(self) -> None:
         self.tidy()
@@ -281,6 +305,7 @@ class CookDumplings(ArmExpert):
                     prop_pose(d, view, k)[0][:2], spot[:2]) < props.STEAMER_SPEC.radius + _radius(view, k):
                 return f"{k} stands on the hot spot"
         self._plan(n, spot)
+        self._skills.append(StowSkill(self.dt))
         return None
 
     def _plan(self, n: str, spot: np.ndarray) -> None:
@@ -328,6 +353,7 @@ class PlateFruit(ArmExpert):
         if why:
             return why
         self._plan(plate, fruits)
+        self._skills.append(StowSkill(self.dt))
         return None
 
     def _plan(self, plate: str, fruits: list[str]) -> None:
@@ -580,6 +606,7 @@ class BrewTea(_TipExpert):
         if why:
             return why
         self._plan(pot, can, float(self.rng.choice((-1.0, 1.0))))
+        self._skills.append(StowSkill(self.dt))
         return None
 
     def _plan(self, pot: str, can: str, side: float) -> None:
@@ -619,6 +646,7 @@ class DispenseDrink(_TipExpert):
         if why:
             return why
         self._plan(cup, bottle, float(self.rng.choice((-1.0, 1.0))))
+        self._skills.append(StowSkill(self.dt))
         return None
 
     def _plan(self, cup: str, bottle: str, side: float) -> None:

@@ -509,16 +509,21 @@ class HandToCourierExpert(_CourierHandoff):
         back = np.asarray(g1_pose[:2]) - TURN_BACK * _fwd(float(g1_pose[2]))
         return np.r_[back + float(np.mean(COURIER_AHEAD)) * _fwd(yaw), yaw + math.pi]
 
+    SOURCES = (world_consts.PASS_COUNTER, world_consts.KITCHEN_0)  # where a bound steamer is taken from
+
     def bind(self) -> str | None:
         env, p = self.env, self.params
         self.side = p["side"]
         steamer = self.task.target(env.view, p)
+        station = next((c for c in self.SOURCES if task_library.on_surface(env.data, env.view, steamer, c)), None)
+        if station is None:
+            return f"{steamer} is on neither {' nor '.join(self.SOURCES)}"
         pose = self.robot.base_pose(env.data)
-        if not at_work_pose(self.robot, env.data, prop_work_pose(env, world_consts.PASS_COUNTER, steamer, self.side)):
-            return f"{self.robot_id} is not at the pass counter's work pose for {steamer}"
+        if not at_work_pose(self.robot, env.data, prop_work_pose(env, station, steamer, self.side)):
+            return f"{self.robot_id} is not at the {station}'s work pose for {steamer}"
         why = reach_problem(pose, prop_pose(env.data, env.view, steamer)[0], self.side, steamer)
         if why:
-            return f"{why} from the pass counter"
+            return f"{why} from the {station}"
         cpose = env.robots[p["courier"]].pose(env.data)
         turn = next((t for t in (-1.0, 1.0) if math.dist(cpose[:2], self.courier_pose(pose, t)[:2]) < 0.1 and abs(
             wrap_angle(cpose[2] - self.courier_pose(pose, t)[2])) < 0.2), None)

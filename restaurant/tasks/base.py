@@ -42,6 +42,9 @@ DROP_MARGIN = 0.05  # below (lowest resting surface - this) a prop has been drop
 Predicate = Callable[[mujoco.MjModel, mujoco.MjData, SceneView, Mapping[str, Any], "TaskState"], bool]
 
 
+BODIES = "bodies"  # the parameter key of the bodies a one-world trial binds to a task's roles
+
+
 @dataclass
 class TaskState:
     """Per-episode counters for what the scene does not model as bodies yet.
@@ -199,9 +202,13 @@ class TaskSpec:
         return {p.name: p.default for p in self.params}
 
     def resolve(self, params: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Defaults overlaid with ``params``; an unknown name or a value outside its choices raises."""
+        """Defaults overlaid with ``params``; an unknown name or a value outside its choices raises.
+        ``bodies`` (role -> body name, bound by a one-world trial: ``library.bound``) passes through."""
         out = self.default_params()
         for k, v in (params or {}).items():
+            if k == BODIES:
+                out[k] = dict(v)
+                continue
             spec = next((p for p in self.params if p.name == k), None)
             if spec is None:
                 raise ValueError(f"task {self.name}: unknown parameter {k!r}; parameters are {sorted(out)}")

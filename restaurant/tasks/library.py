@@ -35,7 +35,9 @@ WIPED_FRACTION = 0.9  # fraction of the table top a wipe must cover
 CANISTER_NEAR_POT = 0.12  # a canister held ready to add leaves is within this of the pot in plan [m]
 # The scene has no stove: the "hot spot" is the east end of the kitchen counter, away from
 # the arm's base at the counter centre (layout.arm_mounts).
-COOK_SPOT_OFFSET = (0.6, 0.0)  # from the station top centre [m]
+COOK_SPOT_ALONG = 0.6  # the hot spot: this far along kitchen 0's top from its centre, toward the east end [m]
+COOK_SPOT_EDGE = 0.15  # ... and this far in from the counter's working edge (its approach side), where a
+#   G1 standing at the counter can take the cooked steamer (0.2 m deeper is beyond a G1 arm's reach) [m]
 COOK_RADIUS = 0.1  # [m]
 # Steaming takes time, and a steamer may start on the spot by chance: the scorer integrates
 # the time on the spot into TaskState.cook_seconds, and done needs this much of it.
@@ -139,12 +141,18 @@ COMMON = (("dropped", _f_dropped), ("guest_contact", _f_guest))
 
 
 # --- prop pickers (view, params) -> names -------------------------------------------------------
+def bound(p, role: str) -> str | None:
+    """The body a one-world trial bound to ``role`` for this episode (``p['bodies']``), or None: then the
+    task's own parameters pick it (the staged episodes)."""
+    return (p.get("bodies") or {}).get(role)
+
+
 def _pass_steamer(view, p) -> str:
-    return started_on(view, world_consts.STEAMER, world_consts.PASS_COUNTER)[p["item"]]
+    return bound(p, "steamer") or started_on(view, world_consts.STEAMER, world_consts.PASS_COUNTER)[p["item"]]
 
 
 def _kitchen_steamer(view, p) -> str:
-    return started_on(view, world_consts.STEAMER, world_consts.KITCHEN_0)[p["item"]]
+    return bound(p, "steamer") or started_on(view, world_consts.STEAMER, world_consts.KITCHEN_0)[p["item"]]
 
 
 def _bar_cup(view, p) -> str:
@@ -687,8 +695,15 @@ def _tipped_resting(*targets):
 
 
 def cook_spot(data, view) -> np.ndarray:
-    """World point (3,) [m] of the hot spot: the kitchen-0 counter's east end (no stove in the scene)."""
-    return data.site_xpos[view.station_tops[world_consts.KITCHEN_0]] + np.array([*COOK_SPOT_OFFSET, 0.0])
+    """World point (3,) [m] of the hot spot (no stove in the scene): on kitchen 0's top, COOK_SPOT_ALONG
+    toward its east end and COOK_SPOT_EDGE in from its working edge."""
+    c = view.layout.counter(world_consts.KITCHEN_0)
+    out = np.array([math.cos(c.approach_yaw), math.sin(c.approach_yaw)])  # from the counter toward its approach side
+    depth = abs(out[0]) * c.half_x + abs(out[1]) * c.half_y
+    along = np.array([-out[1], out[0]])
+    along = along if along[0] >= 0 else -along  # toward the east end (+x), or north on a counter along y
+    xy = COOK_SPOT_ALONG * along + (depth - COOK_SPOT_EDGE) * out
+    return data.site_xpos[view.station_tops[world_consts.KITCHEN_0]] + np.array([xy[0], xy[1], 0.0])
 
 
 class CookTimer:

@@ -150,7 +150,7 @@ def _s_dock(env, t, p, s):
 
 
 def _s_cook(env, t, p, s):
-    put(env, t.target(env.view, p), top(env, world_consts.KITCHEN_0) + [*task_library.COOK_SPOT_OFFSET, 0.0005])
+    put(env, t.target(env.view, p), task_library.cook_spot(env.data, env.view) + [0.0, 0.0, 0.0005])
     s.cook_seconds = task_library.COOK_SECONDS
 
 

@@ -78,14 +78,14 @@ def test_the_steamer_the_g1_hands_over_is_the_one_the_courier_delivers():
     body to the table. A courier that is not at the hand-off spot is a failed precondition."""
     from restaurant.tasks.base import prop_pose, started_on
     from restaurant.traffic import drive_all
-    from restaurant.world import open_restaurant, pass_handoff_poses
+    from restaurant.world import handoff_poses, open_restaurant
     from worlds import constants as world_consts
 
     env = _world()
     open_restaurant(env, 1)
     steamer = started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER)[0]
     body = env.view.props[steamer].body
-    g1_pose, courier_pose = pass_handoff_poses(env, steamer, "right")
+    g1_pose, courier_pose = handoff_poses(env, world_consts.PASS_COUNTER, steamer, "right")
     assert drive_all(env, {"g1_1": g1_pose})["g1_1"].arrived
     hand = dict(side="right", courier="courier_0", level=1, item=0)
     early = EpisodeStepper(env, "hand_to_courier", 5, load("hand_to_courier"), robot_id="g1_1", params=hand,
@@ -151,3 +151,50 @@ def test_a_g1_carries_a_steamer_from_the_pass_to_a_table_in_the_world():
     _run(env, [ep])
     assert ep.reason == "success", ep.reason
     assert on_surface(env.data, env.view, steamer, world_consts.table_body(2))
+
+
+def test_the_steamer_that_reaches_the_table_is_the_one_the_arm_cooked():
+    """The dumplings order in one world, every step bound to the body: arm_0 cooks a kitchen steamer on
+    the hot spot (and stows its arm), g1_0 drives to it and courier_0 up beside g1_0, g1_0 sets that
+    steamer on the tray, courier_0 carries it to table 2. The tasks name it by the trial's binding, not
+    by where the opening put it (it is no 'pass steamer')."""
+    from restaurant.tasks.base import prop_pose, started_on
+    from restaurant.traffic import drive_all
+    from restaurant.world import handoff_poses, open_restaurant
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 1)
+    steamer = started_on(env.view, world_consts.STEAMER, world_consts.KITCHEN_0)[0]
+    bodies = {"steamer": steamer}
+    cook = EpisodeStepper(env, "cook_dumplings", 81, load("cook_dumplings"), robot_id="arm_0", params={"arm": "arm_0"},
+                          world=True, stop_on_failure=False, bodies=bodies)
+    _run(env, [cook])
+    assert cook.reason == "success" and cook.state.cook_seconds > 0
+    g1_pose, courier_pose = handoff_poses(env, world_consts.KITCHEN_0, steamer, "right")
+    assert drive_all(env, {"g1_0": g1_pose})["g1_0"].arrived
+    assert drive_all(env, {"courier_0": courier_pose}, partners={"courier_0": "g1_0"})["courier_0"].arrived
+    hand = EpisodeStepper(env, "hand_to_courier", 91, load("hand_to_courier"), robot_id="g1_0",
+                          params={"side": "right", "courier": "courier_0", "level": 1}, world=True,
+                          stop_on_failure=False, bodies=bodies)
+    assert hand.task.target(env.view, hand.params) == steamer
+    _run(env, [hand])
+    assert hand.reason == "success", hand.reason
+    deliver = EpisodeStepper(env, "deliver_dishes", 96, load("deliver_dishes"), robot_id="courier_0",
+                             params={"courier": "courier_0", "level": 1, "table": 2}, world=True,
+                             stop_on_failure=False, bodies=bodies)
+    _run(env, [deliver])
+    assert deliver.reason == "success", deliver.reason
+    table = env.view.approach_pose(world_consts.table_body(2))
+    assert np.linalg.norm(prop_pose(env.data, env.view, steamer)[0][:2] - np.asarray(table[:2])) < 0.6
+
+
+def test_bodies_are_bound_only_in_a_shared_world_and_must_exist(env):
+    import pytest
+
+    from restaurant.experts.base import ExpertError
+
+    with pytest.raises(ValueError, match="only in a shared world"):
+        EpisodeStepper(env, "deliver_dishes", 1, load("deliver_dishes"), bodies={"steamer": "steamer_0"})
+    with pytest.raises(ExpertError, match="no prop named 'steamer_9' to bind"):
+        EpisodeStepper(env, "deliver_dishes", 1, load("deliver_dishes"), world=True, bodies={"steamer": "steamer_9"})

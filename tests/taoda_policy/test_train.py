@@ -131,6 +131,10 @@ def test_encoder_from_a_checkpoint_takes_its_encoder_and_builds_new_caches(tiny_
     train(cfg, tiny_dataset, tmp_path / "d", show_progress=False, encoder_from=tmp_path / "c/encoder.safetensors")
     d = load_checkpoint_tensors(tmp_path / "d/checkpoint")
     assert all(torch.equal(a[k], d[k]) for k in enc)  # same data, seed and config: the same encoder
+    # ... or that run's folder, as the recipe names it (it has no caches yet: they are built for the new run)
+    train(cfg, tiny_dataset, tmp_path / "e", show_progress=False, encoder_from=tmp_path / "c")
+    e = load_checkpoint_tensors(tmp_path / "e/checkpoint")
+    assert all(torch.equal(a[k], e[k]) for k in enc) and not (tmp_path / "e/cache/train.safetensors").is_symlink()
 
 
 def test_a_linked_cache_is_used_only_for_the_episodes_it_holds(tiny_dataset, tmp_path, capsys):
