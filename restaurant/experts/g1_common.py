@@ -105,7 +105,7 @@ def park_other_g1s(env, robot: g1_model.G1Robot) -> None:
 
 
 HAND_LATERAL = 0.16  # a prop is taken this far to the working hand's side of the base [m]
-WORK_END_MARGIN = 0.1  # a G1 working along a counter stands at most this far beyond... in from its ends [m]
+WORK_END_MARGIN = 0.1  # a G1 working along a counter stands at least this far in from its ends [m]
 
 
 def counter_work_pose_for(env, station: str, prop_xy, side: str) -> np.ndarray:
