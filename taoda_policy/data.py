@@ -547,6 +547,11 @@ class DemoDataset:
         row = self._rows[self._files[index]]
         return self.root / DATA_PATH.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
 
+    def episode_key(self, index: int) -> str:
+        """What episode `index` stands for, stable across dataset lists: its data file (resolved), its row
+        of meta/episodes (a file LeRobot packed holds several) and its length."""
+        return f"{self.episode_path(index).resolve()}#{self._files[index]}#{self.episodes[index].length}"
+
     def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
         """Load and decode episode `index` (images skipped if `images` is False).
 
@@ -646,6 +651,10 @@ class DemoDatasets(DemoDataset):
     def episode_path(self, index: int) -> Path:
         part, i = self._where[index]
         return part.episode_path(i)
+
+    def episode_key(self, index: int) -> str:
+        part, i = self._where[index]
+        return part.episode_key(i)
 
     def episode(self, index: int, images: bool = True, image_frames: np.ndarray | None = None) -> Episode:
         if not 0 <= index < len(self.episodes):

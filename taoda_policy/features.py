@@ -131,12 +131,13 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
 
 
 def episode_keys(dataset: DemoDataset, episodes) -> dict[int, str]:
-    """What each episode id of ``dataset`` stands for: its parquet file (resolved) and length.
+    """What each episode id of ``dataset`` stands for (``DemoDataset.episode_key``: its data file, its row of
+    meta/episodes, its length).
 
     A cache row names its episode by id; the same id in another dataset list (more shards,
     other files) is another episode, so a cache is reused only where these keys match.
     """
-    return {int(i): f"{dataset.episode_path(int(i)).resolve()}#{dataset.episodes[int(i)].length}" for i in episodes}
+    return {int(i): dataset.episode_key(int(i)) for i in episodes}
 
 
 def save_cache(cache: FeatureCache, path: Path, fingerprint: str, episodes: dict[int, str]) -> None:

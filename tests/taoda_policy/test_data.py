@@ -205,3 +205,29 @@ def test_a_task_can_be_left_out_of_a_dataset(tmp_path):
         open_dataset(f"{tmp_path / 'a'}!steamer_delivery_lef")
     with pytest.raises(DatasetError, match="leaves no episode"):
         open_dataset(f"{tmp_path / 'a'}:1!bottle_grasping")
+
+
+def test_a_file_holding_several_episodes_as_lerobot_packs_them_reads_per_episode(tmp_path):
+    """LeRobot packs episodes into one data file up to 100 MB; our loader finds each one's rows there."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    eps = [_episode(i, length=5 + i) for i in range(3)]
+    for steps, instr, route in eps:
+        w.add_episode(steps, instr, route, "bottle_grasping")
+    data = tmp_path / "d/data/chunk-000"
+    packed = pa.concat_tables([pq.read_table(data / f"file-{i:03d}.parquet") for i in range(3)])
+    pq.write_table(packed, data / "file-000.parquet")
+    for i in (1, 2):
+        (data / f"file-{i:03d}.parquet").unlink()
+    meta = tmp_path / "d/meta/episodes/chunk-000/file-000.parquet"
+    table = pq.read_table(meta)
+    table = table.set_column(table.column_names.index("data/file_index"), "data/file_index", pa.array([0, 0, 0]))
+    pq.write_table(table, meta)
+    ds = DemoDataset(tmp_path / "d")
+    for i, (steps, _, _) in enumerate(eps):
+        ep = ds.episode(i)
+        np.testing.assert_array_equal(ep.right_action, steps["right_action"])
+        np.testing.assert_array_equal(ep.images["ego"], steps["ego"])
+    assert len({ds.episode_key(i) for i in range(3)}) == 3  # one file, three episodes: three cache keys
