@@ -258,8 +258,7 @@ class Drive:
             a = self.tracker.step(robot.observe(data))
             heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
             if self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m())):
-                self.tracker.limiter.last[:] = 0.0  # the tracker starts again from rest
-                return self._hold()
+                return self._hold()  # braking gently: the look-ahead includes the stopping distance
             self.done = bool(self.tracker.done)
             return a
         # G1: the base adapter moves toward the commanded pose at its bounded speed.
