@@ -96,6 +96,10 @@ class EpisodeStepper:
         world: run in the world as it stands (see the module docstring).
         bodies: with ``world``, role -> body name: the bodies the trial bound to the task's roles (the
             cooked steamer is the one to hand over, wherever the opening put it).
+        traffic: with ``world``, the shared floor's drives under way (robot id -> ``traffic.Drive``): the
+            task's drive legs join them and keep the floor's rules (wait, yield, keep the gap).
+        leaving: with ``traffic``, the robot this one starts beside by design (the G1 that just loaded a
+            courier's tray): its first drive leaves it without holding for it.
         perturb: ``perturb(action, k) -> action`` maps the robot's action to the one executed (DART
             demonstrations: the label ``on_step`` saw is the expert's, the executed one is noised).
     """
@@ -104,7 +108,8 @@ class EpisodeStepper:
                  params: Mapping[str, Any] | None = None, robot_id: str | None = None,
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
                  perturb: Callable[[np.ndarray, int], np.ndarray] | None = None, world: bool = False,
-                 bodies: Mapping[str, str] | None = None) -> None:
+                 bodies: Mapping[str, str] | None = None, traffic: dict | None = None,
+                 leaving: str | None = None) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
         self.task = task = load_task(task_name, env.config.layout)
         rng = np.random.default_rng(seed)
@@ -129,6 +134,10 @@ class EpisodeStepper:
         self.expert = expert_cls(env, self.robot_id, task, p, rng)
         self.expert.instruction = self.instruction
         self.precondition: str | None = None  # world: why the task cannot start from the world as it is
+        if traffic is not None and not world:
+            raise ValueError("traffic is shared only in a shared world (world=True)")
+        self.expert.traffic = traffic
+        self.expert.leaving = leaving
         if world:
             self.precondition = self.expert.bind()
         else:

@@ -94,6 +94,10 @@ class TrialResult:
     # every attempt); failure_reason says why. It counts as a failed trial, is blamed on
     # "(lost)", and ``--resume`` runs it again.
     lost: bool = False
+    # A world trial (scenario ``world: true``): the smallest gap between two robots' footprints over
+    # the trial [m]; None for a staged trial (its robots never share a floor).
+    min_gap_m: float | None = None
+    robot_contacts: int | None = None  # ... and the control steps in which two robots' bodies touched
 
     def __post_init__(self) -> None:
         if self.index < 0:
@@ -117,6 +121,8 @@ class TrialResult:
             "handoffs": self.handoffs, "handoffs_progress": self.handoffs_progress,
             "intervals": [[i.robot, i.start, i.end, i.task] for i in self.intervals],
             "lost": self.lost,
+            **({} if self.min_gap_m is None else {"min_gap_m": self.min_gap_m}),
+            **({} if self.robot_contacts is None else {"robot_contacts": self.robot_contacts}),
         }
 
     @classmethod
@@ -129,6 +135,8 @@ class TrialResult:
             handoffs=int(d["handoffs"]), handoffs_progress=int(d["handoffs_progress"]),
             intervals=tuple(Interval(str(r), float(a), float(b), str(t)) for r, a, b, t in d["intervals"]),
             lost=bool(d.get("lost", False)),  # reports written before lost trials existed have none
+            min_gap_m=None if d.get("min_gap_m") is None else float(d["min_gap_m"]),
+            robot_contacts=None if d.get("robot_contacts") is None else int(d["robot_contacts"]),
         )
 
     @classmethod

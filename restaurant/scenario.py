@@ -141,6 +141,7 @@ class _LayoutIn(_Strict):
     tables: Annotated[list[_TableIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
     counters: Annotated[list[_CounterIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
     docks: Annotated[list[_Vec3], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
+    parks: Annotated[list[_Vec3], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
     arm_mounts: Annotated[list[_ArmMountIn], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
     partitions: Annotated[list[_Vec4], Field(max_length=MAX_LAYOUT_PARTS)] | None = None
     dining_area: _Vec4 | None = None
@@ -159,6 +160,7 @@ class _ScenarioIn(_Strict):
     trial_time_budget_s: Number
     n_guests: StrictInt = 8
     record: StrictBool = False
+    world: StrictBool = False
     service: dict[_Str, Any]
     bus: _BusIn = _BusIn()
     layout: Any = "default"  # a shipped plan's name or a _LayoutIn mapping: checked by build_layout
@@ -237,6 +239,7 @@ class Scenario:
     bus: BusSpec  # the Zenoh bus settings
     source: str | None = None  # file it was read from; None for a built one
     layout: Layout = field(default_factory=default_layout)  # the floor plan the restaurant is built from
+    world: bool = False  # a trial runs in one shared world (restaurant.world_trial), not staged episodes
 
     def latency(self, robot_id: str) -> float:
         """Inference latency of ``robot_id``'s policy [s sim]; 0 when not configured."""
@@ -461,6 +464,8 @@ def build_layout(data: Any) -> Layout:
                                   for i, c in enumerate(raw.counters))
     if raw.docks is not None:
         parts["docks"] = tuple(tuple(float(v) for v in d) for d in raw.docks)
+    if raw.parks is not None:
+        parts["parks"] = tuple(tuple(float(v) for v in d) for d in raw.parks)
     if raw.arm_mounts is not None:
         parts["arm_mounts"] = tuple((m.station, float(m.dx), float(m.dy), float(m.yaw)) for m in raw.arm_mounts)
     if raw.partitions is not None:
@@ -624,13 +629,19 @@ def scenario_from_dict(data: Any, *, source: str | None = None, layout: Layout |
     if hi > raw.n_guests:
         raise ScenarioError(f"n_guests: {raw.n_guests} guest bodies cannot seat a party of {hi} "
                             f"(service.arrivals.party_size)")
+    if raw.world:
+        from restaurant.world_trial import check_world_scenario
+
+        why = check_world_scenario([n.task for o in service.menu for n in o.nodes if n.task], robots_t)
+        if why:
+            raise ScenarioError(why)
     return Scenario(
         name=raw.name, seed=raw.seed, trials=raw.trials, robots=robots_t,
         policy_latency_s=MappingProxyType({k: float(v) for k, v in sorted(raw.policy_latency_s.items())}),
         control_dt=dt, tick_s=tick, dispatcher=raw.dispatcher, trial_time_budget_s=float(raw.trial_time_budget_s), n_guests=raw.n_guests,
         record=raw.record, service=service,
         bus=BusSpec(zenoh_config, float(raw.bus.barrier_timeout_s), faults), source=source,
-        layout=layout,
+        layout=layout, world=raw.world,
     )
 
 
@@ -739,7 +750,7 @@ def load_scenario(path: str | Path, *, layout: Layout | None = None) -> Scenario
     return scenario_from_dict(parse_yaml(text, str(p)), source=str(p), layout=layout)
 
 
-SCENARIOS = ("default", "north_kitchen", "smoke")  # files shipped in restaurant/scenarios/
+SCENARIOS = ("default", "north_kitchen", "one_world", "smoke")  # files shipped in restaurant/scenarios/
 
 
 def scenario_path(name: str) -> Path:

@@ -44,8 +44,11 @@ REPLAN_S = 1.0  # waiting this long, a robot plans round the others [s]
 GIVE_UP_S = 20.0  # waiting this long with no way round, its drive fails [s]
 BRAKE_FRACTION = 0.8  # a courier brakes at this share of its acceleration limit (its tracker's own braking)
 APPROACH_M = 0.5  # a drive up to a hand-off partner ends with a straight leg this long [m]
+SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counter, turning to a courier) is
+#                     the expert's own: it happens at the work spot, beside the robot it works with [m]
 G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
 
+PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
 RADIUS = {"g1": g1_consts.ROBOT_RADIUS, "courier": courier_consts.FOOTPRINT_RADIUS}
 """Plan-view footprint radius of each mobile robot type [m] (station arms stand on counters: furniture)."""
 
@@ -76,16 +79,53 @@ class Separation:
         self.pair: tuple[str, str] | None = None
         self.t = 0.0
 
-    def update(self, t: float) -> float:
-        """Measures the current gaps at sim time ``t`` [s]; returns the smallest of them."""
+    def update(self, t: float, skip: frozenset[tuple[str, str]] = frozenset()) -> float:
+        """Measures the current gaps at sim time ``t`` [s]; returns the smallest of them. ``skip``: pairs
+        (in fleet order) not counted now: a G1 and the courier it hands to stand closer than the safety
+        distance by design (their bodies do not touch: :class:`RobotContacts` says whether any do)."""
         xy = np.array([robot_pose(self.env, r)[:2] for r in self.ids])
         gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) - self.radii[:, None] - self.radii[None]
         np.fill_diagonal(gaps, np.inf)
+        for a, b in skip:
+            i, j = self.ids.index(a), self.ids.index(b)
+            gaps[i, j] = gaps[j, i] = np.inf
+        if not np.isfinite(gaps).any():
+            return math.inf
         i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         now = float(gaps[i, j])
         if now < self.min_gap:
             self.min_gap, self.pair, self.t = now, (self.ids[min(i, j)], self.ids[max(i, j)]), float(t)
         return now
+
+
+class RobotContacts:
+    """Physical contacts between two robots' bodies (MuJoCo's contacts, not footprints): the ground truth
+    of "no robot touches another". ``count`` control steps with one, the first (time, pair)."""
+
+    def __init__(self, env: RestaurantEnv) -> None:
+        self.env = env
+        m = env.model
+        names = [rid for rid, _ in env.config.robots]
+        owner = np.full(m.nbody, -1)
+        for b in range(m.nbody):
+            owner[b] = next((k for k, rid in enumerate(names) if m.body(b).name.startswith(f"{rid}/")), -1)
+        self.names, self.geom_owner = names, owner[m.geom_bodyid]
+        self.count = 0
+        self.first: tuple[float, tuple[str, str]] | None = None
+
+    def update(self, t: float) -> None:
+        d = self.env.data
+        if d.ncon == 0:
+            return
+        g = d.contact.geom[:d.ncon]
+        a, b = self.geom_owner[g[:, 0]], self.geom_owner[g[:, 1]]
+        hit = (a >= 0) & (b >= 0) & (a != b)
+        if hit.any():
+            self.count += 1
+            if self.first is None:
+                k = int(np.argmax(hit))
+                pair = tuple(sorted((self.names[a[k]], self.names[b[k]])))
+                self.first = (float(t), pair)  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -104,7 +144,8 @@ class Drive:
     """
 
     def __init__(self, env: RestaurantEnv, rid: str, goal, tolerance: float = 0.05,
-                 traffic: dict[str, "Drive"] | None = None, partner: str | None = None) -> None:
+                 traffic: dict[str, "Drive"] | None = None, partner: str | None = None,
+                 partner_mode: str = "approach") -> None:
         if rid not in mobile_robots(env):
             raise ValueError(f"{rid!r} is not a mobile robot of this restaurant (mobile: {mobile_robots(env)})")
         self.env, self.id, self.type = env, rid, _rtype(env, rid)
@@ -119,13 +160,20 @@ class Drive:
         self._waiting = 0.0  # the current wait [s]
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
-        # A hand-off's partner: the robot this one drives up to (its goal lies within the partner's
-        # safety distance by design), left out of the wait, yield and gap rules.
+        # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
+        # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
+        #   by design): round it to a point APPROACH_M short of the goal, then a straight leg;
+        # "beside": one waiting beside this robot's goal (a G1 going to the counter a courier waits at):
+        #   planned on the furniture alone;
+        # "leave": the one it sets off from (a courier leaving the G1 that loaded its tray): planned round it.
+        if partner_mode not in PARTNER_MODES:
+            raise ValueError(f"partner_mode must be one of {PARTNER_MODES}, got {partner_mode!r}")
         self.partner = partner
+        self.partner_mode = partner_mode if partner is not None else ""
         # The drives under way in the same world (this one joins): a robot sees where another is heading.
         self.traffic = traffic if traffic is not None else {}
+        self._plan(around_all=False)  # raises PlanningError if there is no way: then it never joins the traffic
         self.traffic[rid] = self
-        self._plan(around_all=False)
 
     # planning ----------------------------------------------------------------------------------
     def _others(self) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +195,13 @@ class Drive:
             grid = grid.with_circles(*self._others())
         start = robot_pose(self.env, self.id)
         goal, last = self.goal[:2], []
-        if self.partner is not None:
+        if self.partner_mode == "leave":
+            xy = robot_pose(self.env, self.id)[:2]
+            other = robot_pose(self.env, self.partner)[:2]
+            room = float(np.linalg.norm(other - xy)) - self.radius - 0.02
+            reach = RADIUS[_rtype(self.env, self.partner)] + SAFETY_M
+            grid = grid.with_circles(other[None], np.array([max(min(reach, room), 0.0)]))
+        if self.partner_mode == "approach":
             # Up to a hand-off: round the partner to a point APPROACH_M behind the goal, then straight in,
             # heading as the goal does (the partner's footprint circle overlaps the goal's by design).
             goal = self.goal[:2] - APPROACH_M * np.array([math.cos(self.goal[2]), math.sin(self.goal[2])])
@@ -300,6 +354,35 @@ class Drive:
     def result(self) -> DriveResult:
         reason = "arrived" if self.done else (self.failure or "still driving")
         return DriveResult(self.id, self.done, reason, round(self.waited_s, 3), self.replans)
+
+
+class TrafficGoTo:
+    """A courier skill (``GoToSkill``'s interface) that drives as a :class:`Drive` among the other robots:
+    a task's drive leg in a shared world (a delivery's way to the table) keeps the same rules as the
+    trial's own drives between stations. Planned at its first step, from where the courier stands then."""
+
+    def __init__(self, env: RestaurantEnv, rid: str, goal, traffic: dict[str, "Drive"],
+                 leaving: str | None = None) -> None:
+        self.env, self.id, self.goal, self.traffic = env, rid, np.asarray(goal, float), traffic
+        self.leaving = leaving  # the robot it sets off from beside (the G1 that loaded its tray)
+        self.drive: Drive | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.drive is not None and self.drive.done
+
+    @property
+    def progress(self) -> float:
+        return 0.0 if self.drive is None else self.drive.fraction
+
+    def step(self, obs) -> np.ndarray:
+        if self.drive is None:
+            self.drive = Drive(self.env, self.id, self.goal, traffic=self.traffic, partner=self.leaving,
+                               partner_mode="leave")
+        a = self.drive.act()
+        if self.drive.failure:
+            raise PlanningError(f"drive: {self.drive.failure}")
+        return a
 
 
 def drive_all(env: RestaurantEnv, goals: dict[str, tuple[float, float, float]], max_s: float = 60.0,

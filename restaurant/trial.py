@@ -348,6 +348,7 @@ class AttemptRecord:
     reason: str
     t_start: float
     t_end: float
+    bodies: tuple[tuple[str, str], ...] = ()  # a world trial: (role, body) the attempt was bound to
 
 
 class SimRobot:
@@ -562,6 +563,10 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         rrd: write a Rerun recording of the trial here.
         timers: collects wall time per part (benchmarks).
     """
+    if scenario.world:
+        from restaurant.world_trial import run_world_trial
+
+        return run_world_trial(scenario, index, rrd=rrd, timers=timers)
     timers = timers or Timers()
     seed = scenario.trial_seed(index)
     run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"

@@ -6,8 +6,8 @@ scene's reset draws every prop's pose on its surface at random (``worlds.scene.s
 good clutter for staged episodes, but a station's props may then stand where its robot cannot
 work on them (a pass-counter steamer at the kitchen-side edge, beyond a G1's reach). Opening the
 restaurant is the staff's mise en place after that reset: :func:`open_restaurant` lays out the
-props of the stations whose tasks work from the world (so far the pass counter, kitchen 0 and the
-tables' serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
+props of the stations whose tasks work from the world (the pass counter, kitchen 0, the tea bar and
+the tables' serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
 """
 
 from __future__ import annotations
@@ -38,26 +38,33 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
     _lay_out_pass(env, rng)
-    _lay_out_kitchen(env, rng)
+    _lay_out_arm_station(env, rng, world_consts.KITCHEN_0)
+    _lay_out_tea_bar(env, rng)
     _lay_out_tables(env)
 
 
-KITCHEN_REACH = (0.35, 0.6)  # kitchen 0's props stand this far from its arm's base, as the arm's tasks stage them [m]
+KITCHEN_REACH = (0.35, 0.6)  # a station arm's props stand this far from its base, as the arm's tasks stage them [m]
 KITCHEN_GAP = 0.03  # ... this far apart [m]
 HOT_SPOT_CLEAR = 0.06  # ... and this far clear of the hot spot's steamer [m]
 
 
-def _lay_out_kitchen(env: RestaurantEnv, rng: np.random.Generator) -> None:
-    """Kitchen 0's props within its arm's reach, apart, and the hot spot free (what the arm's tasks start from)."""
+def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: str) -> None:
+    """A station arm's props within its reach, apart, and (kitchen 0) the hot spot free: what the arm's
+    tasks start from. The scenario's arms take the layout's mounts in order; a station without an arm is left."""
     view, d = env.view, env.data
-    station = world_consts.KITCHEN_0
-    arm = next(rid for rid, rtype in env.config.robots if rtype == "arm")  # the first arm takes kitchen 0's mount
+    mounts = [m[0] for m in env.config.layout.arm_mounts]
+    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
+    if station not in mounts or mounts.index(station) >= len(arms):
+        return
+    arm = arms[mounts.index(station)]
     bx, by = env.robots[arm].base_pose(d)[0][:2]
     centre, half = surface_box(view, station)
-    spot = cook_spot(d, view)
     names = sorted((n for n, h in view.props.items() if "/" not in n and h.surface == station),
                    key=lambda n: -props.SPECS[view.props[n].kind].radius)
-    taken = [(spot[0], spot[1], props.STEAMER_SPEC.radius + HOT_SPOT_CLEAR)]
+    taken = []
+    if station == world_consts.KITCHEN_0:
+        spot = cook_spot(d, view)
+        taken.append((spot[0], spot[1], props.STEAMER_SPEC.radius + HOT_SPOT_CLEAR))
     for n in names:
         r = props.SPECS[view.props[n].kind].radius
         reach = KITCHEN_REACH if view.props[n].kind != world_consts.BIN else (0.3, 0.9)
@@ -72,6 +79,27 @@ def _lay_out_kitchen(env: RestaurantEnv, rng: np.random.Generator) -> None:
             raise RuntimeError(f"the opening found no place for {n} on {station}")
         taken.append((x, y, r))
         place_prop(env, n, np.array([x, y, centre[2]]), float(rng.uniform(-np.pi, np.pi)))
+
+
+BAR_CUP = 0  # the bar cup the opening sets out for a drink (the world's dispense_drink pours into it)
+
+
+def _lay_out_tea_bar(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """The tea bar's props within its arm's reach, then the drink's cup and bottle set out as the arm's
+    dispense_drink stages them (the cup within its reach, the bottle beside it, their ways in and the pour
+    clear): the staged expert's own mise en place, drawn from the opening's stream."""
+    from restaurant.experts.arm import DispenseDrink
+    from restaurant.tasks.registry import load as load_task
+
+    _lay_out_arm_station(env, rng, world_consts.TEA_BAR)
+    mounts = [m[0] for m in env.config.layout.arm_mounts]
+    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
+    if world_consts.TEA_BAR not in mounts or mounts.index(world_consts.TEA_BAR) >= len(arms):
+        return
+    arm = arms[mounts.index(world_consts.TEA_BAR)]
+    task = load_task("dispense_drink", env.config.layout)
+    DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng).setup()
+    mujoco.mj_forward(env.model, env.data)
 
 
 def _lay_out_tables(env: RestaurantEnv) -> None:
@@ -115,3 +143,19 @@ def handoff_poses(env: RestaurantEnv, station: str, steamer: str, side: str) -> 
         if grid.clearance_at(cp[:2]) >= need and grid.clearance_at(pre) >= need:
             return g1, cp
     raise RuntimeError(f"no room for a courier beside a G1 at {np.round(g1, 2).tolist()} ({station})")
+
+
+
+def park_spots(env: RestaurantEnv) -> dict[str, np.ndarray]:
+    """Where each mobile robot waits when it has no job (x, y, yaw): a courier on the dock the opening put it
+    on; a G1 on its park of the floor plan (``Layout.parks``, in fleet order), else where it opened."""
+    from restaurant.traffic import mobile_robots, robot_pose
+
+    parks = list(env.config.layout.parks)
+    out: dict[str, np.ndarray] = {}
+    for rid in mobile_robots(env):
+        if dict(env.config.robots)[rid] == "g1" and parks:
+            out[rid] = np.array(parks.pop(0), dtype=float)
+        else:
+            out[rid] = robot_pose(env, rid).copy()
+    return out

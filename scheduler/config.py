@@ -127,6 +127,10 @@ class NodeSpec:
     wait_s: tuple[float, float] | None = None  # party activity duration, uniform [lo, hi] [s]
     dest: str | None = None  # where the robot ends up (carry tasks); None = station
     predispatch: bool = True  # may be dispatched early once deps pass tau_pre
+    # A meeting (a hand-off in one world): the robot of this task meets the robots of its
+    # dependencies at the station, so it is dispatched (to drive there and wait) as soon as every
+    # dependency has started, not at tau_pre; each side's Command names the other (``partner``).
+    meet: bool = False
 
     def __post_init__(self) -> None:
         p = f"node[{self.id}]"
@@ -144,6 +148,10 @@ class NodeSpec:
             _fail(f"{p}.dest", "only a robot task can have a destination")
         if self.id in self.depends_on:
             _fail(f"{p}.depends_on", "a node cannot depend on itself")
+        if self.meet and (self.task is None or not self.depends_on):
+            _fail(f"{p}.meet", "only a robot task with dependencies can meet their robots")
+        if self.meet and not self.predispatch:
+            _fail(f"{p}.meet", "a meeting is dispatched early by definition: predispatch must stay true")
 
 
 @dataclass(frozen=True)
@@ -171,6 +179,15 @@ class OrderTemplate:
             for d in n.depends_on:
                 if d not in known:
                     _fail(f"{p}.node[{n.id}].depends_on", f"unknown node {d!r}")
+        by_id = {n.id: n for n in self.nodes}
+        for n in self.nodes:
+            if n.meet:
+                for d in n.depends_on:
+                    if by_id[d].task is None:
+                        _fail(f"{p}.node[{n.id}].meet", f"{d!r} is a party activity: no robot to meet")
+                    if by_id[d].station != n.station:
+                        _fail(f"{p}.node[{n.id}].meet", f"it meets {d!r} at its station: both need the same "
+                                                        f"station, got {n.station!r} and {by_id[d].station!r}")
         # Kahn's algorithm: a cycle would leave a party pending forever.
         indeg = {n.id: len(n.depends_on) for n in self.nodes}
         users: dict[str, list[str]] = {i: [] for i in ids}
@@ -375,7 +392,7 @@ class ServiceConfig:
                 try:
                     nodes.append(NodeSpec(id=n.id, task=n.task, station=n.station, robot_types=tuple(n.robot_types),
                                           depends_on=tuple(n.depends_on), budget_s=n.budget_s, wait_s=wait,
-                                          dest=n.dest, predispatch=n.predispatch))
+                                          dest=n.dest, predispatch=n.predispatch, meet=n.meet))
                 except SchedulerConfigError as err:  # name the node where the file has it
                     msg, own = str(err), f"node[{n.id}]"
                     raise SchedulerConfigError(f"menu[{i}].nodes[{j}]{msg[len(own):]}" if msg.startswith(own)
@@ -434,6 +451,7 @@ class _NodeIn(_In):
     wait_s: Any = None  # a number or [lo, hi]: checked by _range, whose message says so
     dest: _Name | None = None
     predispatch: bool = True
+    meet: bool = False
 
 
 class _OrderIn(_In):

@@ -5,7 +5,9 @@ graph (from the config's menu). Robot tasks are dispatched by a pluggable policy
 scheduler then acts only on what robots publish over the bus:
 
 - *pre-dispatch*: when a task's published progress passes ``tau_pre`` its successors
-  are given to robots (``go = False``: drive to the meeting station and wait);
+  are given to robots (``go = False``: drive to the meeting station and wait); a meeting
+  (``NodeSpec.meet``: the robots hand over in person) is given out as soon as its
+  dependencies have started, and each side's Command names the other (``partner``);
 - *completion*: a claim with progress >= ``tau_done`` from the robot holding the
   task's current attempt ends the task; a lower claim is rejected (the robot repeats);
 - *reported failure*: a robot that knows its attempt failed says so with the reason; the
@@ -334,13 +336,29 @@ class ServiceScheduler:
         self._pending[t.id] = t
 
     def _predispatchable(self, t: Task) -> bool:
-        """Every dep is done or started with published progress >= tau_pre."""
+        """Every dep is done or started with published progress >= tau_pre (a meeting: started at all)."""
         if t.is_activity or not t.node.predispatch or t.state != BLOCKED:
             return False
-        tau = self.config.handoff.tau_pre
+        tau = 0.0 if t.node.meet else self.config.handoff.tau_pre
         return any(d.state != DONE for d in t.deps) and all(
             d.state == DONE or (d.attempt is not None and d.attempt.go and d.attempt.progress >= tau and not d.is_activity)
             for d in t.deps)
+
+    def _partner(self, a: Attempt) -> str:
+        """The robot ``a``'s task meets (``NodeSpec.meet``): a meeting's dependency's robot, or the robot of
+        the meeting that depends on it; "" when there is none (yet)."""
+        t = a.task
+        if t.node.meet:
+            return next((d.attempt.robot for d in t.deps if d.attempt is not None and d.attempt.live), "")
+        return next((u.attempt.robot for u in t.users
+                     if u.node.meet and u.attempt is not None and u.attempt.live), "")
+
+    def _tell_met(self, t: Task) -> None:
+        """A meeting's robot changed: its dependencies' robots get their Command again, naming it."""
+        for d in t.deps:
+            a = d.attempt
+            if a is not None and a.live and self._robots[a.robot].current is a:
+                self._send(self._robots[a.robot])
 
     def _finish(self, t: Task, state: str, robot: str, reason: str) -> None:
         """The only way a task becomes terminal."""
@@ -386,6 +404,8 @@ class ServiceScheduler:
         if r.current is a:
             r.current = None
             self._next_job(r)
+        if a.task.node.meet and a.task.state not in TERMINAL:
+            self._tell_met(a.task)  # its dependencies' robots no longer meet this one
 
     def _next_job(self, r: RobotRec) -> None:
         """Give a free robot its queued attempt, or tell it to idle."""
@@ -405,6 +425,11 @@ class ServiceScheduler:
         a.progress_t = self.now
         self._log(EventKind.STARTED, r.spec.id, a.task, "dependencies done")
         self._send(r)
+        meetings = [u for u in a.task.users if u.node.meet and self._predispatchable(u)]
+        for u in meetings:  # its meeting's robot drives there now (dispatched by the caller's loop or here)
+            self._make_pending(u)
+        if meetings:
+            self._dispatch()
         # Timeout: budget stretched by timeout_factor, plus the travel still ahead.
         f = self.config.faults
         limit = a.task.node.budget_s * f.timeout_factor + self._travel_s(r, a.task) * f.timeout_factor
@@ -433,7 +458,7 @@ class ServiceScheduler:
         else:
             t = a.task
             cmd = Command(r.cmd_seq, a.id, t.node.task or "", self.config.point(t.station),
-                          self.config.point(t.dest), t.node.budget_s, a.go)
+                          self.config.point(t.dest), t.node.budget_s, a.go, self._partner(a))
         r.desired = cmd
         r.last_sent = self.now
         self.bus.send(r.spec.id, cmd)
@@ -532,6 +557,11 @@ class ServiceScheduler:
         else:
             r.queue.append(a)
             self._log(EventKind.QUEUED, r.spec.id, t, f"behind {r.current.task.id}")
+        if node.meet:
+            self._tell_met(t)
+        for u in t.users:  # a meeting waiting for this task's robot learns who comes
+            if u.node.meet and u.attempt is not None and u.attempt.live and self._robots[u.attempt.robot].current is u.attempt:
+                self._send(self._robots[u.attempt.robot])
 
     # ------------------------------------------------------------------ bus messages
     def _ingest(self, msgs: Iterable[Inbound]) -> None:

@@ -27,7 +27,8 @@ Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, reada
   the scorer's ground truth.
 - ``xy``: a point on the floor [m]; in a Command the station, in a State the robot.
 - ``d``: destination after the task (carry tasks) [m]; ``n``: task-library name;
-  ``b``: time budget [s]; ``go``: dependencies done, start work on arrival.
+  ``b``: time budget [s]; ``go``: dependencies done, start work on arrival; ``w`` (only in a
+  meeting's Commands, ``NodeSpec.meet``): the robot met there, the one handed to or taken from.
 
 A State is sent once per tick by every robot after its other messages: it is the
 heartbeat and the barrier's end-of-tick marker. A Command is the robot's *whole*
@@ -158,12 +159,16 @@ class Command:
     dest: tuple[float, float] = (0.0, 0.0)  # destination point [m]
     budget_s: float = 0.0  # time budget [s]
     go: bool = False  # start work on arrival
+    partner: str = ""  # a meeting's other robot (the one this task hands to or takes from); "" = none
 
     def encode(self) -> bytes:
         if self.attempt is None:
             return _dumps({"s": self.seq, "a": None})
-        return _dumps({"s": self.seq, "a": self.attempt, "n": self.task, "xy": list(self.xy),
-                       "d": list(self.dest), "b": self.budget_s, "go": self.go})
+        o = {"s": self.seq, "a": self.attempt, "n": self.task, "xy": list(self.xy),
+             "d": list(self.dest), "b": self.budget_s, "go": self.go}
+        if self.partner:
+            o["w"] = self.partner
+        return _dumps(o)
 
     @staticmethod
     def decode(data: bytes) -> Command:
@@ -172,7 +177,7 @@ class Command:
             if o["a"] is None:
                 return Command(int(o["s"]), None)
             return Command(int(o["s"]), str(o["a"]), str(o["n"]), _xy(o["xy"]), _xy(o["d"]),
-                           float(o["b"]), bool(o["go"]))
+                           float(o["b"]), bool(o["go"]), str(o.get("w", "")))
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise ProtocolError(f"command: bad field ({e!r})") from None
 

@@ -143,6 +143,10 @@ class Layout:
         (world_consts.KITCHEN_0, 0.0, 0.05, -math.pi / 2),
         (world_consts.TEA_BAR, 0.0, 0.05, -math.pi / 2),
     )
+    # (x, y, yaw) where an idle G1 waits in a one-world trial, one per G1 in fleet order (a G1 without one
+    # waits where the restaurant opened it): off the ways between stations. Here the north wall's corridor,
+    # which no station's work needs (the opening's G1 poses are the tea bar's and the pass's working points).
+    parks: tuple[tuple[float, float, float], ...] = ((-4.6, 3.1, 0.0), (-1.75, 3.1, 0.0))
     # Interior walls (x, y, half_x, half_y) [m], floor to wall height: the kitchen partition north of the pass.
     partitions: tuple[tuple[float, float, float, float], ...] = ((3.0, 3.1, 0.06, 0.9),)
     # (xmin, ymin, xmax, ymax) [m] of the dining room's open floor: where a courier may be anywhere
@@ -190,6 +194,7 @@ class Layout:
         poses = [(f"table_{i} service pose", t.service_pose()) for i, t in enumerate(self.tables)]
         poses += [(f"{c.name} approach point", c.approach_point()) for c in self.counters]
         poses += [(f"dock {i}", d) for i, d in enumerate(self.docks)]
+        poses += [(f"park {i}", p) for i, p in enumerate(self.parks)]
         for what, (x, y, _) in poses:
             m = POSE_CLEARANCE
             if abs(x) > self.half_length - m or abs(y) > self.half_width - m:
@@ -247,6 +252,7 @@ def north_kitchen_layout() -> Layout:
         docks=((1.8, -3.3, math.pi / 2), (2.9, -3.3, math.pi / 2), (4.0, -3.3, math.pi / 2), (5.1, -3.3, math.pi / 2)),
         # The kitchen's east wall: between the kitchen counters and the tea bar.
         partitions=((0.2, 3.0, 0.06, 1.0),),
+        parks=((4.6, 2.6, 0.0), (3.2, 2.9, 0.0)),  # the open north-east, east of the tea bar
         dining_area=(-5.2, -2.6, 4.6, 0.6),
     )
 

@@ -645,9 +645,26 @@ class DispenseDrink(_TipExpert):
         why = self.missing(cup, bottle)
         if why:
             return why
-        self._plan(cup, bottle, float(self.rng.choice((-1.0, 1.0))))
+        self._plan(cup, bottle, self.roomier_side(cup, {cup, bottle}))
         self._skills.append(StowSkill(self.dt))
         return None
+
+    def roomier_side(self, cup: str, keep: set[str]) -> float:
+        """World: the side to pour on (+-1, as ``pour_clear``) whose wrist swing has most room: the other
+        props' farthest-off nearest distance from where the wrist hangs."""
+        view, d = self.env.view, self.env.data
+        mouth_at = rim_centre(d, view.props[cup].body)
+        r = self.radial(mouth_at)
+        r = r / np.linalg.norm(r)
+        c = np.array([-r[1], r[0]])
+        others = [prop_pose(d, view, k)[0][:2] for k, h in view.props.items()
+                  if "/" not in k and k not in keep and h.surface == self.station]
+
+        def room(side: float) -> float:
+            at = np.asarray(mouth_at[:2]) + side * 0.12 * c
+            return min((float(np.linalg.norm(o - at)) for o in others), default=math.inf)
+
+        return max((-1.0, 1.0), key=room)
 
     def _plan(self, cup: str, bottle: str, side: float) -> None:
         view, d = self.env.view, self.env.data

@@ -46,6 +46,10 @@ class Expert(abc.ABC):
         self.robot = env.robots[robot_id]
         self.failure: str | None = None  # set when the expert cannot go on
         self.instruction: str | None = None  # the episode's instruction, set by the episode before ``setup``
+        # A shared world's drives under way (robot id -> restaurant.traffic.Drive), set by the episode before
+        # ``bind``: the expert's drive legs then keep the floor's rules among the other robots. None: staged.
+        self.traffic: dict | None = None
+        self.leaving: str | None = None  # ... and the robot it starts beside (its hand-off's partner), if any
 
     @abc.abstractmethod
     def setup(self) -> None:

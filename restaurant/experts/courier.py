@@ -131,7 +131,13 @@ class CourierExpert(SkillQueueExpert):
             d.qvel[hl.dof:hl.dof + 6] = 0.0
         mujoco.mj_forward(self.env.model, d)
 
-    def go_to(self, pose) -> GoToSkill:
+    def go_to(self, pose):
+        """A drive to ``pose``: alone in a staged episode (round the other robots as they stand), among the
+        others in a shared world (``traffic``: a :class:`restaurant.traffic.TrafficGoTo`)."""
+        if self.traffic is not None:
+            from restaurant.traffic import TrafficGoTo
+
+            return TrafficGoTo(self.env, self.robot_id, pose, self.traffic, leaving=self.leaving)
         return GoToSkill(np.asarray(pose, float), self._grid(), self.dt)
 
     def off_tray(self, name: str) -> str | None:

@@ -195,6 +195,7 @@ class StagedG1Expert(Expert):
         self._last: np.ndarray | None = None
         self._t = 0.0
         self._settle = 0
+        self._drive = None  # a shared world's Drive for the running drive stage
 
     @property
     def done(self) -> bool:
@@ -209,7 +210,7 @@ class StagedG1Expert(Expert):
         part = 0.0
         if self._script is not None:
             part = self._script.progress
-        elif self._path is not None:
+        elif self._path is not None or self._drive is not None:
             part = self._driven
         return (self._i + part) / len(self.stages)
 
@@ -235,6 +236,11 @@ class StagedG1Expert(Expert):
                 self._i += 1
                 continue
             # DriveStage: command the next path waypoint; the base adapter limits the speed.
+            if self.traffic is not None and (self._drive is not None or self._long_leg(stage)):
+                a = self._traffic_drive(stage)  # a shared world: the leg is a Drive among the other robots
+                if a is None:
+                    continue
+                return a
             if self._path is None:
                 start = robot.base_pose(data)
                 pts = plan_path(g1_grid(env), start[:2], np.asarray(stage.goal[:2]))
@@ -264,3 +270,37 @@ class StagedG1Expert(Expert):
                 continue
             return a
         return self._last
+
+    def _long_leg(self, stage: DriveStage) -> bool:
+        """A leg across the floor (not a short move at the work spot: ``traffic.SHORT_MOVE_M``), not yet begun."""
+        from restaurant.traffic import SHORT_MOVE_M
+
+        if self._path is not None:
+            return False  # begun as the expert's own
+        return float(np.linalg.norm(self.robot.base_pose(self.env.data)[:2] - np.asarray(stage.goal[:2]))) > SHORT_MOVE_M
+
+    def _traffic_drive(self, stage: DriveStage) -> np.ndarray | None:
+        """One step of a drive stage as a :class:`restaurant.traffic.Drive` (wait, yield, keep the gap); the
+        arms keep their last targets, the waist goes to the stage's lift. None once the stage is done."""
+        from restaurant.traffic import Drive
+
+        robot, data = self.robot, self.env.data
+        if self._drive is None:
+            self._drive = Drive(self.env, self.robot_id, stage.goal, tolerance=stage.tolerance, traffic=self.traffic)
+        d = self._drive
+        base = d.act()
+        if d.failure:
+            self.failure = f"drive: {d.failure}"
+            return self._last
+        self._driven = d.fraction
+        a = self._last.copy()
+        a[g1_model.ACTION_BASE] = base[g1_model.ACTION_BASE]
+        if stage.lift is not None:
+            a[g1_model.ACTION_LIFT] = stage.lift
+        self._last = a
+        lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < stage.lift_tolerance
+        if d.done and lifted:
+            self._drive = None
+            self._i += 1
+            return None
+        return a

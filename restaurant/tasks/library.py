@@ -172,7 +172,7 @@ def _bar_bottle(view, p) -> str:
 
 
 def _table_plate(view, p) -> str:
-    return started_on(view, world_consts.PLATE, world_consts.table_body(p["table"]))[0]
+    return bound(p, "dish") or started_on(view, world_consts.PLATE, world_consts.table_body(p["table"]))[0]
 
 
 def _one(f):

@@ -105,14 +105,14 @@ SVC_NODE = "service.menu.0.nodes.2"
 BAD: list[tuple[str, object, str]] = [
     ("unknown key", _set("colour", "red"),
      "colour: unknown key (valid keys: bus, control_dt, dispatcher, layout, n_guests, name, policies, "
-     "policy_latency_s, record, robots, seed, service, tick_s, trial_time_budget_s, trials)"),
+     "policy_latency_s, record, robots, seed, service, tick_s, trial_time_budget_s, trials, world)"),
     ("unknown layout", _set("layout", "north_kitchn"),
      "layout: unknown layout 'north_kitchn' (shipped: default, north_kitchen); did you mean 'north_kitchen'?"),
     ("layout not a name or mapping", _set("layout", 3),
      "layout: expected a shipped layout's name (default, north_kitchen) or a mapping of floor-plan parts, got 3"),
     ("unknown layout key", _set("layout", {"tabels": []}),
      "layout.tabels: unknown key (valid keys: arm_mounts, base, counters, dining_area, docks, entrance_half_width, "
-     "half_length, half_width, partitions, tables, wall_height)"),
+     "half_length, half_width, parks, partitions, tables, wall_height)"),
     ("unknown layout base", _set("layout", {"base": "attic"}),
      "layout.base: unknown layout 'attic' (shipped: default, north_kitchen)"),
     ("short dock", _set("layout", {"docks": [[0.0, 0.0]]}),
@@ -248,7 +248,7 @@ BAD: list[tuple[str, object, str]] = [
     ("capabilities not a mapping", _set("service.capabilities", ["g1"]),
      "service.capabilities: expected a mapping, got list"),
     ("unknown node key", _set(f"{SVC_NODE}.colour", "red"),
-     "service.menu[0].nodes[2]: unknown key(s) ['colour']; valid keys are ['budget_s', 'depends_on', 'dest', 'id', "
+     "service.menu[0].nodes[2]: unknown key(s) ['colour']; valid keys are ['budget_s', 'depends_on', 'dest', 'id', 'meet', "
      "'predispatch', 'robot_types', 'station', 'task', 'wait_s']"),
     ("a table twice", _set("service.tables", ["table_0", "table_0"]), "service.tables: a table listed twice: ['table_0']"),
     # upper bounds of every count and size

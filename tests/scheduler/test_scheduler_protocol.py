@@ -28,6 +28,10 @@ def test_payloads_round_trip_and_stay_small():
     c = Command(3, "p0.cook#1", "cook_dumplings", (9.5, 1.0), (9.5, 1.0), 40.0, True)
     assert Command.decode(c.encode()) == c
     assert Command.decode(Command(4, None).encode()) == Command(4, None)
+    # A meeting's Command names the robot met there ("w"); others carry no such field.
+    met = Command(5, "p0.deliver#1", "deliver_dishes", (4.7, 1.4), (0.75, 1.7), 40.0, False, "g1_0")
+    assert Command.decode(met.encode()) == met and b'"w":"g1_0"' in met.encode()
+    assert b'"w"' not in c.encode() and Command.decode(c.encode()).partner == ""
     assert Clock.decode(Clock(12, 0.6).encode()) == Clock(12, 0.6)
     for m in (Progress("g1_0", 12, 40, "p0.cook#1", 0.42), Claim("g1_0", 12, 42, "p0.cook#1", 1.0),
               State("g1_0", 12, 41, "work", "p0.cook#1", (9.5, 1.0)), State("g1_0", 1, 2, "idle", None, (0.0, 0.0))):

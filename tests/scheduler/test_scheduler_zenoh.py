@@ -214,3 +214,50 @@ def test_zenoh_and_in_memory_bus_give_the_same_event_log(zenoh_trial):
     run_lockstep(s, bus, build_standins(tr.cfg, links, 9, durations=DURATIONS), dt=DT, max_ticks=3000)
     assert tr.scheduler.finished and s.finished
     assert tr.scheduler.events == s.events
+
+
+def test_a_meeting_is_dispatched_when_its_dependency_starts_and_each_side_is_told_the_other(zenoh_trial):
+    """A hand-off in one world: the courier must stand beside the G1 before the G1 can start, so the
+    delivery (``meet: true``) goes out when the hand-off starts, not at tau_pre, and the two robots'
+    Commands name each other; once the hand-off is done the courier's go names no one."""
+    svc = small_service(arrivals={"parties": 1, "mean_interarrival_s": 5.0})
+    svc["menu"][0]["nodes"][2]["meet"] = True
+    tr = zenoh_trial(svc, seed=1)
+    seen: dict[str, list[Command]] = {"g1_0": [], "courier_0": [], "courier_1": []}
+    for rid, log in seen.items():
+        orig = tr.clients[rid].poll
+
+        def poll(k, _orig=orig, _log=log):
+            cmds = _orig(k)
+            _log.extend(cmds)
+            return cmds
+
+        tr.clients[rid].poll = poll
+    tr.run()
+    ev = tr.scheduler.events
+    start_hand = next(e for e in kinds(ev, "started") if e.task == "p0.hand")
+    pre = next(e for e in kinds(ev, "pre_dispatched") if e.task == "p0.deliver")
+    assert pre.time == start_hand.time  # not at the hand-off's tau_pre
+    courier = pre.robot
+    hand_cmds = [c for c in seen["g1_0"] if (c.attempt or "").startswith("p0.hand")]
+    assert hand_cmds[0].partner in ("", courier) and hand_cmds[-1].partner == courier
+    waits = [c for c in seen[courier] if (c.attempt or "").startswith("p0.deliver") and not c.go]
+    goes = [c for c in seen[courier] if (c.attempt or "").startswith("p0.deliver") and c.go]
+    assert waits and all(c.partner == "g1_0" for c in waits)
+    assert goes and goes[-1].partner == ""
+    assert all(o.outcome is Outcome.DONE for o in tr.scheduler.outcomes())
+
+
+def test_a_meeting_needs_robot_dependencies_at_its_own_station():
+    from scheduler import ServiceConfig
+    from scheduler.errors import SchedulerConfigError
+
+    svc = small_service()
+    svc["menu"][0]["nodes"][2]["meet"] = True
+    svc["menu"][0]["nodes"][2]["station"] = "kitchen_0"
+    with pytest.raises(SchedulerConfigError, match="both need the same station, got 'kitchen_0' and 'pass_counter'"):
+        ServiceConfig.from_dict(svc)
+    svc = small_service()
+    svc["menu"][0]["nodes"][0]["meet"] = True
+    with pytest.raises(SchedulerConfigError, match="only a robot task with dependencies can meet"):
+        ServiceConfig.from_dict(svc)

@@ -1,0 +1,727 @@
+"""One restaurant per trial (issue 11): the whole fleet in one physical world from opening to close.
+
+A world trial (scenario ``world: true``) runs the same scheduler over the same Zenoh protocol as a
+staged trial (:mod:`restaurant.trial`), but its robots share ONE :class:`~restaurant.env.RestaurantEnv`:
+the restaurant is opened once (:func:`restaurant.world.open_restaurant`), the mobile robots drive
+between stations with their own controllers along planned paths (:class:`restaurant.traffic.Drive`:
+wait, yield, keep the gap), and every task starts from the world as the previous ones left it
+(``EpisodeStepper(world=True)``): its expert binds to the bodies where they stand and a precondition
+that does not hold fails the attempt with its reason, which the robot reports to the scheduler.
+
+One tick ``k``: every robot reads its Commands and decides (start a drive, start its task, keep
+waiting); then ``tick_s / control_dt`` control steps in which each robot gives its action (a drive's,
+its episode's, or its hold), the world steps ONCE with all of them, and each robot books the step;
+then every robot publishes (progress, claim or failure, state). :class:`Separation` measures the
+smallest gap between any two robots' footprints over the trial (``TrialResult.min_gap_m``).
+
+What a robot knows: its Commands (task, station, destination, go, the robot it meets), what it sees of
+the world (where the bodies and the other robots stand: its preconditions), and the kitchen's
+tickets: which body belongs to which party's order (:class:`Tickets`: the steamer the arm put on the hot
+spot for party 0 is the one the G1 hands over and the courier carries). Never the scorer's ground
+truth: the scorer alone judges each attempt from its episode's predicates, as in a staged trial.
+
+Tasks a world trial can run (:data:`WORLD_TASKS`) are those whose experts bind to the world; a world
+scenario naming another fails to load. The G1s run their scripted experts (TAO-DA's episodes do not
+bind to the world yet); guests wait outside (they do not sit and eat yet).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.errors import PlanningError
+from restaurant.errors import RestaurantError
+from restaurant.report import TrialResult
+from restaurant.scenario import EXPERT, RobotEntry, Scenario
+from restaurant.trial import (DOCK_RE, SCENE_PERIOD_S, TABLE_RE, AttemptRecord, ExpertDriver, Timers, TrialError,
+                              _log_new_events, episode_seed, known_failure, score_trial)
+from scheduler.bus import BusConfig, FaultInjector, RobotClient, ZenohSchedulerBus
+from scheduler.core import ServiceScheduler
+from scheduler.protocol import Command
+
+HAND_SIDE = "right"  # a G1 hands over with this hand
+TRAY_LEVEL = 1  # the courier's tray level a hand-off loads
+MEET_PATIENCE_S = 60.0  # a robot told to go waits this long for a passing precondition before it reports failure [s]
+PASSING = ("is not waiting at the hand-off spot", "stands on the hot spot", "is taken by")
+"""Preconditions another robot's work makes and unmakes (its courier has not arrived yet, the hot spot still
+holds the last order's steamer, a dock is taken): a robot waits for them, up to ``MEET_PATIENCE_S``. The
+others (the load is not on this courier's tray) fail the attempt at once, with their reason."""
+STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from a station's work pose [m]
+PARK_M = 0.3  # an idle mobile robot farther than this from its park (World.parks) drives there [m]
+
+WORLD_TASKS: Mapping[str, str] = {
+    "cook_dumplings": "kitchen 0's arm puts a free kitchen steamer (the party's, from then on) on the hot spot",
+    "plate_fruit": "kitchen 0's arm puts the fruits on the plate",
+    "brew_tea": "the tea bar's arm tips leaves into the teapot",
+    "dispense_drink": "the tea bar's arm pours a drink into a bar cup",
+    "hand_to_courier": "a G1 at the steamer's station sets the party's steamer on the tray of the courier it meets",
+    "deliver_dishes": "the courier that met the G1 carries the party's steamer to the party's table (meet: true)",
+    "return_dishes": "the courier carries the party's steamer from the table to the dish return",
+    "dock_to_charge": "a courier drives to the destination dock and backs in",
+    "steamer_delivery_left": "a G1 takes a free pass steamer (the party's) to the party's table, left hand",
+    "steamer_delivery_right": "a G1 takes a free pass steamer (the party's) to the party's table, right hand",
+}
+"""The tasks a world trial runs, and what each does there (their experts bind to the world)."""
+
+_PARTY_RE = re.compile(r"^p(\d+)\.")
+import os as _os
+_TRACE = bool(_os.environ.get("WT_TRACE"))
+
+
+def check_world_scenario(scenario_menu_tasks, robots: tuple[RobotEntry, ...]) -> str | None:
+    """Why a scenario cannot run as a world trial, or None (called when a ``world: true`` file loads)."""
+    missing = sorted(set(scenario_menu_tasks) - set(WORLD_TASKS))
+    if missing:
+        return (f"world: the one-world trial cannot run {', '.join(missing)} yet (their experts do not bind to a "
+                f"shared world); it runs: {', '.join(sorted(WORLD_TASKS))}")
+    learned = [r.id for r in robots if r.type == "g1" and r.policy != EXPERT]
+    if learned:
+        return (f"world: {learned[0]} runs policy {next(r.policy for r in robots if r.id == learned[0])!r}; the "
+                f"one-world trial runs the G1s on their experts for now (policies.g1: expert)")
+    return None
+
+
+class Tickets:
+    """Which body belongs to which party's order: the kitchen's tickets, shared by the fleet.
+
+    The first task of an order that takes a body of a role (the cook takes a kitchen steamer, a
+    steamer delivery a pass steamer) claims a free one; the order's later tasks are bound to it.
+    """
+
+    def __init__(self) -> None:
+        self._by_party: dict[int, dict[str, str]] = {}
+
+    def body(self, party: int, role: str) -> str | None:
+        return self._by_party.get(party, {}).get(role)
+
+    def claim(self, party: int, role: str, candidates: list[str]) -> str | None:
+        """The party's body for ``role``, claiming the first free candidate if it has none; None if none is free."""
+        have = self.body(party, role)
+        if have is not None:
+            return have
+        taken = {b for roles in self._by_party.values() for b in roles.values()}
+        free = next((c for c in candidates if c not in taken), None)
+        if free is not None:
+            self._by_party.setdefault(party, {})[role] = free
+        return free
+
+
+@dataclass
+class World:
+    """What the robots of one world trial share: the env, the stations' names, the tickets, the drives."""
+
+    env: Any  # RestaurantEnv
+    stations: Mapping[tuple[float, float], str]
+    tickets: Tickets
+    traffic: dict  # robot id -> its Drive under way (robots see where the others are heading)
+    parks: Mapping[str, np.ndarray]  # mobile robot -> where it waits when idle (restaurant.world.park_spots)
+
+    def station(self, xy) -> str:
+        return self.stations.get((float(xy[0]), float(xy[1])), "")
+
+
+class WorldRobot:
+    """A robot of a world trial: the protocol of ``SimRobot``, its travel and work in the shared world."""
+
+    def __init__(self, entry: RobotEntry, link: RobotClient, world: World, *, scenario: Scenario, trial_seed: int,
+                 timers: Timers, recorder=None) -> None:
+        self.id, self.type = entry.id, entry.type
+        self.link, self.world, self.scenario, self.trial_seed = link, world, scenario, trial_seed
+        self.timers, self.recorder = timers, recorder
+        self.driver = ExpertDriver()
+        self.mobile = self.type in ("g1", "courier")
+        self.job: Command | None = None
+        self.mode = "idle"
+        self._applied = 0
+        self.drive = None  # the Drive under way (to the station, or back to park)
+        self._drive_for = ""  # "job" or "park"
+        self._staged = False  # a G1's drive ended at the staging pose short of the work pose
+        self._meet_staged = False  # a courier waits short of its meeting's spot until the G1 is in place
+        self.episode = None
+        self._t_work = 0.0
+        self._waiting_since: float | None = None
+        self._why_waiting = ""
+        self._progress = self._claim_p = 0.0
+        self._failure = ""
+        self.records: list[AttemptRecord] = []
+        self.fatal: str | None = None
+        self.fatal_task = ""
+        self._met: str | None = None  # the robot of its last meeting: it drives off from beside it
+
+    @property
+    def xy(self) -> tuple[float, float]:
+        from restaurant.traffic import robot_pose
+
+        if not self.mobile:
+            return tuple(float(v) for v in self.world.env.robots[self.id].base_pose(self.world.env.data)[0][:2])
+        x, y, _ = robot_pose(self.world.env, self.id)
+        return float(x), float(y)
+
+    # protocol --------------------------------------------------------------------------------
+    def poll(self, k: int, t: float) -> None:
+        with self.timers.part("scheduler+bus"):
+            cmds = self.link.poll(k)
+        for c in cmds:
+            self._apply(c, t)
+
+    def _apply(self, cmd: Command, t: float) -> None:
+        if cmd.seq <= self._applied:
+            return
+        self._applied = cmd.seq
+        if cmd.attempt is None:
+            self._abandon(t)
+            self.job, self.mode = None, "idle"
+            return
+        if self.job is not None and self.job.attempt == cmd.attempt:
+            self.job = cmd  # the same job: go, or its meeting's partner, may have changed
+            if cmd.partner:
+                self._met = cmd.partner
+            return
+        self._abandon(t)
+        self.job, self.mode = cmd, "travel"
+        self._staged = False
+        self._meet_staged = False
+        self._waiting_since = None
+        if cmd.partner:
+            self._met = cmd.partner
+
+    def _abandon(self, t: float) -> None:
+        """The job was taken back: a drive stops where it is, an episode is judged as it stands."""
+        self._end_drive()
+        if self.episode is not None and self.mode == "work":
+            self._record(self.episode, t, revoked=True)
+            self.world.traffic.pop(self.id, None)
+        self.episode = None
+
+    def _end_drive(self) -> None:
+        if self.drive is not None:
+            self.world.traffic.pop(self.id, None)
+        self.drive = None
+        self._drive_for = ""
+
+    # deciding, once per tick --------------------------------------------------------------------
+    def begin_tick(self, t: float) -> None:
+        job = self.job
+        try:
+            if job is None:
+                self._maybe_park()
+            elif self.mode == "travel" and self.drive is None:
+                self._start_travel(job)
+            elif self.mode == "wait" and self._meet_staged:
+                if self._partner_in_place(job):  # the G1 stands at its hand-off pose: the courier's straight leg
+                    self._meet_staged = False
+                    self.mode = "travel"
+                    self._start_travel(job, final=True)
+            elif self.mode == "wait" and job.go:
+                if self._staged:  # the last stretch to the work pose, now that it may go
+                    self._staged = False
+                    self.mode = "travel"
+                    self._start_travel(job, final=True)
+                else:
+                    self._try_start(job, t)
+        except (RestaurantError, PlanningError) as err:  # the job cannot be carried out from the world as it stands
+            self._end_drive()
+            self._fail_now(job, t, " ".join(str(err).split()))
+        except Exception as err:  # noqa: BLE001 - a fault in robot code ends the trial with its reason
+            self.fatal = f"error: {type(err).__name__}: {' '.join(str(err).split())} ({self.id}, {job.task if job else 'idle'})"
+            self.fatal_task = job.task if job else ""
+
+    def _partner_in_place(self, job: Command) -> bool:
+        """Whether the G1 this courier meets stands at its hand-off pose (the courier sees it there)."""
+        from restaurant.experts.g1_common import at_work_pose
+        from restaurant.world import handoff_poses
+
+        if not job.partner:
+            return False
+        env = self.world.env
+        pose = handoff_poses(env, self.world.station(job.xy), self._steamer(job), HAND_SIDE)[0]
+        return at_work_pose(env.robots[job.partner], env.data, pose)
+
+    def _party(self, job: Command) -> int:
+        m = _PARTY_RE.match(job.attempt or "")
+        if m is None:
+            raise TrialError(f"attempt {job.attempt!r} names no party")
+        return int(m.group(1))
+
+    def _steamer(self, job: Command, source: str | None = None) -> str:
+        """The party's steamer; claimed from ``source`` (a counter) if the order has none yet."""
+        from restaurant.tasks.base import on_surface
+        from worlds import constants as world_consts
+
+        party = self._party(job)
+        have = self.world.tickets.body(party, "steamer")
+        if have is not None or source is None:
+            if have is None:
+                raise _NotReady(f"party {party} has no steamer yet")
+            return have
+        env = self.world.env
+        on = [n for n, h in env.view.props.items() if "/" not in n and h.kind == world_consts.STEAMER
+              and on_surface(env.data, env.view, n, source)]
+        got = self.world.tickets.claim(party, "steamer", sorted(on))
+        if got is None:
+            raise _NotReady(f"no free steamer on the {source}")
+        return got
+
+    def _goal(self, job: Command, final: bool) -> tuple[np.ndarray | None, str | None]:
+        """Where this robot drives for ``job`` (None: its task drives itself, or it works where it stands)
+        and the robot it drives up to (its meeting's partner)."""
+        from restaurant.experts.g1_common import prop_work_pose
+        from restaurant.traffic import APPROACH_M
+        from restaurant.world import handoff_poses
+        from worlds import constants as world_consts
+
+        env, task, station = self.world.env, job.task, self.world.station(job.xy)
+        if task == "hand_to_courier":
+            pose = handoff_poses(env, station, self._steamer(job), HAND_SIDE)[0]
+        elif task == "deliver_dishes" and job.partner:  # meet the G1 beside its hand-off pose
+            spot = handoff_poses(env, station, self._steamer(job), HAND_SIDE)[1]
+            if final:
+                return spot, job.partner
+            # First to APPROACH_M short of the spot, out of the G1's way in; the straight leg once it stands there.
+            self._meet_staged = True
+            return np.r_[spot[:2] - APPROACH_M * np.array([math.cos(spot[2]), math.sin(spot[2])]), spot[2]], None
+        elif task.startswith("steamer_delivery_"):
+            side = task.rsplit("_", 1)[1]
+            pose = prop_work_pose(env, world_consts.PASS_COUNTER,
+                                  self._steamer(job, world_consts.PASS_COUNTER), side)
+        else:
+            return None, None
+        if not (job.go or final):  # come, but keep off the station until told to go
+            fwd = np.array([math.cos(pose[2]), math.sin(pose[2])])
+            pose = np.r_[pose[:2] - STAGING_M * fwd, pose[2]]
+            self._staged = True
+        return pose, job.partner or None
+
+    def _start_travel(self, job: Command, final: bool = False) -> None:
+        try:
+            goal, partner = self._goal(job, final)
+        except _NotReady:
+            return  # e.g. the order's steamer is not cooked yet: ask again next tick
+        if goal is None:
+            self.mode = "wait"
+            return
+        self._end_drive()
+        with self.timers.part("physics"):
+            try:
+                self.drive = self._drive_to(job, goal, partner)
+            except PlanningError:
+                if not self._staged:
+                    raise
+                self._staged = False  # no way to the staging pose (furniture behind it): straight to the work pose
+                goal, partner = self._goal(job, final=True)
+                self.drive = self._drive_to(job, goal, partner)
+        self._drive_for = "job"
+
+    def _drive_to(self, job: Command, goal, partner: str | None):
+        """A courier's last leg up to the G1 it meets is the straight approach (the G1 left out of its rules);
+        every other drive keeps the floor's rules toward every robot (the courier waits APPROACH_M back until
+        the G1 stands at its counter)."""
+        from restaurant.traffic import Drive
+
+        if self.type == "courier" and partner:
+            return Drive(self.world.env, self.id, goal, traffic=self.world.traffic, partner=partner)
+        return Drive(self.world.env, self.id, goal, traffic=self.world.traffic)
+
+    def _maybe_park(self) -> None:
+        """Idle and away from its opening pose: it drives back there, once the robot of its last meeting has
+        left its side (a courier sets off first: it carries the load)."""
+        from restaurant.traffic import RADIUS, SAFETY_M, Drive, robot_pose
+
+        if not self.mobile or self.drive is not None:
+            return
+        park = self.world.parks[self.id]
+        x, y = self.xy
+        if math.hypot(x - park[0], y - park[1]) <= PARK_M:
+            return
+        env = self.world.env
+        if self._met is not None:
+            other = robot_pose(env, self._met)[:2]
+            reach = RADIUS[self.type] + RADIUS[dict(env.config.robots)[self._met]] + SAFETY_M
+            if math.hypot(other[0] - x, other[1] - y) < reach:
+                return  # still beside it
+            self._met = None
+        with self.timers.part("physics"):
+            self.drive = Drive(env, self.id, park, traffic=self.world.traffic)
+        self._drive_for = "park"
+
+    def _try_start(self, job: Command, t: float) -> None:
+        from restaurant.episode import EpisodeStepper
+        from restaurant.experts.registry import load
+
+        env = self.world.env
+        seed = episode_seed(self.trial_seed, job.attempt or "")
+        meeting = job.task == "hand_to_courier"
+        if meeting and not job.partner:
+            self._wait_for(t, "the courier it meets is not named yet")
+            return
+        try:
+            params, bodies = self._episode_params(job)
+        except _NotReady as why:
+            self._wait_for(t, str(why))
+            return
+        with self.timers.part("physics"):
+            ep = EpisodeStepper(env, job.task, seed, load(job.task), params=params, robot_id=self.id,
+                                stop_on_failure=False, world=True, bodies=bodies or None, traffic=self.world.traffic,
+                                leaving=self._met)
+        if ep.precondition and any(w in ep.precondition for w in PASSING):
+            self._wait_for(t, ep.precondition)  # another robot's doing: the courier is on its way, the hot spot busy
+            return
+        self._waiting_since = None
+        self.episode = ep
+        self.mode, self._t_work = "work", t
+        self._progress = self._claim_p = 0.0
+        self._failure = ""
+        if self.recorder is not None:
+            task_id, _, n = (job.attempt or "").partition("#")
+            self.recorder.log_task_state(t, task_id, f"attempt {n} working (episode seed {seed})", self.id)
+        if ep.finished:  # a precondition that does not hold: the attempt fails with it
+            self._finish_episode(ep, t)
+
+    def _wait_for(self, t: float, why: str) -> None:
+        if self._waiting_since is None:
+            self._waiting_since = t
+        self._why_waiting = why
+        if t - self._waiting_since >= MEET_PATIENCE_S:
+            self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
+
+    def _episode_params(self, job: Command) -> tuple[dict[str, Any], dict[str, str]]:
+        """The task's parameters and bound bodies, from the Command and the tickets."""
+        from worlds import constants as world_consts
+
+        task, env = job.task, self.world.env
+        station, dest = self.world.station(job.xy), self.world.station(job.dest)
+        table = next((int(m.group(1)) for m in (TABLE_RE.match(station), TABLE_RE.match(dest)) if m), None)
+        if self.type == "arm":
+            from restaurant.world import BAR_CUP
+
+            bodies = {"steamer": self._steamer(job, world_consts.KITCHEN_0)} if task == "cook_dumplings" else {}
+            extra = {"item": BAR_CUP} if task == "dispense_drink" else {}  # the cup the opening set out
+            return {"arm": self.id, **extra}, bodies
+        if task == "hand_to_courier":
+            return {"side": HAND_SIDE, "courier": job.partner, "level": TRAY_LEVEL}, {"steamer": self._steamer(job)}
+        if task == "deliver_dishes":
+            return {"courier": self.id, "level": TRAY_LEVEL, "table": table}, {"steamer": self._steamer(job)}
+        if task == "return_dishes":
+            return {"courier": self.id, "level": TRAY_LEVEL, "table": table}, {"dish": self._steamer(job)}
+        if task == "dock_to_charge":
+            m = DOCK_RE.match(dest)
+            if m is None:
+                raise TrialError(f"{task}: its destination {dest!r} is not a dock")
+            return {"courier": self.id, "dock": int(m.group(1))}, {}
+        if task.startswith("steamer_delivery_"):
+            return {"table": table}, {"steamer": self._steamer(job)}
+        raise TrialError(f"{task} does not run in a world trial")
+
+    # control steps -------------------------------------------------------------------------------
+    def guarded(self, fn, *args):
+        """``fn(*args)``; an error in robot code makes the robot fatal (the trial ends with its reason)."""
+        try:
+            return fn(*args)
+        except Exception as err:  # noqa: BLE001 - a fault in robot code ends the trial with its reason
+            job = self.job
+            self.fatal = f"error: {type(err).__name__}: {' '.join(str(err).split())} ({self.id}, {job.task if job else 'idle'})"
+            self.fatal_task = job.task if job else ""
+            return None
+
+    def act(self) -> np.ndarray | None:
+        """This control step's action, or None (the robot holds)."""
+        if self.fatal:
+            return None
+        if self.drive is not None:
+            return self.drive.act()
+        if self.mode == "work" and self.episode is not None:
+            return self.episode.act()
+        return None
+
+    def observe(self, t: float) -> None:
+        """Books the control step just taken at sim time ``t``."""
+        if self.fatal:
+            return
+        d = self.drive
+        if d is not None:
+            if d.done or d.failure:
+                why, purpose = d.failure, self._drive_for
+                self._end_drive()
+                if purpose == "job" and self.job is not None:
+                    if why:
+                        self._fail_now(self.job, t, f"drive: {why}")
+                    else:
+                        self.mode = "wait"
+            return
+        ep = self.episode
+        if self.mode != "work" or ep is None:
+            return
+        ep.observe()
+        if self.recorder is not None:
+            pass
+        if ep.fatal:
+            self.fatal = f"{ep.reason} ({self.id}, {ep.task_name})"
+            self.fatal_task = ep.task_name
+            return
+        self._progress = self.driver.progress(ep)
+        if ep.finished:
+            self._finish_episode(ep, t)
+
+    def _finish_episode(self, ep, t: float) -> None:
+        self.world.traffic.pop(self.id, None)  # its drive leg, if one was under way, is over
+        self._record(ep, t)
+        self.episode = ep  # kept until the next job: the claim repeats until acknowledged
+        if ep.reason.startswith("precondition: "):
+            self._failure, self.mode = ep.reason, "failed"
+            return
+        known = known_failure(ep, self._progress)
+        if known is None:
+            self._claim_p = self.driver.claim(ep)
+            self.mode = "done"
+        else:
+            self._failure, self.mode = known, "failed"
+
+    def _fail_now(self, job: Command | None, t: float, reason: str) -> None:
+        """The attempt fails before its episode began (a drive that could not arrive, a precondition)."""
+        if job is None:
+            return
+        self.records.append(AttemptRecord(job.attempt or "", job.task, self.id,
+                                          episode_seed(self.trial_seed, job.attempt or ""), False, reason, t, t))
+        self._waiting_since = None
+        self.episode = None
+        self._failure, self.mode = reason, "failed"
+
+    def _record(self, ep, t_end: float, revoked: bool = False) -> None:
+        if ep.finished:
+            ok, reason = ep.success, ep.reason
+        else:
+            ok, reason = False, ep.failed_predicate or "revoked before done"
+        if revoked and not ep.finished:
+            reason = f"{reason} (revoked)"
+        bodies = tuple(sorted((ep.params.get("bodies") or {}).items()))
+        self.records.append(AttemptRecord(self.job.attempt or "" if self.job else "", ep.task_name, self.id, ep.seed,
+                                          ok, reason, self._t_work, t_end, bodies))
+
+    def publish(self, k: int) -> None:
+        job = self.job
+        with self.timers.part("scheduler+bus"):
+            if job is not None:
+                if self.mode == "done":
+                    self.link.publish_claim(k, job.attempt or "", self._claim_p)
+                elif self.mode == "failed":
+                    self.link.publish_failure(k, job.attempt or "", self._failure)
+                elif self.mode == "work":
+                    self.link.publish_progress(k, job.attempt or "", self._progress)
+            self.link.publish_state(k, self.mode, None if job is None else job.attempt, self.xy)
+
+    def close(self) -> None:
+        self.link.close()
+
+
+class _NotReady(Exception):
+    """What the robot needs is not there yet (the order's steamer is still cooking): it waits."""
+
+
+class Fleet:
+    """Every robot of a world trial as one steppable of the lockstep loop: one world step per control step."""
+
+    def __init__(self, world: World, robots: list[WorldRobot], steps_per_tick: int, timers: Timers,
+                 recorder=None) -> None:
+        from restaurant.traffic import RobotContacts, Separation, mobile_robots
+
+        self.world, self.robots, self.steps, self.timers, self.recorder = world, robots, steps_per_tick, timers, recorder
+        self.separation = Separation(world.env)
+        self.contacts = RobotContacts(world.env)
+        self._order = mobile_robots(world.env)
+        self.capture: list | None = None  # benchmarks: every control step's actuator targets and mocap poses
+        self.fatal: str | None = None
+
+    def step(self, k: int, t: float) -> None:
+        env = self.world.env
+        for r in self.robots:
+            r.poll(k, t)
+        with self.timers.part("robots"):
+            for r in self.robots:
+                r.begin_tick(t)
+        dt = env.config.control_dt
+        for i in range(self.steps):
+            ts = t + (i + 1) * dt
+            actions = {}
+            with self.timers.part("robots"):
+                for r in self.robots:
+                    a = r.guarded(r.act)
+                    actions[r.id] = a if a is not None else env.robots[r.id].hold_action(env.data)
+            with self.timers.part("physics"):
+                env.advance(actions)
+            if self.capture is not None:
+                self.capture.append((env.data.ctrl.copy(), env.data.mocap_pos.copy(), env.data.mocap_quat.copy()))
+            if env.failure:
+                self.fatal = f"{env.failure} (the shared world, tick {k})"
+                break
+            with self.timers.part("robots"):
+                for r in self.robots:
+                    r.guarded(r.observe, ts)
+            self.separation.update(ts, self._meeting())
+            self.contacts.update(ts)
+            if self.recorder is not None:
+                with self.timers.part("recording"):
+                    self.recorder.log_scene(ts, env.model, env.data, prefix="world/restaurant", tea=env.tea)
+        for r in self.robots:
+            r.publish(k)
+        if _TRACE and k % 2 == 0:
+            from restaurant.traffic import robot_pose
+            print(f"{t:6.1f} " + " | ".join(
+                f"{r.id} {r.mode[:4]} {(r.job.attempt or '') if r.job else '-':12s} "
+                f"{'D' + r._drive_for[0] if r.drive else '  '} "
+                f"{' '.join(f'{v:5.2f}' for v in robot_pose(env, r.id))}" for r in self.robots if r.mobile))
+
+    def _meeting(self) -> frozenset[tuple[str, str]]:
+        """The pairs meeting now (a G1 and the courier named in its Command): not held to the safety gap."""
+        out = set()
+        for r in self.robots:
+            p = r.job.partner if r.job is not None else ""
+            if p and p in self._order and r.id in self._order:
+                out.add(tuple(sorted((r.id, p), key=self._order.index)))
+        return frozenset(out)
+
+
+def _world_env(scenario: Scenario, timers: Timers):
+    """This process's one-world restaurant for ``scenario`` (built once, opened again for every trial)."""
+    from dataclasses import replace
+
+    from restaurant.env import RestaurantEnv
+    from restaurant.trial import _ENVS
+
+    cfg = replace(scenario.env_config(), cameras=False)
+    key = ("world", cfg.robots, cfg.control_dt, cfg.n_guests, cfg.layout)
+    env = _ENVS.get(key)
+    if env is None:
+        env = _ENVS[key] = RestaurantEnv(cfg, render_mode=None)
+    env.profile = timers.part
+    return env
+
+
+def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers: Timers | None = None,
+                    records: list[AttemptRecord] | None = None, capture: dict | None = None) -> TrialResult:
+    """Runs trial ``index`` of a ``world: true`` scenario in one world and scores it (see the module docstring).
+
+    ``records``: if given, every attempt's ground truth (with the bodies it was bound to) is appended to it,
+    in the order the attempts ended (the report keeps one record per task). ``capture`` (benchmarks): if
+    given, gets the world's state at opening (``"opening"``: ``mj_getState``, full physics) and every control
+    step's ``(ctrl, mocap_pos, mocap_quat)`` (``"controls"``): bare ``mj_step`` can replay the trial."""
+    import dataclasses
+
+    import mujoco
+
+    from restaurant.experts.courier import park_guests
+    from restaurant.world import open_restaurant, park_spots
+    from scheduler.lockstep import run_lockstep
+
+    timers = timers or Timers()
+    seed = scenario.trial_seed(index)
+    run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"
+    bus_cfg = BusConfig(run=run, listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
+                        config_file=scenario.bus.zenoh_config)
+    svc = scenario.service
+    stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
+    with timers.part("setup"):
+        env = _world_env(scenario, timers)
+        open_restaurant(env, seed)
+        park_guests(env)  # the guests wait outside (they do not sit and eat in the world yet)
+        mujoco.mj_forward(env.model, env.data)
+    world = World(env, stations, Tickets(), {}, park_spots(env))
+    recorder = None
+    if rrd is not None:
+        from restaurant.recorder import Recorder, recording_id, trial_blueprint
+
+        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S,
+                            blueprint=trial_blueprint(r.id for r in scenario.robots if r.type == "g1"))
+        recorder.log_scene(0.0, env.model, env.data, prefix="world/restaurant", tea=env.tea)
+    robots: list[WorldRobot] = []
+    bus = None
+    failure = ""
+    try:
+        with timers.part("scheduler+bus"):
+            injector = FaultInjector(scenario.bus.faults, seed + 1) if scenario.bus.faults is not None else None
+            bus = ZenohSchedulerBus(bus_cfg, injector=injector)
+            links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
+            bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
+            sched = ServiceScheduler(svc, bus, scenario.dispatcher, seed=seed)
+        robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers, recorder=recorder)
+                  for e in scenario.robots]
+        fleet = Fleet(world, robots, int(round(scenario.tick_s / scenario.control_dt)), timers, recorder)
+        if capture is not None:
+            spec = mujoco.mjtState.mjSTATE_INTEGRATION
+            state = np.empty(mujoco.mj_stateSize(env.model, spec))
+            mujoco.mj_getState(env.model, env.data, state, spec)
+            capture["opening"], capture["controls"] = state, []
+            fleet.capture = capture["controls"]
+        logged = 0
+
+        class _Timed:
+            def begin_tick(self, k, t):
+                with timers.part("scheduler+bus"):
+                    bus.begin_tick(k, t)
+
+            def sync(self, k):
+                with timers.part("scheduler+bus"):
+                    bus.sync(k)
+
+        class _TimedScheduler:
+            finished = property(lambda self: sched.finished)
+
+            def advance_to(self, t):
+                with timers.part("scheduler+bus"):
+                    sched.advance_to(t)
+
+        def on_tick(k: int, t: float) -> bool:
+            nonlocal logged, failure
+            if recorder is not None:
+                with timers.part("recording"):
+                    logged += _log_new_events(recorder, sched.events[logged:])
+                    recorder.log_fleet(t, {r.id: r.xy for r in robots}, {r.id: r.mode for r in robots})
+            fatal = fleet.fatal or next((r.fatal for r in robots if r.fatal), None)
+            if fatal:
+                failure = fatal
+                return True
+            return False
+
+        tick = scenario.tick_s
+        max_ticks = int(math.ceil(scenario.trial_time_budget_s / tick)) + 1
+        try:
+            run_lockstep(_TimedScheduler(), _Timed(), [fleet], dt=tick, max_ticks=max_ticks, on_tick=on_tick)
+        except RestaurantError:
+            raise
+        except Exception as err:  # noqa: BLE001 - a fault in robot code ends this trial, not the run
+            failure = f"error: {type(err).__name__}: {' '.join(str(err).split())}"
+        end_t = sched.now
+        if not sched.finished and not failure:
+            failure = f"time budget: service not finished within {scenario.trial_time_budget_s:g} s"
+        sched.end_service(failure or "service ended")
+        if recorder is not None:
+            _log_new_events(recorder, sched.events[logged:])
+        result = score_trial(scenario, index, seed, sched, robots, failure, end_t)
+        if records is not None:
+            records.extend(sorted((a for r in robots for a in r.records), key=lambda a: (a.t_end, a.attempt)))
+        gap = fleet.separation.min_gap
+        import os
+        if os.environ.get("WT_DEBUG"):
+            print("separation", fleet.separation.min_gap, fleet.separation.pair, fleet.separation.t,
+                  "contacts", fleet.contacts.count, fleet.contacts.first)
+            for e in sched.events:
+                print(f"{e.time:7.1f} {e.kind.value:16s} {e.robot:10s} {e.task:12s} {e.reason}")
+        result = dataclasses.replace(result, min_gap_m=round(float(gap), 4) if math.isfinite(gap) else None,
+                                     robot_contacts=fleet.contacts.count)
+        if recorder is not None:
+            recorder.log_outcome(end_t, result)
+            recorder.close()
+            recorder = None
+        return result
+    finally:
+        for r in robots:
+            r.close()
+        if bus is not None:
+            bus.close()
+        if recorder is not None:
+            recorder.abort()

@@ -1,0 +1,115 @@
+"""The one-world trial (restaurant/world_trial.py): the fleet in one MuJoCo restaurant, driven by the scheduler
+over Zenoh, each task starting from the world as the previous ones left it."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+
+from restaurant.errors import ScenarioError
+from restaurant.scenario import scenario_from_dict, scenario_path
+
+
+def _one_world(**service) -> dict:
+    d = yaml.safe_load(scenario_path("one_world").read_text())
+    d["service"].update(copy.deepcopy(service))
+    return d
+
+
+def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -> dict:
+    """One party: the dumplings order (cook -> hand-off at kitchen 0 -> delivery -> return), optionally a
+    courier docking after it."""
+    d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
+                             "party_size": [1, 2], "order_mix": "cycle"})
+    d["dispatcher"] = dispatcher
+    d["trial_time_budget_s"] = 400.0
+    menu = d["service"]["menu"][0]
+    menu["nodes"][0]["wait_s"] = [2, 4]
+    menu["nodes"][4]["wait_s"] = [5, 10]  # eat
+    if charge:
+        menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
+                              "depends_on": ["return"], "budget_s": 60})
+    d["service"]["menu"] = [menu]
+    return d
+
+
+def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned():
+    """One party's dumplings in one world, by body: the steamer arm_0 put on the hot spot is the one the G1
+    sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return;
+    nobody touched anybody, and a hand-off's courier was sent when the hand-off started."""
+    from restaurant.world_trial import run_world_trial
+
+    sc = scenario_from_dict(_dumplings_only())
+    records: list = []
+    result = run_world_trial(sc, 0, records=records)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    ok = {a.task: a for a in records if a.success}
+    assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes"}
+    cooked = dict(ok["cook_dumplings"].bodies)["steamer"]
+    assert dict(ok["hand_to_courier"].bodies) == {"steamer": cooked}
+    assert dict(ok["deliver_dishes"].bodies) == {"steamer": cooked}
+    assert dict(ok["return_dishes"].bodies) == {"dish": cooked}
+    assert ok["deliver_dishes"].robot == ok["return_dishes"].robot  # the load rode that courier all along
+    assert result.robot_contacts == 0
+    assert result.min_gap_m is not None and result.min_gap_m > 0
+    d = result.to_dict()
+    assert d["robot_contacts"] == 0 and "min_gap_m" in d
+
+
+def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again():
+    """least_busy sends the return to the courier that did not carry the steamer: it sees the steamer is not on
+    its tray, says so (a failure message with that reason, not a stall), the scheduler gives the task to the
+    other courier, which returns it; the first courier then docks: it was never written off."""
+    from restaurant.world_trial import run_world_trial
+
+    sc = scenario_from_dict(_dumplings_only("least_busy", charge=True))
+    records: list = []
+    result = run_world_trial(sc, 0, records=records)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    carrier = next(a.robot for a in records if a.task == "deliver_dishes" and a.success)
+    other = next(c for c in ("courier_0", "courier_1") if c != carrier)
+    failed = [a for a in records if a.task == "return_dishes" and not a.success]
+    assert [a.robot for a in failed] == [other]
+    assert failed[0].reason.startswith("precondition: steamer_") and f"is not on {other}'s tray" in failed[0].reason
+    returned = next(a for a in records if a.task == "return_dishes" and a.success)
+    assert returned.robot == carrier and returned.t_start >= failed[0].t_end
+    docked = next(a for a in records if a.task == "dock_to_charge")
+    assert docked.success and docked.robot == other and docked.t_start > failed[0].t_end
+    record = next(t for t in result.tasks if t.name == "return_dishes")
+    assert record.success and record.robot == carrier
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda d: d["service"]["menu"][0]["nodes"].append(
+        {"id": "wipe", "task": "wipe_table", "station": "{table}", "depends_on": ["return"], "budget_s": 20}),
+     "world: the one-world trial cannot run wipe_table yet (their experts do not bind to a shared world); it runs: "),
+    (lambda d: d["policies"].update(g1="dual_tower_tcp"),
+     "world: g1_0 runs policy 'dual_tower_tcp'; the one-world trial runs the G1s on their experts for now"),
+    (lambda d: d.update(world="yes"), "world: input should be a valid boolean"),
+])
+def test_a_world_scenario_names_what_the_world_cannot_run(change, message):
+    d = _one_world()
+    if "wipe" in message:
+        d["service"]["capabilities"]["g1"].append("wipe_table")
+    change(d)
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(d)
+    assert str(err.value).startswith(message), str(err.value)
+
+
+@pytest.mark.slow  # four world trials
+def test_world_trials_give_the_same_report_bytes_with_one_and_two_workers(tmp_path):
+    from restaurant.run import run_trials
+
+    src = tmp_path / "world.yaml"
+    d = _dumplings_only()
+    src.write_text(yaml.safe_dump(d))
+    reports = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}" / "report.json"
+        run_trials(src, trials=2, report_path=out, workers=workers)
+        reports.append(out.read_bytes())
+    assert reports[0] == reports[1]
+    assert b'"robot_contacts"' in reports[0] and b'"min_gap_m"' in reports[0]
