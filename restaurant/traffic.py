@@ -15,7 +15,11 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
   stands working, or cannot pass). A robot that has waited ``GIVE_UP_S`` with no way round fails
   its drive ("blocked by ...");
 - **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's, closer
-  than it is, is not taken (two robots passing side by side on detours).
+  than it is, is not taken (two robots passing side by side on detours);
+- **make way**: two drives each in the other's way where neither can go round (a lane one G1 wide:
+  on the default plan the way between table 1 and the pass): after ``ASIDE_S`` the later one drives
+  to the nearest spot within ``ASIDE_M`` clear of the other's remaining path, waits there until the
+  other has come by, then goes on.
 
 :class:`Separation` measures the smallest gap between any two robots' footprints over a run
 (the trial's report will carry it). Nothing here reads the wall clock.
@@ -42,6 +46,8 @@ SAFETY_M = 0.15  # the least gap two robots' footprints keep [m]
 LOOK_M = 0.35  # how far ahead of its footprint a driving robot looks for another [m]
 REPLAN_S = 1.0  # waiting this long, a robot plans round the others [s]
 GIVE_UP_S = 20.0  # waiting this long with no way round, its drive fails [s]
+ASIDE_S = 4.0  # two drives in each other's way this long (no way round): the later one steps aside [s]
+ASIDE_M = 3.0  # ... to the nearest spot within this distance clear of the other's path [m]
 BRAKE_FRACTION = 0.8  # a courier brakes at this share of its acceleration limit (its tracker's own braking)
 APPROACH_M = 0.5  # a drive up to a hand-off partner ends with a straight leg this long [m]
 SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counter, turning to a courier) is
@@ -160,6 +166,8 @@ class Drive:
         self._waiting = 0.0  # the current wait [s]
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
+        self._aside_of: str | None = None  # stepping aside for this robot (see _step_aside) ...
+        self._resume_goal: np.ndarray | None = None  # ... then on to this goal
         # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
         # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
         #   by design): round it to a point APPROACH_M short of the goal, then a straight leg;
@@ -293,6 +301,13 @@ class Drive:
             return self._hold()
         pose = robot_pose(self.env, self.id)
         at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
+        if self._aside_of is not None and (at_goal or self._waiting > 0):
+            if not self._may_resume():
+                self._waiting = 0.0
+                return self._hold()  # stood aside (or on its way there): until the other has gone by
+            self.goal, self._aside_of = self._resume_goal, None
+            self._plan(around_all=False)
+            at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
         if not at_goal:
             other = self.blocker()
             if other is not None:
@@ -304,6 +319,9 @@ class Drive:
                 if self._waiting >= patience and self._waiting - self.dt < patience:
                     self.replans += 1
                     self._plan(around_all=True)
+                if self._waiting >= ASIDE_S and self._aside_of is None and self._step_aside(other):
+                    self._waiting = 0.0
+                    return self._hold()
                 if self._waiting >= GIVE_UP_S:
                     self.failure = f"blocked by {other} for {GIVE_UP_S:g} s" + (f" ({self.no_way})" if self.no_way else "")
                 return self._hold()
@@ -329,6 +347,57 @@ class Drive:
         if at_goal and yaw_err < 0.03:
             self.done = True
         return a
+
+    # making way ---------------------------------------------------------------------------------
+    def _step_aside(self, other: str) -> bool:
+        """Two drives each in the other's way, where neither can go round (a G1-wide lane): the later one in
+        the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
+        other stands and is going) and waits there until it has gone by. Returns whether it stepped aside."""
+        theirs = self.traffic.get(other)
+        if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
+            return False
+        reach = self.radius + RADIUS[theirs.type] + SAFETY_M
+        grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
+        here = robot_pose(self.env, self.id)[:2]
+        route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
+        h, w = grid.shape
+        rows, cols = np.mgrid[0:h, 0:w]
+        xy = np.stack([grid.origin[0] + cols * grid.resolution, grid.origin[1] + rows * grid.resolution],
+                      -1).reshape(-1, 2)
+        near = np.linalg.norm(xy - here, axis=1)
+        ok = (near <= ASIDE_M) & (grid.clearance.reshape(-1) >= self.radius + 0.05)
+        lay = self.env.config.layout
+        ok &= (np.abs(xy[:, 0]) < lay.half_length) & (np.abs(xy[:, 1]) < lay.half_width)
+        idx = np.flatnonzero(ok)
+        if not len(idx):
+            return False
+        clear = np.linalg.norm(xy[idx, None] - route[None], axis=2).min(axis=1) >= reach + 0.05
+        idx = idx[clear]
+        blocked = grid.with_circles(robot_pose(self.env, other)[None, :2],
+                                    np.array([max(min(reach - self.radius, float(np.linalg.norm(
+                                        robot_pose(self.env, other)[:2] - here)) - self.radius - 0.02), 0.0)]))
+        for i in idx[np.argsort(near[idx], kind="stable")][:12]:
+            try:
+                plan_path(blocked, here, xy[i])
+            except PlanningError:
+                continue
+            self._resume_goal, self._aside_of = self.goal.copy(), other
+            self.goal = np.array([xy[i][0], xy[i][1], self.goal[2]])
+            self.replans += 1
+            if not self._plan(around_all=True):
+                self.goal, self._aside_of = self._resume_goal, None
+                return False
+            return True
+        return False
+
+    def _may_resume(self) -> bool:
+        """Stood aside: the other robot's drive is over, or it has come by (it no longer waits for this one)."""
+        theirs = self.traffic.get(self._aside_of)
+        if theirs is None or theirs.done or theirs.failure:
+            return True
+        return theirs._waiting == 0.0 and theirs.blocker() != self.id and float(np.linalg.norm(
+            robot_pose(self.env, self._aside_of)[:2] - theirs.goal[:2])) < float(np.linalg.norm(
+                robot_pose(self.env, self.id)[:2] - theirs.goal[:2]))
 
     def _closes_in(self, next_xy: np.ndarray) -> bool:
         """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""

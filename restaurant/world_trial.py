@@ -272,7 +272,6 @@ class WorldRobot:
         """Where this robot drives for ``job`` (None: its task drives itself, or it works where it stands)
         and the robot it drives up to (its meeting's partner)."""
         from restaurant.experts.g1_common import prop_work_pose
-        from restaurant.traffic import APPROACH_M
         from restaurant.world import handoff_poses
         from worlds import constants as world_consts
 
@@ -283,9 +282,10 @@ class WorldRobot:
             spot = handoff_poses(env, station, self._steamer(job), HAND_SIDE)[1]
             if final:
                 return spot, job.partner
-            # First to APPROACH_M short of the spot, out of the G1's way in; the straight leg once it stands there.
+            # It sets off once the G1 stands at its counter: waiting anywhere near, it stood in the G1's way in
+            # (the kitchen's door on the default plan is one G1 wide).
             self._meet_staged = True
-            return np.r_[spot[:2] - APPROACH_M * np.array([math.cos(spot[2]), math.sin(spot[2])]), spot[2]], None
+            return None, None
         elif task.startswith("steamer_delivery_"):
             side = task.rsplit("_", 1)[1]
             pose = prop_work_pose(env, world_consts.PASS_COUNTER,
@@ -319,9 +319,8 @@ class WorldRobot:
         self._drive_for = "job"
 
     def _drive_to(self, job: Command, goal, partner: str | None):
-        """A courier's last leg up to the G1 it meets is the straight approach (the G1 left out of its rules);
-        every other drive keeps the floor's rules toward every robot (the courier waits APPROACH_M back until
-        the G1 stands at its counter)."""
+        """A courier's drive up to the G1 it meets ends with the straight approach (the G1 left out of its
+        rules); every other drive keeps the floor's rules toward every robot."""
         from restaurant.traffic import Drive
 
         if self.type == "courier" and partner:

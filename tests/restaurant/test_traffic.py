@@ -67,3 +67,15 @@ def test_a_robot_whose_goal_is_taken_waits_then_says_why(env):
 def test_only_a_mobile_robot_drives(env):
     with pytest.raises(ValueError, match="'arm_0' is not a mobile robot"):
         Drive(env, "arm_0", (0.0, 0.0, 0.0))
+
+
+def test_two_g1s_in_a_lane_one_g1_wide_make_way(env):
+    """Seen in a one-world trial: g1_1 at table 1's service end sets off south-west for its park while g1_0
+    comes north through the same lane (between table 1 and the pass, one G1 wide) for kitchen 0. Neither can
+    go round: the later one in the fleet order steps aside, g1_0 passes, then g1_1 goes on; both arrive."""
+    _place(env, {"g1_1": (0.76, 1.71, math.pi), "g1_0": (0.67, 0.5, math.pi / 2)})
+    sep = Separation(env)
+    park = env.config.layout.parks[1]
+    res = drive_all(env, {"g1_0": (4.74, 1.43, math.pi / 2), "g1_1": park}, max_s=120, separation=sep)
+    assert all(r.arrived for r in res.values()), res
+    assert sep.min_gap >= SAFETY_M - 0.02, (sep.min_gap, sep.pair, sep.t)

@@ -35,15 +35,17 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -
     return d
 
 
-def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned():
+def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_path):
     """One party's dumplings in one world, by body: the steamer arm_0 put on the hot spot is the one the G1
     sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return;
-    nobody touched anybody, and a hand-off's courier was sent when the hand-off started."""
+    nobody touched anybody; the recording holds the one world moving."""
+    from restaurant.inspect_rrd import summarize
     from restaurant.world_trial import run_world_trial
 
     sc = scenario_from_dict(_dumplings_only())
     records: list = []
-    result = run_world_trial(sc, 0, records=records)
+    rrd = tmp_path / "world.rrd"
+    result = run_world_trial(sc, 0, records=records, rrd=str(rrd))
     assert result.success, (result.failure_stage, result.failure_reason)
     ok = {a.task: a for a in records if a.success}
     assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes"}
@@ -56,6 +58,13 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned():
     assert result.min_gap_m is not None and result.min_gap_m > 0
     d = result.to_dict()
     assert d["robot_contacts"] == 0 and "min_gap_m" in d
+    # The recording: the whole restaurant under world/restaurant (every robot and prop, 5 Hz), no robot's
+    # own copy of it; the timeline spans the service.
+    s = summarize(rrd)
+    moving = [e for e in s.entities if e.path.startswith("/world/restaurant/dynamic")]
+    assert moving and not any(e.path.startswith(("/world/g1_", "/world/courier_", "/world/arm_")) for e in s.entities)
+    assert max(e.rows for e in moving) >= result.makespan_s * 5 * 0.9
+    assert s.time_range_s is not None and s.time_range_s[1] >= result.makespan_s - 1.0
 
 
 def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again():
