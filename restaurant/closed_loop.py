@@ -83,6 +83,17 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
     class PolicyDriven(expert_cls):  # type: ignore[misc, valid-type]
         def setup(self) -> None:
             super().setup()
+            self._begin_policy()
+
+        def bind(self) -> str | None:
+            """A shared world (the one-world trial): the expert binds its schedule to the world as it stands
+            (base and waist follow it), then the policy's episode begins as after a staged setup."""
+            why = super().bind()
+            if why is None:
+                self._begin_policy()
+            return why
+
+        def _begin_policy(self) -> None:
             if hasattr(policy, "exec_steps"):  # its call period here (a TAO-DA's progress cap counts it)
                 policy.exec_steps = cfg.exec_steps
             policy.reset()

@@ -537,7 +537,7 @@ class SimRobot:
 
 
 # -- one trial ----------------------------------------------------------------------------
-def _driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: str = ""):
+def driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: str = ""):
     if entry.type == "g1" and entry.policy != EXPERT:
         loaded = load_policy(entry.policy, scenario.source)
         if isinstance(loaded, ServedPolicy):  # its own instance on the server, named by trial and robot
@@ -594,7 +594,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         for entry in scenario.robots:
             spec = svc.robot(entry.id)
             robots.append(SimRobot(entry, links[entry.id], xy=svc.point(spec.home), speed_mps=spec.speed_mps,
-                                   scenario=scenario, trial_seed=seed, driver=_driver_for(scenario, entry, timers, run),
+                                   scenario=scenario, trial_seed=seed, driver=driver_for(scenario, entry, timers, run),
                                    stations=stations, timers=timers, recorder=recorder))
         if recorder is not None:  # the furniture, once, from the first robot's restaurant
             env = _env_for(scenario, robots[0].id, timers)

@@ -21,12 +21,14 @@ spot for party 0 is the one the G1 hands over and the courier carries). Never th
 truth: the scorer alone judges each attempt from its episode's predicates, as in a staged trial.
 
 Tasks a world trial can run (:data:`WORLD_TASKS`) are those whose experts bind to the world; a world
-scenario naming another fails to load. The G1s run their scripted experts (TAO-DA's episodes do not
-bind to the world yet); guests wait outside (they do not sit and eat yet).
+scenario naming another fails to load. A G1 runs its policy as in a staged trial (TAO-DA's arms, the
+expert's schedule for base and waist, bound to the world as the expert binds); guests wait outside
+(they do not sit and eat yet).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Mapping
@@ -39,7 +41,7 @@ from agents.errors import PlanningError
 from restaurant.errors import RestaurantError
 from restaurant.report import TrialResult
 from restaurant.scenario import EXPERT, RobotEntry, Scenario
-from restaurant.trial import (DOCK_RE, SCENE_PERIOD_S, TABLE_RE, AttemptRecord, ExpertDriver, Timers, TrialError,
+from restaurant.trial import (DOCK_RE, SCENE_PERIOD_S, TABLE_RE, AttemptRecord, Timers, TrialError, driver_for,
                               _log_new_events, episode_seed, known_failure, score_trial)
 from scheduler.bus import BusConfig, FaultInjector, RobotClient, ZenohSchedulerBus
 from scheduler.core import ServiceScheduler
@@ -70,8 +72,7 @@ WORLD_TASKS: Mapping[str, str] = {
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
 
 _PARTY_RE = re.compile(r"^p(\d+)\.")
-import os as _os
-_TRACE = bool(_os.environ.get("WT_TRACE"))
+log = logging.getLogger(__name__)  # DEBUG: every robot's pose, mode and job at 1 Hz, the trial's separation
 
 
 def check_world_scenario(scenario_menu_tasks, robots: tuple[RobotEntry, ...]) -> str | None:
@@ -80,10 +81,6 @@ def check_world_scenario(scenario_menu_tasks, robots: tuple[RobotEntry, ...]) ->
     if missing:
         return (f"world: the one-world trial cannot run {', '.join(missing)} yet (their experts do not bind to a "
                 f"shared world); it runs: {', '.join(sorted(WORLD_TASKS))}")
-    learned = [r.id for r in robots if r.type == "g1" and r.policy != EXPERT]
-    if learned:
-        return (f"world: {learned[0]} runs policy {next(r.policy for r in robots if r.id == learned[0])!r}; the "
-                f"one-world trial runs the G1s on their experts for now (policies.g1: expert)")
     return None
 
 
@@ -130,11 +127,11 @@ class WorldRobot:
     """A robot of a world trial: the protocol of ``SimRobot``, its travel and work in the shared world."""
 
     def __init__(self, entry: RobotEntry, link: RobotClient, world: World, *, scenario: Scenario, trial_seed: int,
-                 timers: Timers, recorder=None) -> None:
+                 timers: Timers, driver, recorder=None) -> None:
         self.id, self.type = entry.id, entry.type
         self.link, self.world, self.scenario, self.trial_seed = link, world, scenario, trial_seed
         self.timers, self.recorder = timers, recorder
-        self.driver = ExpertDriver()
+        self.driver = driver
         self.mobile = self.type in ("g1", "courier")
         self.job: Command | None = None
         self.mode = "idle"
@@ -153,6 +150,7 @@ class WorldRobot:
         self.fatal: str | None = None
         self.fatal_task = ""
         self._met: str | None = None  # the robot of its last meeting: it drives off from beside it
+        self._n_routes = 0  # a policy's chunks logged so far (recording)
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -328,8 +326,8 @@ class WorldRobot:
         return Drive(self.world.env, self.id, goal, traffic=self.world.traffic)
 
     def _maybe_park(self) -> None:
-        """Idle and away from its opening pose: it drives back there, once the robot of its last meeting has
-        left its side (a courier sets off first: it carries the load)."""
+        """Idle and away from its park: it drives there; a G1 once the courier of its last meeting has left its
+        side (the courier sets off first, round the G1)."""
         from restaurant.traffic import RADIUS, SAFETY_M, Drive, robot_pose
 
         if not self.mobile or self.drive is not None:
@@ -339,6 +337,12 @@ class WorldRobot:
         if math.hypot(x - park[0], y - park[1]) <= PARK_M:
             return
         env = self.world.env
+        if self._met is not None and self.type == "courier":  # it leaves first (it carries the load)
+            with self.timers.part("robots"):
+                self.drive = Drive(env, self.id, park, traffic=self.world.traffic, partner=self._met,
+                                   partner_mode="leave")
+            self._drive_for, self._met = "park", None
+            return
         if self._met is not None:
             other = robot_pose(env, self._met)[:2]
             reach = RADIUS[self.type] + RADIUS[dict(env.config.robots)[self._met]] + SAFETY_M
@@ -351,7 +355,6 @@ class WorldRobot:
 
     def _try_start(self, job: Command, t: float) -> None:
         from restaurant.episode import EpisodeStepper
-        from restaurant.experts.registry import load
 
         env = self.world.env
         seed = episode_seed(self.trial_seed, job.attempt or "")
@@ -364,8 +367,10 @@ class WorldRobot:
         except _NotReady as why:
             self._wait_for(t, str(why))
             return
+        if self.driver.uses_policy:
+            self.driver.seed_episode(seed)
         with self.timers.part("physics"):
-            ep = EpisodeStepper(env, job.task, seed, load(job.task), params=params, robot_id=self.id,
+            ep = EpisodeStepper(env, job.task, seed, self.driver.expert_cls(job.task), params=params, robot_id=self.id,
                                 stop_on_failure=False, world=True, bodies=bodies or None, traffic=self.world.traffic,
                                 leaving=self._met)
         if ep.precondition and any(w in ep.precondition for w in PASSING):
@@ -373,6 +378,7 @@ class WorldRobot:
             return
         self._waiting_since = None
         self.episode = ep
+        self._n_routes = 0
         self.mode, self._t_work = "work", t
         self._progress = self._claim_p = 0.0
         self._failure = ""
@@ -458,7 +464,7 @@ class WorldRobot:
             return
         ep.observe()
         if self.recorder is not None:
-            pass
+            self._log_policy(t, ep)
         if ep.fatal:
             self.fatal = f"{ep.reason} ({self.id}, {ep.task_name})"
             self.fatal_task = ep.task_name
@@ -466,6 +472,18 @@ class WorldRobot:
         self._progress = self.driver.progress(ep)
         if ep.finished:
             self._finish_episode(ep, t)
+
+    def _log_policy(self, t: float, ep) -> None:
+        """A policy's new chunks: its route decisions, progress and the three views it saw (as a staged trial)."""
+        routes = getattr(ep.expert, "routes", None)
+        if not routes or len(routes) == self._n_routes:
+            return
+        with self.timers.part("recording"):
+            for route, source, progress in routes[self._n_routes:]:
+                name = {(1, 0): "left", (0, 1): "right", (1, 1): "dual"}.get(tuple(route), "none")
+                self.recorder.log_route(t, self.id, name, source, progress)
+            self._n_routes = len(routes)
+            self.recorder.log_images(t, self.id, ep.env.render_views(self.id))
 
     def _finish_episode(self, ep, t: float) -> None:
         self.world.traffic.pop(self.id, None)  # its drive leg, if one was under way, is over
@@ -512,6 +530,8 @@ class WorldRobot:
                     self.link.publish_failure(k, job.attempt or "", self._failure)
                 elif self.mode == "work":
                     self.link.publish_progress(k, job.attempt or "", self._progress)
+                    if self.recorder is not None:
+                        self.recorder.log_progress(k * self.scenario.tick_s, self.id, self._progress)
             self.link.publish_state(k, self.mode, None if job is None else job.attempt, self.xy)
 
     def close(self) -> None:
@@ -568,9 +588,10 @@ class Fleet:
                     self.recorder.log_scene(ts, env.model, env.data, prefix="world/restaurant", tea=env.tea)
         for r in self.robots:
             r.publish(k)
-        if _TRACE and k % 2 == 0:
+        if log.isEnabledFor(logging.DEBUG) and k % 2 == 0:  # where every mobile robot is and what it does, 1 Hz
             from restaurant.traffic import robot_pose
-            print(f"{t:6.1f} " + " | ".join(
+
+            log.debug("%6.1f %s", t, " | ".join(
                 f"{r.id} {r.mode[:4]} {(r.job.attempt or '') if r.job else '-':12s} "
                 f"{'D' + r._drive_for[0] if r.drive else '  '} "
                 f"{' '.join(f'{v:5.2f}' for v in robot_pose(env, r.id))}" for r in self.robots if r.mobile))
@@ -592,8 +613,9 @@ def _world_env(scenario: Scenario, timers: Timers):
     from restaurant.env import RestaurantEnv
     from restaurant.trial import _ENVS
 
-    cfg = replace(scenario.env_config(), cameras=False)
-    key = ("world", cfg.robots, cfg.control_dt, cfg.n_guests, cfg.layout)
+    learned = any(r.type == "g1" and r.policy != EXPERT for r in scenario.robots)
+    cfg = replace(scenario.env_config(), cameras=learned)  # a policy's G1 sees through its three cameras
+    key = ("world", cfg.robots, cfg.control_dt, cfg.n_guests, cfg.layout, cfg.cameras)
     env = _ENVS.get(key)
     if env is None:
         env = _ENVS[key] = RestaurantEnv(cfg, render_mode=None)
@@ -647,7 +669,8 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
             links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
             bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
             sched = ServiceScheduler(svc, bus, scenario.dispatcher, seed=seed)
-        robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers, recorder=recorder)
+        robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers,
+                             driver=driver_for(scenario, e, timers, run), recorder=recorder)
                   for e in scenario.robots]
         fleet = Fleet(world, robots, int(round(scenario.tick_s / scenario.control_dt)), timers, recorder)
         if capture is not None:
@@ -704,12 +727,8 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
         if records is not None:
             records.extend(sorted((a for r in robots for a in r.records), key=lambda a: (a.t_end, a.attempt)))
         gap = fleet.separation.min_gap
-        import os
-        if os.environ.get("WT_DEBUG"):
-            print("separation", fleet.separation.min_gap, fleet.separation.pair, fleet.separation.t,
-                  "contacts", fleet.contacts.count, fleet.contacts.first)
-            for e in sched.events:
-                print(f"{e.time:7.1f} {e.kind.value:16s} {e.robot:10s} {e.task:12s} {e.reason}")
+        log.debug("trial %d: smallest gap %.3f m (%s at %.2f s), robot contacts %d (first %s)", index, gap,
+                  fleet.separation.pair, fleet.separation.t, fleet.contacts.count, fleet.contacts.first)
         result = dataclasses.replace(result, min_gap_m=round(float(gap), 4) if math.isfinite(gap) else None,
                                      robot_contacts=fleet.contacts.count)
         if recorder is not None:

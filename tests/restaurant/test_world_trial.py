@@ -94,8 +94,6 @@ def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again()
     (lambda d: d["service"]["menu"][0]["nodes"].append(
         {"id": "wipe", "task": "wipe_table", "station": "{table}", "depends_on": ["return"], "budget_s": 20}),
      "world: the one-world trial cannot run wipe_table yet (their experts do not bind to a shared world); it runs: "),
-    (lambda d: d["policies"].update(g1="dual_tower_tcp"),
-     "world: g1_0 runs policy 'dual_tower_tcp'; the one-world trial runs the G1s on their experts for now"),
     (lambda d: d.update(world="yes"), "world: input should be a valid boolean"),
 ])
 def test_a_world_scenario_names_what_the_world_cannot_run(change, message):
