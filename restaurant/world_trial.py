@@ -553,6 +553,7 @@ class Fleet:
         self.separation = Separation(world.env)
         self.contacts = RobotContacts(world.env)
         self._order = mobile_robots(world.env)
+        self._met_pairs: set[tuple[str, str]] = set()  # meeting, or still beside each other after it
         self.capture: list | None = None  # benchmarks: every control step's actuator targets and mocap poses
         self.fatal: str | None = None
 
@@ -597,13 +598,23 @@ class Fleet:
                 f"{' '.join(f'{v:5.2f}' for v in robot_pose(env, r.id))}" for r in self.robots if r.mobile))
 
     def _meeting(self) -> frozenset[tuple[str, str]]:
-        """The pairs meeting now (a G1 and the courier named in its Command): not held to the safety gap."""
-        out = set()
+        """The pairs meeting (a G1 and the courier named in its Command), from the moment they are named until
+        they are apart again by more than the safety gap once the meeting is over: not held to the gap."""
+        from restaurant.traffic import RADIUS, SAFETY_M, robot_pose
+
+        env = self.world.env
+        now = set()
         for r in self.robots:
             p = r.job.partner if r.job is not None else ""
             if p and p in self._order and r.id in self._order:
-                out.add(tuple(sorted((r.id, p), key=self._order.index)))
-        return frozenset(out)
+                now.add(tuple(sorted((r.id, p), key=self._order.index)))
+        types = dict(env.config.robots)
+        for a, b in list(self._met_pairs - now):
+            gap = float(np.linalg.norm(robot_pose(env, a)[:2] - robot_pose(env, b)[:2])) - RADIUS[types[a]] - RADIUS[types[b]]
+            if gap > SAFETY_M:
+                self._met_pairs.discard((a, b))
+        self._met_pairs |= now
+        return frozenset(self._met_pairs)
 
 
 def _world_env(scenario: Scenario, timers: Timers):
