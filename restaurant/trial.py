@@ -557,6 +557,9 @@ def driver_for(scenario: Scenario, entry: RobotEntry, timers: Timers, client: st
 def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers: Timers | None = None) -> TrialResult:
     """Runs trial ``index`` of ``scenario`` and scores it; faults inside end it with a reason.
 
+    A ``world: true`` scenario runs in one shared world (:func:`restaurant.world_trial.run_world_trial`);
+    any other as staged episodes, each robot in its own copy of the restaurant (this module).
+
     Args:
         scenario: the validated scenario.
         index: trial number (its seed is ``scenario.trial_seed(index)``).
@@ -568,29 +571,11 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
 
         return run_world_trial(scenario, index, rrd=rrd, timers=timers)
     timers = timers or Timers()
-    seed = scenario.trial_seed(index)
-    run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"
-    bus_cfg = BusConfig(run=run, listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
-                        config_file=scenario.bus.zenoh_config)
     svc = scenario.service
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
-    recorder = None
-    if rrd is not None:
-        from restaurant.recorder import Recorder, recording_id, trial_blueprint
 
-        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S,
-                            blueprint=trial_blueprint(r.id for r in scenario.robots if r.type == "g1"))
-    robots: list[SimRobot] = []
-    bus = None
-    failure = ""  # a fault that ended the trial
-    try:
-        with timers.part("scheduler+bus"):
-            # Message faults (scenario bus.faults) hit what the scheduler consumes, seeded per trial.
-            injector = FaultInjector(scenario.bus.faults, seed + 1) if scenario.bus.faults is not None else None
-            bus = ZenohSchedulerBus(bus_cfg, injector=injector)
-            links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
-            bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
-            sched = ServiceScheduler(svc, bus, scenario.dispatcher, seed=seed)
+    def build(links, seed: int, run: str, recorder) -> Crew:
+        robots = []
         for entry in scenario.robots:
             spec = svc.robot(entry.id)
             robots.append(SimRobot(entry, links[entry.id], xy=svc.point(spec.home), speed_mps=spec.speed_mps,
@@ -600,6 +585,55 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
             env = _env_for(scenario, robots[0].id, timers)
             env.reset(seed=seed)
             recorder.log_scene(0.0, env.model, env.data, prefix="world/service")
+        return Crew(robots, robots)
+
+    return serve(scenario, index, build, rrd=rrd, timers=timers)
+
+
+@dataclass
+class Crew:
+    """What a trial's ``build`` gives :func:`serve`: the robots (scored from their ``records``, each may be
+    ``fatal``), what the lockstep loop steps each tick (the robots themselves, or one shared world's fleet),
+    a fault beyond any robot (``fatal()``), and ``finish(result)``, the scored result amended."""
+
+    robots: list
+    steppables: list
+    fatal: Any = lambda: None
+    finish: Any = lambda result: result
+
+
+def serve(scenario: Scenario, index: int, build, *, rrd: str | None, timers: Timers) -> TrialResult:
+    """The service both kinds of trial share: the Zenoh bus and the robots' links, the scheduler, the
+    robots ``build(links, seed, run, recorder) -> Crew`` makes, the lockstep loop to the end of the
+    service (or a fault, or the time budget), the score and the recording's outcome."""
+    seed = scenario.trial_seed(index)
+    run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"
+    bus_cfg = BusConfig(run=run, listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
+                        config_file=scenario.bus.zenoh_config)
+    recorder = None
+    if rrd is not None:
+        from restaurant.recorder import Recorder, recording_id, trial_blueprint
+
+        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S,
+                            blueprint=trial_blueprint(r.id for r in scenario.robots if r.type == "g1"))
+    crew = Crew([], [])
+    bus = None
+    failure = ""  # a fault that ended the trial
+    try:
+        with timers.part("scheduler+bus"):
+            # Message faults (scenario bus.faults) hit what the scheduler consumes, seeded per trial.
+            injector = FaultInjector(scenario.bus.faults, seed + 1) if scenario.bus.faults is not None else None
+            bus = ZenohSchedulerBus(bus_cfg, injector=injector)
+            links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
+            bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
+            sched = ServiceScheduler(scenario.service, bus, scenario.dispatcher, seed=seed)
+        try:
+            crew = build(links, seed, run, recorder)
+        except BaseException:
+            for link in links.values():
+                link.close()
+            raise
+        robots = crew.robots
         logged = 0
 
         class _Timed:  # the bus's barrier and clock, timed as scheduler+bus
@@ -624,7 +658,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
                 with timers.part("recording"):
                     logged += _log_new_events(recorder, sched.events[logged:])
                     recorder.log_fleet(t, {r.id: r.xy for r in robots}, {r.id: r.mode for r in robots})
-            fatal = next((r.fatal for r in robots if r.fatal), None)
+            fatal = crew.fatal() or next((r.fatal for r in robots if r.fatal), None)
             if fatal:
                 failure = fatal
                 return True
@@ -633,7 +667,7 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         tick = scenario.tick_s
         max_ticks = int(math.ceil(scenario.trial_time_budget_s / tick)) + 1
         try:
-            run_lockstep(_TimedScheduler(), _Timed(), robots, dt=tick, max_ticks=max_ticks, on_tick=on_tick)
+            run_lockstep(_TimedScheduler(), _Timed(), crew.steppables, dt=tick, max_ticks=max_ticks, on_tick=on_tick)
         except RestaurantError:
             raise
         except Exception as err:  # noqa: BLE001 - a fault in robot code ends this trial, not the run
@@ -644,14 +678,14 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
         sched.end_service(failure or "service ended")
         if recorder is not None:
             _log_new_events(recorder, sched.events[logged:])
-        result = score_trial(scenario, index, seed, sched, robots, failure, end_t)
+        result = crew.finish(score_trial(scenario, index, seed, sched, robots, failure, end_t))
         if recorder is not None:
             recorder.log_outcome(end_t, result)
             recorder.close()
             recorder = None
         return result
     finally:
-        for r in robots:
+        for r in crew.robots:
             r.close()
         if bus is not None:
             bus.close()

@@ -41,10 +41,8 @@ from agents.errors import PlanningError
 from restaurant.errors import RestaurantError
 from restaurant.report import TrialResult
 from restaurant.scenario import EXPERT, RobotEntry, Scenario
-from restaurant.trial import (DOCK_RE, SCENE_PERIOD_S, TABLE_RE, AttemptRecord, Timers, TrialError, driver_for,
-                              _log_new_events, episode_seed, known_failure, score_trial)
-from scheduler.bus import BusConfig, FaultInjector, RobotClient, ZenohSchedulerBus
-from scheduler.core import ServiceScheduler
+from restaurant.trial import DOCK_RE, TABLE_RE, AttemptRecord, Timers, TrialError, driver_for, episode_seed, known_failure
+from scheduler.bus import RobotClient
 from scheduler.protocol import Command
 
 HAND_SIDE = "right"  # a G1 hands over with this hand
@@ -647,39 +645,22 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     import mujoco
 
     from restaurant.experts.courier import park_guests
+    from restaurant.trial import Crew, serve
     from restaurant.world import open_restaurant, park_spots
-    from scheduler.lockstep import run_lockstep
 
     timers = timers or Timers()
-    seed = scenario.trial_seed(index)
-    run = f"{re.sub(r'[^A-Za-z0-9_-]', '_', scenario.name)}-{scenario.seed}-{index}"
-    bus_cfg = BusConfig(run=run, listen=(), barrier_timeout_s=scenario.bus.barrier_timeout_s,
-                        config_file=scenario.bus.zenoh_config)
     svc = scenario.service
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
-    with timers.part("setup"):
-        env = _world_env(scenario, timers)
-        open_restaurant(env, seed)
-        park_guests(env)  # the guests wait outside (they do not sit and eat in the world yet)
-        mujoco.mj_forward(env.model, env.data)
-    world = World(env, stations, Tickets(), {}, park_spots(env))
-    recorder = None
-    if rrd is not None:
-        from restaurant.recorder import Recorder, recording_id, trial_blueprint
 
-        recorder = Recorder(rrd, recording_id(scenario.name, scenario.seed, index), scene_period_s=SCENE_PERIOD_S,
-                            blueprint=trial_blueprint(r.id for r in scenario.robots if r.type == "g1"))
-        recorder.log_scene(0.0, env.model, env.data, prefix="world/restaurant", tea=env.tea)
-    robots: list[WorldRobot] = []
-    bus = None
-    failure = ""
-    try:
-        with timers.part("scheduler+bus"):
-            injector = FaultInjector(scenario.bus.faults, seed + 1) if scenario.bus.faults is not None else None
-            bus = ZenohSchedulerBus(bus_cfg, injector=injector)
-            links = {r.id: RobotClient(bus_cfg, r.id, session=bus.session) for r in scenario.robots}
-            bus.wait_for_robots([r.id for r in scenario.robots], timeout_s=10.0)
-            sched = ServiceScheduler(svc, bus, scenario.dispatcher, seed=seed)
+    def build(links, seed: int, run: str, recorder) -> Crew:
+        with timers.part("setup"):
+            env = _world_env(scenario, timers)
+            open_restaurant(env, seed)
+            park_guests(env)  # the guests wait outside (they do not sit and eat in the world yet)
+            mujoco.mj_forward(env.model, env.data)
+        world = World(env, stations, Tickets(), {}, park_spots(env))
+        if recorder is not None:
+            recorder.log_scene(0.0, env.model, env.data, prefix="world/restaurant", tea=env.tea)
         robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers,
                              driver=driver_for(scenario, e, timers, run), recorder=recorder)
                   for e in scenario.robots]
@@ -690,67 +671,16 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
             mujoco.mj_getState(env.model, env.data, state, spec)
             capture["opening"], capture["controls"] = state, []
             fleet.capture = capture["controls"]
-        logged = 0
 
-        class _Timed:
-            def begin_tick(self, k, t):
-                with timers.part("scheduler+bus"):
-                    bus.begin_tick(k, t)
+        def finish(result: TrialResult) -> TrialResult:
+            if records is not None:
+                records.extend(sorted((a for r in robots for a in r.records), key=lambda a: (a.t_end, a.attempt)))
+            gap = fleet.separation.min_gap
+            log.debug("trial %d: smallest gap %.3f m (%s at %.2f s), robot contacts %d (first %s)", index, gap,
+                      fleet.separation.pair, fleet.separation.t, fleet.contacts.count, fleet.contacts.first)
+            return dataclasses.replace(result, min_gap_m=round(float(gap), 4) if math.isfinite(gap) else None,
+                                       robot_contacts=fleet.contacts.count)
 
-            def sync(self, k):
-                with timers.part("scheduler+bus"):
-                    bus.sync(k)
+        return Crew(robots, [fleet], lambda: fleet.fatal, finish)
 
-        class _TimedScheduler:
-            finished = property(lambda self: sched.finished)
-
-            def advance_to(self, t):
-                with timers.part("scheduler+bus"):
-                    sched.advance_to(t)
-
-        def on_tick(k: int, t: float) -> bool:
-            nonlocal logged, failure
-            if recorder is not None:
-                with timers.part("recording"):
-                    logged += _log_new_events(recorder, sched.events[logged:])
-                    recorder.log_fleet(t, {r.id: r.xy for r in robots}, {r.id: r.mode for r in robots})
-            fatal = fleet.fatal or next((r.fatal for r in robots if r.fatal), None)
-            if fatal:
-                failure = fatal
-                return True
-            return False
-
-        tick = scenario.tick_s
-        max_ticks = int(math.ceil(scenario.trial_time_budget_s / tick)) + 1
-        try:
-            run_lockstep(_TimedScheduler(), _Timed(), [fleet], dt=tick, max_ticks=max_ticks, on_tick=on_tick)
-        except RestaurantError:
-            raise
-        except Exception as err:  # noqa: BLE001 - a fault in robot code ends this trial, not the run
-            failure = f"error: {type(err).__name__}: {' '.join(str(err).split())}"
-        end_t = sched.now
-        if not sched.finished and not failure:
-            failure = f"time budget: service not finished within {scenario.trial_time_budget_s:g} s"
-        sched.end_service(failure or "service ended")
-        if recorder is not None:
-            _log_new_events(recorder, sched.events[logged:])
-        result = score_trial(scenario, index, seed, sched, robots, failure, end_t)
-        if records is not None:
-            records.extend(sorted((a for r in robots for a in r.records), key=lambda a: (a.t_end, a.attempt)))
-        gap = fleet.separation.min_gap
-        log.debug("trial %d: smallest gap %.3f m (%s at %.2f s), robot contacts %d (first %s)", index, gap,
-                  fleet.separation.pair, fleet.separation.t, fleet.contacts.count, fleet.contacts.first)
-        result = dataclasses.replace(result, min_gap_m=round(float(gap), 4) if math.isfinite(gap) else None,
-                                     robot_contacts=fleet.contacts.count)
-        if recorder is not None:
-            recorder.log_outcome(end_t, result)
-            recorder.close()
-            recorder = None
-        return result
-    finally:
-        for r in robots:
-            r.close()
-        if bus is not None:
-            bus.close()
-        if recorder is not None:
-            recorder.abort()
+    return serve(scenario, index, build, rrd=rrd, timers=timers)
