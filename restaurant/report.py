@@ -374,6 +374,17 @@ class Report:
             raise ReportError(f"report {str(p)!r} is malformed ({type(err).__name__}: {_short(err)})") from None
 
     # -- presentation -----------------------------------------------------------------
+    def world_separation(self) -> dict[str, Any] | None:
+        """One-world trials: the smallest gap between two robots' footprints over the run and its trial, the
+        control steps with two robots' bodies touching, in how many trials; None for a staged run."""
+        world = [t for t in self.trials if t.min_gap_m is not None]
+        if not world:
+            return None
+        low = min(world, key=lambda t: (t.min_gap_m, t.index))
+        touching = [t for t in world if t.robot_contacts]
+        return {"min_gap_m": low.min_gap_m, "trial": low.index, "trials": len(world),
+                "contacts": sum(t.robot_contacts or 0 for t in world), "trials_touching": len(touching)}
+
     def summary_table(self):  # -> rich.table.Table
         """A rich table of the headline numbers, ours beside the paper's."""
         from rich.table import Table
@@ -398,6 +409,11 @@ class Report:
             t.add_row("makespan (successes)", f"{m['mean']:.1f} s (median {m['median']:.1f} s)", "")
         frac = self.progress_handoff_fraction()
         t.add_row("hand-offs triggered by progress", f"{100 * frac:.1f}%" if frac is not None else "-", "")
+        world = self.world_separation()
+        if world is not None:
+            t.add_row("smallest gap between robots (one world)", f"{world['min_gap_m']:.3f} m (trial {world['trial']})", "")
+            t.add_row("control steps with robots touching", f"{world['contacts']} in {world['trials_touching']} "
+                      f"of {world['trials']} trials", "")
         if self.lost_indices():
             t.add_row("lost trials (rerun with --resume)", ", ".join(map(str, self.lost_indices())), "")
         for stage, c in self.failure_stages().items():

@@ -124,6 +124,29 @@ def test_summary_table_shows_paper() -> None:
     assert "93/101 = 92.08%" in text and "4/5 = 80.00%" in text
 
 
+def test_world_trials_report_their_separation_and_contacts(tmp_path) -> None:
+    """One-world trials carry the smallest robot gap and the steps with robots touching; a staged report
+    has neither (its JSON keeps its old keys), and the summary says them only for world trials."""
+    import dataclasses
+
+    from rich.console import Console
+
+    staged = _report(3)
+    assert staged.world_separation() is None
+    assert "min_gap_m" not in staged.trials[0].to_dict() and "robot_contacts" not in staged.trials[0].to_dict()
+    world = Report("one_world", 0, tuple(dataclasses.replace(t, min_gap_m=g, robot_contacts=c)
+                                         for t, g, c in zip(_report(3).trials, (0.31, 0.16, 0.2), (0, 0, 12))))
+    assert world.world_separation() == {"min_gap_m": 0.16, "trial": 1, "trials": 3, "contacts": 12, "trials_touching": 1}
+    world.write_json(tmp_path / "r.json")
+    back = json.loads((tmp_path / "r.json").read_text())["trials"][2]
+    assert back["min_gap_m"] == 0.2 and back["robot_contacts"] == 12
+    assert TrialResult.from_dict(back).robot_contacts == 12
+    c = Console(width=140, record=True)
+    c.print(world.summary_table())
+    text = c.export_text()
+    assert "0.160 m (trial 1)" in text and "12 in 1 of 3 trials" in text
+
+
 def test_intervals_from_events() -> None:
     ev = [Event(0.0, EventKind.STARTED, "courier_0", "p0.guide"), Event(3.0, EventKind.DONE, "courier_0", "p0.guide"),
           Event(4.0, EventKind.STARTED, "g1_0", "p0.pour"), Event(6.0, EventKind.TIMED_OUT, "g1_0", "p0.pour"),
