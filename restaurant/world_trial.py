@@ -53,6 +53,8 @@ PASSING = ("is not waiting at the hand-off spot", "stands on the hot spot", "is 
 holds the last order's steamer, a dock is taken): a robot waits for them, up to ``MEET_PATIENCE_S``. The
 others (the load is not on this courier's tray) fail the attempt at once, with their reason."""
 STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from a station's work pose [m]
+STOW_S = 1.5  # a G1 tucks its arms (ARM_HOME, grippers open, waist down) this long after each task [s]:
+#                 its next task starts as its staged episodes do (and as TAO-DA's demonstrations did)
 PARK_M = 0.3  # an idle mobile robot farther than this from its park (World.parks) drives there [m]
 
 WORLD_TASKS: Mapping[str, str] = {
@@ -149,6 +151,7 @@ class WorldRobot:
         self.fatal_task = ""
         self._met: str | None = None  # the robot of its last meeting: it drives off from beside it
         self._n_routes = 0  # a policy's chunks logged so far (recording)
+        self._stow: list[np.ndarray] = []  # a G1's actions tucking its arms (STOW_S), before anything else
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -193,6 +196,7 @@ class WorldRobot:
         if self.episode is not None and self.mode == "work":
             self._record(self.episode, t, revoked=True)
             self.world.traffic.pop(self.id, None)
+            self._begin_stow()
         self.episode = None
 
     def _end_drive(self) -> None:
@@ -204,6 +208,8 @@ class WorldRobot:
     # deciding, once per tick --------------------------------------------------------------------
     def begin_tick(self, t: float) -> None:
         job = self.job
+        if self._stow:
+            return  # tucking its arms first
         try:
             if job is None:
                 self._maybe_park()
@@ -436,6 +442,8 @@ class WorldRobot:
         """This control step's action, or None (the robot holds)."""
         if self.fatal:
             return None
+        if self._stow:
+            return self._stow.pop(0)
         if self.drive is not None:
             return self.drive.act()
         if self.mode == "work" and self.episode is not None:
@@ -483,8 +491,29 @@ class WorldRobot:
             self._n_routes = len(routes)
             self.recorder.log_images(t, self.id, ep.env.render_views(self.id))
 
+    def _begin_stow(self) -> None:
+        """A G1's arms to ARM_HOME, grippers open, waist down, over STOW_S (minimum jerk); the base holds."""
+        from agents.g1 import constants as g1_consts
+        from agents.g1 import model as g1_model
+        from agents.motion import min_jerk
+
+        if self.type != "g1":
+            return
+        env = self.world.env
+        robot = env.robots[self.id]
+        a0 = robot.hold_action(env.data)
+        a0[g1_model.ACTION_BASE] = robot.base_pose(env.data)
+        a1 = a0.copy()
+        a1[g1_model.ACTION_LIFT] = 0.0
+        for side in g1_consts.SIDES:
+            a1[g1_model.ACTION_ARM[side]] = g1_consts.ARM_HOME
+            a1[g1_model.ACTION_GRIPPER[side]] = 1.0
+        n = max(1, int(round(STOW_S / env.config.control_dt)))
+        self._stow = [(a0 + (a1 - a0) * float(min_jerk((i + 1) / n))).astype(np.float32) for i in range(n)]
+
     def _finish_episode(self, ep, t: float) -> None:
         self.world.traffic.pop(self.id, None)  # its drive leg, if one was under way, is over
+        self._begin_stow()
         self._record(ep, t)
         self.episode = ep  # kept until the next job: the claim repeats until acknowledged
         if ep.reason.startswith("precondition: "):
