@@ -1,13 +1,14 @@
 """A one-world trial's wall time against bare physics of the same world, measured side by side.
 
-    python benchmarks/world.py [--scenario one_world] [--trial 0] [--record]
+    python benchmarks/world.py [--scenario one_world] [--trial 0] [--g1-policy NAME] [--record]
 
 Runs one trial of a ``world: true`` scenario (restaurant/world_trial.py: the six robots in one
 MuJoCo restaurant, the scheduler over Zenoh, every task from the world as it stands) in this
 process, capturing every control step's actuator targets and mocap poses; then the same model
 replays bare ``mj_step`` from the same opening state with those very controls (no robot logic,
 no scheduler, no bus, no recording). It prints the trial's real-time factor, its parts
-(physics = ``env.advance``; robots = the drives', experts' and tasks' logic; scheduler+bus;
+(physics = ``env.advance``; robots = the drives', experts' and tasks' logic, the IK of a policy's
+task-space chunks included; policy = inference; rendering = a policy's three views; scheduler+bus;
 recording) and **trial wall / bare physics wall** (the one-world trial's goal: at most 2), with
 a speed index of this machine (a 10 M-iteration Python loop) to compare machines by.
 
@@ -38,17 +39,23 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="one_world", help="a world scenario: shipped name or file")
     ap.add_argument("--trial", type=int, default=0, help="trial index")
+    ap.add_argument("--g1-policy", default=None, help="every G1's policy (e.g. dual_tower_tcp); default: the scenario's")
     ap.add_argument("--record", action="store_true", help="with a Rerun recording of the whole world")
     args = ap.parse_args(argv)
 
     import mujoco
+    import torch
 
+    from restaurant.run import with_policies
     from restaurant.scenario import SCENARIOS, load_scenario, scenario_path
     from restaurant.trial import Timers
     from restaurant.world_trial import _world_env, run_world_trial
 
     source = str(scenario_path(args.scenario)) if args.scenario in SCENARIOS else args.scenario
+    torch.set_num_threads(1)  # as every trial worker
     sc = load_scenario(source)
+    if args.g1_policy:
+        sc = with_policies(sc, {"g1": args.g1_policy})
     if not sc.world:
         raise SystemExit(f"{args.scenario}: not a world scenario (world: true)")
     timers, capture = Timers(), {}
@@ -73,10 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     bare = time.perf_counter() - t0
 
     parts = dict(timers.totals)
+    if "robots" in parts:  # inference and rendering run inside a robot's step: counted once, under their own name
+        parts["robots"] -= parts.get("policy", 0.0) + parts.get("render", 0.0)
     print(f"{sc.name} trial {args.trial}: success {result.success} ({result.failure_stage or 'served'}); "
           f"min gap {result.min_gap_m} m, robot contacts {result.robot_contacts}")
     print(f"  {sim:.1f} s of sim in {wall:.1f} s wall: real-time factor {sim / wall:.1f}")
-    for name in ("physics", "robots", "scheduler+bus", "recording", "setup"):
+    for name in ("physics", "robots", "policy", "render", "scheduler+bus", "recording", "setup"):
         if name in parts:
             print(f"    {name:14s} {parts[name]:7.1f} s  {100 * parts[name] / wall:5.1f}%")
     rest = wall - sum(parts.values())

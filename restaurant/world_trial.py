@@ -309,15 +309,14 @@ class WorldRobot:
             self.mode = "wait"
             return
         self._end_drive()
-        with self.timers.part("physics"):
-            try:
-                self.drive = self._drive_to(job, goal, partner)
-            except PlanningError:
-                if not self._staged:
-                    raise
-                self._staged = False  # no way to the staging pose (furniture behind it): straight to the work pose
-                goal, partner = self._goal(job, final=True)
-                self.drive = self._drive_to(job, goal, partner)
+        try:
+            self.drive = self._drive_to(job, goal, partner)
+        except PlanningError:
+            if not self._staged:
+                raise
+            self._staged = False  # no way to the staging pose (furniture behind it): straight to the work pose
+            goal, partner = self._goal(job, final=True)
+            self.drive = self._drive_to(job, goal, partner)
         self._drive_for = "job"
 
     def _drive_to(self, job: Command, goal, partner: str | None):
@@ -342,9 +341,7 @@ class WorldRobot:
             return
         env = self.world.env
         if self._met is not None and self.type == "courier":  # it leaves first (it carries the load)
-            with self.timers.part("robots"):
-                self.drive = Drive(env, self.id, park, traffic=self.world.traffic, partner=self._met,
-                                   partner_mode="leave")
+            self.drive = Drive(env, self.id, park, traffic=self.world.traffic, partner=self._met, partner_mode="leave")
             self._drive_for, self._met = "park", None
             return
         if self._met is not None:
@@ -353,8 +350,7 @@ class WorldRobot:
             if math.hypot(other[0] - x, other[1] - y) < reach:
                 return  # still beside it
             self._met = None
-        with self.timers.part("physics"):
-            self.drive = Drive(env, self.id, park, traffic=self.world.traffic)
+        self.drive = Drive(env, self.id, park, traffic=self.world.traffic)
         self._drive_for = "park"
 
     def _try_start(self, job: Command, t: float) -> None:
@@ -373,10 +369,9 @@ class WorldRobot:
             return
         if self.driver.uses_policy:
             self.driver.seed_episode(seed)
-        with self.timers.part("physics"):
-            ep = EpisodeStepper(env, job.task, seed, self.driver.expert_cls(job.task), params=params, robot_id=self.id,
-                                stop_on_failure=False, world=True, bodies=bodies or None, traffic=self.world.traffic,
-                                leaving=self._met)
+        ep = EpisodeStepper(env, job.task, seed, self.driver.expert_cls(job.task), params=params, robot_id=self.id,
+                            stop_on_failure=False, world=True, bodies=bodies or None, traffic=self.world.traffic,
+                            leaving=self._met)
         if ep.precondition and any(w in ep.precondition for w in PASSING):
             self._wait_for(t, ep.precondition)  # another robot's doing: the courier is on its way, the hot spot busy
             return
