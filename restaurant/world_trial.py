@@ -227,6 +227,8 @@ class WorldRobot:
                     self._start_travel(job, final=True)
                 else:
                     self._try_start(job, t)
+        except _NotReady:
+            pass  # what it needs is not there yet (the order's steamer still cooking): it decides again next tick
         except (RestaurantError, PlanningError) as err:  # the job cannot be carried out from the world as it stands
             self._end_drive()
             self._fail_now(job, t, " ".join(str(err).split()))
