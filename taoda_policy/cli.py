@@ -73,7 +73,8 @@ def _serve(args: argparse.Namespace) -> int:
             factory = load_policy_class(args.py)
         except PolicyError as err:
             raise PolicyError(f"--py {err}") from None
-    server = PolicyServer(factory, name=args.name, listen=(args.listen,))
+    server = PolicyServer(factory, name=args.name, listen=(args.listen,), max_batch=args.max_batch,
+                          batch_window_s=args.batch_window_ms / 1000.0)
     serve_forever(server, ready=lambda line: print(f"{line}; listening on {args.listen}", flush=True))
     return 0
 
@@ -118,6 +119,11 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--name", default="g1", help="policy name: the key segment taoda/policy/<name>/...")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads (1: the same arithmetic as an in-process trial worker)")
+    p.add_argument("--max-batch", type=int, default=1,
+                   help="answer up to N waiting requests (from different robots) in one forward pass (default 1: "
+                        "each alone, chunks bit for bit as in process; >1 batches, equal up to float rounding)")
+    p.add_argument("--batch-window-ms", type=float, default=0.0,
+                   help="with --max-batch > 1: wait up to this long after a request for others to join it")
     p.set_defaults(func=_serve)
 
 

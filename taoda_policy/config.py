@@ -80,6 +80,8 @@ class ModelConfig:
     #   the features the DAE reads are then the ones trained to localise
     gt_context_dim: int = 0  # > 0: the ceiling study: an MLP DAE conditioned on this many ground-truth numbers
     #   (the demonstrations' prop and TCP poses, privileged) instead of Ẽ_VL(r); 0 = vision, the policy itself
+    time_input: bool = False  # the DAE (and through it the progress head) also reads the episode's elapsed
+    #   control steps: the policy's own count of the steps it has executed since its reset (not an observation)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -118,11 +120,20 @@ class ModelConfig:
             raise ValueError("gt_context_dim needs dae_backbone 'mlp'")
         if not isinstance(self.pretrain_from_vl, bool):
             raise ValueError(f"pretrain_from_vl must be a bool; got {self.pretrain_from_vl!r}")
+        if not isinstance(self.time_input, bool):
+            raise ValueError(f"time_input must be a bool; got {self.time_input!r}")
+        if self.time_input and self.dae_backbone != "mlp":
+            raise ValueError("time_input needs dae_backbone 'mlp'")
 
     @property
     def arm_state_dim(self) -> int:
         """Per-arm state width: 7 joints + gripper (8), + the TCP pose (9) in task space."""
         return 8 + (9 if self.action_space == "tcp" else 0)
+
+    @property
+    def dae_state_dim(self) -> int:
+        """Per-arm state width the DAE reads: the arm state, + the elapsed-time feature with `time_input`."""
+        return self.arm_state_dim + (1 if self.time_input else 0)
 
     @property
     def arm_action_dim(self) -> int:

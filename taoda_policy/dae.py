@@ -183,16 +183,21 @@ class DAE(nn.Module):
         return l_act, fm
 
     @torch.no_grad()
-    def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator, noise_scale: float = 1.0):
+    def sample(self, s_l, s_r, ctx, ctx_valid, route, steps: int, generator: torch.Generator, noise_scale: float = 1.0,
+               noise: tuple[torch.Tensor, torch.Tensor] | None = None):
         """Integrate the flow from noise: → (a_L, a_R (B, H, 8) normalised, feats (B, H / patch, d)).
 
         feats are taken from one extra evaluation at τ = 1 on the final chunk, the
         same point at which the progress head is trained (`features_at`). noise_scale scales the
-        initial noise (1: the trained prior; 0: the deterministic flow from 0).
+        initial noise (1: the trained prior; 0: the deterministic flow from 0). noise: the initial
+        (x_L, x_R) itself, already scaled (each robot's own draw in a batch), instead of drawing it.
         """
         b = s_l.shape[0]
-        x_l = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
-        x_r = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
+        if noise is not None:
+            x_l, x_r = noise
+        else:
+            x_l = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
+            x_r = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
         for i in range(steps):
             tau = torch.full((b,), i / steps)
             v_l, v_r, _ = self.velocity(x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route)
@@ -347,7 +352,7 @@ class _MlpDAE(DAE):
         super().__init__()
         self.horizon = cfg.horizon
         self.action_dim = cfg.arm_action_dim
-        self.state_dim = cfg.arm_state_dim
+        self.state_dim = cfg.dae_state_dim
         self.num_visual = 3 * cfg.tokens_per_view
         self.gt = cfg.gt_context_dim
         self.ctx_dim = self.gt or (self.num_visual + 1) * cfg.vl_dim

@@ -67,7 +67,7 @@ def _sequential_routing(model: TaoDaModel, cache: FeatureCache, use_progress: bo
                 route, src = hold_rule(rule, m_route, prev, p_prev, tau)
                 r = torch.tensor([route], dtype=torch.float32)
                 er, vr = model.encoder.fuse(b["vis"], b["text_ids"], b["text_mask"], r)
-                _, p_hat = model.generate(er, vr, b["e_full"], b["valid_full"], b["state"], r, gen)
+                _, p_hat = model.generate(er, vr, b["e_full"], b["valid_full"], b["state"], r, gen, steps=b["frame"])
             prev, p_prev = route, float(p_hat[0])
             true.append(int(b["route_class"][0]))
             pred.append(route_to_class(route))
@@ -155,7 +155,7 @@ def disturbance_eval(model: TaoDaModel, cache: FeatureCache, noise_std: float = 
         for state in (b["state"], noisy):
             # same flow noise for both conditions: the difference is the disturbance alone
             chunks, _ = model.generate(b["e_route"], b["valid_route"], b["e_full"], b["valid_full"], state,
-                                       b["route"], torch.Generator().manual_seed(seed + 1))
+                                       b["route"], torch.Generator().manual_seed(seed + 1), steps=b["frame"])
             mse.append(float(((chunks[:, cls] - b["chunk"][:, cls]) ** 2).mean()))
         out[arm] = {"clean_mse": mse[0], "disturbed_mse": mse[1], "ratio": mse[1] / max(mse[0], 1e-12),
                     "samples": int(len(idx))}
@@ -169,7 +169,7 @@ def progress_eval(model: TaoDaModel, cache: FeatureCache, seed: int = 0, max_sam
     idx = torch.arange(n)[:: max(1, n // max_samples)][:max_samples]
     b = batch_from_cache(cache, idx)
     _, p_hat = model.generate(b["e_route"], b["valid_route"], b["e_full"], b["valid_full"], b["state"], b["route"],
-                              torch.Generator().manual_seed(seed))
+                              torch.Generator().manual_seed(seed), steps=b["frame"])
     return {"mae": float((p_hat - b["progress"]).abs().mean()), "samples": int(len(idx)),
             "_pairs": (b["progress"].numpy(), p_hat.numpy())}
 

@@ -50,6 +50,10 @@ class ProgressHead(nn.Module):
         return torch.sigmoid(self.out(self.norm(s + z)[:, -1]))[:, 0]
 
 
+TIME_SCALE_STEPS = 200.0
+"""With `ModelConfig.time_input`, the elapsed control steps are read as steps / this (10 s at 20 Hz → 1)."""
+
+
 class TaoDaModel(nn.Module):
     """The whole TAO-DA model for one `ModelConfig` (see the module docstring)."""
 
@@ -115,6 +119,17 @@ class TaoDaModel(nn.Module):
         """(B, 2, S) raw → standardised."""
         return (states - self.state_mean) / self.state_std
 
+    def dae_state(self, states: torch.Tensor, steps: torch.Tensor | None) -> torch.Tensor:
+        """What the DAE reads of the robot, per arm: (B, 2, S) raw states → (B, 2, S) standardised, or with
+        `time_input` (B, 2, S + 1), the elapsed control steps `steps` (B,) appended as steps / TIME_SCALE_STEPS."""
+        s = self.norm_state(states)
+        if not self.cfg.time_input:
+            return s
+        if steps is None:
+            raise ValueError("this model reads the episode's elapsed steps (time_input); none were given")
+        t = (steps.to(s.dtype) / TIME_SCALE_STEPS)[:, None, None].expand(-1, 2, 1)
+        return torch.cat([s, t], dim=-1)
+
     def norm_chunk(self, chunks: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         """Absolute chunks (B, 2, H, A) → standardised offsets (B, 2, H, A)."""
         return (self._delta(chunks, states) - self.delta_mean[:, None]) / self.delta_std[:, None]
@@ -160,7 +175,7 @@ class TaoDaModel(nn.Module):
         k = aux_samples if 0 < aux_samples < batch["state"].shape[0] else batch["state"].shape[0]
         logits = self.router(batch["e_full"][:k], batch["valid_full"][:k])
         l_route = route_loss(logits, batch["route_class"][:k])
-        s = self.norm_state(batch["state"])
+        s = self.dae_state(batch["state"], batch.get("frame"))
         a = self.norm_chunk(batch["chunk"], batch["state"])
         route = batch["route"]
         ctx, ctx_valid = self.dae_context(batch["e_route"], batch["valid_route"], batch.get("targets"))
@@ -196,15 +211,18 @@ class TaoDaModel(nn.Module):
     def generate(self, e_route: torch.Tensor, valid_route: torch.Tensor, e_full: torch.Tensor,
                  valid_full: torch.Tensor, state: torch.Tensor, route: torch.Tensor,
                  generator: torch.Generator, targets: torch.Tensor | None = None,
-                 noise_scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+                 noise_scale: float = 1.0, steps: torch.Tensor | None = None,
+                 noise: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Sample chunks: → (chunks (B, 2, H, 8) absolute, p̂ (B,)).
 
+        noise: the flow's initial (x_L, x_R), each (B, H, A), already scaled (then `generator` and
+        `noise_scale` are not used); None draws it from `generator`.
         An inactive arm's rows repeat its current state (hold position).
         """
-        s = self.norm_state(state)
+        s = self.dae_state(state, steps)
         ctx, ctx_valid = self.dae_context(e_route, valid_route, targets)
         x_l, x_r, feats = self.dae.sample(s[:, 0], s[:, 1], ctx, ctx_valid, route, self.cfg.flow_steps, generator,
-                                          noise_scale)
+                                          noise_scale, noise)
         chunks = self.denorm_chunk(torch.stack([x_l, x_r], dim=1), state)
         hold = self.hold_rows(state)[:, :, None, :].expand_as(chunks)
         chunks = torch.where(route[:, :, None, None] > 0.5, chunks, hold)

@@ -114,6 +114,7 @@ class TaoDaPolicy(BasePolicy):
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
         self._prev_route: tuple[int, int] | None = None
         self._prev_progress = 0.0
+        self._steps = 0  # control steps executed since the reset: one chunk's exec_steps per act (time_input)
         self._prev_chunk: np.ndarray | None = None  # (2, H, A) rows of the previous chunk (blending)
         self._generator = torch.Generator().manual_seed(self.seed)
 
@@ -131,35 +132,75 @@ class TaoDaPolicy(BasePolicy):
     def act(self, observation: Mapping[str, np.ndarray], instruction: str) -> ActionChunk:
         """One chunk: left/right (H, 8) absolute joint targets [rad] + gripper [0, 1], or (H, 10) TCP
         poses + gripper for a task-space checkpoint (``ActionChunk.space``)."""
-        validate_observation(observation)
-        ids, mask = self.model.tokenizer.encode(instruction)
-        tcp = self.model.cfg.action_space == "tcp"
-        images, state = stack_observation(observation, tcp)
-        ids_t, mask_t = torch.from_numpy(ids)[None], torch.from_numpy(mask)[None]
-        with torch.no_grad():
-            vis = self.model.encoder.visual_tokens(images)
-            e, v = self.model.encoder.fuse(vis, ids_t, mask_t, None)
-            rule = parse_arm_intent(instruction)
-            model_route = class_to_route(int(self.model.router(e, v).argmax(-1)))
-            tau = self.model.cfg.tau_hold if self.model.cfg.use_progress else 2.0  # w/o progress: never hold
-            route, source = hold_rule(rule, model_route, self._prev_route, self._prev_progress, tau)
-            r = torch.tensor([route], dtype=torch.float32)
-            er, vr = self.model.encoder.fuse(vis, ids_t, mask_t, r)
-            gt = None
-            if self.model.cfg.gt_context_dim:  # the ceiling study only: a privileged observation
-                if "ground_truth" not in observation:
+        return TaoDaPolicy.act_batch([self], [observation], [instruction])[0]
+
+    @staticmethod
+    def act_batch(policies: list["TaoDaPolicy"], observations: list[Mapping[str, np.ndarray]],
+                  instructions: list[str]) -> list[ActionChunk]:
+        """One chunk for each of several robots' policies (each with its own route, progress and noise
+        state) that share one model, in one forward pass: the encoder, router and DAE run once on the
+        stacked batch. Each policy's flow noise comes from its own generator, so a policy gets the chunk
+        it would get alone, up to float rounding (a batched matrix product may round differently from a
+        single row's: measured here at most 3e-7 of a chunk's values)."""
+        if not policies or not (len(policies) == len(observations) == len(instructions)):
+            raise ValueError("act_batch needs as many observations and instructions as policies (at least one)")
+        model = policies[0].model
+        if any(p.model is not model for p in policies):
+            raise ValueError("act_batch: every policy must share one model")
+        cfg = model.cfg
+        tcp = cfg.action_space == "tcp"
+        ids, masks, images, states, gts = [], [], [], [], []
+        for obs, instruction in zip(observations, instructions):
+            validate_observation(obs)
+            i, m = model.tokenizer.encode(instruction)
+            im, st = stack_observation(obs, tcp)
+            ids.append(torch.from_numpy(i))
+            masks.append(torch.from_numpy(m))
+            images.append(im)
+            states.append(st)
+            if cfg.gt_context_dim:  # the ceiling study only: a privileged observation
+                if "ground_truth" not in obs:
                     raise ObservationError("this checkpoint is a ground-truth ceiling model: the observation needs "
                                            "'ground_truth' (closed-loop evaluation with privileged inputs)")
-                gt = torch.from_numpy(np.asarray(observation["ground_truth"], np.float32))[None]
-            gen = self._generator if self.noise == "fresh" else torch.Generator().manual_seed(self.seed)
-            chunks, p_hat = self.model.generate(er, vr, e, v, state, r, gen, gt, self.noise_scale)
-        progress = float(p_hat[0])
+                gts.append(torch.from_numpy(np.asarray(obs["ground_truth"], np.float32)))
+        ids_t, mask_t = torch.stack(ids), torch.stack(masks)
+        state = torch.cat(states)
+        with torch.no_grad():
+            vis = model.encoder.visual_tokens(torch.cat(images))
+            e, v = model.encoder.fuse(vis, ids_t, mask_t, None)
+            model_classes = model.router(e, v).argmax(-1).tolist()
+            tau = cfg.tau_hold if cfg.use_progress else 2.0  # w/o progress: never hold
+            routes, sources = [], []
+            for p, instruction, cls in zip(policies, instructions, model_classes):
+                route, source = hold_rule(parse_arm_intent(instruction), class_to_route(int(cls)), p._prev_route,
+                                          p._prev_progress, tau)
+                routes.append(route)
+                sources.append(source)
+            r = torch.tensor(routes, dtype=torch.float32)
+            er, vr = model.encoder.fuse(vis, ids_t, mask_t, r)
+            shape = (1, cfg.horizon, cfg.arm_action_dim)
+            draws = []
+            for p in policies:  # each robot's own stream, drawn as a lone call would draw it
+                gen = p._generator if p.noise == "fresh" else torch.Generator().manual_seed(p.seed)
+                draws.append((torch.randn(shape, generator=gen), torch.randn(shape, generator=gen)))
+            noise = (torch.cat([d[0] for d in draws]), torch.cat([d[1] for d in draws]))
+            scale = torch.tensor([p.noise_scale for p in policies], dtype=torch.float32)[:, None, None]
+            steps = torch.tensor([p._steps for p in policies], dtype=torch.int64)
+            chunks, p_hat = model.generate(er, vr, e, v, state, r, torch.Generator(), torch.stack(gts) if gts else None,
+                                           1.0, steps, noise=(scale * noise[0], scale * noise[1]))
+        out = []
+        for k, p in enumerate(policies):
+            out.append(p._finish(chunks[k].numpy().astype(np.float32), float(p_hat[k]), routes[k], sources[k]))
+        return out
+
+    def _finish(self, c: np.ndarray, progress: float, route: tuple[int, int], source: str) -> ActionChunk:
+        """Steps 4–5 for this policy's chunk c (2, H, A) and raw progress; advances its state."""
+        self._steps += self.exec_steps
         if self.progress_rate > 0.0:
             progress = min(progress, self._prev_progress + self.progress_rate * self.exec_steps)
         prev_route = self._prev_route
         self._prev_route = route
         self._prev_progress = progress
-        c = chunks[0].numpy().astype(np.float32)
         if self.blend_steps and self._prev_chunk is not None and prev_route is not None:
             c = self._blend(c, route, prev_route)
         self._prev_chunk = c

@@ -24,6 +24,7 @@ A policy's error reaches the client as a reply error and is raised there as
 from __future__ import annotations
 
 import json
+import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -42,6 +43,8 @@ DEFAULT_NAME = "g1"
 DEFAULT_TIMEOUT_S = 30.0
 MAX_CLIENTS = 1024
 """Policy instances a server keeps (one per client); the oldest is dropped past this."""
+MAX_BATCH = 256
+"""The most requests one forward pass answers."""
 
 
 class PolicyServerError(PolicyError):
@@ -80,30 +83,47 @@ class ServerInfo:
 class PolicyServer:
     """Serves ``factory()``-made policies (one per client) on a Zenoh session until :meth:`close`.
 
-    Queries are answered one at a time (a lock), in the order Zenoh delivers them.
+    ``act`` queries go to one worker thread in the order Zenoh delivers them. With ``max_batch`` > 1
+    the worker answers every request waiting (up to ``max_batch``, from distinct clients), after
+    waiting up to ``batch_window_s`` for more once the first has come, in one forward pass when the
+    clients' policies are TAO-DA instances of one model (:meth:`TaoDaPolicy.act_batch`); any other
+    policy answers its requests one by one. ``max_batch`` 1 (the default) answers each request alone:
+    the chunks then equal the in-process ones bit for bit. A batched chunk equals its lone one up to
+    float rounding (a batched matrix product rounds differently: at most 3e-7 measured here), and
+    which requests share a batch depends on when they arrive, so batched trials can differ from
+    in-process ones; batching is for throughput (several trials, or a GPU host, on one server).
     """
 
     def __init__(self, factory: Callable[[], BasePolicy], *, name: str = DEFAULT_NAME,
                  listen: tuple[str, ...] = ("tcp/127.0.0.1:7450",), connect: tuple[str, ...] = (),
-                 session: zenoh.Session | None = None) -> None:
+                 session: zenoh.Session | None = None, max_batch: int = 1, batch_window_s: float = 0.0) -> None:
+        if not (isinstance(max_batch, int) and not isinstance(max_batch, bool) and 1 <= max_batch <= MAX_BATCH):
+            raise PolicyServerError(f"max_batch must be an int in [1, {MAX_BATCH}], got {max_batch!r}")
+        if not (isinstance(batch_window_s, (int, float)) and 0.0 <= batch_window_s <= 1.0):
+            raise PolicyServerError(f"batch_window_s must be in [0, 1] s, got {batch_window_s!r}")
         self.factory = factory
         self.name = name
+        self.max_batch, self.batch_window_s = max_batch, float(batch_window_s)
         self._keys = _keys(name)
         probe = factory()
         cfg = getattr(getattr(probe, "model", None), "cfg", None)
         self.info = ServerInfo(name, policy_exec_steps(probe), int(getattr(probe, "horizon", getattr(cfg, "horizon", 16))),
                                str(getattr(cfg, "action_space", getattr(probe, "space", "joint"))))
         self._clients: dict[str, BasePolicy] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the clients' policies: reset and act never run at once
+        self._queue: queue.Queue = queue.Queue()
         self._own = session is None
         self.session = open_session(listen, connect) if session is None else session
+        self.served = 0  # chunks answered
+        self.batches: list[int] = []  # the size of every forward pass's batch, in order
+        self._worker = threading.Thread(target=self._work, name=f"policy-server-{name}", daemon=True)
+        self._worker.start()
         cb = zenoh.handlers.Callback
         self._queryables = [
             self.session.declare_queryable(self._keys["info"], cb(self._on_info, indirect=False)),
             self.session.declare_queryable(self._keys["reset"], cb(self._on_reset, indirect=False)),
             self.session.declare_queryable(self._keys["act"], cb(self._on_act, indirect=False)),
         ]
-        self.served = 0  # chunks answered
 
     # handlers -------------------------------------------------------------------------------
     def _client(self, meta: Mapping) -> BasePolicy:
@@ -132,26 +152,95 @@ class PolicyServer:
         query.reply(self._keys["reset"], b'{"ok":true}')
 
     def _on_act(self, query: zenoh.Query) -> None:
+        try:
+            meta = _meta(query.attachment)
+            obs = load_arrays(query.payload.to_bytes()) if query.payload is not None else {}
+        except Exception as err:  # noqa: BLE001 - the client gets the message
+            query.reply_err(_err(err))
+            return
+        self._queue.put((query, meta, obs))  # answered by the worker; the query stays open until then
+
+    # the worker -----------------------------------------------------------------------------
+    def _work(self) -> None:
+        held: list = []  # requests of a client already in the batch being formed: they wait a round
+        while True:
+            first = held.pop(0) if held else self._queue.get()
+            if first is None:
+                return
+            batch, seen = [first], {str(first[1].get("client", ""))}
+            deadline = time.monotonic() + self.batch_window_s
+            while len(batch) < self.max_batch:
+                try:
+                    item = self._queue.get(timeout=max(0.0, deadline - time.monotonic())) \
+                        if self.batch_window_s > 0 else self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if item is None:
+                    self._queue.put(None)  # stop after this batch
+                    break
+                cid = str(item[1].get("client", ""))
+                (held if cid in seen else batch).append(item)
+                seen.add(cid)
+            self._answer(batch)
+
+    def _answer(self, batch: list) -> None:
+        from taoda_policy.policy import TaoDaPolicy  # torch only where a batch is formed (clients stay light)
+
+        replies: list = []
         with self._lock:
-            try:
-                meta = _meta(query.attachment)
-                obs = load_arrays(query.payload.to_bytes()) if query.payload is not None else {}
-                chunk = self._client(meta).act(obs, str(meta.get("instruction", "")))
+            policies, errors = [], {}
+            for k, (_, meta, _) in enumerate(batch):
+                try:
+                    policies.append(self._client(meta))
+                except Exception as err:  # noqa: BLE001
+                    errors[k] = err
+                    policies.append(None)
+            ok = [k for k in range(len(batch)) if k not in errors]
+            chunks: dict[int, ActionChunk] = {}
+            groups: dict[int, list[int]] = {}
+            for k in ok:  # TAO-DA instances of one model share a forward pass
+                p = policies[k]
+                key = id(p.model) if isinstance(p, TaoDaPolicy) else -1 - k
+                groups.setdefault(key, []).append(k)
+            for ks in groups.values():
+                try:
+                    if len(ks) > 1:
+                        got = TaoDaPolicy.act_batch([policies[k] for k in ks], [batch[k][2] for k in ks],
+                                                    [str(batch[k][1].get("instruction", "")) for k in ks])
+                    else:
+                        got = [policies[ks[0]].act(batch[ks[0]][2], str(batch[ks[0]][1].get("instruction", "")))]
+                    chunks.update(zip(ks, got))
+                except Exception as err:  # noqa: BLE001 - each client of the pass gets the message
+                    errors.update({k: err for k in ks})
+                self.batches.append(len(ks))
+            for k, (query, _, _) in enumerate(batch):
+                if k in errors:
+                    replies.append((query, None, errors[k]))
+                    continue
+                chunk = chunks[k]
                 body = save_arrays({"left": np.ascontiguousarray(chunk.left, np.float32),
                                     "right": np.ascontiguousarray(chunk.right, np.float32)})
                 att = json.dumps({"route": [int(chunk.route[0]), int(chunk.route[1])],
                                   "route_source": chunk.route_source, "progress": float(chunk.progress),
                                   "space": chunk.space}).encode()
-            except Exception as err:  # noqa: BLE001 - the client gets the message
-                query.reply_err(_err(err))
-                return
-            self.served += 1
-        query.reply(self._keys["act"], body, attachment=att)
+                replies.append((query, (body, att), None))
+                self.served += 1
+        for query, ok_reply, err in replies:
+            try:
+                if err is not None:
+                    query.reply_err(_err(err))
+                else:
+                    query.reply(self._keys["act"], ok_reply[0], attachment=ok_reply[1])
+            finally:
+                query.drop()  # the query's final reply: the client's get ends here
 
     def close(self) -> None:
         for q in self._queryables:
             q.undeclare()
         self._queryables = []
+        if self._worker.is_alive():
+            self._queue.put(None)
+            self._worker.join(timeout=5.0)
         if self._own:
             self.session.close()
 

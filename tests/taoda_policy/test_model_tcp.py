@@ -219,3 +219,54 @@ def test_chunk_blending_crossfades_the_rows_two_chunks_share(fake_observation):
     assert blended.spawn().blend_steps == 4
     with pytest.raises(ValueError, match="blend_steps must be an int in"):
         TaoDaPolicy(model, cfg, blend_steps=cfg.model.horizon)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_time_input_feeds_the_policys_own_count_of_executed_steps(variant, fake_observation):
+    """With time_input the DAE reads the steps the policy has executed since its reset: the same
+    observation and noise draw give another chunk one chunk later, and the first chunk again after a
+    reset. Without it the two chunks are the same."""
+    obs = tcp_observation(fake_observation)
+    instr = "pick up the teapot with both hands"
+    timed_model = randomised(variant, dae_backbone="mlp", time_input=True)
+    timed = TaoDaPolicy(timed_model, tcp_cfg(variant, dae_backbone="mlp", time_input=True), seed=3, noise="episode")
+    first, later = timed.act(obs, instr), timed.act(obs, instr)
+    assert timed._steps == 2 * timed.exec_steps
+    assert np.abs(first.right - later.right).max() > 1e-3 and np.abs(first.left - later.left).max() > 1e-3
+    timed.reset()
+    np.testing.assert_array_equal(timed.act(obs, instr).right, first.right)
+    plain = TaoDaPolicy(randomised(variant, dae_backbone="mlp"), tcp_cfg(variant, dae_backbone="mlp"), seed=3,
+                        noise="episode")
+    np.testing.assert_array_equal(plain.act(obs, instr).right, plain.act(obs, instr).right)
+    # Training reads the cache's frame index as the same count; a batch without it is refused.
+    s = timed_model.dae_state(torch.zeros(2, 2, timed_model.cfg.arm_state_dim), torch.tensor([0, 200]))
+    assert s.shape[-1] == timed_model.cfg.arm_state_dim + 1 and s[1, :, -1].tolist() == [1.0, 1.0]
+    with pytest.raises(ValueError, match="elapsed steps"):
+        timed_model.dae_state(torch.zeros(2, 2, timed_model.cfg.arm_state_dim), None)
+
+
+def test_time_input_needs_mlp_towers():
+    with pytest.raises(ValueError, match="time_input needs dae_backbone 'mlp'"):
+        tcp_cfg("dual_tower", dae_backbone="dit", time_input=True)
+
+
+def test_time_input_trains_on_the_batchs_frame_index():
+    """head_loss reads each sample's frame as its elapsed steps: the tower's weights on the time column get
+    a gradient, and a batch without frames is refused."""
+    m = randomised("dual_tower", time_input=True)
+    m.train()
+    g = torch.Generator().manual_seed(1)
+    b, n = 8, 3 * m.cfg.tokens_per_view + m.cfg.max_text_tokens
+    e = torch.randn(b, n, m.cfg.vl_dim, generator=g)
+    valid = torch.ones(b, n, dtype=torch.bool)
+    batch = {"e_full": e, "valid_full": valid, "e_route": e, "valid_route": valid,
+             "state": torch.randn(b, 2, m.cfg.arm_state_dim, generator=g),
+             "chunk": torch.randn(b, 2, m.cfg.horizon, m.cfg.arm_action_dim, generator=g),
+             "route": torch.ones(b, 2), "route_class": torch.full((b,), 2, dtype=torch.int64),
+             "progress": torch.rand(b, generator=g), "frame": torch.arange(b) * 40}
+    loss, _ = m.head_loss(batch, torch.Generator().manual_seed(0))
+    loss.backward()
+    s = m.cfg.arm_state_dim
+    assert float(m.dae.towers["left"].inp.weight.grad[:, s].abs().sum()) > 0  # column s: the time
+    with pytest.raises(ValueError, match="elapsed steps"):
+        m.head_loss({k: v for k, v in batch.items() if k != "frame"}, torch.Generator().manual_seed(0))

@@ -119,6 +119,46 @@ def test_served_tao_da_gives_the_in_process_chunks_bit_for_bit():
                 want.route, want.route_source, want.progress, want.space)
 
 
+def test_requests_that_arrive_together_share_one_forward_pass():
+    """Four robots ask at once: a server with --max-batch 4 answers them in one forward pass, each with
+    the chunk its own in-process instance gives (its route, progress and noise stream), up to float
+    rounding; at the default (1) every request is a pass of its own."""
+    import threading
+
+    torch.set_num_threads(1)
+    base = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
+    instr = ["Pick up the steamer with the left hand and put it on the pass.",
+             "Pick up the bottle with your right hand.", "Carry the steamer with both hands.",
+             "Pick up the bottle with your right hand."]
+    for max_batch, window in ((4, 0.5), (1, 0.0)):
+        port = _port()
+        with PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{port}",), max_batch=max_batch,
+                          batch_window_s=window) as server:
+            remotes = [RemotePolicy(f"tcp/127.0.0.1:{port}", client=f"g1_{k}", timeout_s=30) for k in range(4)]
+            locals_ = [base.spawn() for _ in range(4)]
+            for k, policy in enumerate([*remotes, *locals_]):
+                policy.seed = 100 + k % 4
+                policy.reset()
+            for t in range(2):
+                got: dict[int, object] = {}
+                threads = [threading.Thread(target=lambda k=k: got.__setitem__(k, remotes[k].act(_observation(10 * t + k),
+                                                                                                     instr[k])))
+                           for k in range(4)]
+                for th in threads:
+                    th.start()
+                for th in threads:
+                    th.join()
+                for k in range(4):
+                    want = locals_[k].act(_observation(10 * t + k), instr[k])
+                    np.testing.assert_allclose(got[k].left, want.left, atol=1e-5)
+                    np.testing.assert_allclose(got[k].right, want.right, atol=1e-5)
+                    assert got[k].route == want.route and got[k].progress == pytest.approx(want.progress, abs=1e-5)
+            assert server.served == 8
+            assert server.batches == ([4, 4] if max_batch == 4 else [1] * 8)
+    with pytest.raises(PolicyServerError, match="max_batch must be an int in"):
+        PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{_port()}",), max_batch=0)
+
+
 @pytest.mark.slow  # two smoke trials and a server process
 def test_a_trial_with_a_served_policy_equals_the_in_process_one(tmp_path):
     from restaurant.run import run_trials
