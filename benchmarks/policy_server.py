@@ -12,7 +12,6 @@ random views (the arithmetic does not depend on them).
 from __future__ import annotations
 
 import argparse
-import socket
 import threading
 import time
 
@@ -21,34 +20,20 @@ import torch
 
 from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
 from taoda_policy.policy import TaoDaPolicy
-from taoda_policy.serving import PolicyServer, RemotePolicy
+from taoda_policy.client import random_observation
+from taoda_policy.serving import PolicyServer, RemotePolicy, free_port
 
 CHECKPOINT = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _observation(seed: int) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    obs = {k: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for k in ("ego", "left_wrist", "right_wrist")}
-    for side in ("left", "right"):
-        obs[f"{side}_state"] = np.r_[rng.uniform(-0.5, 0.5, 7), 1.0].astype(np.float32)
-        obs[f"{side}_tcp"] = np.r_[0.35, 0.2 if side == "left" else -0.2, 0.1, 1, 0, 0, 0, 1, 0].astype(np.float32)
-    return obs
 
 
 def measure(max_batch: int, clients: int, rounds: int, window_s: float) -> dict[str, float]:
     """→ {"chunks_per_s", "mean_batch"} for `clients` robots asking in lockstep `rounds` times."""
     base = TaoDaPolicy.from_checkpoint(CHECKPOINT)
-    port = _port()
+    port = free_port()
     with PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{port}",), max_batch=max_batch,
                       batch_window_s=window_s if max_batch > 1 else 0.0) as server:
         remotes = [RemotePolicy(f"tcp/127.0.0.1:{port}", client=f"g1_{k}", timeout_s=60) for k in range(clients)]
-        obs = [_observation(k) for k in range(clients)]
+        obs = [random_observation(k) for k in range(clients)]
         instr = "Carry the steamer with both hands."
         for r in remotes:
             r.reset()

@@ -99,6 +99,18 @@ def validate_observation(observation: Mapping[str, np.ndarray]) -> None:
                 raise ObservationError(f"observation[{key!r}] must be ({dim},) finite; got {v.shape}")
 
 
+def random_observation(seed: int = 0) -> dict[str, np.ndarray]:
+    """A random observation following the G1 interface, for tests, benchmarks and a first try of a policy:
+    random views, random joints with the grippers open, each TCP 0.35 m ahead of the torso, 0.2 m to its
+    side, level."""
+    rng = np.random.default_rng(seed)
+    obs = {k: rng.integers(0, 256, (IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8) for k in VIEW_KEYS}
+    for side in ("left", "right"):
+        obs[f"{side}_state"] = np.r_[rng.uniform(-0.5, 0.5, 7), 1.0].astype(np.float32)
+        obs[f"{side}_tcp"] = np.r_[0.35, 0.2 if side == "left" else -0.2, 0.1, 1, 0, 0, 0, 1, 0].astype(np.float32)
+    return obs
+
+
 def policy_exec_steps(policy: object) -> int:
     """A policy's receding horizon: chunk steps executed before it is asked again.
 

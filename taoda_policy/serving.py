@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import queue
+import socket
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -55,6 +56,13 @@ def _keys(name: str) -> dict[str, str]:
     if not name or any(c in name for c in "/*$?#"):
         raise PolicyServerError(f"policy server name must be one key segment without '/*$?#', got {name!r}")
     return {k: f"{ROOT}/{name}/{k}" for k in ("info", "reset", "act")}
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port on ``host`` that nothing listens on now (for a server's ``tcp/HOST:PORT`` endpoint)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
 
 
 def open_session(listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) -> zenoh.Session:

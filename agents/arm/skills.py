@@ -21,6 +21,7 @@ from agents.arm import constants as arm_consts
 from agents.arm.controller import ArmIK, JointInterpolator, move_duration, top_down_quat
 from agents.errors import ControlError
 from agents.motion import min_jerk
+from agents.skills import MoveSequence, Trajectory, settle_times
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,12 +85,14 @@ class Move:
 
 
 class ArmScript:
-    """The station arm's one skill runner: :class:`Move` s in order (``step(obs) -> action (7,)``, ``done``).
+    """The station arm's skill runner: :class:`Move` s in order (``step(obs) -> action (7,)``, ``done``),
+    on the sequencing model every arm shares (``agents.skills.MoveSequence``).
 
     Each move solves IK once at its start (warm-started from the previous move's joint goal, so the
     arm stays on one IK branch), then follows a minimum-jerk joint trajectory (through the IK
     waypoints of a path) and holds ``settle`` [s] so the position loops catch up; a hold (no
-    target) keeps the joints for its duration. An unreachable target raises :class:`ControlError`.
+    target) keeps the joints for its duration. The gripper command is held over a move. An
+    unreachable target raises :class:`ControlError`.
     """
 
     SETTLE = 0.15  # default hold after each move [s]
@@ -98,61 +101,53 @@ class ArmScript:
         if dt <= 0:
             raise ControlError(f"control period dt must be > 0 s, got {dt}")
         self.moves, self.dt, self.ik, self.settle = list(moves), float(dt), ik, float(settle)
-        self._i = -1
-        self._t = 0.0
-        self._end = 0.0
-        self._q: np.ndarray | None = None
-        self._interp: JointInterpolator | _PathInterpolator | None = None
+        self._seq = MoveSequence(self.moves, self._plan)
+        self._obs: dict[str, np.ndarray] | None = None
+        self._finished = False  # a call found the sequence done (the arm then holds its last goal)
+        self._label: str | None = None
         self.max_ik_error = 0.0  # largest TCP position error of a move's IK [m]
 
     @property
     def done(self) -> bool:
-        return self._i >= len(self.moves)
+        return self._finished
 
     @property
     def label(self) -> str:
-        return "done" if self.done else self.moves[max(self._i, 0)].label
+        """The running move's label (the last executed row's), "done" once done."""
+        if self._finished:
+            return "done"
+        return self._label if self._label is not None else (self.moves[0].label if self.moves else "done")
 
     @property
     def progress(self) -> float:
         """Moves finished plus the running one's share of its planned time (its motion and settle, or
         a hold's cap), over the number of moves, in [0, 1]."""
-        if self.done:
-            return 1.0
-        if self._i < 0:
-            return 0.0
-        part = min(1.0, self._t / self._end) if self._end > 0 else 0.0
-        return (self._i + part) / len(self.moves)
+        return 0.0 if self._obs is None and self.moves else self._seq.progress
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (7,) float32 for this tick from an ``ArmRobot`` observation."""
-        if self._q is None:  # first tick: start from the measured joints
-            self._q = np.asarray(obs["qpos"], float).copy()
-            self._next(obs)
-        elif not self.done:
-            m = self.moves[self._i]
-            if (m.until is not None and m.until()) or self._t >= self._end:
-                self._next(obs)
-        if self.done:
-            return np.array([*self._q, self.moves[-1].gripper], np.float32)
-        self._t += self.dt
-        q = self._interp(self._t) if self._interp is not None else self._q
-        return np.array([*q, self.moves[self._i].gripper], np.float32)
+        self._obs = obs
+        row = self._seq.step(lambda: np.asarray(obs["qpos"], float).copy())
+        if row is None:
+            if self._seq.failed:
+                raise ControlError(self._seq.failed)
+            self._finished = True
+            q = self._seq.goal if self._seq.goal is not None else np.asarray(obs["qpos"], float)
+            return np.array([*q, self.moves[-1].gripper], np.float32)
+        m, tr, k = row
+        self._label = m.label
+        return np.array([*tr.q[k], m.gripper], np.float32)
 
-    def _next(self, obs) -> None:
-        self._i += 1
-        self._t = 0.0
-        if self.done:
-            return
-        m = self.moves[self._i]
+    def _plan(self, m: Move, q0: np.ndarray) -> Trajectory:
+        obs = self._obs
         if m.target is None:
-            self._interp = None
-            self._end = m.duration or 0.0
-            return
+            end = m.duration or 0.0
+            times = settle_times(self.dt, end)
+            return Trajectory(np.tile(q0, (len(times), 1)), q0, _shares(times, end), m.until)
         poses = m.target()
         if not isinstance(poses, list):
             poses = [poses]
-        qs, q = [self._q], self._q
+        qs, q = [q0], q0
         for pos, quat in poses:
             res = self.ik.solve(pos, quat, q, np.asarray(obs["base_pos"], float), np.asarray(obs["base_quat"], float))
             if not res.converged:
@@ -165,10 +160,16 @@ class ArmScript:
                 q = q.copy()
                 q[[0, 5]] = (q[[0, 5]] + math.pi) % (2 * math.pi) - math.pi
             qs.append(q)
-        duration = m.duration or move_duration(self._q, q, m.speed)
-        self._interp = JointInterpolator(self._q, q, duration) if len(qs) == 2 else _PathInterpolator(qs, duration)
-        self._end = duration + self.settle
-        self._q = q
+        duration = m.duration or move_duration(q0, q, m.speed)
+        interp = JointInterpolator(q0, q, duration) if len(qs) == 2 else _PathInterpolator(qs, duration)
+        end = duration + self.settle
+        times = settle_times(self.dt, end)
+        return Trajectory(np.array([interp(t) for t in times]), q, _shares(times, end), m.until)
+
+
+def _shares(times: list[float], end: float) -> np.ndarray:
+    """A move's share done after each row: its time over its planned end (0 for a hold of no length)."""
+    return np.array([min(1.0, t / end) if end > 0 else 0.0 for t in times])
 
 
 class _PathInterpolator:

@@ -1,10 +1,11 @@
 """Scripted G1 arm skills: Cartesian keyframes turned into smooth joint trajectories.
 
 A skill is a list of :class:`Segment` per arm (move the TCP to a pose, move the joints,
-open/close the gripper, hold). It is run step by step with the robot's proprioception and
-returns the full G1 action (20,), so an expert acts only through the actuators, exactly as
-a policy does. IK is solved when a segment starts, warm-started from the previous segment's
-joint goal so the arm stays on one IK branch; each segment is a minimum-jerk joint path.
+open/close the gripper, hold), run by :class:`ArmScript` on the sequencing model every arm
+shares (``agents.skills.MoveSequence``: IK when a segment starts, warm-started from the previous
+segment's joint goal so the arm stays on one IK branch; each segment a minimum-jerk joint path)
+step by step with the robot's proprioception; it returns the full G1 action (20,), so an expert
+acts only through the actuators, exactly as a policy does.
 
 Grasp frame convention (side grasp): the approach direction ``d`` is horizontal, pointing
 from the robot toward the object; the fingers close along the horizontal normal of ``d``;
@@ -23,6 +24,7 @@ from agents.errors import ControlError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
 from agents.g1.controller import LEVEL, ArmIK, interpolate_joints, world_to_base
+from agents.skills import MoveSequence, Trajectory
 
 
 GRASP_PITCH = math.radians(15)  # side grasps approach this far below horizontal [rad]
@@ -71,19 +73,12 @@ class Segment:
             raise ControlError("a segment targets either a TCP pose or joints, not both")
 
 
-@dataclass
-class _ArmRun:
-    segments: list[Segment]
-    index: int = 0
-    path: np.ndarray | None = None  # (N, 7) joint path of the current segment
-    step: int = 0
-    q_goal: np.ndarray | None = None
-    gripper: float = 1.0
-    failed: str | None = None
-
-
 class ArmScript:
-    """Runs per-arm segment lists on one G1; the base holds its current target.
+    """Runs per-arm segment lists on one G1 (one :class:`agents.skills.MoveSequence` per arm); the
+    base holds its current target.
+
+    A segment's IK is solved in the base frame when it starts; its joints follow a minimum-jerk path
+    of ``round(duration / dt)`` rows; its gripper command (if set) ramps linearly over those rows.
 
     Args:
         robot: the G1 adapter (ids into the model).
@@ -96,14 +91,19 @@ class ArmScript:
                  iks: dict[str, ArmIK] | None = None) -> None:
         self.robot, self.dt = robot, dt
         self.iks = iks or {side: ArmIK(side) for side in scripts}
-        self.runs = {side: _ArmRun(list(segs)) for side, segs in scripts.items()}
+        self.runs = {side: MoveSequence(segs, lambda seg, q, side=side: self._plan(side, seg, q))
+                     for side, segs in scripts.items()}
         self.total_time = max((sum(s.duration for s in segs) for segs in scripts.values()), default=0.0)
         self.elapsed = 0.0
         self.action: np.ndarray | None = None
+        # Each arm's gripper command at the end of its last segment: the held action's at the first step
+        # (open, 1.0, where the caller set the action beforehand).
+        self._grippers = {side: 1.0 for side in scripts}
+        self._data = None
 
     @property
     def done(self) -> bool:
-        return all(r.index >= len(r.segments) for r in self.runs.values())
+        return all(r.done for r in self.runs.values())
 
     @property
     def failure(self) -> str | None:
@@ -116,55 +116,44 @@ class ArmScript:
         return min(1.0, self.elapsed / self.total_time) if self.total_time > 0 else 1.0
 
     def phase(self, side: str) -> str:
-        r = self.runs[side]
-        return r.segments[r.index].label if r.index < len(r.segments) else "done"
+        return self.runs[side].label
 
-    def _start(self, side: str, run: _ArmRun, data) -> None:
-        seg = run.segments[run.index]
-        q_now = run.q_goal if run.q_goal is not None else self.robot.arm_qpos(data, side)
+    def _plan(self, side: str, seg: Segment, q_now: np.ndarray) -> Trajectory:
         if seg.pos is not None:
+            data = self._data
             base = self.robot.base_pose(data)
             target = np.asarray(seg.pos() if callable(seg.pos) else seg.pos, dtype=float)
             p, r = world_to_base(base, target, seg.rot, self.robot.torso_lift(data))
             sol = self.iks[side].solve(p, LEVEL if r is None else r, q_now)
             if not sol.converged:
-                run.failed = (f"IK failed for '{seg.label}' at {np.round(target, 3).tolist()} "
-                              f"(error {sol.position_error * 100:.1f} cm)")
-                return
+                raise ControlError(f"IK failed for '{seg.label}' at {np.round(target, 3).tolist()} "
+                                   f"(error {sol.position_error * 100:.1f} cm)")
             goal = sol.q
         elif seg.q is not None:
             goal = np.asarray(seg.q, dtype=float)
         else:
             goal = q_now
-        run.path = interpolate_joints(q_now, goal, seg.duration, self.dt)
-        run.q_goal = goal
-        run.step = 0
+        return Trajectory(interpolate_joints(q_now, goal, seg.duration, self.dt), goal)
 
     def step(self, data) -> np.ndarray:
         """The next action (20,) for the current state ``data``."""
+        self._data = data
         if self.action is None:
             self.action = self.robot.hold_action(data)
-            for side, run in self.runs.items():
-                run.gripper = float(self.action[g1_model.ACTION_GRIPPER[side]])
+            self._grippers = {side: float(self.action[g1_model.ACTION_GRIPPER[side]]) for side in self.runs}
         a = self.action
         for side, run in self.runs.items():
-            if run.failed or run.index >= len(run.segments):
+            row = run.step(lambda side=side: self.robot.arm_qpos(data, side))
+            if row is None:  # done, or failed: the arm keeps its last targets
                 continue
-            if run.path is None:
-                self._start(side, run, data)
-                if run.failed:
-                    continue
-            seg = run.segments[run.index]
-            a[g1_model.ACTION_ARM[side]] = run.path[run.step]
+            seg, tr, k = row
+            a[g1_model.ACTION_ARM[side]] = tr.q[k]
             if seg.gripper is not None:  # the gripper moves over the segment, linearly
-                u = (run.step + 1) / len(run.path)
-                a[g1_model.ACTION_GRIPPER[side]] = run.gripper + u * (seg.gripper - run.gripper)
-            run.step += 1
-            if run.step >= len(run.path):
-                if seg.gripper is not None:
-                    run.gripper = seg.gripper
-                run.index += 1
-                run.path = None
+                n = tr.q.shape[0]
+                g = self._grippers[side]
+                a[g1_model.ACTION_GRIPPER[side]] = g + (k + 1) / n * (seg.gripper - g)
+                if k == n - 1:
+                    self._grippers[side] = seg.gripper
         self.elapsed += self.dt
         return a.copy()
 

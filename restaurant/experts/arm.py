@@ -28,6 +28,7 @@ import numpy as np
 from agents.arm import constants as arm_consts
 from agents.arm.controller import ArmIK, JointInterpolator, move_duration
 from agents.arm.skills import ArmScript, Move, PickPlaceConfig, PickPlaceSkill
+from agents.skills import MoveSequence, Trajectory, settle_times
 from agents.ik import IKResult
 from restaurant.experts.base import Expert, ExpertError, SkillQueueExpert, part_rolling_props
 from restaurant.tasks import library as task_library
@@ -102,27 +103,38 @@ def _radius(view, name: str) -> float:
 
 class StowSkill:
     """The arm's joints back to HOME_QPOS, gripper open (minimum-jerk at the joints' speed limit): in a shared
-    world a station arm that is done leaves its counter's working area to the robots that come next."""
+    world a station arm that is done leaves its counter's working area to the robots that come next. One
+    joint-space move on the arms' shared sequencing model (``agents.skills.MoveSequence``)."""
 
     label = "stow"
 
     def __init__(self, dt: float) -> None:
-        self.dt, self._interp, self._t, self._end = dt, None, 0.0, 0.0
-        self.done = False
+        self.dt = dt
+        self._seq = MoveSequence([self], self._plan)
+        self._last: np.ndarray | None = None
+
+    @property
+    def done(self) -> bool:
+        return self._seq.done
 
     @property
     def progress(self) -> float:
-        return 1.0 if self.done else (min(1.0, self._t / self._end) if self._end > 0 else 0.0)
+        return self._seq.progress
+
+    def _plan(self, _move, q0: np.ndarray) -> Trajectory:
+        home = np.array(arm_consts.HOME_QPOS)
+        end = move_duration(q0, home)
+        interp = JointInterpolator(q0, home, end)
+        times = settle_times(self.dt, end)
+        return Trajectory(np.array([interp(t) for t in times]), home, np.minimum(1.0, np.array(times) / end))
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        home = np.array(arm_consts.HOME_QPOS)
-        if self._interp is None:
-            q0 = np.asarray(obs["qpos"], float)
-            self._end = move_duration(q0, home)
-            self._interp = JointInterpolator(q0, home, self._end)
-        self._t += self.dt
-        self.done = self._t >= self._end
-        return np.array([*self._interp(self._t), 1.0], np.float32)
+        row = self._seq.step(lambda: np.asarray(obs["qpos"], float))
+        if row is not None:
+            _, tr, k = row
+            self._last = tr.q[k]
+        q = self._last if self._last is not None else np.array(arm_consts.HOME_QPOS, float)
+        return np.array([*q, 1.0], np.float32)
 
 
 class ArmExpert(SkillQueueExpert):

@@ -6,7 +6,6 @@ Real Zenoh sessions on loopback TCP; the trial test runs `taoda serve` in its ow
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -16,28 +15,13 @@ import pytest
 import torch
 
 from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
-from taoda_policy.client import BasePolicy
+from taoda_policy.client import BasePolicy, random_observation
 from taoda_policy.policy import TaoDaPolicy
-from taoda_policy.serving import PolicyServer, PolicyServerError, RemotePolicy
+from taoda_policy.serving import PolicyServer, PolicyServerError, RemotePolicy, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "outside_policy.py"
 TCP_CHECKPOINT = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _observation(seed: int) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    obs = {k: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for k in ("ego", "left_wrist", "right_wrist")}
-    for side in ("left", "right"):
-        obs[f"{side}_state"] = np.r_[rng.uniform(-0.5, 0.5, 7), 1.0].astype(np.float32)
-        obs[f"{side}_tcp"] = np.r_[0.35, 0.2 if side == "left" else -0.2, 0.1, 1, 0, 0, 0, 1, 0].astype(np.float32)
-    return obs
 
 
 class Counter(BasePolicy):
@@ -64,7 +48,7 @@ class Counter(BasePolicy):
 
 @pytest.fixture
 def served():
-    port = _port()
+    port = free_port()
     with PolicyServer(Counter, name="counter", listen=(f"tcp/127.0.0.1:{port}",)) as server:
         yield server, f"tcp/127.0.0.1:{port}"
 
@@ -77,7 +61,7 @@ def test_each_client_has_its_own_instance_and_its_seed(served):
     a.seed, b.seed = 3, 7
     a.reset()
     b.reset()
-    obs = _observation(0)
+    obs = random_observation(0)
     chunks = [a.act(obs, "pick it up"), a.act(obs, "pick it up"), b.act(obs, "pick it up")]
     assert [c.progress for c in chunks] == [0.1, 0.2, 0.1]  # b's count is its own
     np.testing.assert_array_equal(chunks[0].left, np.repeat(obs["left_state"][None], 16, 0))
@@ -91,18 +75,18 @@ def test_a_policy_error_is_raised_at_the_client_with_the_servers_message(served)
     _, endpoint = served
     remote = RemotePolicy(endpoint, name="counter", client="c", timeout_s=5)
     with pytest.raises(PolicyServerError, match="RuntimeError: the policy is on fire"):
-        remote.act(_observation(0), "explode")
+        remote.act(random_observation(0), "explode")
 
 
 def test_no_server_is_one_clear_error():
     with pytest.raises(PolicyServerError, match=r"no policy server 'g1' answers at tcp/127.0.0.1:\d+ .* within 0.5 s"):
-        RemotePolicy(f"tcp/127.0.0.1:{_port()}", timeout_s=0.5)
+        RemotePolicy(f"tcp/127.0.0.1:{free_port()}", timeout_s=0.5)
 
 
 def test_served_tao_da_gives_the_in_process_chunks_bit_for_bit():
     torch.set_num_threads(1)
     local = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
-    port = _port()
+    port = free_port()
     with PolicyServer(local.spawn, listen=(f"tcp/127.0.0.1:{port}",)):
         remote = RemotePolicy(f"tcp/127.0.0.1:{port}", client="g1_0", timeout_s=30)
         assert remote.exec_steps == local.model.cfg.exec_steps and remote.info.space == "tcp"
@@ -111,7 +95,7 @@ def test_served_tao_da_gives_the_in_process_chunks_bit_for_bit():
             policy.reset()
         instr = "Pick up the steamer with the left hand and put it on the pass."
         for t in range(3):
-            obs = _observation(t)
+            obs = random_observation(t)
             want, got = local.act(obs, instr), remote.act(obs, instr)
             np.testing.assert_array_equal(got.left, want.left)
             np.testing.assert_array_equal(got.right, want.right)
@@ -131,7 +115,7 @@ def test_requests_that_arrive_together_share_one_forward_pass():
              "Pick up the bottle with your right hand.", "Carry the steamer with both hands.",
              "Pick up the bottle with your right hand."]
     for max_batch, window in ((4, 0.5), (1, 0.0)):
-        port = _port()
+        port = free_port()
         with PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{port}",), max_batch=max_batch,
                           batch_window_s=window) as server:
             remotes = [RemotePolicy(f"tcp/127.0.0.1:{port}", client=f"g1_{k}", timeout_s=30) for k in range(4)]
@@ -141,7 +125,7 @@ def test_requests_that_arrive_together_share_one_forward_pass():
                 policy.reset()
             for t in range(2):
                 got: dict[int, object] = {}
-                threads = [threading.Thread(target=lambda k=k: got.__setitem__(k, remotes[k].act(_observation(10 * t + k),
+                threads = [threading.Thread(target=lambda k=k: got.__setitem__(k, remotes[k].act(random_observation(10 * t + k),
                                                                                                      instr[k])))
                            for k in range(4)]
                 for th in threads:
@@ -149,14 +133,14 @@ def test_requests_that_arrive_together_share_one_forward_pass():
                 for th in threads:
                     th.join()
                 for k in range(4):
-                    want = locals_[k].act(_observation(10 * t + k), instr[k])
+                    want = locals_[k].act(random_observation(10 * t + k), instr[k])
                     np.testing.assert_allclose(got[k].left, want.left, atol=1e-5)
                     np.testing.assert_allclose(got[k].right, want.right, atol=1e-5)
                     assert got[k].route == want.route and got[k].progress == pytest.approx(want.progress, abs=1e-5)
             assert server.served == 8
             assert server.batches == ([4, 4] if max_batch == 4 else [1] * 8)
     with pytest.raises(PolicyServerError, match="max_batch must be an int in"):
-        PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{_port()}",), max_batch=0)
+        PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{free_port()}",), max_batch=0)
 
 
 @pytest.mark.slow  # two smoke trials and a server process
@@ -164,7 +148,7 @@ def test_a_trial_with_a_served_policy_equals_the_in_process_one(tmp_path):
     from restaurant.run import run_trials
     from restaurant.scenario import scenario_path
 
-    port = _port()
+    port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "taoda_policy.cli", "serve", "--py", f"{EXAMPLE}:HoldAndClaim",
                                "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
@@ -186,7 +170,7 @@ def test_a_run_whose_policy_server_is_down_fails_before_any_trial(tmp_path, caps
     from restaurant.cli import main
 
     out = tmp_path / "run"
-    code = main(["run", "smoke", "--trials", "1", "--policy", f"g1=zenoh:tcp/127.0.0.1:{_port()}", "--out", str(out),
+    code = main(["run", "smoke", "--trials", "1", "--policy", f"g1=zenoh:tcp/127.0.0.1:{free_port()}", "--out", str(out),
                  "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("restaurant: error: ") and "no policy server 'g1' answers" in err
@@ -230,7 +214,7 @@ def test_a_server_that_dies_mid_trial_ends_that_trial_with_the_reason(tmp_path):
     from restaurant.scenario import scenario_path
 
     (tmp_path / "dies.py").write_text(DIES)
-    port = _port()
+    port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "taoda_policy.cli", "serve", "--py",
                                f"{tmp_path / 'dies.py'}:DiesOnThirdChunk", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.PIPE, text=True, cwd=ROOT)
