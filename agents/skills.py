@@ -52,13 +52,15 @@ def settle_times(dt: float, end: float) -> list[float]:
 
 
 class MoveSequence:
-    """Runs ``moves`` in order with ``plan(move, q_start) -> Trajectory``.
+    """Runs ``moves`` in order with ``plan(move, q_start, state) -> Trajectory``.
 
     :meth:`step` gives the row to execute now as ``(move, trajectory, k)``, or None once the
-    sequence is done or has failed. ``q_now()`` is read only when the first move starts.
+    sequence is done or has failed. ``state`` is what the robot reads this step (the G1's MjData, a
+    station arm's observation), handed to the planner when a move starts; ``q_now()`` is read only when
+    the first move starts.
     """
 
-    def __init__(self, moves: Sequence[Any], plan: Callable[[Any, np.ndarray], Trajectory]) -> None:
+    def __init__(self, moves: Sequence[Any], plan: Callable[[Any, np.ndarray, Any], Trajectory]) -> None:
         self.moves = list(moves)
         self.plan = plan
         self.index = 0  # the current move
@@ -87,7 +89,7 @@ class MoveSequence:
             part = float(tr.share[self.k - 1]) if tr.share is not None else self.k / tr.q.shape[0]
         return (self.index + part) / len(self.moves)
 
-    def step(self, q_now: Callable[[], np.ndarray]) -> tuple[Any, Trajectory, int] | None:
+    def step(self, state: Any, q_now: Callable[[], np.ndarray]) -> tuple[Any, Trajectory, int] | None:
         if self.failed or self.done:
             return None
         tr = self.trajectory
@@ -98,7 +100,7 @@ class MoveSequence:
         if self.trajectory is None:
             start = self.goal if self.goal is not None else np.asarray(q_now(), float)
             try:
-                self.trajectory = self.plan(self.moves[self.index], start)
+                self.trajectory = self.plan(self.moves[self.index], start, state)
             except ControlError as err:
                 self.failed = str(err)
                 return None

@@ -15,13 +15,13 @@ import argparse
 import threading
 import time
 
-import numpy as np
 import torch
 
 from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
 from taoda_policy.policy import TaoDaPolicy
 from taoda_policy.client import random_observation
-from taoda_policy.serving import PolicyServer, RemotePolicy, free_port
+from scheduler.bus import free_tcp_port
+from taoda_policy.serving import PolicyServer, RemotePolicy
 
 CHECKPOINT = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
 
@@ -29,7 +29,7 @@ CHECKPOINT = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
 def measure(max_batch: int, clients: int, rounds: int, window_s: float) -> dict[str, float]:
     """→ {"chunks_per_s", "mean_batch"} for `clients` robots asking in lockstep `rounds` times."""
     base = TaoDaPolicy.from_checkpoint(CHECKPOINT)
-    port = free_port()
+    port = free_tcp_port()
     with PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{port}",), max_batch=max_batch,
                       batch_window_s=window_s if max_batch > 1 else 0.0) as server:
         remotes = [RemotePolicy(f"tcp/127.0.0.1:{port}", client=f"g1_{k}", timeout_s=60) for k in range(clients)]
@@ -55,7 +55,7 @@ def measure(max_batch: int, clients: int, rounds: int, window_s: float) -> dict[
         elapsed = time.perf_counter() - t0
         for r in remotes:
             r.close()
-        return {"chunks_per_s": clients * rounds / elapsed, "mean_batch": float(np.mean(server.batches))}
+        return {"chunks_per_s": clients * rounds / elapsed, "mean_batch": sum(k * n for k, n in server.batches.items()) / sum(server.batches.values())}
 
 
 def main() -> None:

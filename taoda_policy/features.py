@@ -13,7 +13,7 @@ For each control step of the chosen episodes the cache holds, with N = 3·tpv + 
 | route, route_class | (F, 2) float32 / (F,) int64 | annotated r and its class |
 | progress | (F,) float32 | t / (T − 1) |
 | targets | (F, K) float32 | ground-truth prop / TCP poses, when the dataset has them |
-| episode, frame, task | (F,) int64 | provenance |
+| episode, frame, task | (F,) int64 | provenance; ``frame`` is also the elapsed-steps input of a ``time_input`` model |
 
 Stored as one safetensors file; a JSON sidecar records the encoder fingerprint so a
 cache made by another encoder is rebuilt, never silently reused.

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import json
 import queue
-import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -56,13 +56,6 @@ def _keys(name: str) -> dict[str, str]:
     if not name or any(c in name for c in "/*$?#"):
         raise PolicyServerError(f"policy server name must be one key segment without '/*$?#', got {name!r}")
     return {k: f"{ROOT}/{name}/{k}" for k in ("info", "reset", "act")}
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port on ``host`` that nothing listens on now (for a server's ``tcp/HOST:PORT`` endpoint)."""
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 def open_session(listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) -> zenoh.Session:
@@ -123,7 +116,7 @@ class PolicyServer:
         self._own = session is None
         self.session = open_session(listen, connect) if session is None else session
         self.served = 0  # chunks answered
-        self.batches: list[int] = []  # the size of every forward pass's batch, in order
+        self.batches: Counter[int] = Counter()  # forward passes by batch size (bounded: at most max_batch keys)
         self._worker = threading.Thread(target=self._work, name=f"policy-server-{name}", daemon=True)
         self._worker.start()
         cb = zenoh.handlers.Callback
@@ -211,16 +204,16 @@ class PolicyServer:
                 key = id(p.model) if isinstance(p, TaoDaPolicy) else -1 - k
                 groups.setdefault(key, []).append(k)
             for ks in groups.values():
+                obs, instr = [batch[k][2] for k in ks], [str(batch[k][1].get("instruction", "")) for k in ks]
                 try:
-                    if len(ks) > 1:
-                        got = TaoDaPolicy.act_batch([policies[k] for k in ks], [batch[k][2] for k in ks],
-                                                    [str(batch[k][1].get("instruction", "")) for k in ks])
+                    if isinstance(policies[ks[0]], TaoDaPolicy):
+                        got = TaoDaPolicy.act_batch([policies[k] for k in ks], obs, instr)
                     else:
-                        got = [policies[ks[0]].act(batch[ks[0]][2], str(batch[ks[0]][1].get("instruction", "")))]
+                        got = [policies[ks[0]].act(obs[0], instr[0])]
                     chunks.update(zip(ks, got))
                 except Exception as err:  # noqa: BLE001 - each client of the pass gets the message
                     errors.update({k: err for k in ks})
-                self.batches.append(len(ks))
+                self.batches[len(ks)] += 1
             for k, (query, _, _) in enumerate(batch):
                 if k in errors:
                     replies.append((query, None, errors[k]))

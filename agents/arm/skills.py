@@ -102,7 +102,6 @@ class ArmScript:
             raise ControlError(f"control period dt must be > 0 s, got {dt}")
         self.moves, self.dt, self.ik, self.settle = list(moves), float(dt), ik, float(settle)
         self._seq = MoveSequence(self.moves, self._plan)
-        self._obs: dict[str, np.ndarray] | None = None
         self._finished = False  # a call found the sequence done (the arm then holds its last goal)
         self._label: str | None = None
         self.max_ik_error = 0.0  # largest TCP position error of a move's IK [m]
@@ -122,12 +121,11 @@ class ArmScript:
     def progress(self) -> float:
         """Moves finished plus the running one's share of its planned time (its motion and settle, or
         a hold's cap), over the number of moves, in [0, 1]."""
-        return 0.0 if self._obs is None and self.moves else self._seq.progress
+        return self._seq.progress
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Action (7,) float32 for this tick from an ``ArmRobot`` observation."""
-        self._obs = obs
-        row = self._seq.step(lambda: np.asarray(obs["qpos"], float).copy())
+        row = self._seq.step(obs, lambda: np.asarray(obs["qpos"], float).copy())
         if row is None:
             if self._seq.failed:
                 raise ControlError(self._seq.failed)
@@ -138,8 +136,7 @@ class ArmScript:
         self._label = m.label
         return np.array([*tr.q[k], m.gripper], np.float32)
 
-    def _plan(self, m: Move, q0: np.ndarray) -> Trajectory:
-        obs = self._obs
+    def _plan(self, m: Move, q0: np.ndarray, obs: dict[str, np.ndarray]) -> Trajectory:
         if m.target is None:
             end = m.duration or 0.0
             times = settle_times(self.dt, end)

@@ -91,7 +91,7 @@ class ArmScript:
                  iks: dict[str, ArmIK] | None = None) -> None:
         self.robot, self.dt = robot, dt
         self.iks = iks or {side: ArmIK(side) for side in scripts}
-        self.runs = {side: MoveSequence(segs, lambda seg, q, side=side: self._plan(side, seg, q))
+        self.runs = {side: MoveSequence(segs, lambda seg, q, data, side=side: self._plan(side, seg, q, data))
                      for side, segs in scripts.items()}
         self.total_time = max((sum(s.duration for s in segs) for segs in scripts.values()), default=0.0)
         self.elapsed = 0.0
@@ -99,7 +99,6 @@ class ArmScript:
         # Each arm's gripper command at the end of its last segment: the held action's at the first step
         # (open, 1.0, where the caller set the action beforehand).
         self._grippers = {side: 1.0 for side in scripts}
-        self._data = None
 
     @property
     def done(self) -> bool:
@@ -118,9 +117,8 @@ class ArmScript:
     def phase(self, side: str) -> str:
         return self.runs[side].label
 
-    def _plan(self, side: str, seg: Segment, q_now: np.ndarray) -> Trajectory:
+    def _plan(self, side: str, seg: Segment, q_now: np.ndarray, data) -> Trajectory:
         if seg.pos is not None:
-            data = self._data
             base = self.robot.base_pose(data)
             target = np.asarray(seg.pos() if callable(seg.pos) else seg.pos, dtype=float)
             p, r = world_to_base(base, target, seg.rot, self.robot.torso_lift(data))
@@ -137,13 +135,12 @@ class ArmScript:
 
     def step(self, data) -> np.ndarray:
         """The next action (20,) for the current state ``data``."""
-        self._data = data
         if self.action is None:
             self.action = self.robot.hold_action(data)
             self._grippers = {side: float(self.action[g1_model.ACTION_GRIPPER[side]]) for side in self.runs}
         a = self.action
         for side, run in self.runs.items():
-            row = run.step(lambda side=side: self.robot.arm_qpos(data, side))
+            row = run.step(data, lambda side=side: self.robot.arm_qpos(data, side))
             if row is None:  # done, or failed: the arm keeps its last targets
                 continue
             seg, tr, k = row

@@ -121,7 +121,7 @@ class StowSkill:
     def progress(self) -> float:
         return self._seq.progress
 
-    def _plan(self, _move, q0: np.ndarray) -> Trajectory:
+    def _plan(self, _move, q0: np.ndarray, _obs) -> Trajectory:
         home = np.array(arm_consts.HOME_QPOS)
         end = move_duration(q0, home)
         interp = JointInterpolator(q0, home, end)
@@ -129,7 +129,7 @@ class StowSkill:
         return Trajectory(np.array([interp(t) for t in times]), home, np.minimum(1.0, np.array(times) / end))
 
     def step(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        row = self._seq.step(lambda: np.asarray(obs["qpos"], float))
+        row = self._seq.step(obs, lambda: np.asarray(obs["qpos"], float))
         if row is not None:
             _, tr, k = row
             self._last = tr.q[k]

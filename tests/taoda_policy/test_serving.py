@@ -17,7 +17,8 @@ import torch
 from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
 from taoda_policy.client import BasePolicy, random_observation
 from taoda_policy.policy import TaoDaPolicy
-from taoda_policy.serving import PolicyServer, PolicyServerError, RemotePolicy, free_port
+from scheduler.bus import free_tcp_port
+from taoda_policy.serving import PolicyServer, PolicyServerError, RemotePolicy
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "outside_policy.py"
@@ -48,7 +49,7 @@ class Counter(BasePolicy):
 
 @pytest.fixture
 def served():
-    port = free_port()
+    port = free_tcp_port()
     with PolicyServer(Counter, name="counter", listen=(f"tcp/127.0.0.1:{port}",)) as server:
         yield server, f"tcp/127.0.0.1:{port}"
 
@@ -80,13 +81,13 @@ def test_a_policy_error_is_raised_at_the_client_with_the_servers_message(served)
 
 def test_no_server_is_one_clear_error():
     with pytest.raises(PolicyServerError, match=r"no policy server 'g1' answers at tcp/127.0.0.1:\d+ .* within 0.5 s"):
-        RemotePolicy(f"tcp/127.0.0.1:{free_port()}", timeout_s=0.5)
+        RemotePolicy(f"tcp/127.0.0.1:{free_tcp_port()}", timeout_s=0.5)
 
 
 def test_served_tao_da_gives_the_in_process_chunks_bit_for_bit():
     torch.set_num_threads(1)
     local = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT)
-    port = free_port()
+    port = free_tcp_port()
     with PolicyServer(local.spawn, listen=(f"tcp/127.0.0.1:{port}",)):
         remote = RemotePolicy(f"tcp/127.0.0.1:{port}", client="g1_0", timeout_s=30)
         assert remote.exec_steps == local.model.cfg.exec_steps and remote.info.space == "tcp"
@@ -114,8 +115,8 @@ def test_requests_that_arrive_together_share_one_forward_pass():
     instr = ["Pick up the steamer with the left hand and put it on the pass.",
              "Pick up the bottle with your right hand.", "Carry the steamer with both hands.",
              "Pick up the bottle with your right hand."]
-    for max_batch, window in ((4, 0.5), (1, 0.0)):
-        port = free_port()
+    for max_batch, window in ((4, 1.0), (1, 0.0)):
+        port = free_tcp_port()
         with PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{port}",), max_batch=max_batch,
                           batch_window_s=window) as server:
             remotes = [RemotePolicy(f"tcp/127.0.0.1:{port}", client=f"g1_{k}", timeout_s=30) for k in range(4)]
@@ -138,9 +139,9 @@ def test_requests_that_arrive_together_share_one_forward_pass():
                     np.testing.assert_allclose(got[k].right, want.right, atol=1e-5)
                     assert got[k].route == want.route and got[k].progress == pytest.approx(want.progress, abs=1e-5)
             assert server.served == 8
-            assert server.batches == ([4, 4] if max_batch == 4 else [1] * 8)
+            assert server.batches == ({4: 2} if max_batch == 4 else {1: 8})
     with pytest.raises(PolicyServerError, match="max_batch must be an int in"):
-        PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{free_port()}",), max_batch=0)
+        PolicyServer(base.spawn, listen=(f"tcp/127.0.0.1:{free_tcp_port()}",), max_batch=0)
 
 
 @pytest.mark.slow  # two smoke trials and a server process
@@ -148,7 +149,7 @@ def test_a_trial_with_a_served_policy_equals_the_in_process_one(tmp_path):
     from restaurant.run import run_trials
     from restaurant.scenario import scenario_path
 
-    port = free_port()
+    port = free_tcp_port()
     server = subprocess.Popen([sys.executable, "-m", "taoda_policy.cli", "serve", "--py", f"{EXAMPLE}:HoldAndClaim",
                                "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
@@ -170,7 +171,7 @@ def test_a_run_whose_policy_server_is_down_fails_before_any_trial(tmp_path, caps
     from restaurant.cli import main
 
     out = tmp_path / "run"
-    code = main(["run", "smoke", "--trials", "1", "--policy", f"g1=zenoh:tcp/127.0.0.1:{free_port()}", "--out", str(out),
+    code = main(["run", "smoke", "--trials", "1", "--policy", f"g1=zenoh:tcp/127.0.0.1:{free_tcp_port()}", "--out", str(out),
                  "--no-progress"])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("restaurant: error: ") and "no policy server 'g1' answers" in err
@@ -214,7 +215,7 @@ def test_a_server_that_dies_mid_trial_ends_that_trial_with_the_reason(tmp_path):
     from restaurant.scenario import scenario_path
 
     (tmp_path / "dies.py").write_text(DIES)
-    port = free_port()
+    port = free_tcp_port()
     server = subprocess.Popen([sys.executable, "-m", "taoda_policy.cli", "serve", "--py",
                                f"{tmp_path / 'dies.py'}:DiesOnThirdChunk", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.PIPE, text=True, cwd=ROOT)
