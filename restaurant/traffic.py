@@ -53,6 +53,8 @@ APPROACH_M = 0.5  # a drive up to a hand-off partner ends with a straight leg th
 SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counter, turning to a courier) is
 #                     the expert's own: it happens at the work spot, beside the robot it works with [m]
 G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
+TRACK_MARGIN_M = 0.05  # a detour keeps this much more than the safety gap: a courier tracking it cuts the corners [m]
+LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the rules again once this far past the gap [m]
 
 PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
 RADIUS = {"g1": g1_consts.ROBOT_RADIUS, "courier": courier_consts.FOOTPRINT_RADIUS}
@@ -173,7 +175,8 @@ class Drive:
         #   by design): round it to a point APPROACH_M short of the goal, then a straight leg;
         # "beside": one waiting beside this robot's goal (a G1 going to the counter a courier waits at):
         #   planned on the furniture alone;
-        # "leave": the one it sets off from (a courier leaving the G1 that loaded its tray): planned round it.
+        # "leave": the one it sets off from (a courier leaving the G1 that loaded its tray): planned round it,
+        #   and held to the rules again once clear of it (``LEAVE_MARGIN_M`` past the safety gap).
         if partner_mode not in PARTNER_MODES:
             raise ValueError(f"partner_mode must be one of {PARTNER_MODES}, got {partner_mode!r}")
         self.partner = partner
@@ -185,13 +188,13 @@ class Drive:
 
     # planning ----------------------------------------------------------------------------------
     def _others(self) -> tuple[np.ndarray, np.ndarray]:
-        """Discs of the other mobile robots where they stand now: radius + SAFETY_M, less where this robot
-        is already closer than that (its own start must stay free to plan from)."""
+        """Discs of the other mobile robots where they stand now: radius + SAFETY_M + TRACK_MARGIN_M, less where
+        this robot is already closer than that (its own start must stay free to plan from)."""
         others = [r for r in mobile_robots(self.env) if r not in (self.id, self.partner)]
         xy = robot_pose(self.env, self.id)[:2]
         centres = np.array([robot_pose(self.env, r)[:2] for r in others]).reshape(-1, 2)
         room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
-        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M for r in others])
+        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M + TRACK_MARGIN_M for r in others])
         return centres, np.maximum(np.minimum(radii, room), 0.0)
 
     def _plan(self, around_all: bool) -> bool:
@@ -300,6 +303,8 @@ class Drive:
         if self.done or self.failure:
             return self._hold()
         pose = robot_pose(self.env, self.id)
+        if self.partner_mode == "leave" and self._clear_of(self.partner, pose[:2]):
+            self.partner, self.partner_mode = None, ""  # it has left the partner's side: the rules hold toward it
         at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
         if self._aside_of is not None and (at_goal or self._waiting > 0):
             if not self._may_resume():
@@ -327,10 +332,14 @@ class Drive:
                 return self._hold()
             self._waiting = 0.0
         if self.type == "courier":
+            commanded = self.tracker.limiter.last.copy()
             a = self.tracker.step(robot.observe(data))
             heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
             if self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m())):
-                return self._hold()  # braking gently: the look-ahead includes the stopping distance
+                # Braking gently (the look-ahead includes the stopping distance), from the speed it had: the
+                # tracker's step, not taken, must not count in the rate limit (it cancelled the braking).
+                self.tracker.limiter.last = commanded
+                return self._hold()
             self.done = bool(self.tracker.done)
             return a
         # G1: the base adapter moves toward the commanded pose at its bounded speed.
@@ -398,6 +407,12 @@ class Drive:
         return theirs._waiting == 0.0 and theirs.blocker() != self.id and float(np.linalg.norm(
             robot_pose(self.env, self._aside_of)[:2] - theirs.goal[:2])) < float(np.linalg.norm(
                 robot_pose(self.env, self.id)[:2] - theirs.goal[:2]))
+
+    def _clear_of(self, other: str, xy: np.ndarray) -> bool:
+        """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""
+        o = robot_pose(self.env, other)[:2]
+        reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M + LEAVE_MARGIN_M
+        return float(np.linalg.norm(np.asarray(xy) - o)) > reach
 
     def _closes_in(self, next_xy: np.ndarray) -> bool:
         """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""

@@ -79,3 +79,41 @@ def test_two_g1s_in_a_lane_one_g1_wide_make_way(env):
     res = drive_all(env, {"g1_0": (4.74, 1.43, math.pi / 2), "g1_1": park}, max_s=120, separation=sep)
     assert all(r.arrived for r in res.values()), res
     assert sep.min_gap >= SAFETY_M - 0.02, (sep.min_gap, sep.pair, sep.t)
+
+
+def test_a_courier_that_left_its_partner_keeps_its_distance_from_it_later(env):
+    """Seen in a one-world trial: a courier set off from beside the G1 that loaded its tray, and its next drive
+    still left that G1 out of the rules; the G1 came into its way and it drove into it. Leaving, the partner is
+    out of the rules only until the courier is clear of it: a partner standing in its way later stops it."""
+    import mujoco
+
+    from restaurant.traffic import RobotContacts
+
+    _place(env, {"g1_0": (-2.0, 0.0, 0.0), "courier_1": (-2.0, 0.75, 0.0)})  # beside, closer than the safety gap
+    traffic: dict = {}
+    drive = Drive(env, "courier_1", (0.3, 0.0, 0.0), traffic=traffic, partner="g1_0", partner_mode="leave")
+
+    def step() -> None:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["courier_1"] = drive.act()
+        env.advance(actions)
+
+    assert drive.blocker() is None  # beside its partner at the start: not in its way
+    for _ in range(200):
+        step()
+        if drive.partner is None:
+            break
+    assert drive.partner is None and not drive.done, "it never cleared its partner"
+    # The G1 now stands on the courier's way ahead, where its first plan did not see it.
+    xy, ahead = robot_pose(env, "courier_1")[:2], drive.ahead(1.3)[-1]
+    env.robots["g1_0"].home(env.model, env.data, (float(ahead[0]), float(ahead[1]), 0.0))
+    mujoco.mj_forward(env.model, env.data)
+    assert np.linalg.norm(ahead - xy) > 1.0
+    sep, contacts = Separation(env), RobotContacts(env)
+    for k in range(600):
+        step()
+        sep.update(k * env.config.control_dt)
+        contacts.update(k * env.config.control_dt)
+        if drive.done or drive.failure:
+            break
+    assert contacts.count == 0 and sep.min_gap >= SAFETY_M - 0.02, (sep.min_gap, contacts.first)

@@ -120,3 +120,20 @@ def test_world_trials_give_the_same_report_bytes_with_one_and_two_workers(tmp_pa
         reports.append(out.read_bytes())
     assert reports[0] == reports[1]
     assert b'"robot_contacts"' in reports[0] and b'"min_gap_m"' in reports[0]
+
+
+@pytest.mark.slow  # two full one_world trials
+@pytest.mark.parametrize("index", [20, 56])
+def test_one_world_trials_where_robots_came_too_close_keep_them_apart(index):
+    """Two trials of the shipped one_world run that once broke the floor's rules. Trial 56: courier_1's dock
+    drive still left out g1_0, the G1 it had met for the delivery before, and drove into it (1,114 control steps
+    in contact). Trial 20: courier_0, holding for the keep-the-gap rule, kept its speed (the tracker's step and
+    the hold cancelled in the rate limit) and passed courier_1 waiting off its dock 11 cm apart."""
+    from restaurant.scenario import load_scenario
+    from restaurant.traffic import SAFETY_M
+    from restaurant.world_trial import run_world_trial
+
+    result = run_world_trial(load_scenario(scenario_path("one_world")), index)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    assert result.robot_contacts == 0
+    assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M - 0.005, result.min_gap_m
