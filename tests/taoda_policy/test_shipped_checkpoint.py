@@ -51,6 +51,10 @@ def test_task_space_checkpoint_on_a_rendered_episode(steamer_episode):
     # the head reads the last frame as (nearly) done; published on an episode's first chunk it is capped
     # at what the fastest demonstration could have done in one chunk
     raw = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, progress_cap=False)
+    # Replayed at its call period up to the last frame: a policy with its own clock (model.time_input) has
+    # then counted the steps it would have executed.
+    for t in range(0, last, raw.exec_steps):
+        raw.act(_observation(ep, t), ep.meta.instruction)
     assert raw.act(_observation(ep, last), ep.meta.instruction).progress > 0.7
     policy.reset()
     assert policy.act(_observation(ep, last), ep.meta.instruction).progress == pytest.approx(
