@@ -297,10 +297,11 @@ def _tcp_variant(name: str, variant: str, tasks: tuple[str, ...] = (), head_step
     # props and each prop's offset from each hand (from E_VL; cosine rate), instructions never truncated (the longest G1 instruction is 18 words).
     # Heads: many passes over the data (FACTS: a light head must see the data hundreds of times),
     # tasks drawn equally often, the router and progress head on a quarter of each batch, two threads.
+    # The DAE reads the policy's own count of the steps it has executed (time_input): measured in the README.
     return TaoDaConfig(
         name=name,
         model=ModelConfig(variant=variant, action_space="tcp", dae_backbone="mlp", max_text_tokens=20,
-                          pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3),
+                          pretrain_from_vl=True, mlp_hidden=256, mlp_layers=3, time_input=True),
         train=TrainConfig(pretrain_steps=2500, pretrain_progress=True, pretrain_relative=True, pretrain_lr_schedule="cosine",
                           pretrain_frames=40000, frame_stride=2,
                           head_steps=head_steps, head_batch=256, head_lr=1e-3, head_lr_schedule="cosine",

@@ -48,17 +48,20 @@ def test_task_space_checkpoint_on_a_rendered_episode(steamer_episode):
     # the first chunk starts near the left hand (TCP position, torso frame [m]); the right arm holds
     assert np.linalg.norm(chunk.left[0, :3] - ep.tcp_state["left"][first][:3]) < 0.05
     np.testing.assert_allclose(chunk.right[:, :9], np.repeat(ep.tcp_state["right"][first][None], 16, 0), atol=1e-5)
-    # the head reads the last frame as (nearly) done; published on an episode's first chunk it is capped
-    # at what the fastest demonstration could have done in one chunk
+    # Replayed at its call period to the last frame (a policy with its own clock, model.time_input, has then
+    # counted the steps it executed), the head reads the end as (nearly) done. What the policy publishes is
+    # that estimate capped by its own history: it rises at most progress_rate per executed step. The capped
+    # and the uncapped policy draw the same noise, so their chunks and raw estimates are the same.
     raw = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, progress_cap=False)
-    # Replayed at its call period up to the last frame: a policy with its own clock (model.time_input) has
-    # then counted the steps it would have executed.
-    for t in range(0, last, raw.exec_steps):
-        raw.act(_observation(ep, t), ep.meta.instruction)
-    assert raw.act(_observation(ep, last), ep.meta.instruction).progress > 0.7
     policy.reset()
-    assert policy.act(_observation(ep, last), ep.meta.instruction).progress == pytest.approx(
-        policy.progress_rate * policy.model.cfg.exec_steps)
+    step = policy.progress_rate * policy.exec_steps
+    published = 0.0
+    for t in [*range(0, last, raw.exec_steps), last]:
+        estimate = raw.act(_observation(ep, t), ep.meta.instruction).progress
+        capped = policy.act(_observation(ep, t), ep.meta.instruction).progress
+        assert capped == pytest.approx(min(estimate, published + step), abs=1e-6), t
+        published = capped
+    assert estimate > 0.7  # (the cap itself binds where a head jumps ahead: test_model_tcp.py)
     assert 0.005 < policy.progress_rate < 0.05  # 1 / (T_min - 1): the shortest demonstrations run 20-200 steps
 
 
