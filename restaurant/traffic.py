@@ -282,7 +282,7 @@ class Drive:
         for other in mobile_robots(self.env):
             if other in (self.id, self.partner):
                 continue
-            reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+            reach = self._reach(other)
             theirs = self.traffic[other].sweep() if other in self.traffic else robot_pose(self.env, other)[None, :2]
             d = float(np.linalg.norm(sweep[:, None] - theirs[None], axis=2).min())
             here = float(np.linalg.norm(sweep[0] - theirs[0]))
@@ -365,7 +365,7 @@ class Drive:
         theirs = self.traffic.get(other)
         if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
             return False
-        reach = self.radius + RADIUS[theirs.type] + SAFETY_M
+        reach = self._reach(other)
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         here = robot_pose(self.env, self.id)[:2]
         route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
@@ -408,11 +408,13 @@ class Drive:
             robot_pose(self.env, self._aside_of)[:2] - theirs.goal[:2])) < float(np.linalg.norm(
                 robot_pose(self.env, self.id)[:2] - theirs.goal[:2]))
 
+    def _reach(self, other: str) -> float:
+        """Centre distance at which this robot's footprint and ``other``'s are the safety gap apart [m]."""
+        return self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""
-        o = robot_pose(self.env, other)[:2]
-        reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M + LEAVE_MARGIN_M
-        return float(np.linalg.norm(np.asarray(xy) - o)) > reach
+        return float(np.linalg.norm(np.asarray(xy) - robot_pose(self.env, other)[:2])) > self._reach(other) + LEAVE_MARGIN_M
 
     def _closes_in(self, next_xy: np.ndarray) -> bool:
         """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""
@@ -421,7 +423,7 @@ class Drive:
             if other in (self.id, self.partner):
                 continue
             o = robot_pose(self.env, other)[:2]
-            reach = self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+            reach = self._reach(other)
             after = float(np.linalg.norm(next_xy - o))
             if after < reach and after < float(np.linalg.norm(xy - o)):
                 return True
