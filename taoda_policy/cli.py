@@ -36,8 +36,10 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     from taoda_policy.evaluate import evaluate
 
+    if args.held_out_fraction is not None and not 0.0 < args.held_out_fraction < 1.0:
+        raise PolicyError(f"--held-out-fraction must be in (0, 1); got {args.held_out_fraction}")
     evaluate(args.checkpoint, args.data, args.out, router_steps=args.router_steps, noise_std=args.noise_std,
-             seed=args.seed)
+             seed=args.seed, held_out_fraction=args.held_out_fraction)
     print(f"wrote {args.out}/metrics.json, metrics.md and plots")
     return 0
 
@@ -105,6 +107,9 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--router-steps", type=int, default=500, help="steps of the Multi/Fixed ablation routers")
     p.add_argument("--noise-std", type=float, default=0.2, help="inactive-arm joint noise std [rad]")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    p.add_argument("--held-out-fraction", type=float, default=None,
+                   help="evaluate on this share of --data (its own seeded split; the rest trains the ablation "
+                        "routers) instead of the checkpoint's held-out split: for data the checkpoint never saw")
     p.set_defaults(func=_eval)
     p = subparsers.add_parser("probe", help="held-out localisation error [cm] of a run's frozen encoder")
     p.add_argument("--run", required=True, help="training run directory (its cache/ is read)")

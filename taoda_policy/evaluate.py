@@ -30,7 +30,7 @@ import torch  # noqa: E402
 
 from taoda_policy.checkpoint import load_checkpoint  # noqa: E402
 from taoda_policy.config import TaoDaConfig  # noqa: E402
-from taoda_policy.errors import CheckpointError  # noqa: E402
+from taoda_policy.errors import CheckpointError, DatasetError  # noqa: E402
 from taoda_policy.constants import ROUTE_NAMES, class_to_route, route_to_class  # noqa: E402
 from taoda_policy.data import DemoDataset, open_dataset  # noqa: E402
 from taoda_policy.features import FeatureCache, batch_from_cache, build_feature_cache  # noqa: E402
@@ -211,17 +211,28 @@ def _markdown(metrics: dict[str, Any]) -> str:
 
 
 def evaluate(checkpoint: str | Path, dataset_dir: str | Path, out_dir: str | Path, *, episodes: list[int] | None = None,
-             seed: int = 0, router_steps: int = 500, noise_std: float = 0.2) -> dict[str, Any]:
+             seed: int = 0, router_steps: int = 500, noise_std: float = 0.2,
+             held_out_fraction: float | None = None) -> dict[str, Any]:
     """Run every offline evaluation; write metrics.json, metrics.md, confusion_*.png, progress.png.
 
     episodes: evaluation episodes (default: the checkpoint's held-out split if recorded,
     else the seeded 10% split); the rest trains the Multi/Fixed ablation routers.
+    held_out_fraction: evaluate on the dataset's own seeded split with this share held out
+    instead: for demonstrations the checkpoint never saw (recorded from another ``--seed``),
+    where the checkpoint's held-out indices would name other episodes.
     """
     model, cfg, extra = load_checkpoint(checkpoint)
     ds = open_dataset(dataset_dir)
+    if episodes is None and held_out_fraction is not None:
+        episodes = ds.split(cfg.train.seed, held_out_fraction)[1]
     if episodes is None:
         held = extra.get("split", {}).get("held_out")
         episodes = held if held else ds.split(cfg.train.seed, cfg.train.held_out_fraction)[1]
+    beyond = [i for i in episodes if not 0 <= i < len(ds)]
+    if beyond:
+        raise DatasetError(f"{dataset_dir} has {len(ds)} episodes but the evaluation names episode {beyond[0]}: the "
+                         "checkpoint's held-out split belongs to other data (pass its training data in the same "
+                         "order, or --held-out-fraction for data it never saw)")
     train_ids = [i for i in range(len(ds)) if i not in set(episodes)]
     caches = {}
     for name, ids in (("held", episodes), ("train", train_ids)):

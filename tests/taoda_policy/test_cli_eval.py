@@ -33,6 +33,29 @@ def test_cli_train_then_eval(tiny_dataset, tmp_path, capsys):
     for png in ("confusion_dair_with_progress.png", "progress.png"):
         assert (tmp_path / "ev" / png).stat().st_size > 0
     assert "Routing per-class accuracy" in (tmp_path / "ev" / "metrics.md").read_text()
+    # Data the checkpoint never saw: its own seeded split, not the checkpoint's held-out indices.
+    from taoda_policy.data import open_dataset
+
+    assert main(["eval", "--checkpoint", str(ckpt), "--data", str(tiny_dataset), "--out", str(tmp_path / "ev2"),
+                 "--router-steps", "5", "--held-out-fraction", "0.5"]) == 0
+    m2 = json.loads((tmp_path / "ev2" / "metrics.json").read_text())
+    assert m2["episodes"] == open_dataset(tiny_dataset).split(0, 0.5)[1] != m["episodes"]
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", str(ckpt), "--data", str(tiny_dataset), "--out", str(tmp_path / "ev3"),
+                 "--held-out-fraction", "1.5"]) == 2
+    assert capsys.readouterr().err == "taoda: error: --held-out-fraction must be in (0, 1); got 1.5\n"
+    assert not (tmp_path / "ev3").exists()
+
+
+def test_eval_names_an_episode_the_data_lacks(tiny_dataset, tmp_path):
+    from taoda_policy.errors import DatasetError
+    from taoda_policy.evaluate import evaluate
+
+    assert main(["train", "--config", "tiny_test", "--data", str(tiny_dataset), "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 0
+    with pytest.raises(DatasetError, match="has .* episodes but the evaluation names episode 999"):
+        evaluate(tmp_path / "run" / "checkpoint", tiny_dataset, tmp_path / "ev", episodes=[999])
+    assert not (tmp_path / "ev").exists()
 
 
 def test_cli_error_is_one_line(tmp_path, capsys):
