@@ -68,6 +68,8 @@ WORLD_TASKS: Mapping[str, str] = {
     "dock_to_charge": "a courier drives to the destination dock and backs in",
     "steamer_delivery_left": "a G1 takes a free pass steamer (the party's) to the party's table, left hand",
     "steamer_delivery_right": "a G1 takes a free pass steamer (the party's) to the party's table, right hand",
+    "wipe_table": "a G1 at the party's table wipes one arm's half of its service-end strip (drawn per attempt), "
+                  "which must be free of props",
 }
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
 
@@ -294,6 +296,8 @@ class WorldRobot:
             side = task.rsplit("_", 1)[1]
             pose = prop_work_pose(env, world_consts.PASS_COUNTER,
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
+        elif task == "wipe_table":
+            pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
         else:
             return None, None
         if not (job.go or final):  # come, but keep off the station until told to go
@@ -396,6 +400,13 @@ class WorldRobot:
         if t - self._waiting_since >= MEET_PATIENCE_S:
             self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
 
+    def _table(self, job: Command) -> int:
+        """The index of the table ``job`` works at (its station)."""
+        m = TABLE_RE.match(self.world.station(job.xy))
+        if m is None:
+            raise TrialError(f"{job.task}: its station {self.world.station(job.xy)!r} is not a table")
+        return int(m.group(1))
+
     def _episode_params(self, job: Command) -> tuple[dict[str, Any], dict[str, str]]:
         """The task's parameters and bound bodies, from the Command and the tickets."""
         from worlds import constants as world_consts
@@ -422,6 +433,9 @@ class WorldRobot:
             return {"courier": self.id, "dock": int(m.group(1))}, {}
         if task.startswith("steamer_delivery_"):
             return {"table": table}, {"steamer": self._steamer(job)}
+        if task == "wipe_table":  # which half of the strip: drawn from the attempt's episode seed
+            side = ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
+            return {"table": self._table(job), "side": side}, {}
         raise TrialError(f"{task} does not run in a world trial")
 
     # control steps -------------------------------------------------------------------------------

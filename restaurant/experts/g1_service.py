@@ -239,6 +239,27 @@ class WipeTableExpert(_G1Expert):
                      t.height, [])
         self.top = t.height
 
+    def bind(self) -> str | None:
+        """At the table's service end, its arm's half of the strip free of every prop (the last task's
+        steamer, a cup a guest left): it wipes from where it stands."""
+        p, t = self.params, self.view.layout.tables[self.params["table"]]
+        self.side = p["side"]
+        table = world_consts.table_body(p["table"])
+        if not at_work_pose(self.robot, self.d, np.asarray(t.service_pose())):
+            return f"{self.robot_id} is not at {table}'s service end"
+        lo, hi = task_library.wipe_area(self.view, p)
+        on_strip = []
+        for n, h in self.view.props.items():
+            if "/" in n or not task_library.on_surface(self.d, self.view, n, table):
+                continue
+            xy, r = prop_pose(self.d, self.view, n)[0][:2], props.SPECS[h.kind].radius
+            if np.all(xy > lo - r) and np.all(xy < hi + r):
+                on_strip.append(n)
+        if on_strip:
+            return f"{table}'s {self.side} wipe strip holds {', '.join(sorted(on_strip))}"
+        self.pose, self.top = self.robot.base_pose(self.d), t.height
+        return None
+
     def run(self) -> Iterator[np.ndarray]:
         lo, hi = task_library.wipe_area(self.view, self.params)
         rot = pitched_rotation(_fwd(self.pose[2]), float(self.rng.uniform(0.6, 0.8)))

@@ -198,3 +198,41 @@ def test_bodies_are_bound_only_in_a_shared_world_and_must_exist(env):
         EpisodeStepper(env, "deliver_dishes", 1, load("deliver_dishes"), bodies={"steamer": "steamer_0"})
     with pytest.raises(ExpertError, match="no prop named 'steamer_9' to bind"):
         EpisodeStepper(env, "deliver_dishes", 1, load("deliver_dishes"), world=True, bodies={"steamer": "steamer_9"})
+
+
+def test_a_g1_wipes_the_table_it_drove_to_and_a_prop_on_the_strip_is_a_precondition():
+    """wipe_table from the world as it stands: the G1 drives to the table's service end (a traffic drive)
+    and wipes its arm's half of the strip; with a cup standing on that strip it does not start."""
+    import mujoco
+
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 3)  # every table's serving end clear
+    table = env.config.layout.tables[2]
+    params = dict(side="right", table=2)
+    away = EpisodeStepper(env, "wipe_table", 11, load("wipe_table"), robot_id="g1_1", params=params, world=True,
+                          stop_on_failure=False)
+    assert away.reason == "precondition: g1_1 is not at table_2's service end"
+    assert drive_all(env, {"g1_1": np.asarray(table.service_pose())})["g1_1"].arrived
+    before = env.data.qpos.copy()
+    ep = EpisodeStepper(env, "wipe_table", 11, load("wipe_table"), robot_id="g1_1", params=params, world=True,
+                        stop_on_failure=False)
+    assert ep.precondition is None
+    np.testing.assert_array_equal(env.data.qpos, before)  # binding placed nothing
+    _run(env, [ep])
+    assert ep.reason == "success", ep.reason
+    # A cup left on the strip (a guest's): the wipe does not start.
+    from restaurant.tasks.library import wipe_area
+
+    lo, hi = wipe_area(env.view, params)
+    cup = next(n for n, h in env.view.props.items() if h.kind == world_consts.CUP and "/" not in n)
+    h = env.view.props[cup]
+    env.data.qpos[h.qpos:h.qpos + 3] = (*(lo + hi) / 2, table.height + 0.001)
+    env.data.qvel[h.dof:h.dof + 6] = 0.0
+    mujoco.mj_forward(env.model, env.data)
+    again = EpisodeStepper(env, "wipe_table", 12, load("wipe_table"), robot_id="g1_1", params=params, world=True,
+                           stop_on_failure=False)
+    assert again.reason == f"precondition: table_2's right wipe strip holds {cup}"

@@ -18,9 +18,9 @@ def _one_world(**service) -> dict:
     return d
 
 
-def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -> dict:
+def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, wipe: bool = False) -> dict:
     """One party: the dumplings order (cook -> hand-off at kitchen 0 -> delivery -> return), optionally a
-    courier docking after it."""
+    courier docking after it and a G1 wiping the table once the steamer is back."""
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 2], "order_mix": "cycle"})
     d["dispatcher"] = dispatcher
@@ -31,24 +31,28 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -
     if charge:
         menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
                               "depends_on": ["return"], "budget_s": 60})
+    if wipe:
+        d["service"]["capabilities"]["g1"].append("wipe_table")
+        menu["nodes"].append({"id": "wipe", "task": "wipe_table", "station": "{table}", "depends_on": ["return"],
+                              "budget_s": 40})
     d["service"]["menu"] = [menu]
     return d
 
 
 def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_path):
     """One party's dumplings in one world, by body: the steamer arm_0 put on the hot spot is the one the G1
-    sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return;
-    nobody touched anybody; the recording holds the one world moving."""
+    sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return,
+    and a G1 wipes the table it left; nobody touched anybody; the recording holds the one world moving."""
     from restaurant.inspect_rrd import summarize
     from restaurant.world_trial import run_world_trial
 
-    sc = scenario_from_dict(_dumplings_only())
+    sc = scenario_from_dict(_dumplings_only(wipe=True))
     records: list = []
     rrd = tmp_path / "world.rrd"
     result = run_world_trial(sc, 0, records=records, rrd=str(rrd))
     assert result.success, (result.failure_stage, result.failure_reason)
     ok = {a.task: a for a in records if a.success}
-    assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes"}
+    assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes", "wipe_table"}
     cooked = dict(ok["cook_dumplings"].bodies)["steamer"]
     assert dict(ok["hand_to_courier"].bodies) == {"steamer": cooked}
     assert dict(ok["deliver_dishes"].bodies) == {"steamer": cooked}
@@ -92,14 +96,14 @@ def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again()
 
 @pytest.mark.parametrize(("change", "message"), [
     (lambda d: d["service"]["menu"][0]["nodes"].append(
-        {"id": "wipe", "task": "wipe_table", "station": "{table}", "depends_on": ["return"], "budget_s": 20}),
-     "world: the one-world trial cannot run wipe_table yet (their experts do not bind to a shared world); it runs: "),
+        {"id": "restock", "task": "restock_cups", "station": "tea_bar", "depends_on": ["return"], "budget_s": 20}),
+     "world: the one-world trial cannot run restock_cups yet (their experts do not bind to a shared world); it runs: "),
     (lambda d: d.update(world="yes"), "world: input should be a valid boolean"),
 ])
 def test_a_world_scenario_names_what_the_world_cannot_run(change, message):
     d = _one_world()
-    if "wipe" in message:
-        d["service"]["capabilities"]["g1"].append("wipe_table")
+    if "restock" in message:
+        d["service"]["capabilities"]["g1"].append("restock_cups")
     change(d)
     with pytest.raises(ScenarioError) as err:
         scenario_from_dict(d)
