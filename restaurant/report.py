@@ -98,6 +98,7 @@ class TrialResult:
     # the trial [m]; None for a staged trial (its robots never share a floor).
     min_gap_m: float | None = None
     robot_contacts: int | None = None  # ... and the control steps in which two robots' bodies touched
+    guest_contacts: int | None = None  # ... and those in which a robot touched a guest
 
     def __post_init__(self) -> None:
         if self.index < 0:
@@ -123,6 +124,7 @@ class TrialResult:
             "lost": self.lost,
             **({} if self.min_gap_m is None else {"min_gap_m": self.min_gap_m}),
             **({} if self.robot_contacts is None else {"robot_contacts": self.robot_contacts}),
+            **({} if self.guest_contacts is None else {"guest_contacts": self.guest_contacts}),
         }
 
     @classmethod
@@ -137,6 +139,7 @@ class TrialResult:
             lost=bool(d.get("lost", False)),  # reports written before lost trials existed have none
             min_gap_m=None if d.get("min_gap_m") is None else float(d["min_gap_m"]),
             robot_contacts=None if d.get("robot_contacts") is None else int(d["robot_contacts"]),
+            guest_contacts=None if d.get("guest_contacts") is None else int(d["guest_contacts"]),
         )
 
     @classmethod
@@ -376,14 +379,17 @@ class Report:
     # -- presentation -----------------------------------------------------------------
     def world_separation(self) -> dict[str, Any] | None:
         """One-world trials: the smallest gap between two robots' footprints over the run and its trial, the
-        control steps with two robots' bodies touching, in how many trials; None for a staged run."""
+        control steps with two robots' bodies touching (and with a robot touching a guest), in how many trials;
+        None for a staged run."""
         world = [t for t in self.trials if t.min_gap_m is not None]
         if not world:
             return None
         low = min(world, key=lambda t: (t.min_gap_m, t.index))
         touching = [t for t in world if t.robot_contacts]
+        guests = [t for t in world if t.guest_contacts]
         return {"min_gap_m": low.min_gap_m, "trial": low.index, "trials": len(world),
-                "contacts": sum(t.robot_contacts or 0 for t in world), "trials_touching": len(touching)}
+                "contacts": sum(t.robot_contacts or 0 for t in world), "trials_touching": len(touching),
+                "guest_contacts": sum(t.guest_contacts or 0 for t in world), "trials_touching_guests": len(guests)}
 
     def summary_table(self):  # -> rich.table.Table
         """A rich table of the headline numbers, ours beside the paper's."""
@@ -414,6 +420,8 @@ class Report:
             t.add_row("smallest gap between robots (one world)", f"{world['min_gap_m']:.3f} m (trial {world['trial']})", "")
             t.add_row("control steps with robots touching", f"{world['contacts']} in {world['trials_touching']} "
                       f"of {world['trials']} trials", "")
+            t.add_row("control steps with a robot touching a guest", f"{world['guest_contacts']} in "
+                      f"{world['trials_touching_guests']} of {world['trials']} trials", "")
         if self.lost_indices():
             t.add_row("lost trials (rerun with --resume)", ", ".join(map(str, self.lost_indices())), "")
         for stage, c in self.failure_stages().items():

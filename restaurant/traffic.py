@@ -21,6 +21,11 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
   to the nearest spot within ``ASIDE_M`` clear of the other's remaining path, waits there until the
   other has come by, then goes on.
 
+Walking guests (``worlds.guests.GuestWalker``, in the same ``traffic`` mapping under their ids) count as
+others under the same rules, with precedence: a robot holds for a guest in its way, plans round it
+after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest of the guest's way until
+the guest is seated or gone. A guest waits for a robot in its way (it does not walk into one).
+
 :class:`Separation` measures the smallest gap between any two robots' footprints over a run
 (the trial's report will carry it). Nothing here reads the wall clock.
 """
@@ -30,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from agents.courier import constants as courier_consts
@@ -40,7 +46,9 @@ from agents.g1 import model as g1_model
 from restaurant.env import RestaurantEnv
 from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import g1_grid
+from worlds import constants as world_consts
 from worlds.geometry import wrap_angle
+from worlds.guests import GuestWalker
 
 SAFETY_M = 0.15  # the least gap two robots' footprints keep [m]
 LOOK_M = 0.35  # how far ahead of its footprint a driving robot looks for another [m]
@@ -108,7 +116,8 @@ class Separation:
 
 class RobotContacts:
     """Physical contacts between two robots' bodies (MuJoCo's contacts, not footprints): the ground truth
-    of "no robot touches another". ``count`` control steps with one, the first (time, pair)."""
+    of "no robot touches another". ``count`` control steps with one, the first (time, pair); the same for a
+    robot touching a guest (``guest_count``, ``guest_first``)."""
 
     def __init__(self, env: RestaurantEnv) -> None:
         self.env = env
@@ -118,8 +127,13 @@ class RobotContacts:
         for b in range(m.nbody):
             owner[b] = next((k for k, rid in enumerate(names) if m.body(b).name.startswith(f"{rid}/")), -1)
         self.names, self.geom_owner = names, owner[m.geom_bodyid]
+        self.guest_geom = (m.geom_contype & world_consts.GUEST_BIT) != 0
+        guest_of = np.array([mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in m.geom_bodyid])
+        self.guest_name = guest_of
         self.count = 0
         self.first: tuple[float, tuple[str, str]] | None = None
+        self.guest_count = 0  # control steps in which a robot touched a guest
+        self.guest_first: tuple[float, tuple[str, str]] | None = None
 
     def update(self, t: float) -> None:
         d = self.env.data
@@ -134,6 +148,15 @@ class RobotContacts:
                 k = int(np.argmax(hit))
                 pair = tuple(sorted((self.names[a[k]], self.names[b[k]])))
                 self.first = (float(t), pair)  # type: ignore[assignment]
+        ga, gb = self.guest_geom[g[:, 0]], self.guest_geom[g[:, 1]]
+        touch = ((a >= 0) & gb) | ((b >= 0) & ga)
+        if touch.any():
+            self.guest_count += 1
+            if self.guest_first is None:
+                k = int(np.argmax(touch))
+                robot = self.names[a[k]] if a[k] >= 0 else self.names[b[k]]
+                guest = self.guest_name[g[k, 1]] if gb[k] else self.guest_name[g[k, 0]]
+                self.guest_first = (float(t), (robot, str(guest)))  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -192,10 +215,16 @@ class Drive:
         this robot is already closer than that (its own start must stay free to plan from)."""
         others = [r for r in mobile_robots(self.env) if r not in (self.id, self.partner)]
         xy = robot_pose(self.env, self.id)[:2]
-        centres = np.array([robot_pose(self.env, r)[:2] for r in others]).reshape(-1, 2)
+        walkers = self._walkers()
+        centres = np.array([robot_pose(self.env, r)[:2] for r in others] + [w.xy for w in walkers]).reshape(-1, 2)
         room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
-        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M + TRACK_MARGIN_M for r in others])
+        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M + TRACK_MARGIN_M for r in others]
+                         + [w.radius + SAFETY_M + TRACK_MARGIN_M for w in walkers])
         return centres, np.maximum(np.minimum(radii, room), 0.0)
+
+    def _walkers(self) -> list[GuestWalker]:
+        """The guests on the floor of this world (walking or seated), in the order they came in."""
+        return [w for w in self.traffic.values() if isinstance(w, GuestWalker) and not w.gone]
 
     def _plan(self, around_all: bool) -> bool:
         """A path on the floor plan; ``around_all``: round every other robot as it stands now (a
@@ -289,6 +318,13 @@ class Drive:
             # Already within reach and not coming closer along the path (moving off): not in the way.
             if d < reach and not (here < reach and d >= here - 1e-6):
                 near.append((d, other))
+        for w in self._walkers():
+            reach = self.radius + w.radius + SAFETY_M
+            theirs = w.sweep()
+            d = float(np.linalg.norm(sweep[:, None] - theirs[None], axis=2).min())
+            here = float(np.linalg.norm(sweep[0] - theirs[0]))
+            if d < reach and not (here < reach and d >= here - 1e-6):
+                near.append((d, w.id))
         return min(near)[1] if near else None
 
     def sweep(self) -> np.ndarray:
@@ -320,11 +356,14 @@ class Drive:
                 self.waited_s += self.dt
                 # The robot earlier in the fleet order goes round the one in its way soon; the later one
                 # holds (it is yielding) and goes round only if the other does not come by.
-                patience = REPLAN_S * (0.5 if self.rank < mobile_robots(self.env).index(other) else 3)
+                # A guest goes first: the robot plans round it soon (the guest waits for it meanwhile).
+                guest = isinstance(self.traffic.get(other), GuestWalker)
+                patience = REPLAN_S * (0.5 if guest or self.rank < mobile_robots(self.env).index(other) else 3)
                 if self._waiting >= patience and self._waiting - self.dt < patience:
                     self.replans += 1
                     self._plan(around_all=True)
-                if self._waiting >= ASIDE_S and self._aside_of is None and self._step_aside(other):
+                if (self._waiting >= (patience + REPLAN_S if guest else ASIDE_S) and self._aside_of is None
+                        and self._step_aside(other)):
                     self._waiting = 0.0
                     return self._hold()
                 if self._waiting >= GIVE_UP_S:
@@ -363,12 +402,19 @@ class Drive:
         the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
         other stands and is going) and waits there until it has gone by. Returns whether it stepped aside."""
         theirs = self.traffic.get(other)
-        if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
-            return False
-        reach = self._reach(other)
+        if isinstance(theirs, GuestWalker):  # off the rest of a guest's way, whoever is first in the fleet
+            if not theirs.walking:
+                return False
+            reach = self.radius + theirs.radius + SAFETY_M
+            route, where = theirs.route_ahead(), theirs.xy
+        else:
+            if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
+                return False
+            reach = self._reach(other)
+            route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
+            where = robot_pose(self.env, other)[:2]
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         here = robot_pose(self.env, self.id)[:2]
-        route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
         h, w = grid.shape
         rows, cols = np.mgrid[0:h, 0:w]
         xy = np.stack([grid.origin[0] + cols * grid.resolution, grid.origin[1] + rows * grid.resolution],
@@ -382,9 +428,9 @@ class Drive:
             return False
         clear = np.linalg.norm(xy[idx, None] - route[None], axis=2).min(axis=1) >= reach + 0.05
         idx = idx[clear]
-        blocked = grid.with_circles(robot_pose(self.env, other)[None, :2],
+        blocked = grid.with_circles(where[None],
                                     np.array([max(min(reach - self.radius, float(np.linalg.norm(
-                                        robot_pose(self.env, other)[:2] - here)) - self.radius - 0.02), 0.0)]))
+                                        where - here)) - self.radius - 0.02), 0.0)]))
         for i in idx[np.argsort(near[idx], kind="stable")][:12]:
             try:
                 plan_path(blocked, here, xy[i])
@@ -402,6 +448,8 @@ class Drive:
     def _may_resume(self) -> bool:
         """Stood aside: the other robot's drive is over, or it has come by (it no longer waits for this one)."""
         theirs = self.traffic.get(self._aside_of)
+        if isinstance(theirs, GuestWalker):
+            return not theirs.walking  # the guest is seated, or out of the door
         if theirs is None or theirs.done or theirs.failure:
             return True
         return theirs._waiting == 0.0 and theirs.blocker() != self.id and float(np.linalg.norm(
@@ -426,6 +474,11 @@ class Drive:
             reach = self._reach(other)
             after = float(np.linalg.norm(next_xy - o))
             if after < reach and after < float(np.linalg.norm(xy - o)):
+                return True
+        for w in self._walkers():
+            reach = self.radius + w.radius + SAFETY_M
+            after = float(np.linalg.norm(next_xy - w.xy))
+            if after < reach and after < float(np.linalg.norm(xy - w.xy)):
                 return True
         return False
 

@@ -594,12 +594,15 @@ def run_trial(scenario: Scenario, index: int, *, rrd: str | None = None, timers:
 class Crew:
     """What a trial's ``build`` gives :func:`serve`: the robots (scored from their ``records``, each may be
     ``fatal``), what the lockstep loop steps each tick (the robots themselves, or one shared world's fleet),
-    a fault beyond any robot (``fatal()``), and ``finish(result)``, the scored result amended."""
+    a fault beyond any robot (``fatal()``), ``finish(result)``, the scored result amended, and
+    ``follow(parties, t)``, told every tick what the scheduler's parties do (``ServiceScheduler.parties``:
+    a world's guests come in, sit and leave by it)."""
 
     robots: list
     steppables: list
     fatal: Any = lambda: None
     finish: Any = lambda result: result
+    follow: Any = lambda parties, t: None
 
 
 def serve(scenario: Scenario, index: int, build, *, rrd: str | None, timers: Timers) -> TrialResult:
@@ -654,6 +657,7 @@ def serve(scenario: Scenario, index: int, build, *, rrd: str | None, timers: Tim
 
         def on_tick(k: int, t: float) -> bool:
             nonlocal logged, failure
+            crew.follow(sched.parties(), t)
             if recorder is not None:
                 with timers.part("recording"):
                     logged += _log_new_events(recorder, sched.events[logged:])

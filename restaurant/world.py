@@ -12,9 +12,12 @@ the tables' serving ends) where those tasks take them. Nothing of it touches the
 
 from __future__ import annotations
 
+import weakref
+
 import mujoco
 import numpy as np
 
+from restaurant.diners import Dishes
 from restaurant.env import RestaurantEnv
 from agents.courier import constants as courier_consts
 from restaurant.experts.courier import static_grid
@@ -33,8 +36,21 @@ PASS_ALONG = 0.42  # ... and this far either side of the approach point along th
 PASS_JITTER = 0.04  # ... give or take this much [m]
 
 
+_DISHES: "weakref.WeakKeyDictionary[RestaurantEnv, Dishes]" = weakref.WeakKeyDictionary()
+
+
+def dishes_of(env: RestaurantEnv) -> Dishes:
+    """The steamers' dumplings of ``env`` (eaten ones hidden; every one refilled at opening)."""
+    d = _DISHES.get(env)
+    if d is None:
+        d = _DISHES[env] = Dishes(env)
+    return d
+
+
 def open_restaurant(env: RestaurantEnv, seed: int) -> None:
-    """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring)."""
+    """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring); every
+    steamer holds its dumplings again."""
+    dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
     _lay_out_pass(env, rng)

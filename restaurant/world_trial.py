@@ -118,8 +118,9 @@ class World:
     env: Any  # RestaurantEnv
     stations: Mapping[tuple[float, float], str]
     tickets: Tickets
-    traffic: dict  # robot id -> its Drive under way (robots see where the others are heading)
+    traffic: dict  # robot id -> its Drive under way, guest id -> its walker (robots see where the others head)
     parks: Mapping[str, np.ndarray]  # mobile robot -> where it waits when idle (restaurant.world.park_spots)
+    diners: Any = None  # restaurant.diners.Diners: the guests
 
     def station(self, xy) -> str:
         return self.stations.get((float(xy[0]), float(xy[1])), "")
@@ -589,7 +590,7 @@ class Fleet:
 
         self.world, self.robots, self.steps, self.timers, self.recorder = world, robots, steps_per_tick, timers, recorder
         self.separation = Separation(world.env)
-        self.contacts = RobotContacts(world.env)
+        self.contacts = RobotContacts(world.env)  # robot-robot, and robot-guest
         self._order = mobile_robots(world.env)
         self._met_pairs: set[tuple[str, str]] = set()  # meeting, or still beside each other after it
         self.capture: list | None = None  # benchmarks: every control step's actuator targets and mocap poses
@@ -605,6 +606,12 @@ class Fleet:
         dt = env.config.control_dt
         for i in range(self.steps):
             ts = t + (i + 1) * dt
+            if self.world.diners is not None:
+                with self.timers.part("robots"):
+                    self.world.diners.step(dt)
+                if self.world.diners.fatal:
+                    self.fatal = f"{self.world.diners.fatal} (the shared world, tick {k})"
+                    break
             actions = {}
             with self.timers.part("robots"):
                 for r in self.robots:
@@ -684,9 +691,10 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
 
     import mujoco
 
+    from restaurant.diners import Diners
     from restaurant.experts.courier import park_guests
     from restaurant.trial import Crew, serve
-    from restaurant.world import open_restaurant, park_spots
+    from restaurant.world import dishes_of, open_restaurant, park_spots
 
     timers = timers or Timers()
     svc = scenario.service
@@ -696,9 +704,10 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
         with timers.part("setup"):
             env = _world_env(scenario, timers)
             open_restaurant(env, seed)
-            park_guests(env)  # the guests wait outside (they do not sit and eat in the world yet)
+            park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
-        world = World(env, stations, Tickets(), {}, park_spots(env))
+        tickets, traffic = Tickets(), {}
+        world = World(env, stations, tickets, traffic, park_spots(env), Diners(env, traffic, tickets, dishes_of(env)))
         if recorder is not None:
             recorder.log_scene(0.0, env.model, env.data, prefix="world/restaurant", tea=env.tea)
         robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers,
@@ -716,11 +725,13 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
             if records is not None:
                 records.extend(sorted((a for r in robots for a in r.records), key=lambda a: (a.t_end, a.attempt)))
             gap = fleet.separation.min_gap
-            log.debug("trial %d: smallest gap %.3f m (%s at %.2f s), robot contacts %d (first %s)", index, gap,
-                      fleet.separation.pair, fleet.separation.t, fleet.contacts.count, fleet.contacts.first)
+            log.debug("trial %d: smallest gap %.3f m (%s at %.2f s), robot contacts %d (first %s), guest contacts %d "
+                      "(first %s), guests short %d", index, gap, fleet.separation.pair, fleet.separation.t,
+                      fleet.contacts.count, fleet.contacts.first, fleet.contacts.guest_count, fleet.contacts.guest_first,
+                      world.diners.short)
             return dataclasses.replace(result, min_gap_m=round(float(gap), 4) if math.isfinite(gap) else None,
-                                       robot_contacts=fleet.contacts.count)
+                                       robot_contacts=fleet.contacts.count, guest_contacts=fleet.contacts.guest_count)
 
-        return Crew(robots, [fleet], lambda: fleet.fatal, finish)
+        return Crew(robots, [fleet], lambda: fleet.fatal, finish, world.diners.follow)
 
     return serve(scenario, index, build, rrd=rrd, timers=timers)

@@ -26,7 +26,7 @@ from scheduler.config import (
     default_service_config,
     default_service_dict,
 )
-from scheduler.core import ServiceScheduler, TaskInfo
+from scheduler.core import PartyInfo, ServiceScheduler, TaskInfo
 from scheduler.dispatch import DISPATCHERS, Choice, Dispatcher, RobotView, TaskRequest, load_dispatcher
 from scheduler.errors import BusError, SchedulerConfigError, SchedulerError, UnknownNameError
 from scheduler.events import Event, EventKind, Outcome, TaskOutcome
@@ -38,7 +38,7 @@ __all__ = [
     "DISPATCHERS", "ArrivalSpec", "BusConfig", "BusError", "Choice", "Dispatcher", "Event", "EventKind",
     "FaultInjector", "FaultRules", "FaultSpec", "HandoffRules", "Keys", "LocalBus", "LocalRobotLink", "NodeSpec",
     "OrderTemplate", "Outcome", "RobotClient", "RobotSpec", "RobotView", "SchedulerConfigError", "SchedulerError",
-    "ServiceConfig", "ServiceScheduler", "StandInFault", "TaskInfo", "TaskOutcome", "TaskRequest", "TimedRobot",
+    "PartyInfo", "ServiceConfig", "ServiceScheduler", "StandInFault", "TaskInfo", "TaskOutcome", "TaskRequest", "TimedRobot",
     "UnknownNameError", "ZenohSchedulerBus", "build_standins", "default_service_config", "default_service_dict",
     "free_tcp_port", "load_dispatcher", "open_session", "run_lockstep", "standin_durations",
 ]

@@ -116,6 +116,21 @@ class TaskInfo:
     attempts: int
 
 
+@dataclass(frozen=True)
+class PartyInfo:
+    """A party of the service as :meth:`ServiceScheduler.parties` reports it: what the guests do, in sim time."""
+
+    id: int
+    size: int  # guests
+    order: str  # menu entry
+    table: str  # "" until seated
+    arrived_s: float
+    seated_s: float | None  # when a table was reserved for it (the guests go to it)
+    meal_over_s: float | None  # when its last activity (ordering, eating) was over: the guests get up
+    left_s: float | None  # when every task of its graph was terminal
+    failed: bool
+
+
 @dataclass(eq=False)
 class Party:
     id: int
@@ -126,6 +141,10 @@ class Party:
     left: simpy.Event | None = None
     open_tasks: int = 0
     failed: bool = False
+    arrived_s: float = 0.0
+    seated_s: float | None = None
+    meal_over_s: float | None = None
+    left_s: float | None = None
 
 
 @dataclass(eq=False)
@@ -225,6 +244,12 @@ class ServiceScheduler:
                          tuple(d.id for d in t.deps), t.state, t.n_attempts)
                 for t in self._tasks.values()]
 
+    def parties(self) -> list[PartyInfo]:
+        """Every party that has arrived, in arrival order: when it was seated, when its meal was over, when it
+        left (the service model a world trial's guests follow)."""
+        return [PartyInfo(p.id, p.size, p.order.name, p.table, p.arrived_s, p.seated_s, p.meal_over_s, p.left_s,
+                          p.failed) for p in self._parties]
+
     def end_service(self, reason: str = "service ended") -> None:
         """Fail every open task (end of a trial): nothing stays pending."""
         for t in list(self._tasks.values()):
@@ -258,13 +283,14 @@ class ServiceScheduler:
                 order = self.config.menu[i % len(self.config.menu)]
             else:
                 order = self.config.menu[int(self._rng_orders.choice(len(weights), p=weights))]
-            party = Party(i, size, order)
+            party = Party(i, size, order, arrived_s=self.now)
             self._parties.append(party)
             self._log(EventKind.PARTY_ARRIVED, reason=f"size {size}, order {order.name}", party=i)
             self.env.process(self._party(party))
 
     def _party(self, party: Party):  # SimPy process
         party.table = yield self._tables.get()  # FIFO: parties are seated in arrival order
+        party.seated_s = self.now
         self._log(EventKind.PARTY_SEATED, reason=party.table, party=party.id)
         party.left = self.env.event()
         by_id: dict[str, Task] = {}
@@ -288,6 +314,9 @@ class ServiceScheduler:
                 self._became_ready(t)
         self._dispatch()
         yield party.left
+        party.left_s = self.now
+        if party.meal_over_s is None:
+            party.meal_over_s = self.now
         self._parties_left += 1
         self._log(EventKind.PARTY_LEFT, reason="failed" if party.failed else "served", party=party.id)
         yield self._tables.put(party.table)
@@ -373,6 +402,8 @@ class ServiceScheduler:
         p.open_tasks -= 1
         if state == FAILED:
             p.failed = True
+        if t.is_activity and p.meal_over_s is None and all(u.state in TERMINAL for u in p.tasks if u.is_activity):
+            p.meal_over_s = self.now
         for u in t.users:
             if u.state in TERMINAL:
                 continue

@@ -80,8 +80,13 @@ class GuestPlan:
         return np.array([x, y, 0.0]), yaw + math.pi
 
 
-def route_to_seat(layout: Layout, table: int, seat: int) -> tuple[tuple[tuple[float, float], ...], float]:
-    """Waypoints from the entrance to chair ``seat`` of ``table``, kept to the aisles, and the seated yaw."""
+BEHIND_CHAIR_M = 0.45  # a guest walks to its chair along a lane this far behind the chairs [m]
+
+
+def route_to_seat(layout: Layout, table: int, seat: int,
+                  behind: float = BEHIND_CHAIR_M) -> tuple[tuple[tuple[float, float], ...], float]:
+    """Waypoints from the entrance to chair ``seat`` of ``table``, kept to the aisles, and the seated yaw;
+    ``behind``: how far behind the chairs the last lane runs [m]."""
     if not 0 <= table < len(layout.tables):
         raise LayoutError(f"no table {table}; the layout has {len(layout.tables)}")
     t = layout.tables[table]
@@ -94,10 +99,99 @@ def route_to_seat(layout: Layout, table: int, seat: int) -> tuple[tuple[tuple[fl
     # Around the table's -x end: robots serve from the +x end (TableSpec.service_pose).
     corner_x = t.x - t.half_x - 0.45
     chair = (t.x + dx, t.y + dy)
-    approach_y = chair[1] + math.copysign(0.45, dy)  # behind the chair, away from the table
+    approach_y = chair[1] + math.copysign(behind, dy)  # behind the chair, away from the table
     pts = [(ex - 0.8, ey), (ex, ey), (corner_x, aisle_y), (corner_x, approach_y), (chair[0], approach_y), chair]
     dedup = [pts[0]]
     for p in pts[1:]:
         if math.dist(p, dedup[-1]) > 1e-6:
             dedup.append(p)
     return tuple(dedup), yaw
+
+
+GUEST_RADIUS = 0.16  # plan-view footprint of a standing guest (the torso capsule) [m]
+GUEST_LOOK_S = 0.6  # a walking guest looks this far ahead along its way [s of walking]
+GUEST_GAP = 0.1  # ... and waits while a robot's footprint would come this close to its own [m]
+
+
+class GuestWalker:
+    """A guest of a one-world trial: :class:`GuestPlan`'s walk, on the guest's own clock.
+
+    The clock runs with sim time except while the guest waits: walking, it stops while a robot's footprint
+    comes within ``GUEST_GAP`` of its own anywhere on the next ``GUEST_LOOK_S`` of its way (people wait for
+    a robot in their way; they do not walk into it). The plan is made seated for good (``t_leave`` infinite)
+    and :meth:`leave` sets when the guest gets up. Deterministic: a function of the robots' positions only.
+    """
+
+    radius = GUEST_RADIUS
+
+    def __init__(self, index: int, plan: GuestPlan, clock: float | None = None) -> None:
+        from worlds.constants import guest_body
+
+        self.index, self.id = index, guest_body(index)
+        self.plan = plan
+        self.clock = plan.t_arrive if clock is None else clock  # the plan's own time [s] (outside before t_arrive)
+        self.waited_s = 0.0  # this wait [s]
+        self.blocked_by = ""
+
+    @property
+    def walking(self) -> bool:
+        p, c = self.plan, self.clock
+        return (p.t_arrive <= c < p.t_arrive + p.walk_time) or (p.t_leave + SIT_TIME <= c < p.t_gone)
+
+    @property
+    def gone(self) -> bool:
+        return self.clock >= self.plan.t_gone
+
+    @property
+    def seated(self) -> bool:
+        return self.plan.t_seated <= self.clock < self.plan.t_leave
+
+    def pose(self) -> tuple[np.ndarray, float]:
+        return self.plan.pose_at(self.clock)
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.pose()[0][:2]
+
+    def sweep(self, look_s: float = GUEST_LOOK_S) -> np.ndarray:
+        """(N, 2) where the guest will be over its next ``look_s`` of walking (its position alone when it
+        stands still: seated, sitting down, getting up, or waiting)."""
+        if not self.walking or self.waited_s > 0:
+            return self.xy[None]
+        return self._ahead(look_s)
+
+    def _ahead(self, look_s: float) -> np.ndarray:
+        ts = self.clock + np.arange(0.0, look_s + 1e-9, 0.1)
+        return np.array([self.plan.pose_at(float(t))[0][:2] for t in ts])
+
+    def route_ahead(self) -> np.ndarray:
+        """(N, 2) the rest of the way it is walking now, every 0.1 s of it (where a robot must not stand)."""
+        p = self.plan
+        end = p.t_arrive + p.walk_time if self.clock < p.t_leave else p.t_gone
+        ts = np.arange(self.clock, max(end, self.clock) + 1e-9, 0.1)
+        return np.array([p.pose_at(float(t))[0][:2] for t in ts])
+
+    def leave(self) -> None:
+        """The guest gets up now (or once seated, if still on the way in) and walks out."""
+        if math.isinf(self.plan.t_leave):
+            from dataclasses import replace
+
+            self.plan = replace(self.plan, t_leave=max(self.clock, self.plan.t_seated))
+
+    def step(self, dt: float, robots: list[tuple[str, np.ndarray, float]]) -> None:
+        """One control step: ``robots`` are (id, centre (2,), footprint radius) of the mobile robots."""
+        if self.gone:
+            return
+        if self.walking:
+            ahead, here = self._ahead(GUEST_LOOK_S), self.xy
+            for rid, centre, r in robots:
+                reach = self.radius + r + GUEST_GAP
+                d_ahead = float(np.linalg.norm(ahead - centre, axis=1).min())
+                d_here = float(np.linalg.norm(here - centre))
+                # In its way, and coming closer along it (a robot it is already walking away from is not).
+                if d_ahead < reach and not (d_here < reach and d_ahead >= d_here - 1e-6):
+                    self.waited_s += dt
+                    self.blocked_by = rid
+                    return
+        self.waited_s, self.blocked_by = 0.0, ""
+        self.clock += dt

@@ -144,9 +144,10 @@ class Layout:
         (world_consts.TEA_BAR, 0.0, 0.05, -math.pi / 2),
     )
     # (x, y, yaw) where an idle G1 waits in a one-world trial, one per G1 in fleet order (a G1 without one
-    # waits where the restaurant opened it): off the ways between stations. Here the north wall's corridor,
-    # which no station's work needs (the opening's G1 poses are the tea bar's and the pass's working points).
-    parks: tuple[tuple[float, float, float], ...] = ((-4.6, 3.1, 0.0), (-1.75, 3.1, 0.0))
+    # waits where the restaurant opened it): off the ways between stations and the guests' (their lane behind
+    # table 0's and table 1's north chairs runs at y 2.87, and up x -4.25 and -1.35 to it). Here the north
+    # wall's corridor, which no station's work needs.
+    parks: tuple[tuple[float, float, float], ...] = ((-4.8, 3.45, 0.0), (-1.95, 3.45, 0.0))
     # Interior walls (x, y, half_x, half_y) [m], floor to wall height: the kitchen partition north of the pass.
     partitions: tuple[tuple[float, float, float, float], ...] = ((3.0, 3.1, 0.06, 0.9),)
     # (xmin, ymin, xmax, ymax) [m] of the dining room's open floor: where a courier may be anywhere

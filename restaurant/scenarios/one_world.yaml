@@ -1,9 +1,11 @@
 # The one-world trial (issue 11, under way): the six-robot fleet in ONE MuJoCo restaurant from
 # opening to close. The robots drive between stations in it and every task starts from the world as
 # the previous ones left it: the steamer arm_0 cooks for a party is the one a G1 sets on a courier's
-# tray at kitchen 0 and the courier carries to the party's table, then to the dish return.
+# tray at kitchen 0 and the courier carries to the party's table, then to the dish return, and a G1
+# wipes the table after.
 # The menu holds only the tasks whose experts bind to a shared world (restaurant/world_trial.py,
-# WORLD_TASKS); the G1s run their experts and the guests wait outside (they do not sit and eat yet).
+# WORLD_TASKS); the G1s run their experts. The guests come in when their party is seated, sit at its
+# table, get up when their meal is over and walk out (restaurant/diners.py); the robots keep clear of them.
 name: one_world
 seed: 0
 trials: 101
@@ -11,7 +13,7 @@ control_dt: 0.05
 tick_s: 0.5
 trial_time_budget_s: 900.0
 world: true
-n_guests: 4
+n_guests: 12                   # guest bodies: three parties of up to four
 policies: {g1: expert, courier: expert, arm: expert}
 robots:
   - {id: g1_0, type: g1}
@@ -23,7 +25,7 @@ robots:
 service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
-    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right]
+    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table]
     courier: [deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
@@ -50,6 +52,7 @@ service:
         # Until a G1 takes the steamer off the tray at the table (take_from_courier is not bound yet), the
         # guests are served from the tray and the courier takes it back from there.
         - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [eat], budget_s: 60}
+        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [return], budget_s: 40}
     - name: pass_steamer_and_drink
       nodes:
         - {id: order, wait_s: [10, 20]}

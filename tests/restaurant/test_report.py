@@ -134,17 +134,19 @@ def test_world_trials_report_their_separation_and_contacts(tmp_path) -> None:
     staged = _report(3)
     assert staged.world_separation() is None
     assert "min_gap_m" not in staged.trials[0].to_dict() and "robot_contacts" not in staged.trials[0].to_dict()
-    world = Report("one_world", 0, tuple(dataclasses.replace(t, min_gap_m=g, robot_contacts=c)
-                                         for t, g, c in zip(_report(3).trials, (0.31, 0.16, 0.2), (0, 0, 12))))
-    assert world.world_separation() == {"min_gap_m": 0.16, "trial": 1, "trials": 3, "contacts": 12, "trials_touching": 1}
+    world = Report("one_world", 0, tuple(dataclasses.replace(t, min_gap_m=g, robot_contacts=c, guest_contacts=gc)
+                                         for t, g, c, gc in zip(_report(3).trials, (0.31, 0.16, 0.2), (0, 0, 12),
+                                                                (3, 0, 0))))
+    assert world.world_separation() == {"min_gap_m": 0.16, "trial": 1, "trials": 3, "contacts": 12, "trials_touching": 1,
+                                        "guest_contacts": 3, "trials_touching_guests": 1}
     world.write_json(tmp_path / "r.json")
-    back = json.loads((tmp_path / "r.json").read_text())["trials"][2]
-    assert back["min_gap_m"] == 0.2 and back["robot_contacts"] == 12
-    assert TrialResult.from_dict(back).robot_contacts == 12
+    back = json.loads((tmp_path / "r.json").read_text())["trials"]
+    assert back[2]["min_gap_m"] == 0.2 and back[2]["robot_contacts"] == 12 and back[0]["guest_contacts"] == 3
+    assert TrialResult.from_dict(back[2]).robot_contacts == 12 and TrialResult.from_dict(back[0]).guest_contacts == 3
     c = Console(width=140, record=True)
     c.print(world.summary_table())
     text = c.export_text()
-    assert "0.160 m (trial 1)" in text and "12 in 1 of 3 trials" in text
+    assert "0.160 m (trial 1)" in text and "12 in 1 of 3 trials" in text and "3 in 1 of 3 trials" in text
 
 
 def test_intervals_from_events() -> None:

@@ -117,3 +117,43 @@ def test_a_courier_that_left_its_partner_keeps_its_distance_from_it_later(env):
         if drive.done or drive.failure:
             break
     assert contacts.count == 0 and sep.min_gap >= SAFETY_M - 0.02, (sep.min_gap, contacts.first)
+
+
+def test_a_robot_and_a_guest_walking_at_each_other_keep_apart(env):
+    """A G1 drives down the aisle toward the entrance while a guest walks in along it to table 0: the robot
+    holds and goes round (a guest goes first), nobody touches anybody, the guest sits and the robot arrives."""
+    import mujoco
+
+    from restaurant.traffic import RobotContacts
+    from worlds.guests import GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"g1_1": (-1.0, 0.0, math.pi)})
+    from restaurant.experts.courier import park_guests
+
+    park_guests(env)
+    lay = env.config.layout
+    wps, yaw = route_to_seat(lay, 0, 2)  # along the aisle at y 0, then into the lane between the tables
+    walker = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, tuple(env.model.body_pos[env.view.guest_bodies[0]][:2])))
+    traffic = {walker.id: walker}
+    drive = Drive(env, "g1_1", (-4.9, 0.0, math.pi), traffic=traffic)
+    contacts = RobotContacts(env)
+    closest, t = math.inf, 0.0
+    from restaurant.traffic import RADIUS, mobile_robots
+
+    while not (drive.done and walker.seated) and t < 60.0:
+        walker.step(env.config.control_dt, [(r, robot_pose(env, r)[:2], RADIUS[dict(env.config.robots)[r]])
+                                            for r in mobile_robots(env)])
+        pos, wyaw = walker.pose()
+        env.data.mocap_pos[env.view.guests[0]] = pos
+        env.data.mocap_quat[env.view.guests[0]] = (math.cos(wyaw / 2), 0, 0, math.sin(wyaw / 2))
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_1"] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        contacts.update(t)
+        if walker.walking:
+            closest = min(closest, float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - walker.xy)))
+    assert drive.done and walker.seated, (drive.result(), walker.clock)
+    assert contacts.guest_count == 0 and drive.waited_s > 0
+    assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
+    mujoco.mj_forward(env.model, env.data)

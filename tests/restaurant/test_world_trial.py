@@ -10,6 +10,7 @@ import yaml
 
 from restaurant.errors import ScenarioError
 from restaurant.scenario import scenario_from_dict, scenario_path
+from restaurant.trial import Timers
 
 
 def _one_world(**service) -> dict:
@@ -18,9 +19,9 @@ def _one_world(**service) -> dict:
     return d
 
 
-def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, wipe: bool = False) -> dict:
-    """One party: the dumplings order (cook -> hand-off at kitchen 0 -> delivery -> return), optionally a
-    courier docking after it and a G1 wiping the table once the steamer is back."""
+def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -> dict:
+    """One party: the dumplings order (cook -> hand-off at kitchen 0 -> delivery -> return -> a G1 wipes the
+    table), optionally a courier docking after it."""
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 2], "order_mix": "cycle"})
     d["dispatcher"] = dispatcher
@@ -31,10 +32,6 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, w
     if charge:
         menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
                               "depends_on": ["return"], "budget_s": 60})
-    if wipe:
-        d["service"]["capabilities"]["g1"].append("wipe_table")
-        menu["nodes"].append({"id": "wipe", "task": "wipe_table", "station": "{table}", "depends_on": ["return"],
-                              "budget_s": 40})
     d["service"]["menu"] = [menu]
     return d
 
@@ -46,10 +43,11 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
     from restaurant.inspect_rrd import summarize
     from restaurant.world_trial import run_world_trial
 
-    sc = scenario_from_dict(_dumplings_only(wipe=True))
+    sc = scenario_from_dict(_dumplings_only())
     records: list = []
     rrd = tmp_path / "world.rrd"
-    result = run_world_trial(sc, 0, records=records, rrd=str(rrd))
+    capture: dict = {}
+    result = run_world_trial(sc, 0, records=records, rrd=str(rrd), capture=capture)
     assert result.success, (result.failure_stage, result.failure_reason)
     ok = {a.task: a for a in records if a.success}
     assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes", "wipe_table"}
@@ -58,8 +56,25 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
     assert dict(ok["deliver_dishes"].bodies) == {"steamer": cooked}
     assert dict(ok["return_dishes"].bodies) == {"dish": cooked}
     assert ok["deliver_dishes"].robot == ok["return_dishes"].robot  # the load rode that courier all along
-    assert result.robot_contacts == 0
+    assert result.robot_contacts == 0 and result.guest_contacts == 0
     assert result.min_gap_m is not None and result.min_gap_m > 0
+    # The guests: in when the party is seated, at its table's chairs while they eat, out again when it is over;
+    # the steamer they ate from is empty.
+    from restaurant.world import dishes_of
+    from restaurant.world_trial import _world_env
+
+    env = _world_env(sc, Timers())
+    assert dishes_of(env).eaten == [cooked]
+    guests = [env.view.guests[g] for g in range(sc.n_guests)]
+    lay = env.config.layout
+    table = lay.tables[0]  # the one party gets the first free table of the service's list
+    chairs = {(round(table.x + dx, 2), round(table.y + dy, 2)) for dx, dy, _ in table.seat_offsets()}
+    t_eat = (ok["deliver_dishes"].t_end + ok["return_dishes"].t_start) / 2  # between delivery and return
+    _, mpos, _ = capture["controls"][int(t_eat / sc.control_dt)]
+    seated = {(round(float(mpos[m][0]), 2), round(float(mpos[m][1]), 2)) for m in guests if mpos[m][2] < -0.2}
+    assert seated and seated <= chairs, (seated, chairs)
+    _, end, _ = capture["controls"][-1]
+    assert all(end[m][0] < -lay.half_length for m in guests)  # all out of the door
     d = result.to_dict()
     assert d["robot_contacts"] == 0 and "min_gap_m" in d
     # The recording: the whole restaurant under world/restaurant (every robot and prop, 5 Hz), no robot's

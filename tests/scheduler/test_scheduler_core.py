@@ -337,3 +337,23 @@ def test_the_task_graph_holds_every_party_task_with_its_dependencies():
     assert {g.id for g in graph if g.task is not None} == set(outcome)
     assert all(g.state == outcome[g.id].outcome.value and g.attempts == outcome[g.id].attempts
                for g in graph if g.task is not None)
+
+
+def test_the_parties_say_when_their_guests_sit_get_up_and_leave():
+    """The service model a world trial's guests follow: seated when a table is reserved, up when the party's
+    last activity (ordering, eating) is over, gone when every task of its graph is terminal."""
+    from scheduler.events import EventKind
+
+    cfg = default_service_config(arrivals={"parties": 3, "mean_interarrival_s": 60.0})
+    s = _run(cfg, 0, "nearest_idle")
+    parties = s.parties()
+    assert [p.id for p in parties] == [0, 1, 2]
+    ev = {(e.kind, e.party): e.time for e in s.events if e.party >= 0 and not e.task}
+    act_end = {}
+    for e in s.events:
+        if e.kind is EventKind.ACTIVITY_ENDED:
+            act_end[e.party] = max(act_end.get(e.party, 0.0), e.time)
+    for p in parties:
+        assert p.table.startswith("table_") and 1 <= p.size <= 4 and not p.failed
+        assert p.arrived_s == ev[(EventKind.PARTY_ARRIVED, p.id)] <= p.seated_s == ev[(EventKind.PARTY_SEATED, p.id)]
+        assert p.meal_over_s == act_end[p.id] <= p.left_s == ev[(EventKind.PARTY_LEFT, p.id)]

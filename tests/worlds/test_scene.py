@@ -143,3 +143,52 @@ def test_the_teapot_faces_the_robot_at_any_tea_bar():
         robot_facing = c.approach_yaw + math.pi  # the robot faces the counter
         spout = np.array([math.cos(pot.yaw), math.sin(pot.yaw)])
         assert spout @ np.array([math.cos(robot_facing), math.sin(robot_facing)]) > math.cos(0.41)
+
+
+def test_a_walking_guest_waits_for_a_robot_in_its_way_then_sits_and_leaves_when_told():
+    """GuestWalker: the plan's walk on the guest's own clock, which stops while a robot's footprint would
+    come within GUEST_GAP on its way ahead (not for one it walks away from); seated for good until ``leave``."""
+    import math
+
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestWalker
+
+    lay = default_layout()
+    wps, yaw = route_to_seat(lay, 0, 0)
+    w = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)))
+    dt = 0.05
+    for _ in range(20):  # 1 s in: on the aisle (x about -5.2), heading +x
+        w.step(dt, [])
+    x0 = w.xy.copy()
+    robot = ("g1_0", x0 + (GUEST_RADIUS + 0.4 + GUEST_GAP - 0.05, 0.0), 0.4)  # just ahead on its way
+    for _ in range(20):
+        w.step(dt, [robot])
+    assert np.allclose(w.xy, x0) and w.blocked_by == "g1_0" and w.waited_s == pytest.approx(1.0)
+    behind = ("g1_0", x0 - (GUEST_RADIUS + 0.4 + GUEST_GAP - 0.05, 0.0), 0.4)  # close, but behind it
+    w.step(dt, [behind])
+    assert w.xy[0] > x0[0] and w.waited_s == 0.0
+    for _ in range(400):
+        w.step(dt, [])
+    assert w.seated and not w.walking and np.allclose(w.xy, wps[-1])
+    w.leave()
+    for _ in range(400):
+        w.step(dt, [])
+    assert w.gone and np.allclose(w.xy, (-9.0, 0.0))
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_the_guests_lanes_keep_clear_of_every_dock_and_park(name):
+    """A one-world trial's guests walk to their chairs (restaurant.diners.seat_route) clear of the couriers on
+    their docks and the G1s at their parks, by the gap a guest keeps: none would wait for a robot at rest."""
+    from agents.courier import constants as courier_consts
+    from agents.g1 import constants as g1_consts
+    from restaurant.diners import _polyline_distance, seat_route
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS
+
+    lay = layout_by_name(name)
+    spots = [(d[:2], courier_consts.FOOTPRINT_RADIUS) for d in lay.docks] + [(p[:2], g1_consts.ROBOT_RADIUS)
+                                                                             for p in lay.parks]
+    for i, t in enumerate(lay.tables):
+        for s in range(t.seats):
+            route = np.asarray(seat_route(lay, i, s)[0])
+            for c, r in spots:
+                assert _polyline_distance(np.asarray(c), route) >= r + GUEST_RADIUS + GUEST_GAP, (i, s, c)
