@@ -49,11 +49,23 @@ def unpatch(x: torch.Tensor, p: int) -> torch.Tensor:
     return x.reshape(x.shape[0], x.shape[1] * p, x.shape[2] // p)
 
 
+_FREQS: dict[tuple[int, str], torch.Tensor] = {}
+
+
+def _freqs(half: int, device: torch.device) -> torch.Tensor:
+    """The embedding's frequencies (a constant per size: computed once, the same numbers every call)."""
+    key = (half, str(device))
+    f = _FREQS.get(key)
+    if f is None:
+        with torch.no_grad():
+            f = _FREQS[key] = torch.exp(-math.log(1000.0) * torch.arange(half, dtype=torch.float32, device=device) / half)
+    return f
+
+
 def timestep_embedding(tau: torch.Tensor, dim: int) -> torch.Tensor:
     """Sinusoidal embedding of flow time τ ∈ [0, 1]: (B,) → (B, dim)."""
     half = dim // 2
-    freqs = torch.exp(-math.log(1000.0) * torch.arange(half, dtype=torch.float32, device=tau.device) / half)
-    ang = tau[:, None] * 1000.0 * freqs[None]
+    ang = tau[:, None] * 1000.0 * _freqs(half, tau.device)[None]
     return torch.cat([ang.sin(), ang.cos()], dim=-1)
 
 
@@ -198,11 +210,17 @@ class DAE(nn.Module):
         else:
             x_l = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
             x_r = noise_scale * torch.randn((b, self.horizon, self.action_dim), generator=generator)
+        ctx = self.prepared(ctx, ctx_valid)  # what every flow step reads of the context, once per chunk
         for i in range(steps):
             tau = torch.full((b,), i / steps)
             v_l, v_r, _ = self.velocity(x_l, x_r, tau, s_l, s_r, ctx, ctx_valid, route)
             x_l, x_r = x_l + v_l / steps, x_r + v_r / steps
         return x_l, x_r, self.features_at(x_l, x_r, s_l, s_r, ctx, ctx_valid, route)
+
+    def prepared(self, ctx: torch.Tensor, ctx_valid: torch.Tensor):
+        """The context as :meth:`velocity` reads it, for a run of calls on the same context (sampling): the
+        same values ``velocity`` would derive from it each call. The DiT towers read it as it is."""
+        return ctx
 
     def features_at(self, a_l, a_r, s_l, s_r, ctx, ctx_valid, route):
         """DiT temporal features of a clean chunk (τ = 1): (B, H / patch, d)."""
@@ -342,9 +360,27 @@ class MlpTower(nn.Module):
         nn.init.zeros_(self.out.bias)
 
     def forward(self, state, x, tau, ctx):
-        z = self.inp(torch.cat([state, x, timestep_embedding(tau, self.d), ctx], dim=-1))
-        z = self.norm(self.blocks(nn.functional.gelu(z)))
-        return self.out(z), z.reshape(z.shape[0], -1, self.d)
+        # The modules' own operations called directly: the same numbers, without a module call per layer
+        # (at batch 1 a flow step's cost is mostly that overhead; benchmarks/policy_latency.py).
+        F = nn.functional
+        z = F.gelu(F.linear(torch.cat([state, x, timestep_embedding(tau, self.d), ctx], dim=-1),
+                            self.inp.weight, self.inp.bias))
+        for block in self.blocks:
+            norm, lin1, act, lin2 = block.net
+            h = F.layer_norm(z, norm.normalized_shape, norm.weight, norm.bias, norm.eps)
+            z = z + F.linear(F.gelu(F.linear(h, lin1.weight, lin1.bias), approximate=act.approximate),
+                             lin2.weight, lin2.bias)
+        z = F.layer_norm(z, self.norm.normalized_shape, self.norm.weight, self.norm.bias, self.norm.eps)
+        return F.linear(z, self.out.weight, self.out.bias), z.reshape(z.shape[0], -1, self.d)
+
+
+class _Flat:
+    """A context already flattened (``flat_context``) for a run of velocity calls on it."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: torch.Tensor) -> None:
+        self.value = value
 
 
 class _MlpDAE(DAE):
@@ -359,9 +395,14 @@ class _MlpDAE(DAE):
         self.x_dim = cfg.horizon * self.action_dim
 
     def _ctx(self, ctx, ctx_valid):
+        if isinstance(ctx, _Flat):  # already flattened for this run of calls (``prepared``)
+            return ctx.value
         if self.gt:  # the ceiling study: ctx is (B, 1, gt) standardised ground truth
             return ctx[:, 0]
         return flat_context(ctx, ctx_valid, self.num_visual)
+
+    def prepared(self, ctx, ctx_valid):
+        return _Flat(self._ctx(ctx, ctx_valid))
 
 
 class MlpSingleTowerDAE(_MlpDAE):
@@ -412,7 +453,10 @@ class MlpDualTowerDAE(_MlpDAE):
             v = torch.zeros_like(x)
             f = x.new_zeros(x.shape[0], self.feat_tokens, self.d)
             sel = route[:, k] > 0.5
-            if bool(sel.any()):  # an inactive tower is not run: zero gradient, as with the DiT towers
+            if bool(sel.all()):  # every row's tower runs (a robot's own chunk): no rows to pick
+                vk, fk = self.towers[name](s, x.flatten(1), tau, c)
+                v, f = vk.reshape(x.shape), fk
+            elif bool(sel.any()):  # an inactive tower is not run: zero gradient, as with the DiT towers
                 vk, fk = self.towers[name](s[sel], x[sel].flatten(1), tau[sel], c[sel])
                 v = v.index_put((sel,), vk.reshape(-1, *x.shape[1:]))
                 f = f.index_put((sel,), fk)

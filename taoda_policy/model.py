@@ -202,7 +202,7 @@ class TaoDaModel(nn.Module):
         """→ (E_VL, valid, Ẽ_VL(r), valid_r); route None gives Ẽ = E (no masking)."""
         vis = self.encoder.visual_tokens(images)
         e, v = self.encoder.fuse(vis, text_ids, text_mask, None)
-        if route is None:
+        if route is None or bool((route > 0.5).all()):  # dual: no view is masked, Ẽ_VL(r) is E_VL itself
             return e, v, e, v
         er, vr = self.encoder.fuse(vis, text_ids, text_mask, route)
         return e, v, er, vr
