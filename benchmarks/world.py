@@ -13,8 +13,9 @@ recording) and **trial wall / bare physics wall** (the one-world trial's goal: a
 a speed index of this machine (a 10 M-iteration Python loop) to compare machines by.
 
 ``--levers`` then replays the same controls under the physics levers the issue names, side by side
-(interleaved, best of two): collision filtering (robots against the floor plane, the G1s' arm links,
-the station arms, the couriers: each switched off as an upper bound of what filtering it could save)
+(interleaved, best of two): collision filtering (robots against the floor plane, the steamers' lids,
+which nest in their baskets, the G1s' arm links, the station arms, the couriers: each switched off as an
+upper bound of what filtering or a simpler shape could save)
 and the step size (4 ms, half the substeps per control step). Each row prints MuJoCo's own timers per
 physics step (collision broad / narrow phase, constraint solver) and the speed-up over the world as
 shipped. A lever that changes the physics (every one here) replays the same controls open loop: its
@@ -162,7 +163,9 @@ def levers(model, capture, n_substeps: int, robots: tuple[tuple[str, str], ...])
             if model.geom_bodyid[g] in free:
                 model.geom_conaffinity[g] |= bit
 
+    lids = np.array([b.endswith("/" + world_consts.STEAMER_LID_SUFFIX) for b in body])
     variants = [("as shipped", None, 1), ("floor: props only", floor_props_only, 1),
+                (f"steamer lids off ({int(lids.sum())} geoms)", off(lids), 1),
                 (f"G1 arm links off ({int(arm_link.sum())} geoms)", off(arm_link), 1),
                 (f"station arms off ({int(of_type['arm'].sum())})", off(of_type["arm"]), 1),
                 (f"couriers off ({int(of_type['courier'].sum())})", off(of_type["courier"]), 1),

@@ -22,8 +22,9 @@ truth: the scorer alone judges each attempt from its episode's predicates, as in
 
 Tasks a world trial can run (:data:`WORLD_TASKS`) are those whose experts bind to the world; a world
 scenario naming another fails to load. A G1 runs its policy as in a staged trial (TAO-DA's arms, the
-expert's schedule for base and waist, bound to the world as the expert binds); guests wait outside
-(they do not sit and eat yet).
+expert's schedule for base and waist, bound to the world as the expert binds). The guests follow the
+scheduler's service model (:mod:`restaurant.diners`): they come in when their party is seated, sit at
+its table, get up when its meal is over and walk out, and the robots keep clear of them.
 """
 
 from __future__ import annotations

@@ -157,3 +157,34 @@ def test_a_robot_and_a_guest_walking_at_each_other_keep_apart(env):
     assert contacts.guest_count == 0 and drive.waited_s > 0
     assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
     mujoco.mj_forward(env.model, env.data)
+
+
+def test_a_robot_passing_seated_guests_keeps_its_distance_and_is_not_held_for_good(env):
+    """Seated guests do not move: a drive plans round them from the start, and a step that would close the gap
+    to one counts as waiting (it plans round, it is not held for good). Trial 29 of one_world: g1_1, on its way
+    from (-2.14, 0.69) to the pass, stopped 0.74 m from a guest seated at table 1's south chair (1 cm over the
+    safety distance), its next step closer, and held without ever replanning until the scheduler took the
+    steamer delivery back (without the fix this drive never arrives: waited 0 s, no replan)."""
+    from restaurant.traffic import RADIUS
+    from worlds.guests import GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"g1_1": (-2.14, 0.69, 0.0)})
+    lay = env.config.layout
+    traffic = {}
+    for g, seat in ((0, 2), (1, 3)):  # table 1's two south chairs, at y 0.98
+        wps, yaw = route_to_seat(lay, 1, seat)
+        w = GuestWalker(g, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
+        assert w.seated
+        traffic[w.id] = w
+        env.data.mocap_pos[env.view.guests[g]] = w.pose()[0]
+    guests = list(traffic.values())
+    drive = Drive(env, "g1_1", (1.58, 0.57, 0.0), traffic=traffic)  # to the pass, as in trial 29
+    closest, t = math.inf, 0.0
+    while not (drive.done or drive.failure) and t < 30.0:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_1"] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        closest = min(closest, min(float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - w.xy)) for w in guests))
+    assert drive.done, drive.result()
+    assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
