@@ -413,6 +413,11 @@ class Drive:
         return self._hold()
 
     # making way ---------------------------------------------------------------------------------
+    def step_aside_for(self, other: str) -> bool:
+        """Drives off the rest of ``other``'s way (a guest's, or a robot's drive that waits for this one) and back
+        to this drive's goal once it has come by; returns whether there is such a spot (see ``_step_aside``)."""
+        return self._step_aside(other)
+
     def _step_aside(self, other: str) -> bool:
         """Two drives each in the other's way, where neither can go round (a G1-wide lane): the later one in
         the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
