@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--g1-policy", default=None, help="every G1's policy (e.g. dual_tower_tcp); default: the scenario's")
     ap.add_argument("--record", action="store_true", help="with a Rerun recording of the whole world")
     ap.add_argument("--levers", action="store_true", help="then the physics levers, replayed side by side")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of the levers' replays (best of them)")
     args = ap.parse_args(argv)
 
     import mujoco
@@ -106,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  trial wall / bare physics wall = {wall / bare:.2f} (goal: at most 2)")
     print(f"  speed index (10 M-iteration Python loop): {speed_index():.2f} s")
     if args.levers:
-        levers(env.model, capture, env.n_substeps, tuple(env.config.robots))
+        levers(env.model, capture, env.n_substeps, tuple(env.config.robots), args.rounds)
     return 0
 
 
@@ -132,7 +133,7 @@ def _replay(model, capture, n_substeps: int) -> tuple[float, float, dict[str, fl
     return wall, ncon / len(capture["controls"]), timers
 
 
-def levers(model, capture, n_substeps: int, robots: tuple[tuple[str, str], ...]) -> None:
+def levers(model, capture, n_substeps: int, robots: tuple[tuple[str, str], ...], rounds: int = 2) -> None:
     """The physics levers, each replayed from the same opening with the same controls (see the docstring)."""
     import mujoco
     import numpy as np
@@ -173,7 +174,7 @@ def levers(model, capture, n_substeps: int, robots: tuple[tuple[str, str], ...])
                 ("timestep 4 ms", None, 2)]
     best: dict[str, tuple[float, float, dict[str, float]]] = {}
     dt0 = model.opt.timestep
-    for _ in range(2):  # interleaved: drift on a shared machine hits every row alike
+    for _ in range(rounds):  # interleaved: drift on a shared machine hits every row alike
         for name, apply, k in variants:
             model.geom_contype[:], model.geom_conaffinity[:] = ct, ca
             if apply is not None:
@@ -185,7 +186,7 @@ def levers(model, capture, n_substeps: int, robots: tuple[tuple[str, str], ...])
     model.geom_contype[:], model.geom_conaffinity[:] = ct, ca
     model.opt.timestep = dt0
     base = best["as shipped"][0]
-    print(f"  physics levers (bare replay of the same {len(capture['controls'])} control steps, best of 2):")
+    print(f"  physics levers (bare replay of the same {len(capture['controls'])} control steps, best of {rounds}):")
     print(f"    {'lever':32s} {'wall s':>7s} {'speed-up':>8s} {'contacts':>8s} {'broad':>6s} {'narrow':>6s} "
           f"{'solver':>6s} {'us/step':>7s}")
     for name, _, k in variants:

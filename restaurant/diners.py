@@ -139,10 +139,9 @@ class Diners:
         env = self.env
         types = dict(env.config.robots)
         robots = [(r, robot_pose(env, r)[:2], RADIUS[types[r]]) for r in mobile_robots(env)]
-        walking = [self.walkers[g] for g in sorted(self.walkers)]
         for g in sorted(self.walkers):
             w = self.walkers[g]
-            w.step(dt, robots, walking)
+            w.step(dt, robots)
             pos, yaw = w.pose()
             m = env.view.guests[g]
             env.data.mocap_pos[m] = pos

@@ -22,9 +22,8 @@ truth: the scorer alone judges each attempt from its episode's predicates, as in
 
 Tasks a world trial can run (:data:`WORLD_TASKS`) are those whose experts bind to the world; a world
 scenario naming another fails to load. A G1 runs its policy as in a staged trial (TAO-DA's arms, the
-expert's schedule for base and waist, bound to the world as the expert binds). The guests follow the
-scheduler's service model (:mod:`restaurant.diners`): they come in when their party is seated, sit at
-its table, get up when its meal is over and walk out, and the robots keep clear of them.
+expert's schedule for base and waist, bound to the world as the expert binds); guests wait outside
+(they do not sit and eat yet).
 """
 
 from __future__ import annotations
@@ -56,7 +55,6 @@ others (the load is not on this courier's tray) fail the attempt at once, with t
 STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from a station's work pose [m]
 STOW_S = 1.5  # a G1 tucks its arms (ARM_HOME, grippers open, waist down) this long after each task [s]:
 #                 its next task starts as its staged episodes do (and as TAO-DA's demonstrations did)
-MAKE_WAY_S = 1.0  # a robot standing in the way of a guest who has waited this long for it steps aside [s]
 PARK_M = 0.3  # an idle mobile robot farther than this from its park (World.parks) drives there [m]
 
 WORLD_TASKS: Mapping[str, str] = {
@@ -142,7 +140,7 @@ class WorldRobot:
         self.mode = "idle"
         self._applied = 0
         self.drive = None  # the Drive under way (to the station, or back to park)
-        self._drive_for = ""  # "job", "park", or "aside" (out of a guest's way)
+        self._drive_for = ""  # "job" or "park"
         self._staged = False  # a G1's drive ended at the staging pose short of the work pose
         self._meet_staged = False  # a courier waits short of its meeting's spot until the G1 is in place
         self.episode = None
@@ -215,12 +213,6 @@ class WorldRobot:
         job = self.job
         if self._stow:
             return  # tucking its arms first
-        if self._drive_for == "aside":
-            return  # out of a guest's way: it decides again once back where it stood
-        if self.mobile and self.drive is None and self.mode in ("idle", "wait"):
-            self._make_way_for_guests()
-            if self.drive is not None:
-                return
         try:
             if job is None:
                 self._maybe_park()
@@ -246,29 +238,6 @@ class WorldRobot:
         except Exception as err:  # noqa: BLE001 - a fault in robot code ends the trial with its reason
             self.fatal = f"error: {type(err).__name__}: {' '.join(str(err).split())} ({self.id}, {job.task if job else 'idle'})"
             self.fatal_task = job.task if job else ""
-
-    def _make_way_for_guests(self) -> None:
-        """Standing (idle, or waiting to start) in the way of a guest who has waited ``MAKE_WAY_S`` for it: it
-        drives to the nearest spot clear of the rest of the guest's way, and back once the guest is seated or
-        out (``Drive.step_aside_for``)."""
-        from restaurant.traffic import Drive, robot_pose
-
-        diners = self.world.diners
-        if diners is None:
-            return
-        guest = next((w for _, w in sorted(diners.walkers.items()) if w.blocked_by == self.id
-                      and w.waited_s >= MAKE_WAY_S), None)
-        if guest is None:
-            return
-        try:
-            d = Drive(self.world.env, self.id, robot_pose(self.world.env, self.id).copy(), traffic=self.world.traffic)
-        except PlanningError:
-            return
-        if d.step_aside_for(guest.id):
-            self.drive, self._drive_for = d, "aside"
-            log.debug("%s makes way for %s", self.id, guest.id)
-        else:
-            self.world.traffic.pop(self.id, None)
 
     def _partner_in_place(self, job: Command) -> bool:
         """Whether the G1 this courier meets stands at its hand-off pose (the courier sees it there)."""
@@ -332,10 +301,7 @@ class WorldRobot:
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
         else:
             return None, None
-        # Come, but keep off the station until told to go (off a station arm's work); at a table there is no arm's
-        # work to keep off, and 0.4 m short of its service end is in the guests' way (table 0's and 2's, by table
-        # 1's and 3's lanes): it waits at the work pose.
-        if not (job.go or final) and not TABLE_RE.match(station):
+        if not (job.go or final):  # come, but keep off the station until told to go
             fwd = np.array([math.cos(pose[2]), math.sin(pose[2])])
             pose = np.r_[pose[:2] - STAGING_M * fwd, pose[2]]
             self._staged = True
