@@ -19,6 +19,7 @@ import math
 import mujoco
 import numpy as np
 
+from restaurant.trial import TABLE_RE
 from worlds import constants as world_consts
 from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
 
@@ -78,8 +79,7 @@ class Dishes:
 
     def refill(self) -> None:
         m = self.env.model
-        m.geom_rgba[self._every], m.geom_contype[self._every], m.geom_conaffinity[self._every] = (
-            a.copy() for a in self._full)
+        m.geom_rgba[self._every], m.geom_contype[self._every], m.geom_conaffinity[self._every] = self._full
         self.eaten = []
 
     def eat(self, steamer: str) -> None:
@@ -107,7 +107,7 @@ class Diners:
         lay = self.env.config.layout
         for p in parties:
             if p.seated_s is not None and p.id not in self.of_party:
-                table = int(p.table.rsplit("_", 1)[1])
+                table = int(TABLE_RE.match(p.table).group(1))
                 self.of_party[p.id] = []
                 for k in range(p.size):
                     if k >= lay.tables[table].seats or not self.free:
@@ -155,7 +155,3 @@ class Diners:
                 del self.walkers[g]
                 self.traffic.pop(w.id, None)
                 self.free.append(g)
-
-    @property
-    def seated(self) -> int:
-        return sum(w.seated for w in self.walkers.values())

@@ -319,7 +319,7 @@ class Drive:
             if d < reach and not (here < reach and d >= here - 1e-6):
                 near.append((d, other))
         for w in self._walkers():
-            reach = self.radius + w.radius + SAFETY_M
+            reach = self._reach(w.id)
             theirs = w.sweep()
             d = float(np.linalg.norm(sweep[:, None] - theirs[None], axis=2).min())
             here = float(np.linalg.norm(sweep[0] - theirs[0]))
@@ -405,7 +405,7 @@ class Drive:
         if isinstance(theirs, GuestWalker):  # off the rest of a guest's way, whoever is first in the fleet
             if not theirs.walking:
                 return False
-            reach = self.radius + theirs.radius + SAFETY_M
+            reach = self._reach(other)
             route, where = theirs.route_ahead(), theirs.xy
         else:
             if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
@@ -457,8 +457,10 @@ class Drive:
                 robot_pose(self.env, self.id)[:2] - theirs.goal[:2]))
 
     def _reach(self, other: str) -> float:
-        """Centre distance at which this robot's footprint and ``other``'s are the safety gap apart [m]."""
-        return self.radius + RADIUS[_rtype(self.env, other)] + SAFETY_M
+        """Centre distance at which this robot's footprint and ``other``'s (a robot's or a guest's) are the
+        safety gap apart [m]."""
+        w = self.traffic.get(other)
+        return self.radius + (w.radius if isinstance(w, GuestWalker) else RADIUS[_rtype(self.env, other)]) + SAFETY_M
 
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""
@@ -476,7 +478,7 @@ class Drive:
             if after < reach and after < float(np.linalg.norm(xy - o)):
                 return True
         for w in self._walkers():
-            reach = self.radius + w.radius + SAFETY_M
+            reach = self._reach(w.id)
             after = float(np.linalg.norm(next_xy - w.xy))
             if after < reach and after < float(np.linalg.norm(xy - w.xy)):
                 return True

@@ -108,7 +108,7 @@ def route_to_seat(layout: Layout, table: int, seat: int,
     return tuple(dedup), yaw
 
 
-GUEST_RADIUS = 0.16  # plan-view footprint of a standing guest (the torso capsule) [m]
+GUEST_RADIUS = 0.16  # plan-view footprint of a standing guest: its torso capsule's radius (worlds.scene) [m]
 GUEST_LOOK_S = 0.6  # a walking guest looks this far ahead along its way [s of walking]
 GUEST_GAP = 0.1  # ... and waits while a robot's footprint would come this close to its own [m]
 
@@ -132,6 +132,7 @@ class GuestWalker:
         self.clock = plan.t_arrive if clock is None else clock  # the plan's own time [s] (outside before t_arrive)
         self.waited_s = 0.0  # this wait [s]
         self.blocked_by = ""
+        self._ahead_memo: tuple | None = None
 
     @property
     def walking(self) -> bool:
@@ -161,8 +162,12 @@ class GuestWalker:
         return self._ahead(look_s)
 
     def _ahead(self, look_s: float) -> np.ndarray:
-        ts = self.clock + np.arange(0.0, look_s + 1e-9, 0.1)
-        return np.array([self.plan.pose_at(float(t))[0][:2] for t in ts])
+        # Read by the guest itself and by every drive each control step: computed once per clock reading.
+        key = (self.clock, look_s, self.plan.t_leave)
+        if self._ahead_memo is None or self._ahead_memo[0] != key:
+            ts = self.clock + np.arange(0.0, look_s + 1e-9, 0.1)
+            self._ahead_memo = (key, np.array([self.plan.pose_at(float(t))[0][:2] for t in ts]))
+        return self._ahead_memo[1]
 
     def route_ahead(self) -> np.ndarray:
         """(N, 2) the rest of the way it is walking now, every 0.1 s of it (where a robot must not stand)."""

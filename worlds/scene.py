@@ -17,6 +17,7 @@ import numpy as np
 from worlds import constants as world_consts
 from worlds import props as world_props
 from worlds.geometry import yaw_quat
+from worlds.guests import GUEST_RADIUS
 from worlds.layout import CounterSpec, Layout, LayoutError, TableSpec
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -268,7 +269,7 @@ def _add_guests(spec: mujoco.MjSpec, lay: Layout, n: int) -> None:
         b = spec.worldbody.add_body(name=world_consts.guest_body(i), mocap=True,
                                     pos=[-lay.half_length - GUEST_PARK_X_OFFSET - 0.6 * (i // 6), -2.5 + 0.8 * (i % 6), 0])
         kw = dict(contype=world_consts.GUEST_CONTYPE, conaffinity=world_consts.GUEST_CONAFFINITY)
-        b.add_geom(type=CAPSULE, size=[0.16, 0.3, 0], pos=[0, 0, 0.75], rgba=list(shirts[i % len(shirts)]), **kw)
+        b.add_geom(type=CAPSULE, size=[GUEST_RADIUS, 0.3, 0], pos=[0, 0, 0.75], rgba=list(shirts[i % len(shirts)]), **kw)
         b.add_geom(type=SPHERE, size=[0.1, 0, 0], pos=[0, 0, 1.5], rgba=[0.87, 0.72, 0.6, 1], **kw)
         b.add_geom(type=CAPSULE, size=[0.07, 0.25, 0], pos=[0, 0.09, 0.3], rgba=[0.15, 0.15, 0.2, 1], **kw)
         b.add_geom(type=CAPSULE, size=[0.07, 0.25, 0], pos=[0, -0.09, 0.3], rgba=[0.15, 0.15, 0.2, 1], **kw)
