@@ -1,5 +1,8 @@
 """The guests of a one-world trial: they come in when the scheduler seats their party, sit, eat and leave.
 
+A party whose order has a ``guide_party`` task waits outside until its courier sets off from the entrance,
+then walks in behind it (:meth:`Diners.guide`).
+
 The scheduler's service model says when (``ServiceScheduler.parties``: seated, meal over, left); the
 guests carry it out in the world. When a party is seated its guests walk in from the entrance one after
 another (``SEAT_STAGGER_S`` apart) to the chairs of its table (``worlds.guests.route_to_seat``) and sit;
@@ -24,6 +27,7 @@ from worlds import constants as world_consts
 from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
 
 SEAT_STAGGER_S = 1.5  # the guests of one party come in this far apart [s]
+GUIDE_DELAY_S = 1.0  # a guided party's first guest sets off this long after its courier [s]
 GUEST_PATIENCE_S = 60.0  # a guest waiting this long for a robot in its way ends the trial [s]
 DUMPLING_MAX_RADIUS = 0.02  # a steamer's dumplings: its ellipsoid geoms (worlds.props.add_steamer) [m]
 log = logging.getLogger(__name__)  # DEBUG: who comes in, sits and leaves
@@ -93,8 +97,9 @@ class Dishes:
 class Diners:
     """Every guest of one world trial (see the module docstring); ``follow`` each tick, ``step`` each control step."""
 
-    def __init__(self, env, traffic: dict, tickets, dishes: Dishes) -> None:
+    def __init__(self, env, traffic: dict, tickets, dishes: Dishes, guided: frozenset[str] = frozenset()) -> None:
         self.env, self.traffic, self.tickets, self.dishes = env, traffic, tickets, dishes
+        self.guided = guided  # menu entries whose parties a courier guides in (guide_party): they wait for it
         self.free = list(range(env.config.n_guests))  # guest bodies waiting outside
         self.walkers: dict[int, GuestWalker] = {}
         self.of_party: dict[int, list[int]] = {}
@@ -116,7 +121,9 @@ class Diners:
                     g = self.free.pop(0)
                     park = tuple(float(v) for v in self.env.model.body_pos[self.env.view.guest_bodies[g]][:2])
                     route, yaw = seat_route(lay, table, k)
-                    plan = GuestPlan(max(p.seated_s + k * SEAT_STAGGER_S, t), math.inf, route, yaw, park)
+                    # A guided party waits outside for its courier (``guide``); the others come in at once.
+                    start = math.inf if p.order in self.guided else max(p.seated_s + k * SEAT_STAGGER_S, t)
+                    plan = GuestPlan(start, math.inf, route, yaw, park)
                     w = GuestWalker(g, plan, clock=t)
                     self.walkers[g] = w
                     self.traffic[w.id] = w
@@ -132,6 +139,21 @@ class Diners:
                 if steamer is not None and not p.failed and steamer not in self.dishes.eaten:
                     self.dishes.eat(steamer)
 
+    def guide(self, party: int, t: float) -> list[int]:
+        """A courier at the entrance sets off to lead ``party`` to its table at sim time ``t``: its guests, waiting
+        outside, walk in behind it (``GUIDE_DELAY_S`` later, ``SEAT_STAGGER_S`` apart). Returns their guest
+        indices, first the one it leads (chair 0); guests already on their way are left as they are."""
+        from dataclasses import replace
+
+        guests = self.of_party.get(party, [])
+        for k, g in enumerate(guests):
+            w = self.walkers[g]
+            if math.isinf(w.plan.t_arrive):
+                w.plan = replace(w.plan, t_arrive=max(w.clock, t) + GUIDE_DELAY_S + k * SEAT_STAGGER_S)
+        if guests:
+            log.debug("%6.1f party %d follows its guide", t, party)
+        return list(guests)
+
     def step(self, dt: float) -> None:
         """One control step of every guest in the restaurant, before the world steps."""
         from restaurant.traffic import RADIUS, mobile_robots, robot_pose
@@ -139,9 +161,10 @@ class Diners:
         env = self.env
         types = dict(env.config.robots)
         robots = [(r, robot_pose(env, r)[:2], RADIUS[types[r]]) for r in mobile_robots(env)]
+        walking = [self.walkers[g] for g in sorted(self.walkers)]
         for g in sorted(self.walkers):
             w = self.walkers[g]
-            w.step(dt, robots)
+            w.step(dt, robots, walking)
             pos, yaw = w.pose()
             m = env.view.guests[g]
             env.data.mocap_pos[m] = pos

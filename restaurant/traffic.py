@@ -24,7 +24,9 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
 Walking guests (``worlds.guests.GuestWalker``, in the same ``traffic`` mapping under their ids) count as
 others under the same rules, with precedence: a robot holds for a guest in its way, plans round it
 after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest of the guest's way until
-the guest is seated or gone. A guest waits for a robot in its way (it does not walk into one).
+the guest is seated or gone. A step that would close the gap to a guest is such a wait too (toward a
+robot it is not counted: the robot moves on; a seated guest does not), and a first plan keeps clear of
+seated guests as of furniture. A guest waits for a robot in its way (it does not walk into one).
 
 :class:`Separation` measures the smallest gap between any two robots' footprints over a run
 (the trial's report will carry it). Nothing here reads the wall clock.
@@ -233,6 +235,14 @@ class Drive:
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         if around_all:
             grid = grid.with_circles(*self._others())
+        else:  # seated guests stay where they are: the first plan keeps its distance from them as from furniture
+            seated = [w for w in self._walkers() if w.seated]
+            if seated:
+                xy = robot_pose(self.env, self.id)[:2]
+                centres = np.array([w.xy for w in seated])
+                room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
+                radii = np.array([w.radius + SAFETY_M + TRACK_MARGIN_M for w in seated])
+                grid = grid.with_circles(centres, np.maximum(np.minimum(radii, room), 0.0))
         start = robot_pose(self.env, self.id)
         goal, last = self.goal[:2], []
         if self.partner_mode == "leave":
@@ -352,33 +362,18 @@ class Drive:
         if not at_goal:
             other = self.blocker()
             if other is not None:
-                self._waiting += self.dt
-                self.waited_s += self.dt
-                # The robot earlier in the fleet order goes round the one in its way soon; the later one
-                # holds (it is yielding) and goes round only if the other does not come by.
-                # A guest goes first: the robot plans round it soon (the guest waits for it meanwhile).
-                guest = isinstance(self.traffic.get(other), GuestWalker)
-                patience = REPLAN_S * (0.5 if guest or self.rank < mobile_robots(self.env).index(other) else 3)
-                if self._waiting >= patience and self._waiting - self.dt < patience:
-                    self.replans += 1
-                    self._plan(around_all=True)
-                if (self._waiting >= (patience + REPLAN_S if guest else ASIDE_S) and self._aside_of is None
-                        and self._step_aside(other)):
-                    self._waiting = 0.0
-                    return self._hold()
-                if self._waiting >= GIVE_UP_S:
-                    self.failure = f"blocked by {other} for {GIVE_UP_S:g} s" + (f" ({self.no_way})" if self.no_way else "")
-                return self._hold()
-            self._waiting = 0.0
+                return self._blocked(other)
         if self.type == "courier":
             commanded = self.tracker.limiter.last.copy()
             a = self.tracker.step(robot.observe(data))
             heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
-            if self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m())):
+            other = self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m()))
+            if other is not None:
                 # Braking gently (the look-ahead includes the stopping distance), from the speed it had: the
                 # tracker's step, not taken, must not count in the rate limit (it cancelled the braking).
                 self.tracker.limiter.last = commanded
-                return self._hold()
+                return self._gap_hold(other)
+            self._waiting = 0.0
             self.done = bool(self.tracker.done)
             return a
         # G1: the base adapter moves toward the commanded pose at its bounded speed.
@@ -388,15 +383,52 @@ class Drive:
         target = self.path[self._k]
         step = target - pose[:2]
         n = float(np.linalg.norm(step))
-        if n > 1e-9 and self._closes_in(pose[:2] + step / n * min(n, g1_consts.BASE_MAX_SPEED * self.dt * 4)):
-            return self._hold()
+        other = self._closes_in(pose[:2] + step / n * min(n, g1_consts.BASE_MAX_SPEED * self.dt * 4)) if n > 1e-9 else None
+        if other is not None:
+            return self._gap_hold(other)
+        self._waiting = 0.0
         a[g1_model.ACTION_BASE] = (target[0], target[1], self.goal[2])
         yaw_err = abs(wrap_angle(pose[2] - self.goal[2]))
         if at_goal and yaw_err < 0.03:
             self.done = True
         return a
 
+    def _blocked(self, other: str) -> np.ndarray:
+        """Holds for ``other`` in its way: the wait counts, and the robot plans round it, steps aside, or gives
+        up, as the rules say (module docstring)."""
+        self._waiting += self.dt
+        self.waited_s += self.dt
+        # The robot earlier in the fleet order goes round the one in its way soon; the later one
+        # holds (it is yielding) and goes round only if the other does not come by.
+        # A guest goes first: the robot plans round it soon (the guest waits for it meanwhile).
+        guest = isinstance(self.traffic.get(other), GuestWalker)
+        patience = REPLAN_S * (0.5 if guest or self.rank < mobile_robots(self.env).index(other) else 3)
+        if self._waiting >= patience and self._waiting - self.dt < patience:
+            self.replans += 1
+            self._plan(around_all=True)
+        if (self._waiting >= (patience + REPLAN_S if guest else ASIDE_S) and self._aside_of is None
+                and self._step_aside(other)):
+            self._waiting = 0.0
+            return self._hold()
+        if self._waiting >= GIVE_UP_S:
+            self.failure = f"blocked by {other} for {GIVE_UP_S:g} s" + (f" ({self.no_way})" if self.no_way else "")
+        return self._hold()
+
+    def _gap_hold(self, other: str) -> np.ndarray:
+        """A step would close the gap to ``other``: toward a guest it is a wait like any other (a seated guest does
+        not move off: held for good, one_world trial 29); toward a robot it holds without counting (two robots
+        passing on detours; the other moves on)."""
+        if isinstance(self.traffic.get(other), GuestWalker):
+            return self._blocked(other)
+        self._waiting = 0.0
+        return self._hold()
+
     # making way ---------------------------------------------------------------------------------
+    def step_aside_for(self, other: str) -> bool:
+        """Drives off the rest of ``other``'s way (a guest's, or a robot's drive that waits for this one) and back
+        to this drive's goal once it has come by; returns whether there is such a spot (see ``_step_aside``)."""
+        return self._step_aside(other)
+
     def _step_aside(self, other: str) -> bool:
         """Two drives each in the other's way, where neither can go round (a G1-wide lane): the later one in
         the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
@@ -466,8 +498,9 @@ class Drive:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""
         return float(np.linalg.norm(np.asarray(xy) - robot_pose(self.env, other)[:2])) > self._reach(other) + LEAVE_MARGIN_M
 
-    def _closes_in(self, next_xy: np.ndarray) -> bool:
-        """Whether being at ``next_xy`` (a few steps on) puts this robot within SAFETY_M of another, closer than now."""
+    def _closes_in(self, next_xy: np.ndarray) -> str | None:
+        """The robot or guest that being at ``next_xy`` (a few steps on) would bring within SAFETY_M of this
+        robot, closer than now, if any."""
         xy = robot_pose(self.env, self.id)[:2]
         for other in mobile_robots(self.env):
             if other in (self.id, self.partner):
@@ -476,13 +509,13 @@ class Drive:
             reach = self._reach(other)
             after = float(np.linalg.norm(next_xy - o))
             if after < reach and after < float(np.linalg.norm(xy - o)):
-                return True
+                return other
         for w in self._walkers():
             reach = self._reach(w.id)
             after = float(np.linalg.norm(next_xy - w.xy))
             if after < reach and after < float(np.linalg.norm(xy - w.xy)):
-                return True
-        return False
+                return w.id
+        return None
 
     def _hold(self) -> np.ndarray:
         robot, data = self.env.robots[self.id], self.env.data

@@ -7,7 +7,7 @@ good clutter for staged episodes, but a station's props may then stand where its
 work on them (a pass-counter steamer at the kitchen-side edge, beyond a G1's reach). Opening the
 restaurant is the staff's mise en place after that reset: :func:`open_restaurant` lays out the
 props of the stations whose tasks work from the world (the pass counter, kitchen 0, the tea bar and
-the tables' serving ends) where those tasks take them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
+the tables' serving ends) where those tasks take them, and puts the G1s at their parks. Nothing of it touches the staged episodes (their reset and draws are unchanged).
 """
 
 from __future__ import annotations
@@ -53,10 +53,21 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
     dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
+    _g1s_to_parks(env)
     _lay_out_pass(env, rng)
     _lay_out_arm_station(env, rng, world_consts.KITCHEN_0)
     _lay_out_tea_bar(env, rng)
     _lay_out_tables(env)
+
+
+def _g1s_to_parks(env: RestaurantEnv) -> None:
+    """The G1s open standing at their parks (``park_spots``), where an idle G1 waits: not at the counters the
+    reset puts them at, from where they would cross the dining room as the first party is guided in."""
+    parks = list(env.config.layout.parks)
+    for rid, rtype in env.config.robots:
+        if rtype == "g1" and parks:
+            env.robots[rid].home(env.model, env.data, tuple(float(v) for v in parks.pop(0)))
+    mujoco.mj_forward(env.model, env.data)
 
 
 KITCHEN_REACH = (0.35, 0.6)  # a station arm's props stand this far from its base, as the arm's tasks stage them [m]

@@ -22,8 +22,10 @@ truth: the scorer alone judges each attempt from its episode's predicates, as in
 
 Tasks a world trial can run (:data:`WORLD_TASKS`) are those whose experts bind to the world; a world
 scenario naming another fails to load. A G1 runs its policy as in a staged trial (TAO-DA's arms, the
-expert's schedule for base and waist, bound to the world as the expert binds); guests wait outside
-(they do not sit and eat yet).
+expert's schedule for base and waist, bound to the world as the expert binds). The guests follow the
+scheduler's service model (:mod:`restaurant.diners`): they come in when their party is seated (behind
+the courier that guides them in, where the order has ``guide_party``), sit at its table, get up when its
+meal is over and walk out, and the robots keep clear of them.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ others (the load is not on this courier's tray) fail the attempt at once, with t
 STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from a station's work pose [m]
 STOW_S = 1.5  # a G1 tucks its arms (ARM_HOME, grippers open, waist down) this long after each task [s]:
 #                 its next task starts as its staged episodes do (and as TAO-DA's demonstrations did)
+MAKE_WAY_S = 1.0  # a robot standing in the way of a guest who has waited this long for it steps aside [s]
 PARK_M = 0.3  # an idle mobile robot farther than this from its park (World.parks) drives there [m]
 
 WORLD_TASKS: Mapping[str, str] = {
@@ -66,6 +69,8 @@ WORLD_TASKS: Mapping[str, str] = {
     "deliver_dishes": "the courier that met the G1 carries the party's steamer to the party's table (meet: true)",
     "return_dishes": "the courier carries the party's steamer from the table to the dish return",
     "dock_to_charge": "a courier drives to the destination dock and backs in",
+    "guide_party": "a courier leads the party's guests from the entrance to its table: they walk in behind it and "
+                   "sit (restaurant.diners); it waits at the table until the first of them is seated",
     "steamer_delivery_left": "a G1 takes a free pass steamer (the party's) to the party's table, left hand",
     "steamer_delivery_right": "a G1 takes a free pass steamer (the party's) to the party's table, right hand",
     "wipe_table": "a G1 at the party's table wipes one arm's half of its service-end strip (drawn per attempt), "
@@ -140,7 +145,7 @@ class WorldRobot:
         self.mode = "idle"
         self._applied = 0
         self.drive = None  # the Drive under way (to the station, or back to park)
-        self._drive_for = ""  # "job" or "park"
+        self._drive_for = ""  # "job", "park", or "aside" (out of a guest's way)
         self._staged = False  # a G1's drive ended at the staging pose short of the work pose
         self._meet_staged = False  # a courier waits short of its meeting's spot until the G1 is in place
         self.episode = None
@@ -213,6 +218,12 @@ class WorldRobot:
         job = self.job
         if self._stow:
             return  # tucking its arms first
+        if self._drive_for == "aside":
+            return  # out of a guest's way: it decides again once back where it stood
+        if self.mobile and self.drive is None and self.mode in ("idle", "wait"):
+            self._make_way_for_guests()
+            if self.drive is not None:
+                return
         try:
             if job is None:
                 self._maybe_park()
@@ -238,6 +249,29 @@ class WorldRobot:
         except Exception as err:  # noqa: BLE001 - a fault in robot code ends the trial with its reason
             self.fatal = f"error: {type(err).__name__}: {' '.join(str(err).split())} ({self.id}, {job.task if job else 'idle'})"
             self.fatal_task = job.task if job else ""
+
+    def _make_way_for_guests(self) -> None:
+        """Standing (idle, or waiting to start) in the way of a guest who has waited ``MAKE_WAY_S`` for it: it
+        drives to the nearest spot clear of the rest of the guest's way, and back once the guest is seated or
+        out (``Drive.step_aside_for``)."""
+        from restaurant.traffic import Drive, robot_pose
+
+        diners = self.world.diners
+        if diners is None:
+            return
+        guest = next((w for _, w in sorted(diners.walkers.items()) if w.blocked_by == self.id
+                      and w.waited_s >= MAKE_WAY_S), None)
+        if guest is None:
+            return
+        try:
+            d = Drive(self.world.env, self.id, robot_pose(self.world.env, self.id).copy(), traffic=self.world.traffic)
+        except PlanningError:
+            return
+        if d.step_aside_for(guest.id):
+            self.drive, self._drive_for = d, "aside"
+            log.debug("%s makes way for %s", self.id, guest.id)
+        else:
+            self.world.traffic.pop(self.id, None)
 
     def _partner_in_place(self, job: Command) -> bool:
         """Whether the G1 this courier meets stands at its hand-off pose (the courier sees it there)."""
@@ -299,9 +333,16 @@ class WorldRobot:
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
         elif task == "wipe_table":
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
+        elif task == "guide_party":  # it waits for the party just inside the entrance
+            from restaurant.experts.courier import entrance_pose
+
+            pose = entrance_pose(env.config.layout)
         else:
             return None, None
-        if not (job.go or final):  # come, but keep off the station until told to go
+        # Come, but keep off the station until told to go (off a station arm's work); at a table there is no arm's
+        # work to keep off, and 0.4 m short of its service end is in the guests' way (table 0's and 2's, by table
+        # 1's and 3's lanes): it waits at the work pose.
+        if not (job.go or final) and not TABLE_RE.match(station) and station != world_consts.ENTRANCE:
             fwd = np.array([math.cos(pose[2]), math.sin(pose[2])])
             pose = np.r_[pose[:2] - STAGING_M * fwd, pose[2]]
             self._staged = True
@@ -384,6 +425,8 @@ class WorldRobot:
             return
         self._waiting_since = None
         self.episode = ep
+        if job.task == "guide_party" and not ep.finished:  # the party sets off behind it
+            self.world.diners.guide(self._party(job), t)
         self._n_routes = 0
         self.mode, self._t_work = "work", t
         self._progress = self._claim_p = 0.0
@@ -437,6 +480,12 @@ class WorldRobot:
         if task == "wipe_table":  # which half of the strip: drawn from the attempt's episode seed
             side = ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
             return {"table": self._table(job), "side": side}, {}
+        if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
+            diners = self.world.diners
+            guests = diners.of_party.get(self._party(job), []) if diners is not None else []
+            if table is None or not guests:
+                raise TrialError(f"{task}: party {self._party(job)} has no guests at a table to guide")
+            return {"courier": self.id, "table": table, "guest": guests[0], "seat": 0}, {}
         raise TrialError(f"{task} does not run in a world trial")
 
     # control steps -------------------------------------------------------------------------------
@@ -699,6 +748,7 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     timers = timers or Timers()
     svc = scenario.service
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
+    guided = frozenset(o.name for o in svc.menu if any(n.task == "guide_party" for n in o.nodes))
 
     def build(links, seed: int, run: str, recorder) -> Crew:
         with timers.part("setup"):
@@ -707,7 +757,8 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
             park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
         tickets, traffic = Tickets(), {}
-        world = World(env, stations, tickets, traffic, park_spots(env), Diners(env, traffic, tickets, dishes_of(env)))
+        diners = Diners(env, traffic, tickets, dishes_of(env), guided=guided)
+        world = World(env, stations, tickets, traffic, park_spots(env), diners)
         if recorder is not None:
             recorder.log_scene(0.0, env.model, env.data, prefix="world/restaurant", tea=env.tea)
         robots = [WorldRobot(e, links[e.id], world, scenario=scenario, trial_seed=seed, timers=timers,

@@ -183,13 +183,22 @@ class GuestWalker:
 
             self.plan = replace(self.plan, t_leave=max(self.clock, self.plan.t_seated))
 
-    def step(self, dt: float, robots: list[tuple[str, np.ndarray, float]]) -> None:
-        """One control step: ``robots`` are (id, centre (2,), footprint radius) of the mobile robots."""
+    def heading(self) -> float:
+        return self.pose()[1]
+
+    def step(self, dt: float, robots: list[tuple[str, np.ndarray, float]],
+             guests: list["GuestWalker"] = ()) -> None:
+        """One control step: ``robots`` are (id, centre (2,), footprint radius) of the mobile robots;
+        ``guests`` the other guests: it also waits behind a walking guest ahead of it going its way (a party
+        walks in single file; guests walking toward each other pass, they do not collide)."""
         if self.gone:
             return
         if self.walking:
             ahead, here = self._ahead(GUEST_LOOK_S), self.xy
-            for rid, centre, r in robots:
+            mine = self.heading()
+            followed = [(g.id, g.xy, g.radius - GUEST_GAP) for g in guests if g is not self and g.walking
+                        and math.cos(g.heading() - mine) > 0.0]
+            for rid, centre, r in [*robots, *followed]:
                 reach = self.radius + r + GUEST_GAP
                 d_ahead = float(np.linalg.norm(ahead - centre, axis=1).min())
                 d_here = float(np.linalg.norm(here - centre))

@@ -252,14 +252,31 @@ class DockToCharge(CourierExpert):
         self._skills = [self.go_to(pre), DockController(dpose, self.dt)]
 
 
+def entrance_pose(layout) -> np.ndarray:
+    """Where a courier waits for the party it guides: just inside the entrance (in the west wall), facing
+    into the room (x, y, yaw); the staged episodes' start region is centred on it."""
+    ex, ey = layout.entrance_point
+    return np.array([ex + 0.6, ey, 0.0])
+
+
+AT_ENTRANCE_M = 0.5  # world: a courier this close to the entrance pose may guide a party from it [m]
+WORLD_SEATED_M = 0.05  # world: the guest is seated once it stands this close to its chair's seat site [m]
+
+
 class GuideParty(CourierExpert):
-    """guide_party: lead from the entrance to the table's service end; the guest walks in behind."""
+    """guide_party: lead from the entrance to the table's service end; the guest walks in behind.
+
+    Staged, the guest walks on a :class:`GuestPlan` of the episode; in one world (``bind``) the party's guests
+    are the world's (``restaurant.diners``: they set off behind the courier when its episode starts), and the
+    courier waits at the table until the guest it leads, ``params['guest']``, sits on chair ``params['seat']``.
+    """
 
     GUEST_DELAY = (3.0, 5.0)  # the guest starts walking this long after the courier [s]
+    plan: GuestPlan | None = None  # staged: the guest's walk; world: None (the world's guests walk on their own)
 
     def start_region(self):
-        ex, ey = self.env.config.layout.entrance_point
-        return (ex + 0.3, ey - 0.4, ex + 0.9, ey + 0.4), (-0.5, 0.5)
+        x, y, _ = entrance_pose(self.env.config.layout)
+        return (x - 0.3, y - 0.4, x + 0.3, y + 0.4), (-0.5, 0.5)
 
     def setup(self) -> None:
         lay = self.env.config.layout
@@ -274,9 +291,28 @@ class GuideParty(CourierExpert):
         self._sample_start()
         self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
 
+    def bind(self) -> str | None:
+        x, y, _ = self.robot.pose(self.env.data)
+        ex, ey, _ = entrance_pose(self.env.config.layout)
+        off = math.hypot(x - ex, y - ey)
+        if off > AT_ENTRANCE_M:
+            return f"{self.robot_id} is not at the entrance ({off:.2f} m from where it waits for a party)"
+        self.plan = None
+        self._skills = [self.go_to(self.env.view.approach_pose(world_consts.table_body(self.params["table"])))]
+        return None
+
+    def _guest_seated(self) -> bool:
+        """World: whether the guest it leads sits on its chair (the courier sees it there)."""
+        d, v = self.env.data, self.env.view
+        g = d.mocap_pos[v.guests[self.params["guest"]]]
+        seat = d.site_xpos[v.seats[(self.params["table"], self.params["seat"])]]
+        return math.hypot(g[0] - seat[0], g[1] - seat[1]) <= WORLD_SEATED_M
+
     @property
     def done(self) -> bool:
         # Done once at the table and the guest has sat down (the courier waits for them).
+        if self.plan is None:
+            return self._finished and self._guest_seated()
         return self._finished and self.env.data.time >= self.plan.t_seated + 0.1
 
     DRIVE_SHARE = 0.8  # of the progress: the drive to the table; the guest sitting down the rest

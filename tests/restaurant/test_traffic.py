@@ -157,3 +157,70 @@ def test_a_robot_and_a_guest_walking_at_each_other_keep_apart(env):
     assert contacts.guest_count == 0 and drive.waited_s > 0
     assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
     mujoco.mj_forward(env.model, env.data)
+
+
+def test_a_robot_passing_seated_guests_keeps_its_distance_and_is_not_held_for_good(env):
+    """Seated guests do not move: a drive plans round them from the start, and a step that would close the gap
+    to one counts as waiting (it plans round, it is not held for good). Trial 29 of one_world: g1_1, on its way
+    from (-2.14, 0.69) to the pass, stopped 0.74 m from a guest seated at table 1's south chair (1 cm over the
+    safety distance), its next step closer, and held without ever replanning until the scheduler took the
+    steamer delivery back (without the fix this drive never arrives: waited 0 s, no replan)."""
+    from restaurant.traffic import RADIUS
+    from worlds.guests import GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"g1_1": (-2.14, 0.69, 0.0)})
+    lay = env.config.layout
+    traffic = {}
+    for g, seat in ((0, 2), (1, 3)):  # table 1's two south chairs, at y 0.98
+        wps, yaw = route_to_seat(lay, 1, seat)
+        w = GuestWalker(g, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
+        assert w.seated
+        traffic[w.id] = w
+        env.data.mocap_pos[env.view.guests[g]] = w.pose()[0]
+    guests = list(traffic.values())
+    drive = Drive(env, "g1_1", (1.58, 0.57, 0.0), traffic=traffic)  # to the pass, as in trial 29
+    closest, t = math.inf, 0.0
+    while not (drive.done or drive.failure) and t < 30.0:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_1"] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        closest = min(closest, min(float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - w.xy)) for w in guests))
+    assert drive.done, drive.result()
+    assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
+
+
+def test_a_robot_standing_in_a_guests_way_steps_aside_and_comes_back(env):
+    """A G1 stands on the lane a guest takes to table 1 (x -1.35); the guest waits for it; the G1 steps aside off
+    the rest of the guest's way (``step_aside_for``, what a world trial's idle or waiting robot does after
+    MAKE_WAY_S), the guest walks by and sits, and the G1 drives back to where it stood; nobody touches."""
+    from restaurant.traffic import RADIUS, RobotContacts, mobile_robots
+    from worlds.guests import GuestPlan, GuestWalker, route_to_seat
+
+    spot = (-1.35, 1.4, math.pi / 2)
+    _place(env, {"g1_1": spot})
+    lay = env.config.layout
+    wps, yaw = route_to_seat(lay, 1, 0)
+    walker = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)))
+    traffic = {walker.id: walker}
+    contacts = RobotContacts(env)
+    drive, t = None, 0.0
+    while t < 60.0 and not (walker.seated and drive is not None and drive.done):
+        walker.step(env.config.control_dt, [(r, robot_pose(env, r)[:2], RADIUS[dict(env.config.robots)[r]])
+                                            for r in mobile_robots(env)])
+        pos, wyaw = walker.pose()
+        env.data.mocap_pos[env.view.guests[0]] = pos
+        env.data.mocap_quat[env.view.guests[0]] = (math.cos(wyaw / 2), 0, 0, math.sin(wyaw / 2))
+        if drive is None and walker.blocked_by == "g1_1" and walker.waited_s >= 1.0:
+            drive = Drive(env, "g1_1", robot_pose(env, "g1_1").copy(), traffic=traffic)
+            assert drive.step_aside_for(walker.id)
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        if drive is not None:
+            actions["g1_1"] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        contacts.update(t)
+    assert drive is not None and walker.seated and drive.done, (t, walker.clock, drive and drive.result())
+    assert contacts.guest_count == 0
+    np.testing.assert_allclose(robot_pose(env, "g1_1")[:2], spot[:2], atol=0.06)
+

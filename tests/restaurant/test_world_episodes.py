@@ -236,3 +236,37 @@ def test_a_g1_wipes_the_table_it_drove_to_and_a_prop_on_the_strip_is_a_precondit
     again = EpisodeStepper(env, "wipe_table", 12, load("wipe_table"), robot_id="g1_1", params=params, world=True,
                            stop_on_failure=False)
     assert again.reason == f"precondition: table_2's right wipe strip holds {cup}"
+
+
+def test_a_courier_guides_from_the_entrance_and_waits_at_the_table_until_the_guest_sits():
+    """guide_party from the world: a courier away from the entrance does not start; from the entrance it drives
+    to the table's service end and waits there, not done, until the guest it leads sits on its chair."""
+    import mujoco
+
+    from restaurant.experts.courier import entrance_pose, park_guests
+    from restaurant.world import open_restaurant
+
+    env = RestaurantEnv(EnvConfig(cameras=False, n_guests=2, episode_seconds=600), render_mode=None)
+    open_restaurant(env, 3)
+    park_guests(env)
+    params = dict(courier="courier_0", table=1, seat=0, guest=0)
+
+    def guide(seed):
+        return EpisodeStepper(env, "guide_party", seed, load("guide_party"), robot_id="courier_0", params=params,
+                              world=True, stop_on_failure=False)
+
+    away = guide(5)
+    assert away.reason.startswith("precondition: courier_0 is not at the entrance"), away.reason
+    env.robots["courier_0"].set_pose(env.data, *entrance_pose(env.config.layout))
+    mujoco.mj_forward(env.model, env.data)
+    ep = guide(6)
+    assert ep.precondition is None
+    _run(env, [ep], max_s=30.0)
+    assert not ep.finished  # at the table, waiting for the guest
+    at = env.view.approach_pose("table_1")
+    assert np.hypot(*(env.robots["courier_0"].pose(env.data)[:2] - np.asarray(at[:2]))) < 0.15
+    seat = env.data.site_xpos[env.view.seats[(1, 0)]]
+    env.data.mocap_pos[env.view.guests[0]] = (seat[0], seat[1], env.data.mocap_pos[env.view.guests[0]][2])
+    _run(env, [ep], max_s=5.0)
+    assert ep.finished and ep.reason == "success", ep.reason
+    env.close()

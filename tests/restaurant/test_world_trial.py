@@ -20,15 +20,16 @@ def _one_world(**service) -> dict:
 
 
 def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -> dict:
-    """One party: the dumplings order (cook -> hand-off at kitchen 0 -> delivery -> return -> a G1 wipes the
-    table), optionally a courier docking after it."""
+    """One party: the dumplings order (a courier guides it in -> cook -> hand-off at kitchen 0 -> delivery ->
+    return -> a G1 wipes the table), optionally a courier docking after it."""
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 2], "order_mix": "cycle"})
     d["dispatcher"] = dispatcher
     d["trial_time_budget_s"] = 400.0
     menu = d["service"]["menu"][0]
-    menu["nodes"][0]["wait_s"] = [2, 4]
-    menu["nodes"][4]["wait_s"] = [5, 10]  # eat
+    nodes = {n["id"]: n for n in menu["nodes"]}
+    nodes["order"]["wait_s"] = [2, 4]
+    nodes["eat"]["wait_s"] = [5, 10]
     if charge:
         menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
                               "depends_on": ["return"], "budget_s": 60})
@@ -37,8 +38,8 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -
 
 
 def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_path):
-    """One party's dumplings in one world, by body: the steamer arm_0 put on the hot spot is the one the G1
-    sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return,
+    """One party's dumplings in one world, by body: a courier guides the party in from the entrance; the
+    steamer arm_0 put on the hot spot is the one the G1 sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return,
     and a G1 wipes the table it left; nobody touched anybody; the recording holds the one world moving."""
     from restaurant.inspect_rrd import summarize
     from restaurant.world_trial import run_world_trial
@@ -50,7 +51,8 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
     result = run_world_trial(sc, 0, records=records, rrd=str(rrd), capture=capture)
     assert result.success, (result.failure_stage, result.failure_reason)
     ok = {a.task: a for a in records if a.success}
-    assert set(ok) == {"cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes", "wipe_table"}
+    assert set(ok) == {"guide_party", "cook_dumplings", "hand_to_courier", "deliver_dishes", "return_dishes",
+                       "wipe_table"}
     cooked = dict(ok["cook_dumplings"].bodies)["steamer"]
     assert dict(ok["hand_to_courier"].bodies) == {"steamer": cooked}
     assert dict(ok["deliver_dishes"].bodies) == {"steamer": cooked}
@@ -69,6 +71,14 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
     lay = env.config.layout
     table = lay.tables[0]  # the one party gets the first free table of the service's list
     chairs = {(round(table.x + dx, 2), round(table.y + dy, 2)) for dx, dy, _ in table.seat_offsets()}
+    # Guided in: every guest waits outside until the courier sets off from the entrance, and the one it leads
+    # sits on its chair when the guide ends.
+    guide = ok["guide_party"]
+    assert guide.robot.startswith("courier_") and guide.t_end <= ok["cook_dumplings"].t_start
+    _, before, _ = capture["controls"][int(guide.t_start / sc.control_dt) - 1]
+    assert all(before[m][0] < -lay.half_length for m in guests)
+    _, after, _ = capture["controls"][int(guide.t_end / sc.control_dt)]
+    assert (round(float(after[guests[0]][0]), 2), round(float(after[guests[0]][1]), 2)) in chairs
     t_eat = (ok["deliver_dishes"].t_end + ok["return_dishes"].t_start) / 2  # between delivery and return
     _, mpos, _ = capture["controls"][int(t_eat / sc.control_dt)]
     seated = {(round(float(mpos[m][0]), 2), round(float(mpos[m][1]), 2)) for m in guests if mpos[m][2] < -0.2}
@@ -144,7 +154,8 @@ def test_world_trials_give_the_same_report_bytes_with_one_and_two_workers(tmp_pa
 @pytest.mark.slow  # two full one_world trials
 @pytest.mark.parametrize("index", [20, 56])
 def test_one_world_trials_where_robots_came_too_close_keep_them_apart(index):
-    """Two trials of the shipped one_world run that once broke the floor's rules. Trial 56: courier_1's dock
+    """Two trials of the shipped one_world run that once broke the floor's rules (the scenario has changed since:
+    guides, G1s opening at their parks; they stay as two full trials that must keep every rule). Trial 56: courier_1's dock
     drive still left out g1_0, the G1 it had met for the delivery before, and drove into it (1,114 control steps
     in contact). Trial 20: courier_0, holding for the keep-the-gap rule, kept its speed (the tracker's step and
     the hold cancelled in the rate limit) and passed courier_1 waiting off its dock 11 cm apart."""
