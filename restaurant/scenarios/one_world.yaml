@@ -2,7 +2,7 @@
 # opening to close. The robots drive between stations in it and every task starts from the world as
 # the previous ones left it: the steamer arm_0 cooks for a party is the one a G1 sets on a courier's
 # tray at kitchen 0 and the courier carries to the party's table, then to the dish return, and a G1
-# wipes the table after. A courier guides each party in from the entrance.
+# wipes the table after.
 # The menu holds only the tasks whose experts bind to a shared world (restaurant/world_trial.py,
 # WORLD_TASKS); the G1s run their experts. The guests come in when their party is seated, sit at its
 # table, get up when their meal is over and walk out (restaurant/diners.py); the robots keep clear of them.
@@ -26,7 +26,7 @@ service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
     g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table]
-    courier: [guide_party, deliver_dishes, return_dishes, dock_to_charge]
+    courier: [deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
     - {id: g1_0, type: g1, home: pass_counter, speed_mps: 0.4}
@@ -43,9 +43,7 @@ service:
   menu:
     - name: dumplings
       nodes:
-        # A courier leads the party in from the entrance; its guests walk behind it and sit.
-        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
-        - {id: order, wait_s: [10, 20], depends_on: [guide]}
+        - {id: order, wait_s: [10, 20]}
         - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 60}
         # The courier must stand beside the G1 before the G1 hands over: it is sent when the hand-off starts.
         - {id: hand, task: hand_to_courier, station: kitchen_0, depends_on: [cook], budget_s: 40}
@@ -57,8 +55,7 @@ service:
         - {id: wipe, task: wipe_table, station: "{table}", depends_on: [return], budget_s: 40}
     - name: pass_steamer_and_drink
       nodes:
-        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
-        - {id: order, wait_s: [10, 20], depends_on: [guide]}
+        - {id: order, wait_s: [10, 20]}
         - {id: serve, task: steamer_delivery_right, station: pass_counter, dest: "{table}", depends_on: [order], budget_s: 60}
         - {id: drink, task: dispense_drink, station: tea_bar, depends_on: [order], budget_s: 30}
         - {id: eat, wait_s: [30, 60], depends_on: [serve, drink]}

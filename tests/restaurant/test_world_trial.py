@@ -14,7 +14,8 @@ from restaurant.trial import Timers
 
 
 def _one_world(**service) -> dict:
-    d = yaml.safe_load(scenario_path("one_world").read_text())
+    """The shipped one_world_guided scenario (one_world with a courier guiding each party in), ``service`` updated."""
+    d = yaml.safe_load(scenario_path("one_world_guided").read_text())
     d["service"].update(copy.deepcopy(service))
     return d
 
