@@ -20,16 +20,21 @@ def _one_world(**service) -> dict:
     return d
 
 
-def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False) -> dict:
-    """One party: the dumplings order (a courier guides it in -> cook -> hand-off at kitchen 0 -> delivery ->
-    return -> a G1 wipes the table), optionally a courier docking after it."""
+def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, guide: bool = True) -> dict:
+    """One party: the dumplings order (a courier guides it in, unless not ``guide`` -> cook -> hand-off at
+    kitchen 0 -> delivery -> return -> a G1 wipes the table), optionally a courier docking after it."""
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 2], "order_mix": "cycle"})
     d["dispatcher"] = dispatcher
     d["trial_time_budget_s"] = 400.0
     menu = d["service"]["menu"][0]
+    if not guide:
+        menu["nodes"] = [n for n in menu["nodes"] if n["id"] != "guide"]
+        d["service"]["capabilities"]["courier"].remove("guide_party")
     nodes = {n["id"]: n for n in menu["nodes"]}
     nodes["order"]["wait_s"] = [2, 4]
+    if not guide:
+        nodes["order"].pop("depends_on")
     nodes["eat"]["wait_s"] = [5, 10]
     if charge:
         menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
@@ -103,7 +108,7 @@ def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again()
     other courier, which returns it; the first courier then docks: it was never written off."""
     from restaurant.world_trial import run_world_trial
 
-    sc = scenario_from_dict(_dumplings_only("least_busy", charge=True))
+    sc = scenario_from_dict(_dumplings_only("least_busy", charge=True, guide=False))  # both couriers idle at first
     records: list = []
     result = run_world_trial(sc, 0, records=records)
     assert result.success, (result.failure_stage, result.failure_reason)
