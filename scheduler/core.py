@@ -10,9 +10,10 @@ scheduler then acts only on what robots publish over the bus:
   dependencies have started, and each side's Command names the other (``partner``);
 - *completion*: a claim with progress >= ``tau_done`` from the robot holding the
   task's current attempt ends the task; a lower claim is rejected (the robot repeats);
-- *reported failure*: a robot that knows its attempt failed says so with the reason; the
-  task is taken back and re-assigned (another robot first) like any fault, and the robot
-  stays in the fleet for its next job;
+- *reported failure*: a robot that knows its attempt failed says so with the reason (also of a
+  job given ahead of time, before its go: its drive there failed); the task is taken back and
+  re-assigned (another robot first) like any fault, and the robot stays in the fleet for its
+  next job;
 - *faults*: a started task that outlives ``timeout_factor * budget + travel`` times out;
   a robot whose liveliness token drops, that falls silent for ``heartbeat_timeout_s`` or
   works without progress for ``stall_s`` is marked lost and its tasks are taken back;
@@ -678,7 +679,9 @@ class ServiceScheduler:
 
     def _on_failure(self, r: RobotRec, m: Failure) -> None:
         a = self._current(r, m.attempt)
-        if a is None or not a.go:  # already handled (the robot repeats until acknowledged), or stale
+        # Already handled (the robot repeats until acknowledged), or stale. A job the robot holds but was not
+        # told to go on yet fails too: its drive there (a meeting's courier on its way, one_world trial 2).
+        if a is None or not (a.go or r.current is a):
             self._resend(r)
             return
         self._log(EventKind.ATTEMPT_FAILED, r.spec.id, a.task, f"{m.attempt}: {m.reason}")

@@ -179,6 +179,39 @@ def test_a_reported_failure_requeues_the_task_and_counts_as_a_retry(buses, bus_k
     assert not kinds(ev, "robot_lost") and d.s.robot_alive("arm_0")
 
 
+def test_a_failure_reported_before_go_takes_the_job_back_too(buses, bus_kind):
+    """A robot given a job ahead of time (pre-dispatched at tau_pre, go not yet) whose drive there fails says so,
+    and the scheduler takes the job back and gives it to the other courier, instead of resending it to a robot
+    that stands where its drive failed (one_world trial 2: the hand-off then waited in vain for that courier)."""
+    d = small_service()
+    d["robots"] = [{"id": "arm_0", "type": "arm", "home": "kitchen_0", "speed_mps": 0.0},
+                   {"id": "courier_0", "type": "courier", "home": "pass_counter", "speed_mps": 3.0},
+                   {"id": "courier_1", "type": "courier", "home": "dock_1", "speed_mps": 3.0}]
+    d["menu"] = [{"name": "cook", "nodes": [
+        {"id": "cook", "task": "cook_dumplings", "station": "kitchen_0", "budget_s": 30.0},
+        {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}",
+         "depends_on": ["cook"], "budget_s": 3.0}]}]
+    d["arrivals"] = {"parties": 1, "mean_interarrival_s": 1.0}
+    d["faults"].update(stall_s=100.0, heartbeat_timeout_s=100.0)
+    drv = Driver(ServiceConfig.from_dict(d), buses, bus_kind)
+    first: list[str] = []
+
+    def act(k, r, job, ln):
+        if r == "arm_0" and job and job.go:
+            ln.publish_progress(k, job.attempt, min(0.7, 0.05 * (k + 1)))  # past tau_pre, not done
+        elif r.startswith("courier_") and job and job.attempt and not job.go and not first:
+            first.append(r)
+            ln.publish_failure(k, job.attempt, "drive: blocked by g1_0 for 20 s")
+    for _ in range(40):
+        drv.tick(act)
+    ev = drv.s.events
+    assert first and [e.reason for e in kinds(ev, "attempt_failed")] == [
+        "p0.deliver#1: drive: blocked by g1_0 for 20 s"]
+    other = next(c for c in ("courier_0", "courier_1") if c != first[0])
+    assert drv.job[other] is not None and drv.job[other].attempt == "p0.deliver#2" and not drv.job[other].go
+    assert drv.s.robot_alive(first[0])
+
+
 def test_claim_and_lost_liveliness_in_the_same_tick(buses, bus_kind):
     d = Driver(one_task_service(), buses, bus_kind)
 
