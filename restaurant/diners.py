@@ -139,10 +139,10 @@ class Diners:
                 if steamer is not None and not p.failed and steamer not in self.dishes.eaten:
                     self.dishes.eat(steamer)
 
-    def guide(self, party: int, t: float) -> list[int]:
+    def guide(self, party: int, t: float) -> None:
         """A courier at the entrance sets off to lead ``party`` to its table at sim time ``t``: its guests, waiting
-        outside, walk in behind it (``GUIDE_DELAY_S`` later, ``SEAT_STAGGER_S`` apart). Returns their guest
-        indices, first the one it leads (chair 0); guests already on their way are left as they are."""
+        outside, walk in behind it (``GUIDE_DELAY_S`` later, ``SEAT_STAGGER_S`` apart); guests already on their
+        way are left as they are."""
         from dataclasses import replace
 
         guests = self.of_party.get(party, [])
@@ -152,7 +152,6 @@ class Diners:
                 w.plan = replace(w.plan, t_arrive=max(w.clock, t) + GUIDE_DELAY_S + k * SEAT_STAGGER_S)
         if guests:
             log.debug("%6.1f party %d follows its guide", t, party)
-        return list(guests)
 
     def step(self, dt: float) -> None:
         """One control step of every guest in the restaurant, before the world steps."""

@@ -213,14 +213,16 @@ class Drive:
 
     # planning ----------------------------------------------------------------------------------
     def _others(self) -> tuple[np.ndarray, np.ndarray]:
-        """Discs of the other mobile robots where they stand now: radius + SAFETY_M + TRACK_MARGIN_M, less where
+        """Discs of the other mobile robots and the guests where they stand now (see ``_discs``)."""
+        return self._discs([r for r in mobile_robots(self.env) if r not in (self.id, self.partner)], self._walkers())
+
+    def _discs(self, robots: list[str], walkers: list[GuestWalker]) -> tuple[np.ndarray, np.ndarray]:
+        """Discs of ``robots`` and ``walkers`` where they stand now: radius + SAFETY_M + TRACK_MARGIN_M, less where
         this robot is already closer than that (its own start must stay free to plan from)."""
-        others = [r for r in mobile_robots(self.env) if r not in (self.id, self.partner)]
         xy = robot_pose(self.env, self.id)[:2]
-        walkers = self._walkers()
-        centres = np.array([robot_pose(self.env, r)[:2] for r in others] + [w.xy for w in walkers]).reshape(-1, 2)
+        centres = np.array([robot_pose(self.env, r)[:2] for r in robots] + [w.xy for w in walkers]).reshape(-1, 2)
         room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
-        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M + TRACK_MARGIN_M for r in others]
+        radii = np.array([RADIUS[_rtype(self.env, r)] + SAFETY_M + TRACK_MARGIN_M for r in robots]
                          + [w.radius + SAFETY_M + TRACK_MARGIN_M for w in walkers])
         return centres, np.maximum(np.minimum(radii, room), 0.0)
 
@@ -238,11 +240,7 @@ class Drive:
         else:  # seated guests stay where they are: the first plan keeps its distance from them as from furniture
             seated = [w for w in self._walkers() if w.seated]
             if seated:
-                xy = robot_pose(self.env, self.id)[:2]
-                centres = np.array([w.xy for w in seated])
-                room = np.linalg.norm(centres - xy, axis=1) - self.radius - 0.02
-                radii = np.array([w.radius + SAFETY_M + TRACK_MARGIN_M for w in seated])
-                grid = grid.with_circles(centres, np.maximum(np.minimum(radii, room), 0.0))
+                grid = grid.with_circles(*self._discs([], seated))
         start = robot_pose(self.env, self.id)
         goal, last = self.goal[:2], []
         if self.partner_mode == "leave":

@@ -63,10 +63,10 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
 def _g1s_to_parks(env: RestaurantEnv) -> None:
     """The G1s open standing at their parks (``park_spots``), where an idle G1 waits: not at the counters the
     reset puts them at, from where they would cross the dining room as the first party is guided in."""
-    parks = list(env.config.layout.parks)
-    for rid, rtype in env.config.robots:
-        if rtype == "g1" and parks:
-            env.robots[rid].home(env.model, env.data, tuple(float(v) for v in parks.pop(0)))
+    types = dict(env.config.robots)
+    for rid, pose in park_spots(env).items():
+        if types[rid] == "g1":
+            env.robots[rid].home(env.model, env.data, tuple(float(v) for v in pose))
     mujoco.mj_forward(env.model, env.data)
 
 

@@ -133,6 +133,7 @@ class GuestWalker:
         self.waited_s = 0.0  # this wait [s]
         self.blocked_by = ""
         self._ahead_memo: tuple | None = None
+        self._pose_memo: tuple | None = None
 
     @property
     def walking(self) -> bool:
@@ -148,7 +149,12 @@ class GuestWalker:
         return self.plan.t_seated <= self.clock < self.plan.t_leave
 
     def pose(self) -> tuple[np.ndarray, float]:
-        return self.plan.pose_at(self.clock)
+        # Read by every other guest (who walks ahead of whom) and every drive each control step: computed once
+        # per clock reading of the same plan (``leave`` and ``Diners.guide`` replace the plan).
+        memo = self._pose_memo
+        if memo is None or memo[0] != self.clock or memo[1] is not self.plan:
+            memo = self._pose_memo = (self.clock, self.plan, self.plan.pose_at(self.clock))
+        return memo[2]
 
     @property
     def xy(self) -> np.ndarray:
@@ -163,11 +169,12 @@ class GuestWalker:
 
     def _ahead(self, look_s: float) -> np.ndarray:
         # Read by the guest itself and by every drive each control step: computed once per clock reading.
-        key = (self.clock, look_s, self.plan.t_leave)
-        if self._ahead_memo is None or self._ahead_memo[0] != key:
+        key = (self.clock, look_s)
+        memo = self._ahead_memo
+        if memo is None or memo[0] != key or memo[1] is not self.plan:
             ts = self.clock + np.arange(0.0, look_s + 1e-9, 0.1)
-            self._ahead_memo = (key, np.array([self.plan.pose_at(float(t))[0][:2] for t in ts]))
-        return self._ahead_memo[1]
+            memo = self._ahead_memo = (key, self.plan, np.array([self.plan.pose_at(float(t))[0][:2] for t in ts]))
+        return memo[2]
 
     def route_ahead(self) -> np.ndarray:
         """(N, 2) the rest of the way it is walking now, every 0.1 s of it (where a robot must not stand)."""
