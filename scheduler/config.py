@@ -131,6 +131,10 @@ class NodeSpec:
     # dependencies at the station, so it is dispatched (to drive there and wait) as soon as every
     # dependency has started, not at tau_pre; each side's Command names the other (``partner``).
     meet: bool = False
+    # The robot that did this earlier node of the order (a transitive dependency) does this one too: it
+    # holds what that task left with it (a courier's load, served at the table and carried back). From
+    # that node's end until this one is given out, the robot takes no other task.
+    same_robot_as: str | None = None
 
     def __post_init__(self) -> None:
         p = f"node[{self.id}]"
@@ -152,6 +156,10 @@ class NodeSpec:
             _fail(f"{p}.meet", "only a robot task with dependencies can meet their robots")
         if self.meet and not self.predispatch:
             _fail(f"{p}.meet", "a meeting is dispatched early by definition: predispatch must stay true")
+        if self.same_robot_as is not None and self.task is None:
+            _fail(f"{p}.same_robot_as", "only a robot task can be bound to another node's robot")
+        if self.same_robot_as == self.id:
+            _fail(f"{p}.same_robot_as", "a node cannot name itself")
 
 
 @dataclass(frozen=True)
@@ -188,6 +196,22 @@ class OrderTemplate:
                     if by_id[d].station != n.station:
                         _fail(f"{p}.node[{n.id}].meet", f"it meets {d!r} at its station: both need the same "
                                                         f"station, got {n.station!r} and {by_id[d].station!r}")
+        for n in self.nodes:
+            if n.same_robot_as is None:
+                continue
+            src = by_id.get(n.same_robot_as)
+            if src is None:
+                _fail(f"{p}.node[{n.id}].same_robot_as", f"unknown node {n.same_robot_as!r}")
+            if src.task is None:
+                _fail(f"{p}.node[{n.id}].same_robot_as", f"{src.id!r} is a party activity: no robot to keep")
+            before, todo = set(), list(n.depends_on)
+            while todo:
+                d = todo.pop()
+                if d not in before and d in by_id:
+                    before.add(d)
+                    todo.extend(by_id[d].depends_on)
+            if src.id not in before:
+                _fail(f"{p}.node[{n.id}].same_robot_as", f"{src.id!r} must come before it (a transitive dependency)")
         # Kahn's algorithm: a cycle would leave a party pending forever.
         indeg = {n.id: len(n.depends_on) for n in self.nodes}
         users: dict[str, list[str]] = {i: [] for i in ids}
@@ -357,6 +381,17 @@ class ServiceConfig:
                 for st in places:
                     if not any(self.can_do(r, n.task, st, n.robot_types) for r in self.robots):
                         _fail(f"{p}.task", f"no robot in the fleet can do {n.task!r} at {st!r}")
+            by_id = {m.id: m for m in o.nodes}
+            for n in o.nodes:
+                src = by_id.get(n.same_robot_as or "")
+                if src is None or n.task is None or src.task is None:
+                    continue
+                if not any(self.can_do(r, src.task, src_st, src.robot_types) and self.can_do(r, n.task, st, n.robot_types)
+                           for r in self.robots
+                           for src_st in (self.tables if src.station == TABLE_PLACEHOLDER else (src.station,))
+                           for st in (self.tables if n.station == TABLE_PLACEHOLDER else (n.station,))):
+                    _fail(f"menu[{o.name}].node[{n.id}].same_robot_as",
+                          f"no robot in the fleet can do both {src.task!r} ({src.id}) and {n.task!r}")
 
     # -- derived look-ups (methods, never stored fields) ------------------------------
     def point(self, station: str) -> tuple[float, float]:
@@ -392,7 +427,8 @@ class ServiceConfig:
                 try:
                     nodes.append(NodeSpec(id=n.id, task=n.task, station=n.station, robot_types=tuple(n.robot_types),
                                           depends_on=tuple(n.depends_on), budget_s=n.budget_s, wait_s=wait,
-                                          dest=n.dest, predispatch=n.predispatch, meet=n.meet))
+                                          dest=n.dest, predispatch=n.predispatch, meet=n.meet,
+                                          same_robot_as=n.same_robot_as))
                 except SchedulerConfigError as err:  # name the node where the file has it
                     msg, own = str(err), f"node[{n.id}]"
                     raise SchedulerConfigError(f"menu[{i}].nodes[{j}]{msg[len(own):]}" if msg.startswith(own)
@@ -452,6 +488,7 @@ class _NodeIn(_In):
     dest: _Name | None = None
     predispatch: bool = True
     meet: bool = False
+    same_robot_as: _Name | None = None
 
 
 class _OrderIn(_In):

@@ -8,6 +8,8 @@ scheduler then acts only on what robots publish over the bus:
   are given to robots (``go = False``: drive to the meeting station and wait); a meeting
   (``NodeSpec.meet``: the robots hand over in person) is given out as soon as its
   dependencies have started, and each side's Command names the other (``partner``);
+- *bound robots*: a task whose node names an earlier node (``NodeSpec.same_robot_as``) goes to the
+  robot that did that one (it holds what that task left with it), which takes no other task until then;
 - *completion*: a claim with progress >= ``tau_done`` from the robot holding the
   task's current attempt ends the task; a lower claim is rejected (the robot repeats);
 - *reported failure*: a robot that knows its attempt failed says so with the reason (also of a
@@ -92,6 +94,7 @@ class Task:
     n_attempts: int = 0
     faults: int = 0
     avoid: set[str] = field(default_factory=set)  # robots that failed it
+    holder: str = ""  # ``node.same_robot_as``: the robot that did that node (it does this one, and nothing else first)
 
     @property
     def is_activity(self) -> bool:
@@ -552,11 +555,38 @@ class ServiceScheduler:
         finally:
             self._dispatching = False
 
+    def _hold_for(self, t: Task, r: RobotRec) -> None:
+        """``t`` is done by ``r``: the tasks bound to its robot (``same_robot_as``) are ``r``'s, and what ``r`` had
+        queued behind it goes back to be given out again (never started: not the task's fault)."""
+        bound = [u for u in t.party.tasks if u.node.same_robot_as == t.node.id and u.state not in TERMINAL]
+        for u in bound:
+            u.holder = r.spec.id
+        if bound:
+            for q in list(r.queue):
+                self._fault(q, f"{r.spec.id} keeps what {t.id} left with it for {bound[0].id}", counts=False)
+
+    def _held(self) -> set[str]:
+        """Robots kept for a task bound to them (``NodeSpec.same_robot_as``) that is not given out yet."""
+        return {u.holder for p in self._parties for u in p.tasks
+                if u.holder and u.state in (BLOCKED, PENDING) and (u.attempt is None or not u.attempt.live)}
+
     def _dispatch_one(self, t: Task) -> None:
         cfg = self.config
         node = t.node
         able = [self._robots[i] for i in self._order
                 if self._robots[i].alive and cfg.can_do(self._robots[i].spec, node.task or "", t.station, node.robot_types)]
+        if node.same_robot_as is not None:
+            if not t.holder:
+                self._fail(t, f"no robot did {node.same_robot_as} to do it (same_robot_as)")
+                return
+            able = [r for r in able if r.spec.id == t.holder]
+            if not able:
+                why = "is lost" if not self._robots[t.holder].alive else f"cannot do {node.task} at {t.station}"
+                self._fail(t, f"{t.holder}, which holds what {node.same_robot_as} left with it, {why}")
+                return
+        else:  # a robot that holds the load of a task still to come takes nothing else
+            held = self._held()
+            able = [r for r in able if r.spec.id not in held]
         if not able:
             self._fail(t, f"no live robot can do {node.task} at {t.station}")
             return
@@ -673,6 +703,7 @@ class ServiceScheduler:
         a.progress = m.p
         self._log(EventKind.DONE, r.spec.id, t, f"claim p={m.p:.2f} >= tau_done={tau}")
         t.attempt = None
+        self._hold_for(t, r)
         self._end_attempt(a)  # frees the robot: the next Command acknowledges the claim
         self._finish(t, DONE, r.spec.id, "")
         self._dispatch()

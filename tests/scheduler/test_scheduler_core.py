@@ -24,6 +24,7 @@ from scheduler import (
     LocalBus,
     Outcome,
     RobotClient,
+    SchedulerConfigError,
     SchedulerError,
     ServiceConfig,
     ServiceScheduler,
@@ -390,3 +391,60 @@ def test_the_parties_say_when_their_guests_sit_get_up_and_leave():
         assert p.table.startswith("table_") and 1 <= p.size <= 4 and not p.failed
         assert p.arrived_s == ev[(EventKind.PARTY_ARRIVED, p.id)] <= p.seated_s == ev[(EventKind.PARTY_SEATED, p.id)]
         assert p.meal_over_s == act_end[p.id] <= p.left_s == ev[(EventKind.PARTY_LEFT, p.id)]
+
+
+def _carry_service(same_robot: bool, max_queue: int, courier_1_mps: float, gap_s: float):
+    """Two parties, each served by a courier that delivers, waits out the meal and carries the dishes back;
+    courier_0 waits at the pass, courier_1 at dock 1."""
+    d = small_service()
+    d["robots"] = [{"id": "courier_0", "type": "courier", "home": "pass_counter", "speed_mps": 3.0},
+                   {"id": "courier_1", "type": "courier", "home": "dock_1", "speed_mps": courier_1_mps}]
+    ret = {"id": "return", "task": "return_dishes", "station": "{table}", "dest": "dish_return",
+           "depends_on": ["eat"], "budget_s": 2.0}
+    if same_robot:
+        ret["same_robot_as"] = "deliver"
+    d["menu"] = [{"name": "carry", "nodes": [
+        {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}", "budget_s": 3.0},
+        {"id": "eat", "wait_s": [20, 20], "depends_on": ["deliver"]}, ret]}]
+    d["arrivals"] = {"parties": 2, "mean_interarrival_s": gap_s}
+    d["faults"]["max_queue"] = max_queue
+    return ServiceConfig.from_dict(d)
+
+
+@pytest.mark.parametrize("dispatcher,max_queue,courier_1_mps,gap_s", [
+    ("nearest_idle", 0, 3.0, 3.0),
+    ("earliest_finish", 1, 0.5, 0.3),  # p1's delivery is queued behind courier_0's before it holds p0's load
+])
+def test_a_task_bound_to_an_earlier_nodes_robot_goes_to_it_and_keeps_it_from_other_work(dispatcher, max_queue,
+                                                                                        courier_1_mps, gap_s):
+    """``same_robot_as``: the courier that delivered carries the dishes back (it holds them) and takes no other
+    party's delivery meanwhile, not even one queued behind its own before it held the load (one_world trial 2:
+    the loaded courier was sent to a second hand-off). Without the binding the assignment differs."""
+    def who(s):
+        return {o.task: o.robot for o in s.outcomes()}
+    free = who(_run(_carry_service(False, max_queue, courier_1_mps, gap_s), 0, dispatcher))
+    bound_s = _run(_carry_service(True, max_queue, courier_1_mps, gap_s), 0, dispatcher)
+    bound = who(bound_s)
+    assert all(o.outcome is Outcome.DONE for o in bound_s.outcomes())
+    assert bound["p0.return"] == bound["p0.deliver"] and bound["p1.return"] == bound["p1.deliver"]
+    assert bound["p0.deliver"] != bound["p1.deliver"]  # the holder of p0's load did not take p1's delivery
+    assert free != bound  # the binding is what decides
+    requeued = [e.reason for e in kinds(bound_s.events, "requeued")]
+    assert requeued == (["courier_0 keeps what p0.deliver left with it for p0.return"] if max_queue else [])
+
+
+@pytest.mark.parametrize("node,why", [
+    ({"id": "return", "task": "return_dishes", "station": "{table}", "depends_on": ["eat"], "same_robot_as": "ghost"},
+     "unknown node 'ghost'"),
+    ({"id": "return", "task": "return_dishes", "station": "{table}", "depends_on": ["eat"], "same_robot_as": "eat"},
+     "'eat' is a party activity"),
+    ({"id": "return", "task": "return_dishes", "station": "{table}", "same_robot_as": "deliver"},
+     "'deliver' must come before it"),
+])
+def test_same_robot_as_names_an_earlier_robot_task(node, why):
+    d = small_service()
+    d["menu"] = [{"name": "carry", "nodes": [
+        {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}", "budget_s": 3.0},
+        {"id": "eat", "wait_s": [2, 2], "depends_on": ["deliver"]}, node]}]
+    with pytest.raises(SchedulerConfigError, match=why):
+        ServiceConfig.from_dict(d)
