@@ -15,7 +15,8 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
   stands working, or cannot pass). A robot that has waited ``GIVE_UP_S`` with no way round fails
   its drive ("blocked by ...");
 - **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's, closer
-  than it is, is not taken (two robots passing side by side on detours);
+  than it is, is not taken (two robots passing side by side on detours); if the other's drive holds
+  for this one too, the later one steps aside after ``ASIDE_S`` and a drive held so ``GIVE_UP_S`` fails;
 - **make way**: two drives each in the other's way where neither can go round (a lane one G1 wide:
   on the default plan the way between table 1 and the pass): after ``ASIDE_S`` the later one drives
   to the nearest spot within ``ASIDE_M`` clear of the other's remaining path, waits there until the
@@ -191,6 +192,8 @@ class Drive:
         self.failure = ""
         self.waited_s = 0.0
         self._waiting = 0.0  # the current wait [s]
+        self._gap_for: str | None = None  # the robot whose gap this one holds at (see _gap_hold) ...
+        self._gap_s = 0.0  # ... for this long [s]
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
         self._aside_of: str | None = None  # stepping aside for this robot (see _step_aside) ...
@@ -371,7 +374,7 @@ class Drive:
                 # tracker's step, not taken, must not count in the rate limit (it cancelled the braking).
                 self.tracker.limiter.last = commanded
                 return self._gap_hold(other)
-            self._waiting = 0.0
+            self._moved()
             self.done = bool(self.tracker.done)
             return a
         # G1: the base adapter moves toward the commanded pose at its bounded speed.
@@ -384,7 +387,7 @@ class Drive:
         other = self._closes_in(pose[:2] + step / n * min(n, g1_consts.BASE_MAX_SPEED * self.dt * 4)) if n > 1e-9 else None
         if other is not None:
             return self._gap_hold(other)
-        self._waiting = 0.0
+        self._moved()
         a[g1_model.ACTION_BASE] = (target[0], target[1], self.goal[2])
         yaw_err = abs(wrap_angle(pose[2] - self.goal[2]))
         if at_goal and yaw_err < 0.03:
@@ -412,13 +415,33 @@ class Drive:
             self.failure = f"blocked by {other} for {GIVE_UP_S:g} s" + (f" ({self.no_way})" if self.no_way else "")
         return self._hold()
 
+    def _moved(self) -> None:
+        """A step taken: no wait, no gap hold under way."""
+        self._waiting = 0.0
+        self._gap_for, self._gap_s = None, 0.0
+
     def _gap_hold(self, other: str) -> np.ndarray:
         """A step would close the gap to ``other``: toward a guest it is a wait like any other (a seated guest does
-        not move off: held for good, one_world trial 29); toward a robot it holds without counting (two robots
-        passing on detours; the other moves on)."""
-        if isinstance(self.traffic.get(other), GuestWalker):
+        not move off: held for good, one_world trial 29); toward a robot it holds without counting as a wait (two
+        robots passing on detours; the other moves on). Unless the other's drive holds at this one's gap or waits
+        for it too (one_world trial 20: a courier setting off from a table and a G1 crossing toward its park, each
+        a step from closing on the other): then after ``ASIDE_S`` the later one in the fleet order steps aside,
+        and a robot still held so after ``GIVE_UP_S`` fails its drive. (A robot that stands or moves under its
+        task's own control, a courier backing into a dock, is waited for.)"""
+        theirs = self.traffic.get(other)
+        if isinstance(theirs, GuestWalker):
             return self._blocked(other)
         self._waiting = 0.0
+        if self._gap_for != other:
+            self._gap_for, self._gap_s = other, 0.0
+        self._gap_s += self.dt
+        if (isinstance(theirs, Drive) and not (theirs.done or theirs.failure)
+                and (theirs._gap_for == self.id or theirs.blocker() == self.id)):
+            if self._gap_s >= ASIDE_S > self._gap_s - self.dt and self._aside_of is None and self._step_aside(other):
+                self._gap_for, self._gap_s = None, 0.0
+                return self._hold()
+            if self._gap_s >= GIVE_UP_S:
+                self.failure = f"held at the gap to {other} for {GIVE_UP_S:g} s"
         return self._hold()
 
     # making way ---------------------------------------------------------------------------------
@@ -438,7 +461,8 @@ class Drive:
             reach = self._reach(other)
             route, where = theirs.route_ahead(), theirs.xy
         else:
-            if theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank or theirs.blocker() != self.id:
+            if (theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank
+                    or (theirs.blocker() != self.id and theirs._gap_for != self.id)):
                 return False
             reach = self._reach(other)
             route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
@@ -482,7 +506,7 @@ class Drive:
             return not theirs.walking  # the guest is seated, or out of the door
         if theirs is None or theirs.done or theirs.failure:
             return True
-        return theirs._waiting == 0.0 and theirs.blocker() != self.id and float(np.linalg.norm(
+        return theirs._waiting == 0.0 and theirs._gap_for != self.id and theirs.blocker() != self.id and float(np.linalg.norm(
             robot_pose(self.env, self._aside_of)[:2] - theirs.goal[:2])) < float(np.linalg.norm(
                 robot_pose(self.env, self.id)[:2] - theirs.goal[:2]))
 

@@ -388,8 +388,6 @@ class WorldRobot:
         if math.hypot(x - park[0], y - park[1]) <= PARK_M:
             return
         env = self.world.env
-        if self.type == "courier" and self._serving():
-            return  # it waits with its load at the table: the guests take from its tray
         if self._met is not None and self.type == "courier":  # it leaves first (it carries the load)
             self.drive = Drive(env, self.id, park, traffic=self.world.traffic, partner=self._met, partner_mode="leave")
             self._drive_for, self._met = "park", None
@@ -402,18 +400,6 @@ class WorldRobot:
             self._met = None
         self.drive = Drive(env, self.id, park, traffic=self.world.traffic)
         self._drive_for = "park"
-
-    def _serving(self) -> bool:
-        """A courier at a table's service end with a steamer riding its hand-off tray level."""
-        from restaurant.tasks.library import _courier_near_table, _on_courier_tray
-        from worlds import constants as world_consts
-
-        env = self.world.env
-        if not any(_courier_near_table(env.model, env.data, env.view, self.id, k)
-                   for k in range(len(env.config.layout.tables))):
-            return False
-        return any(_on_courier_tray(env.model, env.data, env.view, p.name, self.id, TRAY_LEVEL)
-                   for p in env.view.props_of(world_consts.STEAMER))
 
     def _try_start(self, job: Command, t: float) -> None:
         from restaurant.episode import EpisodeStepper

@@ -584,12 +584,14 @@ class ServiceScheduler:
                 why = "is lost" if not self._robots[t.holder].alive else f"cannot do {node.task} at {t.station}"
                 self._fail(t, f"{t.holder}, which holds what {node.same_robot_as} left with it, {why}")
                 return
-        else:  # a robot that holds the load of a task still to come takes nothing else
-            held = self._held()
-            able = [r for r in able if r.spec.id not in held]
         if not able:
             self._fail(t, f"no live robot can do {node.task} at {t.station}")
             return
+        if node.same_robot_as is None:  # a robot that holds the load of a task still to come takes nothing else
+            held = self._held()
+            able = [r for r in able if r.spec.id not in held]
+            if not able:
+                return  # it waits for one to be free of its load
         # Prefer robots that have not already failed this task.
         fresh = [r for r in able if r.spec.id not in t.avoid] or able
         room = [r for r in fresh if r.current is None or len(r.queue) < cfg.faults.max_queue]

@@ -51,7 +51,7 @@ service:
         - {id: eat, wait_s: [30, 60], depends_on: [deliver]}
         # Until a G1 takes the steamer off the tray at the table (take_from_courier is not bound yet), the
         # guests are served from the tray and the courier takes it back from there: the courier that delivered
-        # (same_robot_as), which waits with its load at the table and takes no other work meanwhile.
+        # (same_robot_as): it keeps the load (it waits at its park meanwhile) and takes no other work.
         - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [eat], budget_s: 60, same_robot_as: deliver}
         - {id: wipe, task: wipe_table, station: "{table}", depends_on: [return], budget_s: 40}
     - name: pass_steamer_and_drink

@@ -76,6 +76,10 @@ def test_the_steamer_the_g1_hands_over_is_the_one_the_courier_delivers():
     """State carries: at opening the steamer stands on the pass; the G1 drives to it, the courier drives up
     beside the G1, the G1 sets the steamer on the tray (nothing staged), and the courier carries that very
     body to the table. A courier that is not at the hand-off spot is a failed precondition."""
+    import mujoco
+
+    from restaurant.experts.g1_common import place_prop
+    from restaurant.experts.g1_service import courier_tray_spot
     from restaurant.tasks.base import prop_pose, started_on
     from restaurant.traffic import drive_all
     from restaurant.world import handoff_poses, open_restaurant
@@ -92,6 +96,16 @@ def test_the_steamer_the_g1_hands_over_is_the_one_the_courier_delivers():
                            world=True, stop_on_failure=False)
     assert early.reason == "precondition: courier_0 is not waiting at the hand-off spot beside g1_1"
     assert drive_all(env, {"courier_0": courier_pose}, partners={"courier_0": "g1_1"})["courier_0"].arrived
+    # A courier whose tray level already carries a steamer takes no second one.
+    other = next(n for n in started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER) if n != steamer)
+    was = prop_pose(env.data, env.view, other)[0].copy()
+    place_prop(env, other, courier_tray_spot(env.robots["courier_0"].pose(env.data), 1, 0.12, 0.0))
+    mujoco.mj_forward(env.model, env.data)
+    full = EpisodeStepper(env, "hand_to_courier", 5, load("hand_to_courier"), robot_id="g1_1", params=hand,
+                          world=True, stop_on_failure=False)
+    assert full.reason == f"precondition: courier_0's tray 1 already holds {other}"
+    place_prop(env, other, was)
+    mujoco.mj_forward(env.model, env.data)
     ep = EpisodeStepper(env, "hand_to_courier", 5, load("hand_to_courier"), robot_id="g1_1", params=hand,
                         world=True, stop_on_failure=False)
     assert ep.precondition is None

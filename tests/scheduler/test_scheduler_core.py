@@ -433,6 +433,19 @@ def test_a_task_bound_to_an_earlier_nodes_robot_goes_to_it_and_keeps_it_from_oth
     assert requeued == (["courier_0 keeps what p0.deliver left with it for p0.return"] if max_queue else [])
 
 
+def test_a_task_waits_for_the_only_robot_that_can_do_it_to_be_free_of_its_load():
+    """One courier: the second party's delivery waits until the first party's dishes are back (the courier held
+    them), and is not failed for want of a robot (one_world trial 20)."""
+    import dataclasses
+
+    cfg = _carry_service(True, 0, 3.0, 3.0)
+    cfg = dataclasses.replace(cfg, robots=tuple(r for r in cfg.robots if r.id == "courier_0"))
+    s = _run(cfg, 0, "nearest_idle")
+    done = {o.task: o for o in s.outcomes()}
+    assert all(o.outcome is Outcome.DONE for o in done.values()) and len(done) == 4
+    assert done["p1.deliver"].time > done["p0.return"].time
+
+
 @pytest.mark.parametrize("node,why", [
     ({"id": "return", "task": "return_dishes", "station": "{table}", "depends_on": ["eat"], "same_robot_as": "ghost"},
      "unknown node 'ghost'"),
