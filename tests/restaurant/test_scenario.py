@@ -249,7 +249,7 @@ BAD: list[tuple[str, object, str]] = [
      "service.capabilities: expected a mapping, got list"),
     ("unknown node key", _set(f"{SVC_NODE}.colour", "red"),
      "service.menu[0].nodes[2]: unknown key(s) ['colour']; valid keys are ['budget_s', 'depends_on', 'dest', 'id', 'meet', "
-     "'predispatch', 'robot_types', 'station', 'task', 'wait_s']"),
+     "'predispatch', 'robot_types', 'same_robot_as', 'station', 'task', 'wait_s']"),
     ("a table twice", _set("service.tables", ["table_0", "table_0"]), "service.tables: a table listed twice: ['table_0']"),
     # upper bounds of every count and size
     ("n_guests past the bound", _set("n_guests", 10_000_000), "n_guests: must be <= 32, got 10000000"),

@@ -20,9 +20,11 @@ def _one_world(**service) -> dict:
     return d
 
 
-def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, guide: bool = True) -> dict:
+def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, guide: bool = True,
+                    bound_return: bool = True) -> dict:
     """One party: the dumplings order (a courier guides it in, unless not ``guide`` -> cook -> hand-off at
-    kitchen 0 -> delivery -> return -> a G1 wipes the table), optionally a courier docking after it."""
+    kitchen 0 -> delivery -> return -> a G1 wipes the table), optionally a courier docking after it; the return
+    goes to the courier that delivered unless not ``bound_return`` (the dispatcher then chooses)."""
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 2], "order_mix": "cycle"})
     d["dispatcher"] = dispatcher
@@ -36,6 +38,8 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, g
     if not guide:
         nodes["order"].pop("depends_on")
     nodes["eat"]["wait_s"] = [5, 10]
+    if not bound_return:
+        nodes["return"].pop("same_robot_as")
     if charge:
         menu["nodes"].append({"id": "charge", "task": "dock_to_charge", "station": "dish_return", "dest": "dock_2",
                               "depends_on": ["return"], "budget_s": 60})
@@ -103,12 +107,12 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
 
 
 def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again():
-    """least_busy sends the return to the courier that did not carry the steamer: it sees the steamer is not on
-    its tray, says so (a failure message with that reason, not a stall), the scheduler gives the task to the
-    other courier, which returns it; the first courier then docks: it was never written off."""
+    """With the return not bound to the courier that delivered, least_busy sends it to the other courier: it sees
+    the steamer is not on its tray, says so (a failure message with that reason, not a stall), the scheduler gives
+    the task to the other courier, which returns it; the first courier then docks: it was never written off."""
     from restaurant.world_trial import run_world_trial
 
-    sc = scenario_from_dict(_dumplings_only("least_busy", charge=True, guide=False))  # both couriers idle at first
+    sc = scenario_from_dict(_dumplings_only("least_busy", charge=True, guide=False, bound_return=False))  # both idle
     records: list = []
     result = run_world_trial(sc, 0, records=records)
     assert result.success, (result.failure_stage, result.failure_reason)
