@@ -434,14 +434,16 @@ class Drive:
         self._waiting = 0.0
         if self._gap_for != other:
             self._gap_for, self._gap_s = other, 0.0
-        self._gap_s += self.dt
         if (isinstance(theirs, Drive) and not (theirs.done or theirs.failure)
-                and (theirs._gap_for == self.id or theirs.blocker() == self.id)):
+                and (theirs._gap_for == self.id or theirs.blocker() == self.id)):  # counted while both hold
+            self._gap_s += self.dt
             if self._gap_s >= ASIDE_S > self._gap_s - self.dt and self._aside_of is None and self._step_aside(other):
                 self._gap_for, self._gap_s = None, 0.0
                 return self._hold()
             if self._gap_s >= GIVE_UP_S:
                 self.failure = f"held at the gap to {other} for {GIVE_UP_S:g} s"
+        else:
+            self._gap_s = 0.0
         return self._hold()
 
     # making way ---------------------------------------------------------------------------------

@@ -224,3 +224,38 @@ def test_a_robot_standing_in_a_guests_way_steps_aside_and_comes_back(env):
     assert contacts.guest_count == 0
     np.testing.assert_allclose(robot_pose(env, "g1_1")[:2], spot[:2], atol=0.06)
 
+
+
+def test_a_robot_held_at_the_gap_of_one_that_holds_for_it_too_does_not_hold_for_ever(env):
+    """The keep-the-gap rule toward a robot holds without counting as a wait while the other moves on; when the
+    other's drive holds at this one's gap too (one_world trial 20: neither could take a step without closing on
+    the other), the later one in the fleet order steps aside after ASIDE_S if it can, and a drive still held so
+    after GIVE_UP_S fails with the reason (before, both held until the scheduler wrote the courier off as stalled)."""
+    from restaurant.traffic import ASIDE_S, GIVE_UP_S
+
+    def drives():  # a G1 and a courier 0.13 m apart, setting off away from each other
+        _place(env, {"g1_1": (-1.0, 0.0, math.pi), "courier_1": (-0.17, 0.0, 0.0)})
+        traffic: dict = {}
+        return (Drive(env, "g1_1", (-2.3, 0.0, math.pi), traffic=traffic),
+                Drive(env, "courier_1", (1.0, 0.0, 0.0), traffic=traffic))
+
+    g1, courier = drives()
+    steps = int(round(GIVE_UP_S / courier.dt)) + 1
+    assert g1.blocker() is None and courier.blocker() is None  # the G1 moves on: the courier holds, does not give up
+    for _ in range(steps):
+        courier._gap_hold("g1_1")
+    assert not courier.failure and courier._aside_of is None and courier._waiting == 0.0
+    g1._gap_for = "courier_1"  # the G1 holds at the courier's gap too
+    for k in range(steps):
+        courier._gap_hold("g1_1")
+        if courier._aside_of is not None or courier.failure:
+            break
+    # The later one steps aside once ASIDE_S has passed, to a spot off the rest of the G1's way.
+    assert courier._aside_of == "g1_1" and not courier.failure and k + 1 == pytest.approx(ASIDE_S / courier.dt, abs=1)
+    route = np.vstack([g1.ahead(g1.length + 1.0), g1.goal[None, :2]])
+    assert np.linalg.norm(route - courier.goal[:2], axis=1).min() >= courier._reach("g1_1")
+    g1, courier = drives()  # the earlier one in the fleet order does not step aside: it gives up
+    courier._gap_for = "g1_1"
+    for _ in range(steps):
+        g1._gap_hold("courier_1")
+    assert g1._aside_of is None and g1.failure == f"held at the gap to courier_1 for {GIVE_UP_S:g} s"
