@@ -24,7 +24,7 @@ from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
 from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import HandToCourierExpert
-from restaurant.tasks.base import started_on, surface_box
+from restaurant.tasks.base import on_surface, started_on, surface_box
 from restaurant.tasks.library import cook_spot
 from restaurant.traffic import APPROACH_M
 from worlds import constants as world_consts
@@ -186,3 +186,41 @@ def park_spots(env: RestaurantEnv) -> dict[str, np.ndarray]:
         else:
             out[rid] = robot_pose(env, rid).copy()
     return out
+
+
+TAKE_IN_M = 0.5  # a courier this close to the dish return's approach pose is unloaded there [m]
+RETURN_MARGIN = 0.12  # a returned steamer is set down this far in from the dish return's edges [m]
+RETURN_GAP = 0.03  # ... and this far clear of every prop already on it [m]
+
+
+def take_in_returned(env: RestaurantEnv, courier: str, level: int) -> list[str]:
+    """The dish return's staff take the dishes a courier brought (no robot task does yet: load_dish_rack does
+    not bind to the world): each steamer riding tray ``level`` of ``courier``, standing at the dish return, is
+    set down on the dish-return counter at the free spot nearest the courier. Returns the steamers taken in.
+    Without it a returned steamer rode its courier for the rest of the service and the next hand-off to that
+    courier found its tray taken (one_world trial 3)."""
+    from restaurant.tasks.library import _on_courier_tray
+
+    ax, ay, _ = env.view.approach_pose(world_consts.DISH_RETURN)
+    x, y, _ = env.robots[courier].pose(env.data)
+    if np.hypot(x - ax, y - ay) > TAKE_IN_M:
+        return []
+    loads = [p.name for p in env.view.props_of(world_consts.STEAMER)
+             if _on_courier_tray(env.model, env.data, env.view, p.name, courier, level)]
+    c = env.config.layout.counter(world_consts.DISH_RETURN)
+    gx, gy = np.meshgrid(np.arange(c.x - c.half_x + RETURN_MARGIN, c.x + c.half_x - RETURN_MARGIN + 1e-9, 0.02),
+                         np.arange(c.y - c.half_y + RETURN_MARGIN, c.y + c.half_y - RETURN_MARGIN + 1e-9, 0.02))
+    spots = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    spots = spots[np.argsort(np.hypot(spots[:, 0] - ax, spots[:, 1] - ay), kind="stable")]
+    r = props.SPECS[world_consts.STEAMER].radius
+    taken = []
+    for name in loads:
+        there = [(env.view.prop_pos(env.data, p.name)[:2], props.SPECS[p.kind].radius) for p in env.view.props.values()
+                 if "/" not in p.name and p.name != name and on_surface(env.data, env.view, p.name, world_consts.DISH_RETURN)]
+        free = next((s for s in spots if all(np.hypot(*(s - xy)) >= r + pr + RETURN_GAP for xy, pr in there)), None)
+        if free is None:
+            break  # the counter is full: the rest stays on the tray
+        place_prop(env, name, np.r_[free, c.height], 0.0)
+        mujoco.mj_forward(env.model, env.data)
+        taken.append(name)
+    return taken

@@ -580,6 +580,10 @@ class WorldRobot:
         if ep.reason.startswith("precondition: "):
             self._failure, self.mode = ep.reason, "failed"
             return
+        if self.type == "courier":
+            from restaurant.world import take_in_returned
+
+            take_in_returned(self.world.env, self.id, TRAY_LEVEL)  # at the dish return, its dishes are taken in
         known = known_failure(ep, self._progress)
         if known is None:
             self._claim_p = self.driver.claim(ep)

@@ -50,7 +50,7 @@ def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, g
 def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_path):
     """One party's dumplings in one world, by body: a courier guides the party in from the entrance; the
     steamer arm_0 put on the hot spot is the one the G1 sets on the courier's tray at kitchen 0, the courier carries to the table and then to the dish return,
-    and a G1 wipes the table it left; nobody touched anybody; the recording holds the one world moving."""
+    where it is taken in, and a G1 wipes the table it left; nobody touched anybody; the recording holds the one world moving."""
     from restaurant.inspect_rrd import summarize
     from restaurant.world_trial import run_world_trial
 
@@ -77,6 +77,13 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
 
     env = _world_env(sc, Timers())
     assert dishes_of(env).eaten == [cooked]
+    # Taken in at the dish return: off the courier's tray, onto the dish-return counter.
+    from restaurant.tasks.base import on_surface
+    from restaurant.tasks.library import _on_any_courier
+    from worlds import constants as world_consts
+
+    assert on_surface(env.data, env.view, cooked, world_consts.DISH_RETURN)
+    assert not _on_any_courier(env.model, env.data, env.view, cooked)
     guests = [env.view.guests[g] for g in range(sc.n_guests)]
     lay = env.config.layout
     table = lay.tables[0]  # the one party gets the first free table of the service's list
