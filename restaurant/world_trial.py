@@ -67,7 +67,8 @@ WORLD_TASKS: Mapping[str, str] = {
     "dispense_drink": "the tea bar's arm pours a drink into a bar cup",
     "hand_to_courier": "a G1 at the steamer's station sets the party's steamer on the tray of the courier it meets",
     "deliver_dishes": "the courier that met the G1 carries the party's steamer to the party's table (meet: true)",
-    "return_dishes": "the courier carries the party's steamer from the table to the dish return",
+    "return_dishes": "the courier with the party's steamer on its tray carries it from the table to the dish return, "
+                     "where it is taken in (restaurant.world.take_in_returned)",
     "dock_to_charge": "a courier drives to the destination dock and backs in",
     "guide_party": "a courier leads the party's guests from the entrance to its table: they walk in behind it and "
                    "sit (restaurant.diners); it waits at the table until the first of them is seated",
