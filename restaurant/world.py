@@ -25,7 +25,7 @@ from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_
 from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import HandToCourierExpert
 from restaurant.tasks.base import on_surface, started_on, surface_box
-from restaurant.tasks.library import cook_spot
+from restaurant.tasks.library import _on_courier_tray, cook_spot
 from restaurant.traffic import APPROACH_M
 from worlds import constants as world_consts
 from worlds import props
@@ -199,8 +199,6 @@ def take_in_returned(env: RestaurantEnv, courier: str, level: int) -> list[str]:
     set down on the dish-return counter at the free spot nearest the courier. Returns the steamers taken in.
     Without it a returned steamer rode its courier for the rest of the service and the next hand-off to that
     courier found its tray taken (one_world trial 3)."""
-    from restaurant.tasks.library import _on_courier_tray
-
     ax, ay, _ = env.view.approach_pose(world_consts.DISH_RETURN)
     x, y, _ = env.robots[courier].pose(env.data)
     if np.hypot(x - ax, y - ay) > TAKE_IN_M:

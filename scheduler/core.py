@@ -201,6 +201,7 @@ class ServiceScheduler:
         self._attempts: dict[str, Attempt] = {}
         self._pending: dict[str, Task] = {}  # insertion-ordered: first come, first served
         self._parties: list[Party] = []
+        self._bound: list[Task] = []  # tasks bound to a robot that holds their load (``_hold_for``), until terminal
         self._tables = simpy.Store(self.env)
         self._tables.items.extend(config.tables)
         self._parties_left = 0
@@ -561,14 +562,15 @@ class ServiceScheduler:
         bound = [u for u in t.party.tasks if u.node.same_robot_as == t.node.id and u.state not in TERMINAL]
         for u in bound:
             u.holder = r.spec.id
+        self._bound.extend(bound)
         if bound:
             for q in list(r.queue):
                 self._fault(q, f"{r.spec.id} keeps what {t.id} left with it for {bound[0].id}", counts=False)
 
     def _held(self) -> set[str]:
         """Robots kept for a task bound to them (``NodeSpec.same_robot_as``) that is not given out yet."""
-        return {u.holder for p in self._parties for u in p.tasks
-                if u.holder and u.state in (BLOCKED, PENDING) and (u.attempt is None or not u.attempt.live)}
+        self._bound = [u for u in self._bound if u.state not in TERMINAL]
+        return {u.holder for u in self._bound if u.state in (BLOCKED, PENDING) and (u.attempt is None or not u.attempt.live)}
 
     def _dispatch_one(self, t: Task) -> None:
         cfg = self.config
@@ -577,8 +579,7 @@ class ServiceScheduler:
                 if self._robots[i].alive and cfg.can_do(self._robots[i].spec, node.task or "", t.station, node.robot_types)]
         if node.same_robot_as is not None:
             if not t.holder:
-                self._fail(t, f"no robot did {node.same_robot_as} to do it (same_robot_as)")
-                return
+                return  # that node is not done yet (this one was pre-dispatched at tau_pre): it waits for its robot
             able = [r for r in able if r.spec.id == t.holder]
             if not able:
                 why = "is lost" if not self._robots[t.holder].alive else f"cannot do {node.task} at {t.station}"

@@ -446,6 +446,23 @@ def test_a_task_waits_for_the_only_robot_that_can_do_it_to_be_free_of_its_load()
     assert done["p1.deliver"].time > done["p0.return"].time
 
 
+def test_a_bound_task_pre_dispatched_before_its_robot_is_known_waits_for_it():
+    """A return that depends on the delivery itself is pre-dispatched at tau_pre, while the delivery runs and no
+    robot holds its load yet: it waits and goes to the courier that delivered (it used to fail at once, "no robot
+    did deliver")."""
+    d = small_service()
+    d["robots"] = [{"id": "courier_0", "type": "courier", "home": "pass_counter", "speed_mps": 3.0},
+                   {"id": "courier_1", "type": "courier", "home": "dock_1", "speed_mps": 3.0}]
+    d["menu"] = [{"name": "carry", "nodes": [
+        {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}", "budget_s": 3.0},
+        {"id": "return", "task": "return_dishes", "station": "{table}", "dest": "dish_return",
+         "depends_on": ["deliver"], "budget_s": 2.0, "same_robot_as": "deliver"}]}]
+    d["arrivals"] = {"parties": 1, "mean_interarrival_s": 3.0}
+    done = {o.task: o for o in _run(ServiceConfig.from_dict(d), 0, "nearest_idle").outcomes()}
+    assert all(o.outcome is Outcome.DONE for o in done.values()), done
+    assert done["p0.return"].robot == done["p0.deliver"].robot
+
+
 @pytest.mark.parametrize("node,why", [
     ({"id": "return", "task": "return_dishes", "station": "{table}", "depends_on": ["eat"], "same_robot_as": "ghost"},
      "unknown node 'ghost'"),
