@@ -24,8 +24,9 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
 
 Walking guests (``worlds.guests.GuestWalker``, in the same ``traffic`` mapping under their ids) count as
 others under the same rules, with precedence: a robot holds for a guest in its way, plans round it
-after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest of the guest's way until
-the guest is seated or gone. A step that would close the gap to a guest is such a wait too (toward a
+after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest of the guest's way (to a spot
+clear of where the other guests on their feet stand, by a way round them) until the guest is seated or gone;
+held on its way there while that guest waits for it, it chooses another spot. A step that would close the gap to a guest is such a wait too (toward a
 robot it is not counted: the robot moves on; a seated guest does not), and a first plan keeps clear of
 seated guests as of furniture. A guest waits for a robot in its way (it does not walk into one).
 
@@ -42,7 +43,7 @@ import mujoco
 import numpy as np
 
 from agents.courier import constants as courier_consts
-from agents.courier.controller import PathTracker, plan_path
+from agents.courier.controller import PathTracker, plan_path, reachable
 from agents.errors import PlanningError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
@@ -354,12 +355,16 @@ class Drive:
             self.partner, self.partner_mode = None, ""  # it has left the partner's side: the rules hold toward it
         at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
         if self._aside_of is not None and (at_goal or self._waiting > 0):
-            if not self._may_resume():
+            if self._may_resume():
+                self.goal, self._aside_of = self._resume_goal, None
+                self._plan(around_all=False)
+                at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
+            elif at_goal or not self._holds_up_guest():
                 self._waiting = 0.0
                 return self._hold()  # stood aside (or on its way there): until the other has gone by
-            self.goal, self._aside_of = self._resume_goal, None
-            self._plan(around_all=False)
-            at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
+            # Else held on its way aside while the guest it makes way for waits for it (one_world trials 28, 39:
+            # the next guest of the party, in single file behind the first, stands between it and its spot):
+            # the wait counts, and ``_blocked`` chooses another spot.
         if not at_goal:
             other = self.blocker()
             if other is not None:
@@ -407,8 +412,8 @@ class Drive:
         if self._waiting >= patience and self._waiting - self.dt < patience:
             self.replans += 1
             self._plan(around_all=True)
-        if (self._waiting >= (patience + REPLAN_S if guest else ASIDE_S) and self._aside_of is None
-                and self._step_aside(other)):
+        if (self._waiting >= (patience + REPLAN_S if guest else ASIDE_S) and (self._aside_of is None or self._holds_up_guest())
+                and self._step_aside(other if self._aside_of is None else self._aside_of)):
             self._waiting = 0.0
             return self._hold()
         if self._waiting >= GIVE_UP_S:
@@ -457,6 +462,10 @@ class Drive:
         the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
         other stands and is going) and waits there until it has gone by. Returns whether it stepped aside."""
         theirs = self.traffic.get(other)
+        # Where the other guests on their feet stand: the spot keeps clear of them, and the way to it goes round
+        # them (one_world trials 28, 39: the spot nearest to a robot making way for a party's first guest lay
+        # beside the aisle the second one waited in, and the second one stood in the way to it).
+        standing = [w for w in self._walkers() if w.walking and w.id != other]
         if isinstance(theirs, GuestWalker):  # off the rest of a guest's way, whoever is first in the fleet
             if not theirs.walking:
                 return False
@@ -483,23 +492,35 @@ class Drive:
         if not len(idx):
             return False
         clear = np.linalg.norm(xy[idx, None] - route[None], axis=2).min(axis=1) >= reach + 0.05
-        idx = idx[clear]
-        blocked = grid.with_circles(where[None],
-                                    np.array([max(min(reach - self.radius, float(np.linalg.norm(
-                                        where - here)) - self.radius - 0.02), 0.0)]))
+        if standing:
+            guests_xy = np.array([w.xy for w in standing])
+            clear &= np.linalg.norm(xy[idx, None] - guests_xy[None], axis=2).min(axis=1) >= self._reach(standing[0].id) + 0.05
+        # Reached round every other robot and guest, as the drive there will plan (``_plan(around_all=True)``).
+        blocked = grid.with_circles(*self._others())
+        idx = idx[clear & reachable(blocked, here).reshape(-1)[idx]]
+        before = (self.goal.copy(), self._aside_of, self._resume_goal)
         for i in idx[np.argsort(near[idx], kind="stable")][:12]:
             try:
                 plan_path(blocked, here, xy[i])
             except PlanningError:
                 continue
-            self._resume_goal, self._aside_of = self.goal.copy(), other
+            if self._aside_of is None:  # (choosing another spot on its way aside: the drive's own goal is kept)
+                self._resume_goal = self.goal.copy()
+            self._aside_of = other
             self.goal = np.array([xy[i][0], xy[i][1], self.goal[2]])
             self.replans += 1
             if not self._plan(around_all=True):
-                self.goal, self._aside_of = self._resume_goal, None
+                self.goal, self._aside_of, self._resume_goal = before
+                if self._aside_of is not None:
+                    self._plan(around_all=True)
                 return False
             return True
         return False
+
+    def _holds_up_guest(self) -> bool:
+        """On its way aside for a guest who waits for this robot (it is still in the guest's way)."""
+        theirs = self.traffic.get(self._aside_of)
+        return isinstance(theirs, GuestWalker) and theirs.walking and theirs.blocked_by == self.id
 
     def _may_resume(self) -> bool:
         """Stood aside: the other robot's drive is over, or it has come by (it no longer waits for this one)."""

@@ -253,6 +253,22 @@ def _nearest_free(grid: OccupancyGrid, cell: tuple[int, int], max_cells: int) ->
     return None
 
 
+def reachable(grid: OccupancyGrid, start_xy, snap_distance: float = 0.15) -> np.ndarray:
+    """(H, W) bool: the free cells of ``grid`` connected to the start's (8-connected, as :func:`astar` searches;
+    a start inside the inflation snaps as there). A cell outside this set has no path from the start; one inside
+    it may still need :func:`astar` to confirm it (the search does not cut corners past a blocked cell)."""
+    free = ~grid.blocked()
+    cell = grid.to_cell(start_xy)
+    if not grid.inside(cell):
+        return np.zeros_like(free)
+    if not free[cell]:
+        cell = _nearest_free(grid, cell, int(math.ceil(snap_distance / grid.resolution)))
+        if cell is None:
+            return np.zeros_like(free)
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))
+    return labels == labels[cell]
+
+
 _GRAPHS: "dict[tuple, nx.Graph]" = {}
 _MAX_GRAPHS = 4  # static grids whose search graph a process keeps
 

@@ -13,7 +13,7 @@ from worlds.scene import add_test_floor, configure_physics
 from agents.courier import constants as courier_consts
 from agents.courier import model as courier_model
 from agents.courier.controller import (GridConfig, PathTracker, astar, build_occupancy_grid, grid_graph,
-                                       plan_path, segment_clear)
+                                       plan_path, reachable, segment_clear)
 from agents.courier.skills import DockSkill, GoToSkill
 from agents.errors import ControlError, PlanningError
 from worlds.geometry import wrap_angle
@@ -212,6 +212,26 @@ def test_search_graph_is_the_free_lattice_shared_with_added_robots() -> None:
     walled = grid.with_circles(np.array([GOAL[:2]]), np.array([1.0]))  # the goal buried inside another robot
     with pytest.raises(PlanningError, match="is blocked"):
         astar(walled, START[:2], GOAL[:2])
+
+
+def test_reachable_cells_are_those_a_path_reaches() -> None:
+    """``reachable``: the free cells connected to the start's; ringed in by another robot, nothing beyond it."""
+    model = _room().compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    grid = build_occupancy_grid(model, data)
+    ok = reachable(grid, START[:2])
+    assert ok[grid.to_cell(GOAL[:2])] and not ok[grid.to_cell((-0.2, 1.5))]  # the goal yes, inside the pillar no
+    assert not (ok & grid.blocked()).any()
+    plan_path(grid, START[:2], GOAL[:2])
+    centre = np.asarray(START[:2], float)
+    ring = grid.with_circles(centre + 0.8 * np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 60)]),
+                             np.full(60, 0.1))  # a fence of discs round the start
+    fenced = reachable(ring, START[:2])
+    assert fenced[ring.to_cell(START[:2])] and not fenced[ring.to_cell(GOAL[:2])]
+    with pytest.raises(PlanningError):
+        plan_path(ring, START[:2], GOAL[:2])
+    assert not reachable(grid, (9.0, 0.0)).any()  # off the grid
 
 
 def test_path_is_collision_free_on_the_grid() -> None:

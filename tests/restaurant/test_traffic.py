@@ -259,3 +259,46 @@ def test_a_robot_held_at_the_gap_of_one_that_holds_for_it_too_does_not_hold_for_
     for _ in range(steps):
         g1._gap_hold("courier_1")
     assert g1._aside_of is None and g1.failure == f"held at the gap to courier_1 for {GIVE_UP_S:g} s"
+
+
+def test_a_robot_making_way_for_a_party_in_single_file_reaches_a_spot_and_lets_them_all_by(env):
+    """One_world trials 28 and 39: g1_1, crossing the lane to table 1 (x -1.35) as a party of three walked in
+    along the aisle in single file, stepped aside for the first guest to the spot nearest to it, beside the
+    aisle the second guest waited in; the second guest stood in its way there, so it held, still in the first
+    guest's way, and the first guest waited for it until the diners gave up. Now the spot keeps clear of where
+    the other guests stand, the way to it goes round them, and a robot held on its way aside while the guest
+    waits for it chooses another spot: all three sit, the robot arrives, nobody touches anybody."""
+    from restaurant.traffic import RADIUS, RobotContacts, mobile_robots
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"g1_1": (-1.44, 1.22, -math.pi / 2)})
+    from restaurant.experts.courier import park_guests
+
+    park_guests(env)
+    lay = env.config.layout
+    walkers = []
+    for g, (seat, walked) in enumerate(((0, 4.0), (1, 2.9), (2, 1.4))):  # table 1's seats; metres in from the door
+        wps, yaw = route_to_seat(lay, 1, seat)
+        walkers.append(GuestWalker(g, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=walked))
+    traffic = {w.id: w for w in walkers}
+    drive = Drive(env, "g1_1", (4.73, 1.43, math.pi / 2), traffic=traffic)  # to the pass, as in trial 28
+    contacts = RobotContacts(env)
+    closest, t, dt = math.inf, 0.0, env.config.control_dt
+    while not (drive.done and all(w.seated for w in walkers)) and not drive.failure and t < 60.0:
+        robots = [(r, robot_pose(env, r)[:2], RADIUS[dict(env.config.robots)[r]]) for r in mobile_robots(env)]
+        walking = [w for w in walkers if w.walking]
+        for w in walkers:
+            w.step(dt, robots, walking)
+            pos, wyaw = w.pose()
+            env.data.mocap_pos[env.view.guests[w.index]] = pos
+            env.data.mocap_quat[env.view.guests[w.index]] = (math.cos(wyaw / 2), 0, 0, math.sin(wyaw / 2))
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_1"] = drive.act()
+        env.advance(actions)
+        t += dt
+        contacts.update(t)
+        closest = min([closest] + [float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - w.xy)) for w in walkers if w.walking])
+    assert all(w.seated for w in walkers) and drive.done, (t, [w.clock for w in walkers], drive.result())
+    assert drive.replans >= 1 and contacts.guest_count == 0
+    # A guest walks by a robot standing aside at its own gap (people pass closer than robots keep from them).
+    assert closest - RADIUS["g1"] - GUEST_RADIUS >= GUEST_GAP - 0.01, closest
