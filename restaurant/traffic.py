@@ -66,6 +66,7 @@ SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counte
 #                     the expert's own: it happens at the work spot, beside the robot it works with [m]
 G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
 TRACK_MARGIN_M = 0.05  # a detour keeps this much more than the safety gap: a courier tracking it cuts the corners [m]
+TURN_IN_PLACE_M = 1e-3  # a courier whose next run (a step and its stopping distance) is shorter turns in place [m]
 LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the rules again once this far past the gap [m]
 
 PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
@@ -373,7 +374,10 @@ class Drive:
             commanded = self.tracker.limiter.last.copy()
             a = self.tracker.step(robot.observe(data))
             heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
-            other = self._closes_in(pose[:2] + heading * (float(a[0]) * self.dt + self.stopping_m()))
+            run_m = float(a[0]) * self.dt + self.stopping_m()
+            # A footprint is a disc: turning in place does not close a gap (one_world trial 45: a courier facing
+            # the courier it stepped aside for, its speed a few mm/s, was held by the gap rule from turning to go).
+            other = self._closes_in(pose[:2] + heading * run_m) if abs(run_m) > TURN_IN_PLACE_M else None
             if other is not None:
                 # Braking gently (the look-ahead includes the stopping distance), from the speed it had: the
                 # tracker's step, not taken, must not count in the rate limit (it cancelled the braking).

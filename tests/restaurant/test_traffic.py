@@ -302,3 +302,28 @@ def test_a_robot_making_way_for_a_party_in_single_file_reaches_a_spot_and_lets_t
     assert drive.replans >= 1 and contacts.guest_count == 0
     # A guest walks by a robot standing aside at its own gap (people pass closer than robots keep from them).
     assert closest - RADIUS["g1"] - GUEST_RADIUS >= GUEST_GAP - 0.01, closest
+
+
+def test_a_courier_making_way_turns_in_place_beside_the_one_it_makes_way_for(env):
+    """One_world trial 45, in the dock row: courier_0 leaving dock 0 along the row and courier_1 coming down to
+    dock 1 stopped 0.70 m apart (centres; 14 cm between footprints), each in the other's way. courier_1, later
+    in the fleet order, steps aside to a spot 8 cm behind it, which means turning round first: its footprint is
+    a disc, so turning in place closes no gap, but the gap rule read its few mm/s of residual speed as a step
+    toward courier_0 and held it, and both waited until courier_1 was written off as stalled. Now it turns,
+    courier_0 goes by, and both arrive apart."""
+    _place(env, {"courier_0": (-4.29, -3.2, 0.13), "courier_1": (-4.24, -2.5, -1.5)})
+    traffic: dict = {}
+    drives = [Drive(env, "courier_0", (-2.6, -3.0, math.pi / 2), traffic=traffic),  # to dock 2's approach
+              Drive(env, "courier_1", (-4.0, -3.3, math.pi / 2), traffic=traffic)]  # into dock 1
+    sep = Separation(env)
+    t = 0.0
+    while t < 40.0 and not all(d.done or d.failure for d in drives):
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        for d in drives:
+            actions[d.id] = d.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        sep.update(t)
+    assert all(d.done for d in drives), [d.result() for d in drives]
+    assert drives[1].replans >= 1  # it stepped aside
+    assert sep.min_gap >= SAFETY_M - 0.02, sep.min_gap
