@@ -26,9 +26,9 @@ Walking guests (``worlds.guests.GuestWalker``, in the same ``traffic`` mapping u
 others under the same rules, with precedence: a robot holds for a guest in its way, plans round it
 after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest of the guest's way (to a spot
 clear of where the other guests on their feet stand, by a way round them) until the guest is seated or gone;
-held on its way there while that guest waits for it, it chooses another spot. A step that would close the gap to a guest is such a wait too (toward a
-robot it is not counted: the robot moves on; a seated guest does not), and a first plan keeps clear of
-seated guests as of furniture. A guest waits for a robot in its way (it does not walk into one).
+held on its way there while that guest waits for it, it chooses another spot. A step that would close the
+gap to a guest is such a wait too (toward a robot it is not counted: the robot moves on; a seated guest does
+not), and a first plan keeps clear of seated guests as of furniture. A guest waits for a robot in its way (it does not walk into one).
 
 :class:`Separation` measures the smallest gap between any two robots' footprints over a run
 (the trial's report will carry it). Nothing here reads the wall clock.
