@@ -28,7 +28,9 @@ after ``REPLAN_S / 2``, and if there is no way round, steps aside off the rest o
 clear of where the other guests on their feet stand, by a way round them) until the guest is seated or gone;
 held on its way there while that guest waits for it, it chooses another spot. A step that would close the
 gap to a guest is such a wait too (toward a robot it is not counted: the robot moves on; a seated guest does
-not), and a first plan keeps clear of seated guests as of furniture. A guest waits for a robot in its way (it does not walk into one).
+not), and a first plan keeps clear of seated guests as of furniture: toward a seated guest the wait and gap
+rules keep only the guests' own gap (``GUEST_GAP``), so a robot that has come to its safety distance from one
+can still go round it. A guest waits for a robot in its way (it does not walk into one).
 
 :class:`Separation` measures the smallest gap between any two robots' footprints over a run
 (the trial's report will carry it). Nothing here reads the wall clock.
@@ -52,7 +54,7 @@ from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import g1_grid
 from worlds import constants as world_consts
 from worlds.geometry import wrap_angle
-from worlds.guests import GuestWalker
+from worlds.guests import GUEST_GAP, GuestWalker
 
 SAFETY_M = 0.15  # the least gap two robots' footprints keep [m]
 LOOK_M = 0.35  # how far ahead of its footprint a driving robot looks for another [m]
@@ -332,7 +334,7 @@ class Drive:
             if d < reach and not (here < reach and d >= here - 1e-6):
                 near.append((d, other))
         for w in self._walkers():
-            reach = self._reach(w.id)
+            reach = self._keep(w)
             theirs = w.sweep()
             d = float(np.linalg.norm(sweep[:, None] - theirs[None], axis=2).min())
             here = float(np.linalg.norm(sweep[0] - theirs[0]))
@@ -543,6 +545,17 @@ class Drive:
         w = self.traffic.get(other)
         return self.radius + (w.radius if isinstance(w, GuestWalker) else RADIUS[_rtype(self.env, other)]) + SAFETY_M
 
+    def _keep(self, w: GuestWalker) -> float:
+        """Centre distance the wait and gap rules keep from guest ``w`` [m]: the safety gap from a guest on its
+        feet; from a seated one, which does not move off, only the gap a walking guest keeps from a robot
+        (``GUEST_GAP``). Plans keep the full safety gap (and ``TRACK_MARGIN_M``) from a seated guest as from
+        furniture; a courier cutting a corner, or one whose path was planned before the guest sat down,
+        would otherwise stand held at its safety distance for good (one_world trial 32: every step along
+        the detour round the seated guest, planned from that point, came a millimetre closer)."""
+        if w.seated:
+            return self.radius + w.radius + GUEST_GAP
+        return self._reach(w.id)
+
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""
         return float(np.linalg.norm(np.asarray(xy) - robot_pose(self.env, other)[:2])) > self._reach(other) + LEAVE_MARGIN_M
@@ -560,7 +573,7 @@ class Drive:
             if after < reach and after < float(np.linalg.norm(xy - o)):
                 return other
         for w in self._walkers():
-            reach = self._reach(w.id)
+            reach = self._keep(w)
             after = float(np.linalg.norm(next_xy - w.xy))
             if after < reach and after < float(np.linalg.norm(xy - w.xy)):
                 return w.id

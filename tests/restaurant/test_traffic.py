@@ -327,3 +327,33 @@ def test_a_courier_making_way_turns_in_place_beside_the_one_it_makes_way_for(env
     assert all(d.done for d in drives), [d.result() for d in drives]
     assert drives[1].replans >= 1  # it stepped aside
     assert sep.min_gap >= SAFETY_M - 0.02, sep.min_gap
+
+
+def test_a_courier_come_to_its_safety_distance_from_a_seated_guest_goes_round_it(env):
+    """One_world trial 32: courier_1, on its way to dock 1 along a path planned before guest_8 sat down at table
+    2's north chair, braked to a stop 0.59 m from the seated guest (its safety distance, centre to centre). The
+    detour planned from there slid along that distance, each step a millimetre closer, so the gap rule held it
+    for good, and guest_6 later waited 60 s for it. A seated guest does not move off: the wait and gap rules
+    keep only the guests' own gap (``GUEST_GAP``) from it; plans keep the safety gap. Without that the courier
+    never arrives ("blocked by guest_0 for 20 s"); now it goes round, never nearer than the guests' own gap."""
+    from restaurant.traffic import RADIUS
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"courier_1": (-3.46, -0.39, -2.77)})
+    lay = env.config.layout
+    seat = next((t, s) for t in range(len(lay.tables)) for s in range(4)
+                if np.allclose(route_to_seat(lay, t, s)[0][-1], (-3.5, -0.98), atol=0.01))
+    wps, yaw = route_to_seat(lay, *seat)
+    guest = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
+    assert guest.seated
+    env.data.mocap_pos[env.view.guests[0]] = guest.pose()[0]
+    drive = Drive(env, "courier_1", (-4.0, -3.3, math.pi / 2), traffic={guest.id: guest})
+    closest, t = math.inf, 0.0
+    while not (drive.done or drive.failure) and t < 40.0:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["courier_1"] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        closest = min(closest, float(np.linalg.norm(robot_pose(env, "courier_1")[:2] - guest.xy)))
+    assert drive.done, drive.result()
+    assert closest - RADIUS["courier"] - GUEST_RADIUS >= GUEST_GAP, closest
