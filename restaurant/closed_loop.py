@@ -296,7 +296,7 @@ def run_cells(cells: list[Cell], seeds: list[int], workers: int = 1, threads: in
 
     ``policy_kw``: the inference settings every checkpoint is loaded with
     (:meth:`taoda_policy.policy.TaoDaPolicy.from_checkpoint`: noise_scale, noise, progress_cap,
-    blend_steps); default: the policy's own defaults.
+    blend_steps, flow_steps); default: the policy's own defaults.
 
     Each episode depends only on its cell and seed (the env is reset from the seed, the policy's
     noise restarts from ``policy_seed`` at every episode), so results are the same with any number

@@ -66,6 +66,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         raise RestaurantError(f"--tasks: no G1 expert (initial state) for {unknown}; G1 tasks: {valid}")
     if args.workers < 1:
         raise RestaurantError(f"--workers must be >= 1, got {args.workers}")
+    if args.flow_steps is not None and args.flow_steps < 1:
+        raise RestaurantError(f"--flow-steps must be >= 1, got {args.flow_steps}")
     configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
     for c, cfg in configs.items():
         overlap = cfg.model.horizon - (args.exec_steps or cfg.model.exec_steps)
@@ -85,6 +87,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
                 row.get("noise_scale", 1.0), row.get("noise", "fresh"), row.get("exec_steps"),
                 row.get("progress_cap", False), row.get("blend_steps", 0),
+                row.get("flow_steps") or (configs[row["checkpoint"]].model.flow_steps
+                                          if row["checkpoint"] in configs else None),
                 tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
@@ -93,7 +97,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
     todo = []
     for i, c in enumerate(cells):
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
-             c.run.exec_steps, not args.no_progress_cap, args.blend_steps, tuple(seeds))
+             c.run.exec_steps, not args.no_progress_cap, args.blend_steps,
+             args.flow_steps or configs[c.checkpoint].model.flow_steps, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -105,6 +110,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         rows[i] = {"checkpoint": c.checkpoint, "config": cfg.name, "privileged": c.run.privileged,
                    "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
                    "noise": args.noise, "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
+                   "flow_steps": args.flow_steps or cfg.model.flow_steps,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -118,7 +124,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         run_cells([cells[i] for i in todo], seeds, workers=args.workers, threads=args.threads,
                   policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r),
                   policy_kw={"noise_scale": args.noise_scale, "noise": args.noise,
-                             "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps},
+                             "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
+                             "flow_steps": args.flow_steps},
                   on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
@@ -178,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--blend-steps", type=int, default=0,
                     help="closed loop: crossfade this many first steps of each chunk from the previous chunk's "
                          "rows for the same steps (temporal ensembling; 0 = none)")
+    ev.add_argument("--flow-steps", type=int, default=None,
+                    help="closed loop: Euler steps of the flow per chunk (default: the checkpoint's)")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

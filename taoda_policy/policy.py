@@ -94,13 +94,23 @@ class TaoDaPolicy(BasePolicy):
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
                         noise_scale: float = 1.0, noise: str = "fresh",
-                        progress_cap: bool = True, blend_steps: int = 0) -> "TaoDaPolicy":
+                        progress_cap: bool = True, blend_steps: int = 0,
+                        flow_steps: int | None = None) -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`. progress_cap: apply the
         checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints);
-        blend_steps: step 5."""
+        blend_steps: step 5; flow_steps: Euler steps from noise to a chunk at inference (default: the
+        checkpoint's ``model.flow_steps``; flow matching trains the velocity at every time, so fewer
+        steps run the same weights on a coarser integration)."""
+        import dataclasses
+
         from taoda_policy.checkpoint import load_checkpoint
 
         model, config, extra = load_checkpoint(path, expected)
+        if flow_steps is not None:
+            if not (isinstance(flow_steps, int) and flow_steps >= 1):
+                raise ValueError(f"flow_steps must be an int >= 1, got {flow_steps!r}")
+            model.cfg = dataclasses.replace(model.cfg, flow_steps=flow_steps)
+            config = dataclasses.replace(config, model=model.cfg)
         rate = float(extra.get("progress_rate", 0.0)) if progress_cap else 0.0
         return cls(model, config, seed, noise_scale, noise, rate, blend_steps=blend_steps)
 

@@ -201,6 +201,19 @@ def test_taoda_usage_errors_are_one_line(capsys) -> None:
     assert exc.value.code == 2 and err == "taoda: error: argument --seeds: invalid int value: 'x' (see taoda eval --help)\n"
 
 
+def test_taoda_closed_loop_flow_steps_are_checked_before_any_episode(tmp_path, capsys) -> None:
+    """--flow-steps 0 is one line, exit 2, nothing written."""
+    from restaurant.taoda_cli import main as taoda_main
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+
+    out = tmp_path / "cl"
+    code = taoda_main(["eval", "--closed-loop", "--checkpoint", str(SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"),
+                       "--tasks", "bottle_grasping", "--seeds", "1", "--flow-steps", "0", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--flow-steps must be >= 1, got 0" in err
+    assert not out.exists()
+
+
 def test_taoda_closed_loop_blend_steps_are_checked_before_any_episode(tmp_path, capsys) -> None:
     """--blend-steps past the rows two chunks share (16 - 8 for the shipped checkpoint) is one line,
     exit 2, nothing written."""

@@ -78,3 +78,22 @@ def test_joint_space_checkpoint_acts():
     assert tuple(chunk.route) == (1, 0) and chunk.route_source == "rule"
     # The inactive (right) arm holds its state.
     np.testing.assert_allclose(chunk.right[:, :7], 0.0, atol=1e-6)
+
+
+def test_fewer_flow_steps_run_the_same_weights_on_a_coarser_integration(steamer_episode):
+    """``flow_steps`` at load: the same weights integrate the flow in fewer Euler steps. The chunks differ from
+    the checkpoint's own 10 steps but stay close (the velocity field is trained at every time); a bad count is
+    refused."""
+    torch.set_num_threads(1)
+    obs = _observation(steamer_episode, 0)
+    chunks = {}
+    for steps in (None, 5, 1):
+        policy = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, flow_steps=steps)
+        assert policy.config.model.flow_steps == (steps or 10) == policy.model.cfg.flow_steps
+        chunks[steps] = policy.act(obs, steamer_episode.meta.instruction).left
+    gap5 = float(np.abs(chunks[5] - chunks[None])[:, :3].max())
+    gap1 = float(np.abs(chunks[1] - chunks[None])[:, :3].max())
+    assert 0.0 < gap5 < 0.05, gap5  # TCP positions [m]
+    assert gap1 > gap5
+    with pytest.raises(ValueError, match="flow_steps must be an int >= 1, got 0"):
+        TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, flow_steps=0)
