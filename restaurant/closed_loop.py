@@ -38,7 +38,7 @@ import numpy as np
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
 from agents.g1.controller import TcpKinematics
-from restaurant.episode import EpisodeResult, run_episode
+from restaurant.episode import EpisodeResult, perturb_arms, run_episode
 from restaurant.experts.base import Expert
 from restaurant.experts.registry import EXPERTS
 from restaurant.env import RestaurantEnv
@@ -112,12 +112,7 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             self._disturbed = [side for side, r in zip(g1_consts.SIDES, label) if not r]  # the task's inactive arm
             robot: g1_model.G1Robot = self.robot
             if cfg.condition == "random_init":
-                lo, hi = np.array(g1_consts.ARM_RANGES).T
-                for side in g1_consts.SIDES:
-                    q = np.clip(robot.arm_qpos(self.env.data, side)
-                                + self.rng.uniform(-cfg.init_noise, cfg.init_noise, g1_consts.ARM_DOF), lo, hi)
-                    self.env.data.qpos[robot.arms[side].qpos] = q
-                    self.env.data.ctrl[robot.arms[side].ctrl] = q
+                perturb_arms(self.env, robot, self.rng, cfg.init_noise)
 
         @property
         def done(self) -> bool:

@@ -61,6 +61,7 @@ def g1_tasks() -> list[str]:
 
 
 DART_STREAM = 1  # DART demonstrations draw their episode seeds from a stream of their own
+INIT_NOISE_STREAM = 2  # ... and so do demonstrations from perturbed starts (and both: stream 3)
 
 
 def episode_seed(seed: int, task: str, i: int, stream: int = 0) -> int:
@@ -167,14 +168,16 @@ def _read_attempts(root: Path) -> list[dict]:
 
 
 def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool = True,
-           shard: tuple[int, int] = (0, 1), dart_std: float = 0.0) -> dict:
+           shard: tuple[int, int] = (0, 1), dart_std: float = 0.0, init_noise: float = 0.0) -> dict:
     """Records ``episodes`` attempts per task into the dataset at ``out`` (resumable); returns a summary.
 
     The summary maps each task to {"kept", "failed", "frames"} and carries "frames_per_s" of
     this call's recording throughput (control steps per wall second). ``shard=(i, n)``: this
     process records attempts i, i + n, ... of the round (others record the rest elsewhere).
     ``dart_std`` > 0 records DART demonstrations (:class:`DartNoise`, std in rad) from episode seeds of
-    their own stream, so they never repeat the plain demonstrations' episodes.
+    their own stream, so they never repeat the plain demonstrations' episodes. ``init_noise`` > 0 [rad]
+    starts every episode with both arms' joints moved by up to that much (the closed loop's ``random_init``
+    start; ``restaurant.episode.perturb_arms``), also from episode seeds of their own stream.
     """
     import time
 
@@ -187,6 +190,8 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
     if not (0.0 <= dart_std <= 0.2):
         raise RestaurantError(f"--dart-std must be in [0, 0.2] rad, got {dart_std}")
+    if not (0.0 <= init_noise <= 0.5):
+        raise RestaurantError(f"--init-noise must be in [0, 0.5] rad, got {init_noise}")
     index, count = shard
     if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
         raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
@@ -206,11 +211,15 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         for task, i in todo:
             bar.update(job, description=task)
             rec = _Recorder.new(kin)
-            ep_seed = episode_seed(seed, task, i) if not dart_std else episode_seed(seed, task, i, stream=DART_STREAM)
+            stream = (DART_STREAM if dart_std else 0) + (INIT_NOISE_STREAM if init_noise else 0)
+            ep_seed = episode_seed(seed, task, i, stream=stream)
             res: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=rec,
-                                             perturb=DartNoise(dart_std, ep_seed) if dart_std else None)
+                                             perturb=DartNoise(dart_std, ep_seed) if dart_std else None,
+                                             init_noise=init_noise)
             entry = {"task": task, "i": i, "seed": seed, "success": res.success, "reason": res.reason,
                      "steps": res.steps, "dart_std": dart_std}
+            if init_noise:
+                entry["init_noise"] = init_noise
             if res.success and res.steps >= 2:
                 arrays = rec.arrays()
                 entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)

@@ -45,6 +45,20 @@ from restaurant.tasks.registry import load as load_task
 
 SETTLE_S = 0.5  # after the expert finishes, physics settles this long before the verdict [s]
 INSTRUCTION_STREAM = 7  # the episode's instruction is drawn from default_rng([seed, INSTRUCTION_STREAM])
+INIT_STREAM = 8  # a perturbed start (``init_noise``) is drawn from default_rng([seed, INIT_STREAM])
+
+
+def perturb_arms(env, robot, rng: np.random.Generator, bound: float) -> None:
+    """Both arms' joints (and their position targets) moved by a uniform offset in [-bound, bound] rad each,
+    within the joint ranges: the closed loop's ``random_init`` condition, and demonstrations recorded from
+    such starts (``init_noise``)."""
+    from agents.g1 import constants as g1_consts
+
+    lo, hi = np.array(g1_consts.ARM_RANGES).T
+    for side in g1_consts.SIDES:
+        q = np.clip(robot.arm_qpos(env.data, side) + rng.uniform(-bound, bound, g1_consts.ARM_DOF), lo, hi)
+        env.data.qpos[robot.arms[side].qpos] = q
+        env.data.ctrl[robot.arms[side].ctrl] = q
 
 
 @dataclass(frozen=True)
@@ -102,6 +116,9 @@ class EpisodeStepper:
             courier's tray): its first drive leaves it without holding for it.
         perturb: ``perturb(action, k) -> action`` maps the robot's action to the one executed (DART
             demonstrations: the label ``on_step`` saw is the expert's, the executed one is noised).
+        init_noise: a staged G1 episode starts with both arms' joints moved by up to this much [rad]
+            (:func:`perturb_arms`, drawn from the ``INIT_STREAM`` stream: the expert's draws are unchanged),
+            as the closed loop's ``random_init`` starts them: demonstrations from such starts.
     """
 
     def __init__(self, env: RestaurantEnv, task_name: str, seed: int, expert_cls: type, *,
@@ -109,7 +126,7 @@ class EpisodeStepper:
                  on_step: Callable[..., None] | None = None, stop_on_failure: bool = True,
                  perturb: Callable[[np.ndarray, int], np.ndarray] | None = None, world: bool = False,
                  bodies: Mapping[str, str] | None = None, traffic: dict | None = None,
-                 leaving: str | None = None) -> None:
+                 leaving: str | None = None, init_noise: float = 0.0) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
         self.task = task = load_task(task_name, env.config.layout)
         rng = np.random.default_rng(seed)
@@ -142,6 +159,10 @@ class EpisodeStepper:
             self.precondition = self.expert.bind()
         else:
             self.expert.setup()
+        if init_noise:
+            if world or not self.robot_id.startswith("g1"):
+                raise ValueError("init_noise perturbs a G1's arms at a staged episode's start")
+            perturb_arms(env, env.robots[self.robot_id], np.random.default_rng([int(seed), INIT_STREAM]), init_noise)
         task.sample_instruction(rng, p)  # the draw the instruction once took here: experts' streams stay as measured
         mujoco.mj_forward(env.model, env.data)
         route = task.route_label(p) if task.arm_mode is not None else None
@@ -260,9 +281,11 @@ class EpisodeStepper:
 def run_episode(env: RestaurantEnv, task_name: str, seed: int, expert_cls: type[Expert],
                 params: Mapping[str, Any] | None = None,
                 on_step: Callable[[RestaurantEnv, str, np.ndarray, Expert, int], None] | None = None,
-                perturb: Callable[[np.ndarray, int], np.ndarray] | None = None) -> EpisodeResult:
+                perturb: Callable[[np.ndarray, int], np.ndarray] | None = None,
+                init_noise: float = 0.0) -> EpisodeResult:
     """Runs one expert episode of ``task_name`` from ``env.reset(seed)`` and scores it from ground truth."""
-    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step, perturb=perturb)
+    ep = EpisodeStepper(env, task_name, seed, expert_cls, params=params, on_step=on_step, perturb=perturb,
+                        init_noise=init_noise)
     while not ep.step():
         pass
     return ep.result()

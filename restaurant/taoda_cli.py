@@ -26,7 +26,7 @@ def _demos(args: argparse.Namespace) -> int:
     except ValueError:
         raise RestaurantError(f"--shard must be I/N (e.g. 0/2), got {args.shard!r}") from None
     summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress, shard=shard,
-                     dart_std=args.dart_std)
+                     dart_std=args.dart_std, init_noise=args.init_noise)
     table = Table(title=f"demonstrations in {args.out}")
     for col in ("task", "kept", "expert failed", "frames"):
         table.add_column(col, justify="right" if col != "task" else "left")
@@ -154,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "processes, each into its own --out; training reads several datasets)")
     d.add_argument("--dart-std", type=float, default=0.0,
                    help="DART: std [rad] of the smooth noise on the executed arm targets (labels stay the expert's)")
+    d.add_argument("--init-noise", type=float, default=0.0,
+                   help="start every episode with both arms' joints moved by up to this much [rad] (the closed "
+                        "loop's random_init start is 0.15)")
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
     add_subcommands(sub)

@@ -138,3 +138,37 @@ def test_dart_executes_the_noised_action_and_records_the_experts(tmp_path):
     assert episode_seed(0, "green_tea", 0, stream=1) != episode_seed(0, "green_tea", 0)
     with pytest.raises(RestaurantError, match="--dart-std must be in"):
         record(["green_tea"], 1, seed=0, out=tmp_path, show_progress=False, dart_std=1.0)
+
+
+def test_demonstrations_from_perturbed_starts_begin_where_random_init_would(tmp_path):
+    """``init_noise``: the episode's arms start moved by up to the bound (joints and their targets), the expert
+    carries on from there (its IK solves each segment from where the arm is) and succeeds; the draw is the
+    episode's own, so two episodes of one seed start alike and the expert's stream is untouched. A run of such
+    demonstrations draws its episode seeds from a stream of its own; an out-of-range bound is refused."""
+    from agents.g1 import constants as g1_consts
+    from restaurant.demos import INIT_NOISE_STREAM, g1_env_config
+    from restaurant.env import RestaurantEnv
+    from restaurant.episode import run_episode
+    from restaurant.experts.registry import EXPERTS
+
+    env = RestaurantEnv(g1_env_config())
+    starts = {}
+
+    def on_step(env, rid, action, expert, k):
+        if k == 0:
+            starts.setdefault(len(starts), np.array(env.robots[rid].arm_qpos(env.data, "right")))
+
+    plain = run_episode(env, "steamer_delivery_right", 5, EXPERTS["steamer_delivery_right"], on_step=on_step)
+    moved = run_episode(env, "steamer_delivery_right", 5, EXPERTS["steamer_delivery_right"], on_step=on_step,
+                        init_noise=0.15)
+    again = run_episode(env, "steamer_delivery_right", 5, EXPERTS["steamer_delivery_right"], on_step=on_step,
+                        init_noise=0.15)
+    env.close()
+    offset = starts[1] - starts[0]
+    assert 0.03 < np.abs(offset).max() <= 0.15 + 1e-9 and np.abs(offset).min() < 0.15
+    np.testing.assert_array_equal(starts[1], starts[2])
+    assert plain.success and moved.success and again.success, (plain.reason, moved.reason)
+    assert g1_consts.ARM_DOF == len(offset)
+    assert episode_seed(0, "bottle_grasping", 0, stream=INIT_NOISE_STREAM) != episode_seed(0, "bottle_grasping", 0)
+    with pytest.raises(RestaurantError, match=r"--init-noise must be in \[0, 0.5\] rad, got 0.9"):
+        record(["bottle_grasping"], 1, seed=0, out=tmp_path, show_progress=False, init_noise=0.9)
