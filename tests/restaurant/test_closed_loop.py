@@ -54,6 +54,24 @@ def test_bad_run_config_is_refused():
         PolicyRunConfig(latency_s=-1.0)
 
 
+def test_random_init_moves_both_arms_start_within_the_bound(env, policy):
+    """random_init: the policy's episode starts with both arms' joints moved from the nominal start by up to
+    ``init_noise`` each (``restaurant.episode.perturb_arms``); nominal starts where the expert's setup put them."""
+    starts = {}
+
+    def on_step(env, rid, action, expert, k):
+        if k == 0:
+            starts[cond] = np.concatenate([env.robots[rid].arm_qpos(env.data, s) for s in ("left", "right")])
+        raise StopIteration  # the start is all this test reads
+
+    for cond in ("nominal", "random_init"):
+        cls = policy_driven(EXPERTS["bottle_grasping"], policy, PolicyRunConfig(condition=cond))
+        with pytest.raises(StopIteration):
+            run_episode(env, "bottle_grasping", 3, cls, on_step=on_step)
+    offset = np.abs(starts["random_init"] - starts["nominal"])
+    assert 0.02 < offset.max() <= PolicyRunConfig().init_noise + 1e-9 and (offset > 1e-6).all()
+
+
 def test_inactive_disturbance_noises_only_the_inactive_arms_state_input(env, policy):
     seen = []
 
