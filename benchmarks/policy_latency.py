@@ -20,7 +20,9 @@ speed index of the machine is printed beside the figures (machines of this kind 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -32,13 +34,8 @@ from taoda_policy.constants import CONTROL_DT
 from taoda_policy.model import TaoDaModel
 from taoda_policy.policy import TaoDaPolicy
 
-
-def speed_index(n: int = 10_000_000) -> float:
-    """Seconds for a 10 M-iteration Python loop: the machine's single-core speed, to print beside timings."""
-    t = time.perf_counter()
-    for _ in range(n):
-        pass
-    return time.perf_counter() - t
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from speed import speed_index  # noqa: E402
 
 
 class Variant:

@@ -28,20 +28,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-
-def speed_index() -> float:
-    """Seconds for a 10 M-iteration Python loop (machines of this kind differ 3-5x)."""
-    t0 = time.perf_counter()
-    x = 0
-    for i in range(10_000_000):
-        x += i
-    return time.perf_counter() - t0
+from speed import speed_index  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

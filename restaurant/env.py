@@ -34,6 +34,7 @@ from worlds.view import SceneView
 DEFAULT_ROBOTS = (("g1_0", "g1"), ("g1_1", "g1"), ("courier_0", "courier"), ("courier_1", "courier"),
                   ("arm_0", "arm"), ("arm_1", "arm"))
 G1_VIEWS = ("ego", "left_wrist", "right_wrist")
+FLOOR_BOX_HALF_M = 0.0005  # half thickness of the box the policy views draw the floor plane as [m]
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,8 @@ class RestaurantEnv(ParallelEnv):
         self._g1s = [rid for rid in self.possible_agents if self._types[rid] == "g1"]
         self._spaces_obs = {rid: self._make_obs_space(rid) for rid in self.possible_agents}
         self._policy_renderer: mujoco.Renderer | None = None
+        self._floor_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, world_consts.FLOOR_GEOM)
+        self._floor_scene_idx: int | None = None  # where the floor stands in the policy renderer's scene
         self._overview_renderer: mujoco.Renderer | None = None
         self._guest_plans: list[GuestPlan] = []
         # Tea poured into each cup (cup body id -> drops), kept by the scoring stream (worlds.liquid) and
@@ -272,7 +275,7 @@ class RestaurantEnv(ParallelEnv):
         with self.profile("render"):
             return self._render_views(rid)
 
-    def _render_views(self, rid: str) -> dict[str, np.ndarray]:
+    def _render_views(self, rid: str, floor_as_box: bool = True) -> dict[str, np.ndarray]:
         if self._policy_renderer is None:
             from agents.g1 import constants as g1_consts
             w, h = g1_consts.POLICY_RESOLUTION
@@ -293,9 +296,30 @@ class RestaurantEnv(ParallelEnv):
         out = {}
         for view, cam in zip(G1_VIEWS, (self.robots[rid].cameras[v] for v in G1_VIEWS)):
             r.update_scene(self.data, camera=cam)
+            if floor_as_box:
+                self._floor_as_box(r.scene)
             liquid.draw_tea(r.scene, self.data, self.tea)
             out[view] = r.render().copy()
         return out
+
+    def _floor_as_box(self, scene: mujoco.MjvScene) -> None:
+        """The floor plane drawn as a box whose top face is the plane: the same pixels, bit for bit (the
+        texture maps alike, the lights are directional, no shadows or reflections in policy views), at a
+        fraction of the cost: software EGL draws a plane as a fine grid of quads, which took ~40% of a
+        64 px view in the full restaurant (``benchmarks/render.py``)."""
+        idx = self._floor_scene_idx
+        if idx is None or idx >= scene.ngeom or scene.geoms[idx].objid != self._floor_geom \
+                or scene.geoms[idx].type != mujoco.mjtGeom.mjGEOM_PLANE:
+            idx = next((i for i in range(scene.ngeom) if scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_PLANE
+                        and scene.geoms[i].objtype == mujoco.mjtObj.mjOBJ_GEOM
+                        and scene.geoms[i].objid == self._floor_geom), None)
+            self._floor_scene_idx = idx
+            if idx is None:
+                return
+        g = scene.geoms[idx]
+        g.type = mujoco.mjtGeom.mjGEOM_BOX
+        g.size[2] = FLOOR_BOX_HALF_M
+        g.pos[:] = g.pos - FLOOR_BOX_HALF_M * g.mat.reshape(3, 3)[:, 2]  # top face where the plane was
 
     def render(self, camera: str = world_consts.OVERVIEW_CAMERA) -> np.ndarray | None:
         """Overview picture (H, W, 3) uint8 with shadows, from ``camera``."""

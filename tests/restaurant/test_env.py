@@ -113,3 +113,32 @@ def test_guests_without_a_plan_wait_outside():
     x = env.data.mocap_pos[env.view.guests][:, 0]
     assert np.all(x < -env.config.layout.half_length), x
     env.close()
+
+
+def test_policy_views_draw_the_floor_as_a_box_with_the_planes_pixels():
+    """The policy renderer draws the floor plane as a box whose top face is the plane (software EGL draws a plane
+    as a fine grid of quads: ~40% of a view). The pictures are the plane's: along an expert's episode, at most a
+    pixel in a view differs, by one level of 255 (rounding); the box is what the scene holds."""
+    import mujoco
+
+    from restaurant.demos import g1_env_config
+    from restaurant.episode import EpisodeStepper
+    from restaurant.experts.registry import EXPERTS
+
+    env = RestaurantEnv(g1_env_config())
+    ep = EpisodeStepper(env, "fruit_grasping", 11, EXPERTS["fruit_grasping"])
+    worst, levels, views = 0, 0, 0
+    for k in range(181):
+        if ep.step():
+            break
+        if k % 60 == 0:
+            plane = env._render_views(ep.robot_id, floor_as_box=False)
+            box = env.render_views(ep.robot_id)
+            for v in plane:
+                diff = np.abs(plane[v].astype(int) - box[v].astype(int))
+                worst, levels, views = max(worst, int(diff.any(axis=2).sum())), max(levels, int(diff.max())), views + 1
+    scene = env._policy_renderer.scene
+    floor = scene.geoms[env._floor_scene_idx]
+    env.close()
+    assert views == 12 and worst <= 2 and levels <= 1, (worst, levels)
+    assert floor.type == mujoco.mjtGeom.mjGEOM_BOX and abs(floor.pos[2] + floor.size[2]) < 1e-9
