@@ -198,6 +198,14 @@ def _encode_png(img: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def _encode_frames(frames: np.ndarray) -> list[bytes]:
+    """PNG bytes of each frame; a frame equal to the one before (a view repeated between renders) reuses its bytes."""
+    out: list[bytes] = []
+    for i, im in enumerate(frames):
+        out.append(out[-1] if i and np.array_equal(im, frames[i - 1]) else _encode_png(im))
+    return out
+
+
 def _read_info(root: Path) -> dict:
     path = root / "meta" / "info.json"
     try:
@@ -457,7 +465,7 @@ class DatasetWriter:
         cols: dict[str, pa.Array] = {}
         image = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
         for k, col in IMAGE_COLUMNS.items():
-            cols[col] = pa.array([{"bytes": _encode_png(im), "path": None} for im in np.asarray(steps[k])], type=image)
+            cols[col] = pa.array([{"bytes": b, "path": None} for b in _encode_frames(np.asarray(steps[k]))], type=image)
         for name, a in arrays.items():
             if self.features[name]["shape"] == [1]:  # LeRobot keeps a feature of shape (1,) as a scalar column
                 cols[name] = pa.array(a[:, 0])
