@@ -411,6 +411,7 @@ BOTTLE_TIP = math.radians(105)  # tip of the bottle while pouring [rad]
 CANISTER_TIP = math.radians(125)  # tip of the canister while leaves fall [rad]
 LEAF_TARGET = 2  # portions the arm tips into the pot before it tips the canister back
 POUR_AIM, POUR_AIMS = 0.8, 6  # the tipped vessel is re-aimed this often [s], at most this many times
+STOW_RISE = 0.2  # in a shared world a side grasp's hand rises this far straight up before the arm stows [m]
 
 
 def side_grasp_quat(direction: np.ndarray, tip: float = 0.0, pitch: float = SIDE_PITCH) -> np.ndarray:
@@ -584,6 +585,17 @@ class _TipExpert(ArmExpert):
         self.keep_clear(np.asarray(spot[:2]) - WAY_BACK * r / np.linalg.norm(r), WAY_RADIUS, keep)
 
 
+    def rise_and_stow(self) -> list:
+        """World: the hand straight up by STOW_RISE, then the joints home (``StowSkill``). A side grasp retreats
+        low beside the vessel it put back, and the joint-space way home from there swept the hand through it
+        (one_world trials 30, 36: the bar's bottle knocked over after the pour, "tipped")."""
+        def up():
+            p, rot = self.tcp()
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, rot.reshape(-1))
+            return p + [0.0, 0.0, STOW_RISE], q
+        return [ArmScript([Move(up, 1.0, 0.8, label="rise")], self.dt, shared_ik()), StowSkill(self.dt)]
+
     def begin(self, keep: set[str]) -> None:
         """Tidies the bar and keeps BASE_CLEAR around the arm's base free (setup only)."""
         self.tidy()
@@ -618,7 +630,7 @@ class BrewTea(_TipExpert):
         if why:
             return why
         self._plan(pot, can, float(self.rng.choice((-1.0, 1.0))))
-        self._skills.append(StowSkill(self.dt))
+        self._skills += self.rise_and_stow()
         return None
 
     def _plan(self, pot: str, can: str, side: float) -> None:
@@ -658,7 +670,7 @@ class DispenseDrink(_TipExpert):
         if why:
             return why
         self._plan(cup, bottle, self.roomier_side(cup, {cup, bottle}))
-        self._skills.append(StowSkill(self.dt))
+        self._skills += self.rise_and_stow()
         return None
 
     def roomier_side(self, cup: str, keep: set[str]) -> float:

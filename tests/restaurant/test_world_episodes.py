@@ -284,3 +284,20 @@ def test_a_courier_guides_from_the_entrance_and_waits_at_the_table_until_the_gue
     _run(env, [ep], max_s=5.0)
     assert ep.finished and ep.reason == "success", ep.reason
     env.close()
+
+
+def test_a_station_arm_that_poured_rises_clear_of_the_bottle_before_it_stows():
+    """One_world trial 30: dispense_drink poured and put the bar's bottle back, then the arm stowed along a
+    joint-space way home that swept its hand through that bottle and knocked it over ("tipped"). From the
+    trial's own opening and with its episode seed, the arm now lifts its hand straight up (``STOW_RISE``)
+    first: the pour succeeds (without the rise this episode fails "tipped")."""
+    from restaurant.scenario import load_scenario, scenario_path
+    from restaurant.world import open_restaurant
+
+    env = _world()
+    open_restaurant(env, load_scenario(scenario_path("one_world")).trial_seed(30))
+    ep = EpisodeStepper(env, "dispense_drink", 2659519821, load("dispense_drink"), robot_id="arm_1",
+                        params={"arm": "arm_1", "item": 0}, world=True, stop_on_failure=False)
+    assert ep.precondition is None
+    _run(env, [ep], max_s=60.0)
+    assert ep.finished and ep.reason == "success", ep.reason
