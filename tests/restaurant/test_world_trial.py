@@ -186,14 +186,16 @@ def test_one_world_trials_where_robots_came_too_close_keep_them_apart(index):
     assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M - 0.005, result.min_gap_m
 
 
-@pytest.mark.slow  # two full one_world trials
-@pytest.mark.parametrize("index", [28, 45])
+@pytest.mark.slow  # three full one_world trials
+@pytest.mark.parametrize("index", [28, 32, 45])
 def test_one_world_trials_once_deadlocked_in_traffic_now_succeed(index):
-    """Two trials of the run of 101 that failed in traffic (README, "Full-service trials"). Trial 28: g1_1 making way
+    """Trials of the runs of 101 that failed in traffic (README, "Full-service trials"). Trial 28: g1_1 making way
     for a party's first guest held on its way aside behind the second, and the first waited for it for good. Trial
-    45: courier_1, stepping aside in the dock row for courier_0, was held by the gap rule from turning in place,
-    and was written off as stalled. Both succeed since, with no contact. (In 45 the two couriers stop 14.3 cm
-    apart as they meet, braking, before either makes way: 7 mm inside the safety gap, as in the run of 101.)"""
+    32: courier_1, stopped at its safety distance from a seated guest, was held there for good by the gap rule, and
+    a guest walking in waited 60 s for it. Trial 45: courier_1, stepping aside in the dock row for courier_0, was
+    held by the gap rule from turning in place, and was written off as stalled. All succeed since, with no contact.
+    (The couriers of 45 once stopped 14.3 cm apart as they met, braking, before either made way: 7 mm inside the
+    safety gap, as in the run of 101; hence the bound.)"""
     from restaurant.scenario import load_scenario
     from restaurant.traffic import SAFETY_M
     from restaurant.world_trial import run_world_trial
