@@ -24,6 +24,19 @@ def _place(env, poses: dict[str, tuple[float, float, float]]) -> None:
     mujoco.mj_forward(env.model, env.data)
 
 
+def _drive_past_seated(env, drive: Drive, guests: list, max_s: float) -> float:
+    """Runs ``drive`` alone (the other robots hold) until it ends or ``max_s``; returns the smallest centre distance
+    from its robot to any of the seated ``guests`` on the way [m]."""
+    closest, t = math.inf, 0.0
+    while not (drive.done or drive.failure) and t < max_s:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions[drive.id] = drive.act()
+        env.advance(actions)
+        t += env.config.control_dt
+        closest = min(closest, min(float(np.linalg.norm(robot_pose(env, drive.id)[:2] - w.xy)) for w in guests))
+    return closest
+
+
 def _crosses(a0, a1, b0, b1) -> bool:
     """Whether segments a0-a1 and b0-b1 intersect (plan view)."""
     def side(p, q, r):
@@ -179,13 +192,7 @@ def test_a_robot_passing_seated_guests_keeps_its_distance_and_is_not_held_for_go
         env.data.mocap_pos[env.view.guests[g]] = w.pose()[0]
     guests = list(traffic.values())
     drive = Drive(env, "g1_1", (1.58, 0.57, 0.0), traffic=traffic)  # to the pass, as in trial 29
-    closest, t = math.inf, 0.0
-    while not (drive.done or drive.failure) and t < 30.0:
-        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
-        actions["g1_1"] = drive.act()
-        env.advance(actions)
-        t += env.config.control_dt
-        closest = min(closest, min(float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - w.xy)) for w in guests))
+    closest = _drive_past_seated(env, drive, guests, 30.0)
     assert drive.done, drive.result()
     assert closest - RADIUS["g1"] - GUEST_RADIUS >= SAFETY_M - 0.02, closest
 
@@ -348,12 +355,6 @@ def test_a_courier_come_to_its_safety_distance_from_a_seated_guest_goes_round_it
     assert guest.seated
     env.data.mocap_pos[env.view.guests[0]] = guest.pose()[0]
     drive = Drive(env, "courier_1", (-4.0, -3.3, math.pi / 2), traffic={guest.id: guest})
-    closest, t = math.inf, 0.0
-    while not (drive.done or drive.failure) and t < 40.0:
-        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
-        actions["courier_1"] = drive.act()
-        env.advance(actions)
-        t += env.config.control_dt
-        closest = min(closest, float(np.linalg.norm(robot_pose(env, "courier_1")[:2] - guest.xy)))
+    closest = _drive_past_seated(env, drive, [guest], 40.0)
     assert drive.done, drive.result()
     assert closest - RADIUS["courier"] - GUEST_RADIUS >= GUEST_GAP, closest
