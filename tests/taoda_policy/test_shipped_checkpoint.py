@@ -81,19 +81,20 @@ def test_joint_space_checkpoint_acts():
 
 
 def test_fewer_flow_steps_run_the_same_weights_on_a_coarser_integration(steamer_episode):
-    """``flow_steps`` at load: the same weights integrate the flow in fewer Euler steps. The chunks differ from
-    the checkpoint's own 10 steps but stay close (the velocity field is trained at every time); a bad count is
-    refused."""
+    """``flow_steps`` at load: the same weights integrate the flow in fewer Euler steps. The shipped checkpoint,
+    trained with 10, runs 4 (README: closed loop 165/260 against 155 on 10, latency within 0.1 of a chunk). The
+    chunks of 4 steps differ from those of 10 but stay close (the velocity field is trained at every time on the
+    path), those of 1 step are farther off; a bad count is refused."""
     torch.set_num_threads(1)
     obs = _observation(steamer_episode, 0)
     chunks = {}
-    for steps in (None, 5, 1):
+    for steps in (None, 10, 1):
         policy = TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, flow_steps=steps)
-        assert policy.config.model.flow_steps == (steps or 10) == policy.model.cfg.flow_steps
+        assert policy.config.model.flow_steps == (steps or 4) == policy.model.cfg.flow_steps
         chunks[steps] = policy.act(obs, steamer_episode.meta.instruction).left
-    gap5 = float(np.abs(chunks[5] - chunks[None])[:, :3].max())
-    gap1 = float(np.abs(chunks[1] - chunks[None])[:, :3].max())
-    assert 0.0 < gap5 < 0.05, gap5  # TCP positions [m]
-    assert gap1 > gap5
+    gap4 = float(np.abs(chunks[None] - chunks[10])[:, :3].max())
+    gap1 = float(np.abs(chunks[1] - chunks[10])[:, :3].max())
+    assert 0.0 < gap4 < 0.05, gap4  # TCP positions [m]
+    assert gap1 > gap4
     with pytest.raises(ValueError, match="flow_steps must be an int >= 1, got 0"):
         TaoDaPolicy.from_checkpoint(TCP_CHECKPOINT, flow_steps=0)
