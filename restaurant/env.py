@@ -303,10 +303,10 @@ class RestaurantEnv(ParallelEnv):
         return out
 
     def _floor_as_box(self, scene: mujoco.MjvScene) -> None:
-        """The floor plane drawn as a box whose top face is the plane: the same pixels, bit for bit (the
-        texture maps alike, the lights are directional, no shadows or reflections in policy views), at a
-        fraction of the cost: software EGL draws a plane as a fine grid of quads, which took ~40% of a
-        64 px view in the full restaurant (``benchmarks/render.py``)."""
+        """The floor plane drawn as a box whose top face is the plane: the same pictures but for rounding (the
+        texture maps alike, the lights are directional, no shadows or reflections in policy views; now and then
+        one pixel of a view differs by one level of 255), at a fraction of the cost: software EGL draws a plane
+        as a fine grid of quads, which took ~40% of a 64 px view in the full restaurant (``benchmarks/render.py``)."""
         idx = self._floor_scene_idx
         if idx is None or idx >= scene.ngeom or scene.geoms[idx].objid != self._floor_geom \
                 or scene.geoms[idx].type != mujoco.mjtGeom.mjGEOM_PLANE:

@@ -584,11 +584,10 @@ class _TipExpert(ArmExpert):
         r = self.radial(spot)
         self.keep_clear(np.asarray(spot[:2]) - WAY_BACK * r / np.linalg.norm(r), WAY_RADIUS, keep)
 
-
     def rise_and_stow(self) -> list:
         """World: the hand straight up by STOW_RISE, then the joints home (``StowSkill``). A side grasp retreats
         low beside the vessel it put back, and the joint-space way home from there swept the hand through it
-        (one_world trials 30, 36: the bar's bottle knocked over after the pour, "tipped")."""
+        (one_world trials 30, 36, 71: the bar's bottle knocked over after the pour, "tipped")."""
         def up():
             p, rot = self.tcp()
             q = np.empty(4)
