@@ -39,6 +39,9 @@ def _demos(args: argparse.Namespace) -> int:
     return 0
 
 
+PRE_FIELD_FLOW_STEPS = 10  # flow steps of a closed-loop row written before rows recorded them
+
+
 def _closed_loop(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import dataclasses
@@ -87,8 +90,9 @@ def _closed_loop(args: argparse.Namespace) -> int:
         return (row["checkpoint"], row["task"], row["condition"], row["tau_done"], row.get("latency_s", 0.0),
                 row.get("noise_scale", 1.0), row.get("noise", "fresh"), row.get("exec_steps"),
                 row.get("progress_cap", False), row.get("blend_steps", 0),
-                row.get("flow_steps") or (configs[row["checkpoint"]].model.flow_steps
-                                          if row["checkpoint"] in configs else None),
+                # Rows written before the field existed ran their checkpoint's own steps, 10 for every config
+                # but the tiny test ones (the shipped checkpoint runs 4 since).
+                row.get("flow_steps", PRE_FIELD_FLOW_STEPS),
                 tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}

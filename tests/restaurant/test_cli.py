@@ -227,3 +227,29 @@ def test_taoda_closed_loop_blend_steps_are_checked_before_any_episode(tmp_path, 
     assert code == 2 and err.count("\n") == 1
     assert "--blend-steps must be in [0, 8] (the rows a chunk shares with the next" in err and "got 9" in err
     assert not out.exists()
+
+
+def test_taoda_closed_loop_resume_keeps_a_cell_only_at_its_own_flow_steps(tmp_path) -> None:
+    """--resume keeps a measured cell only where every setting matches, the flow steps included: a row written
+    before rows recorded them ran 10 (``PRE_FIELD_FLOW_STEPS``), so it stands for --flow-steps 10 and not for the
+    shipped checkpoint's own 4, which measures the cell anew."""
+    import json
+
+    from restaurant.taoda_cli import main as taoda_main
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+
+    ckpt = str(SHIPPED_CHECKPOINT.parent / "dual_tower_tcp")
+    out = tmp_path / "cl"
+    out.mkdir()
+    old = {"checkpoint": ckpt, "config": "dual_tower_tcp", "task": "bottle_grasping", "condition": "nominal",
+           "tau_done": 0.9, "latency_s": 0.0, "noise_scale": 1.0, "noise": "fresh", "progress_cap": True,
+           "blend_steps": 0, "exec_steps": 8, "successes": 1, "episodes": 1, "rate": 1.0, "route_accuracy": 1.0,
+           "reasons": {"success": 1}, "episodes_detail": [{"seed": 1000, "success": True, "reason": "success"}]}
+    (out / "closed_loop.json").write_text(json.dumps([old]))
+    args = ["eval", "--closed-loop", "--checkpoint", ckpt, "--tasks", "bottle_grasping", "--seeds", "1",
+            "--resume", "--out", str(out)]
+    assert taoda_main(args + ["--flow-steps", "10"]) == 0
+    assert json.loads((out / "closed_loop.json").read_text()) == [old]  # kept, not rerun
+    assert taoda_main(args) == 0
+    [row] = json.loads((out / "closed_loop.json").read_text())
+    assert row["flow_steps"] == 4 and row["episodes"] == 1 and row != old  # measured anew
