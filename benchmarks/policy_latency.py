@@ -92,16 +92,6 @@ class Variant:
                 "exec_time_ms": 1e3 * exec_time, "ratio": (med + ik) / exec_time}
 
 
-def measure(config: str = DEFAULT_CONFIG, threads: int = 2, runs: int = 50, warmup: int = 5,
-            instruction: str = "serve the tea", seed: int = 0, flow_steps: int | None = None) -> dict[str, float]:
-    """One variant alone → {"median_ms", "p90_ms", "ik_ms", "exec_time_ms", "ratio"}."""
-    torch.set_num_threads(threads)
-    v = Variant(config, flow_steps, seed)
-    for i in range(warmup + runs):
-        v.once(instruction, keep=i >= warmup)
-    return v.result()
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=f"dual_tower_tcp,{DEFAULT_CONFIG}",
