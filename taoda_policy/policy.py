@@ -23,6 +23,10 @@ Per call of `act(observation, instruction)`:
    every arm both chunks drive. This is temporal ensembling of overlapping chunks (as ACT does
    with exponential weights): consecutive chunks start from different flow noise, and without it
    the commands jump at every switch (a gripper's release has been seen to flip between chunks).
+6. Optional gripper snap (``gripper_close_below`` = g > 0, off by default): a gripper command below g
+   becomes 0, fully closed. The demonstrations' commands are 0 while a hand holds and ramp between
+   0 and the open level only while it closes or opens; a sampled chunk can land between those modes
+   mid-carry (0.2–0.4 seen while a hand held a tray), which weakens the grip.
 """
 
 from __future__ import annotations
@@ -70,7 +74,7 @@ class TaoDaPolicy(BasePolicy):
 
     def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
                  noise: str = "fresh", progress_rate: float = 0.0, exec_steps: int | None = None,
-                 blend_steps: int = 0):
+                 blend_steps: int = 0, gripper_close_below: float = 0.0):
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
         if not (isinstance(progress_rate, (int, float)) and 0.0 <= progress_rate <= 1.0):
@@ -89,18 +93,21 @@ class TaoDaPolicy(BasePolicy):
             raise ValueError(f"blend_steps must be an int in [0, {model.cfg.horizon - steps}] (the rows a chunk "
                              f"shares with the next), got {blend_steps!r}")
         self.blend_steps = blend_steps  # step 5 of the module docstring (0: off)
+        if not (isinstance(gripper_close_below, (int, float)) and 0.0 <= gripper_close_below < 1.0):
+            raise ValueError(f"gripper_close_below must be in [0, 1) (0: off), got {gripper_close_below!r}")
+        self.gripper_close_below = float(gripper_close_below)  # step 6 of the module docstring (0: off)
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
                         noise_scale: float = 1.0, noise: str = "fresh",
                         progress_cap: bool = True, blend_steps: int = 0,
-                        flow_steps: int | None = None) -> "TaoDaPolicy":
+                        flow_steps: int | None = None, gripper_close_below: float = 0.0) -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`. progress_cap: apply the
         checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints);
         blend_steps: step 5; flow_steps: Euler steps from noise to a chunk at inference (default: the
         checkpoint's ``model.flow_steps``; flow matching trains the velocity at every time, so fewer
-        steps run the same weights on a coarser integration)."""
+        steps run the same weights on a coarser integration); gripper_close_below: step 6 (0: off)."""
         import dataclasses
 
         from taoda_policy.checkpoint import load_checkpoint
@@ -112,13 +119,14 @@ class TaoDaPolicy(BasePolicy):
             model.cfg = dataclasses.replace(model.cfg, flow_steps=flow_steps)
             config = dataclasses.replace(config, model=model.cfg)
         rate = float(extra.get("progress_rate", 0.0)) if progress_cap else 0.0
-        return cls(model, config, seed, noise_scale, noise, rate, blend_steps=blend_steps)
+        return cls(model, config, seed, noise_scale, noise, rate, blend_steps=blend_steps,
+                   gripper_close_below=gripper_close_below)
 
     def spawn(self) -> "TaoDaPolicy":
         """A policy of its own (route, progress and noise state) sharing these weights and settings:
         one per robot."""
         return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate,
-                           self.exec_steps, self.blend_steps)
+                           self.exec_steps, self.blend_steps, self.gripper_close_below)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -214,5 +222,9 @@ class TaoDaPolicy(BasePolicy):
         if self.blend_steps and self._prev_chunk is not None and prev_route is not None:
             c = self._blend(c, route, prev_route)
         self._prev_chunk = c
+        if self.gripper_close_below > 0.0:
+            c = c.copy()
+            g = c[..., -1]  # both action spaces end in the gripper command (0 closed, 1 open)
+            g[g < self.gripper_close_below] = 0.0
         return ActionChunk(left=c[0], right=c[1], route=route, route_source=source, progress=progress,
                            space=self.model.cfg.action_space)

@@ -214,6 +214,19 @@ def test_taoda_closed_loop_flow_steps_are_checked_before_any_episode(tmp_path, c
     assert not out.exists()
 
 
+def test_taoda_closed_loop_gripper_snap_is_checked_before_any_episode(tmp_path, capsys) -> None:
+    """--gripper-close-below 1 (every command would close) is one line, exit 2, nothing written."""
+    from restaurant.taoda_cli import main as taoda_main
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+
+    out = tmp_path / "cl"
+    code = taoda_main(["eval", "--closed-loop", "--checkpoint", str(SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"),
+                       "--tasks", "bottle_grasping", "--seeds", "1", "--gripper-close-below", "1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--gripper-close-below must be in [0, 1) (0: off), got 1.0" in err
+    assert not out.exists()
+
+
 def test_taoda_closed_loop_blend_steps_are_checked_before_any_episode(tmp_path, capsys) -> None:
     """--blend-steps past the rows two chunks share (16 - 8 for the shipped checkpoint) is one line,
     exit 2, nothing written."""

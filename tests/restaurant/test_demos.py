@@ -108,9 +108,10 @@ def test_shards_split_the_round_robin_of_attempts(tmp_path):
 
 
 def test_demonstration_seeds_never_meet_the_evaluation_seeds():
-    # Closed-loop evaluation uses seeds 1000.. (taoda eval --first-seed); demos draw 32-bit seeds.
+    # Closed-loop evaluation uses seeds 1000.. (taoda eval --first-seed), tuning runs 2000..; demos draw
+    # 32-bit seeds.
     seeds = {episode_seed(0, t, i) for t in g1_tasks() for i in range(1000)}
-    assert len(seeds) == 1000 * len(g1_tasks()) and not seeds & set(range(1000, 2000))
+    assert len(seeds) == 1000 * len(g1_tasks()) and not seeds & set(range(1000, 3000))
 
 
 def test_dart_executes_the_noised_action_and_records_the_experts(tmp_path):

@@ -221,6 +221,32 @@ def test_chunk_blending_crossfades_the_rows_two_chunks_share(fake_observation):
         TaoDaPolicy(model, cfg, blend_steps=cfg.model.horizon)
 
 
+def test_gripper_snap_closes_a_command_below_the_threshold_and_leaves_the_rest(fake_observation):
+    """gripper_close_below g: every row's gripper command below g becomes 0 (closed); the arm's pose
+    columns and commands at or above g are the flow's own."""
+    cfg = tcp_cfg("dual_tower")
+    model = randomised("dual_tower")
+    h, a = cfg.model.horizon, cfg.model.arm_action_dim
+    c = np.random.default_rng(0).uniform(-1, 1, (2, h, a)).astype(np.float32)
+    c[..., -1] = np.linspace(0.0, 1.0, h, dtype=np.float32)  # commands from closed to open
+    raw = TaoDaPolicy(model, cfg, seed=5)._finish(c.copy(), 0.5, (1, 1), "rule")
+    snapped = TaoDaPolicy(model, cfg, seed=5, gripper_close_below=0.4)
+    got = snapped._finish(c.copy(), 0.5, (1, 1), "rule")
+    low = c[0, :, -1] < 0.4
+    assert low.any() and (~low).any()
+    for g, r in ((got.left, raw.left), (got.right, raw.right)):
+        np.testing.assert_array_equal(g[:, :-1], r[:, :-1])
+        np.testing.assert_array_equal(g[low, -1], 0.0)
+        np.testing.assert_array_equal(g[~low, -1], r[~low, -1])
+    assert not np.array_equal(got.right, raw.right)
+    obs = tcp_observation(fake_observation)  # and through act: a chunk it returns holds no command in (0, g)
+    chunk = TaoDaPolicy(model, cfg, seed=5, gripper_close_below=0.4).act(obs, "pick up the bottle with your right hand")
+    assert not ((chunk.right[:, -1] > 0.0) & (chunk.right[:, -1] < 0.4)).any()
+    assert snapped.spawn().gripper_close_below == 0.4
+    with pytest.raises(ValueError, match="gripper_close_below must be in"):
+        TaoDaPolicy(model, cfg, gripper_close_below=1.0)
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_time_input_feeds_the_policys_own_count_of_executed_steps(variant, fake_observation):
     """With time_input the DAE reads the steps the policy has executed since its reset: the same
