@@ -28,7 +28,7 @@ from agents.g1 import model as g1_model
 from agents.g1.controller import LEVEL, ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
-from restaurant.experts.base import Expert, part_rolling_props
+from restaurant.experts.base import Expert, ExpertError, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
                                           jitter_pose, lateral_sign, place_prop, prop_work_pose, reach_problem,
                                           start_g1, work_to_world)
@@ -508,17 +508,50 @@ class HandToCourierExpert(_CourierHandoff):
     height, the base drives in to the courier, and the hand sets it down and backs out.
     """
 
+    KITCHEN_SHARE = 0.5  # staged hand-offs at kitchen 0's hot spot, where the one world's G1s take the cooked steamer
+    HOT_SPOT_JITTER = 0.02  # a staged steamer stands this far off the hot spot's centre, each way [m]
+
     def setup(self) -> None:
         env, p, rng = self.env, self.params, self.rng
         self.side = p["side"]
         s = lateral_sign(self.side)
+        steamer = self.task.target(env.view, p)
+        if float(rng.uniform()) < self.KITCHEN_SHARE:
+            self._stage_at_kitchen(steamer)
+            return
         self.poses()
         start_g1(env, self.robot, self.counter_pose, rng)
-        steamer = self.task.target(env.view, p)
         clear_work_area(env, world_consts.PASS_COUNTER, self.counter_pose, keep={steamer})
         top = env.config.layout.counter(world_consts.PASS_COUNTER).height
         obj = work_to_world(self.counter_pose, np.array([rng.uniform(0.5, 0.58), s * rng.uniform(0.1, 0.22), top]))
         place_prop(env, steamer, obj, float(rng.uniform(-math.pi, math.pi)))
+        self._plan(obj)
+
+    def _stage_at_kitchen(self, steamer: str) -> None:
+        """The hand-off as the one world asks for it: the cooked steamer on kitchen 0's hot spot, the G1 at the
+        work pose a trial sends it to for that steamer (``restaurant.world.handoff_poses``), the courier waiting
+        where the trial sends it, each jittered as the pass-counter staging is."""
+        import mujoco
+
+        from restaurant.world import handoff_poses
+
+        env, p, rng = self.env, self.params, self.rng
+        spot = task_library.cook_spot(env.data, env.view)
+        obj = spot + np.r_[rng.uniform(-self.HOT_SPOT_JITTER, self.HOT_SPOT_JITTER, 2), 0.0]
+        place_prop(env, steamer, obj, float(rng.uniform(-math.pi, math.pi)))
+        mujoco.mj_kinematics(env.model, env.data)
+        try:
+            g1, cp = handoff_poses(env, world_consts.KITCHEN_0, steamer, self.side)
+        except RuntimeError as err:
+            raise ExpertError(str(err)) from err
+        turn = next(t for t in (1.0, -1.0) if np.allclose(self.courier_pose(g1, t), cp))
+        self.counter_pose = jitter_pose(g1, rng, 0.02, 0.03)
+        start_g1(env, self.robot, self.counter_pose, rng)
+        clear_work_area(env, world_consts.KITCHEN_0, self.counter_pose, keep={steamer})
+        back, yaw = self.turn_poses(turn)
+        cxy = back + float(rng.uniform(*COURIER_AHEAD)) * _fwd(yaw)
+        self.cpose = np.r_[cxy, yaw + math.pi + float(rng.uniform(-0.05, 0.05))]
+        env.robots[p["courier"]].set_pose(env.data, *self.cpose)
         self._plan(obj)
 
     # -- the one world: the hand-off from where the G1, the steamer and the courier stand --------------

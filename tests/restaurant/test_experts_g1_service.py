@@ -86,3 +86,46 @@ def test_one_arm_desktop_organization_is_done_by_that_arm_alone(env, side):
 def test_take_from_courier_takes_one_cup_per_hand(env):
     cups = task_library._courier_cups(env.view, {})
     assert len(cups) == 2 and all(env.view.props[n].kind == "cup" for n in cups)
+
+
+def test_hand_to_courier_is_staged_at_kitchen_0_as_the_one_world_hands_over_there(env):
+    """About half the staged hand-offs start from kitchen 0's hot spot, the G1 and the courier where a world trial
+    sends them (``restaurant.world.handoff_poses``), so that demonstrations show the hand-off the one world asks
+    for; the expert succeeds from there with either hand (seeds 0 and 1: right and left)."""
+    import math
+
+    from restaurant.experts.g1_service import HandToCourierExpert
+    from restaurant.tasks.base import on_surface, prop_pose
+    from restaurant.world import handoff_poses
+    from worlds import constants as world_consts
+
+    start = {}
+
+    def on_step(e, robot_id, action, expert, k):
+        if k == 0:
+            steamer = expert.task.target(e.view, expert.params)
+            start.update(steamer=steamer, on=on_surface(e.data, e.view, steamer, world_consts.KITCHEN_0),
+                         xy=prop_pose(e.data, e.view, steamer)[0][:2].copy(),
+                         g1=e.robots[robot_id].base_pose(e.data).copy(),
+                         courier=e.robots[expert.params["courier"]].pose(e.data).copy(), side=expert.params["side"])
+            if start["on"]:  # where a trial would send the G1 and the courier for this steamer
+                start["want"] = handoff_poses(e, world_consts.KITCHEN_0, steamer, expert.params["side"])
+
+    sides = set()
+    for seed in (0, 1):
+        r = run_episode(env, "hand_to_courier", seed, g1_service.EXPERTS["hand_to_courier"], on_step=on_step)
+        assert r.success, (seed, r.reason)
+        assert start["on"], seed
+        hot = task_library.cook_spot(env.data, env.view)[:2]
+        assert np.abs(start["xy"] - hot).max() <= HandToCourierExpert.HOT_SPOT_JITTER + 1e-6
+        g1, cp = start["want"]
+        assert math.dist(start["g1"][:2], g1[:2]) <= 0.02 * math.sqrt(2) + 1e-6
+        assert math.dist(start["courier"][:2], cp[:2]) <= 0.1
+        sides.add(start["side"])
+    assert sides == {"left", "right"}
+    # ... and the rest at the pass counter, as before.
+    stations = []
+    for seed in range(2, 12):
+        run_episode(env, "hand_to_courier", seed, g1_service.EXPERTS["hand_to_courier"], on_step=on_step)
+        stations.append(start["on"])
+    assert 0 < sum(stations) < len(stations)
