@@ -8,6 +8,7 @@ guests through contacts (see ``worlds.constants.GUEST_BIT``); guests do not feel
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -35,8 +36,10 @@ class GuestPlan:
             raise LayoutError(f"guest leaves at {self.t_leave} s before being seated "
                               f"({self.t_arrive + self.walk_time + SIT_TIME:.1f} s)")
 
-    @property
+    @functools.cached_property
     def walk_time(self) -> float:
+        # Cached: a one-world trial asks every guest's plan for it several times a control step (its walker,
+        # every drive's look at the guests), and the waypoints never change (the dataclass is frozen).
         pts = np.asarray(self.waypoints)
         return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))) / WALK_SPEED
 
