@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from agents.courier.controller import GridConfig, OccupancyGrid, build_occupancy_grid, plan_path
+from agents.errors import PlanningError
 from agents.g1 import constants as g1_consts
 from agents.g1 import model as g1_model
 from agents.g1.controller import ArmIK
@@ -243,7 +244,11 @@ class StagedG1Expert(Expert):
                 return a
             if self._path is None:
                 start = robot.base_pose(data)
-                pts = plan_path(g1_grid(env), start[:2], np.asarray(stage.goal[:2]))
+                try:
+                    pts = plan_path(g1_grid(env), start[:2], np.asarray(stage.goal[:2]))
+                except PlanningError as err:  # no way to the stage's goal: the episode ends with why, never a crash
+                    self.failure = f"no base path: {err}"
+                    return self._last
                 self._path = [np.asarray(p) for p in pts[1:]] or [np.asarray(stage.goal[:2])]
                 self._drive_length = float(np.linalg.norm(np.diff(np.vstack([start[:2], *self._path]), axis=0),
                                                           axis=1).sum())

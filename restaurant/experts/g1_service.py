@@ -30,7 +30,7 @@ from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, ExpertError, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          jitter_pose, lateral_sign, place_prop, prop_work_pose, reach_problem,
+                                          g1_grid, jitter_pose, lateral_sign, place_prop, prop_work_pose, reach_problem,
                                           start_g1, work_to_world)
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose
@@ -516,8 +516,7 @@ class HandToCourierExpert(_CourierHandoff):
         self.side = p["side"]
         s = lateral_sign(self.side)
         steamer = self.task.target(env.view, p)
-        if float(rng.uniform()) < self.KITCHEN_SHARE:
-            self._stage_at_kitchen(steamer)
+        if float(rng.uniform()) < self.KITCHEN_SHARE and self._stage_at_kitchen(steamer):
             return
         self.poses()
         start_g1(env, self.robot, self.counter_pose, rng)
@@ -527,10 +526,12 @@ class HandToCourierExpert(_CourierHandoff):
         place_prop(env, steamer, obj, float(rng.uniform(-math.pi, math.pi)))
         self._plan(obj)
 
-    def _stage_at_kitchen(self, steamer: str) -> None:
+    def _stage_at_kitchen(self, steamer: str) -> bool:
         """The hand-off as the one world asks for it: the cooked steamer on kitchen 0's hot spot, the G1 at the
         work pose a trial sends it to for that steamer (``restaurant.world.handoff_poses``), the courier waiting
-        where the trial sends it, each jittered as the pass-counter staging is."""
+        where the trial sends it, each jittered as the pass-counter staging is. False (nothing staged but the
+        steamer, which the pass-counter staging places again) where the floor plan leaves no room for it: the
+        courier's spot, or the G1's way back from the counter to turn (north_kitchen's kitchen 0)."""
         import mujoco
 
         from restaurant.world import handoff_poses
@@ -542,17 +543,22 @@ class HandToCourierExpert(_CourierHandoff):
         mujoco.mj_kinematics(env.model, env.data)
         try:
             g1, cp = handoff_poses(env, world_consts.KITCHEN_0, steamer, self.side)
-        except RuntimeError as err:
-            raise ExpertError(str(err)) from err
+        except RuntimeError:
+            return False
         turn = next(t for t in (1.0, -1.0) if np.allclose(self.courier_pose(g1, t), cp))
         self.counter_pose = jitter_pose(g1, rng, 0.02, 0.03)
+        back, yaw = self.turn_poses(turn)
+        try:  # the first leg of the turn to the courier (``turn_to_courier``), as its drive stage plans it
+            plan_path(g1_grid(env), self.counter_pose[:2], self.turned[:2])
+        except PlanningError:
+            return False
         start_g1(env, self.robot, self.counter_pose, rng)
         clear_work_area(env, world_consts.KITCHEN_0, self.counter_pose, keep={steamer})
-        back, yaw = self.turn_poses(turn)
         cxy = back + float(rng.uniform(*COURIER_AHEAD)) * _fwd(yaw)
         self.cpose = np.r_[cxy, yaw + math.pi + float(rng.uniform(-0.05, 0.05))]
         env.robots[p["courier"]].set_pose(env.data, *self.cpose)
         self._plan(obj)
+        return True
 
     # -- the one world: the hand-off from where the G1, the steamer and the courier stand --------------
     @staticmethod

@@ -129,3 +129,21 @@ def test_hand_to_courier_is_staged_at_kitchen_0_as_the_one_world_hands_over_ther
         run_episode(env, "hand_to_courier", seed, g1_service.EXPERTS["hand_to_courier"], on_step=on_step)
         stations.append(start["on"])
     assert 0 < sum(stations) < len(stations)
+
+
+def test_a_staged_drive_with_no_way_to_its_goal_ends_the_episode_with_why(env):
+    """A G1 expert's drive stage whose goal the floor plan gives no way to (here the middle of the pass counter)
+    ends its episode as the expert's failure, with the planner's reason, instead of raising out of the episode."""
+    from restaurant.episode import EpisodeStepper
+    from restaurant.experts.g1_common import DriveStage
+    from worlds import constants as world_consts
+
+    ep = EpisodeStepper(env, "hand_to_courier", 2, g1_service.EXPERTS["hand_to_courier"])
+    c = env.config.layout.counter(world_consts.PASS_COUNTER)
+    ep.expert.stages = [DriveStage((c.x, c.y, 0.0))]
+    steps = 0
+    while not ep.step():
+        steps += 1
+        assert steps < 5
+    r = ep.result()
+    assert not r.success and r.reason.startswith("expert: no base path: ") and "blocked" in r.reason
