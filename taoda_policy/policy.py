@@ -26,7 +26,8 @@ Per call of `act(observation, instruction)`:
 6. Optional gripper snap (``gripper_close_below`` = g > 0, off by default): a gripper command below g
    becomes 0, fully closed. The demonstrations' commands are 0 while a hand holds and ramp between
    0 and the open level only while it closes or opens; a sampled chunk can land between those modes
-   mid-carry (0.2–0.4 seen while a hand held a tray), which weakens the grip.
+   mid-carry (0.2–0.4 seen while a hand carried a cup off a courier's tray), which weakens the grip.
+   Measured on tuning seeds, it did not help (README); it stays off.
 """
 
 from __future__ import annotations

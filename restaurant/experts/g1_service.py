@@ -28,10 +28,10 @@ from agents.g1 import model as g1_model
 from agents.g1.controller import LEVEL, ArmIK, BasePathFollower, world_to_base
 from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command, pick_place_segments,
                               side_grasp_rotation)
-from restaurant.experts.base import Expert, ExpertError, part_rolling_props
+from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          g1_grid, jitter_pose, lateral_sign, place_prop, prop_work_pose, reach_problem,
-                                          start_g1, work_to_world)
+                                          g1_grid, jitter_pose, lateral_sign, place_prop, prop_work_pose,
+                                          reach_problem, start_g1, work_to_world)
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose
 from worlds import constants as world_consts
