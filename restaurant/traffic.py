@@ -215,6 +215,8 @@ class Drive:
         self.partner_mode = partner_mode if partner is not None else ""
         # The drives under way in the same world (this one joins): a robot sees where another is heading.
         self.traffic = traffic if traffic is not None else {}
+        self._plans = 0  # paths planned so far: with the sim time, what ``ahead``'s memo is valid for
+        self._ahead_memo: tuple | None = None
         self._plan(around_all=False)  # raises PlanningError if there is no way: then it never joins the traffic
         self.traffic[rid] = self
 
@@ -272,6 +274,7 @@ class Drive:
             return False
         path = np.vstack([path, *last]) if last else path
         self.path = np.vstack([start[:2], path[1:]]) if len(path) > 1 else np.vstack([start[:2], self.goal[:2]])
+        self._plans += 1
         self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
         self._k = 1
         if self.type == "courier":
@@ -297,7 +300,18 @@ class Drive:
         return 2 * g1_consts.BASE_MAX_SPEED * self.dt
 
     def ahead(self, dist: float) -> np.ndarray:
-        """(N, 2) points every 5 cm along the planned path from the robot's nearest point on it, ``dist`` [m] on."""
+        """(N, 2) points every 5 cm along the planned path from the robot's nearest point on it, ``dist`` [m] on.
+
+        Within a control step every drive asks for every other's (``sweep``) and its own (``blocker``): the
+        points are kept for the step's sim time, this path and ``dist`` (the robot does not move in between)."""
+        key = (float(self.env.data.time), self._plans, float(dist))
+        if self._ahead_memo is not None and self._ahead_memo[0] == key:
+            return self._ahead_memo[1].copy()
+        out = self._ahead(dist)
+        self._ahead_memo = (key, out)
+        return out.copy()
+
+    def _ahead(self, dist: float) -> np.ndarray:
         xy, p = robot_pose(self.env, self.id)[:2], self.path
         best, k, t = math.inf, 0, 0.0
         for i in range(len(p) - 1):
