@@ -358,3 +358,24 @@ def test_a_courier_come_to_its_safety_distance_from_a_seated_guest_goes_round_it
     closest = _drive_past_seated(env, drive, [guest], 40.0)
     assert drive.done, drive.result()
     assert closest - RADIUS["courier"] - GUEST_RADIUS >= GUEST_GAP, closest
+
+
+def test_a_drives_look_ahead_is_kept_for_its_control_step_only(env):
+    """``Drive.ahead`` is kept for the step's sim time and path (every drive asks for every other's within a step):
+    the same points while nothing moves, new ones once the robot has moved or the drive has planned again."""
+    _place(env, {"courier_0": (-2.0, 0.0, 0.0)})
+    drive = Drive(env, "courier_0", (1.0, 0.0, 0.0))
+    first = drive.ahead(1.0)
+    np.testing.assert_array_equal(drive.ahead(1.0), first)
+    np.testing.assert_array_equal(drive._ahead(1.0), first)  # what it would compute anew
+    first[0] = 99.0  # a caller's copy: the kept points are not changed through it
+    assert drive.ahead(1.0)[0, 0] != 99.0
+    for _ in range(10):
+        env.advance({**{a: env.robots[a].hold_action(env.data) for a in env.agents}, "courier_0": drive.act()})
+    moved = drive.ahead(1.0)
+    np.testing.assert_array_equal(moved, drive._ahead(1.0))
+    assert not np.array_equal(moved[0], first[0])  # it has moved: the points start where it stands now
+    drive.goal = np.array([-2.0, 2.0, 0.0])
+    assert drive._plan(around_all=False)  # a new path at the same sim time
+    np.testing.assert_array_equal(drive.ahead(1.0), drive._ahead(1.0))
+    assert not np.array_equal(drive.ahead(1.0), moved)
