@@ -23,7 +23,8 @@ from agents.courier import constants as courier_consts
 from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
 from restaurant.experts.g1_paper import SERVING_CLEAR
-from restaurant.experts.g1_service import HandToCourierExpert
+from restaurant.experts.g1_service import (RESTOCK_DEPTH, RESTOCK_LATERAL, HandToCourierExpert, counter_offset,
+                                           counter_point, counter_work_pose)
 from restaurant.tasks.base import on_surface, started_on, surface_box
 from restaurant.tasks.library import _on_courier_tray, cook_spot
 from restaurant.traffic import APPROACH_M
@@ -127,6 +128,37 @@ def _lay_out_tea_bar(env: RestaurantEnv, rng: np.random.Generator) -> None:
     task = load_task("dispense_drink", env.config.layout)
     DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng).setup()
     mujoco.mj_forward(env.model, env.data)
+    _lay_out_restock_cup(env, rng)
+
+
+RESTOCK_CUP = 1  # the bar cup the opening sets out for restock_cups (a G1 takes it to the pass counter)
+RESTOCK_ALONG = 0.5  # ... where a G1 takes it standing this far along the tea bar from its centre [m], off the arm
+
+
+def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """The restock cup where a G1 takes it (restock_cups), as its staged episodes put it: in from the bar's
+    edge, to the hand's side of a G1 standing ``RESTOCK_ALONG`` off the bar's centre (its left end first,
+    then its right), clear of every other prop on the bar; where neither end has room it is left."""
+    view, bar = env.view, world_consts.TEA_BAR
+    cups = started_on(view, world_consts.CUP, bar)
+    if len(cups) <= RESTOCK_CUP:
+        return
+    cup, r = cups[RESTOCK_CUP], props.CUP_SPEC.radius
+    others = [(env.data.xpos[h.body][:2], props.SPECS[h.kind].radius) for n, h in view.props.items()
+              if "/" not in n and n != cup and on_surface(env.data, view, n, bar)]
+    for sign in (1.0, -1.0):
+        pose = counter_work_pose(view, bar, sign * RESTOCK_ALONG)
+        xy = counter_point(view, bar, pose, float(rng.uniform(*RESTOCK_DEPTH)), sign * float(rng.uniform(*RESTOCK_LATERAL)))
+        if all(np.linalg.norm(xy - oxy) > r + orad + KITCHEN_GAP for oxy, orad in others):
+            place_prop(env, cup, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
+            mujoco.mj_forward(env.model, env.data)
+            return
+
+
+def restock_side(env: RestaurantEnv, cup: str) -> str:
+    """The hand a G1 restocks bar cup ``cup`` with: the one on the cup's side of the tea bar's centre."""
+    centre = counter_work_pose(env.view, world_consts.TEA_BAR, 0.0)
+    return "left" if counter_offset(env.view, world_consts.TEA_BAR, centre, env.data.xpos[env.view.props[cup].body])[1] > 0 else "right"
 
 
 def _lay_out_tables(env: RestaurantEnv) -> None:

@@ -76,6 +76,8 @@ WORLD_TASKS: Mapping[str, str] = {
     "steamer_delivery_right": "a G1 takes a free pass steamer (the party's) to the party's table, right hand",
     "wipe_table": "a G1 at the party's table wipes one arm's half of its service-end strip (drawn per attempt), "
                   "which must be free of props",
+    "restock_cups": "a G1 takes the bar cup the opening set out for it (restaurant.world.RESTOCK_CUP) off the tea "
+                    "bar and drives it to the pass counter's north end, whose spot must be free",
 }
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
 
@@ -334,6 +336,12 @@ class WorldRobot:
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
         elif task == "wipe_table":
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
+        elif task == "restock_cups":
+            from restaurant.experts.g1_service import restock_work_pose
+            from restaurant.world import restock_side
+
+            cup = self._restock_cup()
+            pose = restock_work_pose(env, cup, restock_side(env, cup))
         elif task == "guide_party":  # it waits for the party just inside the entrance
             from restaurant.experts.courier import entrance_pose
 
@@ -445,6 +453,14 @@ class WorldRobot:
         if t - self._waiting_since >= MEET_PATIENCE_S:
             self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
 
+    def _restock_cup(self) -> str:
+        """The bar cup restock_cups takes: the one the opening set out for it."""
+        from restaurant.tasks.base import started_on
+        from restaurant.world import RESTOCK_CUP
+        from worlds import constants as world_consts
+
+        return started_on(self.world.env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+
     def _table(self, job: Command) -> int:
         """The index of the table ``job`` works at (its station)."""
         m = TABLE_RE.match(self.world.station(job.xy))
@@ -481,6 +497,11 @@ class WorldRobot:
         if task == "wipe_table":  # which half of the strip: drawn from the attempt's episode seed
             side = ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
             return {"table": self._table(job), "side": side}, {}
+        if task == "restock_cups":
+            from restaurant.world import restock_side
+
+            cup = self._restock_cup()
+            return {"side": restock_side(env, cup)}, {"cup": cup}
         if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
             diners = self.world.diners
             guests = diners.of_party.get(self._party(job), []) if diners is not None else []

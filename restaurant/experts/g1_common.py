@@ -128,11 +128,12 @@ def prop_work_pose(env, station: str, prop: str, side: str) -> np.ndarray:
     return counter_work_pose_for(env, station, env.data.xpos[env.view.props[prop].body], side)
 
 
-def at_work_pose(robot: g1_model.G1Robot, data, want: np.ndarray) -> bool:
-    """Whether the G1's base stands at ``want`` (within 8 cm and 0.08 rad): where a bound task starts."""
+def at_work_pose(robot: g1_model.G1Robot, data, want: np.ndarray, dist: float = 0.08, yaw: float = 0.08) -> bool:
+    """Whether the G1's base stands at ``want`` (within ``dist`` [m] and ``yaw`` [rad]; by default 8 cm and
+    0.08 rad: where a bound task starts)."""
     pose = robot.base_pose(data)
     yaw_err = abs((pose[2] - want[2] + math.pi) % (2 * math.pi) - math.pi)
-    return math.dist(pose[:2], want[:2]) <= 0.08 and yaw_err <= 0.08
+    return math.dist(pose[:2], want[:2]) <= dist and yaw_err <= yaw
 
 
 def reach_problem(pose: np.ndarray, obj: np.ndarray, side: str, name: str) -> str | None:

@@ -15,6 +15,7 @@ the episode's generator.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Iterator
 
@@ -336,15 +337,55 @@ def _clear_counter(expert: "_G1Expert", station: str, keep: list[str], work: np.
     expert.scatter(others, lo, hi, expert.view.layout.counter(station).height, taken)
 
 
+RESTOCK_DEPTH = (0.09, 0.15)  # a restocked cup stands this far in from the edge of the bar (staged draw) [m]
+RESTOCK_LATERAL = (0.2, 0.28)  # ... and this far to the acting hand's side of the G1 taking it [m]
+RESTOCK_REACH = ((0.06, 0.18), (0.16, 0.32))  # (depth, lateral) a bound restock takes a bar cup within [m]
+RESTOCK_PASS_ALONG = (0.55, 0.65)  # the G1 sets the cup down standing this far along the pass counter [m]
+RESTOCK_PLACE = ((0.1, 0.15), (0.2, 0.26))  # ... the cup this far in from its edge and to the hand's side [m]
+RESTOCK_GAP = 0.03  # the cup's spot on the pass keeps this clear of every other prop [m]
+STEP_ONTO_STEPS = 60  # a bound restock steps onto its work pose for at most this many control steps (3 s)
+
+
+def counter_offset(view, station: str, pose: np.ndarray, xy) -> tuple[float, float]:
+    """(depth in from the edge the robot at ``pose`` faces, lateral to its left) of world ``xy`` on
+    ``station`` [m]: the inverse of :func:`counter_point`."""
+    origin = counter_point(view, station, pose, 0.0, 0.0)
+    d = np.asarray(xy[:2], float) - origin
+    return float(d @ _fwd(pose[2])), float(d @ _lateral(pose[2], "left"))
+
+
+def restock_work_pose(env, cup: str, side: str) -> np.ndarray:
+    """Where a G1 stands to take bar cup ``cup`` with its ``side`` hand (restock_cups in the one world): on
+    the tea bar's work line (``COUNTER_STAND_OFF``), the cup at the middle of the staged lateral draw."""
+    v = env.view
+    pose = counter_work_pose(v, world_consts.TEA_BAR, 0.0)
+    _, lateral = counter_offset(v, world_consts.TEA_BAR, pose, env.data.xpos[v.props[cup].body])
+    return counter_work_pose(v, world_consts.TEA_BAR, lateral - lateral_sign(side) * float(np.mean(RESTOCK_LATERAL)))
+
+
+class _DriveShare:
+    """A shared world's drive as an expert part: its progress is the share of its path behind it."""
+
+    def __init__(self, drive) -> None:
+        self.drive = drive
+
+    @property
+    def progress(self) -> float:
+        return float(self.drive.fraction)
+
+
 class RestockCupsExpert(_G1Expert):
     """Picks a tea-bar cup with the ``side`` arm, drives to the pass counter holding it, puts it down.
 
     The base backs off the bar, follows an A* path on the static occupancy grid (the other G1
     as an obstacle) with :class:`BasePathFollower`, and drives in to the pass counter's north
-    end, where the cup goes down on the acting arm's side.
+    end, where the cup goes down on the acting arm's side. In the one world (``bind``) it takes
+    the cup from where it stands and the drive is a :class:`restaurant.traffic.Drive` among the
+    other robots.
     """
 
     PARTS = 3  # carry the cup, drive to the pass, place it
+    _step_onto: np.ndarray | None = None  # the one world: the work pose the base steps onto before the pick
 
     def setup(self) -> None:
         p, v = self.params, self.view
@@ -359,14 +400,45 @@ class RestockCupsExpert(_G1Expert):
         top = v.layout.counter(world_consts.TEA_BAR).height
         self.put(self.cup, xy, top, float(self.rng.uniform(-3, 3)))
         _clear_counter(self, world_consts.TEA_BAR, [self.cup], self.pose[:2] + 0.5 * _fwd(self.pose[2]), 0.42)
-        # The pass counter's north end, clear of the other G1 standing at its approach point.
         # The pass counter's north end; the other G1 steps to its south end.
         self.move_other_g1s(counter_work_pose(v, world_consts.PASS_COUNTER, -0.65))
-        self.goal = counter_work_pose(v, world_consts.PASS_COUNTER, float(self.rng.uniform(0.55, 0.65)))
-        self.goal[2] += float(self.rng.uniform(-0.03, 0.03))
-        self.place_xy = counter_point(v, world_consts.PASS_COUNTER, self.goal, float(self.rng.uniform(0.1, 0.15)),
-                                      s * float(self.rng.uniform(0.2, 0.26)))
+        self._pass_spot()
         _clear_counter(self, world_consts.PASS_COUNTER, [], self.place_xy, 0.3)
+
+    def _pass_spot(self) -> None:
+        """Where the G1 sets the cup down at the pass counter's north end: its pose and the cup's spot."""
+        v, s = self.view, lateral_sign(self.side)
+        self.goal = counter_work_pose(v, world_consts.PASS_COUNTER, float(self.rng.uniform(*RESTOCK_PASS_ALONG)))
+        self.goal[2] += float(self.rng.uniform(-0.03, 0.03))
+        (d0, d1), (l0, l1) = RESTOCK_PLACE
+        self.place_xy = counter_point(v, world_consts.PASS_COUNTER, self.goal, float(self.rng.uniform(d0, d1)),
+                                      s * float(self.rng.uniform(l0, l1)))
+
+    def bind(self) -> str | None:
+        """The one world: the G1 at its work pose for the bar cup (:func:`restock_work_pose`), the cup upright
+        on the bar within the hand's reach there, and its spot at the pass counter's north end free."""
+        p, v, d = self.params, self.view, self.d
+        self.side = p["side"]
+        self.cup = task_library._bar_cup(v, p)
+        bar = world_consts.TEA_BAR
+        if not task_library.on_surface(d, v, self.cup, bar) or not task_library._upright(d, v, self.cup):
+            return f"{self.cup} is not standing on the {bar}"
+        work = restock_work_pose(self.env, self.cup, self.side)
+        if not at_work_pose(self.robot, d, work):
+            return f"{self.robot_id} is not at the {bar}'s work pose for {self.cup}"
+        self._step_onto = work  # the drive stops within its tolerance: the base steps onto the pose first
+        depth, lateral = counter_offset(v, bar, work, d.xpos[v.props[self.cup].body])
+        (d0, d1), (l0, l1) = RESTOCK_REACH
+        if not (d0 <= depth <= d1 and l0 <= lateral_sign(self.side) * lateral <= l1):
+            return f"{self.cup} is out of the {self.side} hand's reach"
+        self._pass_spot()
+        r = props.CUP_SPEC.radius
+        taken = sorted(n for n, h in v.props.items() if "/" not in n and n != self.cup
+                       and task_library.on_surface(d, v, n, world_consts.PASS_COUNTER)
+                       and math.dist(d.xpos[h.body][:2], self.place_xy) < r + props.SPECS[h.kind].radius + RESTOCK_GAP)
+        if taken:
+            return f"the {world_consts.PASS_COUNTER}'s spot for {self.cup} is taken by {', '.join(taken)}"
+        return None
 
     def _path(self) -> np.ndarray:
         grid = build_occupancy_grid(self.m, self.d, GridConfig(robot_radius=g1_consts.ROBOT_RADIUS, margin=0.05))
@@ -385,6 +457,12 @@ class RestockCupsExpert(_G1Expert):
         return np.vstack([start[:2], mid, self.goal[:2]])
 
     def run(self) -> Iterator[np.ndarray]:
+        if self._step_onto is not None:  # the one world: onto the work pose, as a staged episode starts on it
+            for _ in range(STEP_ONTO_STEPS):
+                if at_work_pose(self.robot, self.d, self._step_onto, 0.01, 0.02):
+                    break
+                yield hold_base(self.robot, self.d, self._step_onto)
+            self.pose = self._step_onto  # ... and held on it while the arm takes the cup (staged: placed on it)
         t, side = self.timing(), self.side
         bar, pas = (self.view.layout.counter(n).height for n in (world_consts.TEA_BAR, world_consts.PASS_COUNTER))
         grasp = self.grasp_point(self.cup, bar) + self.jitter()
@@ -399,21 +477,16 @@ class RestockCupsExpert(_G1Expert):
         # degrees in the grip, and the tipped cup caught on the jaw as it let go (seed 31).
         segs.append(Segment(t.transfer, pos=tuple(carry), rot=side_grasp_rotation(carry[:2] - self.pose[:2]),
                             label="carry"))
-        yield from self.script({side: segs})
+        held = None if self._step_onto is None else itertools.repeat(tuple(self._step_onto))
+        yield from self.script({side: segs}, base=held)
         if self.failure:
             return
-        path = self._path()
+        if self.traffic is not None:  # the one world: a Drive among the other robots
+            yield from self._drive_in_world()
+        else:
+            yield from self._drive_staged()
         if self.failure:
             return
-        follow = BasePathFollower(path, float(self.robot.base_pose(self.d)[2]), float(self.goal[2]),
-                                  self.env.config.control_dt, speed=float(self.rng.uniform(0.3, 0.45)), accel=0.4)
-        self._part = follow
-        hold = self.robot.hold_action(self.d)
-        while not follow.done:
-            a = hold.copy()
-            a[g1_model.ACTION_BASE] = follow.step()
-            yield a
-        self._part_done()
         for _ in range(int(self.rng.integers(6, 12))):  # let the base settle on its target
             yield hold_base(self.robot, self.d, self.goal)
         base = self.robot.base_pose(self.d)
@@ -426,6 +499,40 @@ class RestockCupsExpert(_G1Expert):
                 Segment(t.retreat, pos=tuple(place - 0.12 * u + [0, 0, 0.03]), rot=r_p, label="retreat"),
                 Segment(t.home, q=g1_consts.ARM_HOME, label="home")]
         yield from self.script({side: segs})
+
+    def _drive_in_world(self) -> Iterator[np.ndarray]:
+        from restaurant.traffic import Drive
+
+        try:
+            drive = Drive(self.env, self.robot_id, self.goal, traffic=self.traffic)
+        except PlanningError as err:
+            self.failure = f"no base path: {err}"
+            return
+        self._part = _DriveShare(drive)
+        hold = self.robot.hold_action(self.d)
+        while not drive.done:
+            base = drive.act()
+            if drive.failure:
+                self.failure = f"drive: {drive.failure}"
+                return
+            a = hold.copy()
+            a[g1_model.ACTION_BASE] = base[g1_model.ACTION_BASE]
+            yield a
+        self._part_done()
+
+    def _drive_staged(self) -> Iterator[np.ndarray]:
+        path = self._path()
+        if self.failure:
+            return
+        follow = BasePathFollower(path, float(self.robot.base_pose(self.d)[2]), float(self.goal[2]),
+                                  self.env.config.control_dt, speed=float(self.rng.uniform(0.3, 0.45)), accel=0.4)
+        self._part = follow
+        hold = self.robot.hold_action(self.d)
+        while not follow.done:
+            a = hold.copy()
+            a[g1_model.ACTION_BASE] = follow.step()
+            yield a
+        self._part_done()
 
 
 # === courier hand-offs ===========================================================================

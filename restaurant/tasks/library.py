@@ -156,7 +156,7 @@ def _kitchen_steamer(view, p) -> str:
 
 
 def _bar_cup(view, p) -> str:
-    return started_on(view, world_consts.CUP, world_consts.TEA_BAR)[p["item"]]
+    return bound(p, "cup") or started_on(view, world_consts.CUP, world_consts.TEA_BAR)[p["item"]]
 
 
 def _teapot(view, p) -> str:

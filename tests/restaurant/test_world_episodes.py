@@ -301,3 +301,55 @@ def test_a_station_arm_that_poured_rises_clear_of_the_bottle_before_it_stows():
     assert ep.precondition is None
     _run(env, [ep], max_s=60.0)
     assert ep.finished and ep.reason == "success", ep.reason
+
+
+def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spot_is_a_precondition():
+    """restock_cups from the world as opened: the opening sets the restock cup out at the tea bar's end, off the
+    station arm; a G1 elsewhere than its work pose for it does not start; one at it, with the cup's spot at the
+    pass counter's north end taken by a steamer, fails with that reason and moves nothing; with the spot free it
+    takes the cup, drives to the pass counter and sets it down there upright. Nothing staged."""
+    import mujoco
+
+    from restaurant.experts.g1_common import place_prop
+    from restaurant.experts.g1_service import (RESTOCK_LATERAL, RESTOCK_PASS_ALONG, RESTOCK_PLACE, counter_point,
+                                               counter_work_pose, restock_work_pose)
+    from restaurant.tasks.base import on_surface, prop_pose, started_on
+    from restaurant.tasks.library import _upright
+    from restaurant.traffic import drive_all
+    from restaurant.world import RESTOCK_CUP, open_restaurant, restock_side
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 4)
+    cup = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+    side = restock_side(env, cup)
+    arm_xy = env.robots["arm_1"].base_pose(env.data)[0][:2]
+    assert np.linalg.norm(prop_pose(env.data, env.view, cup)[0][:2] - arm_xy) > 0.6  # off the arm's work
+    p = {"side": side}
+    away = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_1", params=p,
+                          bodies={"cup": cup}, world=True)
+    assert away.reason == f"precondition: g1_1 is not at the tea_bar's work pose for {cup}"
+    assert drive_all(env, {"g1_1": restock_work_pose(env, cup, side)})["g1_1"].arrived
+    # A steamer over the whole of the cup's draw at the pass counter's north end.
+    s = 1.0 if side == "left" else -1.0
+    goal = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
+    (d0, d1), (l0, l1) = RESTOCK_PLACE
+    spot = counter_point(env.view, world_consts.PASS_COUNTER, goal, (d0 + d1) / 2, s * (l0 + l1) / 2)
+    steamer = started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER)[0]
+    was = prop_pose(env.data, env.view, steamer)[0].copy()
+    place_prop(env, steamer, np.r_[spot, was[2]])
+    mujoco.mj_forward(env.model, env.data)
+    before = env.data.qpos.copy()
+    taken = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_1", params=p,
+                           bodies={"cup": cup}, world=True)
+    assert taken.reason == f"precondition: the pass_counter's spot for {cup} is taken by {steamer}"
+    np.testing.assert_array_equal(env.data.qpos, before)
+    place_prop(env, steamer, was)
+    mujoco.mj_forward(env.model, env.data)
+    ep = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_1", params=p,
+                        bodies={"cup": cup}, world=True, stop_on_failure=False, traffic={})
+    sep = _run(env, [ep], max_s=60)
+    assert ep.reason == "success", ep.reason
+    assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER) and _upright(env.data, env.view, cup)
+    assert sep.min_gap > 0.15
+    assert RESTOCK_LATERAL[0] > 0  # the cup stands outboard of the hand that takes it

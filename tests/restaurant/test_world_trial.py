@@ -136,16 +136,46 @@ def test_a_robot_that_reports_a_failed_precondition_is_retried_and_works_again()
     assert record.success and record.robot == carrier
 
 
+def test_a_g1_restocks_the_bar_cup_the_opening_set_out_through_the_scheduler():
+    """restock_cups in a world trial: the scheduler sends a G1 to the tea bar's work pose for the cup the opening
+    set out for it (restaurant.world.RESTOCK_CUP), it takes that cup, drives it among the fleet to the pass
+    counter and sets it down there, upright; the attempt is bound to that very cup."""
+    from restaurant.tasks.base import on_surface, started_on
+    from restaurant.tasks.library import _upright
+    from restaurant.world import RESTOCK_CUP
+    from restaurant.world_trial import _world_env, run_world_trial
+    from worlds import constants as world_consts
+
+    d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
+                             "party_size": [1, 1], "order_mix": "cycle"})
+    d["trial_time_budget_s"] = 120.0
+    d["service"]["menu"] = [{"name": "restock", "nodes": [
+        {"id": "order", "wait_s": [2, 4]},
+        {"id": "restock", "task": "restock_cups", "station": "tea_bar", "depends_on": ["order"], "budget_s": 40}]}]
+    sc = scenario_from_dict(d)
+    records: list = []
+    result = run_world_trial(sc, 0, records=records)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    env = _world_env(sc, Timers())
+    cup = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+    (done,) = [a for a in records if a.task == "restock_cups"]
+    assert done.success and done.robot.startswith("g1_") and dict(done.bodies) == {"cup": cup}
+    assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER) and _upright(env.data, env.view, cup)
+    assert result.robot_contacts == 0
+
+
 @pytest.mark.parametrize(("change", "message"), [
     (lambda d: d["service"]["menu"][0]["nodes"].append(
-        {"id": "restock", "task": "restock_cups", "station": "tea_bar", "depends_on": ["return"], "budget_s": 20}),
-     "world: the one-world trial cannot run restock_cups yet (their experts do not bind to a shared world); it runs: "),
+        {"id": "take", "task": "take_from_courier", "station": "pass_counter", "depends_on": ["return"],
+         "budget_s": 20}),
+     "world: the one-world trial cannot run take_from_courier yet (their experts do not bind to a shared world); "
+     "it runs: "),
     (lambda d: d.update(world="yes"), "world: input should be a valid boolean"),
 ])
 def test_a_world_scenario_names_what_the_world_cannot_run(change, message):
     d = _one_world()
-    if "restock" in message:
-        d["service"]["capabilities"]["g1"].append("restock_cups")
+    if "take_from_courier" in message:
+        d["service"]["capabilities"]["g1"].append("take_from_courier")
     change(d)
     with pytest.raises(ScenarioError) as err:
         scenario_from_dict(d)
