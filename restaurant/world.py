@@ -26,7 +26,7 @@ from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import (RESTOCK_DEPTH, RESTOCK_LATERAL, HandToCourierExpert, counter_offset,
                                            counter_point, counter_work_pose)
 from restaurant.tasks.base import on_surface, started_on, surface_box
-from restaurant.tasks.library import _on_courier_tray, cook_spot
+from restaurant.tasks.library import cook_spot, on_courier_tray
 from restaurant.traffic import APPROACH_M
 from worlds import constants as world_consts
 from worlds import props
@@ -236,7 +236,7 @@ def take_in_returned(env: RestaurantEnv, courier: str, level: int) -> list[str]:
     if np.hypot(x - ax, y - ay) > TAKE_IN_M:
         return []
     loads = [p.name for p in env.view.props_of(world_consts.STEAMER)
-             if _on_courier_tray(env.model, env.data, env.view, p.name, courier, level)]
+             if on_courier_tray(env.model, env.data, env.view, p.name, courier, level)]
     c = env.config.layout.counter(world_consts.DISH_RETURN)
     gx, gy = np.meshgrid(np.arange(c.x - c.half_x + RETURN_MARGIN, c.x + c.half_x - RETURN_MARGIN + 1e-9, 0.02),
                          np.arange(c.y - c.half_y + RETURN_MARGIN, c.y + c.half_y - RETURN_MARGIN + 1e-9, 0.02))

@@ -143,7 +143,7 @@ class CourierExpert(SkillQueueExpert):
     def off_tray(self, name: str) -> str | None:
         """World: why prop ``name`` is not riding the chosen tray (``params['level']``), or None."""
         level = self.params["level"]
-        if not task_library._on_courier_tray(self.env.model, self.env.data, self.env.view, name, self.robot_id, level):
+        if not task_library.on_courier_tray(self.env.model, self.env.data, self.env.view, name, self.robot_id, level):
             return f"{name} is not on {self.robot_id}'s tray {level}"
         return None
 

@@ -697,7 +697,7 @@ class HandToCourierExpert(_CourierHandoff):
         if turn is None:
             return f"{p['courier']} is not waiting at the hand-off spot beside {self.robot_id}"
         held = next((h.name for h in env.view.props_of(world_consts.STEAMER) if h.name != steamer and
-                     task_library._on_courier_tray(env.model, env.data, env.view, h.name, p["courier"], p["level"])), None)
+                     task_library.on_courier_tray(env.model, env.data, env.view, h.name, p["courier"], p["level"])), None)
         if held is not None:
             return f"{p['courier']}'s tray {p['level']} already holds {held}"
         self.counter_pose = pose

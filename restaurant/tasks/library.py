@@ -98,7 +98,7 @@ def _courier_pose(model, data, rid: str) -> np.ndarray:
     return np.array([data.xpos[b][0], data.xpos[b][1], math.atan2(m[3], m[0])])
 
 
-def _on_courier_tray(model, data, view, name: str, rid: str, level: int) -> bool:
+def on_courier_tray(model, data, view, name: str, rid: str, level: int) -> bool:
     """Prop ``name`` rests on tray ``level`` of courier ``rid`` (inside the tray plate, in its frame)."""
     s = model.site(f"{rid}/{courier_consts.TRAY_SITES[level]}").id
     pos, _ = prop_pose(data, view, name)
@@ -106,8 +106,9 @@ def _on_courier_tray(model, data, view, name: str, rid: str, level: int) -> bool
     return object_in_region(pos, data.site_xpos[s], half, data.site_xmat[s].reshape(3, 3))
 
 
-def _on_any_courier(model, data, view, name: str) -> bool:
-    return any(_on_courier_tray(model, data, view, name, rid, k) for rid in COURIERS for k in LEVELS)
+def on_any_courier(model, data, view, name: str) -> bool:
+    """Prop ``name`` rests on any tray level of any courier."""
+    return any(on_courier_tray(model, data, view, name, rid, k) for rid in COURIERS for k in LEVELS)
 
 
 def _courier_near_table(model, data, view, rid: str, table: int) -> bool:
@@ -443,7 +444,7 @@ def _courier_cups(view, p) -> list[str]:
 def take_from_courier() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         return all(on_surface(data, view, n, world_consts.PASS_COUNTER) and _upright(data, view, n)
-                   and not _on_any_courier(model, data, view, n) for n in _courier_cups(view, p))
+                   and not on_any_courier(model, data, view, n) for n in _courier_cups(view, p))
 
     return TaskSpec(
         name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, G1_LEVEL),
@@ -460,7 +461,7 @@ def take_from_courier() -> TaskSpec:
 def hand_to_courier() -> TaskSpec:
     def success(model, data, view, p, s) -> bool:
         n = _pass_steamer(view, p)
-        return (_on_courier_tray(model, data, view, n, p["courier"], p["level"]) and _upright(data, view, n)
+        return (on_courier_tray(model, data, view, n, p["courier"], p["level"]) and _upright(data, view, n)
                 and _lid_on(data, view, n))
 
     return TaskSpec(
@@ -594,18 +595,18 @@ class TrayRide:
             p["courier"], p["level"]
 
     def update(self, data, state: TaskState, dt: float) -> None:
-        if _on_courier_tray(self.model, data, self.view, self.item, self.courier, self.level):
+        if on_courier_tray(self.model, data, self.view, self.item, self.courier, self.level):
             state.carried_seconds += dt
 
 
 def _courier_delivery(name: str, pick, kind_words: str, doc: str) -> TaskSpec:
     def off_tray(model, data, view, p, s: TaskState) -> bool:  # it rode the tray, and no longer does
-        return s.carried_seconds > 0 and not _on_courier_tray(model, data, view, pick(view, p), p["courier"], p["level"])
+        return s.carried_seconds > 0 and not on_courier_tray(model, data, view, pick(view, p), p["courier"], p["level"])
 
     def success(model, data, view, p, s) -> bool:
         n = pick(view, p)
         return (_courier_near_table(model, data, view, p["courier"], p["table"]) and _upright(data, view, n)
-                and _on_courier_tray(model, data, view, n, p["courier"], p["level"]))
+                and on_courier_tray(model, data, view, n, p["courier"], p["level"]))
 
     return TaskSpec(
         name=name, robot_types=("courier",), arm_mode=None,
@@ -641,7 +642,7 @@ def return_dishes() -> TaskSpec:
         n = _table_plate(view, p)
         return (_courier_near_station(model, data, view, p["courier"], world_consts.DISH_RETURN)
                 and _upright(data, view, n)
-                and _on_courier_tray(model, data, view, n, p["courier"], p["level"]))
+                and on_courier_tray(model, data, view, n, p["courier"], p["level"]))
 
     return TaskSpec(
         name="return_dishes", robot_types=("courier",), arm_mode=None, params=(COURIER, LEVEL, TABLE),

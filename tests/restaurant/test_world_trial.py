@@ -79,11 +79,11 @@ def test_the_cooked_steamer_is_the_one_handed_over_delivered_and_returned(tmp_pa
     assert dishes_of(env).eaten == [cooked]
     # Taken in at the dish return: off the courier's tray, onto the dish-return counter.
     from restaurant.tasks.base import on_surface
-    from restaurant.tasks.library import _on_any_courier
+    from restaurant.tasks.library import on_any_courier
     from worlds import constants as world_consts
 
     assert on_surface(env.data, env.view, cooked, world_consts.DISH_RETURN)
-    assert not _on_any_courier(env.model, env.data, env.view, cooked)
+    assert not on_any_courier(env.model, env.data, env.view, cooked)
     guests = [env.view.guests[g] for g in range(sc.n_guests)]
     lay = env.config.layout
     table = lay.tables[0]  # the one party gets the first free table of the service's list
