@@ -204,7 +204,9 @@ class EpisodeStepper:
         """The robot's action for this control step, or None once the episode has ended (then it holds)."""
         if self.finished:
             return None
-        if self.k >= self.budget_steps:
+        # In a shared world the time the task's own drives held for other robots is not the task's: it extends
+        # the budget (a drive held GIVE_UP_S gives up by itself, so the budget still ends every episode).
+        if self.k >= self.budget_steps + int(self.expert.held_s / self.dt):
             self._end(self.failed_predicate or "timeout", False)
             return None
         env, ex = self.env, self.expert

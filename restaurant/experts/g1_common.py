@@ -277,6 +277,10 @@ class StagedG1Expert(Expert):
             return a
         return self._last
 
+    @property
+    def held_s(self) -> float:
+        return self._held_before + (self._drive.waited_s if self._drive is not None else 0.0)
+
     def _long_leg(self, stage: DriveStage) -> bool:
         """A leg across the floor (not a short move at the work spot: ``traffic.SHORT_MOVE_M``), not yet begun."""
         from restaurant.traffic import SHORT_MOVE_M
@@ -306,6 +310,7 @@ class StagedG1Expert(Expert):
         self._last = a
         lifted = stage.lift is None or abs(robot.torso_lift(data) - stage.lift) < stage.lift_tolerance
         if d.done and lifted:
+            self._held_before += d.waited_s
             self._drive = None
             self._i += 1
             return None

@@ -386,6 +386,7 @@ class RestockCupsExpert(_G1Expert):
 
     PARTS = 3  # carry the cup, drive to the pass, place it
     _step_onto: np.ndarray | None = None  # the one world: the work pose the base steps onto before the pick
+    _drive: "_DriveShare | None" = None  # ... and its drive to the pass counter while under way
 
     def setup(self) -> None:
         p, v = self.params, self.view
@@ -508,7 +509,7 @@ class RestockCupsExpert(_G1Expert):
         except PlanningError as err:
             self.failure = f"no base path: {err}"
             return
-        self._part = _DriveShare(drive)
+        self._part = self._drive = _DriveShare(drive)
         hold = self.robot.hold_action(self.d)
         while not drive.done:
             base = drive.act()
@@ -518,7 +519,13 @@ class RestockCupsExpert(_G1Expert):
             a = hold.copy()
             a[g1_model.ACTION_BASE] = base[g1_model.ACTION_BASE]
             yield a
+        self._held_before += drive.waited_s
+        self._drive = None
         self._part_done()
+
+    @property
+    def held_s(self) -> float:
+        return self._held_before + (self._drive.drive.waited_s if self._drive is not None else 0.0)
 
     def _drive_staged(self) -> Iterator[np.ndarray]:
         path = self._path()

@@ -353,3 +353,43 @@ def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spo
     assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER) and _upright(env.data, env.view, cup)
     assert sep.min_gap > 0.15
     assert RESTOCK_LATERAL[0] > 0  # the cup stands outboard of the hand that takes it
+
+
+def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_its_budget():
+    """restock_cups in the world with g1_1 standing on the pass counter's north end, where g1_0 sets the cup
+    down: g1_0's drive there holds for it (16 s, until g1_1 drives off to its park); the episode runs past the
+    task's 30 s budget by that wait and succeeds, its expert's ``held_s`` counting the wait."""
+    from restaurant.experts.g1_service import RESTOCK_PASS_ALONG, counter_work_pose, restock_work_pose
+    from restaurant.tasks.base import on_surface, started_on
+    from restaurant.tasks.registry import load as load_task
+    from restaurant.traffic import drive_all
+    from restaurant.world import RESTOCK_CUP, open_restaurant, park_spots, restock_side
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 4)
+    cup = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+    side = restock_side(env, cup)
+    in_the_way = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
+    assert drive_all(env, {"g1_0": restock_work_pose(env, cup, side)})["g1_0"].arrived
+    assert drive_all(env, {"g1_1": in_the_way})["g1_1"].arrived
+    traffic: dict = {}
+    ep = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_0", params={"side": side},
+                        bodies={"cup": cup}, world=True, stop_on_failure=False, traffic=traffic)
+    budget = load_task("restock_cups", env.config.layout).time_budget
+    leave, t, away = None, 0.0, park_spots(env)["g1_1"]
+    while not ep.finished and t < 90.0:
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        a = ep.act()
+        if a is not None:
+            actions["g1_0"] = a
+        if leave is None and ep.expert.held_s >= 16.0:
+            leave = Drive(env, "g1_1", away, traffic=traffic)
+        if leave is not None:
+            actions["g1_1"] = leave.act()
+        env.advance(actions)
+        ep.observe()
+        t += env.config.control_dt
+    assert leave is not None and ep.reason == "success", ep.reason
+    assert ep.sim_time > budget and ep.expert.held_s >= 16.0
+    assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER)
