@@ -201,6 +201,8 @@ class Drive:
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
         self._aside_of: str | None = None  # stepping aside for this robot (see _step_aside) ...
+        self.no_aside_for: str | None = None  # the earlier robot this one found no spot to step aside for (the
+        #   earlier one then steps aside for it, where it can: two G1s in the lane between a table and a counter)
         self._resume_goal: np.ndarray | None = None  # ... then on to this goal
         # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
         # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
@@ -480,7 +482,10 @@ class Drive:
     def _step_aside(self, other: str) -> bool:
         """Two drives each in the other's way, where neither can go round (a G1-wide lane): the later one in
         the fleet order drives to the nearest spot clear of the other's remaining path (and of where the
-        other stands and is going) and waits there until it has gone by. Returns whether it stepped aside."""
+        other stands and is going) and waits there until it has gone by. Where the later one finds no such
+        spot (it says so: ``no_aside_for``), the earlier one steps aside for it the same way (one_world with a
+        restock: two G1s in the lane between table 1's service end and the pass counter, the later one
+        boxed in by the tea bar). Returns whether it stepped aside."""
         theirs = self.traffic.get(other)
         # Where the other guests on their feet stand: the spot keeps clear of them, and the way to it goes round
         # them (one_world trials 28, 39: the spot nearest to a robot making way for a party's first guest lay
@@ -492,7 +497,8 @@ class Drive:
             reach = self._reach(other)
             route, where = theirs.route_ahead(), theirs.xy
         else:
-            if (theirs is None or theirs.done or theirs.failure or self.rank < theirs.rank
+            if (theirs is None or theirs.done or theirs.failure
+                    or (self.rank < theirs.rank and theirs.no_aside_for != self.id)
                     or (theirs.blocker() != self.id and theirs._gap_for != self.id)):
                 return False
             reach = self._reach(other)
@@ -510,6 +516,8 @@ class Drive:
         ok &= (np.abs(xy[:, 0]) < lay.half_length) & (np.abs(xy[:, 1]) < lay.half_width)
         idx = np.flatnonzero(ok)
         if not len(idx):
+            if not isinstance(theirs, GuestWalker):
+                self.no_aside_for = other
             return False
         clear = np.linalg.norm(xy[idx, None] - route[None], axis=2).min(axis=1) >= reach + 0.05
         if standing:
@@ -533,8 +541,11 @@ class Drive:
                 self.goal, self._aside_of, self._resume_goal = before
                 if self._aside_of is not None:
                     self._plan(around_all=True)
-                return False
+                break
+            self.no_aside_for = None
             return True
+        if not isinstance(theirs, GuestWalker):
+            self.no_aside_for = other
         return False
 
     def _holds_up_guest(self) -> bool:

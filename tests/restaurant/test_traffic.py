@@ -379,3 +379,33 @@ def test_a_drives_look_ahead_is_kept_for_its_control_step_only(env):
     assert drive._plan(around_all=False)  # a new path at the same sim time
     np.testing.assert_array_equal(drive.ahead(1.0), drive._ahead(1.0))
     assert not np.array_equal(drive.ahead(1.0), moved)
+
+
+def test_where_the_later_robot_has_no_spot_to_step_aside_the_earlier_one_makes_way(env):
+    """Two G1s in the one-G1 lane between table 1's service end and the pass counter (one_world with a restock,
+    trial 0): g1_0 leaves the table for the kitchen, g1_1 below the tea bar heads for the pass counter's north
+    end (and then on to its park, as a G1 that set a cup down there does). Each is in the other's way; g1_1, the
+    later in the fleet order, is boxed in by the tea bar and finds no spot off g1_0's way, and says so: g1_0
+    then steps aside for it, and both arrive, never closer than the safety gap (before: both held until g1_1
+    gave up, "blocked by g1_0 for 20 s")."""
+    table = env.config.layout.tables[1].service_pose()
+    _place(env, {"g1_0": tuple(table), "g1_1": (1.49, 2.43, 0.2)})
+    sep, traffic, t = Separation(env), {}, 0.0
+    kitchen = Drive(env, "g1_0", (4.74, 1.43, 0.0), traffic=traffic)
+    restock = Drive(env, "g1_1", (1.58, 0.55, 0.0), traffic=traffic)
+    park, stepped_aside = None, False
+    while t < 120.0 and not (kitchen.done and park is not None and park.done):
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_0"] = kitchen.act()
+        stepped_aside |= kitchen._aside_of == "g1_1"
+        if park is None and restock.done:
+            park = Drive(env, "g1_1", env.config.layout.parks[1], traffic=traffic)
+        actions["g1_1"] = (park or restock).act()
+        env.advance(actions)
+        t += env.config.control_dt
+        sep.update(t)
+        assert not (kitchen.failure or restock.failure or (park is not None and park.failure)), (
+            kitchen.failure, restock.failure, park and park.failure)
+    assert restock.done and kitchen.done and park is not None and park.done
+    assert stepped_aside and restock.no_aside_for == "g1_0"
+    assert sep.min_gap >= SAFETY_M - 0.005, sep.min_gap
