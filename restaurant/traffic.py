@@ -201,8 +201,9 @@ class Drive:
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
         self._aside_of: str | None = None  # stepping aside for this robot (see _step_aside) ...
-        self.no_aside_for: str | None = None  # the earlier robot this one found no spot to step aside for (the
-        #   earlier one then steps aside for it, where it can: two G1s in the lane between a table and a counter)
+        self.no_aside_for: str | None = None  # the earlier robot this one found no spot to step aside for, since
+        #   its last step (the earlier one then steps aside for it, where it can: two G1s in the lane between a
+        #   table and a counter)
         self._resume_goal: np.ndarray | None = None  # ... then on to this goal
         # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
         # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
@@ -443,9 +444,10 @@ class Drive:
         return self._hold()
 
     def _moved(self) -> None:
-        """A step taken: no wait, no gap hold under way."""
+        """A step taken: no wait, no gap hold under way, and no longer boxed in (``no_aside_for``)."""
         self._waiting = 0.0
         self._gap_for, self._gap_s = None, 0.0
+        self.no_aside_for = None
 
     def _gap_hold(self, other: str) -> np.ndarray:
         """A step would close the gap to ``other``: toward a guest it is a wait like any other (a seated guest does
