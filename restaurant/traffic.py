@@ -285,6 +285,11 @@ class Drive:
         return True
 
     @property
+    def progress(self) -> float:
+        """:attr:`fraction`: what a drive run as part of an expert reports of itself."""
+        return self.fraction
+
+    @property
     def fraction(self) -> float:
         """Share of the planned path behind the robot, in [0, 1]."""
         if self.done:

@@ -135,15 +135,21 @@ RESTOCK_CUP = 1  # the bar cup the opening sets out for restock_cups (a G1 takes
 RESTOCK_ALONG = 0.5  # ... where a G1 takes it standing this far along the tea bar from its centre [m], off the arm
 
 
+def restock_cup(env: RestaurantEnv) -> str | None:
+    """The bar cup restock_cups takes in the one world (the ``RESTOCK_CUP``-th the scene puts on the tea bar), or
+    None where the scene has no such cup."""
+    cups = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)
+    return cups[RESTOCK_CUP] if len(cups) > RESTOCK_CUP else None
+
+
 def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
     """The restock cup where a G1 takes it (restock_cups), as its staged episodes put it: in from the bar's
     edge, to the hand's side of a G1 standing ``RESTOCK_ALONG`` off the bar's centre (its left end first,
     then its right), clear of every other prop on the bar; where neither end has room it is left."""
-    view, bar = env.view, world_consts.TEA_BAR
-    cups = started_on(view, world_consts.CUP, bar)
-    if len(cups) <= RESTOCK_CUP:
+    view, bar, cup = env.view, world_consts.TEA_BAR, restock_cup(env)
+    if cup is None:
         return
-    cup, r = cups[RESTOCK_CUP], props.CUP_SPEC.radius
+    r = props.CUP_SPEC.radius
     others = [(env.data.xpos[h.body][:2], props.SPECS[h.kind].radius) for n, h in view.props.items()
               if "/" not in n and n != cup and on_surface(env.data, view, n, bar)]
     for sign in (1.0, -1.0):

@@ -454,12 +454,13 @@ class WorldRobot:
             self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
 
     def _restock_cup(self) -> str:
-        """The bar cup restock_cups takes: the one the opening set out for it."""
-        from restaurant.tasks.base import started_on
-        from restaurant.world import RESTOCK_CUP
-        from worlds import constants as world_consts
+        """The bar cup restock_cups takes: the one the opening set out for it (``restaurant.world.restock_cup``)."""
+        from restaurant.world import restock_cup
 
-        return started_on(self.world.env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+        cup = restock_cup(self.world.env)
+        if cup is None:
+            raise TrialError("restock_cups: the scene puts no restock cup on the tea bar")
+        return cup
 
     def _table(self, job: Command) -> int:
         """The index of the table ``job`` works at (its station)."""

@@ -50,13 +50,15 @@ class Expert(abc.ABC):
         # ``bind``: the expert's drive legs then keep the floor's rules among the other robots. None: staged.
         self.traffic: dict | None = None
         self.leaving: str | None = None  # ... and the robot it starts beside (its hand-off's partner), if any
-        self._held_before = 0.0  # its finished drives' time held for other robots [s] (see ``held_s``)
+        self._drive = None  # a shared world's restaurant.traffic.Drive of the expert's own under way, if any ...
+        self._held_before = 0.0  # ... and its finished drives' time held for other robots [s] (see ``held_s``)
 
     @property
     def held_s(self) -> float:
         """Time its drives in a shared world have held for other robots so far [s]: the episode does not count
-        it against the task's budget (a staged episode has no traffic: 0). Experts with drives keep it."""
-        return self._held_before
+        it against the task's budget (a staged episode has no traffic: 0). An expert that ends a drive adds its
+        ``waited_s`` to ``_held_before``."""
+        return self._held_before + (self._drive.waited_s if self._drive is not None else 0.0)
 
     @abc.abstractmethod
     def setup(self) -> None:

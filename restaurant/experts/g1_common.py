@@ -197,7 +197,6 @@ class StagedG1Expert(Expert):
         self._last: np.ndarray | None = None
         self._t = 0.0
         self._settle = 0
-        self._drive = None  # a shared world's Drive for the running drive stage
 
     @property
     def done(self) -> bool:
@@ -276,10 +275,6 @@ class StagedG1Expert(Expert):
                 continue
             return a
         return self._last
-
-    @property
-    def held_s(self) -> float:
-        return self._held_before + (self._drive.waited_s if self._drive is not None else 0.0)
 
     def _long_leg(self, stage: DriveStage) -> bool:
         """A leg across the floor (not a short move at the work spot: ``traffic.SHORT_MOVE_M``), not yet begun."""

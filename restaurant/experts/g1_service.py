@@ -363,17 +363,6 @@ def restock_work_pose(env, cup: str, side: str) -> np.ndarray:
     return counter_work_pose(v, world_consts.TEA_BAR, lateral - lateral_sign(side) * float(np.mean(RESTOCK_LATERAL)))
 
 
-class _DriveShare:
-    """A shared world's drive as an expert part: its progress is the share of its path behind it."""
-
-    def __init__(self, drive) -> None:
-        self.drive = drive
-
-    @property
-    def progress(self) -> float:
-        return float(self.drive.fraction)
-
-
 class RestockCupsExpert(_G1Expert):
     """Picks a tea-bar cup with the ``side`` arm, drives to the pass counter holding it, puts it down.
 
@@ -386,7 +375,6 @@ class RestockCupsExpert(_G1Expert):
 
     PARTS = 3  # carry the cup, drive to the pass, place it
     _step_onto: np.ndarray | None = None  # the one world: the work pose the base steps onto before the pick
-    _drive: "_DriveShare | None" = None  # ... and its drive to the pass counter while under way
 
     def setup(self) -> None:
         p, v = self.params, self.view
@@ -509,7 +497,7 @@ class RestockCupsExpert(_G1Expert):
         except PlanningError as err:
             self.failure = f"no base path: {err}"
             return
-        self._part = self._drive = _DriveShare(drive)
+        self._part = self._drive = drive
         hold = self.robot.hold_action(self.d)
         while not drive.done:
             base = drive.act()
@@ -522,10 +510,6 @@ class RestockCupsExpert(_G1Expert):
         self._held_before += drive.waited_s
         self._drive = None
         self._part_done()
-
-    @property
-    def held_s(self) -> float:
-        return self._held_before + (self._drive.drive.waited_s if self._drive is not None else 0.0)
 
     def _drive_staged(self) -> Iterator[np.ndarray]:
         path = self._path()

@@ -311,8 +311,8 @@ def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spo
     import mujoco
 
     from restaurant.experts.g1_common import place_prop
-    from restaurant.experts.g1_service import (RESTOCK_LATERAL, RESTOCK_PASS_ALONG, RESTOCK_PLACE, counter_point,
-                                               counter_work_pose, restock_work_pose)
+    from restaurant.experts.g1_service import (RESTOCK_DEPTH, RESTOCK_LATERAL, RESTOCK_PASS_ALONG, RESTOCK_PLACE,
+                                               counter_offset, counter_point, counter_work_pose, restock_work_pose)
     from restaurant.tasks.base import on_surface, prop_pose, started_on
     from restaurant.tasks.library import _upright
     from restaurant.traffic import drive_all
@@ -329,7 +329,9 @@ def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spo
     away = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_1", params=p,
                           bodies={"cup": cup}, world=True)
     assert away.reason == f"precondition: g1_1 is not at the tea_bar's work pose for {cup}"
-    assert drive_all(env, {"g1_1": restock_work_pose(env, cup, side)})["g1_1"].arrived
+    work = restock_work_pose(env, cup, side)
+    taken_from = counter_offset(env.view, world_consts.TEA_BAR, work, prop_pose(env.data, env.view, cup)[0])
+    assert drive_all(env, {"g1_1": work})["g1_1"].arrived
     # A steamer over the whole of the cup's draw at the pass counter's north end.
     s = 1.0 if side == "left" else -1.0
     goal = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
@@ -352,7 +354,10 @@ def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spo
     assert ep.reason == "success", ep.reason
     assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER) and _upright(env.data, env.view, cup)
     assert sep.min_gap > 0.15
-    assert RESTOCK_LATERAL[0] > 0  # the cup stands outboard of the hand that takes it
+    # The opening stood the cup where a staged episode does: in from the bar's edge and outboard of the hand.
+    depth, s_lat = taken_from[0], (1.0 if side == "left" else -1.0) * taken_from[1]
+    assert RESTOCK_DEPTH[0] - 0.01 <= depth <= RESTOCK_DEPTH[1] + 0.01, taken_from
+    assert RESTOCK_LATERAL[0] - 0.01 <= s_lat <= RESTOCK_LATERAL[1] + 0.01, taken_from
 
 
 def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_its_budget():
