@@ -145,6 +145,38 @@ def _closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from restaurant.replay import replay_demos
+
+    tasks = None if args.tasks == "all" else [t for t in args.tasks.split(",") if t]
+    results = replay_demos(args.data, tasks, args.episodes, args.space, args.exec_steps,
+                           show_progress=not args.no_progress)
+    rows = [results[t].as_dict() for t in sorted(results)]
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        doc = {"data": str(args.data), "space": args.space, "exec_steps": args.exec_steps, "tasks": rows}
+        tmp = out / "replay.json.tmp"
+        tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        tmp.replace(out / "replay.json")
+    table = Table(title=f"replayed labels ({args.space}, {args.exec_steps} steps per chunk), closed loop")
+    for col in ("task", "success", "failures"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["task"], f"{r['successes']}/{r['episodes']}",
+                      ", ".join(f"{k} {v}" for k, v in r["reasons"].items()))
+    total = sum(r["successes"] for r in rows), sum(r["episodes"] for r in rows)
+    table.add_row("all", f"{total[0]}/{total[1]}", "")
+    Console().print(table)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from taoda_policy.cli import add_subcommands
 
@@ -166,6 +198,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "loop's random_init start is 0.15)")
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
+    rp = sub.add_parser("replay", help="run recorded demonstrations' own action labels through the closed-loop "
+                        "harness: the ceiling a perfect imitation of them reaches")
+    rp.add_argument("--data", required=True, help="a dataset directory recorded by `taoda demos`")
+    rp.add_argument("--tasks", default="all", help="comma-separated G1 tasks, or 'all' (those the data holds)")
+    rp.add_argument("--episodes", type=int, default=20, help="plain demonstrations per task (0: all)")
+    rp.add_argument("--space", choices=("tcp", "joint"), default="tcp",
+                    help="which labels: the TCP poses (task space, through the G1's IK) or the joint targets")
+    rp.add_argument("--exec-steps", type=int, default=8, help="chunk steps executed per call (the policies' 8)")
+    rp.add_argument("--out", default=None, help="write replay.json here")
+    rp.add_argument("--no-progress", action="store_true")
+    rp.set_defaults(func=_replay)
     add_subcommands(sub)
     # `taoda eval --closed-loop`: the same subcommand runs the policy in the simulator instead.
     ev = sub.choices["eval"]

@@ -71,6 +71,7 @@ TRACK_MARGIN_M = 0.05  # a detour keeps this much more than the safety gap: a co
 TURN_IN_PLACE_M = 1e-3  # a courier whose next run (a step and its stopping distance) is shorter turns in place [m]
 LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the rules again once this far past the gap [m]
 
+PROGRESS_WINDOW_M = 1.0  # how far along its path ahead a drive looks for where it is (``Drive.fraction``) [m]
 PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
 RADIUS = {"g1": g1_consts.ROBOT_RADIUS, "courier": courier_consts.FOOTPRINT_RADIUS}
 """Plan-view footprint radius of each mobile robot type [m] (station arms stand on counters: furniture)."""
@@ -166,6 +167,26 @@ class RobotContacts:
                 self.guest_first = (float(t), (robot, str(guest)))  # type: ignore[assignment]
 
 
+def nearest_on_path(p: np.ndarray, xy: np.ndarray, first: int = 0, window: float = math.inf,
+                    seg: np.ndarray | None = None) -> tuple[int, float]:
+    """The point of polyline ``p`` (N, 2) nearest ``xy``, as (segment k, share t along it), sought from segment
+    ``first`` on and no farther than ``window`` [m] of path past the end of that segment (``seg``: the segments'
+    lengths, if known)."""
+    best, k, t, ahead = math.inf, first, 0.0, 0.0
+    for i in range(first, len(p) - 1):
+        if i > first + 1:  # the path from the end of segment ``first`` to this segment's start
+            ahead += float(seg[i - 1] if seg is not None else np.linalg.norm(p[i] - p[i - 1]))
+            if ahead > window:
+                break
+        ab = p[i + 1] - p[i]
+        l2 = float(ab @ ab)
+        u = 0.0 if l2 == 0 else float(np.clip((xy - p[i]) @ ab / l2, 0.0, 1.0))
+        d = float(np.linalg.norm(p[i] + u * ab - xy))
+        if d < best:
+            best, k, t = d, i, u
+    return k, t
+
+
 @dataclass(frozen=True)
 class DriveResult:
     robot: str
@@ -218,6 +239,7 @@ class Drive:
         self.partner_mode = partner_mode if partner is not None else ""
         # The drives under way in the same world (this one joins): a robot sees where another is heading.
         self.traffic = traffic if traffic is not None else {}
+        self._frac_hi = 0.0  # the largest share of the drive reported so far (``fraction``)
         self._plans = 0  # paths planned so far: with the sim time, what ``ahead``'s memo is valid for
         self._ahead_memo: tuple | None = None
         self._plan(around_all=False)  # raises PlanningError if there is no way: then it never joins the traffic
@@ -276,9 +298,13 @@ class Drive:
             self.no_way = str(err)
             return False
         path = np.vstack([path, *last]) if last else path
+        base = self.fraction if self._plans else 0.0  # the share done when a new plan replaces the last one
         self.path = np.vstack([start[:2], path[1:]]) if len(path) > 1 else np.vstack([start[:2], self.goal[:2]])
         self._plans += 1
         self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        self._p_base, self._seg = base, 0
+        self._seg_len = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
+        self._left_after = np.r_[np.cumsum(self._seg_len[::-1])[::-1][1:], 0.0]  # path length after each segment
         self._k = 1
         if self.type == "courier":
             self.tracker = PathTracker(self.path, self.dt, goal_yaw=float(self.goal[2]))
@@ -291,12 +317,28 @@ class Drive:
 
     @property
     def fraction(self) -> float:
-        """Share of the planned path behind the robot, in [0, 1]."""
+        """Share of the drive behind the robot, in [0, 1], by its own plan: the path length left from the
+        nearest point of its path ahead of the last one (a path may double back: the nearest point is sought
+        from the last one on), over the path's length; when a detour or a step aside replaces the path, the
+        new path covers what was left. So it rises while the robot drives along any of its plans, a detour
+        away from the goal included (measured as the straight distance to the goal, a detour read as no
+        progress for its whole length, and the scheduler took a courier that drove round another for 30 s
+        as stalled: one_world trial 21), holds while the robot waits, and never falls."""
         if self.done:
             return 1.0
-        xy = robot_pose(self.env, self.id)[:2]
-        left = float(np.linalg.norm(self.goal[:2] - xy))
-        return float(np.clip(1.0 - left / max(self.length, 1e-9), 0.0, 1.0))
+        share = 1.0 - self._left_on_path() / max(self.length, 1e-9)
+        # Never less than before: a base settling back a few millimetres while it waits has not undone its drive.
+        self._frac_hi = max(self._frac_hi, float(np.clip(self._p_base + (1.0 - self._p_base) * share, 0.0, 1.0)))
+        return self._frac_hi
+
+    def _left_on_path(self) -> float:
+        """Path length [m] from the robot's nearest point on its path to the path's end. The nearest point is
+        sought from the last one's segment on, up to ``PROGRESS_WINDOW_M`` of path past that segment: a path that
+        doubles back must not be read as driven where it passes near the robot again."""
+        seg = self._seg_len
+        k, t = nearest_on_path(self.path, robot_pose(self.env, self.id)[:2], self._seg, PROGRESS_WINDOW_M, seg)
+        self._seg = k
+        return float((1.0 - t) * seg[k] + self._left_after[k]) if len(seg) else 0.0
 
     # driving -----------------------------------------------------------------------------------
     def stopping_m(self) -> float:
@@ -321,14 +363,7 @@ class Drive:
 
     def _ahead(self, dist: float) -> np.ndarray:
         xy, p = robot_pose(self.env, self.id)[:2], self.path
-        best, k, t = math.inf, 0, 0.0
-        for i in range(len(p) - 1):
-            ab = p[i + 1] - p[i]
-            l2 = float(ab @ ab)
-            u = 0.0 if l2 == 0 else float(np.clip((xy - p[i]) @ ab / l2, 0.0, 1.0))
-            d = float(np.linalg.norm(p[i] + u * ab - xy))
-            if d < best:
-                best, k, t = d, i, u
+        k, t = nearest_on_path(p, xy)
         pts, left, pos = [xy], dist, p[k] + t * (p[k + 1] - p[k])
         while left > 0 and k < len(p) - 1:
             seg = p[k + 1] - pos

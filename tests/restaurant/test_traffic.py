@@ -409,3 +409,37 @@ def test_where_the_later_robot_has_no_spot_to_step_aside_the_earlier_one_makes_w
     assert restock.done and kitchen.done and park is not None and park.done
     assert stepped_aside
     assert sep.min_gap >= SAFETY_M - 0.005, sep.min_gap
+
+
+def test_a_drive_reports_its_progress_along_its_detours(env):
+    """What a drive publishes of itself (``Drive.fraction``) is the share of its own plan behind it: it never
+    falls, rises whenever the robot drives on (a detour round another robot included: read as the straight
+    distance to the goal it stayed flat for a whole detour, one_world trial 21), and ends at 1."""
+    _place(env, {"courier_0": (-2.0, 0.0, 0.0), "g1_1": (1.0, 0.0, math.pi)})
+    traffic: dict = {}
+    drives = {rid: Drive(env, rid, g, traffic=traffic)
+              for rid, g in {"g1_1": (-2.3, 0.0, math.pi), "courier_0": (1.0, 0.0, 0.0)}.items()}
+    seen = {rid: [] for rid in drives}  # (driven distance so far [m], fraction)
+    last = {rid: robot_pose(env, rid)[:2].copy() for rid in drives}
+    odo = dict.fromkeys(drives, 0.0)
+    for _ in range(int(60 / env.config.control_dt)):
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        for rid, d in drives.items():
+            if not d.done:
+                actions[rid] = d.act()
+        env.advance(actions)
+        for rid, d in drives.items():
+            xy = robot_pose(env, rid)[:2]
+            odo[rid] += float(np.linalg.norm(xy - last[rid]))
+            last[rid] = xy.copy()
+            seen[rid].append((odo[rid], d.fraction))
+        if all(d.done for d in drives.values()):
+            break
+    assert all(d.done for d in drives.values()) and sum(d.replans for d in drives.values()) >= 1
+    for rid, rows in seen.items():
+        dist, frac = np.array(rows).T
+        assert np.all(np.diff(frac) >= -1e-9), f"{rid}: its progress fell"
+        assert frac[-1] == 1.0
+        # Every 0.5 m driven raises it (the robot's own path share, so by about 0.5 m / path length).
+        marks = np.searchsorted(dist, np.arange(0.5, dist[-1] - 0.5, 0.5))
+        assert np.all(np.diff(frac[marks]) > 0.02), f"{rid}: driving on without progress"
