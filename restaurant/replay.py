@@ -79,7 +79,7 @@ def replay_demos(root: str | Path, tasks: list[str] | None = None, episodes: int
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from restaurant.closed_loop import PolicyRunConfig, evaluate_episode
-    from restaurant.demos import ATTEMPTS, DART_STREAM, INIT_NOISE_STREAM, episode_seed, g1_env_config
+    from restaurant.demos import ATTEMPTS, episode_seed, g1_env_config
     from restaurant.env import RestaurantEnv
     from taoda_policy.data import DemoDataset
 
@@ -122,8 +122,7 @@ def replay_demos(root: str | Path, tasks: list[str] | None = None, episodes: int
                 if ep.meta.task != a["task"] or ep.meta.length != a["steps"]:
                     raise RestaurantError(f"{root}: attempt {a['task']} #{a['i']} does not match dataset episode "
                                           f"{a['episode_index']} ({ep.meta.task}, {ep.meta.length} steps)")
-                stream = (DART_STREAM if a.get("dart_std") else 0) + (INIT_NOISE_STREAM if a.get("init_noise") else 0)
-                seed = episode_seed(a["seed"], a["task"], a["i"], stream=stream)
+                seed = episode_seed(a["seed"], a["task"], a["i"])  # a plain demonstration's stream
                 o = evaluate_episode(env, ReplayPolicy(ep, space, exec_steps=exec_steps), a["task"], seed, cfg)
                 r = out.setdefault(a["task"], ReplayResult(a["task"]))
                 r.episodes += 1

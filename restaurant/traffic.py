@@ -301,9 +301,9 @@ class Drive:
         base = self.fraction if self._plans else 0.0  # the share done when a new plan replaces the last one
         self.path = np.vstack([start[:2], path[1:]]) if len(path) > 1 else np.vstack([start[:2], self.goal[:2]])
         self._plans += 1
-        self.length = float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
-        self._p_base, self._seg = base, 0
         self._seg_len = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
+        self.length = float(self._seg_len.sum())
+        self._p_base, self._seg = base, 0
         self._left_after = np.r_[np.cumsum(self._seg_len[::-1])[::-1][1:], 0.0]  # path length after each segment
         self._k = 1
         if self.type == "courier":
