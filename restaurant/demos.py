@@ -160,7 +160,8 @@ class DartNoise:
         return action
 
 
-def _read_attempts(root: Path) -> list[dict]:
+def read_attempts(root: Path) -> list[dict]:
+    """The attempt log of the dataset at ``root`` (one dict per recorded attempt; empty if there is none yet)."""
     path = root / ATTEMPTS
     if not path.is_file():
         return []
@@ -197,7 +198,7 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
         raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
     root = Path(out)
     writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
-    attempts = _read_attempts(root)
+    attempts = read_attempts(root)
     done = {(a["task"], a["i"]) for a in attempts if a.get("seed") == seed}
     env = RestaurantEnv(g1_env_config())
     todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
@@ -232,7 +233,7 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
     env.close()
     elapsed = time.perf_counter() - t0
     summary: dict = {}
-    for a in _read_attempts(root):
+    for a in read_attempts(root):
         s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
         if a["success"]:
             s["kept"] += 1

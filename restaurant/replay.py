@@ -13,7 +13,6 @@ actions are not its labels).
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,8 +22,9 @@ import numpy as np
 
 from restaurant.errors import RestaurantError
 from taoda_policy.client import ActionChunk, BasePolicy
+from taoda_policy.config import ModelConfig
 
-HORIZON = 16  # the shipped configs' chunk length H
+HORIZON = ModelConfig.horizon  # the chunk length H a TAO-DA config has unless it says otherwise
 
 
 class ReplayPolicy(BasePolicy):
@@ -79,19 +79,18 @@ def replay_demos(root: str | Path, tasks: list[str] | None = None, episodes: int
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from restaurant.closed_loop import PolicyRunConfig, evaluate_episode
-    from restaurant.demos import ATTEMPTS, episode_seed, g1_env_config
+    from restaurant.demos import ATTEMPTS, episode_seed, g1_env_config, read_attempts
     from restaurant.env import RestaurantEnv
     from taoda_policy.data import DemoDataset
 
     root = Path(root)
-    log = root / ATTEMPTS
-    if not log.is_file():
+    if not (root / ATTEMPTS).is_file():
         raise RestaurantError(f"{root} has no {ATTEMPTS}: replay needs the recording's attempt log (taoda demos)")
     if episodes < 0:
         raise RestaurantError(f"--episodes must be >= 0 (0: all), got {episodes}")
     if exec_steps < 1:
         raise RestaurantError(f"--exec-steps must be >= 1, got {exec_steps}")
-    attempts = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    attempts = read_attempts(root)
     dataset = DemoDataset(root)
     known = sorted({a["task"] for a in attempts})
     unknown = sorted(set(tasks or ()) - set(known))

@@ -122,9 +122,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
                    "episodes_detail": [dataclasses.asdict(o) for o in r.outcomes]}
-        tmp = out / "closed_loop.json.tmp"
-        tmp.write_text(json.dumps([rows[k] for k in sorted(rows)], indent=1, sort_keys=True))
-        tmp.replace(out / "closed_loop.json")
+        _write_json(out / "closed_loop.json", [rows[k] for k in sorted(rows)])
 
     with Progress(transient=True) as bar:
         job = bar.add_task("closed loop", total=len(todo) * len(seeds))
@@ -145,8 +143,16 @@ def _closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replay(args: argparse.Namespace) -> int:
+def _write_json(path, obj) -> None:
+    """``obj`` as JSON at ``path``, whole or not at all (a temp file, then renamed)."""
     import json
+
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
+    tmp.replace(path)
+
+
+def _replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rich.console import Console
@@ -162,9 +168,7 @@ def _replay(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         doc = {"data": str(args.data), "space": args.space, "exec_steps": args.exec_steps, "tasks": rows}
-        tmp = out / "replay.json.tmp"
-        tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-        tmp.replace(out / "replay.json")
+        _write_json(out / "replay.json", doc)
     table = Table(title=f"replayed labels ({args.space}, {args.exec_steps} steps per chunk), closed loop")
     for col in ("task", "success", "failures"):
         table.add_column(col)

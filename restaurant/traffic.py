@@ -174,7 +174,7 @@ def nearest_on_path(p: np.ndarray, xy: np.ndarray, first: int = 0, window: float
     lengths, if known)."""
     best, k, t, ahead = math.inf, first, 0.0, 0.0
     for i in range(first, len(p) - 1):
-        if i > first + 1:  # the path from the end of segment ``first`` to this segment's start
+        if window < math.inf and i > first + 1:  # the path from the end of segment ``first`` to this segment's start
             ahead += float(seg[i - 1] if seg is not None else np.linalg.norm(p[i] - p[i - 1]))
             if ahead > window:
                 break
