@@ -73,6 +73,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         raise RestaurantError(f"--flow-steps must be >= 1, got {args.flow_steps}")
     if not 0.0 <= args.gripper_close_below < 1.0:
         raise RestaurantError(f"--gripper-close-below must be in [0, 1) (0: off), got {args.gripper_close_below}")
+    if args.samples < 1:
+        raise RestaurantError(f"--samples must be >= 1 (1: one chunk sampled, no consensus), got {args.samples}")
     configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
     for c, cfg in configs.items():
         overlap = cfg.model.horizon - (args.exec_steps or cfg.model.exec_steps)
@@ -95,6 +97,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
                 # Rows written before the field existed ran their checkpoint's own steps, 10 for every config
                 # but the tiny test ones (the shipped checkpoint runs 4 since).
                 row.get("flow_steps", PRE_FIELD_FLOW_STEPS), row.get("gripper_close_below", 0.0),
+                row.get("samples", 1), row.get("consensus", "mean") if row.get("samples", 1) > 1 else "mean",
                 tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
@@ -104,7 +107,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
     for i, c in enumerate(cells):
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
              c.run.exec_steps, not args.no_progress_cap, args.blend_steps,
-             args.flow_steps or configs[c.checkpoint].model.flow_steps, args.gripper_close_below, tuple(seeds))
+             args.flow_steps or configs[c.checkpoint].model.flow_steps, args.gripper_close_below, args.samples,
+             args.consensus if args.samples > 1 else "mean", tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -117,7 +121,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
                    "tau_done": args.tau_done, "latency_s": args.latency, "noise_scale": args.noise_scale,
                    "noise": args.noise, "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
                    "flow_steps": args.flow_steps or cfg.model.flow_steps,
-                   "gripper_close_below": args.gripper_close_below,
+                   "gripper_close_below": args.gripper_close_below, "samples": args.samples,
+                   "consensus": args.consensus if args.samples > 1 else "mean",
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -130,7 +135,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
                   policy_seed=args.first_seed, on_cell=lambda j, r: on_cell(todo[j], r),
                   policy_kw={"noise_scale": args.noise_scale, "noise": args.noise,
                              "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
-                             "flow_steps": args.flow_steps, "gripper_close_below": args.gripper_close_below},
+                             "flow_steps": args.flow_steps, "gripper_close_below": args.gripper_close_below,
+                             "samples": args.samples, "consensus": args.consensus},
                   on_episode=lambda: bar.advance(job))
     table = Table(title=f"closed loop, {len(seeds)} seeds per cell")
     for col in ("config", "task", "condition", "success", "route acc.", "outcomes"):
@@ -246,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed loop: Euler steps of the flow per chunk (default: the checkpoint's)")
     ev.add_argument("--gripper-close-below", type=float, default=0.0,
                     help="closed loop: a gripper command below this becomes 0, fully closed (0 = off)")
+    ev.add_argument("--samples", type=int, default=1,
+                    help="closed loop: chunks sampled per inference, the executed one their consensus (1 = off)")
+    ev.add_argument("--consensus", choices=("mean", "medoid", "coherent"), default="mean",
+                    help="closed loop, with --samples > 1: the rows' mean, the sample nearest the others, or the "
+                         "one nearest the previous chunk's plan for the same steps")
     ev.add_argument("--resume", action="store_true", help="closed loop: keep the cells already in OUT/closed_loop.json")
     offline = ev.get_default("func")
 

@@ -80,6 +80,8 @@ class ModelConfig:
     #   the features the DAE reads are then the ones trained to localise
     gt_context_dim: int = 0  # > 0: the ceiling study: an MLP DAE conditioned on this many ground-truth numbers
     #   (the demonstrations' prop and TCP poses, privileged) instead of Ẽ_VL(r); 0 = vision, the policy itself
+    gt_with_vision: bool = False  # with gt_context_dim: the ground truth is read beside Ẽ_VL(r), not instead of
+    #   it (the perception study: what exact poses add to the vision features the policy has)
     time_input: bool = False  # the DAE (and through it the progress head) also reads the episode's elapsed
     #   control steps: the policy's own count of the steps it has executed since its reset (not an observation)
 
@@ -118,6 +120,11 @@ class ModelConfig:
             raise ValueError(f"gt_context_dim must be an int >= 0; got {self.gt_context_dim!r}")
         if self.gt_context_dim and self.dae_backbone != "mlp":
             raise ValueError("gt_context_dim needs dae_backbone 'mlp'")
+        if not isinstance(self.gt_with_vision, bool):
+            raise ValueError(f"gt_with_vision must be a bool; got {self.gt_with_vision!r}")
+        if self.gt_with_vision and not 0 < self.gt_context_dim <= self.vl_dim:
+            raise ValueError(f"gt_with_vision needs 0 < gt_context_dim <= vl_dim ({self.vl_dim}); "
+                             f"got {self.gt_context_dim}")
         if not isinstance(self.pretrain_from_vl, bool):
             raise ValueError(f"pretrain_from_vl must be a bool; got {self.pretrain_from_vl!r}")
         if not isinstance(self.time_input, bool):

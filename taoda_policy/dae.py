@@ -391,12 +391,17 @@ class _MlpDAE(DAE):
         self.state_dim = cfg.dae_state_dim
         self.num_visual = 3 * cfg.tokens_per_view
         self.gt = cfg.gt_context_dim
-        self.ctx_dim = self.gt or (self.num_visual + 1) * cfg.vl_dim
+        self.with_vision = cfg.gt_with_vision
+        vision_dim = (self.num_visual + 1) * cfg.vl_dim
+        self.ctx_dim = vision_dim + self.gt if self.with_vision else self.gt or vision_dim
         self.x_dim = cfg.horizon * self.action_dim
 
     def _ctx(self, ctx, ctx_valid):
         if isinstance(ctx, _Flat):  # already flattened for this run of calls (``prepared``)
             return ctx.value
+        if self.gt and self.with_vision:  # Ẽ_VL(r), then the ground truth as its last (padded) token
+            return torch.cat([flat_context(ctx[:, :-1], ctx_valid[:, :-1], self.num_visual),
+                              ctx[:, -1, :self.gt]], dim=1)
         if self.gt:  # the ceiling study: ctx is (B, 1, gt) standardised ground truth
             return ctx[:, 0]
         return flat_context(ctx, ctx_valid, self.num_visual)

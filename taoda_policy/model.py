@@ -95,12 +95,17 @@ class TaoDaModel(nn.Module):
 
     def dae_context(self, e_route: torch.Tensor, valid_route: torch.Tensor,
                     targets: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """What the DAE is conditioned on: Ẽ_VL(r), or in the ceiling study the standardised ground truth."""
+        """What the DAE is conditioned on: Ẽ_VL(r), or in the ceiling study the standardised ground truth
+        (with ``gt_with_vision``: Ẽ_VL(r) and one more token, the ground truth zero-padded to vl_dim)."""
         if not self.cfg.gt_context_dim:
             return e_route, valid_route
         if targets is None:
             raise ValueError("this ceiling-study model is conditioned on ground truth; none was given")
         g = ((targets - self.gt_mean) / self.gt_std)[:, None]
+        if self.cfg.gt_with_vision:
+            g = nn.functional.pad(g, (0, e_route.shape[-1] - g.shape[-1]))
+            return (torch.cat([e_route, g], dim=1),
+                    torch.cat([valid_route, torch.ones(g.shape[:2], dtype=torch.bool)], dim=1))
         return g, torch.ones(g.shape[:2], dtype=torch.bool)
 
     def _offset_slices(self) -> tuple[slice, slice]:

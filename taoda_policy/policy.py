@@ -28,6 +28,17 @@ Per call of `act(observation, instruction)`:
    0 and the open level only while it closes or opens; a sampled chunk can land between those modes
    mid-carry (0.2–0.4 seen while a hand carried a cup off a courier's tray), which weakens the grip.
    Measured on tuning seeds, it did not help (README); it stays off.
+7. Optional sample consensus (``samples`` = K > 1, off by default): the DAE samples K chunks from K
+   noise draws of the policy's own stream in one batched pass, and the chunk executed is their
+   ``consensus``: "mean" (each row averaged over the K samples: an estimate of the expected action,
+   whose spread between draws is the flow's sampling noise) or "medoid" (the one sample nearest to
+   the others, every column in units of its spread in the training chunks: a real sample from the
+   densest mode, never a blend of two modes) or "coherent" (the sample whose first rows lie nearest to
+   the rows the previous chunk planned for the same control steps: backward coherence, as Bidirectional
+   Decoding picks among sampled chunks; the first chunk of an episode takes the medoid). Consecutive
+   chunks start from fresh noise and can land in different modes of the demonstrations' timing (one
+   closes the hand, the next already lifts): coherence keeps the mode the previous chunk was in. The
+   published progress is the mean of the K estimates.
 """
 
 from __future__ import annotations
@@ -63,6 +74,7 @@ def stack_observation(observation: Mapping[str, np.ndarray], tcp: bool = False) 
 
 
 NOISE_MODES = ("fresh", "episode")
+CONSENSUS = ("mean", "medoid", "coherent")
 
 
 class TaoDaPolicy(BasePolicy):
@@ -75,7 +87,8 @@ class TaoDaPolicy(BasePolicy):
 
     def __init__(self, model: TaoDaModel, config: TaoDaConfig, seed: int = 0, noise_scale: float = 1.0,
                  noise: str = "fresh", progress_rate: float = 0.0, exec_steps: int | None = None,
-                 blend_steps: int = 0, gripper_close_below: float = 0.0):
+                 blend_steps: int = 0, gripper_close_below: float = 0.0, samples: int = 1,
+                 consensus: str = "mean"):
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {NOISE_MODES}, got {noise!r}")
         if not (isinstance(progress_rate, (int, float)) and 0.0 <= progress_rate <= 1.0):
@@ -97,18 +110,25 @@ class TaoDaPolicy(BasePolicy):
         if not (isinstance(gripper_close_below, (int, float)) and 0.0 <= gripper_close_below < 1.0):
             raise ValueError(f"gripper_close_below must be in [0, 1) (0: off), got {gripper_close_below!r}")
         self.gripper_close_below = float(gripper_close_below)  # step 6 of the module docstring (0: off)
+        if not (isinstance(samples, int) and samples >= 1):
+            raise ValueError(f"samples must be an int >= 1 (1: off), got {samples!r}")
+        if consensus not in CONSENSUS:
+            raise ValueError(f"consensus must be one of {CONSENSUS}, got {consensus!r}")
+        self.samples, self.consensus = samples, consensus  # step 7 of the module docstring (1: off)
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, seed: int = 0, expected: TaoDaConfig | None = None,
                         noise_scale: float = 1.0, noise: str = "fresh",
                         progress_cap: bool = True, blend_steps: int = 0,
-                        flow_steps: int | None = None, gripper_close_below: float = 0.0) -> "TaoDaPolicy":
+                        flow_steps: int | None = None, gripper_close_below: float = 0.0, samples: int = 1,
+                        consensus: str = "mean") -> "TaoDaPolicy":
         """Load a checkpoint written by `save_checkpoint` / `train`. progress_cap: apply the
         checkpoint's ``progress_rate`` (step 4 of the module docstring; absent in older checkpoints);
         blend_steps: step 5; flow_steps: Euler steps from noise to a chunk at inference (default: the
         checkpoint's ``model.flow_steps``; flow matching trains the velocity at every time, so fewer
-        steps run the same weights on a coarser integration); gripper_close_below: step 6 (0: off)."""
+        steps run the same weights on a coarser integration); gripper_close_below: step 6 (0: off);
+        samples, consensus: step 7 (1: off)."""
         import dataclasses
 
         from taoda_policy.checkpoint import load_checkpoint
@@ -121,13 +141,13 @@ class TaoDaPolicy(BasePolicy):
             config = dataclasses.replace(config, model=model.cfg)
         rate = float(extra.get("progress_rate", 0.0)) if progress_cap else 0.0
         return cls(model, config, seed, noise_scale, noise, rate, blend_steps=blend_steps,
-                   gripper_close_below=gripper_close_below)
+                   gripper_close_below=gripper_close_below, samples=samples, consensus=consensus)
 
     def spawn(self) -> "TaoDaPolicy":
         """A policy of its own (route, progress and noise state) sharing these weights and settings:
         one per robot."""
         return TaoDaPolicy(self.model, self.config, self.seed, self.noise_scale, self.noise, self.progress_rate,
-                           self.exec_steps, self.blend_steps, self.gripper_close_below)
+                           self.exec_steps, self.blend_steps, self.gripper_close_below, self.samples, self.consensus)
 
     def reset(self) -> None:
         """New episode: forget r̂_{t−1} and p̂, restart the noise generator."""
@@ -201,16 +221,39 @@ class TaoDaPolicy(BasePolicy):
             draws = []
             for p in policies:  # each robot's own stream, drawn as a lone call would draw it
                 gen = p._generator if p.noise == "fresh" else torch.Generator().manual_seed(p.seed)
-                draws.append((torch.randn(shape, generator=gen), torch.randn(shape, generator=gen)))
+                for _ in range(p.samples):  # step 7: K draws in a row (one draw, as before, with K = 1)
+                    draws.append((torch.randn(shape, generator=gen), torch.randn(shape, generator=gen)))
             noise = (torch.cat([d[0] for d in draws]), torch.cat([d[1] for d in draws]))
-            scale = torch.tensor([p.noise_scale for p in policies], dtype=torch.float32)[:, None, None]
-            steps = torch.tensor([p._steps for p in policies], dtype=torch.int64)
-            chunks, p_hat = model.generate(er, vr, e, v, state, r, torch.Generator(), torch.stack(gts) if gts else None,
-                                           1.0, steps, noise=(scale * noise[0], scale * noise[1]))
-        out = []
+            rows = torch.tensor([k for k, p in enumerate(policies) for _ in range(p.samples)])  # draw -> policy
+            scale = torch.tensor([policies[k].noise_scale for k in rows.tolist()], dtype=torch.float32)[:, None, None]
+            steps = torch.tensor([policies[k]._steps for k in rows.tolist()], dtype=torch.int64)
+            gt = torch.stack(gts)[rows] if gts else None
+            chunks, p_hat = model.generate(er[rows], vr[rows], e[rows], v[rows], state[rows], r[rows], torch.Generator(),
+                                           gt, 1.0, steps, noise=(scale * noise[0], scale * noise[1]))
+        out, first = [], 0
         for k, p in enumerate(policies):
-            out.append(p._finish(chunks[k].numpy().astype(np.float32), float(p_hat[k]), routes[k], sources[k]))
+            mine = slice(first, first + p.samples)
+            first += p.samples
+            c = p._consensus(chunks[mine].numpy().astype(np.float32))
+            out.append(p._finish(c, float(p_hat[mine].mean()), routes[k], sources[k]))
         return out
+
+    def _consensus(self, samples: np.ndarray) -> np.ndarray:
+        """Step 7: the chunk (2, H, A) executed of K sampled chunks (K, 2, H, A)."""
+        if len(samples) == 1:
+            return samples[0]
+        if self.consensus == "mean":
+            return samples.mean(0)
+        z = samples / self.model.delta_std.numpy()[None, :, None, :]  # every column in its own spread's units
+        if self.consensus == "coherent" and self._prev_chunk is not None:
+            # The rows the previous chunk planned for the steps this one starts with (BID's backward coherence).
+            e = self.exec_steps
+            prev = self._prev_chunk[None, :, e:] / self.model.delta_std.numpy()[None, :, None, :]
+            dist = np.linalg.norm((z[:, :, :z.shape[2] - e] - prev).reshape(len(z), -1), axis=-1)
+        else:  # the medoid (also a coherent policy's first chunk: nothing to be coherent with yet)
+            flat = z.reshape(len(z), -1)
+            dist = np.linalg.norm(flat[:, None] - flat[None], axis=-1).sum(1)
+        return samples[int(np.argmin(dist))]
 
     def _finish(self, c: np.ndarray, progress: float, route: tuple[int, int], source: str) -> ActionChunk:
         """Steps 4–5 for this policy's chunk c (2, H, A) and raw progress; advances its state."""

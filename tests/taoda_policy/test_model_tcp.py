@@ -146,6 +146,24 @@ def test_ground_truth_context_needs_ground_truth(fake_observation):
     assert policy.act(obs, "serve the tea").left.shape == (16, 10)
 
 
+def test_ground_truth_beside_vision_reaches_the_towers_with_the_vision_features():
+    """The perception study's head reads Ẽ_VL(r) and the ground truth: changing either changes the velocity."""
+    m = randomised("dual_tower", gt_context_dim=5, gt_with_vision=True)
+    x = inputs(m)
+    route = torch.ones(4, 2)
+    gt = torch.randn(4, 5, generator=torch.Generator().manual_seed(3))
+
+    def velocity(ctx, targets):
+        c, v = m.dae_context(ctx, x["ctx_valid"], targets)
+        return m.dae.velocity(x["x_l"], x["x_r"], x["tau"], x["s_l"], x["s_r"], c, v, route)[0]
+
+    base = velocity(x["ctx"], gt)
+    assert not torch.allclose(base, velocity(x["ctx"], gt + 1.0))
+    assert not torch.allclose(base, velocity(x["ctx"] + 1.0, gt))
+    with pytest.raises(ValueError, match="gt_with_vision needs 0 < gt_context_dim"):
+        tcp_cfg("dual_tower", gt_with_vision=True)
+
+
 def test_overrides_name_the_run_and_refuse_unknown_fields():
     cfg = with_overrides(load("dual_tower_tcp"), ["train.episodes_per_task=50", "model.variant=dual_mask"])
     assert cfg.train.episodes_per_task == 50 and cfg.model.variant == "dual_mask"
@@ -219,6 +237,51 @@ def test_chunk_blending_crossfades_the_rows_two_chunks_share(fake_observation):
     assert blended.spawn().blend_steps == 4
     with pytest.raises(ValueError, match="blend_steps must be an int in"):
         TaoDaPolicy(model, cfg, blend_steps=cfg.model.horizon)
+
+
+class _Seen(TaoDaPolicy):
+    """Keeps the K sampled chunks its consensus is taken over (the test reads what the policy chose from)."""
+
+    def _consensus(self, samples):
+        self.seen = samples.copy()
+        return super()._consensus(samples)
+
+
+def test_sample_consensus_takes_the_mean_or_the_medoid_of_k_draws_of_the_policys_stream(fake_observation):
+    """samples K: K chunks from K consecutive draws of the policy's own noise stream, the first of them the
+    chunk one draw gives; "mean" executes their row-wise mean, "medoid" the sample with the least summed
+    distance to the others (columns in units of the training chunks' spread), "coherent" the one nearest
+    the previous chunk's plan."""
+    cfg = tcp_cfg("dual_tower")
+    model = randomised("dual_tower")
+    obs, instr = tcp_observation(fake_observation), "with both hands, put everything on table 0 into the bin"
+    one = TaoDaPolicy(model, cfg, seed=5).act(obs, instr)
+    mean, medoid = _Seen(model, cfg, seed=5, samples=4), _Seen(model, cfg, seed=5, samples=4, consensus="medoid")
+    got_mean, got_medoid = mean.act(obs, instr), medoid.act(obs, instr)
+    np.testing.assert_array_equal(mean.seen, medoid.seen)  # the same draws
+    np.testing.assert_allclose(mean.seen[0, 1], one.right, atol=1e-5)  # the first draw is the lone chunk
+    assert not np.allclose(mean.seen[0], mean.seen[1])
+    np.testing.assert_allclose(got_mean.right, mean.seen[:, 1].mean(0), atol=1e-6)
+    std = model.delta_std.numpy()[None, :, None, :]
+    z = (mean.seen / std).reshape(4, -1)
+    best = int(np.argmin([sum(np.linalg.norm(a - b) for b in z) for a in z]))
+    np.testing.assert_array_equal(got_medoid.left, medoid.seen[best, 0])
+    np.testing.assert_array_equal(got_medoid.right, medoid.seen[best, 1])
+    assert mean.spawn().samples == 4 and medoid.spawn().consensus == "medoid"
+    # "coherent": the first chunk is the medoid; the next is the draw whose first rows lie nearest the rows
+    # the executed chunk planned for those steps.
+    coherent = _Seen(model, cfg, seed=5, samples=4, consensus="coherent")
+    first = coherent.act(obs, instr)
+    np.testing.assert_array_equal(first.right, got_medoid.right)
+    second = coherent.act(obs, instr)
+    e, prev = coherent.exec_steps, np.stack([first.left, first.right])
+    gap = [np.linalg.norm((c[:, :-e] - prev[:, e:]) / std[0]) for c in coherent.seen]
+    np.testing.assert_array_equal(second.right, coherent.seen[int(np.argmin(gap)), 1])
+    assert len(set(np.round(gap, 6))) == 4  # the draws differ: the choice is not a tie
+    with pytest.raises(ValueError, match="samples must be an int >= 1"):
+        TaoDaPolicy(model, cfg, samples=0)
+    with pytest.raises(ValueError, match="consensus must be one of"):
+        TaoDaPolicy(model, cfg, samples=2, consensus="mode")
 
 
 def test_gripper_snap_closes_a_command_below_the_threshold_and_leaves_the_rest(fake_observation):
