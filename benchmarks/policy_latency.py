@@ -1,7 +1,7 @@
 """Median TAO-DA chunk latency vs the chunk's execution time at the control rate.
 
     .venv/bin/python benchmarks/policy_latency.py [--config dual_tower_tcp,taoda_policy/checkpoints/dual_tower_tcp]
-        [--flow-steps 10,5] [--threads 1] [--runs 50] [--rounds 5]
+        [--flow-steps 10,5] [--samples 1,8] [--threads 1] [--runs 50] [--rounds 5]
 
 One chunk = 3 views (64×64) + both arms' state (and TCP poses) + instruction → (H, 8) or (H, 10)
 per arm, with `flow_steps` Euler steps. Execution time of a chunk = exec_steps × dt = 8 × 0.05 s =
@@ -12,7 +12,8 @@ counted in.
 
 Each ``--config`` is a registered config (randomly initialised weights: latency does not depend on
 the values) or a checkpoint directory (its config and weights, ``model.time_input`` included);
-``--flow-steps`` runs each at these step counts (default: its own). Every variant is measured side
+``--flow-steps`` runs each at these step counts (default: its own), ``--samples`` with this many chunks
+sampled per inference in one batched pass (their consensus executed: `TaoDaPolicy` step 7). Every variant is measured side
 by side in one run, in ``--rounds`` interleaved rounds (a machine's speed drifts over a run), and a
 speed index of the machine is printed beside the figures (machines of this kind differ 3-5x).
 """
@@ -41,23 +42,24 @@ from speed import speed_index  # noqa: E402
 class Variant:
     """One config (or checkpoint) at one flow-step count, its policy and inputs built once."""
 
-    def __init__(self, name: str, flow_steps: int | None, seed: int = 0) -> None:
+    def __init__(self, name: str, flow_steps: int | None, samples: int = 1, seed: int = 0) -> None:
         import dataclasses
 
         from agents.g1 import constants as g1_consts
         from agents.g1.controller import TcpKinematics
 
         if Path(name).is_dir():
-            self.policy = TaoDaPolicy.from_checkpoint(name, seed=seed, flow_steps=flow_steps)
+            self.policy = TaoDaPolicy.from_checkpoint(name, seed=seed, flow_steps=flow_steps, samples=samples,
+                                                      consensus="coherent")
             cfg: TaoDaConfig = self.policy.config
         else:
             cfg = load(name)
             if flow_steps is not None:
                 cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, flow_steps=flow_steps))
             torch.manual_seed(seed)
-            self.policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg, seed=seed)
+            self.policy = TaoDaPolicy(TaoDaModel(cfg.model), cfg, seed=seed, samples=samples, consensus="coherent")
         self.cfg = cfg
-        self.label = f"{name} ({cfg.model.flow_steps} flow steps)"
+        self.label = f"{name} ({cfg.model.flow_steps} flow steps" + (f", {samples} samples)" if samples > 1 else ")")
         rng = np.random.default_rng(seed)
         self.obs = {k: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for k in ("ego", "left_wrist", "right_wrist")}
         self.kin = TcpKinematics()
@@ -97,6 +99,7 @@ def main() -> None:
     ap.add_argument("--config", default=f"dual_tower_tcp,{DEFAULT_CONFIG}",
                     help="comma-separated registered configs or checkpoint directories")
     ap.add_argument("--flow-steps", default="", help="comma-separated flow-step counts (default: each config's own)")
+    ap.add_argument("--samples", default="1", help="comma-separated chunks sampled per inference (1: one)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--runs", type=int, default=50, help="timed chunks per variant")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds the runs are split into")
@@ -109,8 +112,14 @@ def main() -> None:
         ap.error(f"--flow-steps must be comma-separated integers, got {a.flow_steps!r}")
     if any(s < 1 for s in steps if s is not None):
         ap.error(f"--flow-steps must be >= 1, got {a.flow_steps!r}")
+    try:
+        samples = [int(s) for s in a.samples.split(",") if s] or [1]
+    except ValueError:
+        ap.error(f"--samples must be comma-separated integers, got {a.samples!r}")
+    if any(k < 1 for k in samples):
+        ap.error(f"--samples must be >= 1, got {a.samples!r}")
     torch.set_num_threads(a.threads)
-    variants = [Variant(name, s) for name in a.config.split(",") if name for s in steps]
+    variants = [Variant(name, s, k) for name in a.config.split(",") if name for s in steps for k in samples]
     for v in variants:  # warm-up
         for _ in range(5):
             v.once("serve the tea", keep=False)
