@@ -28,7 +28,7 @@ robots:
 service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
-    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table]
+    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups]
     courier: [guide_party, deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
@@ -65,5 +65,7 @@ service:
         - {id: order, wait_s: [10, 20], depends_on: [guide]}
         - {id: serve, task: steamer_delivery_right, station: pass_counter, dest: "{table}", depends_on: [order], budget_s: 60}
         - {id: drink, task: dispense_drink, station: tea_bar, depends_on: [order], budget_s: 30}
+        # A G1 takes the clean cup the opening set out at the tea bar's end to the pass counter (as in one_world).
+        - {id: restock, task: restock_cups, station: tea_bar, depends_on: [drink], budget_s: 40}
         - {id: eat, wait_s: [30, 60], depends_on: [serve, drink]}
         - {id: charge, task: dock_to_charge, station: dish_return, dest: dock_2, depends_on: [eat], budget_s: 60}

@@ -149,7 +149,7 @@ def test_a_g1_restocks_the_bar_cup_the_opening_set_out_through_the_scheduler():
     d = _one_world(arrivals={"parties": 1, "mean_interarrival_s": 60.0, "first_arrival_s": 0.0,
                              "party_size": [1, 1], "order_mix": "cycle"})
     d["trial_time_budget_s"] = 120.0
-    d["service"]["capabilities"]["g1"].append("restock_cups")
+    assert "restock_cups" in d["service"]["capabilities"]["g1"]  # the shipped scenario's G1s restock
     d["service"]["menu"] = [{"name": "restock", "nodes": [
         {"id": "order", "wait_s": [2, 4]},
         {"id": "restock", "task": "restock_cups", "station": "tea_bar", "depends_on": ["order"], "budget_s": 40}]}]
