@@ -75,6 +75,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         raise RestaurantError(f"--gripper-close-below must be in [0, 1) (0: off), got {args.gripper_close_below}")
     if args.samples < 1:
         raise RestaurantError(f"--samples must be >= 1 (1: one chunk sampled, no consensus), got {args.samples}")
+    consensus = args.consensus if args.samples > 1 else "mean"  # one sample has no consensus to choose
     configs = {c: load_checkpoint(c)[1] for c in checkpoints}  # a bad checkpoint fails before any episode
     for c, cfg in configs.items():
         overlap = cfg.model.horizon - (args.exec_steps or cfg.model.exec_steps)
@@ -108,7 +109,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
              c.run.exec_steps, not args.no_progress_cap, args.blend_steps,
              args.flow_steps or configs[c.checkpoint].model.flow_steps, args.gripper_close_below, args.samples,
-             args.consensus if args.samples > 1 else "mean", tuple(seeds))
+             consensus, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -122,7 +123,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
                    "noise": args.noise, "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
                    "flow_steps": args.flow_steps or cfg.model.flow_steps,
                    "gripper_close_below": args.gripper_close_below, "samples": args.samples,
-                   "consensus": args.consensus if args.samples > 1 else "mean",
+                   "consensus": consensus,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,

@@ -224,12 +224,16 @@ class TaoDaPolicy(BasePolicy):
                 for _ in range(p.samples):  # step 7: K draws in a row (one draw, as before, with K = 1)
                     draws.append((torch.randn(shape, generator=gen), torch.randn(shape, generator=gen)))
             noise = (torch.cat([d[0] for d in draws]), torch.cat([d[1] for d in draws]))
-            rows = torch.tensor([k for k, p in enumerate(policies) for _ in range(p.samples)])  # draw -> policy
-            scale = torch.tensor([policies[k].noise_scale for k in rows.tolist()], dtype=torch.float32)[:, None, None]
-            steps = torch.tensor([policies[k]._steps for k in rows.tolist()], dtype=torch.int64)
-            gt = torch.stack(gts)[rows] if gts else None
-            chunks, p_hat = model.generate(er[rows], vr[rows], e[rows], v[rows], state[rows], r[rows], torch.Generator(),
-                                           gt, 1.0, steps, noise=(scale * noise[0], scale * noise[1]))
+            owner = [k for k, p in enumerate(policies) for _ in range(p.samples)]  # each draw's policy
+            scale = torch.tensor([policies[k].noise_scale for k in owner], dtype=torch.float32)[:, None, None]
+            steps = torch.tensor([policies[k]._steps for k in owner], dtype=torch.int64)
+            inputs = [er, vr, e, v, state, r, torch.stack(gts) if gts else None]
+            if len(owner) > len(policies):  # step 7: each policy's inputs once per draw (K = 1: the batch as it is)
+                rows = torch.tensor(owner)
+                inputs = [x[rows] if x is not None else None for x in inputs]
+            *ctx, gt = inputs
+            chunks, p_hat = model.generate(*ctx, torch.Generator(), gt, 1.0, steps,
+                                           noise=(scale * noise[0], scale * noise[1]))
         out, first = [], 0
         for k, p in enumerate(policies):
             mine = slice(first, first + p.samples)
@@ -244,11 +248,12 @@ class TaoDaPolicy(BasePolicy):
             return samples[0]
         if self.consensus == "mean":
             return samples.mean(0)
-        z = samples / self.model.delta_std.numpy()[None, :, None, :]  # every column in its own spread's units
+        std = self.model.delta_std.numpy()[None, :, None, :]  # every column in units of its training spread
+        z = samples / std
         if self.consensus == "coherent" and self._prev_chunk is not None:
             # The rows the previous chunk planned for the steps this one starts with (BID's backward coherence).
             e = self.exec_steps
-            prev = self._prev_chunk[None, :, e:] / self.model.delta_std.numpy()[None, :, None, :]
+            prev = self._prev_chunk[None, :, e:] / std
             dist = np.linalg.norm((z[:, :, :z.shape[2] - e] - prev).reshape(len(z), -1), axis=-1)
         else:  # the medoid (also a coherent policy's first chunk: nothing to be coherent with yet)
             flat = z.reshape(len(z), -1)
