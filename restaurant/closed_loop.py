@@ -102,6 +102,7 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             self._pending = None  # (arrival step, chunk) of a chunk still "in inference"
             self._claimed = False
             self._hold = None  # the action held after the claim
+            self.expert_action: np.ndarray | None = None  # what the expert's schedule does this step, arms included
             self._kin = _kinematics()
             self._joint_targets: dict[str, np.ndarray] = {}
             self._instruction = self.instruction
@@ -154,6 +155,7 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             if self._claimed:  # claimed: hold still while physics settles before the verdict
                 return self._hold
             base_action = super().act()  # the expert's base / waist schedule (its arm part is dropped)
+            self.expert_action = base_action  # ... whole, the expert's own action this step (relabelled demonstrations)
             if self.failure:  # an expert IK failure on its virtual timeline must not end the policy's episode
                 self.failure = None
             dt = self.env.config.control_dt

@@ -62,6 +62,14 @@ def g1_tasks() -> list[str]:
 
 DART_STREAM = 1  # DART demonstrations draw their episode seeds from a stream of their own
 INIT_NOISE_STREAM = 2  # ... and so do demonstrations from perturbed starts (and both: stream 3)
+RELABEL_STREAM = 4  # ... and relabelled policy rollouts (DAgger)
+RELABEL_CUT_M = 0.015  # a relabelled rollout's labels hold while every handled prop is this close to where the
+#   expert's own episode on the same seed has it at the same step [m]
+RELABEL_MIN_STEPS = 16  # shorter relabelled prefixes are not kept (one chunk's horizon)
+RELABEL_FOLLOW_M = 0.04  # ... except a prop the expert has yet to grasp: pushed up to this far (in plan), the hand's
+#   labels follow it (the expert's grasp is planned relative to the prop)
+RELABEL_MOVED_M = 0.005  # the expert's episode has begun to move a prop once it is this far from its start [m]
+RELABEL_TIPPED_M = 0.01  # a prop yet to be grasped that rose or sank this much is not followed (tipped, lifted)
 
 
 def episode_seed(seed: int, task: str, i: int, stream: int = 0) -> int:
@@ -107,16 +115,19 @@ class _Recorder:
     steps: dict[str, list]
     kin: TcpKinematics
     objects: list[str] | None = None  # the task's handled props, looked up once per episode
+    relabel: bool = False  # label each step with the expert's action, not the executed one (DAgger)
 
     @classmethod
-    def new(cls, kin: TcpKinematics) -> "_Recorder":
+    def new(cls, kin: TcpKinematics, relabel: bool = False) -> "_Recorder":
         keys = ("ego", "left_wrist", "right_wrist", "left_state", "right_state", "left_action", "right_action",
                 "left_tcp_state", "right_tcp_state", "left_tcp_action", "right_tcp_action", "targets")
-        return cls({k: [] for k in keys}, kin)
+        return cls({k: [] for k in keys}, kin, relabel=relabel)
 
     def __call__(self, env: RestaurantEnv, rid: str, action: np.ndarray, expert, k: int) -> None:
         robot: g1_model.G1Robot = env.robots[rid]
         d = env.data
+        if self.relabel:  # a policy drives: the label is what the expert's schedule does at this step
+            action = expert.expert_action
         if k % IMAGE_EVERY == 0 or not self.steps["ego"]:
             views = env.render_views(rid)
         else:
@@ -158,6 +169,73 @@ class DartNoise:
                             + np.sqrt(1 - self.a ** 2) * self.std * self.rng.normal(size=g1_consts.ARM_DOF))
             action[g1_model.ACTION_ARM[side]] += self.n[side]
         return action
+
+
+def prop_track(env: RestaurantEnv, objects: list[str]) -> np.ndarray:
+    """(len(objects), 3): the handled props' world positions now."""
+    return np.array([env.data.xpos[env.view.props[n].body] for n in objects]).reshape(len(objects), 3)
+
+
+def relabel_shifts(policy_props: np.ndarray, expert_props: np.ndarray, expert_tcps: np.ndarray,
+                   cut_m: float = RELABEL_CUT_M, follow_m: float = RELABEL_FOLLOW_M) -> tuple[int, np.ndarray]:
+    """How far the expert's labels hold on a policy rollout, and how to shift them there: (n, (n, 2, 3)).
+
+    policy_props: (K, P, 3) the handled props per step of the policy's rollout; expert_props: (T, P, 3) and
+    expert_tcps: (T, 2, 3) (left, right) of the expert's own episode on the same seed; world frame.
+
+    The expert plans each grasp from its prop's starting pose. Each prop the expert moves has a grasping
+    hand (the one nearest it when it starts to move, at step t_j). Before t_j the prop is waiting for that hand:
+    the policy may have pushed it, up to ``follow_m`` in plan and less than ``RELABEL_TIPPED_M`` in height,
+    and that hand's labels move with it (shift = where the policy has it − where the expert has it), as a
+    grasp replanned on the prop would. From t_j on (the expert carries it), and for a prop the expert never
+    moves, the labels hold while the policy has the prop within ``cut_m`` of the expert's. ``follow_m`` 0:
+    no following, every prop held to ``cut_m`` (:func:`relabelled_prefix`). n: the first step where the labels
+    no longer hold (at most the shorter episode).
+    """
+    n = min(len(policy_props), len(expert_props))
+    shifts = np.zeros((n, 2, 3))
+    if n == 0 or policy_props.shape[1] == 0:
+        return n, shifts
+    moved = np.linalg.norm(expert_props - expert_props[:1], axis=-1) > RELABEL_MOVED_M  # (T, P)
+    grasps = []  # (t_j, hand, j) of every prop the expert moves, soonest first
+    for j in range(moved.shape[1]):
+        starts = np.flatnonzero(moved[:, j])
+        if starts.size:
+            t_j = int(starts[0])
+            grasps.append((t_j, int(np.argmin(np.linalg.norm(expert_tcps[t_j] - expert_props[t_j, j], axis=-1))), j))
+    grasps.sort()
+    for k in range(n):
+        d = policy_props[k] - expert_props[k]  # (P, 3)
+        waiting = {j: hand for t_j, hand, j in grasps if follow_m > 0 and k < t_j}
+        for j in range(d.shape[0]):
+            if j in waiting:
+                if np.linalg.norm(d[j, :2]) >= follow_m or abs(d[j, 2]) >= RELABEL_TIPPED_M:
+                    return k, shifts[:k]
+            elif np.linalg.norm(d[j]) >= cut_m:
+                return k, shifts[:k]
+        for hand in (0, 1):  # a hand's labels follow the prop it grasps next
+            nxt = [j for t_j, h, j in grasps if h == hand and j in waiting]
+            if nxt:
+                shifts[k, hand] = d[nxt[0]]
+    return n, shifts
+
+
+def shift_labels(arrays: dict[str, np.ndarray], shifts: np.ndarray, yaws: np.ndarray, kin: TcpKinematics) -> None:
+    """Moves each step's arm labels by ``shifts`` ((n, 2, 3) world [m], left then right; zero: unchanged) in place:
+    the TCP label's position in the torso frame (base yaw ``yaws``), its joints from the G1's IK warm-started
+    at the expert's, and the TCP label then the pose those joints reach (as a demonstration's)."""
+    for k, (shift, yaw) in enumerate(zip(shifts, yaws)):
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        for h, side in enumerate(g1_consts.SIDES):
+            if not np.any(shift[h]):
+                continue
+            dx, dy, dz = shift[h]
+            tcp = arrays[f"{side}_tcp_action"][k]
+            pose = tcp[:9].astype(float)
+            pose[:3] += (c * dx + s_ * dy, -s_ * dx + c * dy, dz)  # world → torso: Rz(−yaw)
+            q = kin.joints(side, pose, arrays[f"{side}_action"][k, :7])
+            arrays[f"{side}_action"][k, :7] = q
+            tcp[:9] = kin.pose(side, q)
 
 
 def read_attempts(root: Path) -> list[dict]:
@@ -236,6 +314,115 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
     for a in read_attempts(root):
         s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
         if a["success"]:
+            s["kept"] += 1
+            s["frames"] += a["steps"]
+        else:
+            s["failed"] += 1
+    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
+    return summary
+
+
+def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Path, checkpoint: str | Path,
+                      show_progress: bool = True, shard: tuple[int, int] = (0, 1),
+                      cut_m: float = RELABEL_CUT_M, follow_m: float = RELABEL_FOLLOW_M) -> dict:
+    """DAgger: rollouts of the policy at ``checkpoint``, each step labelled with the expert's action, into the
+    dataset at ``out`` (resumable, round-robin and sharded as :func:`record`); returns its summary.
+
+    Per attempt (episode seeds of their own stream, ``RELABEL_STREAM``): the expert's own episode on the
+    seed (physics only, not rendered: where it has the handled props at each step, and how long it takes,
+    T), then the policy's closed-loop episode on the same seed (``restaurant.closed_loop.policy_driven``:
+    the base and waist keep the expert's schedule), recorded like a demonstration (the policy's views and
+    states) but with the expert's arm action at each step as the label. The expert plans from the props'
+    starting poses, so its labels hold only while the policy's world matches its own, a prop that waits for
+    its grasp followed by its hand's labels (:func:`relabel_shifts`, ``cut_m``, ``follow_m``; the shifted
+    TCP label's joints from the G1's IK), and until the policy claims it is done; that prefix is kept (at
+    least ``RELABEL_MIN_STEPS`` steps) with progress labels t / (T − 1) of the expert's timeline. Attempts
+    whose expert fails are counted, not kept.
+    """
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from restaurant.closed_loop import PolicyRunConfig, policy_driven
+    from taoda_policy.policy import TaoDaPolicy
+
+    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
+    if unknown:
+        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
+    if episodes < 1:
+        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    if not (0.001 <= cut_m <= 0.2):
+        raise RestaurantError(f"the relabelling cut must be in [0.001, 0.2] m, got {cut_m}")
+    if not (0.0 <= follow_m <= 0.2):
+        raise RestaurantError(f"--relabel-follow must be in [0, 0.2] m, got {follow_m}")
+    index, count = shard
+    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
+        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
+    try:
+        policy = TaoDaPolicy.from_checkpoint(checkpoint)
+    except (OSError, ValueError) as err:
+        raise RestaurantError(f"--relabel: cannot load a TAO-DA checkpoint from {checkpoint}: {err}") from None
+    root = Path(out)
+    writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
+    done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
+    env = RestaurantEnv(g1_env_config())
+    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
+    todo = [(t, i) for t, i in todo if (t, i) not in done]
+    kin = TcpKinematics()
+    run_cfg = PolicyRunConfig()
+    frames, t0 = 0, time.perf_counter()
+    log = (root / ATTEMPTS).open("a")
+    columns = [TextColumn("[bold]relabel[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeRemainingColumn()]
+    with Progress(*columns, disable=not show_progress) as bar:
+        job = bar.add_task("", total=len(todo))
+        for task, i in todo:
+            bar.update(job, description=task)
+            ep_seed = episode_seed(seed, task, i, stream=RELABEL_STREAM)
+            track: list[np.ndarray] = []
+            hands: list[np.ndarray] = []
+
+            def follow(env, rid, action, expert, k, track=track, hands=hands):
+                track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+                g = env.robots[rid].grippers
+                hands.append(np.array([env.data.site_xpos[g[s].tcp_site_id] for s in g1_consts.SIDES]))
+
+            ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
+            entry = {"task": task, "i": i, "seed": seed, "relabel": str(checkpoint), "expert_success": ref.success,
+                     "expert_steps": ref.steps}
+            if ref.success and ref.steps >= 2:
+                rec = _Recorder.new(kin, relabel=True)
+                mine: list[np.ndarray] = []
+                yaws: list[float] = []
+
+                def on_step(env, rid, action, expert, k, rec=rec, mine=mine, yaws=yaws):
+                    if expert.done or len(mine) < k:  # claimed: the robot holds, nothing more is the policy's
+                        return
+                    rec(env, rid, action, expert, k)
+                    mine.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+                    yaws.append(float(env.robots[rid].base_pose(env.data)[2]))
+
+                res = run_episode(env, task, ep_seed, policy_driven(EXPERTS[task], policy, run_cfg), on_step=on_step)
+                n, shifts = relabel_shifts(np.array(mine), np.array(track), np.array(hands), cut_m, follow_m)
+                entry.update(success=res.success, reason=res.reason, steps=n, policy_steps=res.steps,
+                             followed=int(np.count_nonzero(np.abs(shifts).max(axis=(1, 2)) > 1e-3)))
+                if n >= RELABEL_MIN_STEPS:
+                    arrays = {k: v[:n] for k, v in rec.arrays().items()}
+                    shift_labels(arrays, shifts, np.array(yaws[:n]), kin)
+                    arrays["progress"] = np.arange(n, dtype=np.float32) / np.float32(ref.steps - 1)
+                    entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)
+                    frames += n
+            log.write(json.dumps(entry, sort_keys=True) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            bar.advance(job)
+    log.close()
+    env.close()
+    elapsed = time.perf_counter() - t0
+    summary: dict = {}
+    for a in read_attempts(root):
+        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
+        if "episode_index" in a:
             s["kept"] += 1
             s["frames"] += a["steps"]
         else:

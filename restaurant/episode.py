@@ -128,7 +128,7 @@ class EpisodeStepper:
                  bodies: Mapping[str, str] | None = None, traffic: dict | None = None,
                  leaving: str | None = None, init_noise: float = 0.0) -> None:
         self.env, self.task_name, self.seed = env, task_name, int(seed)
-        self.task = task = load_task(task_name, env.config.layout)
+        self.task = task = load_task(task_name, env.config.layout, env.config.n_guests)
         rng = np.random.default_rng(seed)
         drawn = sample_params(task, rng)  # drawn first, always: overrides keep the rng stream
         if params is not None:

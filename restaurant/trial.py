@@ -448,7 +448,7 @@ class SimRobot:
             out["guest"] = seed % self.scenario.n_guests
         from restaurant.tasks.registry import load as load_task
 
-        spec = load_task(job.task, self.scenario.layout)
+        spec = load_task(job.task, self.scenario.layout, self.scenario.n_guests)
         # Only values the task offers: a table the task is not staged for keeps a drawn one.
         choices = {p.name: p.choices for p in spec.params}
         return {k: v for k, v in out.items() if k in choices and v in choices[k]}

@@ -153,6 +153,16 @@ class EpisodeMeta:
     route: tuple[int, int]  # (r_L, r_R)
     task: str  # a name in TASK_NAMES
     task_index: int  # its index in TASK_NAMES (not LeRobot's task_index, which numbers the instructions)
+    progress_end: float = 1.0  # the progress label of its last step: < 1 for a relabelled prefix of a longer
+    #   timeline (``add_episode`` with explicit ``progress``)
+
+    @property
+    def timeline_length(self) -> int:
+        """Steps of the whole timeline its progress labels count (T for a plain episode): what the published
+        progress's rise is capped by (``progress_rate``)."""
+        if self.progress_end >= 1.0:
+            return self.length
+        return int(round(1 + (self.length - 1) / self.progress_end))
 
 
 @dataclass(frozen=True)
@@ -256,7 +266,8 @@ def _episode_meta(d: dict, where: str) -> EpisodeMeta:
     try:
         task = str(d["taoda/task"])
         meta = EpisodeMeta(int(d["episode_index"]), int(d["length"]), str(d["tasks"][0]),
-                           (int(d["taoda/route"][0]), int(d["taoda/route"][1])), task, TASK_NAMES.index(task))
+                           (int(d["taoda/route"][0]), int(d["taoda/route"][1])), task, TASK_NAMES.index(task),
+                           1.0 if d.get("taoda/progress_end") is None else float(d["taoda/progress_end"]))
     except ValueError:
         raise DatasetError(f"{where}: episode {d.get('episode_index')} has unknown task {d.get('taoda/task')!r}") from None
     except (KeyError, IndexError, TypeError) as exc:
@@ -367,8 +378,10 @@ class DatasetWriter:
         steps: per-step arrays over T >= 2 steps — `ego`, `left_wrist`, `right_wrist`
         (T, 64, 64, 3) uint8; `left_state`, `right_state`, `left_action`,
         `right_action` (T, 8) float; and `targets` (T, target_dim) float when the
-        dataset has targets. instruction: non-empty str (the episode's LeRobot task text); route:
-        [r_L, r_R] ∈ {[1,0],[0,1],[1,1]}; task: a name in `TASK_NAMES`.
+        dataset has targets; optionally `progress` (T,), the progress labels when the episode is a prefix
+        of a longer timeline (a relabelled policy rollout: rising from 0, at most 1; default t / (T − 1)).
+        instruction: non-empty str (the episode's LeRobot task text); route: [r_L, r_R] ∈ {[1,0],[0,1],[1,1]};
+        task: a name in `TASK_NAMES`.
         """
         if not isinstance(instruction, str) or not instruction.strip():
             raise DatasetError(f"instruction must be a non-empty str; got {instruction!r}")
@@ -391,11 +404,14 @@ class DatasetWriter:
                "data/file_index": file, "dataset_from_index": start, "dataset_to_index": start + length,
                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
                "taoda/task": task, "taoda/route": list(route_t)}
+        end = float(arrays["progress"][-1, 0])
+        row["taoda/progress_end"] = end  # every row (meta/episodes takes its columns from the first)
         for name, f in self.features.items():
             st = _image_stats(np.asarray(steps[name.rsplit(".", 1)[1]])) if f["dtype"] == "image" else _stats(arrays[name])
             row.update({f"stats/{name}/{k}": v for k, v in st.items()})
         self._rows.append(row)
-        self._episodes.append(EpisodeMeta(index, length, instruction, route_t, task, TASK_NAMES.index(task)))
+        self._episodes.append(EpisodeMeta(index, length, instruction, route_t, task, TASK_NAMES.index(task),
+                                          min(end, 1.0)))
         self._write_meta()
         return index
 
@@ -438,6 +454,13 @@ class DatasetWriter:
                 raise DatasetError(f"{k} must have shape ({length}, {dim}); got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise DatasetError(f"{k} contains non-finite values")
+        if "progress" in steps:
+            p = np.asarray(steps["progress"], dtype=np.float64)
+            if p.shape not in ((length,), (length, 1)) or not np.all(np.isfinite(p)):
+                raise DatasetError(f"progress must be {length} finite values; got shape {p.shape}")
+            p = p.reshape(length)
+            if p[0] != 0.0 or np.any(np.diff(p) <= 0) or p[-1] > 1.0:
+                raise DatasetError("progress must start at 0, rise at every step and end at most 1")
         return length
 
     def _arrays(self, steps: Mapping[str, np.ndarray], length: int, index: int, start: int,
@@ -453,7 +476,8 @@ class DatasetWriter:
             out[TCP_ACTION_COLUMN] = cat("left_tcp_action", "right_tcp_action")
         if self.target_dim > 0:
             out[TARGET_COLUMN] = cat("targets")
-        out["progress"] = progress_labels(length)[:, None]
+        out["progress"] = (progress_labels(length) if "progress" not in steps
+                           else np.asarray(steps["progress"], np.float32).reshape(length))[:, None]
         out["timestamp"] = (np.arange(length, dtype=np.float32) / np.float32(self.fps))[:, None]
         out["frame_index"] = np.arange(length, dtype=np.int64)[:, None]
         out["episode_index"] = np.full((length, 1), index, dtype=np.int64)
@@ -653,7 +677,7 @@ class DemoDatasets(DemoDataset):
         for p in self.parts:
             for m in p.episodes:
                 self.episodes.append(EpisodeMeta(len(self._where), m.length, m.instruction, m.route, m.task,
-                                                 m.task_index))
+                                                 m.task_index, m.progress_end))
                 self._where.append((p, m.episode_index))
 
     def episode_path(self, index: int) -> Path:

@@ -397,7 +397,7 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     elapsed = time.perf_counter() - t0
     sps = (step - s0) * tc.head_batch / elapsed if step > s0 else 0.0
     if step >= tc.head_steps:
-        rate = progress_rate([ds.episodes[i].length for i in train_ids])
+        rate = progress_rate([ds.episodes[i].timeline_length for i in train_ids])
         save_checkpoint(model, cfg, out / "checkpoint", extra={"step": step, "history": history, "progress_rate": rate,
                                                                "samples_per_s": sps, "split": {"held_out": held_ids}})
     return TrainResult(out / "checkpoint", step, sps, history)

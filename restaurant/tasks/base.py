@@ -70,16 +70,19 @@ class Counter(Protocol):
         """Advance by ``dt`` [s] from ``data`` (an ``mujoco.MjData`` after a step) into ``state``."""
 
 
-LAYOUT_INDEXES = ("tables", "seats", "docks")  # what a per-layout parameter indexes
+LAYOUT_INDEXES = ("tables", "seats", "docks", "guests")  # what a per-layout parameter indexes
 
 
-def layout_choices(what: str, layout) -> tuple[int, ...]:
+def layout_choices(what: str, layout, n_guests: int | None = None) -> tuple[int, ...] | None:
     """The indexes a ``per_layout`` parameter takes on ``layout`` (a :class:`worlds.layout.Layout`):
-    every table, the seats every table has, every dock."""
+    every table, the seats every table has, every dock; "guests": every guest body of a world of
+    ``n_guests`` (None: not known, the library's own choices stand)."""
     if what == "tables":
         return tuple(range(len(layout.tables)))
     if what == "seats":
         return tuple(range(min(t.seats for t in layout.tables)))
+    if what == "guests":
+        return tuple(range(n_guests)) if n_guests else None
     return tuple(range(len(layout.docks)))
 
 
@@ -127,14 +130,14 @@ class TaskSpec:
     # ^ (env, params, robot id) -> what the task counts into TaskState after every physics step (the tea
     #   stream, the leaves, the swept area, the time on the hot spot): the scorer's, whoever acts
 
-    def for_layout(self, layout) -> "TaskSpec":
-        """This task on floor plan ``layout``: each ``per_layout`` parameter takes the plan's indexes
-        (the default plan's are the ones written in the library, so there nothing changes); a default
-        the plan lacks becomes its last index."""
+    def for_layout(self, layout, n_guests: int | None = None) -> "TaskSpec":
+        """This task on floor plan ``layout`` in a world of ``n_guests`` guest bodies: each ``per_layout``
+        parameter takes the plan's (or the world's) indexes (the default plan's and the staged scene's are the
+        ones written in the library, so there nothing changes); a default the plan lacks becomes its last index."""
         params = []
         for p in self.params:
-            if p.per_layout is not None:
-                choices = layout_choices(p.per_layout, layout)
+            choices = None if p.per_layout is None else layout_choices(p.per_layout, layout, n_guests)
+            if choices is not None:
                 p = dataclasses.replace(p, choices=choices, default=p.default if p.default in choices else choices[-1])
             params.append(p)
         params_t = tuple(params)

@@ -580,7 +580,8 @@ def guide_party() -> TaskSpec:
 
     return TaskSpec(
         name="guide_party", robot_types=("courier",), arm_mode=None,
-        params=(COURIER, TABLE, SEAT, ParamSpec("guest", tuple(range(8)), 0, "guest body index")),
+        params=(COURIER, TABLE, SEAT, ParamSpec("guest", tuple(range(8)), 0, "guest body index (a world's own: 0 .. n_guests - 1)",
+                                                 per_layout="guests")),
         time_budget=60.0,
         instructions=("guide the guests to table {table}", "show the party to their table"),
         success=success, failures=COMMON,

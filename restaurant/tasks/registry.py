@@ -51,9 +51,10 @@ TASKS: dict[str, Callable[[], TaskSpec]] = {
 }
 
 
-def load(name: str, layout: Layout | None = None) -> TaskSpec:
-    """The task called ``name``, on floor plan ``layout`` (default: the default plan; see
-    :meth:`TaskSpec.for_layout`); an unknown name raises :class:`UnknownTaskError` with a close match."""
+def load(name: str, layout: Layout | None = None, n_guests: int | None = None) -> TaskSpec:
+    """The task called ``name``, on floor plan ``layout`` in a world of ``n_guests`` guest bodies (default:
+    the default plan, the staged scene's guests; see :meth:`TaskSpec.for_layout`); an unknown name raises
+    :class:`UnknownTaskError` with a close match."""
     try:
         factory = TASKS[name]
     except KeyError:
@@ -63,7 +64,11 @@ def load(name: str, layout: Layout | None = None) -> TaskSpec:
     spec = factory()
     if spec.name != name:  # a factory filed under the wrong key would score the wrong task
         raise RestaurantError(f"task registry: {name!r} builds a task named {spec.name!r}")
-    return spec if layout is None else spec.for_layout(layout)
+    if layout is None and n_guests is None:
+        return spec
+    from worlds.layout import default_layout
+
+    return spec.for_layout(default_layout() if layout is None else layout, n_guests)
 
 
 def task_table() -> list[dict[str, Any]]:

@@ -173,3 +173,74 @@ def test_demonstrations_from_perturbed_starts_begin_where_random_init_would(tmp_
     assert episode_seed(0, "bottle_grasping", 0, stream=INIT_NOISE_STREAM) != episode_seed(0, "bottle_grasping", 0)
     with pytest.raises(RestaurantError, match=r"--init-noise must be in \[0, 0.5\] rad, got 0.9"):
         record(["bottle_grasping"], 1, seed=0, out=tmp_path, show_progress=False, init_noise=0.9)
+
+
+def test_relabelled_labels_hold_while_the_props_are_the_experts_and_follow_a_prop_awaiting_its_grasp():
+    from restaurant.demos import RELABEL_CUT_M, RELABEL_FOLLOW_M, relabel_shifts
+
+    expert = np.zeros((10, 2, 3))
+    tcps = np.zeros((10, 2, 3))
+    policy = np.zeros((12, 2, 3))
+    n, shifts = relabel_shifts(policy, expert, tcps)
+    assert n == 10 and not shifts.any()  # never parts: as long as the expert's episode
+    policy[6:, 1, 0] = RELABEL_CUT_M  # the second prop, never moved by the expert, pushed at step 6
+    assert relabel_shifts(policy, expert, tcps)[0] == 6
+    policy[3, 0, 2] = RELABEL_CUT_M * 0.99  # just inside the cut
+    assert relabel_shifts(policy, expert, tcps)[0] == 6
+    assert relabel_shifts(policy[:4], expert, tcps)[0] == 4  # the policy claimed at step 4
+    assert relabel_shifts(np.zeros((5, 0, 3)), np.zeros((9, 0, 3)), tcps)[0] == 5  # no props: the shorter episode
+    # The expert's right hand (nearest) lifts prop 0 from step 5; the policy pushed it 2 cm at step 2.
+    expert = np.zeros((10, 2, 3))
+    expert[:, 1] = [1.0, 0.0, 0.0]
+    expert[5:, 0, 2] = np.linspace(0.01, 0.05, 5)
+    tcps = np.tile([[0.5, 0.5, 0.0], [0.0, 0.0, 0.0]], (10, 1, 1))
+    policy = expert.copy()
+    policy[2:, 0] = [0.02, 0.0, 0.0]  # pushed, and left on the counter
+    n, shifts = relabel_shifts(policy, expert, tcps)
+    assert n == 5  # from step 5 the expert carries it; the policy's is 2 cm away: its labels end
+    np.testing.assert_allclose(shifts[2:5, 1], [[0.02, 0, 0]] * 3)  # the right hand's labels follow the push
+    assert not shifts[:2].any() and not shifts[:, 0].any()
+    assert relabel_shifts(policy, expert, tcps, follow_m=0.0)[0] == 2  # no following: cut at the push
+    policy[3, 0, 0] = RELABEL_FOLLOW_M  # pushed too far to follow
+    assert relabel_shifts(policy, expert, tcps)[0] == 3
+    policy[3, 0, 0], policy[3, 0, 2] = 0.02, 0.011  # tipped: not followed either
+    assert relabel_shifts(policy, expert, tcps)[0] == 3
+
+
+def test_dagger_records_the_policys_own_rollout_labelled_by_the_expert(tmp_path):
+    """``record_relabelled`` with the shipped checkpoint: the states are the policy's, the labels the expert's
+    (on its first arm segment, planned from the same start, exactly the expert's own actions), the prefix
+    ends where the props part from the expert's episode, and its progress counts the expert's timeline."""
+    from agents.g1 import model as g1_model
+    from restaurant.demos import RELABEL_STREAM, g1_env_config, prop_track, read_attempts, record_relabelled
+    from restaurant.env import RestaurantEnv
+    from restaurant.episode import run_episode
+    from restaurant.experts.registry import EXPERTS
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+
+    ckpt = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
+    summary = record_relabelled(["bottle_grasping"], 1, seed=9, out=tmp_path, checkpoint=ckpt, show_progress=False)
+    (a,) = read_attempts(tmp_path)
+    assert a["expert_success"] and summary["bottle_grasping"]["kept"] == 1 and "episode_index" in a
+    ep = DemoDataset(tmp_path).episode(0)
+    n, big_t = ep.meta.length, a["expert_steps"]
+    assert n == a["steps"] and 16 <= n <= big_t and ep.meta.timeline_length == big_t
+    np.testing.assert_allclose(ep.progress, np.arange(n) / (big_t - 1), atol=1e-6)
+    # The expert's own episode on the same seed, beside it.
+    env = RestaurantEnv(g1_env_config())
+    ref = {"action": [], "state": [], "props": []}
+    side = "left" if ep.meta.route[0] else "right"  # the arm that grasps
+
+    def on_step(env, rid, action, expert, k):
+        ref["action"].append(np.r_[action[g1_model.ACTION_ARM[side]], action[g1_model.ACTION_GRIPPER[side]]])
+        ref["state"].append(env.robots[rid].arm_state(env.data, side))
+        ref["props"].append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+
+    run_episode(env, "bottle_grasping", episode_seed(9, "bottle_grasping", 0, stream=RELABEL_STREAM),
+                EXPERTS["bottle_grasping"], on_step=on_step)
+    env.close()
+    assert len(ref["action"]) == big_t
+    state, label = getattr(ep, f"{side}_state"), getattr(ep, f"{side}_action")
+    np.testing.assert_allclose(state[0], ref["state"][0], atol=1e-5)  # the same start
+    np.testing.assert_allclose(label[:8], np.array(ref["action"])[:8], atol=1e-5)  # the expert's labels ...
+    assert np.abs(state[n - 1, :7] - np.array(ref["state"])[n - 1, :7]).max() > 1e-3  # ... on the policy's states

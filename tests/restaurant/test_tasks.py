@@ -412,3 +412,24 @@ def test_a_counter_counts_with_no_expert_behind_it(env):
         counter.update(env.data, s, 0.05)
     assert s.cook_seconds == pytest.approx(2.0)
     assert (s.liquid_in_cup, s.leaves_in_pot, s.wiped_fraction) == (0, 0, 0.0)
+
+
+def test_the_guided_guest_is_any_guest_body_the_world_has():
+    """guide_party's ``guest`` indexes the world's guest bodies: the staged scene's eight by default, all twelve
+    of a world of twelve (a one-world trial's party may start with body 8: once "guest=8 is not one of (0, ..., 7)").
+    """
+    from restaurant.env import EnvConfig, RestaurantEnv
+    from restaurant.episode import EpisodeStepper
+    from restaurant.experts.registry import EXPERTS
+
+    assert dict((p.name, p.choices) for p in load("guide_party").params)["guest"] == tuple(range(8))
+    with pytest.raises(ValueError, match="guest=10 is not one of"):
+        load("guide_party").resolve({"guest": 10})
+    assert load("guide_party", n_guests=12).resolve({"guest": 10})["guest"] == 10
+    assert load("guide_party", n_guests=0).params == load("guide_party").params  # no guests known: as written
+    big = RestaurantEnv(EnvConfig(cameras=False, episode_seconds=100, n_guests=12), render_mode=None)
+    try:
+        ep = EpisodeStepper(big, "guide_party", 3, EXPERTS["guide_party"], params={"guest": 10})
+        assert ep.params["guest"] == 10
+    finally:
+        big.close()

@@ -138,6 +138,27 @@ def _tcp_steps(seed: int, length: int = 6):
     return steps, instr, route
 
 
+def test_a_prefix_of_a_longer_timeline_keeps_its_progress_labels(tmp_path):
+    """A relabelled policy rollout is the first 6 steps of an expert timeline of 21: its labels are t / 20,
+    they survive the round trip (also read through shards), and the timeline's length is what caps the
+    published progress's rise, not the prefix's."""
+    from taoda_policy.data import open_dataset
+
+    steps, instr, route = _episode(0)
+    steps = dict(steps, progress=np.arange(6, dtype=np.float32) / 20)
+    w = DatasetWriter(tmp_path / "d", target_dim=2)
+    w.add_episode(steps, instr, route, "bottle_grasping")
+    w.add_episode(*_episode(1), "bottle_grasping")  # a plain one beside it
+    for ds in (DemoDataset(tmp_path / "d"), open_dataset(f"{tmp_path / 'd'},{tmp_path / 'd'}")):
+        np.testing.assert_allclose(ds.episode(0).progress, np.arange(6) / 20, atol=1e-7)
+        assert ds.episodes[0].progress_end == pytest.approx(0.25) and ds.episodes[0].timeline_length == 21
+        assert ds.episodes[1].progress_end == 1.0 and ds.episodes[1].timeline_length == 6
+        np.testing.assert_allclose(ds.episode(1).progress, np.linspace(0, 1, 6), atol=1e-6)
+    for bad in (np.arange(6) / 4.0, np.arange(1, 7) / 20, np.zeros(6), np.arange(5) / 20):
+        with pytest.raises(DatasetError, match="progress must"):
+            w.add_episode(dict(steps, progress=bad), instr, route, "bottle_grasping")
+
+
 def test_task_space_columns_round_trip_and_shards_read_as_one(tmp_path):
     from taoda_policy.data import open_dataset
 
