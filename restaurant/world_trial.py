@@ -327,8 +327,13 @@ class WorldRobot:
             if final:
                 return spot, job.partner
             # It sets off once the G1 stands at its counter: waiting anywhere near, it stood in the G1's way in
-            # (the kitchen's door on the default plan is one G1 wide).
+            # (the kitchen's door on the default plan is one G1 wide). It waits at its park: where its last job
+            # ended may be another's work spot (a guide's table end, where the next steamer is served: one_world_guided
+            # trial 14 held the G1 serving it 20 s, and the service failed).
             self._meet_staged = True
+            park = self.world.parks[self.id]
+            if math.hypot(self.xy[0] - park[0], self.xy[1] - park[1]) > PARK_M and not self._partner_in_place(job):
+                return park, None
             return None, None
         elif task.startswith("steamer_delivery_"):
             side = task.rsplit("_", 1)[1]
