@@ -70,6 +70,7 @@ RELABEL_FOLLOW_M = 0.04  # ... except a prop the expert has yet to grasp: pushed
 #   labels follow it (the expert's grasp is planned relative to the prop)
 RELABEL_MOVED_M = 0.005  # the expert's episode has begun to move a prop once it is this far from its start [m]
 RELABEL_TIPPED_M = 0.01  # a prop yet to be grasped that rose or sank this much is not followed (tipped, lifted)
+RELABEL_RELEASE_M = 0.03  # a carried prop has left the expert's hand once its offset from it moved this much [m]
 
 
 def episode_seed(seed: int, task: str, i: int, stream: int = 0) -> int:
@@ -176,8 +177,15 @@ def prop_track(env: RestaurantEnv, objects: list[str]) -> np.ndarray:
     return np.array([env.data.xpos[env.view.props[n].body] for n in objects]).reshape(len(objects), 3)
 
 
+def hand_track(env: RestaurantEnv, rid: str) -> np.ndarray:
+    """(2, 3): the G1 ``rid``'s left and right TCP world positions now."""
+    g = env.robots[rid].grippers
+    return np.array([env.data.site_xpos[g[s].tcp_site_id] for s in g1_consts.SIDES])
+
+
 def relabel_shifts(policy_props: np.ndarray, expert_props: np.ndarray, expert_tcps: np.ndarray,
-                   cut_m: float = RELABEL_CUT_M, follow_m: float = RELABEL_FOLLOW_M) -> tuple[int, np.ndarray]:
+                   cut_m: float = RELABEL_CUT_M, follow_m: float = RELABEL_FOLLOW_M,
+                   policy_tcps: np.ndarray | None = None) -> tuple[int, np.ndarray]:
     """How far the expert's labels hold on a policy rollout, and how to shift them there: (n, (n, 2, 3)).
 
     policy_props: (K, P, 3) the handled props per step of the policy's rollout; expert_props: (T, P, 3) and
@@ -188,9 +196,13 @@ def relabel_shifts(policy_props: np.ndarray, expert_props: np.ndarray, expert_tc
     the policy may have pushed it, up to ``follow_m`` in plan and less than ``RELABEL_TIPPED_M`` in height,
     and that hand's labels move with it (shift = where the policy has it − where the expert has it), as a
     grasp replanned on the prop would. From t_j on (the expert carries it), and for a prop the expert never
-    moves, the labels hold while the policy has the prop within ``cut_m`` of the expert's. ``follow_m`` 0:
-    no following, every prop held to ``cut_m`` (:func:`relabelled_prefix`). n: the first step where the labels
-    no longer hold (at most the shorter episode).
+    moves, the labels hold while the policy has the prop within ``cut_m`` of the expert's; with ``policy_tcps``
+    ((K, 2, 3), the policy's hands), while the expert carries it (from t_j until the prop leaves its hand: the
+    prop's offset from the hand moves ``RELABEL_RELEASE_M`` from what it was at t_j) they hold while the policy
+    holds it as the expert does (the prop's offset from the grasping hand within ``cut_m`` of the expert's), where
+    its hand may be late or early on the expert's path: the labels then say where the path goes from there.
+    ``follow_m`` 0: no following, every prop held to ``cut_m``. n: the first step where the labels no longer
+    hold (at most the shorter episode).
     """
     n = min(len(policy_props), len(expert_props))
     shifts = np.zeros((n, 2, 3))
@@ -204,12 +216,23 @@ def relabel_shifts(policy_props: np.ndarray, expert_props: np.ndarray, expert_tc
             t_j = int(starts[0])
             grasps.append((t_j, int(np.argmin(np.linalg.norm(expert_tcps[t_j] - expert_props[t_j, j], axis=-1))), j))
     grasps.sort()
+    carried = {}  # j -> (hand, t_j, release step) of a prop the expert carries, with the policy's hands known
+    if policy_tcps is not None:
+        for t_j, hand, j in grasps:
+            rel = expert_props[:, j] - expert_tcps[:, hand]
+            off = np.flatnonzero(np.linalg.norm(rel[t_j:] - rel[t_j], axis=-1) > RELABEL_RELEASE_M)
+            carried[j] = (hand, t_j, t_j + int(off[0]) if off.size else len(rel))
     for k in range(n):
         d = policy_props[k] - expert_props[k]  # (P, 3)
         waiting = {j: hand for t_j, hand, j in grasps if follow_m > 0 and k < t_j}
         for j in range(d.shape[0]):
             if j in waiting:
                 if np.linalg.norm(d[j, :2]) >= follow_m or abs(d[j, 2]) >= RELABEL_TIPPED_M:
+                    return k, shifts[:k]
+            elif j in carried and carried[j][1] <= k < carried[j][2]:
+                h = carried[j][0]
+                held = (policy_props[k, j] - policy_tcps[k, h]) - (expert_props[k, j] - expert_tcps[k, h])
+                if np.linalg.norm(held) >= cut_m:
                     return k, shifts[:k]
             elif np.linalg.norm(d[j]) >= cut_m:
                 return k, shifts[:k]
@@ -333,9 +356,10 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
     T), then the policy's closed-loop episode on the same seed (``restaurant.closed_loop.policy_driven``:
     the base and waist keep the expert's schedule), recorded like a demonstration (the policy's views and
     states) but with the expert's arm action at each step as the label. The expert plans from the props'
-    starting poses, so its labels hold only while the policy's world matches its own, a prop that waits for
-    its grasp followed by its hand's labels (:func:`relabel_shifts`, ``cut_m``, ``follow_m``; the shifted
-    TCP label's joints from the G1's IK), and until the policy claims it is done; that prefix is kept (at
+    starting poses, so its labels hold only while the policy's world matches its own (a prop that waits for
+    its grasp followed by its hand's labels, a carried one held in the hand as the expert holds it:
+    :func:`relabel_shifts`, ``cut_m``, ``follow_m``; the shifted TCP label's joints from the G1's IK), and
+    until the policy claims it is done; that prefix is kept (at
     least ``RELABEL_MIN_STEPS`` steps) with progress labels t / (T − 1) of the expert's timeline. Attempts
     whose expert fails are counted, not kept.
     """
@@ -384,8 +408,7 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
 
             def follow(env, rid, action, expert, k, track=track, hands=hands):
                 track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
-                g = env.robots[rid].grippers
-                hands.append(np.array([env.data.site_xpos[g[s].tcp_site_id] for s in g1_consts.SIDES]))
+                hands.append(hand_track(env, rid))
 
             ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
             entry = {"task": task, "i": i, "seed": seed, "relabel": str(checkpoint), "expert_success": ref.success,
@@ -393,17 +416,20 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
             if ref.success and ref.steps >= 2:
                 rec = _Recorder.new(kin, relabel=True)
                 mine: list[np.ndarray] = []
+                my_hands: list[np.ndarray] = []
                 yaws: list[float] = []
 
-                def on_step(env, rid, action, expert, k, rec=rec, mine=mine, yaws=yaws):
+                def on_step(env, rid, action, expert, k, rec=rec, mine=mine, my_hands=my_hands, yaws=yaws):
                     if expert.done or len(mine) < k:  # claimed: the robot holds, nothing more is the policy's
                         return
                     rec(env, rid, action, expert, k)
                     mine.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+                    my_hands.append(hand_track(env, rid))
                     yaws.append(float(env.robots[rid].base_pose(env.data)[2]))
 
                 res = run_episode(env, task, ep_seed, policy_driven(EXPERTS[task], policy, run_cfg), on_step=on_step)
-                n, shifts = relabel_shifts(np.array(mine), np.array(track), np.array(hands), cut_m, follow_m)
+                n, shifts = relabel_shifts(np.array(mine), np.array(track), np.array(hands), cut_m, follow_m,
+                                           np.array(my_hands))
                 entry.update(success=res.success, reason=res.reason, steps=n, policy_steps=res.steps,
                              followed=int(np.count_nonzero(np.abs(shifts).max(axis=(1, 2)) > 1e-3)))
                 if n >= RELABEL_MIN_STEPS:

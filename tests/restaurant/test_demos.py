@@ -205,6 +205,18 @@ def test_relabelled_labels_hold_while_the_props_are_the_experts_and_follow_a_pro
     assert relabel_shifts(policy, expert, tcps)[0] == 3
     policy[3, 0, 0], policy[3, 0, 2] = 0.02, 0.011  # tipped: not followed either
     assert relabel_shifts(policy, expert, tcps)[0] == 3
+    # Carried: the expert's right hand lifts prop 0 from step 5 and lets it go at step 8 (the hand rises 5 cm off
+    # it). The policy's hand, 2 cm behind on the path, holds it the same way: the labels hold until the release.
+    tcps = np.tile([[0.5, 0.5, 0.0], [0.0, 0.0, 0.05]], (10, 1, 1))
+    tcps[5:, 1, 2] = expert[5:, 0, 2] + 0.05
+    tcps[8:, 1, 2] += 0.05
+    policy = expert.copy()
+    mine = tcps.copy()
+    policy[5:, 0, 0] = mine[5:, 1, 0] = 0.02
+    assert relabel_shifts(policy, expert, tcps)[0] == 5  # by where the props are alone: cut as the lift starts
+    assert relabel_shifts(policy, expert, tcps, policy_tcps=mine)[0] == 8  # held as the expert holds it, till it lets go
+    mine[6, 1, 0] = 0.02 + RELABEL_CUT_M  # ... until it sits in the hand otherwise (slipped)
+    assert relabel_shifts(policy, expert, tcps, policy_tcps=mine)[0] == 6
 
 
 def test_dagger_records_the_policys_own_rollout_labelled_by_the_expert(tmp_path):
