@@ -63,6 +63,7 @@ def g1_tasks() -> list[str]:
 DART_STREAM = 1  # DART demonstrations draw their episode seeds from a stream of their own
 INIT_NOISE_STREAM = 2  # ... and so do demonstrations from perturbed starts (and both: stream 3)
 RELABEL_STREAM = 4  # ... and relabelled policy rollouts (DAgger)
+TAKEOVER_STREAM = 5  # ... and takeovers of policy rollouts by the expert
 RELABEL_CUT_M = 0.015  # a relabelled rollout's labels hold while every handled prop is this close to where the
 #   expert's own episode on the same seed has it at the same step [m]
 RELABEL_MIN_STEPS = 16  # shorter relabelled prefixes are not kept (one chunk's horizon)
@@ -368,7 +369,6 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from restaurant.closed_loop import PolicyRunConfig, policy_driven
-    from taoda_policy.policy import TaoDaPolicy
 
     unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
     if unknown:
@@ -382,10 +382,7 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
     index, count = shard
     if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
         raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
-    try:
-        policy = TaoDaPolicy.from_checkpoint(checkpoint)
-    except (OSError, ValueError) as err:
-        raise RestaurantError(f"--relabel: cannot load a TAO-DA checkpoint from {checkpoint}: {err}") from None
+    policy = _load_policy(checkpoint, "--relabel")
     root = Path(out)
     writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
     done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
@@ -437,6 +434,129 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
                     shift_labels(arrays, shifts, np.array(yaws[:n]), kin)
                     arrays["progress"] = np.arange(n, dtype=np.float32) / np.float32(ref.steps - 1)
                     entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)
+                    frames += n
+            log.write(json.dumps(entry, sort_keys=True) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            bar.advance(job)
+    log.close()
+    env.close()
+    elapsed = time.perf_counter() - t0
+    summary: dict = {}
+    for a in read_attempts(root):
+        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
+        if "episode_index" in a:
+            s["kept"] += 1
+            s["frames"] += a["steps"]
+        else:
+            s["failed"] += 1
+    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
+    return summary
+
+
+def _load_policy(checkpoint: str | Path, flag: str):
+    from taoda_policy.policy import TaoDaPolicy
+
+    try:
+        return TaoDaPolicy.from_checkpoint(checkpoint)
+    except (OSError, ValueError) as err:
+        raise RestaurantError(f"{flag}: cannot load a TAO-DA checkpoint from {checkpoint}: {err}") from None
+
+
+def takeover_step(ep_seed: int, grasp_step: int) -> int:
+    """The control step at which the expert takes over an attempt whose expert, alone, starts to move the task's
+    prop at ``grasp_step``: drawn uniformly from the second half of the approach to a quarter second after it
+    (the policy's reach, its contact, its close), from the attempt's own stream."""
+    lo = max(8, grasp_step // 2)
+    return int(np.random.default_rng([int(ep_seed), TAKEOVER_STREAM]).integers(lo, max(lo, grasp_step + 5) + 1))
+
+
+def record_takeovers(tasks: list[str], episodes: int, seed: int, out: str | Path, checkpoint: str | Path,
+                     show_progress: bool = True, shard: tuple[int, int] = (0, 1)) -> dict:
+    """Recovery demonstrations from the policy's own states: the policy at ``checkpoint`` drives each attempt
+    closed loop until a drawn step (:func:`takeover_step`, about where it reaches, touches and closes on the
+    task's prop), then the expert plans the rest of the task afresh from the state reached
+    (``StagedG1Expert.replan``: the pick from the hand's and the prop's poses then) and performs it. What the
+    expert did from the takeover on is recorded as a demonstration (``frame_offset`` = the takeover step, so the
+    policy's clock counts from the episode's start; progress labels t / (T − 1) of the whole episode) and kept
+    if the task succeeded. Resumable, round-robin and sharded as :func:`record`; episode seeds of their own
+    stream (``TAKEOVER_STREAM``). An attempt whose prop cannot be picked from where it is (tipped, off its
+    surface, the policy claimed done first) is counted, not kept."""
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from restaurant.closed_loop import PolicyRunConfig, policy_driven
+
+    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
+    if unknown:
+        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
+    if episodes < 1:
+        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    index, count = shard
+    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
+        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
+    policy = _load_policy(checkpoint, "--takeover")
+    root = Path(out)
+    writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
+    done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
+    env = RestaurantEnv(g1_env_config())
+    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
+    todo = [(t, i) for t, i in todo if (t, i) not in done]
+    kin = TcpKinematics()
+    frames, t0 = 0, time.perf_counter()
+    log = (root / ATTEMPTS).open("a")
+    columns = [TextColumn("[bold]takeover[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeRemainingColumn()]
+    with Progress(*columns, disable=not show_progress) as bar:
+        job = bar.add_task("", total=len(todo))
+        for task, i in todo:
+            bar.update(job, description=task)
+            ep_seed = episode_seed(seed, task, i, stream=TAKEOVER_STREAM)
+            track: list[np.ndarray] = []
+
+            def follow(env, rid, action, expert, k, track=track):
+                track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)[:1]))
+
+            ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
+            moved = np.flatnonzero(np.linalg.norm(np.array(track) - track[0], axis=-1).max(axis=-1) > RELABEL_MOVED_M)
+            entry = {"task": task, "i": i, "seed": seed, "takeover": str(checkpoint), "expert_success": ref.success}
+            if ref.success and moved.size:
+                k0 = takeover_step(ep_seed, int(moved[0]))
+                base = policy_driven(EXPERTS[task], policy, PolicyRunConfig())
+
+                class Takeover(base):  # type: ignore[misc, valid-type]
+                    taken = False
+
+                    def act(self) -> np.ndarray:
+                        if not self.taken and self._k >= k0:
+                            self.taken = True
+                            why = self.replan()
+                            if why:
+                                self.failure = f"takeover: {why}"
+                                return self.robot.hold_action(self.env.data)
+                        return super(base, self).act() if self.taken else super().act()
+
+                    @property
+                    def done(self) -> bool:
+                        return super(base, self).done if self.taken else self._claimed
+
+                rec = _Recorder.new(kin)
+
+                def on_step(env, rid, action, expert, k, rec=rec):
+                    if expert.taken:
+                        rec(env, rid, action, expert, k)
+
+                res = run_episode(env, task, ep_seed, Takeover, on_step=on_step)
+                n = len(rec.steps["ego"])
+                entry.update(success=res.success, reason=res.reason, takeover_step=k0, steps=n,
+                             expert_grasp_step=int(moved[0]), total_steps=res.steps)
+                if res.success and n >= RELABEL_MIN_STEPS:
+                    arrays = rec.arrays()
+                    start = res.steps - n
+                    arrays["progress"] = np.arange(start, res.steps, dtype=np.float32) / np.float32(res.steps - 1)
+                    entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task,
+                                                                frame_offset=start)
                     frames += n
             log.write(json.dumps(entry, sort_keys=True) + "\n")
             log.flush()

@@ -16,7 +16,7 @@ def _demos(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from restaurant.demos import g1_tasks, record, record_relabelled
+    from restaurant.demos import g1_tasks, record, record_relabelled, record_takeovers
 
     tasks = g1_tasks() if args.task == "all" else [t.strip() for t in args.task.split(",") if t.strip()]
     try:
@@ -25,16 +25,23 @@ def _demos(args: argparse.Namespace) -> int:
             raise ValueError
     except ValueError:
         raise RestaurantError(f"--shard must be I/N (e.g. 0/2), got {args.shard!r}") from None
-    if args.relabel is not None:
-        if args.dart_std or args.init_noise:
-            raise RestaurantError("--relabel records the policy's own rollouts: it takes no --dart-std or --init-noise")
+    if args.relabel is not None and args.takeover is not None:
+        raise RestaurantError("--relabel and --takeover are two ways of recording a policy's rollouts: give one")
+    if (args.relabel or args.takeover) and (args.dart_std or args.init_noise):
+        raise RestaurantError("--relabel / --takeover record the policy's own rollouts: they take no --dart-std or "
+                              "--init-noise")
+    if args.takeover is not None:
+        summary = record_takeovers(tasks, args.episodes, args.seed, args.out, args.takeover,
+                                   show_progress=not args.no_progress, shard=shard)
+    elif args.relabel is not None:
         summary = record_relabelled(tasks, args.episodes, args.seed, args.out, args.relabel,
                                     show_progress=not args.no_progress, shard=shard, follow_m=args.relabel_follow)
     else:
         summary = record(tasks, args.episodes, args.seed, args.out, show_progress=not args.no_progress, shard=shard,
                          dart_std=args.dart_std, init_noise=args.init_noise)
     table = Table(title=f"demonstrations in {args.out}")
-    for col in ("task", "kept", "not kept" if args.relabel is not None else "expert failed", "frames"):
+    mine = args.relabel is not None or args.takeover is not None
+    for col in ("task", "kept", "not kept" if mine else "expert failed", "frames"):
         table.add_column(col, justify="right" if col != "task" else "left")
     for t in tasks:
         s = summary.get(t, {"kept": 0, "failed": 0, "frames": 0})
@@ -219,6 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--relabel-follow", type=float, default=0.04, metavar="M",
                    help="with --relabel: a prop the policy pushed before its grasp, up to this far [m], is followed "
                         "by its hand's labels (0: the labels end at the push)")
+    d.add_argument("--takeover", default=None, metavar="CHECKPOINT",
+                   help="recovery demonstrations: this TAO-DA checkpoint drives each attempt until a drawn step near "
+                        "its grasp, then the expert replans the rest from the state reached; what the expert did is kept")
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_demos)
     rp = sub.add_parser("replay", help="run recorded demonstrations' own action labels through the closed-loop "

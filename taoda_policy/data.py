@@ -155,14 +155,15 @@ class EpisodeMeta:
     task_index: int  # its index in TASK_NAMES (not LeRobot's task_index, which numbers the instructions)
     progress_end: float = 1.0  # the progress label of its last step: < 1 for a relabelled prefix of a longer
     #   timeline (``add_episode`` with explicit ``progress``)
+    frame_offset: int = 0  # the timeline's step its first step is: > 0 for a part that starts later (a takeover)
 
     @property
     def timeline_length(self) -> int:
         """Steps of the whole timeline its progress labels count (T for a plain episode): what the published
         progress's rise is capped by (``progress_rate``)."""
-        if self.progress_end >= 1.0:
+        if self.progress_end >= 1.0 and self.frame_offset == 0:
             return self.length
-        return int(round(1 + (self.length - 1) / self.progress_end))
+        return int(round(1 + (self.frame_offset + self.length - 1) / self.progress_end))
 
 
 @dataclass(frozen=True)
@@ -267,7 +268,8 @@ def _episode_meta(d: dict, where: str) -> EpisodeMeta:
         task = str(d["taoda/task"])
         meta = EpisodeMeta(int(d["episode_index"]), int(d["length"]), str(d["tasks"][0]),
                            (int(d["taoda/route"][0]), int(d["taoda/route"][1])), task, TASK_NAMES.index(task),
-                           1.0 if d.get("taoda/progress_end") is None else float(d["taoda/progress_end"]))
+                           1.0 if d.get("taoda/progress_end") is None else float(d["taoda/progress_end"]),
+                           0 if d.get("taoda/frame_offset") is None else int(d["taoda/frame_offset"]))
     except ValueError:
         raise DatasetError(f"{where}: episode {d.get('episode_index')} has unknown task {d.get('taoda/task')!r}") from None
     except (KeyError, IndexError, TypeError) as exc:
@@ -372,14 +374,16 @@ class DatasetWriter:
         return 0 <= index < len(self._episodes)
 
     def add_episode(self, steps: Mapping[str, np.ndarray], instruction: str, route: tuple[int, int] | list[int],
-                    task: str) -> int:
+                    task: str, frame_offset: int = 0) -> int:
         """Write one episode atomically and return its index.
 
         steps: per-step arrays over T >= 2 steps — `ego`, `left_wrist`, `right_wrist`
         (T, 64, 64, 3) uint8; `left_state`, `right_state`, `left_action`,
         `right_action` (T, 8) float; and `targets` (T, target_dim) float when the
-        dataset has targets; optionally `progress` (T,), the progress labels when the episode is a prefix
-        of a longer timeline (a relabelled policy rollout: rising from 0, at most 1; default t / (T − 1)).
+        dataset has targets; optionally `progress` (T,), the progress labels when the episode is part of a
+        longer timeline (a relabelled policy rollout's prefix, a takeover's rest: rising, in [0, 1]; default
+        t / (T − 1)). frame_offset: the timeline's step the episode's first step is (the elapsed-steps input
+        of a ``time_input`` model counts from the timeline's start; 0 for a whole episode).
         instruction: non-empty str (the episode's LeRobot task text); route: [r_L, r_R] ∈ {[1,0],[0,1],[1,1]};
         task: a name in `TASK_NAMES`.
         """
@@ -391,6 +395,8 @@ class DatasetWriter:
         if task not in TASK_NAMES:
             raise DatasetError(f"unknown task {task!r}; valid tasks: {list(TASK_NAMES)}")
         length = self._check_steps(steps)
+        if not (isinstance(frame_offset, (int, np.integer)) and frame_offset >= 0):
+            raise DatasetError(f"frame_offset must be an int >= 0; got {frame_offset!r}")
         index = len(self._episodes)
         texts = self._task_texts()
         text_index = texts.index(instruction) if instruction in texts else len(texts)
@@ -406,12 +412,13 @@ class DatasetWriter:
                "taoda/task": task, "taoda/route": list(route_t)}
         end = float(arrays["progress"][-1, 0])
         row["taoda/progress_end"] = end  # every row (meta/episodes takes its columns from the first)
+        row["taoda/frame_offset"] = int(frame_offset)
         for name, f in self.features.items():
             st = _image_stats(np.asarray(steps[name.rsplit(".", 1)[1]])) if f["dtype"] == "image" else _stats(arrays[name])
             row.update({f"stats/{name}/{k}": v for k, v in st.items()})
         self._rows.append(row)
         self._episodes.append(EpisodeMeta(index, length, instruction, route_t, task, TASK_NAMES.index(task),
-                                          min(end, 1.0)))
+                                          min(end, 1.0), int(frame_offset)))
         self._write_meta()
         return index
 
@@ -459,8 +466,8 @@ class DatasetWriter:
             if p.shape not in ((length,), (length, 1)) or not np.all(np.isfinite(p)):
                 raise DatasetError(f"progress must be {length} finite values; got shape {p.shape}")
             p = p.reshape(length)
-            if p[0] != 0.0 or np.any(np.diff(p) <= 0) or p[-1] > 1.0:
-                raise DatasetError("progress must start at 0, rise at every step and end at most 1")
+            if p[0] < 0.0 or np.any(np.diff(p) <= 0) or p[-1] > 1.0:
+                raise DatasetError("progress must start at 0 or more, rise at every step and end at most 1")
         return length
 
     def _arrays(self, steps: Mapping[str, np.ndarray], length: int, index: int, start: int,
@@ -677,7 +684,7 @@ class DemoDatasets(DemoDataset):
         for p in self.parts:
             for m in p.episodes:
                 self.episodes.append(EpisodeMeta(len(self._where), m.length, m.instruction, m.route, m.task,
-                                                 m.task_index, m.progress_end))
+                                                 m.task_index, m.progress_end, m.frame_offset))
                 self._where.append((p, m.episode_index))
 
     def episode_path(self, index: int) -> Path:

@@ -13,7 +13,7 @@ For each control step of the chosen episodes the cache holds, with N = 3·tpv + 
 | route, route_class | (F, 2) float32 / (F,) int64 | annotated r and its class |
 | progress | (F,) float32 | t / (T − 1) |
 | targets | (F, K) float32 | ground-truth prop / TCP poses, when the dataset has them |
-| episode, frame, task | (F,) int64 | provenance; ``frame`` is also the elapsed-steps input of a ``time_input`` model |
+| episode, frame, task | (F,) int64 | provenance; ``frame`` is the timeline's step (the episode's + its ``frame_offset``), also the elapsed-steps input of a ``time_input`` model |
 
 Stored as one safetensors file; a JSON sidecar records the encoder fingerprint so a
 cache made by another encoder is rebuilt, never silently reused.
@@ -121,7 +121,7 @@ def build_feature_cache(model: TaoDaModel, dataset: DemoDataset, episodes: list[
         if ep.targets is not None:  # ground truth: the ceiling study's context and the localisation probe
             rec["targets"] = torch.from_numpy(np.ascontiguousarray(ep.targets[keep]))
         rec["episode"] = torch.full((t,), ep_id, dtype=torch.int64)
-        rec["frame"] = torch.from_numpy(keep.astype(np.int64))
+        rec["frame"] = torch.from_numpy(keep.astype(np.int64) + ep.meta.frame_offset)  # the timeline's step
         rec["task"] = torch.full((t,), ep.meta.task_index, dtype=torch.int64)
         for k, v in rec.items():
             parts.setdefault(k, []).append(v)
@@ -241,7 +241,9 @@ def restate_cache(model: TaoDaModel, dataset: DemoDataset, cache: FeatureCache) 
     chunks = np.zeros((len(episodes), 2, h, model.cfg.arm_action_dim), np.float32)
     for ep_id in np.unique(episodes):
         rows = np.nonzero(episodes == ep_id)[0]
-        st, act = arm_arrays(model, dataset.episode(int(ep_id), images=False))
-        states[rows] = st[frames[rows]]
-        chunks[rows] = np.stack([action_chunks(act[:, 0], h), action_chunks(act[:, 1], h)], axis=1)[frames[rows]]
+        ep = dataset.episode(int(ep_id), images=False)
+        st, act = arm_arrays(model, ep)
+        at = frames[rows] - ep.meta.frame_offset  # the episode's own steps
+        states[rows] = st[at]
+        chunks[rows] = np.stack([action_chunks(act[:, 0], h), action_chunks(act[:, 1], h)], axis=1)[at]
     return {**cache, "state": torch.from_numpy(states), "chunk": torch.from_numpy(chunks)}

@@ -202,6 +202,18 @@ class StagedG1Expert(Expert):
     def done(self) -> bool:
         return self._i >= len(self.stages)
 
+    def replan(self) -> str | None:
+        """Plans the rest of the task afresh from the state reached in its own staged episode (a takeover:
+        another controller drove the arms so far; nothing is placed, the robot stands at its work pose) and
+        restarts its stages from there. Returns why it cannot (its prop no longer where a pick can start), or
+        None. An expert that cannot says so (default)."""
+        return f"{self.task.name}: its expert cannot take over mid-episode"
+
+    def restart(self, stages: list) -> None:
+        """Runs ``stages`` from now on, from the arms' current targets (``replan``)."""
+        self.stages, self._i, self._script, self._path = list(stages), 0, None, None
+        self._last = self.robot.hold_action(self.env.data)
+
     @property
     def progress(self) -> float:
         """Stages finished plus the running one's share (its arm script's planned time, or the drive's

@@ -19,7 +19,7 @@ from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
                                           jitter_pose, lateral_sign, lift_for, place_prop, prop_work_pose,
                                           reach_problem, start_g1, work_to_world)
-from restaurant.tasks.base import on_surface, prop_pose, surface_box
+from restaurant.tasks.base import on_surface, prop_pose, surface_box, upright
 from worlds import constants as world_consts
 from worlds import props
 from worlds.geometry import yaw_matrix
@@ -80,6 +80,18 @@ class _PickPlaceExpert(StagedG1Expert):
     def timing(self) -> PickPlaceTiming:
         return PickPlaceTiming().scaled(self.rng)
 
+    def pick_from_here(self, name: str, surface: str) -> tuple[np.ndarray, np.ndarray] | str:
+        """(base pose, prop bottom centre) to plan a pick of ``name`` from the state reached (``replan``), or why
+        not: the prop must still stand upright on its surface within the arm's reach."""
+        env = self.env
+        if not on_surface(env.data, env.view, name, surface):
+            return f"{name} is not on the {surface}"
+        pos, quat = prop_pose(env.data, env.view, name)
+        if not upright(quat):
+            return f"{name} is not upright"
+        pose, obj = self.robot.base_pose(env.data), np.array(pos, dtype=float)
+        return reach_problem(pose, obj, self.side, name) or (pose, obj)
+
     def pick_place(self, pose, grasp, place, **kw):
         """Side-grasp segments with randomised timing and a jaw opened just enough for this prop."""
         width = 2 * props.SPECS[self.kind].radius
@@ -119,6 +131,14 @@ class SteamerDelivery(_PickPlaceExpert):
         self._plan(pose, obj, staged=False)
         return None
 
+    def replan(self) -> str | None:
+        pose_obj = self.pick_from_here(self.task.target(self.env.view, self.params), self.surface)
+        if isinstance(pose_obj, str):
+            return pose_obj
+        self.restart([])
+        self._plan(*pose_obj, staged=False)  # staged False: nothing is cleared (the strip was, at setup)
+        return None
+
     def _plan(self, pose: np.ndarray, obj: np.ndarray, staged: bool) -> None:
         grasp = obj + [0, 0, _grasp_z(self.kind)]
         pick = self.pick_place(pose, grasp, None)
@@ -150,9 +170,20 @@ class BottleGrasping(_PickPlaceExpert):
         self.side = self.params["side"]
         self.surface = self.params["source"]
         pose, obj = self.begin()
+        self._plan(pose, obj)
+
+    def _plan(self, pose: np.ndarray, obj: np.ndarray) -> None:
         segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.1)
         segs.append(Segment(0.6, label="hold"))
         self.stages = [ArmStage({self.side: segs})]
+
+    def replan(self) -> str | None:
+        pose_obj = self.pick_from_here(self.task.target(self.env.view, self.params), self.surface)
+        if isinstance(pose_obj, str):
+            return pose_obj
+        self.restart([])
+        self._plan(*pose_obj)
+        return None
 
 
 class FruitGrasping(_PickPlaceExpert):

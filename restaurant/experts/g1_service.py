@@ -34,7 +34,7 @@ from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, 
                                           g1_grid, jitter_pose, lateral_sign, place_prop, prop_work_pose,
                                           reach_problem, start_g1, work_to_world)
 from restaurant.tasks import library as task_library
-from restaurant.tasks.base import prop_pose
+from restaurant.tasks.base import prop_pose, upright
 from worlds import constants as world_consts
 from worlds import props
 from worlds.geometry import wrap_angle, yaw_quat
@@ -812,37 +812,71 @@ class DesktopOrganizationExpert(StagedG1Expert):
         timing = PickPlaceTiming().scaled(rng, 0.2)
         wall_top = t.height + task_library.BIN_INNER[1]
         first, then = {}, []
+        self._sides = sides  # which arm clears which item, in order (``replan`` keeps it)
         for side, names in sides.items():
             s = lateral_sign(side)
             # The table top starts 0.45 m ahead of the base: a second item stands farther in and outboard.
             spots = ([(rng.uniform(0.5, 0.54), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
                      [(rng.uniform(0.5, 0.53), rng.uniform(0.2, 0.23)), (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32))])
             for k, (n, (x, y)) in enumerate(zip(names, spots)):
-                kind = v.props[n].kind
                 obj = work_to_world(pose, np.array([x, s * y, t.height]))
                 place_prop(env, n, obj, float(rng.uniform(-math.pi, math.pi)))
-                gz = GRASP_Z[kind]
-                opening = open_command(2 * props.SPECS[kind].radius)
-                grasp = obj + [0, 0, gz]
-                lift = wall_top + DROP_CLEAR - t.height
-                pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
-                # The arms' drops alternate between the bin's halves, so items do not land on each other.
-                near_half = (k + (side == "right")) % 2
-                drop = work_to_world(pose, np.array([DROP_X[near_half] + rng.uniform(-0.01, 0.01),
-                                                     s * DROP_LATERAL, wall_top + DROP_CLEAR + gz]))
-                r = side_grasp_rotation(drop[:2] - pose[:2])
-                release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
-                           Segment(timing.open, gripper=opening, label="release"),
-                           Segment(timing.retreat, pos=tuple(drop + [0, 0, 0.06]), rot=r, label="up"),
-                           Segment(timing.home, q=g1_consts.ARM_HOME, label="home")]
-                if k == 0:
-                    first[side] = pick
-                    then.append(ArmStage({side: release}))
-                else:
-                    then.append(ArmStage({side: pick + release}))
+                self._item(pose, side, k, n, obj, timing, wall_top, first, then)
         # Both picks at once; the drops one arm at a time, second items last.
         then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
         self.stages = [ArmStage(first), *then]
+
+    def _item(self, pose, side: str, k: int, n: str, obj, timing, wall_top: float, first: dict, then: list) -> None:
+        """The pick of item ``n`` standing at ``obj`` (its ``k``-th on ``side``) and its drop into the bin: the first
+        item's pick into ``first`` (both arms pick at once) and its drop into ``then``, a later one's whole."""
+        v, rng, s = self.env.view, self.rng, lateral_sign(side)
+        kind = v.props[n].kind
+        gz = GRASP_Z[kind]
+        opening = open_command(2 * props.SPECS[kind].radius)
+        grasp = obj + [0, 0, gz]
+        lift = wall_top + DROP_CLEAR - self.env.config.layout.tables[self.params["table"]].height
+        pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
+        # The arms' drops alternate between the bin's halves, so items do not land on each other.
+        near_half = (k + (side == "right")) % 2
+        drop = work_to_world(pose, np.array([DROP_X[near_half] + rng.uniform(-0.01, 0.01),
+                                             s * DROP_LATERAL, wall_top + DROP_CLEAR + gz]))
+        r = side_grasp_rotation(drop[:2] - pose[:2])
+        release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
+                   Segment(timing.open, gripper=opening, label="release"),
+                   Segment(timing.retreat, pos=tuple(drop + [0, 0, 0.06]), rot=r, label="up"),
+                   Segment(timing.home, q=g1_consts.ARM_HOME, label="home")]
+        if k == 0:
+            first[side] = pick
+            then.append(ArmStage({side: release}))
+        else:
+            then.append(ArmStage({side: pick + release}))
+
+    def replan(self) -> str | None:
+        """The clearing planned afresh from the state reached (a takeover, before either arm has lifted an item):
+        each arm's items as at setup, picked from where they stand now."""
+        env, p = self.env, self.params
+        t = env.config.layout.tables[p["table"]]
+        surface = world_consts.table_body(p["table"])
+        pose = self.robot.base_pose(env.data)
+        for names in self._sides.values():
+            for n in names:
+                if not task_library.on_surface(env.data, env.view, n, surface):
+                    return f"{n} is not on the {surface}"
+                if not upright(prop_pose(env.data, env.view, n)[1]):
+                    return f"{n} is not upright"
+        timing = PickPlaceTiming().scaled(self.rng, 0.2)
+        wall_top = t.height + task_library.BIN_INNER[1]
+        first, then = {}, []
+        for side, names in self._sides.items():
+            for k, n in enumerate(names):
+                obj = prop_pose(env.data, env.view, n)[0].copy()
+                why = reach_problem(pose, obj, side, n)
+                if why:
+                    return why
+                self._item(pose, side, k, n, obj, timing, wall_top, first, then)
+        then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
+        self.restart([ArmStage(first), *then])
+        return None
 
 
 class DesktopOrganizationLeftExpert(DesktopOrganizationExpert):

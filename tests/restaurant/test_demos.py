@@ -256,3 +256,57 @@ def test_dagger_records_the_policys_own_rollout_labelled_by_the_expert(tmp_path)
     np.testing.assert_allclose(state[0], ref["state"][0], atol=1e-5)  # the same start
     np.testing.assert_allclose(label[:8], np.array(ref["action"])[:8], atol=1e-5)  # the expert's labels ...
     assert np.abs(state[n - 1, :7] - np.array(ref["state"])[n - 1, :7]).max() > 1e-3  # ... on the policy's states
+
+
+@pytest.mark.parametrize("task", ["steamer_delivery_right", "bottle_grasping", "desktop_organization"])
+def test_an_expert_replans_its_task_from_the_state_its_own_episode_reached(task):
+    """``replan`` mid-episode (the expert itself drove so far: its plan from then on starts where the arms are)
+    finishes the task: what a takeover of a policy's rollout asks of it."""
+    from restaurant.demos import g1_env_config
+    from restaurant.env import RestaurantEnv
+    from restaurant.episode import run_episode
+    from restaurant.experts.registry import EXPERTS
+
+    base = EXPERTS[task]
+
+    class Replanning(base):
+        def act(self):
+            self._k = getattr(self, "_k", 0) + 1
+            if self._k == 25:
+                assert self.replan() is None
+            return super().act()
+
+    env = RestaurantEnv(g1_env_config())
+    res = run_episode(env, task, 1000, Replanning)
+    env.close()
+    assert res.success, res.reason
+
+
+def test_takeovers_record_what_the_expert_did_from_the_policys_state(tmp_path):
+    """``record_takeovers`` with the shipped checkpoint: the policy drives until the drawn step, the expert
+    finishes from there; the kept part starts at that step (its frame offset: the policy's clock counts from
+    the episode's start), its labels are the expert's, and its progress counts the whole episode."""
+    from restaurant.demos import TAKEOVER_STREAM, read_attempts, record_takeovers, takeover_step
+    from taoda_policy.checkpoint import SHIPPED_CHECKPOINT
+    from taoda_policy.config import load
+    from taoda_policy.features import build_feature_cache
+    from taoda_policy.model import TaoDaModel
+
+    ckpt = SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"
+    record_takeovers(["bottle_grasping"], 1, seed=10, out=tmp_path, checkpoint=ckpt, show_progress=False)
+    (a,) = read_attempts(tmp_path)
+    assert a["success"] and "episode_index" in a, a
+    k0, big_t = a["takeover_step"], a["total_steps"]
+    assert k0 == takeover_step(episode_seed(10, "bottle_grasping", 0, stream=TAKEOVER_STREAM), a["expert_grasp_step"])
+    assert a["expert_grasp_step"] // 2 <= k0 <= a["expert_grasp_step"] + 5
+    ds = DemoDataset(tmp_path)
+    ep = ds.episode(0)
+    assert ep.meta.frame_offset == k0 and ep.meta.length == big_t - k0 == a["steps"]
+    assert ep.meta.timeline_length == big_t
+    np.testing.assert_allclose(ep.progress, np.arange(k0, big_t) / (big_t - 1), atol=1e-6)
+    side = "left" if ep.meta.route[0] else "right"
+    assert np.abs(np.diff(getattr(ep, f"{side}_action")[:, :7], axis=0)).max() > 1e-3  # the expert moves the arm
+    # The cache's clock (the elapsed-steps input) counts from the episode's start, not the kept part's.
+    cfg = load("dual_tower_tcp")
+    cache = build_feature_cache(TaoDaModel(cfg.model), ds, [0], frame_stride=1)
+    np.testing.assert_array_equal(cache["frame"].numpy(), np.arange(k0, big_t))

@@ -154,9 +154,17 @@ def test_a_prefix_of_a_longer_timeline_keeps_its_progress_labels(tmp_path):
         assert ds.episodes[0].progress_end == pytest.approx(0.25) and ds.episodes[0].timeline_length == 21
         assert ds.episodes[1].progress_end == 1.0 and ds.episodes[1].timeline_length == 6
         np.testing.assert_allclose(ds.episode(1).progress, np.linspace(0, 1, 6), atol=1e-6)
-    for bad in (np.arange(6) / 4.0, np.arange(1, 7) / 20, np.zeros(6), np.arange(5) / 20):
+    for bad in (np.arange(6) / 4.0, -np.arange(6)[::-1] / 20, np.zeros(6), np.arange(5) / 20):
         with pytest.raises(DatasetError, match="progress must"):
             w.add_episode(dict(steps, progress=bad), instr, route, "bottle_grasping")
+    # The rest of a timeline from its step 15 (a takeover): it keeps its offset, and the timeline its length.
+    w.add_episode(dict(steps, progress=np.arange(15, 21, dtype=np.float32) / 20), instr, route, "bottle_grasping",
+                  frame_offset=15)
+    m = DemoDataset(tmp_path / "d").episodes[2]
+    assert m.frame_offset == 15 and m.progress_end == 1.0 and m.timeline_length == 21
+    assert DemoDataset(tmp_path / "d").episodes[0].frame_offset == 0
+    with pytest.raises(DatasetError, match="frame_offset must be"):
+        w.add_episode(steps, instr, route, "bottle_grasping", frame_offset=-1)
 
 
 def test_task_space_columns_round_trip_and_shards_read_as_one(tmp_path):
