@@ -13,6 +13,11 @@ counted. ``meta/demos_attempts.jsonl`` records every attempted (task, seed) so a
 run resumes where it stopped; attempts go round the tasks (episode 0 of every task, then 1, ...)
 so a partial dataset is balanced, and ``shard=(i, n)`` splits them between n processes, each
 writing its own dataset.
+
+Two recorders put the policy's own states in the data: :func:`record_relabelled` (DAgger: a policy's
+rollout labelled by the expert's schedule while the props are where the expert's own episode has them) and
+:func:`record_takeovers` (the policy drives until near its grasp, the expert replans the rest from there and is
+recorded). README: "DAgger".
 """
 
 from __future__ import annotations
@@ -270,6 +275,41 @@ def read_attempts(root: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def _check_request(tasks: list[str], episodes: int, shard: tuple[int, int]) -> None:
+    """A recording's request, checked before anything is written: G1 tasks with experts, episodes, the shard."""
+    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
+    if unknown:
+        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
+    if episodes < 1:
+        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    index, count = shard
+    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
+        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
+
+
+def _pending(root: Path, tasks: list[str], episodes: int, seed: int, shard: tuple[int, int]) -> list[tuple[str, int]]:
+    """This shard's (task, i) attempts of the round robin (episode 0 of every task, then 1, ...) not yet in the
+    dataset's attempt log for ``seed``."""
+    index, count = shard
+    done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
+    return [(t, i) for t, i in [(t, i) for i in range(episodes) for t in tasks][index::count] if (t, i) not in done]
+
+
+def _summary(root: Path, frames: int, elapsed: float, kept) -> dict:
+    """A recorder's summary: per task {"kept", "failed", "frames"} over the dataset's whole attempt log (``kept``:
+    which attempts wrote an episode), and "frames_per_s", this call's recording throughput."""
+    summary: dict = {}
+    for a in read_attempts(root):
+        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
+        if kept(a):
+            s["kept"] += 1
+            s["frames"] += a["steps"]
+        else:
+            s["failed"] += 1
+    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
+    return summary
+
+
 def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool = True,
            shard: tuple[int, int] = (0, 1), dart_std: float = 0.0, init_noise: float = 0.0) -> dict:
     """Records ``episodes`` attempts per task into the dataset at ``out`` (resumable); returns a summary.
@@ -282,68 +322,79 @@ def record(tasks: list[str], episodes: int, seed: int, out: str | Path, show_pro
     starts every episode with both arms' joints moved by up to that much (the closed loop's ``random_init``
     start; ``restaurant.episode.perturb_arms``), also from episode seeds of their own stream.
     """
-    import time
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
-    if unknown:
-        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
-    if episodes < 1:
-        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    _check_request(tasks, episodes, shard)
     if not (0.0 <= dart_std <= 0.2):
         raise RestaurantError(f"--dart-std must be in [0, 0.2] rad, got {dart_std}")
     if not (0.0 <= init_noise <= 0.5):
         raise RestaurantError(f"--init-noise must be in [0, 0.5] rad, got {init_noise}")
-    index, count = shard
-    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
-        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
+
+    def attempt(env, writer, kin, task, ep_seed) -> tuple[dict, int]:
+        rec = _Recorder.new(kin)
+        res: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=rec,
+                                         perturb=DartNoise(dart_std, ep_seed) if dart_std else None,
+                                         init_noise=init_noise)
+        entry = {"success": res.success, "reason": res.reason, "steps": res.steps, "dart_std": dart_std}
+        if init_noise:
+            entry["init_noise"] = init_noise
+        if not (res.success and res.steps >= 2):
+            return entry, 0
+        entry["episode_index"] = writer.add_episode(rec.arrays(), res.instruction, res.route, task)
+        return entry, res.steps
+
+    stream = (DART_STREAM if dart_std else 0) + (INIT_NOISE_STREAM if init_noise else 0)
+    return _record_loop("demos", tasks, episodes, seed, out, show_progress, shard, stream, attempt,
+                        lambda a: a["success"])
+
+
+def _load_policy(checkpoint: str | Path, flag: str):
+    from taoda_policy.policy import TaoDaPolicy
+
+    try:
+        return TaoDaPolicy.from_checkpoint(checkpoint)
+    except (OSError, ValueError) as err:
+        raise RestaurantError(f"{flag}: cannot load a TAO-DA checkpoint from {checkpoint}: {err}") from None
+
+
+def _record_loop(label: str, tasks: list[str], episodes: int, seed: int, out: str | Path, show_progress: bool,
+                 shard: tuple[int, int], stream: int, attempt, kept) -> dict:
+    """The loop every recorder shares (resumable, round-robin, sharded: see :func:`record`): for each pending
+    (task, i), ``attempt(env, writer, kin, task, episode seed of stream) -> (log entry, frames kept)`` records one
+    attempt, whose entry the attempt log gets with its task, i and run seed (fsynced: a killed run resumes
+    after it). Returns :func:`_summary` (``kept``: which logged attempts wrote an episode)."""
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
     root = Path(out)
     writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
-    attempts = read_attempts(root)
-    done = {(a["task"], a["i"]) for a in attempts if a.get("seed") == seed}
     env = RestaurantEnv(g1_env_config())
-    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
-    todo = [(t, i) for t, i in todo if (t, i) not in done]
+    todo = _pending(root, tasks, episodes, seed, shard)
     kin = TcpKinematics()
     frames, t0 = 0, time.perf_counter()
     log = (root / ATTEMPTS).open("a")
-    columns = [TextColumn("[bold]demos[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
+    columns = [TextColumn(f"[bold]{label}[/] {{task.description}}"), BarColumn(), MofNCompleteColumn(),
+               TimeRemainingColumn()]
     with Progress(*columns, disable=not show_progress) as bar:
         job = bar.add_task("", total=len(todo))
         for task, i in todo:
             bar.update(job, description=task)
-            rec = _Recorder.new(kin)
-            stream = (DART_STREAM if dart_std else 0) + (INIT_NOISE_STREAM if init_noise else 0)
-            ep_seed = episode_seed(seed, task, i, stream=stream)
-            res: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=rec,
-                                             perturb=DartNoise(dart_std, ep_seed) if dart_std else None,
-                                             init_noise=init_noise)
-            entry = {"task": task, "i": i, "seed": seed, "success": res.success, "reason": res.reason,
-                     "steps": res.steps, "dart_std": dart_std}
-            if init_noise:
-                entry["init_noise"] = init_noise
-            if res.success and res.steps >= 2:
-                arrays = rec.arrays()
-                entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)
-                frames += res.steps
-            log.write(json.dumps(entry, sort_keys=True) + "\n")
+            entry, n = attempt(env, writer, kin, task, episode_seed(seed, task, i, stream=stream))
+            frames += n
+            log.write(json.dumps({"task": task, "i": i, "seed": seed, **entry}, sort_keys=True) + "\n")
             log.flush()
             os.fsync(log.fileno())
             bar.advance(job)
     log.close()
     env.close()
-    elapsed = time.perf_counter() - t0
-    summary: dict = {}
-    for a in read_attempts(root):
-        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
-        if a["success"]:
-            s["kept"] += 1
-            s["frames"] += a["steps"]
-        else:
-            s["failed"] += 1
-    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
-    return summary
+    return _summary(root, frames, time.perf_counter() - t0, kept)
+
+
+def takeover_step(ep_seed: int, grasp_step: int) -> int:
+    """The control step at which the expert takes over an attempt whose expert, alone, starts to move the task's
+    prop at ``grasp_step``: drawn uniformly from the second half of the approach to a quarter second after it
+    (the policy's reach, its contact, its close), from the attempt's own stream."""
+    lo = max(8, grasp_step // 2)
+    return int(np.random.default_rng([int(ep_seed), TAKEOVER_STREAM]).integers(lo, max(lo, grasp_step + 5) + 1))
 
 
 def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Path, checkpoint: str | Path,
@@ -364,111 +415,56 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
     least ``RELABEL_MIN_STEPS`` steps) with progress labels t / (T − 1) of the expert's timeline. Attempts
     whose expert fails are counted, not kept.
     """
-    import time
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from restaurant.closed_loop import PolicyRunConfig, policy_driven
 
-    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
-    if unknown:
-        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
-    if episodes < 1:
-        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
+    _check_request(tasks, episodes, shard)
     if not (0.001 <= cut_m <= 0.2):
         raise RestaurantError(f"the relabelling cut must be in [0.001, 0.2] m, got {cut_m}")
     if not (0.0 <= follow_m <= 0.2):
         raise RestaurantError(f"--relabel-follow must be in [0, 0.2] m, got {follow_m}")
-    index, count = shard
-    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
-        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
-    policy = _load_policy(checkpoint, "--relabel")
-    root = Path(out)
-    writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
-    done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
-    env = RestaurantEnv(g1_env_config())
-    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
-    todo = [(t, i) for t, i in todo if (t, i) not in done]
-    kin = TcpKinematics()
     run_cfg = PolicyRunConfig()
-    frames, t0 = 0, time.perf_counter()
-    log = (root / ATTEMPTS).open("a")
-    columns = [TextColumn("[bold]relabel[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
-               TimeRemainingColumn()]
-    with Progress(*columns, disable=not show_progress) as bar:
-        job = bar.add_task("", total=len(todo))
-        for task, i in todo:
-            bar.update(job, description=task)
-            ep_seed = episode_seed(seed, task, i, stream=RELABEL_STREAM)
-            track: list[np.ndarray] = []
-            hands: list[np.ndarray] = []
+    policy = _load_policy(checkpoint, "--relabel")
 
-            def follow(env, rid, action, expert, k, track=track, hands=hands):
-                track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
-                hands.append(hand_track(env, rid))
+    def attempt(env, writer, kin, task, ep_seed) -> tuple[dict, int]:
+        track: list[np.ndarray] = []
+        hands: list[np.ndarray] = []
 
-            ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
-            entry = {"task": task, "i": i, "seed": seed, "relabel": str(checkpoint), "expert_success": ref.success,
-                     "expert_steps": ref.steps}
-            if ref.success and ref.steps >= 2:
-                rec = _Recorder.new(kin, relabel=True)
-                mine: list[np.ndarray] = []
-                my_hands: list[np.ndarray] = []
-                yaws: list[float] = []
+        def follow(env, rid, action, expert, k):
+            track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+            hands.append(hand_track(env, rid))
 
-                def on_step(env, rid, action, expert, k, rec=rec, mine=mine, my_hands=my_hands, yaws=yaws):
-                    if expert.done or len(mine) < k:  # claimed: the robot holds, nothing more is the policy's
-                        return
-                    rec(env, rid, action, expert, k)
-                    mine.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
-                    my_hands.append(hand_track(env, rid))
-                    yaws.append(float(env.robots[rid].base_pose(env.data)[2]))
+        ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
+        entry = {"relabel": str(checkpoint), "expert_success": ref.success, "expert_steps": ref.steps}
+        if not (ref.success and ref.steps >= 2):
+            return entry, 0
+        rec = _Recorder.new(kin, relabel=True)
+        mine: list[np.ndarray] = []
+        my_hands: list[np.ndarray] = []
+        yaws: list[float] = []
 
-                res = run_episode(env, task, ep_seed, policy_driven(EXPERTS[task], policy, run_cfg), on_step=on_step)
-                n, shifts = relabel_shifts(np.array(mine), np.array(track), np.array(hands), cut_m, follow_m,
-                                           np.array(my_hands))
-                entry.update(success=res.success, reason=res.reason, steps=n, policy_steps=res.steps,
-                             followed=int(np.count_nonzero(np.abs(shifts).max(axis=(1, 2)) > 1e-3)))
-                if n >= RELABEL_MIN_STEPS:
-                    arrays = {k: v[:n] for k, v in rec.arrays().items()}
-                    shift_labels(arrays, shifts, np.array(yaws[:n]), kin)
-                    arrays["progress"] = np.arange(n, dtype=np.float32) / np.float32(ref.steps - 1)
-                    entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)
-                    frames += n
-            log.write(json.dumps(entry, sort_keys=True) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
-            bar.advance(job)
-    log.close()
-    env.close()
-    elapsed = time.perf_counter() - t0
-    summary: dict = {}
-    for a in read_attempts(root):
-        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
-        if "episode_index" in a:
-            s["kept"] += 1
-            s["frames"] += a["steps"]
-        else:
-            s["failed"] += 1
-    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
-    return summary
+        def on_step(env, rid, action, expert, k):
+            if expert.done or len(mine) < k:  # claimed: the robot holds, nothing more is the policy's
+                return
+            rec(env, rid, action, expert, k)
+            mine.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+            my_hands.append(hand_track(env, rid))
+            yaws.append(float(env.robots[rid].base_pose(env.data)[2]))
 
+        res = run_episode(env, task, ep_seed, policy_driven(EXPERTS[task], policy, run_cfg), on_step=on_step)
+        n, shifts = relabel_shifts(np.array(mine), np.array(track), np.array(hands), cut_m, follow_m,
+                                   np.array(my_hands))
+        entry.update(success=res.success, reason=res.reason, steps=n, policy_steps=res.steps,
+                     followed=int(np.count_nonzero(np.abs(shifts).max(axis=(1, 2)) > 1e-3)))
+        if n < RELABEL_MIN_STEPS:
+            return entry, 0
+        arrays = {k: v[:n] for k, v in rec.arrays().items()}
+        shift_labels(arrays, shifts, np.array(yaws[:n]), kin)
+        arrays["progress"] = np.arange(n, dtype=np.float32) / np.float32(ref.steps - 1)
+        entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task)
+        return entry, n
 
-def _load_policy(checkpoint: str | Path, flag: str):
-    from taoda_policy.policy import TaoDaPolicy
-
-    try:
-        return TaoDaPolicy.from_checkpoint(checkpoint)
-    except (OSError, ValueError) as err:
-        raise RestaurantError(f"{flag}: cannot load a TAO-DA checkpoint from {checkpoint}: {err}") from None
-
-
-def takeover_step(ep_seed: int, grasp_step: int) -> int:
-    """The control step at which the expert takes over an attempt whose expert, alone, starts to move the task's
-    prop at ``grasp_step``: drawn uniformly from the second half of the approach to a quarter second after it
-    (the policy's reach, its contact, its close), from the attempt's own stream."""
-    lo = max(8, grasp_step // 2)
-    return int(np.random.default_rng([int(ep_seed), TAKEOVER_STREAM]).integers(lo, max(lo, grasp_step + 5) + 1))
+    return _record_loop("relabel", tasks, episodes, seed, out, show_progress, shard, RELABEL_STREAM, attempt,
+                        lambda a: "episode_index" in a)
 
 
 def record_takeovers(tasks: list[str], episodes: int, seed: int, out: str | Path, checkpoint: str | Path,
@@ -482,96 +478,58 @@ def record_takeovers(tasks: list[str], episodes: int, seed: int, out: str | Path
     if the task succeeded. Resumable, round-robin and sharded as :func:`record`; episode seeds of their own
     stream (``TAKEOVER_STREAM``). An attempt whose prop cannot be picked from where it is (tipped, off its
     surface, the policy claimed done first) is counted, not kept."""
-    import time
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from restaurant.closed_loop import PolicyRunConfig, policy_driven
 
-    unknown = [t for t in tasks if t not in EXPERTS or "g1" not in load_task(t).robot_types]
-    if unknown:
-        raise RestaurantError(f"no G1 expert for task(s) {unknown}; G1 tasks with experts: {g1_tasks()}")
-    if episodes < 1:
-        raise RestaurantError(f"--episodes must be >= 1, got {episodes}")
-    index, count = shard
-    if not (isinstance(count, int) and isinstance(index, int) and count >= 1 and 0 <= index < count):
-        raise RestaurantError(f"--shard must be I/N with 0 <= I < N, got {index}/{count}")
+    _check_request(tasks, episodes, shard)
     policy = _load_policy(checkpoint, "--takeover")
-    root = Path(out)
-    writer = DatasetWriter(root, target_dim=TARGET_DIM, tcp=True)
-    done = {(a["task"], a["i"]) for a in read_attempts(root) if a.get("seed") == seed}
-    env = RestaurantEnv(g1_env_config())
-    todo = [(t, i) for i in range(episodes) for t in tasks][index::count]
-    todo = [(t, i) for t, i in todo if (t, i) not in done]
-    kin = TcpKinematics()
-    frames, t0 = 0, time.perf_counter()
-    log = (root / ATTEMPTS).open("a")
-    columns = [TextColumn("[bold]takeover[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
-               TimeRemainingColumn()]
-    with Progress(*columns, disable=not show_progress) as bar:
-        job = bar.add_task("", total=len(todo))
-        for task, i in todo:
-            bar.update(job, description=task)
-            ep_seed = episode_seed(seed, task, i, stream=TAKEOVER_STREAM)
-            track: list[np.ndarray] = []
 
-            def follow(env, rid, action, expert, k, track=track):
-                track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)[:1]))
+    def attempt(env, writer, kin, task, ep_seed) -> tuple[dict, int]:
+        track: list[np.ndarray] = []
 
-            ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
-            moved = np.flatnonzero(np.linalg.norm(np.array(track) - track[0], axis=-1).max(axis=-1) > RELABEL_MOVED_M)
-            entry = {"task": task, "i": i, "seed": seed, "takeover": str(checkpoint), "expert_success": ref.success}
-            if ref.success and moved.size:
-                k0 = takeover_step(ep_seed, int(moved[0]))
-                base = policy_driven(EXPERTS[task], policy, PolicyRunConfig())
+        def follow(env, rid, action, expert, k):
+            track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)[:1]))
 
-                class Takeover(base):  # type: ignore[misc, valid-type]
-                    taken = False
+        ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
+        moved = np.flatnonzero(np.linalg.norm(np.array(track) - track[0], axis=-1).max(axis=-1) > RELABEL_MOVED_M)
+        entry = {"takeover": str(checkpoint), "expert_success": ref.success}
+        if not (ref.success and moved.size):
+            return entry, 0
+        k0 = takeover_step(ep_seed, int(moved[0]))
+        base = policy_driven(EXPERTS[task], policy, PolicyRunConfig())
 
-                    def act(self) -> np.ndarray:
-                        if not self.taken and self._k >= k0:
-                            self.taken = True
-                            why = self.replan()
-                            if why:
-                                self.failure = f"takeover: {why}"
-                                return self.robot.hold_action(self.env.data)
-                        return super(base, self).act() if self.taken else super().act()
+        class Takeover(base):  # type: ignore[misc, valid-type]
+            taken = False
 
-                    @property
-                    def done(self) -> bool:
-                        return super(base, self).done if self.taken else self._claimed
+            def act(self) -> np.ndarray:
+                if not self.taken and self._k >= k0:
+                    self.taken = True
+                    why = self.replan()
+                    if why:
+                        self.failure = f"takeover: {why}"
+                        return self.robot.hold_action(self.env.data)
+                return super(base, self).act() if self.taken else super().act()
 
-                rec = _Recorder.new(kin)
+            @property
+            def done(self) -> bool:
+                return super(base, self).done if self.taken else self._claimed
 
-                def on_step(env, rid, action, expert, k, rec=rec):
-                    if expert.taken:
-                        rec(env, rid, action, expert, k)
+        rec = _Recorder.new(kin)
 
-                res = run_episode(env, task, ep_seed, Takeover, on_step=on_step)
-                n = len(rec.steps["ego"])
-                entry.update(success=res.success, reason=res.reason, takeover_step=k0, steps=n,
-                             expert_grasp_step=int(moved[0]), total_steps=res.steps)
-                if res.success and n >= RELABEL_MIN_STEPS:
-                    arrays = rec.arrays()
-                    start = res.steps - n
-                    arrays["progress"] = np.arange(start, res.steps, dtype=np.float32) / np.float32(res.steps - 1)
-                    entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task,
-                                                                frame_offset=start)
-                    frames += n
-            log.write(json.dumps(entry, sort_keys=True) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
-            bar.advance(job)
-    log.close()
-    env.close()
-    elapsed = time.perf_counter() - t0
-    summary: dict = {}
-    for a in read_attempts(root):
-        s = summary.setdefault(a["task"], {"kept": 0, "failed": 0, "frames": 0})
-        if "episode_index" in a:
-            s["kept"] += 1
-            s["frames"] += a["steps"]
-        else:
-            s["failed"] += 1
-    summary["frames_per_s"] = frames / elapsed if elapsed > 0 and frames else 0.0
-    return summary
+        def on_step(env, rid, action, expert, k):
+            if expert.taken:
+                rec(env, rid, action, expert, k)
+
+        res = run_episode(env, task, ep_seed, Takeover, on_step=on_step)
+        n = len(rec.steps["ego"])
+        entry.update(success=res.success, reason=res.reason, takeover_step=k0, steps=n,
+                     expert_grasp_step=int(moved[0]), total_steps=res.steps)
+        if not (res.success and n >= RELABEL_MIN_STEPS):
+            return entry, 0
+        arrays = rec.arrays()
+        start = res.steps - n
+        arrays["progress"] = np.arange(start, res.steps, dtype=np.float32) / np.float32(res.steps - 1)
+        entry["episode_index"] = writer.add_episode(arrays, res.instruction, res.route, task, frame_offset=start)
+        return entry, n
+
+    return _record_loop("takeover", tasks, episodes, seed, out, show_progress, shard, TAKEOVER_STREAM, attempt,
+                        lambda a: "episode_index" in a)

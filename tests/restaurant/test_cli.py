@@ -266,3 +266,17 @@ def test_taoda_closed_loop_resume_keeps_a_cell_only_at_its_own_flow_steps(tmp_pa
     assert taoda_main(args) == 0
     [row] = json.loads((out / "closed_loop.json").read_text())
     assert row["flow_steps"] == 4 and row["episodes"] == 1 and row != old  # measured anew
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--relabel", "A", "--takeover", "B"], "--relabel and --takeover are two ways of recording"),
+    (["--takeover", "A", "--dart-std", "0.03"], "they take no --dart-std or --init-noise"),
+    (["--relabel", "nowhere"], "checkpoint nowhere has no config.json"),
+])
+def test_taoda_demos_of_a_policys_rollouts_refuse_bad_requests_writing_nothing(extra, says, tmp_path, capsys) -> None:
+    from restaurant.taoda_cli import main as taoda_main
+
+    out = tmp_path / "d"
+    code = taoda_main(["demos", "--task", "bottle_grasping", "--episodes", "1", "--out", str(out), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and says in err and err.count("\n") == 1 and not out.exists()
