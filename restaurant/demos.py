@@ -428,9 +428,12 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
     def attempt(env, writer, kin, task, ep_seed) -> tuple[dict, int]:
         track: list[np.ndarray] = []
         hands: list[np.ndarray] = []
+        names: list[str] = []  # the task's handled props, looked up once
 
         def follow(env, rid, action, expert, k):
-            track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+            if not track:
+                names.extend(expert.task.handled_objects(env.view, expert.params))
+            track.append(prop_track(env, names))
             hands.append(hand_track(env, rid))
 
         ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
@@ -446,7 +449,7 @@ def record_relabelled(tasks: list[str], episodes: int, seed: int, out: str | Pat
             if expert.done or len(mine) < k:  # claimed: the robot holds, nothing more is the policy's
                 return
             rec(env, rid, action, expert, k)
-            mine.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)))
+            mine.append(prop_track(env, rec.objects))  # the recorder looked them up at its first step
             my_hands.append(hand_track(env, rid))
             yaws.append(float(env.robots[rid].base_pose(env.data)[2]))
 
@@ -485,9 +488,12 @@ def record_takeovers(tasks: list[str], episodes: int, seed: int, out: str | Path
 
     def attempt(env, writer, kin, task, ep_seed) -> tuple[dict, int]:
         track: list[np.ndarray] = []
+        names: list[str] = []  # the task's prop (the moved one first), looked up once
 
         def follow(env, rid, action, expert, k):
-            track.append(prop_track(env, expert.task.handled_objects(env.view, expert.params)[:1]))
+            if not track:
+                names.extend(expert.task.handled_objects(env.view, expert.params)[:1])
+            track.append(prop_track(env, names))
 
         ref: EpisodeResult = run_episode(env, task, ep_seed, EXPERTS[task], on_step=follow)
         moved = np.flatnonzero(np.linalg.norm(np.array(track) - track[0], axis=-1).max(axis=-1) > RELABEL_MOVED_M)
