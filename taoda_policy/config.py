@@ -180,6 +180,8 @@ class TrainConfig:
     head_lr: float = 3e-4  # AdamW learning rate of the heads (peak, with head_lr_schedule)
     head_lr_schedule: str = "constant"  # "constant" | "cosine" (decays to 5% of head_lr at head_steps)
     state_noise_std: float = 0.0  # std of Gaussian noise on the input joint states during head training [rad]
+    time_jitter: float = 0.0  # with model.time_input: each head sample's elapsed-steps input is scaled by
+    #   exp(U(-j, j)) in training (0 = exact), so the clock tells the phase only roughly and the views must tell the rest
     weight_decay: float = 1e-4  # AdamW weight decay (both stages)
     route_weight: float = 1.0  # weight of L_route in the head loss
     progress_weight: float = 1.0  # weight of the progress regression loss
@@ -226,7 +228,7 @@ class TrainConfig:
             raise ValueError(f"tasks: unknown {unknown}; valid tasks: {list(TASK_NAMES)}")
         if self.head_lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"head_lr_schedule must be one of {list(LR_SCHEDULES)}; got {self.head_lr_schedule!r}")
-        for n in ("weight_decay", "route_weight", "progress_weight", "state_noise_std"):
+        for n in ("weight_decay", "route_weight", "progress_weight", "state_noise_std", "time_jitter"):
             if getattr(self, n) < 0:
                 raise ValueError(f"{n} must be >= 0; got {getattr(self, n)}")
 

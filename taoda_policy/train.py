@@ -208,7 +208,8 @@ def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, to
     With `state_noise_std` > 0 the input joint states are perturbed (the chunk offsets are
     then taken from the perturbed state, so the head learns to steer back to the
     demonstrated targets instead of copying its own state: closed loop drifts off the
-    demonstrated states, and a policy that only extrapolates its state stalls).
+    demonstrated states, and a policy that only extrapolates its state stalls). With
+    `time_jitter` > 0 each sample's elapsed-steps input is scaled by exp(U(-j, j)).
     """
     model.train()
     model.encoder.eval()
@@ -220,6 +221,10 @@ def head_step(model: TaoDaModel, opt: torch.optim.Optimizer, batch: dict[str, to
         state = batch["state"].clone()
         state[..., sl] += std * torch.randn(state[..., sl].shape, generator=generator)
         batch = {**batch, "state": state}
+    jitter = config.train.time_jitter
+    if jitter > 0 and "frame" in batch:  # the clock read roughly: its phase cue, not the exact step of a close
+        u = torch.rand(batch["frame"].shape, generator=generator) * 2 - 1
+        batch = {**batch, "frame": batch["frame"].to(torch.float32) * torch.exp(jitter * u)}
     loss, parts = model.head_loss(batch, generator, config.train.route_weight, config.train.progress_weight,
                                   config.train.aux_batch)
     opt.zero_grad(set_to_none=True)

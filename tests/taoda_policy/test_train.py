@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 
 import pytest
@@ -284,3 +285,33 @@ def test_merged_caches_are_in_episode_and_frame_order_and_must_share_fields():
     assert merge_caches([None]) is None
     with pytest.raises(ValueError, match=r"different fields cannot be merged: \['targets'\]"):
         merge_caches([part([1], [0]), part([2], [0], extra=("targets",))])
+
+
+def test_time_jitter_scales_the_clock_the_heads_read_and_nothing_else(tiny_dataset):
+    # train.time_jitter j: each sample's elapsed-steps input is scaled by exp(U(-j, j)); 0 leaves the batch as cached.
+    cfg = load("tiny_test")
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, dae_backbone="mlp", time_input=True))
+    model, batch = _tiny_model_and_batch(tiny_dataset, cfg)
+    seen = []
+    real = model.head_loss
+
+    def spy(b, *args, **kwargs):  # records what the real loss is given, then computes it
+        seen.append({k: v.clone() for k, v in b.items()})
+        return real(b, *args, **kwargs)
+
+    model.head_loss = spy
+    for jitter in (0.0, 0.3):
+        c = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, time_jitter=jitter))
+        head_step(model, make_optimizer(model, c), dict(batch), torch.Generator().manual_seed(0), c)
+    exact, rough = seen
+    assert torch.equal(exact["frame"], batch["frame"])
+    frame = batch["frame"].to(torch.float32)
+    moved = frame > 0
+    ratio = rough["frame"][moved] / frame[moved]
+    assert bool((ratio >= math.exp(-0.3) - 1e-6).all() and (ratio <= math.exp(0.3) + 1e-6).all())
+    assert float(ratio.std()) > 0.05  # drawn per sample, not one factor for the batch
+    for k in batch:
+        if k != "frame":
+            assert torch.equal(rough[k], batch[k]), k
+    with pytest.raises(ValueError, match="time_jitter"):
+        dataclasses.replace(cfg.train, time_jitter=-0.1)
