@@ -20,7 +20,8 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
 - **make way**: two drives each in the other's way where neither can go round (a lane one G1 wide:
   on the default plan the way between table 1 and the pass): after ``ASIDE_S`` the later one drives
   to the nearest spot within ``ASIDE_M`` clear of the other's remaining path, waits there until the
-  other has come by, then goes on.
+  other has come by, then goes on. A robot that must make way for a guest and finds no spot (boxed in: the
+  others stand round it) is given room: a robot waiting for it drives off where it stands (``ROOM_M`` beyond the gap).
 
 Walking guests (``worlds.guests.GuestWalker``, in the same ``traffic`` mapping under their ids) count as
 others under the same rules, with precedence: a robot holds for a guest in its way, plans round it
@@ -62,6 +63,7 @@ REPLAN_S = 1.0  # waiting this long, a robot plans round the others [s]
 GIVE_UP_S = 20.0  # waiting this long with no way round, its drive fails [s]
 ASIDE_S = 4.0  # two drives in each other's way this long (no way round): the later one steps aside [s]
 ASIDE_M = 3.0  # ... to the nearest spot within this distance clear of the other's path [m]
+ROOM_M = 1.0  # a robot making room for one boxed in while a guest waits for it keeps this much more than the gap [m]
 BRAKE_FRACTION = 0.8  # a courier brakes at this share of its acceleration limit (its tracker's own braking)
 APPROACH_M = 0.5  # a drive up to a hand-off partner ends with a straight leg this long [m]
 SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counter, turning to a courier) is
@@ -222,9 +224,9 @@ class Drive:
         self.replans = 0
         self.no_way = ""  # why the last detour could not be planned
         self._aside_of: str | None = None  # stepping aside for this robot (see _step_aside) ...
-        self.no_aside_for: str | None = None  # the earlier robot this one found no spot to step aside for, since
-        #   its last step (the earlier one then steps aside for it, where it can: two G1s in the lane between a
-        #   table and a counter)
+        self.no_aside_for: str | None = None  # the robot (or guest) this one found no spot to step aside for, since
+        #   its last step (an earlier robot then steps aside for it, where it can: two G1s in the lane between a
+        #   table and a counter; for a guest, the robot waiting for this one makes room: ``boxed_for_guest``)
         self._resume_goal: np.ndarray | None = None  # ... then on to this goal
         # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
         # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
@@ -539,13 +541,23 @@ class Drive:
             reach = self._reach(other)
             route, where = theirs.route_ahead(), theirs.xy
         else:
-            if (theirs is None or theirs.done or theirs.failure
-                    or (self.rank < theirs.rank and theirs.no_aside_for != self.id)
+            if theirs is None or theirs.done or theirs.failure:
+                return False
+            if theirs.boxed_for_guest():
+                # It must make way for a guest and has nowhere to go: this robot, waiting for it, makes room
+                # (off where it stands by ROOM_M more than the safety gap), so that it can (one_world_guided
+                # trial 54: a G1 on its way to its park met a party walking in, a courier waiting behind it for
+                # the table end it stood on; the guest waited for the G1, the G1 for the guest, the courier for
+                # the G1).
+                reach = self._reach(other) + ROOM_M
+                route = robot_pose(self.env, other)[None, :2]
+            elif ((self.rank < theirs.rank and theirs.no_aside_for != self.id)
                     or (theirs.blocker() != self.id and theirs._gap_for != self.id)):
                 return False
-            reach = self._reach(other)
-            route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
-            where = robot_pose(self.env, other)[:2]
+            else:
+                reach = self._reach(other)
+                route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
+                where = robot_pose(self.env, other)[:2]
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         here = robot_pose(self.env, self.id)[:2]
         h, w = grid.shape
@@ -558,8 +570,7 @@ class Drive:
         ok &= (np.abs(xy[:, 0]) < lay.half_length) & (np.abs(xy[:, 1]) < lay.half_width)
         idx = np.flatnonzero(ok)
         if not len(idx):
-            if not isinstance(theirs, GuestWalker):
-                self.no_aside_for = other
+            self.no_aside_for = other
             return False
         clear = np.linalg.norm(xy[idx, None] - route[None], axis=2).min(axis=1) >= reach + 0.05
         if standing:
@@ -586,9 +597,13 @@ class Drive:
                 break
             self.no_aside_for = None
             return True
-        if not isinstance(theirs, GuestWalker):
-            self.no_aside_for = other
+        self.no_aside_for = other
         return False
+
+    def boxed_for_guest(self) -> bool:
+        """Holding for a walking guest in its way, with no spot to step aside to (``no_aside_for`` names the guest)."""
+        w = self.traffic.get(self.no_aside_for or "")
+        return isinstance(w, GuestWalker) and w.walking and self._waiting > 0
 
     def _holds_up_guest(self) -> bool:
         """On its way aside for a guest who waits for this robot (it is still in the guest's way)."""

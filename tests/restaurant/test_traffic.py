@@ -443,3 +443,36 @@ def test_a_drive_reports_its_progress_along_its_detours(env):
         # Every 0.5 m driven raises it (the robot's own path share, so by about 0.5 m / path length).
         marks = np.searchsorted(dist, np.arange(0.5, dist[-1] - 0.5, 0.5))
         assert np.all(np.diff(frac[marks]) > 0.02), f"{rid}: driving on without progress"
+
+
+def test_a_robot_waiting_for_one_boxed_in_by_a_guest_makes_room(env):
+    """A G1 stands on the lane a guest takes to table 1 and has found no spot to step aside to (the others stand
+    round it: one_world_guided trial 54); a courier waits behind it for the spot it stands on. The courier then
+    drives off where the G1 stands, ROOM_M beyond the safety gap (it stood 1.2 m off, already clear of the G1's
+    own way: the make-way rule alone would have left it there), so the G1 can make way, and keeps its own goal
+    to come back to."""
+    from restaurant.traffic import RADIUS, ROOM_M, mobile_robots
+    from worlds.guests import GuestPlan, GuestWalker, route_to_seat
+
+    g1_spot, courier_spot = (-1.35, 1.4, math.pi / 2), (-1.35, 0.2, math.pi / 2)
+    _place(env, {"g1_1": g1_spot, "courier_1": courier_spot})
+    wps, yaw = route_to_seat(env.config.layout, 1, 0)
+    walker = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)))
+    traffic = {walker.id: walker}
+    for _ in range(int(30.0 / env.config.control_dt)):  # the guest walks in until the G1 holds it up
+        walker.step(env.config.control_dt, [(r, robot_pose(env, r)[:2], RADIUS[dict(env.config.robots)[r]])
+                                            for r in mobile_robots(env)])
+        if walker.blocked_by:
+            break
+    assert walker.walking and walker.blocked_by in ("g1_1", "courier_1"), walker.blocked_by
+    g1 = Drive(env, "g1_1", g1_spot, traffic=traffic)
+    courier = Drive(env, "courier_1", g1_spot, traffic=traffic)  # its goal: where the G1 stands
+    assert not g1.boxed_for_guest()
+    g1.no_aside_for, g1._waiting = walker.id, 1.0  # the G1's search for a spot off the guest's way came up empty
+    assert g1.boxed_for_guest()
+    assert courier.step_aside_for("g1_1")
+    reach = courier._reach("g1_1")
+    assert float(np.linalg.norm(courier.goal[:2] - np.array(g1_spot[:2]))) >= reach + ROOM_M
+    np.testing.assert_allclose(courier._resume_goal[:2], g1_spot[:2])  # and back to its own goal after
+    g1.no_aside_for = None
+    assert not g1.boxed_for_guest()

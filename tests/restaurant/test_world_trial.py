@@ -237,8 +237,8 @@ def test_one_world_trials_once_deadlocked_in_traffic_now_succeed(index):
     assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M - 0.01, result.min_gap_m
 
 
-@pytest.mark.slow  # two full one_world_guided trials
-@pytest.mark.parametrize("index", [14, 32])
+@pytest.mark.slow  # three full one_world_guided trials
+@pytest.mark.parametrize("index", [14, 32, 54])
 def test_guided_trials_that_failed_on_a_waiting_courier_or_a_ninth_guest_now_succeed(index):
     """Two trials of the run of 101 guided services (README, "Guided parties"). Trial 14: courier_0, given the next
     delivery as it finished guiding a party to table 1, waited for its G1 at that table's service end, and the G1
@@ -246,7 +246,11 @@ def test_guided_trials_that_failed_on_a_waiting_courier_or_a_ninth_guest_now_suc
     a courier waits for its meeting at its park. Trial 32: the party's first guest was body 8 of the twelve, and
     guide_party admitted only the staged scene's eight. (Trial 32's smallest gap is 8.0 cm, inside the safety
     distance with no contact: courier_0 backing into its charging dock, the dock's last leg its own, past courier_1
-    held beside it on its way to park; a known gap of the guided service, README "Guided parties".)"""
+    held beside it on its way to park; a known gap of the guided service, README "Guided parties".) Trial 54: g1_0,
+    on its way to its park past table 0, held for a guest walking in and found no spot to step aside to, and
+    courier_1, bringing table 0's steamer, waited behind it for the table end it stood on; the delivery failed
+    after 20 s and its retries found the steamer on another courier's tray: a robot waiting for one boxed in by a
+    guest makes room (restaurant.traffic, ROOM_M)."""
     from restaurant.scenario import load_scenario
     from restaurant.traffic import SAFETY_M
     from restaurant.world_trial import run_world_trial
@@ -254,4 +258,4 @@ def test_guided_trials_that_failed_on_a_waiting_courier_or_a_ninth_guest_now_suc
     result = run_world_trial(load_scenario(scenario_path("one_world_guided")), index)
     assert result.success, (result.failure_stage, result.failure_reason)
     assert result.robot_contacts == 0 and result.guest_contacts == 0
-    assert result.min_gap_m is not None and result.min_gap_m >= (SAFETY_M - 0.01 if index == 14 else 0.075)
+    assert result.min_gap_m is not None and result.min_gap_m >= (SAFETY_M - 0.01 if index in (14, 54) else 0.075)
