@@ -10,6 +10,7 @@ scheduler then acts only on what robots publish over the bus:
   dependencies have started, and each side's Command names the other (``partner``);
 - *bound robots*: a task whose node names an earlier node (``NodeSpec.same_robot_as``) goes to the
   robot that did that one (it holds what that task left with it), which takes no other task until then;
+  so does a meeting once the hand-off it met is done (its retries go to the robot that took the load);
 - *completion*: a claim with progress >= ``tau_done`` from the robot holding the
   task's current attempt ends the task; a lower claim is rejected (the robot repeats);
 - *reported failure*: a robot that knows its attempt failed says so with the reason (also of a
@@ -94,7 +95,8 @@ class Task:
     n_attempts: int = 0
     faults: int = 0
     avoid: set[str] = field(default_factory=set)  # robots that failed it
-    holder: str = ""  # ``node.same_robot_as``: the robot that did that node (it does this one, and nothing else first)
+    holder: str = ""  # the robot that holds this task's load: the one that did ``node.same_robot_as``, or for a meeting the one
+    #   that met its hand-off (it does this one, and nothing else first)
 
     @property
     def is_activity(self) -> bool:
@@ -558,7 +560,16 @@ class ServiceScheduler:
 
     def _hold_for(self, t: Task, r: RobotRec) -> None:
         """``t`` is done by ``r``: the tasks bound to its robot (``same_robot_as``) are ``r``'s, and what ``r`` had
-        queued behind it goes back to be given out again (never started: not the task's fault)."""
+        queued behind it goes back to be given out again (never started: not the task's fault). A meeting that
+        depends on ``t`` (``NodeSpec.meet``: a hand-off in person) is, from now on, the robot's that met ``r``:
+        the hand-off put the load on it, so a retry of the meeting goes to it, and it takes no other task until
+        then (one_world_guided trial 54: a delivery whose courier reported a failed drive went to the other
+        courier, whose tray was empty)."""
+        for u in t.users:
+            a = u.attempt
+            if u.node.meet and u.state not in TERMINAL and a is not None and a.live and not u.holder:
+                u.holder = a.robot
+                self._bound.append(u)
         bound = [u for u in t.party.tasks if u.node.same_robot_as == t.node.id and u.state not in TERMINAL]
         for u in bound:
             u.holder = r.spec.id
@@ -577,18 +588,19 @@ class ServiceScheduler:
         node = t.node
         able = [self._robots[i] for i in self._order
                 if self._robots[i].alive and cfg.can_do(self._robots[i].spec, node.task or "", t.station, node.robot_types)]
-        if node.same_robot_as is not None:
+        if node.same_robot_as is not None or t.holder:
             if not t.holder:
                 return  # that node is not done yet (this one was pre-dispatched at tau_pre): it waits for its robot
             able = [r for r in able if r.spec.id == t.holder]
             if not able:
                 why = "is lost" if not self._robots[t.holder].alive else f"cannot do {node.task} at {t.station}"
-                self._fail(t, f"{t.holder}, which holds what {node.same_robot_as} left with it, {why}")
+                what = node.same_robot_as or "the hand-off it met"
+                self._fail(t, f"{t.holder}, which holds what {what} left with it, {why}")
                 return
         if not able:
             self._fail(t, f"no live robot can do {node.task} at {t.station}")
             return
-        if node.same_robot_as is None:  # a robot that holds the load of a task still to come takes nothing else
+        if not t.holder:  # a robot that holds the load of a task still to come takes nothing else
             held = self._held()
             able = [r for r in able if r.spec.id not in held]
             if not able:

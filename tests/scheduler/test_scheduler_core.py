@@ -478,3 +478,21 @@ def test_same_robot_as_names_an_earlier_robot_task(node, why):
         {"id": "eat", "wait_s": [2, 2], "depends_on": ["deliver"]}, node]}]
     with pytest.raises(SchedulerConfigError, match=why):
         ServiceConfig.from_dict(d)
+
+
+def test_a_meeting_whose_hand_off_is_done_is_retried_by_the_robot_that_took_the_load():
+    """A delivery that meets its hand-off (``meet: true``): once the G1 has put the steamer on the courier's tray,
+    the courier holds it, so when that courier reports a failed attempt the retry goes to it again, not to the
+    other courier (one_world_guided trial 54: the retries went to courier_0, whose tray was empty, and the party
+    failed)."""
+    d = small_service(arrivals={"parties": 1, "mean_interarrival_s": 4.0})
+    d["menu"][0]["nodes"][2]["meet"] = True
+    cfg = ServiceConfig.from_dict(d)
+    clean = _run(cfg, 0, "nearest_idle")
+    courier = next(o.robot for o in clean.outcomes() if o.task == "p0.deliver")
+    failing = _run(cfg, 0, "nearest_idle", {courier: StandInFault("fail", at_progress=0.3)})
+    out = {o.task: o for o in failing.outcomes()}
+    assert all(o.outcome is Outcome.DONE for o in out.values()), out
+    assert out["p0.deliver"].robot == courier and out["p0.deliver"].attempts == 2
+    assert [e.robot for e in kinds(failing.events, "dispatched") + kinds(failing.events, "pre_dispatched")
+            if e.task == "p0.deliver"] == [courier, courier]
