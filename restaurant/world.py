@@ -77,8 +77,8 @@ HOT_SPOT_CLEAR = 0.06  # ... and this far clear of the hot spot's steamer [m]
 
 
 def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: str) -> None:
-    """A station arm's props within its reach, apart, clear of the arm's base (``BASE_CLEAR``) and (kitchen 0)
-    of the hot spot: what the arm's tasks start from. The scenario's arms take the layout's mounts in order; a station without an arm is left."""
+    """A station arm's props within its reach, apart, and (kitchen 0) the hot spot free: what the arm's
+    tasks start from. The scenario's arms take the layout's mounts in order; a station without an arm is left."""
     view, d = env.view, env.data
     mounts = [m[0] for m in env.config.layout.arm_mounts]
     arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
@@ -93,15 +93,9 @@ def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: 
     if station == world_consts.KITCHEN_0:
         spot = cook_spot(d, view)
         taken.append((spot[0], spot[1], props.STEAMER_SPEC.radius + HOT_SPOT_CLEAR))
-    from restaurant.experts.arm import BASE_CLEAR
-
     for n in names:
         r = props.SPECS[view.props[n].kind].radius
-        lo, hi = KITCHEN_REACH if view.props[n].kind != world_consts.BIN else (0.3, 0.9)
-        # The footprint clear of the disc round the arm's base that its tasks keep free (the arm's upper arm
-        # sweeps it stowing: a bin opened 0.31-0.36 m from it was tipped toward the hot spot, one_world_guided
-        # trial 5): as the staged tasks' setup moves it (ArmExpert.keep_clear).
-        reach = (max(lo, BASE_CLEAR + r), hi)
+        reach = KITCHEN_REACH if view.props[n].kind != world_consts.BIN else (0.3, 0.9)
         for _ in range(5000):
             rho, a = rng.uniform(*reach), rng.uniform(-np.pi, np.pi)
             x, y = bx + rho * np.cos(a), by + rho * np.sin(a)

@@ -398,31 +398,3 @@ def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_i
     assert leave is not None and ep.reason == "success", ep.reason
     assert ep.sim_time > budget and ep.expert.held_s >= 16.0
     assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER)
-
-
-def test_the_opening_keeps_every_station_prop_clear_of_its_arms_base():
-    """The opening lays kitchen 0's props out as its arm's tasks' setup leaves them: every footprint outside the
-    disc round the arm's base that the arm sweeps stowing (BASE_CLEAR; a kitchen bin opened 0.31-0.36 m from it
-    was tipped by arm_0's upper arm toward the hot spot, one_world_guided trial 5). (The tea bar's are laid out
-    the same way, then rearranged by dispense_drink's own staged setup, which may leave a canister inside it.)"""
-    from restaurant.experts.arm import BASE_CLEAR
-    from restaurant.world import open_restaurant
-    from worlds import props
-    from restaurant.tasks.base import on_surface
-
-    env = _world()
-    stations = [m[0] for m in env.config.layout.arm_mounts]
-    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
-    closest = np.inf
-    for seed in range(12):
-        open_restaurant(env, seed)
-        for arm, station in zip(arms, stations):
-            if station != "kitchen_0":
-                continue
-            base = env.robots[arm].base_pose(env.data)[0][:2]
-            for name, h in env.view.props.items():
-                if "/" in name or not on_surface(env.data, env.view, name, station):
-                    continue
-                gap = float(np.linalg.norm(env.view.prop_pos(env.data, name)[:2] - base)) - props.SPECS[h.kind].radius
-                closest = min(closest, gap)
-    assert stations and closest >= BASE_CLEAR - 1e-6, closest
