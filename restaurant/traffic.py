@@ -546,9 +546,8 @@ class Drive:
             if theirs.boxed_for_guest():
                 # It must make way for a guest and has nowhere to go: this robot, waiting for it, makes room
                 # (off where it stands by ROOM_M more than the safety gap), so that it can (one_world_guided
-                # trial 54: a G1 on its way to its park met a party walking in, a courier waiting behind it for
-                # the table end it stood on; the guest waited for the G1, the G1 for the guest, the courier for
-                # the G1).
+                # trial 54: a G1 on its way to its park held for a guest walking in, with no spot to step aside
+                # to, and a courier waited behind it for the table end it stood on).
                 reach = self._reach(other) + ROOM_M
                 route = robot_pose(self.env, other)[None, :2]
             elif ((self.rank < theirs.rank and theirs.no_aside_for != self.id)
