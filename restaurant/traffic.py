@@ -529,7 +529,9 @@ class Drive:
         other stands and is going) and waits there until it has gone by. Where the later one finds no such
         spot (it says so: ``no_aside_for``), the earlier one steps aside for it the same way (one_world with a
         restock: two G1s in the lane between table 1's service end and the pass counter, the later one
-        boxed in by the tea bar). Returns whether it stepped aside."""
+        boxed in by the tea bar). For one that must make way for a guest and has no spot (``boxed_for_guest``),
+        this robot, waiting for it, drives off where it stands instead (``ROOM_M`` beyond the gap). Returns
+        whether it stepped aside."""
         theirs = self.traffic.get(other)
         # Where the other guests on their feet stand: the spot keeps clear of them, and the way to it goes round
         # them (one_world trials 28, 39: the spot nearest to a robot making way for a party's first guest lay
@@ -539,7 +541,7 @@ class Drive:
             if not theirs.walking:
                 return False
             reach = self._reach(other)
-            route, where = theirs.route_ahead(), theirs.xy
+            route = theirs.route_ahead()
         else:
             if theirs is None or theirs.done or theirs.failure:
                 return False
@@ -556,7 +558,6 @@ class Drive:
             else:
                 reach = self._reach(other)
                 route = np.vstack([theirs.ahead(theirs.length + 1.0), theirs.goal[None, :2]])
-                where = robot_pose(self.env, other)[:2]
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         here = robot_pose(self.env, self.id)[:2]
         h, w = grid.shape
