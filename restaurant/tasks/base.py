@@ -95,6 +95,8 @@ class ParamSpec:
     default: Any  # value used when an episode does not set it; one of ``choices``
     doc: str = ""  # what it selects, with units where it has any
     per_layout: str | None = None  # "tables" / "seats" / "docks": an index whose choices the floor plan sets
+    words: tuple[str, ...] | None = None  # how an instruction names each choice (aligned with ``choices``);
+    #   None: by its value ("table {table}" -> "table 2")
 
     def __post_init__(self) -> None:
         if self.per_layout not in (None, *LAYOUT_INDEXES):
@@ -106,6 +108,14 @@ class ParamSpec:
             raise ValueError(f"ParamSpec.choices of {self.name!r} must be a non-empty tuple")
         if self.default not in self.choices:
             raise ValueError(f"ParamSpec.default of {self.name!r}: {self.default!r} is not one of {self.choices}")
+        if self.words is not None and (not isinstance(self.words, tuple) or len(self.words) != len(self.choices)
+                                       or not all(isinstance(w, str) and w.strip() for w in self.words)):
+            raise ValueError(f"ParamSpec.words of {self.name!r} must name each of its {len(self.choices)} choices "
+                             f"with a non-empty str, got {self.words!r}")
+
+    def word(self, value: Any) -> Any:
+        """How an instruction names ``value``: its word, or the value itself."""
+        return value if self.words is None else self.words[self.choices.index(value)]
 
 
 @dataclass(frozen=True)
@@ -236,7 +246,8 @@ class TaskSpec:
     def instruction_pool(self, params: Mapping[str, Any] | None = None) -> tuple[str, ...]:
         """The instruction phrasings with this episode's parameters filled in."""
         p = self.resolve(params)
-        return tuple(s.format(**p) for s in self.instructions)
+        named = {**p, **{q.name: q.word(p[q.name]) for q in self.params}}
+        return tuple(s.format(**named) for s in self.instructions)
 
     def sample_instruction(self, rng: np.random.Generator, params: Mapping[str, Any] | None = None) -> str:
         pool = self.instruction_pool(params)

@@ -64,7 +64,9 @@ LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
 # A G1 reaches the middle and top trays of a courier parked ahead of it; the bottom one (0.46 m)
 # lies under the middle tray, below a pitched side grasp's reach.
 G1_LEVELS = tuple(k for k in LEVELS if courier_consts.TRAY_HEIGHTS[k] >= 0.7)
-G1_LEVEL = ParamSpec("level", G1_LEVELS, G1_LEVELS[0], "courier tray a G1 loads or unloads: middle (1) or top (2)")
+G1_LEVEL = ParamSpec("level", G1_LEVELS, G1_LEVELS[0], "courier tray a G1 loads or unloads: middle (1) or top (2)",
+                     words=("middle", "top"))
+assert G1_LEVELS == (1, 2), "G1_LEVEL's words name the middle and the top tray"
 
 
 # --- small readers ----------------------------------------------------------------------------
@@ -468,9 +470,11 @@ def hand_to_courier() -> TaskSpec:
         name="hand_to_courier", robot_types=("g1",), arm_mode="scene",
         params=(SIDE, COURIER, G1_LEVEL, ParamSpec("item", (0, 1), 0, "which pass-counter steamer")),
         time_budget=25.0,
-        instructions=("with your {side} hand, put the steamer on the courier's tray",
-                      "use your {side} arm to load the steamer onto the courier",
-                      "put the steamer on the courier's tray", "load the steamer on your {side} onto the courier"),
+        # Every phrasing names the tray: nothing in the scene tells the middle from the top one.
+        instructions=("with your {side} hand, put the steamer on the courier's {level} tray",
+                      "use your {side} arm to load the steamer onto the courier's {level} tray",
+                      "put the steamer on the courier's {level} tray",
+                      "load the steamer on your {side} onto the courier's {level} tray"),
         success=success, failures=COMMON + (("tipped", _tipped(_one(_pass_steamer))),), target=_pass_steamer,
         doc="a pass-counter steamer stands upright, lid on, on the chosen courier tray (middle or top: "
             "the courier is parked ahead of the G1, which turns to it from the pass counter)")
@@ -549,8 +553,9 @@ def wipe_table() -> TaskSpec:
 
     return TaskSpec(
         name="wipe_table", robot_types=("g1",), arm_mode="scene", params=(SIDE, TABLE), time_budget=40.0,
+        # Every phrasing names the half: the strip to wipe is bare, nothing in the scene tells the side.
         instructions=("with your {side} hand, wipe table {table}", "use your {side} arm to wipe the table",
-                      "wipe the table", "clean the table on your {side}"),
+                      "wipe the {side} half of the table", "clean the table on your {side}"),
         success=success, failures=COMMON, target=lambda view, p: None, counter=WipeCounter,
         doc="WIPED_FRACTION of the acting arm's half of the service-end strip (wipe_area) swept, nothing "
             "knocked off (no cloth in the scene: WipeCoverage counts it into TaskState from the gripper track)")

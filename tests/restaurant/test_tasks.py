@@ -287,6 +287,28 @@ def test_spec_validation_names_the_field(kw, field):
 def test_param_spec_validation():
     with pytest.raises(ValueError, match=r"ParamSpec.default of 'table': 9 is not one of \(0, 1\)"):
         ParamSpec("table", (0, 1), 9)
+    with pytest.raises(ValueError, match=r"ParamSpec.words of 'level' must name each of its 2 choices"):
+        ParamSpec("level", (1, 2), 1, words=("top",))
+
+
+def test_param_words_fill_the_instructions():
+    t = _spec(params=(ParamSpec("level", (1, 2), 1, words=("middle", "top")),),
+              instructions=("with your left hand, use the {level} tray", "use the {level} tray"))
+    assert t.instruction_pool({"level": 2}) == ("with your left hand, use the top tray", "use the top tray")
+    assert t.resolve({"level": 2}) == {"level": 2}  # the value, not the word, is the episode's parameter
+
+
+@pytest.mark.parametrize("name, param", [("hand_to_courier", "level"), ("wipe_table", "side")])
+def test_every_phrasing_names_what_the_scene_does_not_show(name, param):
+    # Nothing in the scene tells the courier's middle tray from its top one (hand_to_courier: the
+    # success predicate wants the steamer on the drawn one), nor which half of a bare table is to be
+    # wiped: every phrasing must say it, or a policy can only guess (it put the steamer on the wrong
+    # tray in closed loop). So the pools of two values share no phrasing.
+    t = load(name)
+    spec = next(p for p in t.params if p.name == param)
+    pools = [set(t.instruction_pool({param: v})) for v in spec.choices]
+    assert all(len(p) == len(t.instructions) for p in pools)
+    assert not set.intersection(*pools), pools
 
 
 # --- predicates on ground truth -------------------------------------------------------------------
