@@ -65,8 +65,7 @@ LEVEL = ParamSpec("level", LEVELS, 0, "courier tray, bottom (0) to top")
 # lies under the middle tray, below a pitched side grasp's reach.
 G1_LEVELS = tuple(k for k in LEVELS if courier_consts.TRAY_HEIGHTS[k] >= 0.7)
 G1_LEVEL = ParamSpec("level", G1_LEVELS, G1_LEVELS[0], "courier tray a G1 loads or unloads: middle (1) or top (2)",
-                     words=("middle", "top"))
-assert G1_LEVELS == (1, 2), "G1_LEVEL's words name the middle and the top tray"
+                     words=tuple({1: "middle", 2: "top"}[k] for k in G1_LEVELS))  # how an instruction names it
 
 
 # --- small readers ----------------------------------------------------------------------------
