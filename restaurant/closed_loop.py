@@ -283,6 +283,30 @@ def _episode_job(job: tuple[int, Cell, int]) -> tuple[int, EpisodeOutcome]:
     return index, evaluate_episode(_WORKER["env"], pols[cell.checkpoint], cell.task, seed, cell.run)
 
 
+def seed_list(text: str) -> list[int]:
+    """Episode seeds a trace script takes: "A-B" (both included) or "A,B,C"."""
+    if "-" in text:
+        a, b = (int(x) for x in text.split("-"))
+        return list(range(a, b + 1))
+    return [int(x) for x in text.split(",")]
+
+
+def as_evaluated(task: str, checkpoint: str, first_seed: int, **policy_kw) -> type[Expert]:
+    """The class an episode of ``task`` runs as in ``taoda eval --closed-loop --first-seed first_seed`` (nominal,
+    the default run settings), for tracing the very episodes the evaluation scored: the checkpoint's policy with
+    its noise seeded by the first seed, torch on one thread (as each evaluation worker; this sets the process's
+    torch threads). ``checkpoint`` "expert": the task's expert. ``policy_kw`` as :func:`run_cells` takes it."""
+    if checkpoint == "expert":
+        return EXPERTS[task]
+    import torch
+
+    from taoda_policy.policy import TaoDaPolicy
+
+    torch.set_num_threads(1)
+    policy = TaoDaPolicy.from_checkpoint(checkpoint, seed=first_seed, **policy_kw)
+    return policy_driven(EXPERTS[task], policy, PolicyRunConfig())
+
+
 def _init_worker(threads: int, policy_seed: int, policy_kw: dict) -> None:
     _WORKER.update(threads=threads, policy_seed=policy_seed, policy_kw=dict(policy_kw))
 

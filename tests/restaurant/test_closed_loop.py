@@ -204,3 +204,33 @@ def test_the_run_tells_the_policy_its_call_period(env, policy):
         assert policy.exec_steps == 4
     finally:
         policy.exec_steps = policy.model.cfg.exec_steps
+
+
+def test_as_evaluated_runs_the_evaluations_own_episode(tmp_path, policy):
+    # A trace script (scripts/handoff-end) runs a seed's episode through as_evaluated: it must be the very episode
+    # run_cells scored (the policy's noise seeded by the evaluation's first seed), to the last joint.
+    from restaurant.closed_loop import _WORKER, Cell, as_evaluated, run_cells
+    from restaurant.demos import g1_env_config
+    from taoda_policy.checkpoint import save_checkpoint
+
+    ckpt = str(tmp_path / "ckpt")
+    save_checkpoint(policy.model, policy.config, tmp_path / "ckpt")
+    (scored,) = run_cells([Cell(ckpt, "bottle_grasping", PolicyRunConfig())], [3], workers=1, policy_seed=7)
+    evaluated = _WORKER["env"].data.qpos.copy()
+    env, threads = RestaurantEnv(g1_env_config()), torch.get_num_threads()
+    try:
+        res = run_episode(env, "bottle_grasping", 3, as_evaluated("bottle_grasping", ckpt, 7))
+        assert (res.reason, res.sim_time) == (scored.outcomes[0].reason, scored.outcomes[0].sim_time)
+        np.testing.assert_array_equal(env.data.qpos, evaluated)
+        run_episode(env, "bottle_grasping", 3, as_evaluated("bottle_grasping", ckpt, 8))  # another first seed
+        assert not np.array_equal(env.data.qpos, evaluated)
+    finally:
+        env.close()
+        torch.set_num_threads(threads)  # as_evaluated sets the process's torch threads (one, as each worker)
+    assert as_evaluated("bottle_grasping", "expert", 7) is EXPERTS["bottle_grasping"]
+
+
+def test_seed_list_reads_a_range_or_a_list():
+    from restaurant.closed_loop import seed_list
+
+    assert seed_list("1000-1002") == [1000, 1001, 1002] and seed_list("3,5") == [3, 5] and seed_list("7") == [7]
