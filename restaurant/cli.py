@@ -227,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run full-service trials; report, plots, optional Rerun recording")
     run.add_argument("scenario", nargs="?", default="default",
-                     help="scenario file, or a shipped scenario name (default, north_kitchen, one_world, one_world_guided, smoke)")
+                     help="scenario file, or a shipped scenario name (default, north_kitchen, one_world, one_world_guided, one_world_service, smoke)")
     run.add_argument("--trials", type=int, default=None, help="number of trials (default: the scenario's)")
     run.add_argument("--seed", type=int, default=None, help="scenario seed (default: the scenario's)")
     run.add_argument("--workers", type=int, default=1, help="trials in parallel worker processes")

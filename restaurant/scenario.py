@@ -750,7 +750,7 @@ def load_scenario(path: str | Path, *, layout: Layout | None = None) -> Scenario
     return scenario_from_dict(parse_yaml(text, str(p)), source=str(p), layout=layout)
 
 
-SCENARIOS = ("default", "north_kitchen", "one_world", "one_world_guided", "smoke")  # files shipped in restaurant/scenarios/
+SCENARIOS = ("default", "north_kitchen", "one_world", "one_world_guided", "one_world_service", "smoke")  # files shipped in restaurant/scenarios/
 
 
 def scenario_path(name: str) -> Path:

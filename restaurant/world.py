@@ -48,9 +48,10 @@ def dishes_of(env: RestaurantEnv) -> Dishes:
     return d
 
 
-def open_restaurant(env: RestaurantEnv, seed: int) -> None:
+def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False) -> None:
     """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring); every
-    steamer holds its dumplings again."""
+    steamer holds its dumplings again. ``tea``: the menu has a pour (tea_pouring), so the teapot and a cup are
+    set out where a G1 pours (:func:`_lay_out_pour`, from its own stream: without it the opening is as before)."""
     dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
@@ -59,6 +60,8 @@ def open_restaurant(env: RestaurantEnv, seed: int) -> None:
     _lay_out_arm_station(env, rng, world_consts.KITCHEN_0)
     _lay_out_tea_bar(env, rng)
     _lay_out_tables(env)
+    if tea:
+        _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]))
 
 
 def _g1s_to_parks(env: RestaurantEnv) -> None:
@@ -159,6 +162,94 @@ def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
             place_prop(env, cup, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
             mujoco.mj_forward(env.model, env.data)
             return
+
+
+POUR_STREAM = 12  # the pour's layout is drawn from default_rng([seed, POUR_STREAM]) (open_restaurant's ``tea``)
+POUR_ALONG = 0.42  # the pot stands where a G1 this far along the tea bar from its centre pours with its right hand [m]
+#   (the pot then 0.45-0.55 m from the bar arm's base: within its reach, to brew in it)
+POUR_ZONE = ((0.3, 0.85), (-0.1, 0.3))  # (depth, lateral) of the pour's work from the pot [m], lateral to the pouring
+#   G1's left: the cup's spot to its right and the hand's way in; kept free of the bar's other props
+POUR_GAP = 0.03  # a prop moved out of the pour's zone keeps this clear of the others [m]
+
+
+def tea_cup(env: RestaurantEnv) -> str | None:
+    """The cup a G1 pours tea into in the one world: the last table's cup, which the opening (``tea``) sets out at the
+    tea bar (the bar's own two cups are the drink's and the restock's), or None where that table has no cup."""
+    cups = started_on(env.view, world_consts.CUP, world_consts.table_body(len(env.config.layout.tables) - 1))
+    return cups[0] if cups else None
+
+
+def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """The teapot and the tea cup where a G1 pours (tea_pouring), as its staged episodes set them out: the pot
+    ``POUR_ALONG`` off the bar's centre (the end away from the restock cup first), its handle toward the
+    G1, the cup at its spout side; the bar's other props in the pour's zone move elsewhere within the bar arm's
+    reach. An end whose zone holds the drink's cup or bottle or the restock cup is not used; where neither end
+    is free (or the scene has no tea cup) nothing is laid out and a pour fails its precondition."""
+    from restaurant.experts.g1_paper import CUP_GAP, POUR_DEPTH, POUR_LATERAL, SPOUT_OUT, pour_pose
+    from restaurant.tasks.library import _bar_bottle, _bar_cup, _teapot
+
+    view, d, bar = env.view, env.data, world_consts.TEA_BAR
+    cup = tea_cup(env)
+    if cup is None:
+        return
+    pot = _teapot(view, {})
+    keep = {_bar_cup(view, {"item": BAR_CUP}), _bar_bottle(view, {})} | ({restock_cup(env)} - {None})
+    c = env.config.layout.counter(bar)
+    top, lo, hi = c.height, np.array([c.x - c.half_x, c.y - c.half_y]), np.array([c.x + c.half_x, c.y + c.half_y])
+    restock_at = restock_cup(env)
+    ends = (-1.0, 1.0)
+    if restock_at is not None and counter_offset(view, bar, counter_work_pose(view, bar, 0.0),
+                                                 d.xpos[view.props[restock_at].body])[1] < 0:
+        ends = (1.0, -1.0)  # the restock cup stands at the bar's right end (the G1's right): pour at the left
+    for sign in ends:
+        g1 = counter_work_pose(view, bar, sign * POUR_ALONG)
+        yaw = float(g1[2] - np.pi / 2)
+        fwd, left = np.array([np.cos(g1[2]), np.sin(g1[2])]), np.array([-np.sin(g1[2]), np.cos(g1[2])])
+        pot_xy = g1[:2] + POUR_DEPTH * fwd + POUR_LATERAL["right"] * left
+        cup_xy = pot_xy - (SPOUT_OUT + CUP_GAP) * left
+        margin = props.CUP_SPEC.radius + 0.02
+        if not all(np.all(xy >= lo + margin) and np.all(xy <= hi - margin) for xy in (pot_xy, cup_xy)):
+            continue
+
+        def in_zone(xy, r=0.0) -> bool:
+            rel = np.asarray(xy[:2], float) - pot_xy
+            (d0, d1), (l0, l1) = POUR_ZONE
+            depth, lateral = float(rel @ fwd) + POUR_DEPTH, -float(rel @ left)
+            return d0 - r <= depth <= d1 + r and l0 - r <= lateral <= l1 + r
+
+        if any(in_zone(d.xpos[view.props[n].body], props.SPECS[view.props[n].kind].radius) for n in keep):
+            continue
+        place_prop(env, pot, np.r_[pot_xy, top], yaw)
+        place_prop(env, cup, np.r_[cup_xy, top], float(rng.uniform(-np.pi, np.pi)))
+        mujoco.mj_forward(env.model, env.data)
+        assert np.allclose(pour_pose(pot_xy, yaw, "right")[:2], g1[:2])  # the G1's pose is the pot's
+        _clear_pour_zone(env, rng, {pot, cup}, in_zone, lo, hi)
+        return
+
+
+def _clear_pour_zone(env: RestaurantEnv, rng: np.random.Generator, pour: set[str], in_zone, lo, hi) -> None:
+    """Moves the tea bar's props in the pour's zone (``in_zone``) to free spots off it within the bar arm's reach."""
+    view, d, bar = env.view, env.data, world_consts.TEA_BAR
+    on_bar = sorted(n for n, h in view.props.items() if "/" not in n and on_surface(d, view, n, bar))
+    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
+    mounts = [m[0] for m in env.config.layout.arm_mounts]
+    base = (env.robots[arms[mounts.index(bar)]].base_pose(d)[0][:2] if bar in mounts and mounts.index(bar) < len(arms)
+            else (lo + hi) / 2)
+    for n in on_bar:
+        r = props.SPECS[view.props[n].kind].radius
+        if n in pour or not in_zone(d.xpos[view.props[n].body], r):
+            continue
+        others = [(d.xpos[view.props[o].body][:2], props.SPECS[view.props[o].kind].radius) for o in on_bar if o != n]
+        for _ in range(5000):
+            rho, a = rng.uniform(*KITCHEN_REACH), rng.uniform(-np.pi, np.pi)
+            xy = np.asarray(base) + rho * np.array([np.cos(a), np.sin(a)])
+            if (np.all(xy >= lo + r + 0.02) and np.all(xy <= hi - r - 0.02) and not in_zone(xy, r)
+                    and all(np.linalg.norm(xy - oxy) > r + orad + POUR_GAP for oxy, orad in others)):
+                break
+        else:
+            raise RuntimeError(f"the opening found no place for {n} on {bar} off the pour")
+        place_prop(env, n, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
+        mujoco.mj_forward(env.model, env.data)
 
 
 def restock_side(env: RestaurantEnv, cup: str) -> str:

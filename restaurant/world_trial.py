@@ -76,6 +76,8 @@ WORLD_TASKS: Mapping[str, str] = {
     "steamer_delivery_right": "a G1 takes a free pass steamer (the party's) to the party's table, right hand",
     "wipe_table": "a G1 at the party's table wipes one arm's half of its service-end strip (drawn per attempt), "
                   "which must be free of props",
+    "tea_pouring": "a G1 at the tea bar pours tea from the teapot into the cup the opening set out at its spout "
+                   "(restaurant.world.tea_cup), with one hand (drawn per attempt), standing where the pot sets",
     "restock_cups": "a G1 takes the bar cup the opening set out for it (restaurant.world.RESTOCK_CUP) off the tea "
                     "bar and drives it to the pass counter's north end, whose spot must be free",
 }
@@ -341,6 +343,8 @@ class WorldRobot:
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
         elif task == "wipe_table":
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
+        elif task == "tea_pouring":
+            pose = self._pour_pose(job)
         elif task == "restock_cups":
             from restaurant.experts.g1_service import restock_work_pose
             from restaurant.world import restock_side
@@ -458,6 +462,28 @@ class WorldRobot:
         if t - self._waiting_since >= MEET_PATIENCE_S:
             self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
 
+    def _pour_side(self, job: Command) -> str:
+        """The hand a tea_pouring attempt pours with: drawn from the attempt's episode seed (as wipe_table's half)."""
+        return ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
+
+    def _tea_cup(self) -> str:
+        from restaurant.world import tea_cup
+
+        cup = tea_cup(self.world.env)
+        if cup is None:
+            raise TrialError("tea_pouring: the scene has no cup for the tea")
+        return cup
+
+    def _pour_pose(self, job: Command) -> np.ndarray:
+        """Where this G1 pours for ``job``: the work pose the tea bar's pot sets for the attempt's hand."""
+        from restaurant.experts.g1_paper import pour_pose, yaw_of
+        from restaurant.tasks.base import prop_pose
+        from restaurant.tasks.library import _teapot
+
+        env = self.world.env
+        pos, quat = prop_pose(env.data, env.view, _teapot(env.view, {}))
+        return pour_pose(pos[:2], yaw_of(quat), self._pour_side(job))
+
     def _restock_cup(self) -> str:
         """The bar cup restock_cups takes: the one the opening set out for it (``restaurant.world.restock_cup``)."""
         from restaurant.world import restock_cup
@@ -508,6 +534,8 @@ class WorldRobot:
 
             cup = self._restock_cup()
             return {"side": restock_side(env, cup)}, {"cup": cup}
+        if task == "tea_pouring":
+            return {"side": self._pour_side(job)}, {"cup": self._tea_cup()}
         if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
             diners = self.world.diners
             guests = diners.of_party.get(self._party(job), []) if diners is not None else []
@@ -781,11 +809,12 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     svc = scenario.service
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
     guided = frozenset(o.name for o in svc.menu if any(n.task == "guide_party" for n in o.nodes))
+    tea = any(n.task == "tea_pouring" for o in svc.menu for n in o.nodes)  # the opening sets the pour out
 
     def build(links, seed: int, run: str, recorder) -> Crew:
         with timers.part("setup"):
             env = _world_env(scenario, timers)
-            open_restaurant(env, seed)
+            open_restaurant(env, seed, tea=tea)
             park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
         tickets, traffic = Tickets(), {}

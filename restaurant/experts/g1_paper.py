@@ -371,8 +371,33 @@ class _TeaExpert(_PickPlaceExpert):
         return segs
 
 
+POUR_DEPTH = 0.58  # the one world: the pot's centre this far ahead of a pouring G1's base [m] (staged: 0.56-0.6)
+POUR_LATERAL = {"left": 0.12, "right": -0.04}  # ... and this far to its left [m] (staged: 0.1-0.14, -0.06 to -0.02)
+POUR_CUP_LATERAL = (0.12, 0.25)  # ... the cup this far to the pot's right, where the spout pours [m] (staged: 0.175)
+POUR_CUP_DEPTH = 0.04  # ... give or take this much of the pot's depth [m] (staged: 0.01)
+
+
+def yaw_of(quat) -> float:
+    """Yaw [rad] of a (w, x, y, z) quaternion of a prop standing upright."""
+    w, x, y, z = (float(v) for v in quat)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def pour_pose(pot_xy, pot_yaw: float, side: str) -> np.ndarray:
+    """Where a G1 stands to pour from a teapot at ``pot_xy`` (world [m]), ``pot_yaw`` [rad] with its ``side``
+    hand (tea_pouring in the one world): the pot where a staged ``TeaPouring`` puts it, ``POUR_DEPTH`` ahead and
+    ``POUR_LATERAL`` to the left, its handle toward the robot (the robot's yaw the pot's + 90 degrees)."""
+    yaw = float(pot_yaw) + math.pi / 2
+    off = work_to_world(np.array([0.0, 0.0, yaw]), np.array([POUR_DEPTH, POUR_LATERAL[side], 0.0]))
+    return np.array([float(pot_xy[0]) - off[0], float(pot_xy[1]) - off[1], math.atan2(math.sin(yaw), math.cos(yaw))])
+
+
 class TeaPouring(_TeaExpert):
-    """One arm pours from the side-handle pot into the cup on the spout side (the robot's right)."""
+    """One arm pours from the side-handle pot into the cup on the spout side (the robot's right).
+
+    In the one world (``bind``) it pours from the tea bar's pot where it stands into the cup bound to the task,
+    from the work pose the pot sets (:func:`pour_pose`: the staged episodes' geometry): the base first steps
+    onto that pose, the waist rises to the bar, then the arm pours as staged."""
 
     def setup(self) -> None:
         self.side = self.params["side"]
@@ -381,6 +406,35 @@ class TeaPouring(_TeaExpert):
         pot_lat = self.rng.uniform(0.1, 0.14) if self.side == "left" else self.rng.uniform(-0.06, -0.02)
         pot_xy, cup_xy = self.lay_out(pose, pot_lat)
         self.stages = [ArmStage({self.side: self.pour_segments(pose, pot_xy, cup_xy)})]
+
+    def bind(self) -> str | None:
+        """The one world: the pot and the cup upright on the bar, the cup empty and at the pot's spout side, the
+        G1 at the pot's work pose for its hand."""
+        from restaurant.tasks.library import _bar_cup, _teapot
+        env, d, v = self.env, self.env.data, self.env.view
+        self.side = self.params["side"]
+        self.pot, self.cup = _teapot(v, self.params), _bar_cup(v, self.params)
+        for n in (self.pot, self.cup):
+            if not on_surface(d, v, n, self.surface) or not upright(prop_pose(d, v, n)[1]):
+                return f"{n} is not standing on the {self.surface}"
+        if env.tea.get(v.props[self.cup].body, 0):
+            return f"{self.cup} already holds tea"
+        pot_pos, pot_quat = prop_pose(d, v, self.pot)
+        work = pour_pose(pot_pos[:2], yaw_of(pot_quat), self.side)
+        if not at_work_pose(self.robot, d, work):
+            return f"{self.robot_id} is not at the {self.surface}'s work pose for {self.pot}"
+        rel = yaw_matrix(-float(work[2])) @ np.r_[d.xpos[v.props[self.cup].body][:2] - work[:2], 0.0]
+        right = POUR_LATERAL[self.side] - float(rel[1])  # the cup's distance to the pot's right
+        if not (POUR_CUP_LATERAL[0] <= right <= POUR_CUP_LATERAL[1] and abs(float(rel[0]) - POUR_DEPTH) <= POUR_CUP_DEPTH):
+            return f"{self.cup} is not at the {self.pot}'s spout"
+        m = env.model
+        self.stream = PourModel(m, v.props[self.pot].body, m.site(f"{self.pot}/{world_consts.TEAPOT_SPOUT_SUFFIX}").id,
+                                v.props[self.cup].body, props.TEAPOT_FILL_HEIGHT)
+        self.bar_z = surface_box(v, self.surface)[0][2]
+        pot_xy, cup_xy = np.array([POUR_DEPTH, POUR_LATERAL[self.side]]), rel[:2]
+        self.stages = [DriveStage(tuple(work), lift=lift_for(env, self.surface), lift_tolerance=0.015),
+                       ArmStage({self.side: self.pour_segments(work, pot_xy, cup_xy)})]
+        return None
 
 
 class CollaborativeTea(_TeaExpert):

@@ -61,6 +61,7 @@ class TaskState:
     wiped_fraction: float = 0.0  # fraction of the table top swept by a gripper, in [0, 1]
     cook_seconds: float = 0.0  # time the steamer has stood on the cooking spot so far [s]
     carried_seconds: float = 0.0  # time a courier's load has ridden its tray so far [s]
+    on_table: tuple[str, ...] | None = None  # wipe_table: the props on the table as the wipe began, to stay there
 
 
 class Counter(Protocol):

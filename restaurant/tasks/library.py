@@ -450,8 +450,11 @@ def take_from_courier() -> TaskSpec:
     return TaskSpec(
         name="take_from_courier", robot_types=("g1",), arm_mode="dual", params=(COURIER, G1_LEVEL),
         time_budget=30.0,
-        instructions=("use both arms to take the cups from the courier", "with both hands, unload the courier's tray",
-                      "take the cups off the courier", "unload the courier onto the pass counter"),
+        # Every phrasing names the tray, as hand_to_courier's do: the scheduler knows which one it loaded.
+        instructions=("use both arms to take the cups from the courier's {level} tray",
+                      "with both hands, unload the courier's {level} tray",
+                      "take the cups off the courier's {level} tray",
+                      "unload the courier's {level} tray onto the pass counter"),
         success=success, failures=COMMON + (("tipped", _tipped(_courier_cups)),),
         target=lambda view, p: _courier_cups(view, p)[0], objects=_courier_cups,
         doc="both tea-bar cups stand upright on the pass counter, off every courier tray; one hand takes "
@@ -508,8 +511,14 @@ class WipeCounter:
     def __init__(self, env, p, robot: str) -> None:
         self.coverage = WipeCoverage(env.view, p)
         self.gripper = env.robots[robot].grippers[p["side"]]
+        # What the wipe must leave on the table: what stands on it as the wipe begins. In the one world that is
+        # not what the scene started there (a cup taken to the tea bar at opening, a table cleared before).
+        table = world_consts.table_body(p["table"])
+        self.on_table = tuple(n for n, h in env.view.props.items() if "/" not in n
+                              and on_surface(env.data, env.view, n, table))
 
     def update(self, data, state: TaskState, dt: float) -> None:
+        state.on_table = self.on_table
         closed = self.gripper.opening(data) < WIPE_CLOSED
         state.wiped_fraction = self.coverage.update(data.site_xpos[self.gripper.tcp_site_id], closed)
 
@@ -547,8 +556,9 @@ def wipe_table() -> TaskSpec:
         return [n for n, h in view.props.items() if h.surface == world_consts.table_body(p["table"]) and "/" not in n]
 
     def success(model, data, view, p, s) -> bool:
+        kept = items(view, p) if s.on_table is None else s.on_table  # the counter's: what stood there at the start
         return s.wiped_fraction >= WIPED_FRACTION and all(
-            on_surface(data, view, n, world_consts.table_body(p["table"])) for n in items(view, p))
+            on_surface(data, view, n, world_consts.table_body(p["table"])) for n in kept)
 
     return TaskSpec(
         name="wipe_table", robot_types=("g1",), arm_mode="scene", params=(SIDE, TABLE), time_budget=40.0,
@@ -557,7 +567,7 @@ def wipe_table() -> TaskSpec:
                       "wipe the {side} half of the table", "clean the table on your {side}"),
         success=success, failures=COMMON, target=lambda view, p: None, counter=WipeCounter,
         doc="WIPED_FRACTION of the acting arm's half of the service-end strip (wipe_area) swept, nothing "
-            "knocked off (no cloth in the scene: WipeCoverage counts it into TaskState from the gripper track)")
+            "that stood on the table as the wipe began knocked off (no cloth in the scene: WipeCoverage counts it into TaskState from the gripper track)")
 
 
 def restock_cups() -> TaskSpec:

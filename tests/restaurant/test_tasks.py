@@ -298,12 +298,14 @@ def test_param_words_fill_the_instructions():
     assert t.resolve({"level": 2}) == {"level": 2}  # the value, not the word, is the episode's parameter
 
 
-@pytest.mark.parametrize("name, param", [("hand_to_courier", "level"), ("wipe_table", "side")])
+@pytest.mark.parametrize("name, param", [("hand_to_courier", "level"), ("wipe_table", "side"),
+                                         ("take_from_courier", "level")])
 def test_every_phrasing_names_what_the_scene_does_not_show(name, param):
     # Nothing in the scene tells the courier's middle tray from its top one (hand_to_courier: the
     # success predicate wants the steamer on the drawn one), nor which half of a bare table is to be
     # wiped: every phrasing must say it, or a policy can only guess (it put the steamer on the wrong
-    # tray in closed loop). So the pools of two values share no phrasing.
+    # tray in closed loop). So the pools of two values share no phrasing. take_from_courier's cups
+    # show their tray, but the scheduler knows which one it loaded, and the instruction says so.
     t = load(name)
     spec = next(p for p in t.params if p.name == param)
     pools = [set(t.instruction_pool({param: v})) for v in spec.choices]

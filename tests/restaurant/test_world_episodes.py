@@ -398,3 +398,76 @@ def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_i
     assert leave is not None and ep.reason == "success", ep.reason
     assert ep.sim_time > budget and ep.expert.held_s >= 16.0
     assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER)
+
+
+def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():
+    """tea_pouring in the one world: with ``tea`` the opening sets the teapot and the last table's cup out where a
+    staged pour has them (pot handle to the G1, cup at its spout side, nothing else of the bar in the pour's zone,
+    the pot within the bar arm's reach), and nothing else differs from the plain opening. A G1 away from the pot's
+    work pose does not start; from there it pours the cup full; the full cup is a failed precondition."""
+    import math
+
+    import mujoco
+
+    from restaurant.experts.g1_paper import POUR_CUP_LATERAL, POUR_DEPTH, POUR_LATERAL, pour_pose, yaw_of
+    from restaurant.tasks import library as task_library
+    from restaurant.tasks.base import on_surface, prop_pose
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant, tea_cup
+    from worlds import constants as world_consts
+    from worlds.geometry import yaw_matrix
+
+    env = _world()
+    open_restaurant(env, 2)
+    plain = env.data.qpos.copy()
+    open_restaurant(env, 2, tea=True)
+    view, d = env.view, env.data
+    pot, cup = task_library._teapot(view, {}), tea_cup(env)
+    assert cup is not None and on_surface(d, view, cup, world_consts.TEA_BAR)
+    moved = {n for n, h in view.props.items() if not np.array_equal(d.qpos[h.qpos:h.qpos + 7], plain[h.qpos:h.qpos + 7])}
+    assert {pot, cup} <= moved and moved <= {pot, cup, *(n for n in view.props if n.startswith("tea_canister"))}, moved
+    others = [i for i in range(env.model.njnt) if env.model.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE]
+    free = {int(env.model.jnt_qposadr[i]) + k for i in others for k in range(7)}
+    rest = [i for i in range(env.model.nq) if i not in free]
+    np.testing.assert_array_equal(d.qpos[rest], plain[rest])  # robots and guests as the plain opening left them
+    arm_xy = env.robots["arm_1"].base_pose(d)[0][:2]
+    pos, quat = prop_pose(d, view, pot)
+    assert 0.42 <= np.linalg.norm(pos[:2] - arm_xy) <= 0.55  # where the bar's arm reaches (to brew in it)
+    side = "left"
+    work = pour_pose(pos[:2], yaw_of(quat), side)
+    rel = yaw_matrix(-work[2]) @ np.r_[d.xpos[view.props[cup].body][:2] - work[:2], 0.0]
+    assert abs(rel[0] - POUR_DEPTH) < 0.01 and POUR_CUP_LATERAL[0] <= POUR_LATERAL[side] - rel[1] <= POUR_CUP_LATERAL[1]
+    p, bodies = {"side": side}, {"cup": cup}
+    away = EpisodeStepper(env, "tea_pouring", 5, load("tea_pouring"), robot_id="g1_1", params=p, bodies=bodies,
+                          world=True)
+    assert away.reason == f"precondition: g1_1 is not at the tea_bar's work pose for {pot}"
+    assert drive_all(env, {"g1_1": work})["g1_1"].arrived
+    ep = EpisodeStepper(env, "tea_pouring", 5, load("tea_pouring"), robot_id="g1_1", params=p, bodies=bodies,
+                        world=True, stop_on_failure=False, traffic={})
+    sep = _run(env, [ep], max_s=60)
+    assert ep.reason == "success", ep.reason
+    assert ep.state.liquid_in_cup >= task_library.FILL_COUNT and ep.state.spill_count == 0
+    assert env.tea[view.props[cup].body] >= task_library.FILL_COUNT and sep.min_gap > 0.15
+    assert math.dist(prop_pose(d, view, pot)[0][:2], pos[:2]) < 0.03  # the pot back where it stood
+    again = EpisodeStepper(env, "tea_pouring", 6, load("tea_pouring"), robot_id="g1_1", params=p, bodies=bodies,
+                           world=True)
+    assert again.reason == f"precondition: {cup} already holds tea"
+
+
+def test_a_wipe_in_the_world_leaves_on_the_table_what_stood_there_as_it_began():
+    """wipe_table judges "nothing knocked off" on what stood on the table as the wipe began: in the one world with
+    ``tea`` the last table's cup is at the tea bar from opening, and a wipe of that table succeeds (it failed,
+    "not done", for every wipe of it while the predicate wanted every prop the scene started there)."""
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant, tea_cup
+
+    env = _world()
+    open_restaurant(env, 1, tea=True)
+    table = len(env.config.layout.tables) - 1
+    assert tea_cup(env) is not None
+    assert drive_all(env, {"g1_1": np.asarray(env.config.layout.tables[table].service_pose(), float)})["g1_1"].arrived
+    ep = EpisodeStepper(env, "wipe_table", 5, load("wipe_table"), robot_id="g1_1", params={"table": table, "side": "left"},
+                        world=True, stop_on_failure=False, traffic={})
+    _run(env, [ep], max_s=60)
+    assert ep.reason == "success", ep.reason
+    assert tea_cup(env) not in ep.state.on_table
