@@ -259,3 +259,18 @@ def test_guided_trials_that_failed_on_a_waiting_courier_or_a_ninth_guest_now_suc
     assert result.success, (result.failure_stage, result.failure_reason)
     assert result.robot_contacts == 0 and result.guest_contacts == 0
     assert result.min_gap_m is not None and result.min_gap_m >= (SAFETY_M - 0.01 if index in (14, 54) else 0.075)
+
+
+@pytest.mark.slow  # one full one_world_service trial
+def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
+    """one_world_service, trial 0: four parties, the third a tea order. A G1 drives to the tea bar's pour pose and
+    pours the party's tea into the cup the opening set out; the party's table (the last, whose cup that was) is
+    wiped after; the service succeeds, nobody touching anybody."""
+    from restaurant.scenario import load_scenario
+    from restaurant.world_trial import run_world_trial
+
+    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 0)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    pour = next(t for t in result.tasks if t.task == "p2.pour")
+    assert pour.name == "tea_pouring" and pour.success and pour.robot.startswith("g1_")
+    assert result.robot_contacts == 0 and result.guest_contacts == 0
