@@ -20,6 +20,7 @@ import numpy as np
 from restaurant.diners import Dishes
 from restaurant.env import RestaurantEnv
 from agents.courier import constants as courier_consts
+from restaurant.experts.base import ExpertError
 from restaurant.experts.courier import static_grid
 from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
 from restaurant.experts.g1_paper import SERVING_CLEAR
@@ -62,6 +63,7 @@ def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False) -> None
     _lay_out_tables(env)
     if tea:
         _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]))
+        mujoco.mj_forward(env.model, env.data)
 
 
 def _g1s_to_parks(env: RestaurantEnv) -> None:
@@ -119,19 +121,37 @@ def _lay_out_tea_bar(env: RestaurantEnv, rng: np.random.Generator) -> None:
     """The tea bar's props within its arm's reach, then the drink's cup and bottle set out as the arm's
     dispense_drink stages them (the cup within its reach, the bottle beside it, their ways in and the pour
     clear): the staged expert's own mise en place, drawn from the opening's stream."""
+    _lay_out_arm_station(env, rng, world_consts.TEA_BAR)
+    if _set_out_drink(env, rng):
+        _lay_out_restock_cup(env, rng)
+
+
+def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset[str] = frozenset(),
+                   reserve: tuple = ()) -> bool:
+    """The drink's cup and bottle set out by the bar arm's own dispense_drink setup, leaving ``hold`` where they
+    stand and the discs ``reserve`` free (the pour's); False where the bar has no arm."""
     from restaurant.experts.arm import DispenseDrink
     from restaurant.tasks.registry import load as load_task
 
-    _lay_out_arm_station(env, rng, world_consts.TEA_BAR)
     mounts = [m[0] for m in env.config.layout.arm_mounts]
     arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
     if world_consts.TEA_BAR not in mounts or mounts.index(world_consts.TEA_BAR) >= len(arms):
-        return
+        return False
     arm = arms[mounts.index(world_consts.TEA_BAR)]
     task = load_task("dispense_drink", env.config.layout)
-    DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng).setup()
+    for _ in range(DRINK_TRIES if hold else 1):  # around the pour a draw may leave the bottle no spot: draw again
+        expert = DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng)
+        expert.hold, expert.reserve = hold, reserve
+        try:
+            expert.setup()
+            break
+        except ExpertError:
+            if not hold:
+                raise
+    else:
+        raise RuntimeError(f"the opening found no place for the drink on the {world_consts.TEA_BAR} off the pour")
     mujoco.mj_forward(env.model, env.data)
-    _lay_out_restock_cup(env, rng)
+    return True
 
 
 RESTOCK_CUP = 1  # the bar cup the opening sets out for restock_cups (a G1 takes it to the pass counter)
@@ -145,7 +165,7 @@ def restock_cup(env: RestaurantEnv) -> str | None:
     return cups[RESTOCK_CUP] if len(cups) > RESTOCK_CUP else None
 
 
-def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
+def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator, avoid=None) -> None:
     """The restock cup where a G1 takes it (restock_cups), as its staged episodes put it: in from the bar's
     edge, to the hand's side of a G1 standing ``RESTOCK_ALONG`` off the bar's centre (its left end first,
     then its right), clear of every other prop on the bar; where neither end has room it is left."""
@@ -158,7 +178,8 @@ def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
     for sign in (1.0, -1.0):
         pose = counter_work_pose(view, bar, sign * RESTOCK_ALONG)
         xy = counter_point(view, bar, pose, float(rng.uniform(*RESTOCK_DEPTH)), sign * float(rng.uniform(*RESTOCK_LATERAL)))
-        if all(np.linalg.norm(xy - oxy) > r + orad + KITCHEN_GAP for oxy, orad in others):
+        if all(np.linalg.norm(xy - oxy) > r + orad + KITCHEN_GAP for oxy, orad in others) and (
+                avoid is None or not avoid(xy, r)):
             place_prop(env, cup, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
             mujoco.mj_forward(env.model, env.data)
             return
@@ -167,8 +188,9 @@ def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator) -> None:
 POUR_STREAM = 12  # the pour's layout is drawn from default_rng([seed, POUR_STREAM]) (open_restaurant's ``tea``)
 POUR_ALONG = 0.42  # the pot stands where a G1 this far along the tea bar from its centre pours with its right hand [m]
 #   (the pot then 0.45-0.55 m from the bar arm's base: within its reach, to brew in it)
-POUR_ZONE = ((0.3, 0.85), (-0.1, 0.3))  # (depth, lateral) of the pour's work from the pot [m], lateral to the pouring
-#   G1's left: the cup's spot to its right and the hand's way in; kept free of the bar's other props
+POUR_ZONE = ((0.3, 0.72), (-0.1, 0.3))  # (depth ahead of the pouring G1, lateral to its right of the pot) of the pour's
+#   work [m]: the pot, the cup's spot to its right and the hand's way in; kept free of the bar's other props
+DRINK_TRIES = 20  # draws of the drink's setup around the pour before the opening gives up
 POUR_GAP = 0.03  # a prop moved out of the pour's zone keeps this clear of the others [m]
 
 
@@ -180,51 +202,52 @@ def tea_cup(env: RestaurantEnv) -> str | None:
 
 
 def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator) -> None:
-    """The teapot and the tea cup where a G1 pours (tea_pouring), as its staged episodes set them out: the pot
-    ``POUR_ALONG`` off the bar's centre (the end away from the restock cup first), its handle toward the
-    G1, the cup at its spout side; the bar's other props in the pour's zone move elsewhere within the bar arm's
-    reach. An end whose zone holds the drink's cup or bottle or the restock cup is not used; where neither end
-    is free (or the scene has no tea cup) nothing is laid out and a pour fails its precondition."""
+    """The teapot and the tea cup where a G1 pours (tea_pouring), as its staged episodes set them out, and the
+    bar set out again around them: the pot ``POUR_ALONG`` off the bar's centre (its right end for a G1 facing
+    it, away from the restock cup's first choice), its handle toward the G1, the cup at its spout side; the
+    bar's props in the pour's zone (``POUR_ZONE``) move off it within the bar arm's reach, then the drink's cup
+    and bottle and the restock cup are set out again as the plain opening sets them, the pot, the tea cup and
+    the zone left as they are. Where the bar has no room for it (or the scene has no tea cup) nothing is laid
+    out and a pour fails its precondition. Called after the plain opening, from its own stream."""
     from restaurant.experts.g1_paper import CUP_GAP, POUR_DEPTH, POUR_LATERAL, SPOUT_OUT, pour_pose
-    from restaurant.tasks.library import _bar_bottle, _bar_cup, _teapot
+    from restaurant.tasks.library import _teapot
 
-    view, d, bar = env.view, env.data, world_consts.TEA_BAR
+    view, bar = env.view, world_consts.TEA_BAR
     cup = tea_cup(env)
     if cup is None:
         return
     pot = _teapot(view, {})
-    keep = {_bar_cup(view, {"item": BAR_CUP}), _bar_bottle(view, {})} | ({restock_cup(env)} - {None})
     c = env.config.layout.counter(bar)
     top, lo, hi = c.height, np.array([c.x - c.half_x, c.y - c.half_y]), np.array([c.x + c.half_x, c.y + c.half_y])
-    restock_at = restock_cup(env)
-    ends = (-1.0, 1.0)
-    if restock_at is not None and counter_offset(view, bar, counter_work_pose(view, bar, 0.0),
-                                                 d.xpos[view.props[restock_at].body])[1] < 0:
-        ends = (1.0, -1.0)  # the restock cup stands at the bar's right end (the G1's right): pour at the left
-    for sign in ends:
+    for sign in (-1.0, 1.0):
         g1 = counter_work_pose(view, bar, sign * POUR_ALONG)
         yaw = float(g1[2] - np.pi / 2)
         fwd, left = np.array([np.cos(g1[2]), np.sin(g1[2])]), np.array([-np.sin(g1[2]), np.cos(g1[2])])
         pot_xy = g1[:2] + POUR_DEPTH * fwd + POUR_LATERAL["right"] * left
         cup_xy = pot_xy - (SPOUT_OUT + CUP_GAP) * left
         margin = props.CUP_SPEC.radius + 0.02
-        if not all(np.all(xy >= lo + margin) and np.all(xy <= hi - margin) for xy in (pot_xy, cup_xy)):
-            continue
-
-        def in_zone(xy, r=0.0) -> bool:
-            rel = np.asarray(xy[:2], float) - pot_xy
-            (d0, d1), (l0, l1) = POUR_ZONE
-            depth, lateral = float(rel @ fwd) + POUR_DEPTH, -float(rel @ left)
-            return d0 - r <= depth <= d1 + r and l0 - r <= lateral <= l1 + r
-
-        if any(in_zone(d.xpos[view.props[n].body], props.SPECS[view.props[n].kind].radius) for n in keep):
-            continue
-        place_prop(env, pot, np.r_[pot_xy, top], yaw)
-        place_prop(env, cup, np.r_[cup_xy, top], float(rng.uniform(-np.pi, np.pi)))
-        mujoco.mj_forward(env.model, env.data)
-        assert np.allclose(pour_pose(pot_xy, yaw, "right")[:2], g1[:2])  # the G1's pose is the pot's
-        _clear_pour_zone(env, rng, {pot, cup}, in_zone, lo, hi)
+        if all(np.all(xy >= lo + margin) and np.all(xy <= hi - margin) for xy in (pot_xy, cup_xy)):
+            break
+    else:
         return
+
+    (d0, d1), (l0, l1) = POUR_ZONE
+
+    def in_zone(xy, r=0.0) -> bool:
+        rel = np.asarray(xy[:2], float) - pot_xy
+        depth, right = float(rel @ fwd) + POUR_DEPTH, -float(rel @ left)
+        return d0 - r <= depth <= d1 + r and l0 - r <= right <= l1 + r
+
+    place_prop(env, pot, np.r_[pot_xy, top], yaw)
+    place_prop(env, cup, np.r_[cup_xy, top], float(rng.uniform(-np.pi, np.pi)))
+    mujoco.mj_forward(env.model, env.data)
+    assert np.allclose(pour_pose(pot_xy, yaw, "right")[:2], g1[:2])  # the G1's pose is the pot's
+    _clear_pour_zone(env, rng, {pot, cup}, in_zone, lo, hi)
+    # The zone as discs (x, y, r) the drink's setup keeps free: a 5 cm grid of 4 cm discs over it.
+    discs = tuple((*(pot_xy + (dd - POUR_DEPTH) * fwd - ll * left), 0.04)
+                  for dd in np.arange(d0, d1 + 1e-9, 0.05) for ll in np.arange(l0, l1 + 1e-9, 0.05))
+    if _set_out_drink(env, rng, hold=frozenset({pot, cup}), reserve=discs):
+        _lay_out_restock_cup(env, rng, avoid=in_zone)
 
 
 def _clear_pour_zone(env: RestaurantEnv, rng: np.random.Generator, pour: set[str], in_zone, lo, hi) -> None:

@@ -145,6 +145,10 @@ class ArmExpert(SkillQueueExpert):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self._reserved: list[tuple[float, float, float]] = []  # extra discs (x, y, r) kept free [m]
+        # The one world's opening, setting this task out around another's (the tea pour at the bar): props its
+        # setup leaves where they stand, and discs (x, y, r) [m] it keeps free besides its own. Staged: none.
+        self.hold: frozenset[str] = frozenset()
+        self.reserve: tuple[tuple[float, float, float], ...] = ()
 
     # --- setup helpers ------------------------------------------------------------------
     def base_xy(self) -> np.ndarray:
@@ -152,7 +156,7 @@ class ArmExpert(SkillQueueExpert):
 
     def _others(self, exclude: set[str]) -> list[tuple[float, float, float]]:
         view, d = self.env.view, self.env.data
-        out = list(self._reserved)
+        out = list(self._reserved) + list(self.reserve)
         for n, h in view.props.items():
             if "/" in n or n in exclude:
                 continue
@@ -199,8 +203,9 @@ class ArmExpert(SkillQueueExpert):
             for b in names[i + 1:]:
                 if math.dist(prop_pose(d, view, a)[0][:2], prop_pose(d, view, b)[0][:2]) < (
                         _radius(view, a) + _radius(view, b) + 0.005):
-                    small = min((a, b), key=lambda k: _radius(view, k))
-                    self.place(small, self.free_spot(small, (0.3, 0.9)))
+                    small = min((a, b), key=lambda k: (k in self.hold, _radius(view, k)))
+                    if small not in self.hold:
+                        self.place(small, self.free_spot(small, (0.3, 0.9)))
 
     def clear_disc(self, xy, radius: float, keep: set[str]) -> None:
         """Moves every station prop (but ``keep``) whose footprint overlaps the disc (xy, radius) [m].
@@ -209,7 +214,8 @@ class ArmExpert(SkillQueueExpert):
         but ``keep`` is laid out anew, biggest first (setup only).
         """
         view, d = self.env.view, self.env.data
-        names = [k for k, h in view.props.items() if "/" not in k and k not in keep and h.surface == self.station]
+        names = [k for k, h in view.props.items() if "/" not in k and k not in keep and k not in self.hold
+                 and h.surface == self.station]
         hit = [k for k in names if math.dist(prop_pose(d, view, k)[0][:2], xy[:2]) < _radius(view, k) + radius]
         self._reserved.append((xy[0], xy[1], radius))
         try:
@@ -230,7 +236,8 @@ class ArmExpert(SkillQueueExpert):
         except ExpertError:
             pass
         view, d = self.env.view, self.env.data
-        names = [k for k, h in view.props.items() if "/" not in k and k != name and h.surface == self.station]
+        names = [k for k, h in view.props.items() if "/" not in k and k != name and k not in self.hold
+                 and h.surface == self.station]
         for k in names:  # lifted clear of the top: no longer counted as on the station
             self.place(k, prop_pose(d, view, k)[0] + np.array([0.0, 0.0, 1.0]))
         xyz = self.free_spot(name, reach)

@@ -403,8 +403,9 @@ def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_i
 def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():
     """tea_pouring in the one world: with ``tea`` the opening sets the teapot and the last table's cup out where a
     staged pour has them (pot handle to the G1, cup at its spout side, nothing else of the bar in the pour's zone,
-    the pot within the bar arm's reach), and nothing else differs from the plain opening. A G1 away from the pot's
-    work pose does not start; from there it pours the cup full; the full cup is a failed precondition."""
+    the pot within the bar arm's reach) and the bar's other props again around them; nothing off the bar differs
+    from the plain opening. The bar arm dispenses its drink from there; a G1 away from the pot's work pose does
+    not start; from there it pours the cup full; the full cup is a failed precondition."""
     import math
 
     import mujoco
@@ -413,8 +414,9 @@ def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():
     from restaurant.tasks import library as task_library
     from restaurant.tasks.base import on_surface, prop_pose
     from restaurant.traffic import drive_all
-    from restaurant.world import open_restaurant, tea_cup
+    from restaurant.world import BAR_CUP, POUR_ZONE, open_restaurant, tea_cup
     from worlds import constants as world_consts
+    from worlds import props
     from worlds.geometry import yaw_matrix
 
     env = _world()
@@ -425,7 +427,8 @@ def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():
     pot, cup = task_library._teapot(view, {}), tea_cup(env)
     assert cup is not None and on_surface(d, view, cup, world_consts.TEA_BAR)
     moved = {n for n, h in view.props.items() if not np.array_equal(d.qpos[h.qpos:h.qpos + 7], plain[h.qpos:h.qpos + 7])}
-    assert {pot, cup} <= moved and moved <= {pot, cup, *(n for n in view.props if n.startswith("tea_canister"))}, moved
+    on_bar = {n for n in view.props if "/" not in n and on_surface(d, view, n, world_consts.TEA_BAR)}
+    assert {pot, cup} <= moved <= on_bar, moved
     others = [i for i in range(env.model.njnt) if env.model.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE]
     free = {int(env.model.jnt_qposadr[i]) + k for i in others for k in range(7)}
     rest = [i for i in range(env.model.nq) if i not in free]
@@ -437,6 +440,16 @@ def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():
     work = pour_pose(pos[:2], yaw_of(quat), side)
     rel = yaw_matrix(-work[2]) @ np.r_[d.xpos[view.props[cup].body][:2] - work[:2], 0.0]
     assert abs(rel[0] - POUR_DEPTH) < 0.01 and POUR_CUP_LATERAL[0] <= POUR_LATERAL[side] - rel[1] <= POUR_CUP_LATERAL[1]
+    right = pour_pose(pos[:2], yaw_of(quat), "right")
+    (d0, d1), (l0, l1) = POUR_ZONE
+    for n in on_bar - {pot, cup}:  # nothing else in the pour's zone
+        q = yaw_matrix(-right[2]) @ np.r_[d.xpos[view.props[n].body][:2] - right[:2], 0.0]
+        r = props.SPECS[view.props[n].kind].radius
+        assert not (d0 - r <= q[0] <= d1 + r and l0 - r <= POUR_LATERAL["right"] - q[1] <= l1 + r), n
+    drink = EpisodeStepper(env, "dispense_drink", 3, load("dispense_drink"), robot_id="arm_1",
+                           params={"arm": "arm_1", "item": BAR_CUP}, world=True, stop_on_failure=False)
+    _run(env, [drink], max_s=40)
+    assert drink.reason == "success", drink.reason
     p, bodies = {"side": side}, {"cup": cup}
     away = EpisodeStepper(env, "tea_pouring", 5, load("tea_pouring"), robot_id="g1_1", params=p, bodies=bodies,
                           world=True)
