@@ -168,21 +168,29 @@ def restock_cup(env: RestaurantEnv) -> str | None:
 def _lay_out_restock_cup(env: RestaurantEnv, rng: np.random.Generator, avoid=None) -> None:
     """The restock cup where a G1 takes it (restock_cups), as its staged episodes put it: in from the bar's
     edge, to the hand's side of a G1 standing ``RESTOCK_ALONG`` off the bar's centre (its left end first,
-    then its right), clear of every other prop on the bar; where neither end has room it is left."""
+    then its right), clear of every other prop on the bar; where neither end has room it is left. With ``avoid``
+    (the pour's zone, ``avoid(xy, r)``) the spot keeps off it too and up to ``RESTOCK_TRIES`` rounds of draws are
+    tried (one_world_service trials 65 and 81: one round left the cup where the pour's zone had moved it, out of
+    a G1's reach)."""
     view, bar, cup = env.view, world_consts.TEA_BAR, restock_cup(env)
     if cup is None:
         return
     r = props.CUP_SPEC.radius
     others = [(env.data.xpos[h.body][:2], props.SPECS[h.kind].radius) for n, h in view.props.items()
               if "/" not in n and n != cup and on_surface(env.data, view, n, bar)]
-    for sign in (1.0, -1.0):
-        pose = counter_work_pose(view, bar, sign * RESTOCK_ALONG)
-        xy = counter_point(view, bar, pose, float(rng.uniform(*RESTOCK_DEPTH)), sign * float(rng.uniform(*RESTOCK_LATERAL)))
-        if all(np.linalg.norm(xy - oxy) > r + orad + KITCHEN_GAP for oxy, orad in others) and (
-                avoid is None or not avoid(xy, r)):
-            place_prop(env, cup, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
-            mujoco.mj_forward(env.model, env.data)
-            return
+    for _ in range(1 if avoid is None else RESTOCK_TRIES):
+        for sign in (1.0, -1.0):
+            pose = counter_work_pose(view, bar, sign * RESTOCK_ALONG)
+            xy = counter_point(view, bar, pose, float(rng.uniform(*RESTOCK_DEPTH)),
+                               sign * float(rng.uniform(*RESTOCK_LATERAL)))
+            if all(np.linalg.norm(xy - oxy) > r + orad + KITCHEN_GAP for oxy, orad in others) and (
+                    avoid is None or not avoid(xy, r)):
+                place_prop(env, cup, np.r_[xy, env.config.layout.counter(bar).height], float(rng.uniform(-np.pi, np.pi)))
+                mujoco.mj_forward(env.model, env.data)
+                return
+
+
+RESTOCK_TRIES = 50  # rounds of draws for the restock cup's spot around the pour (open_restaurant's ``tea``)
 
 
 POUR_STREAM = 12  # the pour's layout is drawn from default_rng([seed, POUR_STREAM]) (open_restaurant's ``tea``)

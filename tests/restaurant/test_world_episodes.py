@@ -484,3 +484,25 @@ def test_a_wipe_in_the_world_leaves_on_the_table_what_stood_there_as_it_began():
     _run(env, [ep], max_s=60)
     assert ep.reason == "success", ep.reason
     assert tea_cup(env) not in ep.state.on_table
+
+
+def test_around_the_pour_the_restock_cup_still_opens_within_a_g1s_reach():
+    """one_world_service trials 65 and 81 (the run of 101 at 387f7ec): the opening's one round of draws for the
+    restock cup found no spot at either end of the bar around the pour, and left the cup where the pour's zone had
+    moved it, out of reach ("cup_5 is out of the right hand's reach" three times). With up to RESTOCK_TRIES
+    rounds it stands where a G1 takes it."""
+    from restaurant.experts.g1_common import lateral_sign
+    from restaurant.experts.g1_service import RESTOCK_REACH, counter_offset, restock_work_pose
+    from restaurant.scenario import load_scenario, scenario_path
+    from restaurant.world import open_restaurant, restock_cup, restock_side
+
+    scenario = load_scenario(scenario_path("one_world_service"))
+    env = _world()
+    for index in (65, 81):
+        open_restaurant(env, scenario.trial_seed(index), tea=True)
+        cup = restock_cup(env)
+        side = restock_side(env, cup)
+        depth, lateral = counter_offset(env.view, "tea_bar", restock_work_pose(env, cup, side),
+                                        env.data.xpos[env.view.props[cup].body])
+        (d0, d1), (l0, l1) = RESTOCK_REACH
+        assert d0 <= depth <= d1 and l0 <= lateral_sign(side) * lateral <= l1, (index, depth, lateral)
