@@ -7,7 +7,8 @@ good clutter for staged episodes, but a station's props may then stand where its
 work on them (a pass-counter steamer at the kitchen-side edge, beyond a G1's reach). Opening the
 restaurant is the staff's mise en place after that reset: :func:`open_restaurant` lays out the
 props of the stations whose tasks work from the world (the pass counter, kitchen 0, the tea bar and
-the tables' serving ends) where those tasks take them, and puts the G1s at their parks. Nothing of it touches the staged episodes (their reset and draws are unchanged).
+the tables' serving ends) where those tasks take them, and puts the G1s at their parks; with a pour on the menu
+(``tea``) it also sets the teapot and a cup out where a G1 pours and the bar again around them. Nothing of it touches the staged episodes (their reset and draws are unchanged).
 """
 
 from __future__ import annotations

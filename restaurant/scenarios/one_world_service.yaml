@@ -1,7 +1,7 @@
 # one_world_service (issue 11, under way): one_world_guided and every order whose tasks bind to the one world
 # so far; it grows toward the default menu as its tasks bind. Now a fourth order: the party's tea, which a G1
 # pours at the tea bar from the teapot into the cup the opening set out at its spout (tea_pouring; the pot holds
-# tea from opening: brew_tea is not on the menu, README "One-world trials"), and a G1 wipes its table after.
+# tea from opening: brew_tea is not on the menu, README "Tea at the bar"), and a G1 wipes its table after.
 # The one-world trial: the six-robot fleet in ONE MuJoCo restaurant from
 # opening to close. The robots drive between stations in it and every task starts from the world as
 # the previous ones left it: the steamer arm_0 cooks for a party is the one a G1 sets on a courier's
