@@ -77,6 +77,15 @@ def _g1s_to_parks(env: RestaurantEnv) -> None:
     mujoco.mj_forward(env.model, env.data)
 
 
+def station_arm(env: RestaurantEnv, station: str) -> str | None:
+    """The scenario's arm mounted at ``station`` (its arms take the layout's mounts in order), or None."""
+    mounts = [m[0] for m in env.config.layout.arm_mounts]
+    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
+    if station not in mounts or mounts.index(station) >= len(arms):
+        return None
+    return arms[mounts.index(station)]
+
+
 KITCHEN_REACH = (0.35, 0.6)  # a station arm's props stand this far from its base, as the arm's tasks stage them [m]
 KITCHEN_GAP = 0.03  # ... this far apart [m]
 HOT_SPOT_CLEAR = 0.06  # ... and this far clear of the hot spot's steamer [m]
@@ -86,11 +95,9 @@ def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: 
     """A station arm's props within its reach, apart, and (kitchen 0) the hot spot free: what the arm's
     tasks start from. The scenario's arms take the layout's mounts in order; a station without an arm is left."""
     view, d = env.view, env.data
-    mounts = [m[0] for m in env.config.layout.arm_mounts]
-    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
-    if station not in mounts or mounts.index(station) >= len(arms):
+    arm = station_arm(env, station)
+    if arm is None:
         return
-    arm = arms[mounts.index(station)]
     bx, by = env.robots[arm].base_pose(d)[0][:2]
     centre, half = surface_box(view, station)
     names = sorted((n for n, h in view.props.items() if "/" not in n and h.surface == station),
@@ -134,11 +141,9 @@ def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset
     from restaurant.experts.arm import DispenseDrink
     from restaurant.tasks.registry import load as load_task
 
-    mounts = [m[0] for m in env.config.layout.arm_mounts]
-    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
-    if world_consts.TEA_BAR not in mounts or mounts.index(world_consts.TEA_BAR) >= len(arms):
+    arm = station_arm(env, world_consts.TEA_BAR)
+    if arm is None:
         return False
-    arm = arms[mounts.index(world_consts.TEA_BAR)]
     task = load_task("dispense_drink", env.config.layout)
     for _ in range(DRINK_TRIES if hold else 1):  # around the pour a draw may leave the bottle no spot: draw again
         expert = DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng)
@@ -263,10 +268,8 @@ def _clear_pour_zone(env: RestaurantEnv, rng: np.random.Generator, pour: set[str
     """Moves the tea bar's props in the pour's zone (``in_zone``) to free spots off it within the bar arm's reach."""
     view, d, bar = env.view, env.data, world_consts.TEA_BAR
     on_bar = sorted(n for n, h in view.props.items() if "/" not in n and on_surface(d, view, n, bar))
-    arms = [rid for rid, rtype in env.config.robots if rtype == "arm"]
-    mounts = [m[0] for m in env.config.layout.arm_mounts]
-    base = (env.robots[arms[mounts.index(bar)]].base_pose(d)[0][:2] if bar in mounts and mounts.index(bar) < len(arms)
-            else (lo + hi) / 2)
+    arm = station_arm(env, bar)
+    base = env.robots[arm].base_pose(d)[0][:2] if arm is not None else (lo + hi) / 2
     for n in on_bar:
         r = props.SPECS[view.props[n].kind].radius
         if n in pour or not in_zone(d.xpos[view.props[n].body], r):
