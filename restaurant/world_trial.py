@@ -159,6 +159,7 @@ class WorldRobot:
         self._why_waiting = ""
         self._progress = self._claim_p = 0.0
         self._failure = ""
+        self._holding: tuple[str, str] | None = None  # (task id, hand): a failed attempt left its load in that hand
         self.records: list[AttemptRecord] = []
         self.fatal: str | None = None
         self.fatal_task = ""
@@ -187,14 +188,17 @@ class WorldRobot:
             return
         self._applied = cmd.seq
         if cmd.attempt is None:
-            self._abandon(t)
-            self.job, self.mode = None, "idle"
+            self._abandon(t)  # (a load in its hand stays there: "no job" also acknowledges its failure, and the
+            self.job, self.mode = None, "idle"  # retry comes next; it lets go when a job of another task comes)
             return
         if self.job is not None and self.job.attempt == cmd.attempt:
             self.job = cmd  # the same job: go, or its meeting's partner, may have changed
             if cmd.partner:
                 self._met = cmd.partner
             return
+        if self._holding is not None and self._holding[0] != _task_id(cmd.attempt):
+            self._holding = None  # the load's task went elsewhere or was given up: its hand lets go as it stows
+            self._begin_stow()
         self._abandon(t)
         self.job, self.mode = cmd, "travel"
         self._staged = False
@@ -338,6 +342,8 @@ class WorldRobot:
                 return park, None
             return None, None
         elif task.startswith("steamer_delivery_"):
+            if self._holds_for(job):
+                return None, None  # the steamer is in its hand: its task drives on from where it stands
             side = task.rsplit("_", 1)[1]
             pose = prop_work_pose(env, world_consts.PASS_COUNTER,
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
@@ -349,6 +355,8 @@ class WorldRobot:
             from restaurant.experts.g1_service import restock_work_pose
             from restaurant.world import restock_side
 
+            if self._holds_for(job):
+                return None, None  # the cup is in its hand: its task drives on from where it stands
             cup = self._restock_cup()
             pose = restock_work_pose(env, cup, restock_side(env, cup))
         elif task == "guide_party":  # it waits for the party just inside the entrance
@@ -533,7 +541,7 @@ class WorldRobot:
             from restaurant.world import restock_side
 
             cup = self._restock_cup()
-            return {"side": restock_side(env, cup)}, {"cup": cup}
+            return {"side": self._holding[1] if self._holds_for(job) else restock_side(env, cup)}, {"cup": cup}
         if task == "tea_pouring":
             return {"side": self._pour_side(job)}, {"cup": self._tea_cup()}
         if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
@@ -630,22 +638,35 @@ class WorldRobot:
 
     def _finish_episode(self, ep, t: float) -> None:
         self.world.traffic.pop(self.id, None)  # its drive leg, if one was under way, is over
-        self._begin_stow()
+        precondition = ep.reason.startswith("precondition: ")
+        known = None if precondition else known_failure(ep, self._progress)
+        if precondition:  # nothing moved: a load in its hand still is
+            held = self._holding[1] if self.job is not None and self._holds_for(self.job) else None
+        else:  # a failed attempt whose expert still feels the load in its hand: the retry is its own
+            held = ep.expert.held_side() if known is not None and self.job is not None else None
+        self._holding = (_task_id(self.job.attempt), held) if held else None
+        if known is not None:
+            log.debug("%s: %s failed (%s)%s", self.id, ep.task_name, known, f", the load in its {held} hand" if held else "")
+        if self._holding is None:
+            self._begin_stow()  # (with the load in hand it keeps its arms as they are for the retry)
         self._record(ep, t)
         self.episode = ep  # kept until the next job: the claim repeats until acknowledged
-        if ep.reason.startswith("precondition: "):
+        if precondition:
             self._failure, self.mode = ep.reason, "failed"
             return
         if self.type == "courier":
             from restaurant.world import take_in_returned
 
             take_in_returned(self.world.env, self.id, TRAY_LEVEL)  # at the dish return, its dishes are taken in
-        known = known_failure(ep, self._progress)
         if known is None:
             self._claim_p = self.driver.claim(ep)
             self.mode = "done"
         else:
             self._failure, self.mode = known, "failed"
+
+    def _holds_for(self, job: Command) -> bool:
+        """Whether its hand holds ``job``'s load, left there by its failed last attempt at the task."""
+        return self._holding is not None and self._holding[0] == _task_id(job.attempt)
 
     def _fail_now(self, job: Command | None, t: float, reason: str) -> None:
         """The attempt fails before its episode began (a drive that could not arrive, a precondition)."""
@@ -675,7 +696,7 @@ class WorldRobot:
                 if self.mode == "done":
                     self.link.publish_claim(k, job.attempt or "", self._claim_p)
                 elif self.mode == "failed":
-                    self.link.publish_failure(k, job.attempt or "", self._failure)
+                    self.link.publish_failure(k, job.attempt or "", self._failure, holds=self._holds_for(job))
                 elif self.mode == "work":
                     self.link.publish_progress(k, job.attempt or "", self._progress)
                     if self.recorder is not None:
@@ -684,6 +705,11 @@ class WorldRobot:
 
     def close(self) -> None:
         self.link.close()
+
+
+def _task_id(attempt: str | None) -> str:
+    """The task an attempt id (``<task id>#<n>``) is of."""
+    return (attempt or "").partition("#")[0]
 
 
 class _NotReady(Exception):

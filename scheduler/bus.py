@@ -446,9 +446,10 @@ class _RobotSide:
         """Claim that ``attempt`` is complete, with the progress estimate at the claim."""
         self._put("claim", Claim(self.robot_id, k, self._next_seq(), attempt, float(p)).encode())
 
-    def publish_failure(self, k: int, attempt: str, reason: str) -> None:
-        """Report that ``attempt`` failed, as far as the robot knows, and why."""
-        self._put("failure", Failure(self.robot_id, k, self._next_seq(), attempt, reason).encode())
+    def publish_failure(self, k: int, attempt: str, reason: str, holds: bool = False) -> None:
+        """Report that ``attempt`` failed, as far as the robot knows, and why; ``holds``: it still holds the
+        task's load, so the retry must be its own."""
+        self._put("failure", Failure(self.robot_id, k, self._next_seq(), attempt, reason, holds).encode())
 
     def publish_state(self, k: int, mode: str, attempt: str | None, xy: tuple[float, float]) -> None:
         """Heartbeat and end-of-tick marker: publish last in every tick."""

@@ -95,8 +95,9 @@ class Task:
     n_attempts: int = 0
     faults: int = 0
     avoid: set[str] = field(default_factory=set)  # robots that failed it
-    holder: str = ""  # the robot that holds this task's load: the one that did ``node.same_robot_as``, or for a meeting the one
-    #   that met its hand-off (it does this one, and nothing else first)
+    holder: str = ""  # the robot that holds this task's load: the one that did ``node.same_robot_as``, for a meeting the one
+    #   that met its hand-off, or the one that reported a failed attempt of it with the load in hand (``Failure.holds``):
+    #   it does this one, and nothing else first
 
     @property
     def is_activity(self) -> bool:
@@ -594,7 +595,7 @@ class ServiceScheduler:
             able = [r for r in able if r.spec.id == t.holder]
             if not able:
                 why = "is lost" if not self._robots[t.holder].alive else f"cannot do {node.task} at {t.station}"
-                what = node.same_robot_as or "the hand-off it met"
+                what = node.same_robot_as or ("the hand-off it met" if node.meet else "its failed attempt")
                 self._fail(t, f"{t.holder}, which holds what {what} left with it, {why}")
                 return
         if not able:
@@ -730,7 +731,11 @@ class ServiceScheduler:
         if a is None or not (a.go or r.current is a):
             self._resend(r)
             return
-        self._log(EventKind.ATTEMPT_FAILED, r.spec.id, a.task, f"{m.attempt}: {m.reason}")
+        t = a.task
+        self._log(EventKind.ATTEMPT_FAILED, r.spec.id, t, f"{m.attempt}: {m.reason}" + (" (holds its load)" if m.holds else ""))
+        if m.holds and not t.holder:  # the load is in its hand: a retry is its own (and it takes nothing else first)
+            t.holder = r.spec.id
+            self._bound.append(t)
         self._fault(a, f"{r.spec.id} reported: {m.reason}", counts=True)  # frees the robot: the next Command acks
         self._dispatch()
 

@@ -8,6 +8,7 @@ Key expressions (``<run>`` is the trial's run id, ``<id>`` a robot id)::
     restaurant/<run>/robot/<id>/state      robot -> scheduler  State     {"k":12,"s":41,"m":"work","a":"p0.cook#1","xy":[9.5,1.0]}
     restaurant/<run>/robot/<id>/claim      robot -> scheduler  Claim     {"k":12,"s":42,"a":"p0.cook#1","p":1.0}
     restaurant/<run>/robot/<id>/failure    robot -> scheduler  Failure   {"k":12,"s":43,"a":"p0.cook#1","r":"expert: no grasp"}
+                                                                         {"k":12,"s":43,"a":"p0.cup#1","r":"expert: drive: ...","h":1}
     restaurant/<run>/alive/<id>            liveliness token of a robot
 
 Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, readable in
@@ -25,6 +26,8 @@ Payloads are UTF-8 JSON with one- or two-letter keys and no spaces (small, reada
 - ``r``: why the robot knows its attempt failed (its expert gave up, its episode ran out
   of time short of done, the task could not be staged): the robot's own knowledge, never
   the scorer's ground truth.
+- ``h`` (only in a Failure, only when 1): the robot still holds what the task carries (the cup it
+  took before its drive failed): a retry must be its own, from its hand. Absent means 0.
 - ``xy``: a point on the floor [m]; in a Command the station, in a State the robot.
 - ``d``: destination after the task (carry tasks) [m]; ``n``: task-library name;
   ``b``: time budget [s]; ``go``: dependencies done, start work on arrival; ``w`` (only in a
@@ -223,11 +226,15 @@ class Failure:
     seq: int
     attempt: str
     reason: str
+    holds: bool = False  # it still holds the task's load (``h``): the retry is its own
 
     kind = "failure"
 
     def encode(self) -> bytes:
-        return _dumps({"k": self.k, "s": self.seq, "a": self.attempt, "r": self.reason[:MAX_REASON]})
+        o = {"k": self.k, "s": self.seq, "a": self.attempt, "r": self.reason[:MAX_REASON]}
+        if self.holds:
+            o["h"] = 1
+        return _dumps(o)
 
 
 @dataclass(frozen=True)
@@ -270,7 +277,10 @@ def decode_uplink(robot: str, kind: str, data: bytes) -> Uplink:
         if kind == "claim":
             return Claim(robot, int(o["k"]), int(o["s"]), str(o["a"]), float(o["p"]))
         if kind == "failure":
-            return Failure(robot, int(o["k"]), int(o["s"]), str(o["a"]), str(o["r"])[:MAX_REASON])
+            h = o.get("h", 0)
+            if h not in (0, 1):
+                raise ProtocolError(f"failure: h must be 0 or 1, got {h!r}")
+            return Failure(robot, int(o["k"]), int(o["s"]), str(o["a"]), str(o["r"])[:MAX_REASON], bool(h))
         if kind == "state":
             mode = str(o["m"])
             if mode not in MODES:

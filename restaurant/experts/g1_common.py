@@ -128,6 +128,24 @@ def prop_work_pose(env, station: str, prop: str, side: str) -> np.ndarray:
     return counter_work_pose_for(env, station, env.data.xpos[env.view.props[prop].body], side)
 
 
+HOLD_OPENING = 0.2  # a jaw commanded closed that stays wider than this holds something (a cup: ~0.5; empty: ~0)
+IN_HAND_M = 0.06  # a prop whose centre is this near a hand's TCP, that hand's jaw closed on something, is in it [m]
+
+
+def jaw_holds(robot: g1_model.G1Robot, data, side: str) -> bool:
+    """Whether ``side``'s jaw, commanded closed, is held open by something (the robot's own feel)."""
+    g = robot.grippers[side]
+    closed = data.ctrl[g.actuator_ids[0]] / g.config.stroke < 0.5
+    return bool(closed and g.opening(data) > HOLD_OPENING)
+
+
+def in_hand(robot: g1_model.G1Robot, data, view, name: str, side: str) -> bool:
+    """Whether prop ``name`` is in ``side``'s hand: the jaw closed on something, the prop's centre at the TCP (a
+    bound task's precondition: the retry of an attempt that failed with the prop in hand starts from there)."""
+    tcp = data.site_xpos[robot.grippers[side].tcp_site_id]
+    return jaw_holds(robot, data, side) and float(np.linalg.norm(data.xpos[view.props[name].body] - tcp)) < IN_HAND_M
+
+
 def at_work_pose(robot: g1_model.G1Robot, data, want: np.ndarray, dist: float = 0.08, yaw: float = 0.08) -> bool:
     """Whether the G1's base stands at ``want`` (within ``dist`` [m] and ``yaw`` [rad]; by default 8 cm and
     0.08 rad: where a bound task starts)."""

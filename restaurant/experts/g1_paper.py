@@ -17,8 +17,8 @@ from agents.g1 import constants as g1_consts
 from agents.g1.skills import PickPlaceTiming, Segment, open_command, pick_place_segments, side_grasp_rotation
 from restaurant.experts.base import Expert
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          jitter_pose, lateral_sign, lift_for, place_prop, prop_work_pose,
-                                          reach_problem, start_g1, work_to_world)
+                                          in_hand, jaw_holds, jitter_pose, lateral_sign, lift_for, place_prop,
+                                          prop_work_pose, reach_problem, start_g1, work_to_world)
 from restaurant.tasks.base import on_surface, prop_pose, surface_box, upright
 from worlds import constants as world_consts
 from worlds import props
@@ -109,17 +109,25 @@ class SteamerDelivery(_PickPlaceExpert):
         pose, obj = self.begin()
         self._plan(pose, obj, staged=True)
 
+    _pick_stage = -1  # the index of the pick's stage in ``stages`` (-1: none: the steamer was in hand already)
+
+    def held_side(self) -> str | None:
+        """The steamer's hand once its pick stage is done, until the place stage is (its jaw closed on something)."""
+        picked = 0 <= self._pick_stage < self._i < len(self.stages)
+        return self.side if picked and jaw_holds(self.robot, self.env.data, self.side) else None
+
     def bind(self) -> str | None:
         env = self.env
         self.side = self.task.arm_mode
         steamer = self.task.target(env.view, self.params)
-        if not on_surface(env.data, env.view, steamer, self.surface):
+        held = in_hand(self.robot, env.data, env.view, steamer, self.side)  # a retry after a failed drive: no pick
+        if not held and not on_surface(env.data, env.view, steamer, self.surface):
             return f"{steamer} is not on the {self.surface}"
-        if not at_work_pose(self.robot, env.data, prop_work_pose(env, self.surface, steamer, self.side)):
+        if not held and not at_work_pose(self.robot, env.data, prop_work_pose(env, self.surface, steamer, self.side)):
             return f"{self.robot_id} is not at the {self.surface}'s work pose for {steamer}"
         pose = self.robot.base_pose(env.data)
         obj = prop_pose(env.data, env.view, steamer)[0].copy()
-        why = reach_problem(pose, obj, self.side, steamer)
+        why = None if held else reach_problem(pose, obj, self.side, steamer)
         if why:
             return why
         table = world_consts.table_body(self.params["table"])
@@ -129,6 +137,9 @@ class SteamerDelivery(_PickPlaceExpert):
         if taken:
             return f"{table}'s serving end is taken by {', '.join(taken)}"
         self._plan(pose, obj, staged=False)
+        if held:  # on from the hand: the drive to the table and the place (the carry pose is the arm's now)
+            self.stages = self.stages[self._pick_stage + 1:]
+            self._pick_stage = -1
         return None
 
     def replan(self) -> str | None:
@@ -159,8 +170,10 @@ class SteamerDelivery(_PickPlaceExpert):
         self.stages = [ArmStage({self.side: pick}),
                        DriveStage(tuple(serve), lift=lift_for(self.env, world_consts.table_body(0))),
                        ArmStage({self.side: place})]
+        self._pick_stage = 0
         if not staged:  # the waist rises to the counter's height where the robot stands (staged: it starts there)
             self.stages.insert(0, DriveStage(tuple(pose), lift=lift_for(self.env, self.surface), lift_tolerance=0.015))
+            self._pick_stage = 1
 
 
 class BottleGrasping(_PickPlaceExpert):

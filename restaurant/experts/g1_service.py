@@ -31,8 +31,8 @@ from agents.g1.skills import (ArmScript, PickPlaceTiming, Segment, open_command,
                               side_grasp_rotation)
 from restaurant.experts.base import Expert, part_rolling_props
 from restaurant.experts.g1_common import (ArmStage, DriveStage, StagedG1Expert, at_work_pose, clear_work_area,
-                                          g1_grid, jitter_pose, lateral_sign, place_prop, prop_work_pose,
-                                          reach_problem, start_g1, work_to_world)
+                                          g1_grid, in_hand, jaw_holds, jitter_pose, lateral_sign, place_prop,
+                                          prop_work_pose, reach_problem, start_g1, work_to_world)
 from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose, upright
 from worlds import constants as world_consts
@@ -375,6 +375,7 @@ class RestockCupsExpert(_G1Expert):
 
     PARTS = 3  # carry the cup, drive to the pass, place it
     _step_onto: np.ndarray | None = None  # the one world: the work pose the base steps onto before the pick
+    _from_hand = False  # the one world: the cup is in the hand already (a retry after a failed drive), no pick
 
     def setup(self) -> None:
         p, v = self.params, self.view
@@ -410,6 +411,10 @@ class RestockCupsExpert(_G1Expert):
         self.side = p["side"]
         self.cup = task_library._bar_cup(v, p)
         bar = world_consts.TEA_BAR
+        if in_hand(self.robot, d, v, self.cup, self.side):  # a retry whose last attempt's drive failed with the cup in hand
+            self._from_hand = True
+            self.pose = self.robot.base_pose(d)
+            return self._pass_spot_free()
         if not task_library.on_surface(d, v, self.cup, bar) or not task_library._upright(d, v, self.cup):
             return f"{self.cup} is not standing on the {bar}"
         work = restock_work_pose(self.env, self.cup, self.side)
@@ -420,6 +425,11 @@ class RestockCupsExpert(_G1Expert):
         (d0, d1), (l0, l1) = RESTOCK_REACH
         if not (d0 <= depth <= d1 and l0 <= lateral_sign(self.side) * lateral <= l1):
             return f"{self.cup} is out of the {self.side} hand's reach"
+        return self._pass_spot_free()
+
+    def _pass_spot_free(self) -> str | None:
+        """Draws the cup's spot at the pass (``_pass_spot``); why it cannot go there, or None."""
+        v, d = self.view, self.d
         self._pass_spot()
         r = props.CUP_SPEC.radius
         taken = sorted(n for n, h in v.props.items() if "/" not in n and n != self.cup
@@ -445,7 +455,15 @@ class RestockCupsExpert(_G1Expert):
             return np.zeros((0, 2))
         return np.vstack([start[:2], mid, self.goal[:2]])
 
+    def held_side(self) -> str | None:
+        """The cup's hand once it is picked, while the jaw still holds something (not after the release)."""
+        return self.side if self._parts_done >= 1 and jaw_holds(self.robot, self.d, self.side) else None
+
     def run(self) -> Iterator[np.ndarray]:
+        if self._from_hand:  # the pick was the failed attempt's: on to the drive with the cup in hand
+            self._part_done()
+            yield from self._carry_to_pass(self.timing(), float(self.rng.uniform(0.08, 0.12)))
+            return
         if self._step_onto is not None:  # the one world: onto the work pose, as a staged episode starts on it
             for _ in range(STEP_ONTO_STEPS):
                 if at_work_pose(self.robot, self.d, self._step_onto, 0.01, 0.02):
@@ -470,6 +488,12 @@ class RestockCupsExpert(_G1Expert):
         yield from self.script({side: segs}, base=held)
         if self.failure:
             return
+        yield from self._carry_to_pass(t, lift)
+
+    def _carry_to_pass(self, t: PickPlaceTiming, lift: float) -> Iterator[np.ndarray]:
+        """The drive to the pass counter with the cup in hand, and its placing there."""
+        side = self.side
+        pas = self.view.layout.counter(world_consts.PASS_COUNTER).height
         if self.traffic is not None:  # the one world: a Drive among the other robots
             yield from self._drive_in_world()
         else:

@@ -167,6 +167,41 @@ def test_a_g1_carries_a_steamer_from_the_pass_to_a_table_in_the_world():
     assert on_surface(env.data, env.view, steamer, world_consts.table_body(2))
 
 
+def test_a_steamer_delivery_whose_drive_failed_with_the_steamer_in_hand_goes_on_from_the_hand():
+    """g1_0 stands on table 2's service end and never leaves: g1_1's drive there with the steamer gives up
+    (one_world_guided trial 22 at 7d6ba33), its expert feels the steamer in its hand, which it did not before the
+    pick; once g1_0 has gone, a new attempt binds from the hand (the steamer off the pass is no failed precondition
+    now), drives on and serves it."""
+    import mujoco
+
+    from restaurant.experts.g1_common import prop_work_pose
+    from restaurant.tasks.base import on_surface, started_on
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant, park_spots
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 4)
+    steamer = started_on(env.view, world_consts.STEAMER, world_consts.PASS_COUNTER)[1]
+    task, p = "steamer_delivery_right", {"item": 1, "table": 2}
+    assert drive_all(env, {"g1_0": env.config.layout.tables[2].service_pose()})["g1_0"].arrived
+    assert drive_all(env, {"g1_1": prop_work_pose(env, world_consts.PASS_COUNTER, steamer, "right")})["g1_1"].arrived
+    ep = EpisodeStepper(env, task, 9, load(task), robot_id="g1_1", params=p, world=True, stop_on_failure=False,
+                        traffic={})
+    assert ep.precondition is None and ep.expert.held_side() is None
+    _run(env, [ep], max_s=90.0)
+    assert ep.reason.startswith("expert: drive: blocked by g1_0"), ep.reason
+    assert ep.expert.held_side() == "right" and not on_surface(env.data, env.view, steamer, world_consts.PASS_COUNTER)
+    env.robots["g1_0"].home(env.model, env.data, tuple(park_spots(env)["g1_0"]))  # gone (g1_1 is in its way out)
+    mujoco.mj_forward(env.model, env.data)
+    retry = EpisodeStepper(env, task, 10, load(task), robot_id="g1_1", params=p, world=True, stop_on_failure=False,
+                           traffic={})
+    assert retry.precondition is None and len(retry.expert.stages) == 2  # the drive to the table, the place
+    _run(env, [retry], max_s=60.0)
+    assert retry.reason == "success", retry.reason
+    assert on_surface(env.data, env.view, steamer, world_consts.table_body(2))
+
+
 def test_the_steamer_that_reaches_the_table_is_the_one_the_arm_cooked():
     """The dumplings order in one world, every step bound to the body: arm_0 cooks a kitchen steamer on
     the hot spot (and stows its arm), g1_0 drives to it and courier_0 up beside g1_0, g1_0 sets that
@@ -398,6 +433,44 @@ def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_i
     assert leave is not None and ep.reason == "success", ep.reason
     assert ep.sim_time > budget and ep.expert.held_s >= 16.0
     assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER)
+
+
+def test_a_restock_whose_drive_failed_with_the_cup_in_hand_goes_on_from_the_hand():
+    """g1_1 stands on the pass counter's north end and never leaves: g1_0's drive there with the cup gives up
+    (one_world_service trials 1 and 68), and its expert feels the cup still in the hand (``held_side``: the jaw
+    closed on something), which it did not before the pick. Once g1_1 has gone, a new attempt binds from the hand
+    (no cup on the bar is no failed precondition now) and drives on and sets the cup down on the pass."""
+    from restaurant.experts.g1_service import RESTOCK_PASS_ALONG, counter_work_pose, restock_work_pose
+    from restaurant.tasks.base import on_surface, started_on
+    from restaurant.tasks.library import _upright
+    from restaurant.traffic import drive_all
+    from restaurant.world import RESTOCK_CUP, open_restaurant, park_spots, restock_side
+    from worlds import constants as world_consts
+
+    env = _world()
+    open_restaurant(env, 4)
+    cup = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
+    side = restock_side(env, cup)
+    in_the_way = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
+    assert drive_all(env, {"g1_0": restock_work_pose(env, cup, side)})["g1_0"].arrived
+    assert drive_all(env, {"g1_1": in_the_way})["g1_1"].arrived
+    ep = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_0", params={"side": side},
+                        bodies={"cup": cup}, world=True, stop_on_failure=False, traffic={})
+    assert ep.precondition is None and ep.expert.held_side() is None  # nothing picked yet
+    _run(env, [ep], max_s=90.0)
+    assert ep.reason.startswith("expert: drive: blocked by g1_1"), ep.reason
+    assert ep.expert.held_side() == side and not on_surface(env.data, env.view, cup, world_consts.TEA_BAR)
+    assert drive_all(env, {"g1_1": park_spots(env)["g1_1"]})["g1_1"].arrived  # g1_0 holds meanwhile
+    retry = EpisodeStepper(env, "restock_cups", 6, load("restock_cups"), robot_id="g1_0", params={"side": side},
+                           bodies={"cup": cup}, world=True, stop_on_failure=False, traffic={})
+    assert retry.precondition is None and retry.expert._from_hand
+    _run(env, [retry], max_s=60.0)
+    assert retry.reason == "success", retry.reason
+    assert on_surface(env.data, env.view, cup, world_consts.PASS_COUNTER) and _upright(env.data, env.view, cup)
+    # A hand that holds nothing is not taken for one that holds the cup: the cup, back on a counter, binds as before.
+    again = EpisodeStepper(env, "restock_cups", 7, load("restock_cups"), robot_id="g1_0", params={"side": side},
+                           bodies={"cup": cup}, world=True)
+    assert again.reason == f"precondition: {cup} is not standing on the tea_bar"
 
 
 def test_a_g1_pours_tea_at_the_bar_from_the_world_as_the_opening_set_it_out():

@@ -213,6 +213,35 @@ def test_a_failure_reported_before_go_takes_the_job_back_too(buses, bus_kind):
     assert drv.s.robot_alive(first[0])
 
 
+def test_a_failure_with_the_load_in_hand_is_retried_by_the_same_robot(buses, bus_kind):
+    """A robot whose attempt failed with the task's load still in its hand (``Failure.holds``: a G1 whose drive with
+    the restock cup was blocked, one_world_service trials 1 and 68) gets the retry itself, though another robot
+    could do the task and has not failed it; without the flag the retry goes to the other robot."""
+    for holds in (True, False):
+        d = small_service()
+        d["robots"] = [{"id": "courier_0", "type": "courier", "home": "pass_counter", "speed_mps": 3.0},
+                       {"id": "courier_1", "type": "courier", "home": "pass_counter", "speed_mps": 3.0}]
+        d["menu"] = [{"name": "carry", "nodes": [
+            {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}", "budget_s": 30.0}]}]
+        d["arrivals"] = {"parties": 1, "mean_interarrival_s": 1.0}
+        d["faults"].update(stall_s=100.0, heartbeat_timeout_s=100.0, max_retries=2)
+        drv = Driver(ServiceConfig.from_dict(d), buses, bus_kind)
+        first: list[str] = []
+
+        def act(k, r, job, ln):
+            if job and job.go and job.attempt == "p0.deliver#1":
+                first.append(r)
+                ln.publish_failure(k, job.attempt, "expert: drive: blocked by g1_0 for 20 s", holds=holds)
+        for _ in range(30):
+            drv.tick(act)
+        ev = drv.s.events
+        assert [e.reason for e in kinds(ev, "attempt_failed")] == [
+            "p0.deliver#1: expert: drive: blocked by g1_0 for 20 s" + (" (holds its load)" if holds else "")]
+        other = next(c for c in ("courier_0", "courier_1") if c != first[0])
+        retry = first[0] if holds else other
+        assert drv.job[retry] is not None and drv.job[retry].attempt == "p0.deliver#2"
+
+
 def test_claim_and_lost_liveliness_in_the_same_tick(buses, bus_kind):
     d = Driver(one_task_service(), buses, bus_kind)
 

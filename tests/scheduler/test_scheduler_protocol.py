@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from scheduler import FaultInjector, FaultSpec, Keys, SchedulerConfigError
-from scheduler.protocol import Claim, Clock, Command, Gone, Progress, ProtocolError, State, decode_uplink
+from scheduler.protocol import Claim, Clock, Command, Failure, Gone, Progress, ProtocolError, State, decode_uplink
 
 
 pytestmark = pytest.mark.timeout(10)
@@ -38,10 +38,16 @@ def test_payloads_round_trip_and_stay_small():
         assert decode_uplink("g1_0", m.kind, m.encode()) == m
     assert Progress("g1_0", 12, 40, "p0.cook#1", 0.42).encode() == b'{"k":12,"s":40,"a":"p0.cook#1","p":0.42}'
     assert len(State("g1_0", 12, 41, "work", "p0.cook#1", (9.5, 1.0)).encode()) < 64
+    # A Failure says "h":1 only when the robot still holds the task's load; without it, the bytes are as before.
+    plain, held = Failure("g1_0", 12, 43, "p0.cook#1", "expert: no grasp"), Failure("g1_0", 12, 43, "p0.cup#1", "drive", True)
+    assert plain.encode() == b'{"k":12,"s":43,"a":"p0.cook#1","r":"expert: no grasp"}'
+    assert held.encode() == b'{"k":12,"s":43,"a":"p0.cup#1","r":"drive","h":1}'
+    assert decode_uplink("g1_0", "failure", plain.encode()) == plain and decode_uplink("g1_0", "failure", held.encode()) == held
 
 
 @pytest.mark.parametrize("kind,data", [("progress", b"{"), ("state", b'{"k":1,"s":1,"m":"flying","a":null,"xy":[0,0]}'),
-                                       ("claim", b'{"k":1}'), ("weird", b"{}")])
+                                       ("claim", b'{"k":1}'), ("weird", b"{}"),
+                                       ("failure", b'{"k":1,"s":1,"a":"a#1","r":"x","h":2}')])
 def test_bad_payloads_raise_protocol_error(kind, data):
     with pytest.raises(ProtocolError):
         decode_uplink("g1_0", kind, data)
