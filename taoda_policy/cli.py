@@ -25,7 +25,7 @@ def _train(args: argparse.Namespace) -> int:
 
     cfg = with_overrides(load(args.config), args.set) if args.set else args.config
     r = train(cfg, args.data, args.out, stop_after=args.stop_after, show_progress=not args.no_progress,
-              encoder_from=args.encoder_from, encoder_only=args.encoder_only)
+              encoder_from=args.encoder_from, encoder_only=args.encoder_only, heads_from=args.heads_from)
     if args.encoder_only:
         print(f"encoder: {Path(args.out) / 'encoder.safetensors'}")
         return 0
@@ -96,6 +96,9 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--encoder-from", default=None, metavar="RUN|CHECKPOINT|ENCODER_FILE",
                    help="reuse another run's frozen encoder and feature caches (head-only studies), or take "
                         "the encoder of a checkpoint or an encoder.safetensors (caches built for --data)")
+    p.add_argument("--heads-from", default=None, metavar="RUN|CHECKPOINT",
+                   help="start the heads (and normalisation) from this checkpoint's trained ones, same model config: "
+                        "a second learning-rate schedule over them (warm restart)")
     p.add_argument("--encoder-only", action="store_true",
                    help="stop once the pretrained encoder is saved (OUT/encoder.safetensors)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

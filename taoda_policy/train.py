@@ -276,9 +276,22 @@ def _load_train_state(out: Path, opt: torch.optim.Optimizer, gens: dict[str, tor
     return int(meta["step"]), list(meta["history"])
 
 
+def _start_heads_from(model: TaoDaModel, path: Path, cfg: TaoDaConfig) -> None:
+    """Sets ``model``'s heads and normalisation to those of the checkpoint at ``path`` (``train``'s heads_from)."""
+    if not (path / "config.json").is_file() and (path / "checkpoint" / "config.json").is_file():
+        path = path / "checkpoint"  # a run's folder: its finished checkpoint
+    init, init_cfg, _ = load_checkpoint(path)
+    if init_cfg.model != cfg.model:
+        diffs = [f"{k}: {v!r} there, {getattr(cfg.model, k)!r} here" for k, v in vars(init_cfg.model).items()
+                 if getattr(cfg.model, k) != v]
+        raise CheckpointError(f"heads_from {path}: its model differs from this run's: " + "; ".join(diffs))
+    heads = {k: v for k, v in init.state_dict().items() if not k.startswith("encoder.")}
+    model.load_state_dict(heads, strict=False)
+
+
 def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Path, *, stop_after: int | None = None,
           show_progress: bool = True, encoder_from: str | Path | None = None,
-          encoder_only: bool = False) -> TrainResult:
+          encoder_only: bool = False, heads_from: str | Path | None = None) -> TrainResult:
     """Train TAO-DA on the dataset at `dataset_dir`, writing into `out_dir` (resumable).
 
     config: a registry name or a `TaoDaConfig`; stop_after: stop the heads stage after
@@ -288,7 +301,10 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     episodes_per_task; on more data only the episodes its caches lack are encoded), or an encoder file / checkpoint folder whose encoder
     this run takes (frozen; the caches are built for this run's data); encoder_only: stop once
     the pretrained encoder is saved (`out/encoder.safetensors`: a recipe may pretrain on a subset
-    of the data and train the heads on all of it).
+    of the data and train the heads on all of it); heads_from: a checkpoint folder (or a run's, its
+    `checkpoint/`) of the same model whose trained heads (router, DAE, progress head) and normalisation
+    this run starts from instead of fresh ones: a second learning-rate schedule over trained heads (a warm
+    restart). Its model config must equal this run's; the encoder stays this run's own.
     """
     cfg = load(config) if isinstance(config, str) else config
     tc = cfg.train
@@ -370,10 +386,13 @@ def train(config: str | TaoDaConfig, dataset_dir: str | Path, out_dir: str | Pat
     tr = caches["train"]
     model.set_normalization(tr["state"], tr["chunk"], tr.get("targets"))
 
+    resuming = (out / "train_state.json").is_file() and (out / "last").is_dir()
+    if heads_from is not None and not resuming:
+        _start_heads_from(model, Path(heads_from), cfg)
     opt = make_optimizer(model, cfg)
     gens = {"batch": torch.Generator().manual_seed(tc.seed + 1), "flow": torch.Generator().manual_seed(tc.seed + 2)}
     step, history = 0, []
-    if (out / "train_state.json").is_file() and (out / "last").is_dir():
+    if resuming:
         last, _, _ = load_checkpoint(out / "last", cfg)
         model.load_state_dict(last.state_dict())
         step, history = _load_train_state(out, opt, gens)

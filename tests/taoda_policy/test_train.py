@@ -197,6 +197,28 @@ def test_encoder_from_a_checkpoint_of_another_shape_is_refused(tiny_dataset, tmp
         train(cfg, tiny_dataset, tmp_path / "b", show_progress=False, encoder_from=first.checkpoint)
 
 
+def test_heads_from_a_trained_run_start_a_second_schedule_from_its_heads(tiny_dataset, tmp_path):
+    """--heads-from: a run whose heads start from another run's trained ones (a warm restart). With a learning
+    rate of 1e-12 its checkpoint's heads are that run's (and differ from a fresh run's); the encoder is the run's
+    own (here the same, --encoder-from); a model that differs is refused, naming the field."""
+    import pytest
+
+    from taoda_policy.errors import CheckpointError
+
+    first = train("tiny_test", tiny_dataset, tmp_path / "a", show_progress=False)
+    cfg = load("tiny_test")
+    still = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, head_steps=2, head_lr=1e-12, seed=5))
+    train(still, tiny_dataset, tmp_path / "b", show_progress=False, encoder_from=tmp_path / "a", heads_from=tmp_path / "a")
+    train(still, tiny_dataset, tmp_path / "c", show_progress=False, encoder_from=tmp_path / "a")
+    a, b, c = (load_checkpoint_tensors(tmp_path / f"{r}/checkpoint") for r in "abc")
+    heads = [k for k in a if not k.startswith("encoder.")]
+    assert any(k.startswith("dae.") for k in heads) and all(torch.allclose(a[k], b[k], atol=1e-8) for k in heads)
+    assert any(not torch.allclose(a[k], c[k], atol=1e-3) for k in heads if k.startswith("dae."))
+    other = dataclasses.replace(still, model=dataclasses.replace(cfg.model, router_hidden=16))
+    with pytest.raises(CheckpointError, match="router_hidden"):
+        train(other, tiny_dataset, tmp_path / "d", show_progress=False, heads_from=first.checkpoint)
+
+
 def test_balanced_sampling_draws_every_task_equally_often():
     from taoda_policy.train import draw_rows, sample_weights
 
