@@ -58,6 +58,8 @@ class PolicyRunConfig:
     tau_done: float = 0.9  # the policy claims the task done once its progress estimate reaches this (scenario default)
     privileged: bool = False  # the ceiling study only: the observation also carries the ground truth
     #   (``restaurant.demos.ground_truth``: the task's prop poses and both TCPs); never for a policy's result
+    close_hold_s: float = 0.0  # a grasp reflex of the arm's controller: from the step a gripper's command falls
+    #   below CLOSE_ONSET, that arm holds its joint targets this long [s] while the jaw closes (0: off)
 
     def __post_init__(self) -> None:
         if self.exec_steps < 1:
@@ -68,6 +70,12 @@ class PolicyRunConfig:
             raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
         if not (0.0 < self.tau_done <= 1.0):
             raise ValueError(f"tau_done must be in (0, 1], got {self.tau_done}")
+        if not self.close_hold_s >= 0:
+            raise ValueError(f"close_hold_s must be >= 0, got {self.close_hold_s}")
+
+
+CLOSE_ONSET = 0.5
+"""A gripper command falling below this from above it is a close's onset (``PolicyRunConfig.close_hold_s``)."""
 
 
 @functools.cache
@@ -105,6 +113,8 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
             self.expert_action: np.ndarray | None = None  # what the expert's schedule does this step, arms included
             self._kin = _kinematics()
             self._joint_targets: dict[str, np.ndarray] = {}
+            self._grip_prev = {side: 1.0 for side in g1_consts.SIDES}  # the grasp reflex (close_hold_s): last command,
+            self._reflex: dict[str, tuple[int, np.ndarray]] = {}  # ... and per arm (until step, held joint targets)
             self._instruction = self.instruction
             if self._instruction is None:
                 raise ValueError("a policy-driven episode needs its instruction (EpisodeStepper sets it)")
@@ -151,6 +161,18 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 return q, float(row[9])
             return row[:7], float(row[7])
 
+        def _close_reflex(self, side: str, q: np.ndarray, g: float, current: np.ndarray) -> np.ndarray:
+            """The grasp reflex: at a close's onset (the command falls below CLOSE_ONSET) the arm keeps its
+            current joint targets for ``close_hold_s``, then follows the chunk again (the rows it held over are
+            skipped: the chunk's clock runs on)."""
+            prev, self._grip_prev[side] = self._grip_prev[side], g
+            until, held = self._reflex.get(side, (-1, current))
+            if prev >= CLOSE_ONSET > g and self._k >= until:
+                n = int(round(cfg.close_hold_s / self.env.config.control_dt))
+                until, held = self._k + n, current.copy()
+                self._reflex[side] = (until, held)
+            return held if self._k < until else q
+
         def act(self) -> np.ndarray:
             if self._claimed:  # claimed: hold still while physics settles before the verdict
                 return self._hold
@@ -181,6 +203,8 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
                 for side, arr, active in zip(g1_consts.SIDES, (c.left, c.right), c.route):
                     if active:
                         q, g = self._arm_targets(side, arr[i], space)
+                        if cfg.close_hold_s > 0:
+                            q = self._close_reflex(side, q, g, hold[g1_model.ACTION_ARM[side]])
                         a[g1_model.ACTION_ARM[side]] = q
                         a[g1_model.ACTION_GRIPPER[side]] = g
                 if c.progress >= cfg.tau_done:

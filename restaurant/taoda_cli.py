@@ -86,6 +86,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
         raise RestaurantError(f"--flow-steps must be >= 1, got {args.flow_steps}")
     if not 0.0 <= args.gripper_close_below < 1.0:
         raise RestaurantError(f"--gripper-close-below must be in [0, 1) (0: off), got {args.gripper_close_below}")
+    if not args.close_hold >= 0:
+        raise RestaurantError(f"--close-hold must be >= 0 [s] (0: off), got {args.close_hold}")
     if args.samples < 1:
         raise RestaurantError(f"--samples must be >= 1 (1: one chunk sampled, no consensus), got {args.samples}")
     consensus = args.consensus if args.samples > 1 else "mean"  # one sample has no consensus to choose
@@ -98,7 +100,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     cells = [Cell(c, t, PolicyRunConfig(exec_steps=args.exec_steps or configs[c].model.exec_steps,
                                         latency_s=args.latency, condition=cond, tau_done=args.tau_done,
-                                        privileged=configs[c].model.gt_context_dim > 0))
+                                        privileged=configs[c].model.gt_context_dim > 0, close_hold_s=args.close_hold))
              for c in checkpoints for t in tasks for cond in conditions]
     rows: dict[int, dict] = {}
     out = Path(args.out)
@@ -112,7 +114,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
                 # but the tiny test ones (the shipped checkpoint runs 4 since).
                 row.get("flow_steps", PRE_FIELD_FLOW_STEPS), row.get("gripper_close_below", 0.0),
                 row.get("samples", 1), row.get("consensus", "mean") if row.get("samples", 1) > 1 else "mean",
-                tuple(o["seed"] for o in row.get("episodes_detail", [])))
+                row.get("close_hold_s", 0.0), tuple(o["seed"] for o in row.get("episodes_detail", [])))
 
     done: dict[tuple, dict] = {}
     if args.resume and (out / "closed_loop.json").is_file():  # cells measured before are kept, not rerun
@@ -122,7 +124,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         k = (c.checkpoint, c.task, c.run.condition, args.tau_done, args.latency, args.noise_scale, args.noise,
              c.run.exec_steps, not args.no_progress_cap, args.blend_steps,
              args.flow_steps or configs[c.checkpoint].model.flow_steps, args.gripper_close_below, args.samples,
-             consensus, tuple(seeds))
+             consensus, args.close_hold, tuple(seeds))
         if k in done:
             rows[i] = done[k]
         else:
@@ -136,7 +138,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
                    "noise": args.noise, "progress_cap": not args.no_progress_cap, "blend_steps": args.blend_steps,
                    "flow_steps": args.flow_steps or cfg.model.flow_steps,
                    "gripper_close_below": args.gripper_close_below, "samples": args.samples,
-                   "consensus": consensus,
+                   "consensus": consensus, "close_hold_s": args.close_hold,
                    "exec_steps": c.run.exec_steps, "variant": cfg.model.variant,
                    "task": c.task, "condition": c.run.condition, "successes": r.successes, "episodes": r.episodes,
                    "rate": r.rate, "route_accuracy": r.route_accuracy, "reasons": r.reasons,
@@ -275,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed loop: Euler steps of the flow per chunk (default: the checkpoint's)")
     ev.add_argument("--gripper-close-below", type=float, default=0.0,
                     help="closed loop: a gripper command below this becomes 0, fully closed (0 = off)")
+    ev.add_argument("--close-hold", type=float, default=0.0, metavar="S",
+                    help="closed loop: a grasp reflex: from a gripper's close onset (its command below 0.5) the arm "
+                         "holds its joint targets S seconds while the jaw closes (0 = off)")
     ev.add_argument("--samples", type=int, default=1,
                     help="closed loop: chunks sampled per inference, the executed one their consensus (1 = off)")
     ev.add_argument("--consensus", choices=("mean", "medoid", "coherent"), default="mean",

@@ -225,6 +225,11 @@ def test_taoda_closed_loop_gripper_snap_is_checked_before_any_episode(tmp_path, 
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "--gripper-close-below must be in [0, 1) (0: off), got 1.0" in err
     assert not out.exists()
+    code = taoda_main(["eval", "--closed-loop", "--checkpoint", str(SHIPPED_CHECKPOINT.parent / "dual_tower_tcp"),
+                       "--tasks", "bottle_grasping", "--seeds", "1", "--close-hold", "-0.5", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--close-hold must be >= 0 [s] (0: off), got -0.5" in err
+    assert not out.exists()
 
 
 def test_taoda_closed_loop_blend_steps_are_checked_before_any_episode(tmp_path, capsys) -> None:

@@ -234,3 +234,51 @@ def test_seed_list_reads_a_range_or_a_list():
     from restaurant.closed_loop import seed_list
 
     assert seed_list("1000-1002") == [1000, 1001, 1002] and seed_list("3,5") == [3, 5] and seed_list("7") == [7]
+
+
+class _SweepAndClose:
+    """A policy for the grasp reflex's test: the right arm's first joint sweeps 0.01 rad per step from where it
+    stands, its gripper open for the first 10 steps, then closed."""
+
+    exec_steps = 8
+
+    def reset(self) -> None:
+        self._k, self._q0 = 0, None
+
+    def act(self, observation, instruction):
+        from taoda_policy.client import ActionChunk
+
+        if self._q0 is None:
+            self._q0 = observation["right_state"][:7].copy()
+        k = self._k + np.arange(16)
+        right = np.repeat(np.r_[self._q0, 1.0][None], 16, axis=0).astype(np.float32)
+        right[:, 0] += 0.01 * (k + 1)
+        right[:, 7] = np.where(k < 10, 1.0, 0.0)
+        left = np.repeat(observation["left_state"][None], 16, axis=0).astype(np.float32)
+        self._k += self.exec_steps
+        return ActionChunk(left=left, right=right, route=(0, 1), route_source="model", progress=0.0, space="joint")
+
+
+@pytest.mark.parametrize("hold_s", [0.0, 0.5])
+def test_the_grasp_reflex_holds_the_arm_while_the_jaw_closes(env, hold_s):
+    """close_hold_s: from the step the gripper's command falls below 0.5 (step 10 here) the arm keeps the joint
+    targets it had for close_hold_s (10 steps), then follows the chunk's rows again, which have run on meanwhile;
+    off (0), it follows them throughout."""
+    seen = {}
+
+    def on_step(env, rid, action, expert, k):
+        seen[k] = (float(action[12]), float(action[19]))  # the right arm's first joint target, its gripper
+
+    cls = policy_driven(EXPERTS["bottle_grasping"], _SweepAndClose(), PolicyRunConfig(exec_steps=8, close_hold_s=hold_s))
+    run_episode(env, "bottle_grasping", 3, cls, on_step=on_step)
+    q = np.array([seen[k][0] for k in range(30)])
+    step = np.diff(q)
+    assert seen[9][1] == 1.0 and seen[10][1] == 0.0  # the close's onset
+    np.testing.assert_allclose(step[:9], 0.01, atol=1e-5)
+    if hold_s:
+        np.testing.assert_allclose(q[10:20], q[9], atol=1e-6)  # held at the onset's targets for 10 steps
+        np.testing.assert_allclose(q[20], q[9] + 0.11, atol=1e-5)  # then the chunk's row of that step
+    else:
+        np.testing.assert_allclose(step[9:20], 0.01, atol=1e-5)
+    with pytest.raises(ValueError, match="close_hold_s must be >= 0"):
+        PolicyRunConfig(close_hold_s=-0.1)
