@@ -228,6 +228,7 @@ class Drive:
         #   its last step (an earlier robot then steps aside for it, where it can: two G1s in the lane between a
         #   table and a counter; for a guest, the robot waiting for this one makes room: ``boxed_for_guest``)
         self._resume_goal: np.ndarray | None = None  # ... then on to this goal
+        self._aside_reached = False  # a courier's tracker has finished its path to the spot aside (it waits there)
         # A hand-off's partner, left out of the wait, yield and gap rules, ``partner_mode``:
         # "approach": the robot this one drives up to (its goal lies within the partner's safety distance
         #   by design): round it to a point APPROACH_M short of the goal, then a straight leg;
@@ -310,6 +311,7 @@ class Drive:
         self._k = 1
         if self.type == "courier":
             self.tracker = PathTracker(self.path, self.dt, goal_yaw=float(self.goal[2]))
+        self._aside_reached = False
         return True
 
     @property
@@ -415,7 +417,7 @@ class Drive:
         pose = robot_pose(self.env, self.id)
         if self.partner_mode == "leave" and self._clear_of(self.partner, pose[:2]):
             self.partner, self.partner_mode = None, ""  # it has left the partner's side: the rules hold toward it
-        at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance
+        at_goal = float(np.linalg.norm(pose[:2] - self.goal[:2])) < self.tolerance or self._aside_reached
         if self._aside_of is not None and (at_goal or self._waiting > 0):
             if self._may_resume():
                 self.goal, self._aside_of = self._resume_goal, None
@@ -445,7 +447,10 @@ class Drive:
                 self.tracker.limiter.last = commanded
                 return self._gap_hold(other)
             self._moved()
-            self.done = bool(self.tracker.done)
+            if self._aside_of is not None:  # at the spot aside the drive is not over: it waits, then resumes
+                self._aside_reached = bool(self.tracker.done)  # (one_world_service trial 17: a guide's drive
+            else:  # ended where it had stepped aside for its own party at the entrance, 5 m from the table)
+                self.done = bool(self.tracker.done)
             return a
         # G1: the base adapter moves toward the commanded pose at its bounded speed.
         while self._k < len(self.path) - 1 and float(np.linalg.norm(self.path[self._k] - pose[:2])) < G1_WAYPOINT_M:
