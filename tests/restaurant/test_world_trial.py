@@ -276,24 +276,32 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     assert result.robot_contacts == 0 and result.guest_contacts == 0
 
 
-@pytest.mark.slow  # two full one_world_service trials
-@pytest.mark.parametrize("index", [1, 17])
-def test_a_g1_whose_drive_failed_with_the_cup_in_hand_retries_from_its_hand_and_a_guide_ends_at_its_table(index):
+@pytest.mark.slow  # one full one_world_service trial
+def test_a_g1_whose_drive_failed_with_the_cup_in_hand_retries_from_its_hand():
     """one_world_service, trial 1 (failed in the run of 101 at a379a44): g1_0's drive to the pass counter with the
     restock cup was blocked 20 s by g1_1 pouring tea; it stowed its arms, dropping the cup, and the retries found no
     cup on the bar. Now it keeps the cup, says so in its Failure ("h":1), the scheduler gives the retry to it, and the
-    retry drives on from its hand and sets the cup down: the service succeeds. Trial 17 (failed there too): the
-    fourth party's guide stepped aside near the entrance for its own guests walking in, and its drive counted as
-    done where its tracker finished the path to that spot, 5 m from table 3 ("claimed done, but not done"); a
-    courier's drive now ends only at its goal, after it resumes from aside."""
+    retry drives on from its hand and sets the cup down: the service succeeds."""
     from restaurant.scenario import load_scenario
     from restaurant.world_trial import run_world_trial
 
     records: list = []
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), index, records=records)
+    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 1, records=records)
     assert result.success, (result.failure_stage, result.failure_reason)
-    if index == 17:
-        return
     restock = [r for r in records if r.task == "restock_cups"]
     assert [r.attempt.partition("#")[2] for r in restock] == ["1", "2"] and len({r.robot for r in restock}) == 1
     assert restock[0].reason.startswith("expert: drive: blocked by") and restock[1].success
+
+
+@pytest.mark.slow  # one full one_world_service trial
+def test_a_guide_that_stepped_aside_for_its_party_still_ends_at_the_table():
+    """one_world_service, trial 17 (failed at a379a44): the fourth party's guide stepped aside near the entrance for
+    its own guests walking in, and its drive counted as done where its tracker finished the path to that spot, 5 m
+    from table 3 ("claimed done, but not done"). A courier's drive now ends only at its goal, after it resumes."""
+    from restaurant.scenario import load_scenario
+    from restaurant.world_trial import run_world_trial
+
+    records: list = []
+    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 17, records=records)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    assert [r.success for r in records if r.attempt.startswith("p3.guide")] == [True]
