@@ -129,6 +129,15 @@ def policy_driven(expert_cls: type[Expert], policy, cfg: PolicyRunConfig) -> typ
         def done(self) -> bool:
             return self._claimed
 
+        def held_side(self) -> str | None:
+            """By the robot's own feel alone, not the expert's schedule (its timeline is not the policy's): an
+            arm whose jaw is closed on something, for a task that binds from the hand."""
+            from restaurant.experts.g1_common import jaw_holds
+
+            if not self.binds_from_hand:
+                return None
+            return next((s for s in g1_consts.SIDES if jaw_holds(self.robot, self.env.data, s)), None)
+
         @property
         def progress(self) -> float:
             return float(self.routes[-1][2]) if self.routes else 0.0

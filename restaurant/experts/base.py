@@ -71,6 +71,8 @@ class Expert(abc.ABC):
         that cannot work in a shared world yet says so."""
         return f"{self.task.name} is not yet performed in a shared world (its expert only stages its own scene)"
 
+    binds_from_hand = False  # its ``bind`` takes the task on from the hand that holds its load (a retry)
+
     def held_side(self) -> str | None:
         """The hand that still holds what the task carries, by the robot's own feel (its jaw closed on
         something after the pick), or None: asked when the attempt failed (the robot then says so in its

@@ -374,6 +374,7 @@ class RestockCupsExpert(_G1Expert):
     """
 
     PARTS = 3  # carry the cup, drive to the pass, place it
+    binds_from_hand = True
     _step_onto: np.ndarray | None = None  # the one world: the work pose the base steps onto before the pick
     _from_hand = False  # the one world: the cup is in the hand already (a retry after a failed drive), no pick
 
