@@ -395,15 +395,13 @@ def test_a_g1_restocks_the_bar_cup_from_where_the_opening_put_it_and_a_taken_spo
     assert RESTOCK_LATERAL[0] - 0.01 <= s_lat <= RESTOCK_LATERAL[1] + 0.01, taken_from
 
 
-def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_its_budget():
-    """restock_cups in the world with g1_1 standing on the pass counter's north end, where g1_0 sets the cup
-    down: g1_0's drive there holds for it (16 s, until g1_1 drives off to its park); the episode runs past the
-    task's 30 s budget by that wait and succeeds, its expert's ``held_s`` counting the wait."""
+def _restock_with_g1_1_in_the_way():
+    """The world as opened (seed 4), g1_0 at its work pose for the restock cup, g1_1 standing on the pass
+    counter's north end, where the cup goes down: (env, cup, side)."""
     from restaurant.experts.g1_service import RESTOCK_PASS_ALONG, counter_work_pose, restock_work_pose
-    from restaurant.tasks.base import on_surface, started_on
-    from restaurant.tasks.registry import load as load_task
+    from restaurant.tasks.base import started_on
     from restaurant.traffic import drive_all
-    from restaurant.world import RESTOCK_CUP, open_restaurant, park_spots, restock_side
+    from restaurant.world import RESTOCK_CUP, open_restaurant, restock_side
     from worlds import constants as world_consts
 
     env = _world()
@@ -413,6 +411,19 @@ def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_i
     in_the_way = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
     assert drive_all(env, {"g1_0": restock_work_pose(env, cup, side)})["g1_0"].arrived
     assert drive_all(env, {"g1_1": in_the_way})["g1_1"].arrived
+    return env, cup, side
+
+
+def test_the_time_a_tasks_drive_holds_for_another_robot_does_not_count_against_its_budget():
+    """restock_cups in the world with g1_1 standing on the pass counter's north end, where g1_0 sets the cup
+    down: g1_0's drive there holds for it (16 s, until g1_1 drives off to its park); the episode runs past the
+    task's 30 s budget by that wait and succeeds, its expert's ``held_s`` counting the wait."""
+    from restaurant.tasks.base import on_surface
+    from restaurant.tasks.registry import load as load_task
+    from restaurant.world import park_spots
+    from worlds import constants as world_consts
+
+    env, cup, side = _restock_with_g1_1_in_the_way()
     traffic: dict = {}
     ep = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_0", params={"side": side},
                         bodies={"cup": cup}, world=True, stop_on_failure=False, traffic=traffic)
@@ -440,20 +451,13 @@ def test_a_restock_whose_drive_failed_with_the_cup_in_hand_goes_on_from_the_hand
     (one_world_service trials 1 and 68), and its expert feels the cup still in the hand (``held_side``: the jaw
     closed on something), which it did not before the pick. Once g1_1 has gone, a new attempt binds from the hand
     (no cup on the bar is no failed precondition now) and drives on and sets the cup down on the pass."""
-    from restaurant.experts.g1_service import RESTOCK_PASS_ALONG, counter_work_pose, restock_work_pose
-    from restaurant.tasks.base import on_surface, started_on
+    from restaurant.tasks.base import on_surface
     from restaurant.tasks.library import _upright
     from restaurant.traffic import drive_all
-    from restaurant.world import RESTOCK_CUP, open_restaurant, park_spots, restock_side
+    from restaurant.world import park_spots
     from worlds import constants as world_consts
 
-    env = _world()
-    open_restaurant(env, 4)
-    cup = started_on(env.view, world_consts.CUP, world_consts.TEA_BAR)[RESTOCK_CUP]
-    side = restock_side(env, cup)
-    in_the_way = counter_work_pose(env.view, world_consts.PASS_COUNTER, float(np.mean(RESTOCK_PASS_ALONG)))
-    assert drive_all(env, {"g1_0": restock_work_pose(env, cup, side)})["g1_0"].arrived
-    assert drive_all(env, {"g1_1": in_the_way})["g1_1"].arrived
+    env, cup, side = _restock_with_g1_1_in_the_way()
     ep = EpisodeStepper(env, "restock_cups", 5, load("restock_cups"), robot_id="g1_0", params={"side": side},
                         bodies={"cup": cup}, world=True, stop_on_failure=False, traffic={})
     assert ep.precondition is None and ep.expert.held_side() is None  # nothing picked yet
