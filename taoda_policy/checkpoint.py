@@ -60,12 +60,13 @@ def save_checkpoint(model: TaoDaModel, config: TaoDaConfig, out_dir: str | Path,
     return out
 
 
-def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Every field where config dicts ``a`` (a checkpoint's) and ``b`` (the one expected) differ, as a phrase."""
     out = []
     for k in sorted(set(a) | set(b)):
         va, vb = a.get(k), b.get(k)
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += _diff(va, vb, f"{prefix}{k}.")
+            out += config_diff(va, vb, f"{prefix}{k}.")
         elif va != vb:
             out.append(f"{prefix}{k} is {va!r} in the checkpoint, {vb!r} expected")
     return out
@@ -101,7 +102,7 @@ def load_checkpoint(path: str | Path, expected: TaoDaConfig | None = None) -> tu
     except ConfigError as exc:
         raise CheckpointError(f"checkpoint config {path / CONFIG_FILE} is invalid: {exc}") from None
     if expected is not None and config != expected:
-        diffs = _diff(config.to_dict(), expected.to_dict())
+        diffs = config_diff(config.to_dict(), expected.to_dict())
         raise CheckpointError(f"checkpoint {path} does not match the expected config: " + "; ".join(diffs))
     model = TaoDaModel(config.model)
     tok = meta.get("tokenizer", {})

@@ -29,7 +29,7 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from safetensors.torch import load_file, save_file
 
-from taoda_policy.checkpoint import save_checkpoint, load_checkpoint
+from taoda_policy.checkpoint import config_diff, load_checkpoint, save_checkpoint
 from taoda_policy.config import TaoDaConfig, load, scheduled_lr
 from taoda_policy.constants import TASK_NAMES, TRANSFER_TASKS, VIEW_KEYS
 from taoda_policy.data import DemoDataset, open_dataset, progress_rate
@@ -282,8 +282,7 @@ def _start_heads_from(model: TaoDaModel, path: Path, cfg: TaoDaConfig) -> None:
         path = path / "checkpoint"  # a run's folder: its finished checkpoint
     init, init_cfg, _ = load_checkpoint(path)
     if init_cfg.model != cfg.model:
-        diffs = [f"{k}: {v!r} there, {getattr(cfg.model, k)!r} here" for k, v in vars(init_cfg.model).items()
-                 if getattr(cfg.model, k) != v]
+        diffs = config_diff(init_cfg.to_dict()["model"], cfg.to_dict()["model"], "model.")
         raise CheckpointError(f"heads_from {path}: its model differs from this run's: " + "; ".join(diffs))
     heads = {k: v for k, v in init.state_dict().items() if not k.startswith("encoder.")}
     model.load_state_dict(heads, strict=False)

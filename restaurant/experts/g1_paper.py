@@ -103,14 +103,13 @@ class SteamerDelivery(_PickPlaceExpert):
 
     kind = world_consts.STEAMER
     surface = world_consts.PASS_COUNTER
+    binds_from_hand = True
+    _pick_stage = -1  # the index of the pick's stage in ``stages`` (-1: none: the steamer was in hand already)
 
     def setup(self) -> None:
         self.side = self.task.arm_mode
         pose, obj = self.begin()
         self._plan(pose, obj, staged=True)
-
-    _pick_stage = -1  # the index of the pick's stage in ``stages`` (-1: none: the steamer was in hand already)
-    binds_from_hand = True
 
     def held_side(self) -> str | None:
         """The steamer's hand once its pick stage is done, until the place stage is (its jaw closed on something)."""
