@@ -72,6 +72,9 @@ G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of
 TRACK_MARGIN_M = 0.05  # a detour keeps this much more than the safety gap: a courier tracking it cuts the corners [m]
 TURN_IN_PLACE_M = 1e-3  # a courier whose next run (a step and its stopping distance) is shorter turns in place [m]
 LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the rules again once this far past the gap [m]
+SEATED_SLACK_M = 0.03  # a plan that starts this close to the distance kept from a seated guest may come this much
+#   closer to that guest than the robot stood when it planned (``Drive._keep``) [m] ...
+SEATED_FLOOR_M = 0.5 * GUEST_GAP  # ... never closer than this gap between footprint and guest [m]
 
 PROGRESS_WINDOW_M = 1.0  # how far along its path ahead a drive looks for where it is (``Drive.fraction``) [m]
 PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
@@ -243,6 +246,7 @@ class Drive:
         # The drives under way in the same world (this one joins): a robot sees where another is heading.
         self.traffic = traffic if traffic is not None else {}
         self._frac_hi = 0.0  # the largest share of the drive reported so far (``fraction``)
+        self._seated_floor: dict[str, float] = {}  # per seated guest, the distance this plan keeps (``_keep``) [m]
         self._plans = 0  # paths planned so far: with the sim time, what ``ahead``'s memo is valid for
         self._ahead_memo: tuple | None = None
         self._plan(around_all=False)  # raises PlanningError if there is no way: then it never joins the traffic
@@ -272,6 +276,10 @@ class Drive:
         detour: if there is none, for instance the goal is taken, the robot keeps its path and waits).
         The first plan sees only the furniture: the others move, and the wait rule keeps them apart."""
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
+        xy0 = robot_pose(self.env, self.id)[:2]
+        self._seated_floor = {w.id: max(min(self._keep_seated(w), float(np.linalg.norm(w.xy - xy0)) - SEATED_SLACK_M),
+                                        self.radius + w.radius + SEATED_FLOOR_M)
+                              for w in self._walkers() if w.seated}
         if around_all:
             grid = grid.with_circles(*self._others())
         else:  # seated guests stay where they are: the first plan keeps its distance from them as from furniture
@@ -640,8 +648,16 @@ class Drive:
         would otherwise stand held at its safety distance for good (one_world trial 32: every step along
         the detour round the seated guest, planned from that point, came a millimetre closer)."""
         if w.seated:
-            return self.radius + w.radius + GUEST_GAP
+            return self._seated_floor.get(w.id, self._keep_seated(w))
         return self._reach(w.id)
+
+    def _keep_seated(self, w: GuestWalker) -> float:
+        """The distance ``_keep`` keeps from seated guest ``w`` with no plan's floor: ``GUEST_GAP`` between them [m].
+        A plan lowers it for the guests seated when it was made: the robot stood within ``SEATED_SLACK_M`` of it
+        (one_world_service trial 15: a courier setting off from its park 0.3 mm outside that distance from a
+        seated guest, its plan, whose start the grid must leave free, a few mm inside it: held for good), by
+        at most ``SEATED_SLACK_M`` under where it stood and never under ``SEATED_FLOOR_M``."""
+        return self.radius + w.radius + GUEST_GAP
 
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""

@@ -360,6 +360,31 @@ def test_a_courier_come_to_its_safety_distance_from_a_seated_guest_goes_round_it
     assert closest - RADIUS["courier"] - GUEST_RADIUS >= GUEST_GAP, closest
 
 
+def test_a_courier_setting_off_at_the_distance_it_keeps_from_a_seated_guest_is_not_held_for_good(env):
+    """one_world_service trial 15 (the run of 101 at a362eca): courier_0 set off from (-0.51, -2.95), 0.3 mm outside
+    the distance its rules keep from guest_6 seated at table 2's south chair; its plan, whose start the grid must
+    leave free, came a few mm inside it, so the wait rule held it for good, three attempts ("blocked by guest_6 for
+    20 s"). A plan made that close to a seated guest may now come ``SEATED_SLACK_M`` closer than the robot stood,
+    never under ``SEATED_FLOOR_M``: it arrives, and the gap to the guest stays above that floor."""
+    from restaurant.traffic import RADIUS, SEATED_FLOOR_M, SEATED_SLACK_M
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+
+    _place(env, {"courier_0": (-0.5056, -2.952, 2.9679)})
+    lay = env.config.layout
+    seat = next((t, s) for t in range(len(lay.tables)) for s in range(4)
+                if np.allclose(route_to_seat(lay, t, s)[0][-1], (-0.6, -2.42), atol=0.01))
+    wps, yaw = route_to_seat(lay, *seat)
+    guest = GuestWalker(6, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
+    assert guest.seated
+    env.data.mocap_pos[env.view.guests[6]] = guest.pose()[0]
+    start = float(np.linalg.norm(robot_pose(env, "courier_0")[:2] - guest.xy)) - RADIUS["courier"] - GUEST_RADIUS
+    assert GUEST_GAP <= start < GUEST_GAP + 0.001  # as in the trial: just outside what the rules keep
+    drive = Drive(env, "courier_0", (-2.6, -3.0, math.pi / 2), traffic={guest.id: guest})
+    closest = _drive_past_seated(env, drive, [guest], 40.0) - RADIUS["courier"] - GUEST_RADIUS
+    assert drive.done, drive.result()
+    assert closest >= max(SEATED_FLOOR_M, start - SEATED_SLACK_M) - 1e-9, closest
+
+
 def test_a_drives_look_ahead_is_kept_for_its_control_step_only(env):
     """``Drive.ahead`` is kept for the step's sim time and path (every drive asks for every other's within a step):
     the same points while nothing moves, new ones once the robot has moved or the drive has planned again."""
