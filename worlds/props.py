@@ -33,6 +33,10 @@ class PropSpec:
 
 
 CUP_SPEC = PropSpec(world_consts.CUP, 0.038, 0.09, 0.25)
+# The cup's collision wall [m]: thicker than a porcelain cup's, because a closed jaw's pad sinks 3-6 mm into it
+# (soft contact): into a 4 mm wall it went more than half through, the contact then pushed it from the inside, and
+# the opening jaw dragged the cup off the counter (one_world_service trials 21, 44, 81, 89: restock_cups).
+CUP_WALL = 0.008
 STEAMER_SPEC = PropSpec(world_consts.STEAMER, 0.045, 0.05, 0.20)  # small dim-sum basket with dumplings
 STEAMER_LID_SPEC = PropSpec(world_consts.STEAMER, 0.047, 0.02, 0.05)
 # Locating skirt under the lid, inside the basket's wall (inner radius 0.040): radius, height
@@ -98,7 +102,7 @@ def add_cup(parent, name, pos, yaw=0.0, rgba=(0.95, 0.95, 0.92, 1)) -> mujoco.Mj
     s = CUP_SPEC
     b = _free_body(parent, name, pos, yaw)
     _geom(b, CYL, (s.radius, 0.004), pos=(0, 0, 0.004), mass=0.08, rgba=rgba)
-    _ring(b, s.radius, 0.008, s.height - 0.008, 0.004, s.mass - 0.08, rgba)
+    _ring(b, s.radius, 0.008, s.height - 0.008, CUP_WALL, s.mass - 0.08, rgba)
     return b
 
 
