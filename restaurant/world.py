@@ -13,6 +13,7 @@ the tables' serving ends) where those tasks take them, and puts the G1s at their
 
 from __future__ import annotations
 
+import math
 import weakref
 
 import mujoco
@@ -23,7 +24,7 @@ from restaurant.env import RestaurantEnv
 from agents.courier import constants as courier_consts
 from restaurant.experts.base import ExpertError
 from restaurant.experts.courier import static_grid
-from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose
+from restaurant.experts.g1_common import clear_work_area, place_prop, prop_work_pose, work_to_world
 from restaurant.experts.g1_paper import SERVING_CLEAR
 from restaurant.experts.g1_service import (RESTOCK_DEPTH, RESTOCK_LATERAL, HandToCourierExpert, counter_offset,
                                            counter_point, counter_work_pose)
@@ -50,10 +51,12 @@ def dishes_of(env: RestaurantEnv) -> Dishes:
     return d
 
 
-def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False) -> None:
+def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, canisters: bool = False) -> None:
     """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring); every
     steamer holds its dumplings again. ``tea``: the menu has a pour (tea_pouring), so the teapot and a cup are
-    set out where a G1 pours (:func:`_lay_out_pour`, from its own stream: without it the opening is as before)."""
+    set out where a G1 pours (:func:`_lay_out_pour`, from its own stream: without it the opening is as before);
+    ``canisters`` (with ``tea``): the menu brings a tea canister to the pot (green_tea, black_tea), so both stand
+    where a G1 at the pot takes them (``CANISTER_SPOT``; without it they stand where the bar's layout put them)."""
     dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
@@ -63,7 +66,7 @@ def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False) -> None
     _lay_out_tea_bar(env, rng)
     _lay_out_tables(env)
     if tea:
-        _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]))
+        _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]), canisters=canisters)
         mujoco.mj_forward(env.model, env.data)
 
 
@@ -215,16 +218,19 @@ def tea_cup(env: RestaurantEnv) -> str | None:
     return cups[0] if cups else None
 
 
-def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator) -> None:
+def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool = False) -> None:
     """The teapot and the tea cup where a G1 pours (tea_pouring), as its staged episodes set them out, and the
     bar set out again around them: the pot ``POUR_ALONG`` off the bar's centre (its right end for a G1 facing
     it, away from the restock cup's first choice), its handle toward the G1, the cup at its spout side; the
     bar's props in the pour's zone (``POUR_ZONE``) move off it within the bar arm's reach, then the drink's cup
     and bottle and the restock cup are set out again as the plain opening sets them, the pot, the tea cup and
-    the zone left as they are. Where the bar has no room for it (or the scene has no tea cup) nothing is laid
+    the zone left as they are. With ``canisters`` each tea canister stands where a G1 bringing it to the pot
+    takes it (``g1_paper.CANISTER_SPOT`` of its hand: green left of the pot, black beyond the cup), and the
+    zone holds their spots too. Where the bar has no room for it (or the scene has no tea cup) nothing is laid
     out and a pour fails its precondition. Called after the plain opening, from its own stream."""
-    from restaurant.experts.g1_paper import CUP_GAP, POUR_DEPTH, POUR_LATERAL, SPOUT_OUT, pour_pose
-    from restaurant.tasks.library import _teapot
+    from restaurant.experts.g1_paper import (CANISTER_SPOT, CUP_GAP, POUR_DEPTH, POUR_LATERAL, SPOUT_OUT,
+                                             canister_pose, pour_pose)
+    from restaurant.tasks.library import TEAS, _canister, _teapot
 
     view, bar = env.view, world_consts.TEA_BAR
     cup = tea_cup(env)
@@ -246,22 +252,36 @@ def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator) -> None:
         return
 
     (d0, d1), (l0, l1) = POUR_ZONE
+    # The canisters' spots (x, y, r): each where a G1 at the pot's work pose for its hand takes it.
+    spots = {}
+    if canisters:
+        for k, tea in enumerate(TEAS):
+            side = CANISTER_SIDE[tea]
+            spot = work_to_world(canister_pose(pot_xy, yaw, side), np.r_[CANISTER_SPOT[side], 0.0])[:2]
+            spots[_canister(view, {"tea": tea})] = (spot[0], spot[1], props.CANISTER_SPEC.radius + CANISTER_CLEAR)
 
     def in_zone(xy, r=0.0) -> bool:
         rel = np.asarray(xy[:2], float) - pot_xy
         depth, right = float(rel @ fwd) + POUR_DEPTH, -float(rel @ left)
-        return d0 - r <= depth <= d1 + r and l0 - r <= right <= l1 + r
+        return (d0 - r <= depth <= d1 + r and l0 - r <= right <= l1 + r) or any(
+            math.hypot(xy[0] - x, xy[1] - y) <= r + rr for x, y, rr in spots.values())
 
     place_prop(env, pot, np.r_[pot_xy, top], yaw)
     place_prop(env, cup, np.r_[cup_xy, top], float(rng.uniform(-np.pi, np.pi)))
+    for n, (x, y, _) in spots.items():
+        place_prop(env, n, np.array([x, y, top]), float(rng.uniform(-np.pi, np.pi)))
     mujoco.mj_forward(env.model, env.data)
     assert np.allclose(pour_pose(pot_xy, yaw, "right")[:2], g1[:2])  # the G1's pose is the pot's
-    _clear_pour_zone(env, rng, {pot, cup}, in_zone, lo, hi)
+    _clear_pour_zone(env, rng, {pot, cup, *spots}, in_zone, lo, hi)
     # The zone as discs (x, y, r) the drink's setup keeps free: a 5 cm grid of 4 cm discs over it.
     discs = tuple((*(pot_xy + (dd - POUR_DEPTH) * fwd - ll * left), 0.04)
                   for dd in np.arange(d0, d1 + 1e-9, 0.05) for ll in np.arange(l0, l1 + 1e-9, 0.05))
-    if _set_out_drink(env, rng, hold=frozenset({pot, cup}), reserve=discs):
+    if _set_out_drink(env, rng, hold=frozenset({pot, cup, *spots}), reserve=discs + tuple(spots.values())):
         _lay_out_restock_cup(env, rng, avoid=in_zone)
+
+
+CANISTER_SIDE = {"green": "left", "black": "right"}  # the hand each canister task brings it with (its arm_mode)
+CANISTER_CLEAR = 0.05  # the opening keeps the bar's other props this far clear of a canister's spot [m]
 
 
 def _clear_pour_zone(env: RestaurantEnv, rng: np.random.Generator, pour: set[str], in_zone, lo, hi) -> None:

@@ -55,6 +55,11 @@ PASSING = ("is not waiting at the hand-off spot", "stands on the hot spot", "is 
 holds the last order's steamer, a dock is taken): a robot waits for them, up to ``MEET_PATIENCE_S``. The
 others (the load is not on this courier's tray) fail the attempt at once, with their reason."""
 STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from a station's work pose [m]
+PUT_BACK_UP_M = 0.15  # a G1 remembers its arm's joints where the hand first stood this far above its grasp [m] ...
+PUT_BACK_S = (1.2, 1.0, 0.6, 0.8)  # ... and puts a load back: up there, down to the grasp, open, up again [s]
+PUT_BACK_BASE = (0.03, 0.05)  # ... if its base and waist stand where they stood at the grasp, within [m], [rad]
+PUT_BACK_CLOSED = 0.05  # ... and its jaw, commanded at most this far open (of its stroke), is held open by the load
+#   (a jaw eased open to a prop's width after a release, a pour's, is not a grasp)
 STOW_S = 1.5  # a G1 tucks its arms (ARM_HOME, grippers open, waist down) this long after each task [s]:
 #                 its next task starts as its staged episodes do (and as TAO-DA's demonstrations did)
 MAKE_WAY_S = 1.0  # a robot standing in the way of a guest who has waited this long for it steps aside [s]
@@ -80,8 +85,12 @@ WORLD_TASKS: Mapping[str, str] = {
                    "(restaurant.world.tea_cup), with one hand (drawn per attempt), standing where the pot sets",
     "restock_cups": "a G1 takes the bar cup the opening set out for it (restaurant.world.RESTOCK_CUP) off the tea "
                     "bar and drives it to the pass counter's north end, whose spot must be free",
+    "green_tea": "a G1 at the tea bar brings the green tea canister to the teapot (left hand), from the work pose the pot "
+                 "sets, and holds it there; then it puts it back where it took it (WorldRobot: put back, then stow)",
+    "black_tea": "as green_tea, the black tea canister with the right hand (it stands beyond the tea cup)",
 }
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
+CANISTER_TASKS = {"green_tea": "green", "black_tea": "black"}  # task -> the tea whose canister it brings to the pot
 
 _PARTY_RE = re.compile(r"^p(\d+)\.")
 log = logging.getLogger(__name__)  # DEBUG: every robot's pose, mode and job at 1 Hz, the trial's separation
@@ -166,6 +175,7 @@ class WorldRobot:
         self._met: str | None = None  # the robot of its last meeting: it drives off from beside it
         self._n_routes = 0  # a policy's chunks logged so far (recording)
         self._stow: list[np.ndarray] = []  # a G1's actions tucking its arms (STOW_S), before anything else
+        self._grasps: dict[str, dict[str, Any]] = {}  # per hand holding something: how it took it (``_feel_grasps``)
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -351,6 +361,8 @@ class WorldRobot:
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
         elif task == "tea_pouring":
             pose = self._pour_pose(job)
+        elif task in CANISTER_TASKS:
+            pose = self._canister_pose(task)
         elif task == "restock_cups":
             from restaurant.experts.g1_service import restock_work_pose
             from restaurant.world import restock_side
@@ -492,6 +504,17 @@ class WorldRobot:
         pos, quat = prop_pose(env.data, env.view, _teapot(env.view, {}))
         return pour_pose(pos[:2], yaw_of(quat), self._pour_side(job))
 
+    def _canister_pose(self, task: str) -> np.ndarray:
+        """Where this G1 brings ``task``'s canister to the tea bar's pot from: the work pose the pot sets for its hand."""
+        from restaurant.experts.g1_paper import canister_pose, yaw_of
+        from restaurant.tasks.base import prop_pose
+        from restaurant.tasks.library import _teapot
+        from restaurant.world import CANISTER_SIDE
+
+        env = self.world.env
+        pos, quat = prop_pose(env.data, env.view, _teapot(env.view, {}))
+        return canister_pose(pos[:2], yaw_of(quat), CANISTER_SIDE[CANISTER_TASKS[task]])
+
     def _restock_cup(self) -> str:
         """The bar cup restock_cups takes: the one the opening set out for it (``restaurant.world.restock_cup``)."""
         from restaurant.world import restock_cup
@@ -544,6 +567,8 @@ class WorldRobot:
             return {"side": self._holding[1] if self._holds_for(job) else restock_side(env, cup)}, {"cup": cup}
         if task == "tea_pouring":
             return {"side": self._pour_side(job)}, {"cup": self._tea_cup()}
+        if task in CANISTER_TASKS:  # the canister is the task's own (its tea), the pot the bar's
+            return {}, {}
         if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
             diners = self.world.diners
             guests = diners.of_party.get(self._party(job), []) if diners is not None else []
@@ -594,6 +619,8 @@ class WorldRobot:
         if self.mode != "work" or ep is None:
             return
         ep.observe()
+        if self.type == "g1":
+            self._feel_grasps()
         if self.recorder is not None:
             self._log_policy(t, ep)
         if ep.fatal:
@@ -616,8 +643,44 @@ class WorldRobot:
             self._n_routes = len(routes)
             self.recorder.log_images(t, self.id, ep.env.render_views(self.id))
 
+    def _feel_grasps(self) -> None:
+        """What a G1's hands hold, by its own feel and joints (never the scene's ground truth): from the step a
+        jaw is commanded closed and held open by something (``_grips``), that arm's joints, waist and base
+        there, and the arm's joints where the hand has first risen ``PUT_BACK_UP_M`` above that point; forgotten
+        when the jaw holds nothing."""
+        env = self.world.env
+        robot, d = env.robots[self.id], env.data
+        for side, g in robot.grippers.items():
+            if not _grips(robot, d, side):
+                self._grasps.pop(side, None)
+                continue
+            z = float(d.site_xpos[g.tcp_site_id][2])
+            grasp = self._grasps.get(side)
+            if grasp is None:
+                self._grasps[side] = {"q": robot.arm_qpos(d, side).copy(), "z": z, "base": robot.base_pose(d).copy(),
+                                      "lift": float(robot.hold_action(d)[_action_lift()]), "up": None}
+            elif grasp["up"] is None and z >= grasp["z"] + PUT_BACK_UP_M:
+                grasp["up"] = robot.arm_qpos(d, side).copy()
+
+    def _put_back_sides(self) -> list[str]:
+        """The hands whose load this G1 can put back where it took it: the jaw still holds it, the hand rose off the
+        grasp, and base and waist stand where they stood then (``PUT_BACK_BASE``)."""
+        env = self.world.env
+        robot, d = env.robots[self.id], env.data
+        base, lift = robot.base_pose(d), float(robot.hold_action(d)[_action_lift()])
+        out = []
+        for side, grasp in sorted(self._grasps.items()):
+            b = grasp["base"]
+            yaw_err = abs((base[2] - b[2] + math.pi) % (2 * math.pi) - math.pi)
+            if (grasp["up"] is not None and _grips(robot, d, side) and math.dist(base[:2], b[:2]) <= PUT_BACK_BASE[0]
+                    and yaw_err <= PUT_BACK_BASE[1] and abs(lift - grasp["lift"]) <= PUT_BACK_BASE[0]):
+                out.append(side)
+        return out
+
     def _begin_stow(self) -> None:
-        """A G1's arms to ARM_HOME, grippers open, waist down, over STOW_S (minimum jerk); the base holds."""
+        """A G1's arms to ARM_HOME, grippers open, waist down, over STOW_S (minimum jerk); the base holds. A load
+        still in a hand that took it from where the G1 stands (a task that ends holding it: green_tea) is put back
+        first, by the joints it took it with (``_feel_grasps``): up above the grasp, down to it, open, up again."""
         from agents.g1 import constants as g1_consts
         from agents.g1 import model as g1_model
         from agents.motion import min_jerk
@@ -628,13 +691,35 @@ class WorldRobot:
         robot = env.robots[self.id]
         a0 = robot.hold_action(env.data)
         a0[g1_model.ACTION_BASE] = robot.base_pose(env.data)
+        self._stow = []
+
+        def to(a1: np.ndarray, seconds: float) -> np.ndarray:
+            nonlocal a0
+            n = max(1, int(round(seconds / env.config.control_dt)))
+            self._stow += [(a0 + (a1 - a0) * float(min_jerk((i + 1) / n))).astype(np.float32) for i in range(n)]
+            a0 = a1
+            return a1.copy()
+
+        for side in self._put_back_sides():
+            grasp, arm, grip = self._grasps[side], g1_model.ACTION_ARM[side], g1_model.ACTION_GRIPPER[side]
+            up_s, down_s, open_s, rise_s = PUT_BACK_S
+            a = a0.copy()
+            a[arm] = grasp["up"]
+            a = to(a, up_s)
+            a[arm] = grasp["q"]
+            a = to(a, down_s)
+            a[grip] = 1.0
+            a = to(a, open_s)
+            a[arm] = grasp["up"]
+            to(a, rise_s)
+            log.debug("%s: puts back what its %s hand holds", self.id, side)
+        self._grasps.clear()
         a1 = a0.copy()
         a1[g1_model.ACTION_LIFT] = 0.0
         for side in g1_consts.SIDES:
             a1[g1_model.ACTION_ARM[side]] = g1_consts.ARM_HOME
             a1[g1_model.ACTION_GRIPPER[side]] = 1.0
-        n = max(1, int(round(STOW_S / env.config.control_dt)))
-        self._stow = [(a0 + (a1 - a0) * float(min_jerk((i + 1) / n))).astype(np.float32) for i in range(n)]
+        to(a1, STOW_S)
 
     def _finish_episode(self, ep, t: float) -> None:
         self.world.traffic.pop(self.id, None)  # its drive leg, if one was under way, is over
@@ -705,6 +790,20 @@ class WorldRobot:
 
     def close(self) -> None:
         self.link.close()
+
+
+def _grips(robot, data, side: str) -> bool:
+    """Whether ``side``'s jaw, commanded closed (``PUT_BACK_CLOSED``), is held open by something: the G1's own feel."""
+    from restaurant.experts.g1_common import HOLD_OPENING
+
+    g = robot.grippers[side]
+    return bool(data.ctrl[g.actuator_ids[0]] / g.config.stroke <= PUT_BACK_CLOSED and g.opening(data) > HOLD_OPENING)
+
+
+def _action_lift() -> int:
+    from agents.g1 import model as g1_model
+
+    return g1_model.ACTION_LIFT
 
 
 def _task_id(attempt: str | None) -> str:
@@ -819,9 +918,10 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     """Runs trial ``index`` of a ``world: true`` scenario in one world and scores it (see the module docstring).
 
     ``records``: if given, every attempt's ground truth (with the bodies it was bound to) is appended to it,
-    in the order the attempts ended (the report keeps one record per task). ``capture`` (benchmarks): if
+    in the order the attempts ended (the report keeps one record per task). ``capture`` (benchmarks, tests): if
     given, gets the world's state at opening (``"opening"``: ``mj_getState``, full physics) and every control
-    step's ``(ctrl, mocap_pos, mocap_quat)`` (``"controls"``): bare ``mj_step`` can replay the trial."""
+    step's ``(ctrl, mocap_pos, mocap_quat)`` (``"controls"``): bare ``mj_step`` can replay the trial; and the
+    world itself (``"env"``: as the trial left it, until this process's next trial opens it again)."""
     import dataclasses
 
     import mujoco
@@ -835,12 +935,14 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     svc = scenario.service
     stations = {(float(x), float(y)): name for name, (x, y) in sorted(svc.stations.items(), reverse=True)}
     guided = frozenset(o.name for o in svc.menu if any(n.task == "guide_party" for n in o.nodes))
-    tea = any(n.task == "tea_pouring" for o in svc.menu for n in o.nodes)  # the opening sets the pour out
+    tasks = {n.task for o in svc.menu for n in o.nodes}
+    tea = bool(tasks & {"tea_pouring", *CANISTER_TASKS})  # the opening sets the pour out
+    canisters = bool(tasks & set(CANISTER_TASKS))  # ... and the canisters where a G1 at the pot takes them
 
     def build(links, seed: int, run: str, recorder) -> Crew:
         with timers.part("setup"):
             env = _world_env(scenario, timers)
-            open_restaurant(env, seed, tea=tea)
+            open_restaurant(env, seed, tea=tea, canisters=canisters)
             park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
         tickets, traffic = Tickets(), {}
@@ -856,7 +958,7 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
             spec = mujoco.mjtState.mjSTATE_INTEGRATION
             state = np.empty(mujoco.mj_stateSize(env.model, spec))
             mujoco.mj_getState(env.model, env.data, state, spec)
-            capture["opening"], capture["controls"] = state, []
+            capture["opening"], capture["controls"], capture["env"] = state, [], env
             fleet.capture = capture["controls"]
 
         def finish(result: TrialResult) -> TrialResult:

@@ -736,6 +736,9 @@ class ServiceScheduler:
         if m.holds and not t.holder:  # the load is in its hand: a retry is its own (and it takes nothing else first)
             t.holder = r.spec.id
             self._bound.append(t)
+        if m.holds:  # ... nor a job queued behind this one (it would let go of the load for it: one_world_service
+            for q in list(r.queue):  # with the canisters, trial 5): those go back to be given out again
+                self._fault(q, f"{r.spec.id} holds the load of {t.id}", counts=False)
         self._fault(a, f"{r.spec.id} reported: {m.reason}", counts=True)  # frees the robot: the next Command acks
         self._dispatch()
 

@@ -239,7 +239,6 @@ class CanisterTea(_PickPlaceExpert):
         pose, obj = self.begin()
         from restaurant.tasks.library import _teapot
         pot = _teapot(self.env.view, self.params)
-        s = lateral_sign(self.side)
         centre, _ = surface_box(self.env.view, self.surface)
         # The pot's spout points to the robot's right: it sits left of the canister for the
         # right arm, and just left of the midline for the left arm, so the spout never blocks.
@@ -247,13 +246,60 @@ class CanisterTea(_PickPlaceExpert):
         pot_xy = np.array([self.rng.uniform(0.54, 0.6), pot_y])
         pot_w = work_to_world(pose, np.r_[pot_xy, centre[2]])
         place_prop(self.env, pot, pot_w, teapot_yaw(pose, self.rng))
+        self.stages = [ArmStage({self.side: self._segments(pose, obj, pot_xy, centre[2])})]
+
+    def _segments(self, pose, obj, pot_xy, top: float) -> list[Segment]:
+        """Pick the canister (bottom centre ``obj``, world) and hold it over the pot (work-frame ``pot_xy``)."""
+        s = lateral_sign(self.side)
         # Held with its bottom 5 cm above the pot's lid, beside the pot's axis toward the robot.
-        hold = work_to_world(pose, np.r_[pot_xy + [-0.04, s * 0.03], centre[2] + props.TEAPOT_SPEC.height + 0.06
+        hold = work_to_world(pose, np.r_[pot_xy + [-0.04, s * 0.03], top + props.TEAPOT_SPEC.height + 0.06
                                          + _grasp_z(self.kind)])
         segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.2)
         d = hold[:2] - pose[:2]
-        segs += [Segment(1.2, pos=tuple(hold), rot=side_grasp_rotation(d), label="over pot"), Segment(0.6, label="hold")]
-        self.stages = [ArmStage({self.side: segs})]
+        return segs + [Segment(1.2, pos=tuple(hold), rot=side_grasp_rotation(d), label="over pot"),
+                       Segment(0.6, label="hold")]
+
+    def bind(self) -> str | None:
+        """The one world: the canister and the pot upright on the bar, the G1 at the work pose the pot sets for the
+        task's hand (:func:`canister_pose`), the canister within that hand's reach there, as staged."""
+        from restaurant.tasks.library import _teapot
+        env, d, v = self.env, self.env.data, self.env.view
+        self.side = self.task.arm_mode
+        can, pot = self.task.target(v, self.params), _teapot(v, self.params)
+        for n in (can, pot):
+            if not on_surface(d, v, n, self.surface) or not upright(prop_pose(d, v, n)[1]):
+                return f"{n} is not standing on the {self.surface}"
+        pot_pos, pot_quat = prop_pose(d, v, pot)
+        work = canister_pose(pot_pos[:2], yaw_of(pot_quat), self.side)
+        if not at_work_pose(self.robot, d, work):
+            return f"{self.robot_id} is not at the {self.surface}'s work pose for {can}"
+        obj = np.array(prop_pose(d, v, can)[0], dtype=float)
+        rel = yaw_matrix(-float(work[2])) @ np.r_[obj[:2] - work[:2], 0.0]
+        (d0, d1), (l0, l1) = CANISTER_REACH[self.side]
+        if not (d0 <= rel[0] <= d1 and l0 <= rel[1] <= l1):
+            return f"{can} is out of the {self.side} hand's reach"
+        top = surface_box(v, self.surface)[0][2]
+        self.stages = [DriveStage(tuple(work), lift=lift_for(env, self.surface), lift_tolerance=0.015),
+                       ArmStage({self.side: self._segments(work, obj, np.array(CANISTER_POT[self.side]), top)})]
+        return None
+
+
+CANISTER_POT = {"left": (0.57, 0.025), "right": (0.57, 0.125)}
+"""The one world: where the pot stands in the work frame of a G1 that brings a canister to it with that hand [m]
+(staged: 0.54-0.6 ahead, 0.0-0.05 / 0.1-0.15 to the left)."""
+CANISTER_SPOT = {"left": (0.55, 0.22), "right": (0.55, -0.17)}  # ... and where the canister stands [m]
+CANISTER_REACH = {"left": ((0.48, 0.62), (0.16, 0.28)), "right": ((0.48, 0.62), (-0.26, -0.08))}
+"""... and where it may stand for that hand: (depth, lateral to the left) bounds [m] (staged: 0.5-0.6 ahead,
+0.18-0.26 / -0.24 to -0.1)."""
+
+
+def canister_pose(pot_xy, pot_yaw: float, side: str) -> np.ndarray:
+    """Where a G1 stands to bring a tea canister to a teapot at ``pot_xy`` (world [m]), ``pot_yaw`` [rad] with its
+    ``side`` hand (green_tea / black_tea in the one world): the pot where a staged ``CanisterTea`` puts it
+    (``CANISTER_POT``), its handle toward the robot (the robot's yaw the pot's + 90 degrees)."""
+    yaw = float(pot_yaw) + math.pi / 2
+    off = work_to_world(np.array([0.0, 0.0, yaw]), np.array([*CANISTER_POT[side], 0.0]))
+    return np.array([float(pot_xy[0]) - off[0], float(pot_xy[1]) - off[1], math.atan2(math.sin(yaw), math.cos(yaw))])
 
 
 HANDLE_REACH = props.TEAPOT_SPEC.radius + props.TEAPOT_HANDLE_HALF_LENGTH - 0.005  # pot axis to handle centre [m]

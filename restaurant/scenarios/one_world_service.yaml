@@ -29,7 +29,7 @@ robots:
 service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
-    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups, tea_pouring]
+    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups, tea_pouring, green_tea, black_tea]
     courier: [guide_party, deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
@@ -66,15 +66,19 @@ service:
         - {id: order, wait_s: [10, 20], depends_on: [guide]}
         - {id: serve, task: steamer_delivery_right, station: pass_counter, dest: "{table}", depends_on: [order], budget_s: 60}
         - {id: drink, task: dispense_drink, station: tea_bar, depends_on: [order], budget_s: 30}
+        # A G1 brings the black tea canister to the teapot and holds it there (then puts it back where it took it).
+        - {id: tea, task: black_tea, station: tea_bar, depends_on: [order], budget_s: 40}
         # A G1 takes the clean cup the opening set out at the tea bar's end to the pass counter (as in one_world).
         - {id: restock, task: restock_cups, station: tea_bar, depends_on: [drink], budget_s: 40}
-        - {id: eat, wait_s: [30, 60], depends_on: [serve, drink]}
+        - {id: eat, wait_s: [30, 60], depends_on: [serve, drink, tea]}
         - {id: charge, task: dock_to_charge, station: dish_return, dest: dock_2, depends_on: [eat], budget_s: 60}
     - name: tea
       nodes:
         - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
         - {id: order, wait_s: [10, 20], depends_on: [guide]}
-        # A G1 pours the party's tea at the tea bar (delivering a drink does not bind yet: it stays at the bar).
-        - {id: pour, task: tea_pouring, station: tea_bar, depends_on: [order], budget_s: 60}
+        # A G1 brings the green tea canister to the teapot and holds it there (then puts it back where it took it),
+        # then a G1 pours the party's tea at the tea bar (delivering a drink does not bind yet: it stays at the bar).
+        - {id: tea, task: green_tea, station: tea_bar, depends_on: [order], budget_s: 40}
+        - {id: pour, task: tea_pouring, station: tea_bar, depends_on: [tea], budget_s: 60}
         - {id: eat, wait_s: [30, 60], depends_on: [pour]}
         - {id: wipe, task: wipe_table, station: "{table}", depends_on: [eat], budget_s: 40}

@@ -583,3 +583,58 @@ def test_around_the_pour_the_restock_cup_still_opens_within_a_g1s_reach():
                                         env.data.xpos[env.view.props[cup].body])
         (d0, d1), (l0, l1) = RESTOCK_REACH
         assert d0 <= depth <= d1 and l0 <= lateral_sign(side) * lateral <= l1, (index, depth, lateral)
+
+
+def test_a_g1_brings_each_tea_canister_to_the_pot_from_where_the_opening_set_it_out():
+    """green_tea and black_tea in the one world: with ``canisters`` the opening stands each canister where a G1 at
+    the pot's work pose for its hand (left: green, right: black) takes it as a staged episode does, clear of the
+    bar's other props, the pour laid out as without them; a G1 away from that pose does not start; from it, it
+    brings the canister over the pot and holds it there (the pot and the tea cup unmoved)."""
+    import math
+
+    from restaurant.experts.g1_paper import CANISTER_SPOT, canister_pose, pour_pose, yaw_of
+    from restaurant.experts.g1_common import work_to_world
+    from restaurant.tasks import library as task_library
+    from restaurant.tasks.base import on_surface, prop_pose, upright
+    from restaurant.traffic import drive_all
+    from restaurant.world import CANISTER_CLEAR, CANISTER_SIDE, open_restaurant, tea_cup
+    from worlds import constants as world_consts
+    from worlds import props
+
+    env = _world()
+    open_restaurant(env, 2, tea=True)
+    view, d = env.view, env.data
+    pot, cup = task_library._teapot(view, {}), tea_cup(env)
+    pour = {n: prop_pose(d, view, n)[0].copy() for n in (pot, cup)}
+    open_restaurant(env, 2, tea=True, canisters=True)
+    for n, p in pour.items():
+        np.testing.assert_array_equal(prop_pose(d, view, n)[0], p)  # the pour as without the canisters
+    pot_pos, pot_quat = prop_pose(d, view, pot)
+    on_bar = {n for n in view.props if "/" not in n and on_surface(d, view, n, world_consts.TEA_BAR)}
+    for tea, side in CANISTER_SIDE.items():
+        can = task_library._canister(view, {"tea": tea})
+        work = canister_pose(pot_pos[:2], yaw_of(pot_quat), side)
+        spot = work_to_world(work, np.r_[CANISTER_SPOT[side], 0.0])
+        pos = prop_pose(d, view, can)[0]
+        assert can in on_bar and math.dist(pos[:2], spot[:2]) < 1e-6, (can, pos, spot)
+        for n in on_bar - {can}:
+            r = props.SPECS[view.props[n].kind].radius
+            assert math.dist(d.xpos[view.props[n].body][:2], spot[:2]) > props.CANISTER_SPEC.radius + r, (can, n)
+        near = [n for n in on_bar - {can, pot, cup} if math.dist(d.xpos[view.props[n].body][:2], spot[:2])
+                <= props.CANISTER_SPEC.radius + props.SPECS[view.props[n].kind].radius + CANISTER_CLEAR]
+        assert not near, (can, near)
+    assert not np.allclose(canister_pose(pot_pos[:2], yaw_of(pot_quat), "left"), pour_pose(pot_pos[:2], yaw_of(pot_quat), "left"))
+    for task, tea in (("green_tea", "green"), ("black_tea", "black")):
+        can = task_library._canister(view, {"tea": tea})
+        away = EpisodeStepper(env, task, 5, load(task), robot_id="g1_1", params={}, world=True)
+        assert away.reason == f"precondition: g1_1 is not at the tea_bar's work pose for {can}", away.reason
+        work = canister_pose(pot_pos[:2], yaw_of(pot_quat), CANISTER_SIDE[tea])
+        assert drive_all(env, {"g1_1": work})["g1_1"].arrived
+        ep = EpisodeStepper(env, task, 5, load(task), robot_id="g1_1", params={}, world=True, stop_on_failure=False,
+                            traffic={})
+        _run(env, [ep], max_s=40)
+        assert ep.reason == "success", (task, ep.reason)
+        assert math.dist(prop_pose(d, view, pot)[0][:2], pot_pos[:2]) < 0.01
+        assert math.dist(prop_pose(d, view, cup)[0][:2], pour[cup][:2]) < 0.01 and upright(prop_pose(d, view, cup)[1])
+        assert not on_surface(d, view, can, world_consts.TEA_BAR)  # held over the pot
+        open_restaurant(env, 2, tea=True, canisters=True)  # the next task from the opening (the hand let go here)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 import yaml
 
@@ -18,6 +19,17 @@ def _one_world(**service) -> dict:
     d = yaml.safe_load(scenario_path("one_world_guided").read_text())
     d["service"].update(copy.deepcopy(service))
     return d
+
+
+def _service_before_the_canister():
+    """one_world_service as it was before the tea order brought the green canister to the pot (session 28): the
+    menu its trials 1, 15, 17 and 21 failed on, whose fixes their tests hold."""
+    d = yaml.safe_load(scenario_path("one_world_service").read_text())
+    tea = next(o for o in d["service"]["menu"] if o["name"] == "tea")
+    tea["nodes"] = [n for n in tea["nodes"] if n["id"] != "tea"]
+    next(n for n in tea["nodes"] if n["id"] == "pour")["depends_on"] = ["order"]
+    d["service"]["capabilities"]["g1"].remove("green_tea")
+    return scenario_from_dict(d)
 
 
 def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, guide: bool = True,
@@ -263,16 +275,49 @@ def test_guided_trials_that_failed_on_a_waiting_courier_or_a_ninth_guest_now_suc
 
 @pytest.mark.slow  # one full one_world_service trial
 def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
-    """one_world_service, trial 0: four parties, the third a tea order. A G1 drives to the tea bar's pour pose and
-    pours the party's tea into the cup the opening set out; the party's table (the last, whose cup that was) is
-    wiped after; the service succeeds, nobody touching anybody."""
+    """one_world_service, trial 0: four parties, the third a tea order. A G1 drives to the pot's work pose for its
+    left hand, brings the green tea canister to the pot and holds it there (green_tea), then puts it back where it
+    took it as it stows (by its own joints: the hand that held it over the pot); a G1 pours the party's tea into the
+    cup the opening set out; the party's table (the last, whose cup that was) is wiped after; the service
+    succeeds, nobody touching anybody."""
+    import math
+
+    from restaurant.experts.g1_paper import CANISTER_SPOT, canister_pose, yaw_of
+    from restaurant.experts.g1_common import work_to_world
     from restaurant.scenario import load_scenario
+    from restaurant.tasks import library as task_library
+    from restaurant.tasks.base import on_surface, prop_pose, upright
+    from restaurant.world_trial import run_world_trial
+    from worlds import constants as world_consts
+
+    capture: dict = {}
+    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 0, capture=capture)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    tea = next(t for t in result.tasks if t.task == "p2.tea")
+    pour = next(t for t in result.tasks if t.task == "p2.pour")
+    assert tea.name == "green_tea" and tea.success and tea.robot.startswith("g1_")
+    assert pour.name == "tea_pouring" and pour.success and pour.robot.startswith("g1_")
+    assert result.robot_contacts == 0 and result.guest_contacts == 0
+    env = capture["env"]  # as the trial left it
+    d, view = env.data, env.view
+    can, pot = task_library._canister(view, {"tea": "green"}), task_library._teapot(view, {})
+    pos, quat = prop_pose(d, view, can)
+    assert on_surface(d, view, can, world_consts.TEA_BAR) and upright(quat)
+    pot_pos, pot_quat = prop_pose(d, view, pot)
+    spot = work_to_world(canister_pose(pot_pos[:2], yaw_of(pot_quat), "left"), np.r_[CANISTER_SPOT["left"], 0.0])
+    assert math.dist(pos[:2], spot[:2]) < 0.03  # back where the opening set it out (the pot stands where it did)
+
+
+@pytest.mark.slow  # four full one_world_service trials, on the menu before the canister
+@pytest.mark.parametrize("index", [15, 21])
+def test_one_world_service_trials_that_failed_at_a362eca_succeed(index):
+    """one_world_service at a362eca (95/101): trial 15, a courier held for good at the distance it keeps from a
+    seated guest (dock_to_charge: ``traffic.SEATED_SLACK_M``), and trial 21, a restock cup dragged off the pass
+    counter by the opening jaw (its pad sunk through the cup's 4 mm wall: ``props.CUP_WALL``). Both succeed."""
     from restaurant.world_trial import run_world_trial
 
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 0)
+    result = run_world_trial(_service_before_the_canister(), index)
     assert result.success, (result.failure_stage, result.failure_reason)
-    pour = next(t for t in result.tasks if t.task == "p2.pour")
-    assert pour.name == "tea_pouring" and pour.success and pour.robot.startswith("g1_")
     assert result.robot_contacts == 0 and result.guest_contacts == 0
 
 
@@ -282,11 +327,10 @@ def test_a_g1_whose_drive_failed_with_the_cup_in_hand_retries_from_its_hand():
     restock cup was blocked 20 s by g1_1 pouring tea; it stowed its arms, dropping the cup, and the retries found no
     cup on the bar. Now it keeps the cup, says so in its Failure ("h":1), the scheduler gives the retry to it, and the
     retry drives on from its hand and sets the cup down: the service succeeds."""
-    from restaurant.scenario import load_scenario
     from restaurant.world_trial import run_world_trial
 
     records: list = []
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 1, records=records)
+    result = run_world_trial(_service_before_the_canister(), 1, records=records)
     assert result.success, (result.failure_stage, result.failure_reason)
     restock = [r for r in records if r.task == "restock_cups"]
     assert [r.attempt.partition("#")[2] for r in restock] == ["1", "2"] and len({r.robot for r in restock}) == 1
@@ -298,10 +342,9 @@ def test_a_guide_that_stepped_aside_for_its_party_still_ends_at_the_table():
     """one_world_service, trial 17 (failed at a379a44): the fourth party's guide stepped aside near the entrance for
     its own guests walking in, and its drive counted as done where its tracker finished the path to that spot, 5 m
     from table 3 ("claimed done, but not done"). A courier's drive now ends only at its goal, after it resumes."""
-    from restaurant.scenario import load_scenario
     from restaurant.world_trial import run_world_trial
 
     records: list = []
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 17, records=records)
+    result = run_world_trial(_service_before_the_canister(), 17, records=records)
     assert result.success, (result.failure_stage, result.failure_reason)
     assert [r.success for r in records if r.attempt.startswith("p3.guide")] == [True]

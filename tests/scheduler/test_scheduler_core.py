@@ -242,6 +242,38 @@ def test_a_failure_with_the_load_in_hand_is_retried_by_the_same_robot(buses, bus
         assert drv.job[retry] is not None and drv.job[retry].attempt == "p0.deliver#2"
 
 
+def test_a_failure_with_the_load_in_hand_puts_the_robots_queued_job_back(buses, bus_kind):
+    """A robot whose attempt failed with the load in its hand had a job of another task queued behind it
+    (one_world_service with the canisters, trial 5: a G1 whose restock drive was blocked, a hand-off queued): that
+    job goes back to be given out again, and the retry comes first; without the flag the queued job comes next."""
+    for holds in (True, False):
+        d = small_service()
+        d["robots"] = [{"id": "courier_0", "type": "courier", "home": "pass_counter", "speed_mps": 3.0}]
+        d["menu"] = [{"name": "carry", "nodes": [
+            {"id": "deliver", "task": "deliver_dishes", "station": "pass_counter", "dest": "{table}", "budget_s": 30.0}]}]
+        d["arrivals"] = {"parties": 2, "mean_interarrival_s": 0.5, "order_mix": "cycle"}
+        d["faults"].update(stall_s=100.0, heartbeat_timeout_s=100.0, max_retries=2, max_queue=1)
+        drv = Driver(ServiceConfig.from_dict(d), buses, bus_kind, dispatcher="earliest_finish")  # it queues
+        failed: list[int] = []
+
+        def act(k, r, job, ln):
+            queued = any(e.kind.value == "queued" and e.task == "p1.deliver" for e in drv.s.events)
+            if job and job.go and job.attempt == "p0.deliver#1" and queued and not failed:
+                failed.append(k)
+                ln.publish_failure(k, job.attempt, "expert: drive: blocked by g1_0 for 20 s", holds=holds)
+        for _ in range(40):
+            drv.tick(act)
+            if failed and drv.job["courier_0"] is not None and drv.job["courier_0"].attempt != "p0.deliver#1":
+                break
+        assert failed, [(e.kind.value, e.task) for e in drv.s.events]
+        nxt = drv.job["courier_0"].attempt
+        requeued = [e.reason for e in kinds(drv.s.events, "requeued") if e.task == "p1.deliver"]
+        if holds:
+            assert nxt == "p0.deliver#2" and requeued == ["courier_0 holds the load of p0.deliver"], (nxt, requeued)
+        else:
+            assert nxt == "p1.deliver#1" and not requeued, (nxt, requeued)
+
+
 def test_claim_and_lost_liveliness_in_the_same_tick(buses, bus_kind):
     d = Driver(one_task_service(), buses, bus_kind)
 
