@@ -37,6 +37,20 @@ def _drive_past_seated(env, drive: Drive, guests: list, max_s: float) -> float:
     return closest
 
 
+def _seated_guest(env, k: int, chair_xy):
+    """Guest ``k`` (its body moved there) seated at the chair whose seat is at ``chair_xy`` [m]."""
+    from worlds.guests import GuestPlan, GuestWalker, route_to_seat
+
+    lay = env.config.layout
+    seat = next((t, s) for t in range(len(lay.tables)) for s in range(4)
+                if np.allclose(route_to_seat(lay, t, s)[0][-1], chair_xy, atol=0.01))
+    wps, yaw = route_to_seat(lay, *seat)
+    guest = GuestWalker(k, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
+    assert guest.seated
+    env.data.mocap_pos[env.view.guests[k]] = guest.pose()[0]
+    return guest
+
+
 def _crosses(a0, a1, b0, b1) -> bool:
     """Whether segments a0-a1 and b0-b1 intersect (plan view)."""
     def side(p, q, r):
@@ -344,16 +358,10 @@ def test_a_courier_come_to_its_safety_distance_from_a_seated_guest_goes_round_it
     keep only the guests' own gap (``GUEST_GAP``) from it; plans keep the safety gap. Without that the courier
     never arrives ("blocked by guest_0 for 20 s"); now it goes round, never nearer than the guests' own gap."""
     from restaurant.traffic import RADIUS
-    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS
 
     _place(env, {"courier_1": (-3.46, -0.39, -2.77)})
-    lay = env.config.layout
-    seat = next((t, s) for t in range(len(lay.tables)) for s in range(4)
-                if np.allclose(route_to_seat(lay, t, s)[0][-1], (-3.5, -0.98), atol=0.01))
-    wps, yaw = route_to_seat(lay, *seat)
-    guest = GuestWalker(0, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
-    assert guest.seated
-    env.data.mocap_pos[env.view.guests[0]] = guest.pose()[0]
+    guest = _seated_guest(env, 0, (-3.5, -0.98))
     drive = Drive(env, "courier_1", (-4.0, -3.3, math.pi / 2), traffic={guest.id: guest})
     closest = _drive_past_seated(env, drive, [guest], 40.0)
     assert drive.done, drive.result()
@@ -367,16 +375,10 @@ def test_a_courier_setting_off_at_the_distance_it_keeps_from_a_seated_guest_is_n
     20 s"). A plan made that close to a seated guest may now come ``SEATED_SLACK_M`` closer than the robot stood,
     never under ``SEATED_FLOOR_M``: it arrives, and the gap to the guest stays above that floor."""
     from restaurant.traffic import RADIUS, SEATED_FLOOR_M, SEATED_SLACK_M
-    from worlds.guests import GUEST_GAP, GUEST_RADIUS, GuestPlan, GuestWalker, route_to_seat
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS
 
     _place(env, {"courier_0": (-0.5056, -2.952, 2.9679)})
-    lay = env.config.layout
-    seat = next((t, s) for t in range(len(lay.tables)) for s in range(4)
-                if np.allclose(route_to_seat(lay, t, s)[0][-1], (-0.6, -2.42), atol=0.01))
-    wps, yaw = route_to_seat(lay, *seat)
-    guest = GuestWalker(6, GuestPlan(0.0, math.inf, wps, yaw, (-9.0, 0.0)), clock=100.0)
-    assert guest.seated
-    env.data.mocap_pos[env.view.guests[6]] = guest.pose()[0]
+    guest = _seated_guest(env, 6, (-0.6, -2.42))
     start = float(np.linalg.norm(robot_pose(env, "courier_0")[:2] - guest.xy)) - RADIUS["courier"] - GUEST_RADIUS
     assert GUEST_GAP <= start < GUEST_GAP + 0.001  # as in the trial: just outside what the rules keep
     drive = Drive(env, "courier_0", (-2.6, -3.0, math.pi / 2), traffic={guest.id: guest})
