@@ -75,6 +75,7 @@ LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the ru
 SEATED_SLACK_M = 0.03  # a plan that starts this close to the distance kept from a seated guest may come this much
 #   closer to that guest than the robot stood when it planned (``Drive._keep``) [m] ...
 SEATED_FLOOR_M = 0.5 * GUEST_GAP  # ... never closer than this gap between footprint and guest [m]
+GOAL_SLACK_M = 0.01  # ... and a goal nearer a seated guest than that distance may be driven to, this much inside [m]
 
 PROGRESS_WINDOW_M = 1.0  # how far along its path ahead a drive looks for where it is (``Drive.fraction``) [m]
 PARTNER_MODES = ("approach", "beside", "leave")  # how a drive treats its hand-off partner (``Drive``)
@@ -277,7 +278,8 @@ class Drive:
         The first plan sees only the furniture: the others move, and the wait rule keeps them apart."""
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
         xy0 = robot_pose(self.env, self.id)[:2]
-        self._seated_floor = {w.id: max(min(self._keep_seated(w), float(np.linalg.norm(w.xy - xy0)) - SEATED_SLACK_M),
+        self._seated_floor = {w.id: max(min(self._keep_seated(w), float(np.linalg.norm(w.xy - xy0)) - SEATED_SLACK_M,
+                                            float(np.linalg.norm(w.xy - self.goal[:2])) - GOAL_SLACK_M),
                                         self.radius + w.radius + SEATED_FLOOR_M)
                               for w in self._walkers() if w.seated}
         if around_all:
@@ -656,7 +658,9 @@ class Drive:
         A plan lowers it for the guests seated when it was made: the robot stood within ``SEATED_SLACK_M`` of it
         (one_world_service trial 15: a courier setting off from its park 0.3 mm outside that distance from a
         seated guest, its plan, whose start the grid must leave free, a few mm inside it: held for good), by
-        at most ``SEATED_SLACK_M`` under where it stood and never under ``SEATED_FLOOR_M``."""
+        at most ``SEATED_SLACK_M`` under where it stood, and for a goal inside it (a G1's work pose at the tea
+        bar's end beside a guest seated at table 1, one_world_service with the canisters, trial 38: held 20 s,
+        three attempts) to ``GOAL_SLACK_M`` inside the goal's distance; never under ``SEATED_FLOOR_M``."""
         return self.radius + w.radius + GUEST_GAP
 
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:

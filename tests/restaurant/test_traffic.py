@@ -387,6 +387,26 @@ def test_a_courier_setting_off_at_the_distance_it_keeps_from_a_seated_guest_is_n
     assert closest >= max(SEATED_FLOOR_M, start - SEATED_SLACK_M) - 1e-9, closest
 
 
+def test_a_g1_drives_to_a_work_pose_at_the_distance_it_keeps_from_a_seated_guest(env):
+    """one_world_service with the canisters, trial 38: the restock cup's work pose at the tea bar's west end,
+    (0.661, 2.58), stands 0.68 m from the north-east chair of table 1, just the distance the wait rule keeps from
+    a seated guest there; a G1 sent to it was held 20 s short of it, three attempts ("blocked by guest_2"). A plan
+    whose goal lies that close may come to ``GOAL_SLACK_M`` inside the goal's distance (never under
+    ``SEATED_FLOOR_M``): it arrives, and the gap stays above that."""
+    from restaurant.traffic import GOAL_SLACK_M, RADIUS, SEATED_FLOOR_M
+    from worlds.guests import GUEST_GAP, GUEST_RADIUS
+
+    _place(env, {"g1_0": (0.661, 2.18, math.pi / 2)})
+    guest = _seated_guest(env, 2, (0.0, 2.42))
+    goal = np.array([0.661, 2.58, math.pi / 2])
+    at_goal = float(np.linalg.norm(goal[:2] - guest.xy)) - RADIUS["g1"] - GUEST_RADIUS
+    assert GUEST_GAP - 0.001 <= at_goal <= GUEST_GAP + 0.001  # as in the trial
+    drive = Drive(env, "g1_0", goal, traffic={guest.id: guest})
+    closest = _drive_past_seated(env, drive, [guest], 30.0) - RADIUS["g1"] - GUEST_RADIUS
+    assert drive.done, drive.result()
+    assert closest >= max(SEATED_FLOOR_M, at_goal - GOAL_SLACK_M) - 1e-9, closest
+
+
 def test_a_drives_look_ahead_is_kept_for_its_control_step_only(env):
     """``Drive.ahead`` is kept for the step's sim time and path (every drive asks for every other's within a step):
     the same points while nothing moves, new ones once the robot has moved or the drive has planned again."""
