@@ -308,33 +308,20 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     assert math.dist(pos[:2], spot[:2]) < 0.03  # back where the opening set it out (the pot stands where it did)
 
 
-@pytest.mark.slow  # four full one_world_service trials, on the menu before the canister
-@pytest.mark.parametrize("index", [15, 21])
-def test_one_world_service_trials_that_failed_at_a362eca_succeed(index):
-    """one_world_service at a362eca (95/101): trial 15, a courier held for good at the distance it keeps from a
-    seated guest (dock_to_charge: ``traffic.SEATED_SLACK_M``), and trial 21, a restock cup dragged off the pass
-    counter by the opening jaw (its pad sunk through the cup's 4 mm wall: ``props.CUP_WALL``). Both succeed."""
+@pytest.mark.slow  # three full one_world_service trials, on the menu before the canister
+@pytest.mark.parametrize("index", [1, 15, 21])
+def test_one_world_service_trials_that_failed_before_succeed(index):
+    """one_world_service on the menu before the canisters: trial 1 (a379a44: g1_0's drive with the restock cup
+    blocked 20 s by g1_1 pouring tea, the cup dropped as it stowed; at 1e07bed retried from the hand, ``"h":1``;
+    with session 28's changes its restock's drive is not blocked at all, which change made the difference not
+    traced: the retry from the hand is tested in test_world_episodes), trial 15 (a362eca: a courier held for good at the distance it keeps from a seated guest,
+    dock_to_charge: ``traffic.SEATED_SLACK_M``), trial 21 (a362eca: a restock cup dragged off the pass counter by
+    the opening jaw, its pad sunk through the cup's 4 mm wall: ``props.CUP_WALL``). All three succeed."""
     from restaurant.world_trial import run_world_trial
 
     result = run_world_trial(_service_before_the_canister(), index)
     assert result.success, (result.failure_stage, result.failure_reason)
     assert result.robot_contacts == 0 and result.guest_contacts == 0
-
-
-@pytest.mark.slow  # one full one_world_service trial
-def test_a_g1_whose_drive_failed_with_the_cup_in_hand_retries_from_its_hand():
-    """one_world_service, trial 1 (failed in the run of 101 at a379a44): g1_0's drive to the pass counter with the
-    restock cup was blocked 20 s by g1_1 pouring tea; it stowed its arms, dropping the cup, and the retries found no
-    cup on the bar. Now it keeps the cup, says so in its Failure ("h":1), the scheduler gives the retry to it, and the
-    retry drives on from its hand and sets the cup down: the service succeeds."""
-    from restaurant.world_trial import run_world_trial
-
-    records: list = []
-    result = run_world_trial(_service_before_the_canister(), 1, records=records)
-    assert result.success, (result.failure_stage, result.failure_reason)
-    restock = [r for r in records if r.task == "restock_cups"]
-    assert [r.attempt.partition("#")[2] for r in restock] == ["1", "2"] and len({r.robot for r in restock}) == 1
-    assert restock[0].reason.startswith("expert: drive: blocked by") and restock[1].success
 
 
 @pytest.mark.slow  # one full one_world_service trial
