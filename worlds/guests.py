@@ -206,8 +206,10 @@ class GuestWalker:
         if self.walking:
             ahead, here = self._ahead(GUEST_LOOK_S), self.xy
             mine = self.heading()
+            # Not one that waits for this guest: two crossing at an acute angle, each in the other's way, waited
+            # for each other for good (one_world_service with the canisters, trial 79: one leaving, one walking in).
             followed = [(g.id, g.xy, g.radius - GUEST_GAP) for g in guests if g is not self and g.walking
-                        and math.cos(g.heading() - mine) > 0.0]
+                        and math.cos(g.heading() - mine) > 0.0 and g.blocked_by != self.id]
             for rid, centre, r in [*robots, *followed]:
                 reach = self.radius + r + GUEST_GAP
                 d_ahead = float(np.linalg.norm(ahead - centre, axis=1).min())

@@ -175,6 +175,27 @@ def test_a_walking_guest_waits_for_a_robot_in_its_way_then_sits_and_leaves_when_
     assert w.gone and np.allclose(w.xy, (-9.0, 0.0))
 
 
+def test_two_guests_crossing_each_in_the_others_way_do_not_wait_for_each_other_for_good():
+    """Two walking guests whose ways cross at an acute angle, each within the other's way ahead (one_world_service
+    with the canisters, trial 79: one leaving, one walking in, each "waited 60 s" for the other): a guest does not
+    wait for one that waits for it, so the later one in the step order walks on, then the other; both get on."""
+    import math
+
+    from worlds.guests import GuestWalker
+
+    a = GuestWalker(0, GuestPlan(0.0, math.inf, ((0.0, 0.0), (3.0, 0.0)), 0.0, (-9.0, 0.0)))
+    b = GuestWalker(1, GuestPlan(0.0, math.inf, ((0.2, -0.2), (0.2 + 3 * math.cos(1.22), -0.2 + 3 * math.sin(1.22))),
+                                 0.0, (-9.0, 0.0)))
+    dt = 0.05
+    a.step(dt, [], [a, b])
+    b.step(dt, [], [a, b])
+    assert a.blocked_by == b.id and b.blocked_by == ""  # a waits for b; b, seeing that, walks on
+    for _ in range(60):  # 3 s
+        a.step(dt, [], [a, b])
+        b.step(dt, [], [a, b])
+    assert a.clock > 1.5 and b.clock > 2.5, (a.clock, b.clock)
+
+
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 def test_the_guests_lanes_keep_clear_of_every_dock_and_park(name):
     """A one-world trial's guests walk to their chairs (restaurant.diners.seat_route) clear of the couriers on
