@@ -414,8 +414,14 @@ class Drive:
         return min(near)[1] if near else None
 
     def sweep(self) -> np.ndarray:
-        """Where this robot will be over its next stretch (its position alone once arrived, failed or holding)."""
-        if self.done or self.failure or self._waiting > 0:
+        """Where this robot will be over its next stretch (its position alone once arrived or failed; holding, a
+        courier still rolls on its stopping distance: one_world_service trial 93, two couriers crossing at 0.6 m/s,
+        each read the other's braking as standing still, went on, and stopped 10.3 cm apart; a G1 stops at once)."""
+        if self.done or self.failure:
+            return robot_pose(self.env, self.id)[None, :2]
+        if self._waiting > 0:
+            if self.type == "courier":
+                return self.ahead(self.stopping_m())
             return robot_pose(self.env, self.id)[None, :2]
         return self.ahead(LOOK_M + self.stopping_m())
 

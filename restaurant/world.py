@@ -255,7 +255,7 @@ def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool 
     # The canisters' spots (x, y, r): each where a G1 at the pot's work pose for its hand takes it.
     spots = {}
     if canisters:
-        for k, tea in enumerate(TEAS):
+        for tea in TEAS:
             side = CANISTER_SIDE[tea]
             spot = work_to_world(canister_pose(pot_xy, yaw, side), np.r_[CANISTER_SPOT[side], 0.0])[:2]
             spots[_canister(view, {"tea": tea})] = (spot[0], spot[1], props.CANISTER_SPEC.radius + CANISTER_CLEAR)

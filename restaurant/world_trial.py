@@ -648,6 +648,8 @@ class WorldRobot:
         jaw is commanded closed and held open by something (``_grips``), that arm's joints, waist and base
         there, and the arm's joints where the hand has first risen ``PUT_BACK_UP_M`` above that point; forgotten
         when the jaw holds nothing."""
+        from agents.g1 import model as g1_model
+
         env = self.world.env
         robot, d = env.robots[self.id], env.data
         for side, g in robot.grippers.items():
@@ -658,16 +660,18 @@ class WorldRobot:
             grasp = self._grasps.get(side)
             if grasp is None:
                 self._grasps[side] = {"q": robot.arm_qpos(d, side).copy(), "z": z, "base": robot.base_pose(d).copy(),
-                                      "lift": float(robot.hold_action(d)[_action_lift()]), "up": None}
+                                      "lift": float(robot.hold_action(d)[g1_model.ACTION_LIFT]), "up": None}
             elif grasp["up"] is None and z >= grasp["z"] + PUT_BACK_UP_M:
                 grasp["up"] = robot.arm_qpos(d, side).copy()
 
     def _put_back_sides(self) -> list[str]:
         """The hands whose load this G1 can put back where it took it: the jaw still holds it, the hand rose off the
         grasp, and base and waist stand where they stood then (``PUT_BACK_BASE``)."""
+        from agents.g1 import model as g1_model
+
         env = self.world.env
         robot, d = env.robots[self.id], env.data
-        base, lift = robot.base_pose(d), float(robot.hold_action(d)[_action_lift()])
+        base, lift = robot.base_pose(d), float(robot.hold_action(d)[g1_model.ACTION_LIFT])
         out = []
         for side, grasp in sorted(self._grasps.items()):
             b = grasp["base"]
@@ -798,12 +802,6 @@ def _grips(robot, data, side: str) -> bool:
 
     g = robot.grippers[side]
     return bool(data.ctrl[g.actuator_ids[0]] / g.config.stroke <= PUT_BACK_CLOSED and g.opening(data) > HOLD_OPENING)
-
-
-def _action_lift() -> int:
-    from agents.g1 import model as g1_model
-
-    return g1_model.ACTION_LIFT
 
 
 def _task_id(attempt: str | None) -> str:

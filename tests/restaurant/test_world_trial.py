@@ -324,6 +324,24 @@ def test_one_world_service_trials_that_failed_before_succeed(index):
     assert result.robot_contacts == 0 and result.guest_contacts == 0
 
 
+@pytest.mark.slow  # three full one_world_service trials
+@pytest.mark.parametrize("index", [38, 79, 93])
+def test_one_world_service_trials_that_failed_at_b251b4b_succeed(index):
+    """one_world_service with the canisters, the run of 101 at b251b4b: trial 38, the restock's work pose at the
+    distance kept from a guest seated at table 1 (held 20 s, three attempts: ``traffic.GOAL_SLACK_M``); trial 79,
+    two guests crossing, each waiting for the other 60 s (``worlds.guests``: not for one that waits for it); trial
+    93, two couriers crossing at 0.6 m/s stopped 10.3 cm apart, each reading the other's braking as standing
+    still (``Drive.sweep``: a holding courier's stopping distance). All succeed, no robot within the safety gap."""
+    from restaurant.scenario import load_scenario
+    from restaurant.traffic import SAFETY_M
+    from restaurant.world_trial import run_world_trial
+
+    result = run_world_trial(load_scenario(scenario_path("one_world_service")), index)
+    assert result.success, (result.failure_stage, result.failure_reason)
+    assert result.robot_contacts == 0 and result.guest_contacts == 0
+    assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M, result.min_gap_m
+
+
 @pytest.mark.slow  # one full one_world_service trial
 def test_a_guide_that_stepped_aside_for_its_party_still_ends_at_the_table():
     """one_world_service, trial 17 (failed at a379a44): the fourth party's guide stepped aside near the entrance for
