@@ -277,11 +277,7 @@ class Drive:
         detour: if there is none, for instance the goal is taken, the robot keeps its path and waits).
         The first plan sees only the furniture: the others move, and the wait rule keeps them apart."""
         grid = g1_grid(self.env) if self.type == "g1" else static_grid(self.env)
-        xy0 = robot_pose(self.env, self.id)[:2]
-        self._seated_floor = {w.id: max(min(self._keep_seated(w), float(np.linalg.norm(w.xy - xy0)) - SEATED_SLACK_M,
-                                            float(np.linalg.norm(w.xy - self.goal[:2])) - GOAL_SLACK_M),
-                                        self.radius + w.radius + SEATED_FLOOR_M)
-                              for w in self._walkers() if w.seated}
+        self._seated_floor = self._seated_floors()
         if around_all:
             grid = grid.with_circles(*self._others())
         else:  # seated guests stay where they are: the first plan keeps its distance from them as from furniture
@@ -417,13 +413,10 @@ class Drive:
         """Where this robot will be over its next stretch (its position alone once arrived or failed; holding, a
         courier still rolls on its stopping distance: one_world_service trial 93, two couriers crossing at 0.6 m/s,
         each read the other's braking as standing still, went on, and stopped 10.3 cm apart; a G1 stops at once)."""
-        if self.done or self.failure:
+        holding = self._waiting > 0
+        if self.done or self.failure or (holding and self.type != "courier"):
             return robot_pose(self.env, self.id)[None, :2]
-        if self._waiting > 0:
-            if self.type == "courier":
-                return self.ahead(self.stopping_m())
-            return robot_pose(self.env, self.id)[None, :2]
-        return self.ahead(LOOK_M + self.stopping_m())
+        return self.ahead((0.0 if holding else LOOK_M) + self.stopping_m())
 
     def act(self) -> np.ndarray:
         """This control step's action for the robot (it holds once done or failed)."""
@@ -660,14 +653,20 @@ class Drive:
         return self._reach(w.id)
 
     def _keep_seated(self, w: GuestWalker) -> float:
-        """The distance ``_keep`` keeps from seated guest ``w`` with no plan's floor: ``GUEST_GAP`` between them [m].
-        A plan lowers it for the guests seated when it was made: the robot stood within ``SEATED_SLACK_M`` of it
-        (one_world_service trial 15: a courier setting off from its park 0.3 mm outside that distance from a
-        seated guest, its plan, whose start the grid must leave free, a few mm inside it: held for good), by
-        at most ``SEATED_SLACK_M`` under where it stood, and for a goal inside it (a G1's work pose at the tea
-        bar's end beside a guest seated at table 1, one_world_service with the canisters, trial 38: held 20 s,
-        three attempts) to ``GOAL_SLACK_M`` inside the goal's distance; never under ``SEATED_FLOOR_M``."""
+        """The distance ``_keep`` keeps from seated guest ``w`` with no plan's floor: ``GUEST_GAP`` between them [m]."""
         return self.radius + w.radius + GUEST_GAP
+
+    def _seated_floors(self) -> dict[str, float]:
+        """Per guest seated as a plan is made, the distance its drive keeps from it [m]: ``_keep_seated``, lowered
+        to ``SEATED_SLACK_M`` under where the robot stands (one_world_service trial 15: a courier setting off from
+        its park 0.3 mm outside that distance, its plan, whose start the grid must leave free, a few mm inside it:
+        held for good) and to ``GOAL_SLACK_M`` under where its goal is (a G1's work pose at the tea bar's end
+        beside a guest seated at table 1, one_world_service with the canisters, trial 38: held 20 s, three
+        attempts), never under ``SEATED_FLOOR_M``."""
+        xy, goal = robot_pose(self.env, self.id)[:2], self.goal[:2]
+        return {w.id: max(min(self._keep_seated(w), float(np.linalg.norm(w.xy - xy)) - SEATED_SLACK_M,
+                              float(np.linalg.norm(w.xy - goal)) - GOAL_SLACK_M), self.radius + w.radius + SEATED_FLOOR_M)
+                for w in self._walkers() if w.seated}
 
     def _clear_of(self, other: str, xy: np.ndarray) -> bool:
         """Whether this robot's footprint at ``xy`` is more than the safety gap (and LEAVE_MARGIN_M) from ``other``'s."""

@@ -256,7 +256,7 @@ def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool 
     spots = {}
     if canisters:
         for tea in TEAS:
-            side = CANISTER_SIDE[tea]
+            side = canister_side(tea)
             spot = work_to_world(canister_pose(pot_xy, yaw, side), np.r_[CANISTER_SPOT[side], 0.0])[:2]
             spots[_canister(view, {"tea": tea})] = (spot[0], spot[1], props.CANISTER_SPEC.radius + CANISTER_CLEAR)
 
@@ -280,7 +280,13 @@ def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool 
         _lay_out_restock_cup(env, rng, avoid=in_zone)
 
 
-CANISTER_SIDE = {"green": "left", "black": "right"}  # the hand each canister task brings it with (its arm_mode)
+def canister_side(tea: str) -> str:
+    """The hand a G1 brings the ``tea`` canister to the pot with: its task's arm (green_tea: left, black_tea: right)."""
+    from restaurant.tasks.registry import load as load_task
+
+    return load_task(f"{tea}_tea").arm_mode
+
+
 CANISTER_CLEAR = 0.05  # the opening keeps the bar's other props this far clear of a canister's spot [m]
 
 

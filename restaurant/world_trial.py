@@ -58,7 +58,7 @@ STAGING_M = 0.4  # told to come but not yet to go, a G1 waits this far back from
 PUT_BACK_UP_M = 0.15  # a G1 remembers its arm's joints where the hand first stood this far above its grasp [m] ...
 PUT_BACK_S = (1.2, 1.0, 0.6, 0.8)  # ... and puts a load back: up there, down to the grasp, open, up again [s]
 PUT_BACK_BASE = (0.03, 0.05)  # ... if its base and waist stand where they stood at the grasp, within [m], [rad]
-PUT_BACK_CLOSED = 0.05  # ... and its jaw, commanded at most this far open (of its stroke), is held open by the load
+PUT_BACK_CLOSED = 0.05  # ... and its jaw, commanded under this far open (of its stroke), is held open by the load
 #   (a jaw eased open to a prop's width after a release, a pour's, is not a grasp)
 STOW_S = 1.5  # a G1 tucks its arms (ARM_HOME, grippers open, waist down) this long after each task [s]:
 #                 its next task starts as its staged episodes do (and as TAO-DA's demonstrations did)
@@ -90,7 +90,7 @@ WORLD_TASKS: Mapping[str, str] = {
     "black_tea": "as green_tea, the black tea canister with the right hand (it stands beyond the tea cup)",
 }
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
-CANISTER_TASKS = {"green_tea": "green", "black_tea": "black"}  # task -> the tea whose canister it brings to the pot
+CANISTER_TASKS = ("green_tea", "black_tea")  # the tasks that bring a tea canister to the pot (its hand: their arm_mode)
 
 _PARTY_RE = re.compile(r"^p(\d+)\.")
 log = logging.getLogger(__name__)  # DEBUG: every robot's pose, mode and job at 1 Hz, the trial's separation
@@ -509,11 +509,11 @@ class WorldRobot:
         from restaurant.experts.g1_paper import canister_pose, yaw_of
         from restaurant.tasks.base import prop_pose
         from restaurant.tasks.library import _teapot
-        from restaurant.world import CANISTER_SIDE
+        from restaurant.tasks.registry import load as load_task
 
         env = self.world.env
         pos, quat = prop_pose(env.data, env.view, _teapot(env.view, {}))
-        return canister_pose(pos[:2], yaw_of(quat), CANISTER_SIDE[CANISTER_TASKS[task]])
+        return canister_pose(pos[:2], yaw_of(quat), load_task(task).arm_mode)
 
     def _restock_cup(self) -> str:
         """The bar cup restock_cups takes: the one the opening set out for it (``restaurant.world.restock_cup``)."""
@@ -645,15 +645,16 @@ class WorldRobot:
 
     def _feel_grasps(self) -> None:
         """What a G1's hands hold, by its own feel and joints (never the scene's ground truth): from the step a
-        jaw is commanded closed and held open by something (``_grips``), that arm's joints, waist and base
+        jaw is commanded closed and held open by something (``jaw_holds`` at ``PUT_BACK_CLOSED``), that arm's joints, waist and base
         there, and the arm's joints where the hand has first risen ``PUT_BACK_UP_M`` above that point; forgotten
         when the jaw holds nothing."""
         from agents.g1 import model as g1_model
+        from restaurant.experts.g1_common import jaw_holds
 
         env = self.world.env
         robot, d = env.robots[self.id], env.data
         for side, g in robot.grippers.items():
-            if not _grips(robot, d, side):
+            if not jaw_holds(robot, d, side, PUT_BACK_CLOSED):
                 self._grasps.pop(side, None)
                 continue
             z = float(d.site_xpos[g.tcp_site_id][2])
@@ -668,6 +669,7 @@ class WorldRobot:
         """The hands whose load this G1 can put back where it took it: the jaw still holds it, the hand rose off the
         grasp, and base and waist stand where they stood then (``PUT_BACK_BASE``)."""
         from agents.g1 import model as g1_model
+        from restaurant.experts.g1_common import jaw_holds
 
         env = self.world.env
         robot, d = env.robots[self.id], env.data
@@ -676,7 +678,7 @@ class WorldRobot:
         for side, grasp in sorted(self._grasps.items()):
             b = grasp["base"]
             yaw_err = abs((base[2] - b[2] + math.pi) % (2 * math.pi) - math.pi)
-            if (grasp["up"] is not None and _grips(robot, d, side) and math.dist(base[:2], b[:2]) <= PUT_BACK_BASE[0]
+            if (grasp["up"] is not None and jaw_holds(robot, d, side, PUT_BACK_CLOSED) and math.dist(base[:2], b[:2]) <= PUT_BACK_BASE[0]
                     and yaw_err <= PUT_BACK_BASE[1] and abs(lift - grasp["lift"]) <= PUT_BACK_BASE[0]):
                 out.append(side)
         return out
@@ -794,14 +796,6 @@ class WorldRobot:
 
     def close(self) -> None:
         self.link.close()
-
-
-def _grips(robot, data, side: str) -> bool:
-    """Whether ``side``'s jaw, commanded closed (``PUT_BACK_CLOSED``), is held open by something: the G1's own feel."""
-    from restaurant.experts.g1_common import HOLD_OPENING
-
-    g = robot.grippers[side]
-    return bool(data.ctrl[g.actuator_ids[0]] / g.config.stroke <= PUT_BACK_CLOSED and g.opening(data) > HOLD_OPENING)
 
 
 def _task_id(attempt: str | None) -> str:

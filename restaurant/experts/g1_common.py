@@ -132,10 +132,11 @@ HOLD_OPENING = 0.2  # a jaw commanded closed that stays wider than this holds so
 IN_HAND_M = 0.06  # a prop whose centre is this near a hand's TCP, that hand's jaw closed on something, is in it [m]
 
 
-def jaw_holds(robot: g1_model.G1Robot, data, side: str) -> bool:
-    """Whether ``side``'s jaw, commanded closed, is held open by something (the robot's own feel)."""
+def jaw_holds(robot: g1_model.G1Robot, data, side: str, closed_below: float = 0.5) -> bool:
+    """Whether ``side``'s jaw, commanded closed (under ``closed_below`` of its stroke), is held open by something
+    (the robot's own feel)."""
     g = robot.grippers[side]
-    closed = data.ctrl[g.actuator_ids[0]] / g.config.stroke < 0.5
+    closed = data.ctrl[g.actuator_ids[0]] / g.config.stroke < closed_below
     return bool(closed and g.opening(data) > HOLD_OPENING)
 
 

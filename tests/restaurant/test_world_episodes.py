@@ -597,7 +597,7 @@ def test_a_g1_brings_each_tea_canister_to_the_pot_from_where_the_opening_set_it_
     from restaurant.tasks import library as task_library
     from restaurant.tasks.base import on_surface, prop_pose, upright
     from restaurant.traffic import drive_all
-    from restaurant.world import CANISTER_CLEAR, CANISTER_SIDE, open_restaurant, tea_cup
+    from restaurant.world import CANISTER_CLEAR, canister_side, open_restaurant, tea_cup
     from worlds import constants as world_consts
     from worlds import props
 
@@ -611,7 +611,7 @@ def test_a_g1_brings_each_tea_canister_to_the_pot_from_where_the_opening_set_it_
         np.testing.assert_array_equal(prop_pose(d, view, n)[0], p)  # the pour as without the canisters
     pot_pos, pot_quat = prop_pose(d, view, pot)
     on_bar = {n for n in view.props if "/" not in n and on_surface(d, view, n, world_consts.TEA_BAR)}
-    for tea, side in CANISTER_SIDE.items():
+    for tea, side in ((t, canister_side(t)) for t in task_library.TEAS):
         can = task_library._canister(view, {"tea": tea})
         work = canister_pose(pot_pos[:2], yaw_of(pot_quat), side)
         spot = work_to_world(work, np.r_[CANISTER_SPOT[side], 0.0])
@@ -628,7 +628,7 @@ def test_a_g1_brings_each_tea_canister_to_the_pot_from_where_the_opening_set_it_
         can = task_library._canister(view, {"tea": tea})
         away = EpisodeStepper(env, task, 5, load(task), robot_id="g1_1", params={}, world=True)
         assert away.reason == f"precondition: g1_1 is not at the tea_bar's work pose for {can}", away.reason
-        work = canister_pose(pot_pos[:2], yaw_of(pot_quat), CANISTER_SIDE[tea])
+        work = canister_pose(pot_pos[:2], yaw_of(pot_quat), canister_side(tea))
         assert drive_all(env, {"g1_1": work})["g1_1"].arrived
         ep = EpisodeStepper(env, task, 5, load(task), robot_id="g1_1", params={}, world=True, stop_on_failure=False,
                             traffic={})
