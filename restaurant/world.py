@@ -51,23 +51,30 @@ def dishes_of(env: RestaurantEnv) -> Dishes:
     return d
 
 
-def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, canisters: bool = False) -> None:
+def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, canisters: bool = False,
+                    fruit: bool = False, bottle: bool = False) -> None:
     """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring); every
     steamer holds its dumplings again. ``tea``: the menu has a pour (tea_pouring), so the teapot and a cup are
     set out where a G1 pours (:func:`_lay_out_pour`, from its own stream: without it the opening is as before);
     ``canisters`` (with ``tea``): the menu brings a tea canister to the pot (green_tea, black_tea), so both stand
-    where a G1 at the pot takes them (``CANISTER_SPOT``; without it they stand where the bar's layout put them)."""
+    where a G1 at the pot takes them (``CANISTER_SPOT``; without it they stand where the bar's layout put them);
+    ``fruit``: the menu plates a fruit (fruit_grasping), so kitchen 1's plate and fruits are set out where a G1
+    plates them (:func:`_lay_out_fruit`, from its own stream); ``bottle``: the menu lifts the bar's bottle
+    (bottle_grasping), so the drink's setup is drawn again until a G1 can take the bottle (:func:`bottle_side`)."""
     dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
     _g1s_to_parks(env)
     _lay_out_pass(env, rng)
     _lay_out_arm_station(env, rng, world_consts.KITCHEN_0)
-    _lay_out_tea_bar(env, rng)
+    accept = bottle_side if bottle else None
+    _lay_out_tea_bar(env, rng, accept)
     _lay_out_tables(env)
     if tea:
-        _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]), canisters=canisters)
+        _lay_out_pour(env, np.random.default_rng([int(seed), POUR_STREAM]), canisters=canisters, accept=accept)
         mujoco.mj_forward(env.model, env.data)
+    if fruit:
+        _lay_out_fruit(env, np.random.default_rng([int(seed), FRUIT_STREAM]))
 
 
 def _g1s_to_parks(env: RestaurantEnv) -> None:
@@ -128,19 +135,22 @@ def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: 
 BAR_CUP = 0  # the bar cup the opening sets out for a drink (the world's dispense_drink pours into it)
 
 
-def _lay_out_tea_bar(env: RestaurantEnv, rng: np.random.Generator) -> None:
+def _lay_out_tea_bar(env: RestaurantEnv, rng: np.random.Generator, accept=None) -> None:
     """The tea bar's props within its arm's reach, then the drink's cup and bottle set out as the arm's
     dispense_drink stages them (the cup within its reach, the bottle beside it, their ways in and the pour
-    clear): the staged expert's own mise en place, drawn from the opening's stream."""
+    clear): the staged expert's own mise en place, drawn from the opening's stream (``accept``: see
+    :func:`_set_out_drink`)."""
     _lay_out_arm_station(env, rng, world_consts.TEA_BAR)
-    if _set_out_drink(env, rng):
+    if _set_out_drink(env, rng, accept=accept):
         _lay_out_restock_cup(env, rng)
 
 
 def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset[str] = frozenset(),
-                   reserve: tuple = ()) -> bool:
+                   reserve: tuple = (), accept=None) -> bool:
     """The drink's cup and bottle set out by the bar arm's own dispense_drink setup, leaving ``hold`` where they
-    stand and the discs ``reserve`` free (the pour's); False where the bar has no arm."""
+    stand and the discs ``reserve`` free (the pour's); with ``accept`` (``accept(env)`` true for a layout to keep:
+    :func:`bottle_side`) drawn again, up to ``DRINK_TRIES`` times, until it holds (else the last draw stays, and
+    the task that needs it fails its precondition). False where the bar has no arm."""
     from restaurant.experts.arm import DispenseDrink
     from restaurant.tasks.registry import load as load_task
 
@@ -148,17 +158,21 @@ def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset
     if arm is None:
         return False
     task = load_task("dispense_drink", env.config.layout)
-    for _ in range(DRINK_TRIES if hold else 1):  # around the pour a draw may leave the bottle no spot: draw again
+    for _ in range(DRINK_TRIES if hold or accept else 1):  # a draw may leave the bottle no spot: draw again
         expert = DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng)
         expert.hold, expert.reserve = hold, reserve
         try:
             expert.setup()
-            break
         except ExpertError:
-            if not hold:
+            if not (hold or accept):
                 raise
+            continue
+        mujoco.mj_forward(env.model, env.data)
+        if accept is None or accept(env):
+            break
     else:
-        raise RuntimeError(f"the opening found no place for the drink on the {world_consts.TEA_BAR} off the pour")
+        if hold and not accept:
+            raise RuntimeError(f"the opening found no place for the drink on the {world_consts.TEA_BAR} off the pour")
     mujoco.mj_forward(env.model, env.data)
     return True
 
@@ -218,7 +232,7 @@ def tea_cup(env: RestaurantEnv) -> str | None:
     return cups[0] if cups else None
 
 
-def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool = False) -> None:
+def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool = False, accept=None) -> None:
     """The teapot and the tea cup where a G1 pours (tea_pouring), as its staged episodes set them out, and the
     bar set out again around them: the pot ``POUR_ALONG`` off the bar's centre (its right end for a G1 facing
     it, away from the restock cup's first choice), its handle toward the G1, the cup at its spout side; the
@@ -276,8 +290,81 @@ def _lay_out_pour(env: RestaurantEnv, rng: np.random.Generator, canisters: bool 
     # The zone as discs (x, y, r) the drink's setup keeps free: a 5 cm grid of 4 cm discs over it.
     discs = tuple((*(pot_xy + (dd - POUR_DEPTH) * fwd - ll * left), 0.04)
                   for dd in np.arange(d0, d1 + 1e-9, 0.05) for ll in np.arange(l0, l1 + 1e-9, 0.05))
-    if _set_out_drink(env, rng, hold=frozenset({pot, cup, *spots}), reserve=discs + tuple(spots.values())):
+    if _set_out_drink(env, rng, hold=frozenset({pot, cup, *spots}), reserve=discs + tuple(spots.values()), accept=accept):
         _lay_out_restock_cup(env, rng, avoid=in_zone)
+
+
+FRUIT_STREAM = 13  # kitchen 1's fruit plating is drawn from default_rng([seed, FRUIT_STREAM]) (open_restaurant's ``fruit``)
+
+
+def fruit_props(env: RestaurantEnv) -> tuple[str, list[str]] | None:
+    """(plate, fruits) a G1 plates in the one world (fruit_grasping at ``g1_paper.FRUIT_STATION``): the counter's
+    first plate and its fruits, or None where the scene puts no plate or no fruit there."""
+    from restaurant.experts.g1_paper import FRUIT_STATION
+
+    plates = started_on(env.view, world_consts.PLATE, FRUIT_STATION)
+    fruits = started_on(env.view, world_consts.FRUIT, FRUIT_STATION)
+    return (plates[0], list(fruits)) if plates and fruits else None
+
+
+def _lay_out_fruit(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """Kitchen 1's plate ahead of a G1 at ``g1_paper.fruit_pose`` and its fruits to either hand's side (the first
+    left, the second right), as a staged fruit_grasping sets them out on table 1 in the robot's work frame."""
+    from restaurant.experts.g1_paper import FRUIT_AT, FRUIT_PLATE, FRUIT_STATION, fruit_pose
+
+    got = fruit_props(env)
+    if got is None:
+        return
+    plate, fruits = got
+    pose, top = fruit_pose(env), env.config.layout.counter(FRUIT_STATION).height
+    (d0, d1), (l0, l1) = FRUIT_PLATE
+    place_prop(env, plate, work_to_world(pose, np.array([rng.uniform(d0, d1), rng.uniform(l0, l1), top])))
+    (d0, d1), (l0, l1) = FRUIT_AT
+    for k, name in enumerate(fruits[:2]):
+        lateral = (1.0 if k == 0 else -1.0) * rng.uniform(l0, l1)
+        place_prop(env, name, work_to_world(pose, np.array([rng.uniform(d0, d1), lateral, top])))
+    mujoco.mj_forward(env.model, env.data)
+
+
+BOTTLE_DEPTH = (0.46, 0.62)  # a G1 takes the bar's bottle this far ahead of its base (staged: 0.5-0.6) [m] ...
+BOTTLE_WAY = 0.15  # ... its hand coming in from this far behind it, toward the base [m] ...
+BOTTLE_CLEAR = 0.05  # ... along a way the bar's other props keep this clear of [m]
+
+
+def bottle_side(env: RestaurantEnv) -> str | None:
+    """The hand a G1 lifts the tea bar's bottle with (bottle_grasping in the one world): the first of left and right
+    for which, standing at the work pose the bottle sets for it (``prop_work_pose``), the bottle stands
+    ``BOTTLE_DEPTH`` ahead and the hand's side offset is not cut short by the bar's end, and the way in (from
+    ``BOTTLE_WAY`` behind the bottle, toward the base) keeps ``BOTTLE_CLEAR`` off every other prop on the bar; None
+    where neither hand can."""
+    from restaurant.experts.g1_common import HAND_LATERAL, lateral_sign
+    from restaurant.tasks.library import _bar_bottle
+    from worlds.geometry import yaw_matrix
+
+    view, d, bar = env.view, env.data, world_consts.TEA_BAR
+    bottle = _bar_bottle(view, {})
+    if not on_surface(d, view, bottle, bar):
+        return None
+    xy = d.xpos[view.props[bottle].body][:2].copy()
+    others = [(d.xpos[h.body][:2], props.SPECS[h.kind].radius) for n, h in view.props.items()
+              if "/" not in n and n != bottle and on_surface(d, view, n, bar)]
+    r = props.BOTTLE_SPEC.radius
+    for side in ("left", "right"):
+        pose = prop_work_pose(env, bar, bottle, side)
+        rel = yaw_matrix(-float(pose[2])) @ np.r_[xy - pose[:2], 0.0]
+        if not (BOTTLE_DEPTH[0] <= rel[0] <= BOTTLE_DEPTH[1] and abs(lateral_sign(side) * rel[1] - HAND_LATERAL) < 0.01):
+            continue
+        back = xy - BOTTLE_WAY * (xy - pose[:2]) / np.linalg.norm(xy - pose[:2])
+        if all(_to_segment(oxy, back, xy) > orad + r + BOTTLE_CLEAR for oxy, orad in others):
+            return side
+    return None
+
+
+def _to_segment(p, a, b) -> float:
+    """Distance from point ``p`` to the segment ``a``-``b`` (2-D) [m]."""
+    ab = np.asarray(b) - a
+    t = float(np.clip((np.asarray(p) - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(np.asarray(p) - (a + t * ab)))
 
 
 def canister_side(tea: str) -> str:

@@ -88,6 +88,10 @@ WORLD_TASKS: Mapping[str, str] = {
     "green_tea": "a G1 at the tea bar brings the green tea canister to the teapot (left hand), from the work pose the pot "
                  "sets, and holds it there; then it puts it back where it took it (WorldRobot: put back, then stow)",
     "black_tea": "as green_tea, the black tea canister with the right hand (it stands beyond the tea cup)",
+    "bottle_grasping": "a G1 at the tea bar lifts the bar's bottle (after the drink is dispensed from it) and holds it, "
+                       "with the hand restaurant.world.bottle_side gives; then it puts it back where it took it",
+    "fruit_grasping": "a G1 at kitchen 1 (restaurant.experts.g1_paper.FRUIT_STATION) puts the fruit on its hand's side "
+                      "on the plate the opening set out between them, with one hand (drawn per attempt)",
 }
 """The tasks a world trial runs, and what each does there (their experts bind to the world)."""
 CANISTER_TASKS = ("green_tea", "black_tea")  # the tasks that bring a tea canister to the pot (its hand: their arm_mode)
@@ -363,6 +367,14 @@ class WorldRobot:
             pose = self._pour_pose(job)
         elif task in CANISTER_TASKS:
             pose = self._canister_pose(task)
+        elif task == "fruit_grasping":
+            from restaurant.experts.g1_paper import fruit_pose
+
+            pose = fruit_pose(env)
+        elif task == "bottle_grasping":
+            from restaurant.tasks.library import _bar_bottle
+
+            pose = prop_work_pose(env, world_consts.TEA_BAR, _bar_bottle(env.view, {}), self._bottle_side())
         elif task == "restock_cups":
             from restaurant.experts.g1_service import restock_work_pose
             from restaurant.world import restock_side
@@ -482,8 +494,9 @@ class WorldRobot:
         if t - self._waiting_since >= MEET_PATIENCE_S:
             self._fail_now(self.job, t, f"precondition: {why} (waited {MEET_PATIENCE_S:g} s)")
 
-    def _pour_side(self, job: Command) -> str:
-        """The hand a tea_pouring attempt pours with: drawn from the attempt's episode seed (as wipe_table's half)."""
+    def _drawn_side(self, job: Command) -> str:
+        """The hand (or wipe_table's half) an attempt works with where its task draws one (tea_pouring, fruit_grasping,
+        wipe_table): from the attempt's episode seed."""
         return ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
 
     def _tea_cup(self) -> str:
@@ -502,7 +515,14 @@ class WorldRobot:
 
         env = self.world.env
         pos, quat = prop_pose(env.data, env.view, _teapot(env.view, {}))
-        return pour_pose(pos[:2], yaw_of(quat), self._pour_side(job))
+        return pour_pose(pos[:2], yaw_of(quat), self._drawn_side(job))
+
+    def _bottle_side(self) -> str:
+        """The hand this G1 lifts the bar's bottle with: ``restaurant.world.bottle_side`` where the bar stands now (the
+        left where neither hand has a clear way: the attempt then plans with it, as the opening could not help it)."""
+        from restaurant.world import bottle_side
+
+        return bottle_side(self.world.env) or "left"
 
     def _canister_pose(self, task: str) -> np.ndarray:
         """Where this G1 brings ``task``'s canister to the tea bar's pot from: the work pose the pot sets for its hand."""
@@ -558,17 +578,29 @@ class WorldRobot:
         if task.startswith("steamer_delivery_"):
             return {"table": table}, {"steamer": self._steamer(job)}
         if task == "wipe_table":  # which half of the strip: drawn from the attempt's episode seed
-            side = ("left", "right")[episode_seed(self.trial_seed, job.attempt or "") % 2]
-            return {"table": self._table(job), "side": side}, {}
+            return {"table": self._table(job), "side": self._drawn_side(job)}, {}
         if task == "restock_cups":
             from restaurant.world import restock_side
 
             cup = self._restock_cup()
             return {"side": self._holding[1] if self._holds_for(job) else restock_side(env, cup)}, {"cup": cup}
         if task == "tea_pouring":
-            return {"side": self._pour_side(job)}, {"cup": self._tea_cup()}
+            return {"side": self._drawn_side(job)}, {"cup": self._tea_cup()}
         if task in CANISTER_TASKS:  # the canister is the task's own (its tea), the pot the bar's
             return {}, {}
+        if task == "bottle_grasping":
+            from restaurant.tasks.library import _bar_bottle
+
+            return ({"side": self._bottle_side(), "source": world_consts.TEA_BAR},
+                    {"bottle": _bar_bottle(env.view, {})})
+        if task == "fruit_grasping":  # the hand drawn from the attempt's episode seed; the fruit on its side
+            from restaurant.world import fruit_props
+
+            got = fruit_props(env)
+            if got is None or len(got[1]) < 2:
+                raise TrialError("fruit_grasping: the scene puts no plate and two fruits on kitchen 1")
+            side = self._drawn_side(job)
+            return {"side": side}, {"plate": got[0], "fruit": got[1][0 if side == "left" else 1]}
         if task == "guide_party":  # it leads the party's first guest, to chair 0 (restaurant.diners)
             diners = self.world.diners
             guests = diners.of_party.get(self._party(job), []) if diners is not None else []
@@ -930,11 +962,13 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     tasks = {n.task for o in svc.menu for n in o.nodes}
     tea = bool(tasks & {"tea_pouring", *CANISTER_TASKS})  # the opening sets the pour out
     canisters = bool(tasks & set(CANISTER_TASKS))  # ... and the canisters where a G1 at the pot takes them
+    fruit = "fruit_grasping" in tasks  # ... and kitchen 1's plate and fruits where a G1 plates them
+    bottle = "bottle_grasping" in tasks  # ... and the bar's bottle where a G1 can lift it
 
     def build(links, seed: int, run: str, recorder) -> Crew:
         with timers.part("setup"):
             env = _world_env(scenario, timers)
-            open_restaurant(env, seed, tea=tea, canisters=canisters)
+            open_restaurant(env, seed, tea=tea, canisters=canisters, fruit=fruit, bottle=bottle)
             park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
         tickets, traffic = Tickets(), {}

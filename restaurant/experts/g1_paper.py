@@ -185,10 +185,32 @@ class BottleGrasping(_PickPlaceExpert):
         pose, obj = self.begin()
         self._plan(pose, obj)
 
-    def _plan(self, pose: np.ndarray, obj: np.ndarray) -> None:
-        segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=0.1)
+    def _plan(self, pose: np.ndarray, obj: np.ndarray, lift: float = 0.1) -> None:
+        segs = self.pick_place(pose, obj + [0, 0, _grasp_z(self.kind)], None, lift=lift)
         segs.append(Segment(0.6, label="hold"))
         self.stages = [ArmStage({self.side: segs})]
+
+    def bind(self) -> str | None:
+        """The one world: a G1 at the tea bar lifts the bar's bottle (``source``) where it stands and holds it, then
+        puts it back where it took it as it stows (``WorldRobot``); it lifts ``WORLD_BOTTLE_LIFT`` (the staged
+        episodes 0.1 m) so that the hand rises clear of the bottle's top after the put-back. Preconditions: the
+        bottle upright on that surface, the G1 at the work pose the bottle sets for the hand
+        (``prop_work_pose``), the bottle within the hand's reach there."""
+        env, d, v = self.env, self.env.data, self.env.view
+        self.side, self.surface = self.params["side"], self.params["source"]
+        bottle = self.task.target(v, self.params)
+        if not on_surface(d, v, bottle, self.surface) or not upright(prop_pose(d, v, bottle)[1]):
+            return f"{bottle} is not standing on the {self.surface}"
+        work = prop_work_pose(env, self.surface, bottle, self.side)
+        if not at_work_pose(self.robot, d, work):
+            return f"{self.robot_id} is not at the {self.surface}'s work pose for {bottle}"
+        obj = np.array(prop_pose(d, v, bottle)[0], dtype=float)
+        why = reach_problem(work, obj, self.side, bottle)
+        if why:
+            return why
+        self._plan(work, obj, lift=WORLD_BOTTLE_LIFT)
+        self.stages.insert(0, DriveStage(tuple(work), lift=lift_for(env, self.surface), lift_tolerance=0.015))
+        return None
 
     def replan(self) -> str | None:
         pose_obj = self.pick_from_here(self.task.target(self.env.view, self.params), self.surface)
@@ -197,6 +219,10 @@ class BottleGrasping(_PickPlaceExpert):
         self.restart([])
         self._plan(*pose_obj)
         return None
+
+
+WORLD_BOTTLE_LIFT = 0.17  # a bound bottle_grasping lifts the bottle this far [m]: above the put-back's 0.15 m
+#   (world_trial.PUT_BACK_UP_M), so the open hand rises over the 20 cm bottle's top before it stows
 
 
 class FruitGrasping(_PickPlaceExpert):
@@ -220,6 +246,54 @@ class FruitGrasping(_PickPlaceExpert):
         grasp = fruit + [0, 0, _grasp_z(self.kind)]
         place = plate_top + [0, 0, _grasp_z(self.kind) + 0.006]
         self.stages = [ArmStage({self.side: self.pick_place(pose, grasp, place)})]
+
+    def bind(self) -> str | None:
+        """The one world: a G1 plates a fruit at kitchen 1 (``FRUIT_STATION``, the counter no arm works), from the
+        work pose of :func:`fruit_pose`, the plate and the fruit where the opening set them (``FRUIT_PLATE``,
+        ``FRUIT_AT``: as a staged episode sets them on table 1 in the robot's work frame). Preconditions: both on
+        that counter, the plate flat, the G1 at the pose, the fruit within the hand's reach and the plate ahead."""
+        from restaurant.tasks.library import _fruit_plate
+        env, d, v = self.env, self.env.data, self.env.view
+        self.side = self.params["side"]
+        fruit, plate = self.task.target(v, self.params), _fruit_plate(v, self.params)
+        for n in (fruit, plate):
+            if not on_surface(d, v, n, FRUIT_STATION):
+                return f"{n} is not on the {FRUIT_STATION}"
+        if not upright(prop_pose(d, v, plate)[1]):
+            return f"{plate} is not lying flat on the {FRUIT_STATION}"
+        work = fruit_pose(env)
+        if not at_work_pose(self.robot, d, work):
+            return f"{self.robot_id} is not at the {FRUIT_STATION}'s work pose"
+        obj = np.array(prop_pose(d, v, fruit)[0], dtype=float)
+        why = reach_problem(work, obj, self.side, fruit)
+        if why:
+            return why
+        top = np.array(prop_pose(d, v, plate)[0], dtype=float)
+        rel = yaw_matrix(-float(work[2])) @ np.r_[top[:2] - work[:2], 0.0]
+        (d0, d1), (l0, l1) = FRUIT_PLATE_REACH
+        if not (d0 <= rel[0] <= d1 and l0 <= rel[1] <= l1):
+            return f"{plate} is not ahead of {self.robot_id} within reach"
+        grasp = obj + [0, 0, _grasp_z(self.kind)]
+        place = top + [0, 0, 0.008 + _grasp_z(self.kind) + 0.006]
+        self.stages = [DriveStage(tuple(work), lift=lift_for(env, FRUIT_STATION), lift_tolerance=0.015),
+                       ArmStage({self.side: self.pick_place(work, grasp, place)})]
+        return None
+
+
+FRUIT_STATION = world_consts.KITCHEN_1
+"""The one world: where a G1 puts a fruit on a plate (fruit_grasping; staged on table 1, whose serving end a world keeps
+free for the dishes): kitchen 1, the kitchen counter no station arm works, where the scene keeps a plate and two fruits."""
+FRUIT_PLATE = ((0.5, 0.56), (-0.02, 0.02))  # where the opening sets that plate in the work frame of fruit_pose
+#   (depth, lateral to the left) [m] (staged: 0.5-0.56 ahead, 0-0.06 to the working hand's side)
+FRUIT_AT = ((0.48, 0.58), (0.24, 0.3))  # ... and each fruit, the first to the left, the second to the right [m] (staged)
+FRUIT_PLATE_REACH = ((0.45, 0.62), (-0.08, 0.08))  # ... where the plate may lie for a bound fruit_grasping [m]
+
+
+def fruit_pose(env) -> np.ndarray:
+    """Where a G1 stands to plate a fruit in the one world: facing ``FRUIT_STATION`` at its centre [x, y, yaw]."""
+    from restaurant.experts.g1_service import counter_work_pose
+
+    return counter_work_pose(env.view, FRUIT_STATION, 0.0)
 
 
 class CanisterTea(_PickPlaceExpert):

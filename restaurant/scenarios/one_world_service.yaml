@@ -29,7 +29,8 @@ robots:
 service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
-    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups, tea_pouring, green_tea, black_tea]
+    g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups, tea_pouring, green_tea, black_tea,
+         fruit_grasping, bottle_grasping]
     courier: [guide_party, deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
@@ -70,7 +71,9 @@ service:
         - {id: tea, task: black_tea, station: tea_bar, depends_on: [order], budget_s: 40}
         # A G1 takes the clean cup the opening set out at the tea bar's end to the pass counter (as in one_world).
         - {id: restock, task: restock_cups, station: tea_bar, depends_on: [drink], budget_s: 40}
-        - {id: eat, wait_s: [30, 60], depends_on: [serve, drink, tea]}
+        # Then a G1 lifts the bar's bottle the drink was poured from (and puts it back where it took it).
+        - {id: bottle, task: bottle_grasping, station: tea_bar, depends_on: [restock], budget_s: 40}
+        - {id: eat, wait_s: [30, 60], depends_on: [serve, drink, tea, bottle]}
         - {id: charge, task: dock_to_charge, station: dish_return, dest: dock_2, depends_on: [eat], budget_s: 60}
     - name: tea
       nodes:
@@ -80,5 +83,7 @@ service:
         # then a G1 pours the party's tea at the tea bar (delivering a drink does not bind yet: it stays at the bar).
         - {id: tea, task: green_tea, station: tea_bar, depends_on: [order], budget_s: 40}
         - {id: pour, task: tea_pouring, station: tea_bar, depends_on: [tea], budget_s: 60}
-        - {id: eat, wait_s: [30, 60], depends_on: [pour]}
+        # Meanwhile a G1 plates a fruit for the party at kitchen 1 (the plate and fruits the opening set out there).
+        - {id: fruit, task: fruit_grasping, station: kitchen_1, depends_on: [order], budget_s: 40}
+        - {id: eat, wait_s: [30, 60], depends_on: [pour, fruit]}
         - {id: wipe, task: wipe_table, station: "{table}", depends_on: [eat], budget_s: 40}

@@ -225,7 +225,7 @@ BOTTLE_SOURCES = (world_consts.table_body(0), world_consts.TEA_BAR)  # the two s
 
 
 def _bottle(view, p) -> str:
-    return started_on(view, world_consts.BOTTLE, p["source"])[0]
+    return bound(p, "bottle") or started_on(view, world_consts.BOTTLE, p["source"])[0]
 
 
 def bottle_grasping() -> TaskSpec:
@@ -243,11 +243,11 @@ def bottle_grasping() -> TaskSpec:
 
 
 def _fruit(view, p) -> str:
-    return started_on(view, world_consts.FRUIT, world_consts.table_body(1))[p["item"]]
+    return bound(p, "fruit") or started_on(view, world_consts.FRUIT, world_consts.table_body(1))[p["item"]]
 
 
 def _fruit_plate(view, p) -> str:
-    return started_on(view, world_consts.PLATE, world_consts.table_body(1))[0]
+    return bound(p, "plate") or started_on(view, world_consts.PLATE, world_consts.table_body(1))[0]
 
 
 def _on_plate(data, view, item: str, plate: str) -> bool:

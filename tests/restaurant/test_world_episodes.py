@@ -638,3 +638,100 @@ def test_a_g1_brings_each_tea_canister_to_the_pot_from_where_the_opening_set_it_
         assert math.dist(prop_pose(d, view, cup)[0][:2], pour[cup][:2]) < 0.01 and upright(prop_pose(d, view, cup)[1])
         assert not on_surface(d, view, can, world_consts.TEA_BAR)  # held over the pot
         open_restaurant(env, 2, tea=True, canisters=True)  # the next task from the opening (the hand let go here)
+
+
+def test_a_g1_plates_a_fruit_at_kitchen_1_from_where_the_opening_set_it_out():
+    """fruit_grasping in the one world: with ``fruit`` the opening sets kitchen 1's plate ahead of a G1 at its work
+    pose and a fruit to each hand's side (the rest of the opening as without it); a G1 away from the pose does not
+    start, nor one whose fruit is off the counter; from the pose each hand puts its fruit on the plate."""
+    import math
+
+    from restaurant.experts.g1_paper import FRUIT_AT, FRUIT_PLATE, FRUIT_STATION, fruit_pose
+    from restaurant.experts.g1_common import lateral_sign, place_prop
+    from restaurant.tasks.base import prop_pose
+    from restaurant.traffic import drive_all
+    from restaurant.world import fruit_props, open_restaurant
+    from worlds.geometry import yaw_matrix
+
+    env = _world()
+    open_restaurant(env, 3)
+    view, d = env.view, env.data
+    plate, fruits = fruit_props(env)
+    others = {n: d.qpos[h.qpos:h.qpos + 7].copy() for n, h in view.props.items() if n not in {plate, *fruits}}
+    open_restaurant(env, 3, fruit=True)
+    for n, q in others.items():  # the rest of the opening as without it
+        np.testing.assert_array_equal(d.qpos[view.props[n].qpos:view.props[n].qpos + 7], q)
+    work = fruit_pose(env)
+
+    def rel(n):
+        return yaw_matrix(-float(work[2])) @ np.r_[d.xpos[view.props[n].body][:2] - work[:2], 0.0]
+
+    (d0, d1), (l0, l1) = FRUIT_PLATE
+    assert d0 <= rel(plate)[0] <= d1 and l0 <= rel(plate)[1] <= l1
+    (d0, d1), (l0, l1) = FRUIT_AT
+    for fruit, side in zip(fruits, ("left", "right")):
+        assert d0 <= rel(fruit)[0] <= d1 and l0 <= lateral_sign(side) * rel(fruit)[1] <= l1, (fruit, rel(fruit))
+    task = load("fruit_grasping")
+    away = EpisodeStepper(env, "fruit_grasping", 5, task, robot_id="g1_1", params={"side": "left"}, world=True,
+                          bodies={"plate": plate, "fruit": fruits[0]})
+    assert away.reason == f"precondition: g1_1 is not at the {FRUIT_STATION}'s work pose", away.reason
+    assert drive_all(env, {"g1_1": work})["g1_1"].arrived
+    for fruit, side in zip(fruits, ("left", "right")):
+        ep = EpisodeStepper(env, "fruit_grasping", 5, task, robot_id="g1_1", params={"side": side}, world=True,
+                            stop_on_failure=False, traffic={}, bodies={"plate": plate, "fruit": fruit})
+        _run(env, [ep], max_s=30)
+        assert ep.reason == "success", (side, ep.reason)
+        pos, ppos = prop_pose(d, view, fruit)[0], prop_pose(d, view, plate)[0]
+        assert math.dist(pos[:2], ppos[:2]) < 0.07  # on the plate, by the scene's own poses
+        place_prop(env, fruit, np.r_[pos[:2], -1.0])  # off the counter, out of the next one's way
+        env.advance({a: env.robots[a].hold_action(d) for a in env.agents})
+    gone = EpisodeStepper(env, "fruit_grasping", 5, task, robot_id="g1_1", params={"side": "left"}, world=True,
+                          bodies={"plate": plate, "fruit": fruits[0]})
+    assert gone.reason == f"precondition: {fruits[0]} is not on the {FRUIT_STATION}", gone.reason
+
+
+def test_a_g1_lifts_the_bar_bottle_from_where_the_opening_set_it_out():
+    """bottle_grasping in the one world: with ``bottle`` the opening draws the drink's setup until a G1 can take the
+    bar's bottle (``bottle_side``: within reach at its work pose, a clear way in); a G1 away from that pose does not
+    start, nor one whose bottle lies on its side; from the pose the G1 lifts it, nothing else on the bar moved."""
+    from restaurant.experts.g1_common import place_prop, prop_work_pose
+    from restaurant.tasks.base import on_surface, prop_pose
+    from restaurant.tasks.library import _bar_bottle
+    from restaurant.traffic import drive_all
+    from restaurant.world import bottle_side, open_restaurant
+    from worlds import constants as world_consts
+
+    env = _world()
+    sides = []
+    for seed in range(6):  # unconstrained, the bar's bottle is often where no G1 hand can take it
+        open_restaurant(env, seed, tea=True, canisters=True)
+        sides.append(bottle_side(env))
+    assert None in sides, sides
+    open_restaurant(env, 2, tea=True, canisters=True, bottle=True)
+    view, d, bar = env.view, env.data, world_consts.TEA_BAR
+    side, bottle = bottle_side(env), _bar_bottle(view, {})
+    assert side is not None
+    task, params = load("bottle_grasping"), {"side": side, "source": bar}
+    away = EpisodeStepper(env, "bottle_grasping", 5, task, robot_id="g1_0", params=params, world=True,
+                          bodies={"bottle": bottle})
+    assert away.reason == f"precondition: g1_0 is not at the {bar}'s work pose for {bottle}", away.reason
+    work = prop_work_pose(env, bar, bottle, side)
+    assert drive_all(env, {"g1_0": work})["g1_0"].arrived
+    others = {n: d.xpos[h.body].copy() for n, h in view.props.items() if "/" not in n and n != bottle
+              and on_surface(d, view, n, bar)}
+    ep = EpisodeStepper(env, "bottle_grasping", 5, task, robot_id="g1_0", params=params, world=True,
+                        stop_on_failure=False, traffic={}, bodies={"bottle": bottle})
+    _run(env, [ep], max_s=30)
+    assert ep.reason == "success", ep.reason
+    for n, p in others.items():
+        assert np.linalg.norm(d.xpos[view.props[n].body][:2] - p[:2]) < 0.01, n
+    open_restaurant(env, 2, tea=True, canisters=True, bottle=True)
+    assert drive_all(env, {"g1_0": work})["g1_0"].arrived
+    pos, _ = prop_pose(d, view, bottle)
+    place_prop(env, bottle, pos, 0.0)
+    h = view.props[bottle]
+    d.qpos[h.qpos + 3:h.qpos + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # on its side
+    env.advance({a: env.robots[a].hold_action(d) for a in env.agents})
+    down = EpisodeStepper(env, "bottle_grasping", 5, task, robot_id="g1_0", params=params, world=True,
+                          bodies={"bottle": bottle})
+    assert down.reason == f"precondition: {bottle} is not standing on the {bar}", down.reason

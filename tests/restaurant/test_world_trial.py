@@ -21,15 +21,28 @@ def _one_world(**service) -> dict:
     return d
 
 
-def _service_before_the_canister():
-    """one_world_service as it was before the tea order brought the green canister to the pot (session 28): the
-    menu its trials 1, 15, 17 and 21 failed on, whose fixes their tests hold."""
+def _service_before_the_fruit(canister: bool = True):
+    """one_world_service as it was before the tea order plated a fruit at kitchen 1 and the drink order lifted the
+    bar's bottle (session 29): the menu its trials 38, 79 and 93 failed on at b251b4b; without ``canister`` as it
+    was before the tea order brought the green canister to the pot too (session 28), the menu of trials 1, 15, 17
+    and 21."""
     d = yaml.safe_load(scenario_path("one_world_service").read_text())
-    tea = next(o for o in d["service"]["menu"] if o["name"] == "tea")
-    tea["nodes"] = [n for n in tea["nodes"] if n["id"] != "tea"]
-    next(n for n in tea["nodes"] if n["id"] == "pour")["depends_on"] = ["order"]
-    d["service"]["capabilities"]["g1"].remove("green_tea")
+    orders = {o["name"]: o for o in d["service"]["menu"]}
+    gone = {"tea": {"fruit"} if canister else {"fruit", "tea"}, "pass_steamer_and_drink": {"bottle"}}
+    for name, ids in gone.items():
+        orders[name]["nodes"] = [n for n in orders[name]["nodes"] if n["id"] not in ids]
+        eat = next(n for n in orders[name]["nodes"] if n["id"] == "eat")
+        eat["depends_on"] = [i for i in eat["depends_on"] if i not in ids]
+    if not canister:
+        next(n for n in orders["tea"]["nodes"] if n["id"] == "pour")["depends_on"] = ["order"]
+    new = {"fruit_grasping", "bottle_grasping"} | (set() if canister else {"green_tea"})
+    d["service"]["capabilities"]["g1"] = [t for t in d["service"]["capabilities"]["g1"] if t not in new]
     return scenario_from_dict(d)
+
+
+def _service_before_the_canister():
+    """one_world_service on the menu of trials 1, 15, 17 and 21 (before the canister and the fruit)."""
+    return _service_before_the_fruit(canister=False)
 
 
 def _dumplings_only(dispatcher: str = "earliest_finish", charge: bool = False, guide: bool = True,
@@ -278,8 +291,9 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     """one_world_service, trial 0: four parties, the third a tea order. A G1 drives to the pot's work pose for its
     left hand, brings the green tea canister to the pot and holds it there (green_tea), then puts it back where it
     took it as it stows (by its own joints: the hand that held it over the pot); a G1 pours the party's tea into the
-    cup the opening set out; the party's table (the last, whose cup that was) is wiped after; the service
-    succeeds, nobody touching anybody."""
+    cup the opening set out; the party's table (the last, whose cup that was) is wiped after; a G1 plates a fruit at
+    kitchen 1; the second party's G1 lifts the bar's bottle and puts it back standing; the service succeeds,
+    nobody touching anybody."""
     import math
 
     from restaurant.experts.g1_paper import CANISTER_SPOT, canister_pose, yaw_of
@@ -287,6 +301,7 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     from restaurant.scenario import load_scenario
     from restaurant.tasks import library as task_library
     from restaurant.tasks.base import on_surface, prop_pose, upright
+    from restaurant.world import fruit_props
     from restaurant.world_trial import run_world_trial
     from worlds import constants as world_consts
 
@@ -306,6 +321,13 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     pot_pos, pot_quat = prop_pose(d, view, pot)
     spot = work_to_world(canister_pose(pot_pos[:2], yaw_of(pot_quat), "left"), np.r_[CANISTER_SPOT["left"], 0.0])
     assert math.dist(pos[:2], spot[:2]) < 0.03  # back where the opening set it out (the pot stands where it did)
+    # The drink order's G1 lifted the bar's bottle after the restock and put it back; the tea order's plated a fruit.
+    bottle, fruit = (next(t for t in result.tasks if t.task == p) for p in ("p1.bottle", "p2.fruit"))
+    assert bottle.name == "bottle_grasping" and bottle.success and fruit.name == "fruit_grasping" and fruit.success
+    b = task_library._bar_bottle(view, {})
+    assert on_surface(d, view, b, world_consts.TEA_BAR) and upright(prop_pose(d, view, b)[1])
+    plate, fruits = fruit_props(env)
+    assert min(math.dist(prop_pose(d, view, f)[0][:2], prop_pose(d, view, plate)[0][:2]) for f in fruits) < 0.07
 
 
 @pytest.mark.slow  # two full one_world_service trials, on the menu before the canister
@@ -328,7 +350,7 @@ def test_one_world_service_trials_that_failed_before_succeed(index):
 @pytest.mark.slow  # three full one_world_service trials
 @pytest.mark.parametrize("index", [38, 79, 93])
 def test_one_world_service_trials_that_failed_at_b251b4b_succeed(index):
-    """one_world_service with the canisters, the run of 101 at b251b4b: trial 38, the restock's work pose at the
+    """one_world_service with the canisters (the menu before the fruit), the run of 101 at b251b4b: trial 38, the restock's work pose at the
     distance kept from a guest seated at table 1 (held 20 s, three attempts: ``traffic.GOAL_SLACK_M``); trial 79,
     two guests crossing, each waiting for the other 60 s (``worlds.guests``: not for one that waits for it); trial
     93, two couriers crossing at 0.6 m/s stopped 10.3 cm apart, each reading the other's braking as standing
@@ -337,7 +359,7 @@ def test_one_world_service_trials_that_failed_at_b251b4b_succeed(index):
     from restaurant.traffic import SAFETY_M
     from restaurant.world_trial import run_world_trial
 
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), index)
+    result = run_world_trial(_service_before_the_fruit(), index)
     assert result.success, (result.failure_stage, result.failure_reason)
     assert result.robot_contacts == 0 and result.guest_contacts == 0
     assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M, result.min_gap_m
