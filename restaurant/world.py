@@ -125,11 +125,29 @@ def _lay_out_arm_station(env: RestaurantEnv, rng: np.random.Generator, station: 
             if abs(x - centre[0]) > half[0] - r - 0.02 or abs(y - centre[1]) > half[1] - r - 0.02:
                 continue
             if all(np.hypot(x - ox, y - oy) > r + orad + KITCHEN_GAP for ox, oy, orad in taken):
-                break
+                place_prop(env, n, np.array([x, y, centre[2]]), float(rng.uniform(-np.pi, np.pi)))
+                if not _touches(env, n, arm):
+                    break
         else:
             raise RuntimeError(f"the opening found no place for {n} on {station}")
         taken.append((x, y, r))
-        place_prop(env, n, np.array([x, y, centre[2]]), float(rng.uniform(-np.pi, np.pi)))
+
+
+def _touches(env: RestaurantEnv, prop: str, robot: str) -> bool:
+    """Whether prop ``prop`` (and its lid), where it stands, is in contact with a body of ``robot``. The footprint
+    discs keep props apart, not off a station arm's links over the counter: the bin set down under arm_0's upper
+    arm (13 of 101 one_world_service openings) was pushed up by it and crept toward the hot spot, where the next
+    cooked steamer was set down on its rim and tipped (one_world_service trial 5)."""
+    m, d = env.model, env.data
+    mujoco.mj_forward(m, d)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+    mine = {b for b, nm in enumerate(names) if nm == prop or nm.startswith(prop + "/")}
+    theirs = {b for b, nm in enumerate(names) if nm == robot or nm.startswith(robot + "/")}
+    for i in range(d.ncon):
+        b1, b2 = m.geom_bodyid[d.contact.geom1[i]], m.geom_bodyid[d.contact.geom2[i]]
+        if (b1 in mine and b2 in theirs) or (b2 in mine and b1 in theirs):
+            return True
+    return False
 
 
 BAR_CUP = 0  # the bar cup the opening sets out for a drink (the world's dispense_drink pours into it)
