@@ -735,3 +735,34 @@ def test_a_g1_lifts_the_bar_bottle_from_where_the_opening_set_it_out():
     down = EpisodeStepper(env, "bottle_grasping", 5, task, robot_id="g1_0", params=params, world=True,
                           bodies={"bottle": bottle})
     assert down.reason == f"precondition: {bottle} is not standing on the {bar}", down.reason
+
+
+def test_the_opening_sets_no_prop_down_touching_a_station_arm(monkeypatch):
+    """The opening's footprint discs keep a station's props apart, not off its arm's links over the counter: without
+    the contact check some openings set kitchen 0's bin down under arm_0's upper arm (13 of 101 one_world_service
+    openings; one pushed it toward the hot spot, trial 5); with it none does."""
+    import mujoco
+
+    from restaurant import world
+    from restaurant.world import open_restaurant
+
+    env = _world()
+    m, d = env.model, env.data
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+    arms = {b for b, n in enumerate(names) if n.startswith(("arm_0/", "arm_1/"))}
+    props = {h.body for h in env.view.props.values()}
+
+    def touching(seeds) -> int:
+        count = 0
+        for seed in seeds:
+            open_restaurant(env, seed)
+            mujoco.mj_forward(m, d)
+            pairs = {(m.geom_bodyid[d.contact.geom1[i]], m.geom_bodyid[d.contact.geom2[i]]) for i in range(d.ncon)}
+            count += any((a in arms and b in props) or (b in arms and a in props) for a, b in pairs)
+        return count
+
+    seeds = range(30)
+    with monkeypatch.context() as mp:
+        mp.setattr(world, "_touches", lambda env, prop, robot: False)
+        assert touching(seeds) > 0
+    assert touching(seeds) == 0
