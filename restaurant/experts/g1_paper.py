@@ -92,6 +92,14 @@ class _PickPlaceExpert(StagedG1Expert):
         pose, obj = self.robot.base_pose(env.data), np.array(pos, dtype=float)
         return reach_problem(pose, obj, self.side, name) or (pose, obj)
 
+    def reach_from(self, work: np.ndarray, name: str, where: str) -> np.ndarray | str:
+        """The one world: prop ``name``'s bottom centre (world [m]) if the G1 stands at ``work`` (``where`` names it in
+        the reason) and the prop is within the ``side`` hand's reach from there, else why not."""
+        if not at_work_pose(self.robot, self.env.data, work):
+            return f"{self.robot_id} is not at the {where}"
+        obj = np.array(prop_pose(self.env.data, self.env.view, name)[0], dtype=float)
+        return reach_problem(work, obj, self.side, name) or obj
+
     def pick_place(self, pose, grasp, place, **kw):
         """Side-grasp segments with randomised timing and a jaw opened just enough for this prop."""
         width = 2 * props.SPECS[self.kind].radius
@@ -202,12 +210,9 @@ class BottleGrasping(_PickPlaceExpert):
         if not on_surface(d, v, bottle, self.surface) or not upright(prop_pose(d, v, bottle)[1]):
             return f"{bottle} is not standing on the {self.surface}"
         work = prop_work_pose(env, self.surface, bottle, self.side)
-        if not at_work_pose(self.robot, d, work):
-            return f"{self.robot_id} is not at the {self.surface}'s work pose for {bottle}"
-        obj = np.array(prop_pose(d, v, bottle)[0], dtype=float)
-        why = reach_problem(work, obj, self.side, bottle)
-        if why:
-            return why
+        obj = self.reach_from(work, bottle, f"{self.surface}'s work pose for {bottle}")
+        if isinstance(obj, str):
+            return obj
         self._plan(work, obj, lift=WORLD_BOTTLE_LIFT)
         self.stages.insert(0, DriveStage(tuple(work), lift=lift_for(env, self.surface), lift_tolerance=0.015))
         return None
@@ -262,12 +267,9 @@ class FruitGrasping(_PickPlaceExpert):
         if not upright(prop_pose(d, v, plate)[1]):
             return f"{plate} is not lying flat on the {FRUIT_STATION}"
         work = fruit_pose(env)
-        if not at_work_pose(self.robot, d, work):
-            return f"{self.robot_id} is not at the {FRUIT_STATION}'s work pose"
-        obj = np.array(prop_pose(d, v, fruit)[0], dtype=float)
-        why = reach_problem(work, obj, self.side, fruit)
-        if why:
-            return why
+        obj = self.reach_from(work, fruit, f"{FRUIT_STATION}'s work pose")
+        if isinstance(obj, str):
+            return obj
         top = np.array(prop_pose(d, v, plate)[0], dtype=float)
         rel = yaw_matrix(-float(work[2])) @ np.r_[top[:2] - work[:2], 0.0]
         (d0, d1), (l0, l1) = FRUIT_PLATE_REACH
