@@ -94,6 +94,23 @@ def robot_pose(env: RestaurantEnv, rid: str) -> np.ndarray:
     return robot.base_pose(env.data) if isinstance(robot, g1_model.G1Robot) else robot.pose(env.data)
 
 
+def drivable_with_every_seat_taken(env: RestaurantEnv, start, goal) -> bool:
+    """Whether a G1 can plan from ``start`` to ``goal`` (x, y) [m] with a guest seated on every chair: its floor grid
+    round each chair's seated guest as a first plan keeps clear of one (``Drive._plan``). A work pose chosen at opening
+    must be reachable whoever sits down later (one_world_service trial 23: a bottle's work pose by table 1's chairs
+    was blocked once its guests sat)."""
+    from worlds.guests import GUEST_RADIUS
+
+    seats = [(t.x + dx, t.y + dy) for t in env.config.layout.tables for dx, dy, _ in t.seat_offsets()]
+    grid = g1_grid(env).with_circles(np.array(seats, dtype=float).reshape(-1, 2),
+                                     np.full(len(seats), GUEST_RADIUS + SAFETY_M + TRACK_MARGIN_M))
+    try:
+        plan_path(grid, start, goal)
+    except PlanningError:
+        return False
+    return True
+
+
 def _rtype(env: RestaurantEnv, rid: str) -> str:
     return dict(env.config.robots)[rid]
 

@@ -167,8 +167,8 @@ def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset
                    reserve: tuple = (), accept=None) -> bool:
     """The drink's cup and bottle set out by the bar arm's own dispense_drink setup, leaving ``hold`` where they
     stand and the discs ``reserve`` free (the pour's); with ``accept`` (``accept(env)`` true for a layout to keep:
-    :func:`bottle_side`) drawn again, up to ``DRINK_TRIES`` times, until it holds (else the last draw stays, and
-    the task that needs it fails its precondition). False where the bar has no arm."""
+    :func:`bottle_side`) drawn again, up to ``BOTTLE_TRIES`` times, until it holds (else the last draw stays: the
+    task that needs it starts from there or fails its precondition). False where the bar has no arm."""
     from restaurant.experts.arm import DispenseDrink
     from restaurant.tasks.registry import load as load_task
 
@@ -176,7 +176,7 @@ def _set_out_drink(env: RestaurantEnv, rng: np.random.Generator, hold: frozenset
     if arm is None:
         return False
     task = load_task("dispense_drink", env.config.layout)
-    for _ in range(DRINK_TRIES if hold or accept else 1):  # a draw may leave the bottle no spot: draw again
+    for _ in range(BOTTLE_TRIES if accept else DRINK_TRIES if hold else 1):  # a draw may leave the bottle no spot
         expert = DispenseDrink(env, arm, task, task.resolve({"arm": arm, "item": BAR_CUP}), rng)
         expert.hold, expert.reserve = hold, reserve
         try:
@@ -240,6 +240,8 @@ POUR_ALONG = 0.42  # the pot stands where a G1 this far along the tea bar from i
 POUR_ZONE = ((0.3, 0.72), (-0.1, 0.3))  # (depth ahead of the pouring G1, lateral to its right of the pot) of the pour's
 #   work [m]: the pot, the cup's spot to its right and the hand's way in; kept free of the bar's other props
 DRINK_TRIES = 20  # draws of the drink's setup around the pour before the opening gives up
+BOTTLE_TRIES = 100  # ... and until a G1 hand can lift its bottle (bottle_side; 20 left 4 of 101 one_world_service
+#   openings without one)
 POUR_GAP = 0.03  # a prop moved out of the pour's zone keeps this clear of the others [m]
 
 
@@ -352,10 +354,13 @@ BOTTLE_CLEAR = 0.05  # ... along a way the bar's other props keep this clear of 
 def bottle_side(env: RestaurantEnv) -> str | None:
     """The hand a G1 lifts the tea bar's bottle with (bottle_grasping in the one world): the first of left and right
     for which, standing at the work pose the bottle sets for it (``prop_work_pose``), the bottle stands
-    ``BOTTLE_DEPTH`` ahead and the hand's side offset is not cut short by the bar's end, and the way in (from
-    ``BOTTLE_WAY`` behind the bottle, toward the base) keeps ``BOTTLE_CLEAR`` off every other prop on the bar; None
-    where neither hand can."""
+    ``BOTTLE_DEPTH`` ahead and the hand's side offset is not cut short by the bar's end, the pose can be driven to
+    with a guest on every chair (``traffic.drivable_with_every_seat_taken``, from the bar's approach point:
+    one_world_service trial 23's right-hand pose at the bar's west end, by table 1's chairs, could not once its
+    guests sat) and the way in (from ``BOTTLE_WAY`` behind the bottle, toward the base) keeps ``BOTTLE_CLEAR`` off
+    every other prop on the bar; None where neither hand can."""
     from restaurant.experts.g1_common import HAND_LATERAL, lateral_sign
+    from restaurant.traffic import drivable_with_every_seat_taken
     from restaurant.tasks.library import _bar_bottle
     from worlds.geometry import yaw_matrix
 
@@ -373,7 +378,9 @@ def bottle_side(env: RestaurantEnv) -> str | None:
         if not (BOTTLE_DEPTH[0] <= rel[0] <= BOTTLE_DEPTH[1] and abs(lateral_sign(side) * rel[1] - HAND_LATERAL) < 0.01):
             continue
         back = xy - BOTTLE_WAY * (xy - pose[:2]) / np.linalg.norm(xy - pose[:2])
-        if all(_to_segment(oxy, back, xy) > orad + r + BOTTLE_CLEAR for oxy, orad in others):
+        if not all(_to_segment(oxy, back, xy) > orad + r + BOTTLE_CLEAR for oxy, orad in others):
+            continue
+        if drivable_with_every_seat_taken(env, env.config.layout.counter(bar).approach_point()[:2], pose[:2]):
             return side
     return None
 

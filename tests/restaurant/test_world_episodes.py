@@ -766,3 +766,27 @@ def test_the_opening_sets_no_prop_down_touching_a_station_arm(monkeypatch):
         mp.setattr(world, "_touches", lambda env, prop, robot: False)
         assert touching(seeds) > 0
     assert touching(seeds) == 0
+
+
+def test_every_opening_with_the_bottle_on_the_menu_leaves_a_g1_hand_a_pose_it_can_drive_to():
+    """one_world_service, the run of 101 at 876f846: trial 23's bottle set the right hand a work pose at the bar's
+    west end, by table 1's chairs, that no path reached once its guests sat ("goal ... is blocked", three attempts;
+    trial 33 the same); trials 28, 60, 63 and 69 found no layout in 20 draws of the drink's setup that a hand could
+    lift the bottle from. ``bottle_side`` now asks the planner with every chair taken, and the drink's setup is
+    drawn up to BOTTLE_TRIES times: each has a hand and a pose a G1 can drive to."""
+    from restaurant.experts.g1_common import prop_work_pose
+    from restaurant.scenario import load_scenario, scenario_path
+    from restaurant.tasks.library import _bar_bottle
+    from restaurant.traffic import drivable_with_every_seat_taken
+    from restaurant.world import bottle_side, open_restaurant
+
+    scenario = load_scenario(scenario_path("one_world_service"))
+    env = _world()
+    bar = env.config.layout.counter("tea_bar").approach_point()[:2]
+    assert not drivable_with_every_seat_taken(env, bar, [0.571, 2.58])  # trial 23's pose
+    for index in (23, 28, 33, 60, 63, 69):
+        open_restaurant(env, scenario.trial_seed(index), tea=True, canisters=True, bottle=True)
+        side = bottle_side(env)
+        assert side is not None, index
+        pose = prop_work_pose(env, "tea_bar", _bar_bottle(env.view, {}), side)
+        assert drivable_with_every_seat_taken(env, bar, pose[:2]), (index, side, pose)
