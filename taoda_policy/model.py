@@ -90,6 +90,9 @@ class TaoDaModel(nn.Module):
         if self.cfg.gt_context_dim:
             if targets is None:
                 raise ValueError("a ground-truth-context model needs the ground-truth targets to normalise")
+            if targets.shape[-1] != self.cfg.gt_context_dim:
+                raise ValueError(f"model.gt_context_dim is {self.cfg.gt_context_dim} but the data's ground-truth targets "
+                                 f"have {targets.shape[-1]} numbers")
             self.gt_mean.copy_(targets.mean(0))
             self.gt_std.copy_(targets.std(0).clamp_min(1e-3))
 

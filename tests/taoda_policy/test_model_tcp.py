@@ -359,3 +359,10 @@ def test_time_input_trains_on_the_batchs_frame_index():
     assert float(m.dae.towers["left"].inp.weight.grad[:, s].abs().sum()) > 0  # column s: the time
     with pytest.raises(ValueError, match="elapsed steps"):
         m.head_loss({k: v for k, v in batch.items() if k != "frame"}, torch.Generator().manual_seed(0))
+
+
+def test_a_ground_truth_context_of_another_width_than_the_data_is_refused_by_name():
+    m = TaoDaModel(tcp_cfg("dual_tower", gt_context_dim=21).model)
+    states, chunks = torch.randn(6, 2, m.cfg.arm_state_dim), torch.randn(6, 2, m.cfg.horizon, m.cfg.arm_action_dim)
+    with pytest.raises(ValueError, match="gt_context_dim is 21 but the data's ground-truth targets have 22"):
+        m.set_normalization(states, chunks, targets=torch.randn(6, 22))
