@@ -536,6 +536,20 @@ class Drive:
         self._waiting = 0.0
         if self._gap_for != other:
             self._gap_for, self._gap_s = other, 0.0
+        if isinstance(theirs, Drive) and theirs._aside_of == self.id and not (theirs.done or theirs.failure):
+            # It stands aside for this robot and waits for it to come by: it will not move off. Its spot is clear
+            # of this one's path, but this robot, a corner cut off that path, would pass it closer than the gap
+            # (one_world_service trial 82: a G1 cutting toward the tea bar held 33 s by a courier 0.87 m off, which
+            # waited aside for it; the courier was taken for stalled). So after REPLAN_S this robot plans round it
+            # (round every robot), every REPLAN_S it is held; still held after GIVE_UP_S, its drive fails.
+            self._gap_s += self.dt
+            if int(self._gap_s / REPLAN_S + 1e-9) > int((self._gap_s - self.dt) / REPLAN_S + 1e-9):
+                self.replans += 1
+                self._plan(around_all=True)
+            if self._gap_s >= GIVE_UP_S:
+                self.failure = f"held at the gap to {other}, which stood aside for it, for {GIVE_UP_S:g} s" + (
+                    f" ({self.no_way})" if self.no_way else "")
+            return self._hold()
         if (isinstance(theirs, Drive) and not (theirs.done or theirs.failure)
                 and (theirs._gap_for == self.id or theirs.blocker() == self.id)):  # counted while both hold
             self._gap_s += self.dt

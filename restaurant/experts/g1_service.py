@@ -265,11 +265,16 @@ class WipeTableExpert(_G1Expert):
         lo, hi = task_library.wipe_area(self.view, self.params)
         rot = pitched_rotation(_fwd(self.pose[2]), float(self.rng.uniform(0.6, 0.8)))
         h = self.top + float(self.rng.uniform(0.012, 0.018))
+        # The strokes keep half the swept radius inside the strip's far edge and its outer side, where the guests'
+        # things may stand beside it, and run to its near edge (the table's edge at the service end) and its inner
+        # side (the table's centre line) without inset: there the hand falls short of its track most (reaching
+        # toward the robot and across toward its midline). one_world_service trial 72: a G1 bound 3 cm off the
+        # service pose wiped 0.891 of the strip with the inset on every edge, the cells along those two edges missed.
         inset = task_library.WIPE_RADIUS * 0.5
-        n_strokes = int(math.ceil((hi[0] - lo[0] - 2 * inset) / (1.6 * task_library.WIPE_RADIUS))) + 1
-        xs = np.linspace(hi[0] - inset, lo[0] + inset, n_strokes)  # far edge first (table's +x end is near)
-        xs = xs[::-1]  # the service end is +x: start at the strip's far (low x) edge
-        y0, y1 = lo[1] + inset, hi[1] - inset
+        n_strokes = int(math.ceil((hi[0] - lo[0] - inset) / (1.6 * task_library.WIPE_RADIUS))) + 1
+        xs = np.linspace(lo[0] + inset, hi[0], n_strokes)  # the service end is +x: from the strip's far (low x) edge
+        inner_lo = self.side == "right"  # the right half lies at +y of the centre line (wipe_area)
+        y0, y1 = (lo[1], hi[1] - inset) if inner_lo else (lo[1] + inset, hi[1])
         pts = []
         for k, x in enumerate(xs):
             ya, yb = (y0, y1) if k % 2 == 0 else (y1, y0)

@@ -523,3 +523,53 @@ def test_a_robot_waiting_for_one_boxed_in_by_a_guest_makes_room(env):
     np.testing.assert_allclose(courier._resume_goal[:2], g1_spot[:2])  # and back to its own goal after
     g1.no_aside_for = None
     assert not g1.boxed_for_guest()
+
+
+def test_a_robot_held_at_the_gap_of_one_standing_aside_for_it_goes_round_it_or_gives_up(env):
+    """A robot standing aside for another waits for it to come by and will not move off; its spot is clear of the
+    other's path, but the other, a corner cut off that path, can still be held by the keep-the-gap rule toward it
+    (one_world_service trial 82: a G1 held 33 s by a courier 0.87 m off that waited aside for it, until the scheduler
+    took the courier for stalled). The held one plans round it after REPLAN_S (a detour that keeps its distance),
+    and a drive still held so after GIVE_UP_S fails with the reason; toward a robot that is not aside for it the
+    hold stays uncounted (the other moves on)."""
+    from restaurant.traffic import GIVE_UP_S, REPLAN_S
+
+    def drives():  # a G1 driving east, a courier 0.82 m off its way (within the safety distance of its footprint)
+        _place(env, {"g1_1": (-2.0, 0.0, 0.0), "courier_1": (-1.0, 0.82, 0.0)})
+        traffic: dict = {}
+        g1 = Drive(env, "g1_1", (0.5, 0.0, 0.0), traffic=traffic)
+        courier = Drive(env, "courier_1", (-1.0, 0.82, 0.0), traffic=traffic)
+        return g1, courier
+
+    g1, courier = drives()
+    straight = np.vstack([g1.ahead(g1.length + 1.0)])
+    c = robot_pose(env, "courier_1")[:2]
+    assert np.linalg.norm(straight - c, axis=1).min() < g1._reach("courier_1")  # its first plan passes too close
+    steps = int(round(GIVE_UP_S / g1.dt)) + 1
+    for _ in range(steps):  # not aside for it: uncounted, no detour, no failure
+        g1._gap_hold("courier_1")
+    assert not g1.failure and g1.replans == 0
+    g1, courier = drives()
+    courier._aside_of, courier._resume_goal = "g1_1", np.array([-3.0, 0.82, 0.0])
+    for _ in range(int(round(REPLAN_S / g1.dt))):
+        g1._gap_hold("courier_1")
+    assert g1.replans == 1 and not g1.failure
+    detour = g1.ahead(g1.length + 1.0)
+    assert np.linalg.norm(detour - c, axis=1).min() >= g1._reach("courier_1")  # round it, at its distance
+    for _ in range(steps):
+        g1._gap_hold("courier_1")
+    assert g1.failure.startswith(f"held at the gap to courier_1, which stood aside for it, for {GIVE_UP_S:g} s")
+    # Driven for real, the G1 goes round the courier standing aside and arrives, the gap kept all the way.
+    g1, courier = drives()
+    courier._aside_of, courier._resume_goal = "g1_1", np.array([-3.0, 0.82, 0.0])
+    closest = math.inf
+    for _ in range(int(round(30.0 / g1.dt))):
+        actions = {a: env.robots[a].hold_action(env.data) for a in env.agents}
+        actions["g1_1"] = g1.act()
+        env.advance(actions)
+        gap = float(np.linalg.norm(robot_pose(env, "g1_1")[:2] - robot_pose(env, "courier_1")[:2]))
+        closest = min(closest, gap - g1._reach("courier_1") + SAFETY_M)
+        if g1.done or g1.failure:
+            break
+    assert g1.done and not g1.failure
+    assert closest >= SAFETY_M - 0.005
