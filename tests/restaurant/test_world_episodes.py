@@ -287,6 +287,31 @@ def test_a_g1_wipes_the_table_it_drove_to_and_a_prop_on_the_strip_is_a_precondit
     assert again.reason == f"precondition: table_2's right wipe strip holds {cup}"
 
 
+def test_a_bound_wipe_from_a_pose_off_the_service_end_covers_its_strip():
+    """A bound wipe starts where its G1 stands, up to 8 cm off the table's service pose (``at_work_pose``); its
+    strokes, planned from the strip in the world, must still cover it with a margin over WIPED_FRACTION
+    (one_world_service trial 72: a G1 2.7 cm back and 2.1 cm aside wiped 0.891, the cells along the strip's
+    near edge and inner side missed: the hand falls short of its track there). Both arms, from four offsets."""
+    from restaurant.traffic import drive_all
+    from restaurant.world import open_restaurant
+
+    env = _world()
+    open_restaurant(env, 3)
+    table = env.config.layout.tables[2]
+    fractions = []
+    for k, (dx, dy) in enumerate([(0.03, 0.03), (0.03, -0.03), (-0.03, 0.03), (-0.03, -0.03)]):
+        for side in ("left", "right"):
+            goal = np.asarray(table.service_pose()) + [dx, dy, 0.0]
+            assert drive_all(env, {"g1_1": goal})["g1_1"].arrived
+            ep = EpisodeStepper(env, "wipe_table", 20 + k, load("wipe_table"), robot_id="g1_1",
+                                params=dict(side=side, table=2), world=True, stop_on_failure=False)
+            assert ep.precondition is None
+            _run(env, [ep])
+            assert ep.reason == "success", (dx, dy, side, ep.state.wiped_fraction)
+            fractions.append(ep.state.wiped_fraction)
+    assert min(fractions) >= 0.95, fractions  # (0.91-0.99 with the inset on every edge)
+
+
 def test_a_courier_guides_from_the_entrance_and_waits_at_the_table_until_the_guest_sits():
     """guide_party from the world: a courier away from the entrance does not start; from the entrance it drives
     to the table's service end and waits there, not done, until the guest it leads sits on its chair."""
