@@ -16,7 +16,8 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
   its drive ("blocked by ...");
 - **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's, closer
   than it is, is not taken (two robots passing side by side on detours); if the other's drive holds
-  for this one too, the later one steps aside after ``ASIDE_S`` and a drive held so ``GIVE_UP_S`` fails;
+  for this one too, the later one steps aside after ``ASIDE_S`` and a drive held so ``GIVE_UP_S`` fails; held so
+  by one standing aside for it (which will not move off), it plans round it every ``REPLAN_S`` and fails after ``GIVE_UP_S``;
 - **make way**: two drives each in the other's way where neither can go round (a lane one G1 wide:
   on the default plan the way between table 1 and the pass): after ``ASIDE_S`` the later one drives
   to the nearest spot within ``ASIDE_M`` clear of the other's remaining path, waits there until the
@@ -528,7 +529,8 @@ class Drive:
         robots passing on detours; the other moves on). Unless the other's drive holds at this one's gap or waits
         for it too (one_world trial 20: a courier setting off from a table and a G1 crossing toward its park, each
         a step from closing on the other): then after ``ASIDE_S`` the later one in the fleet order steps aside,
-        and a robot still held so after ``GIVE_UP_S`` fails its drive. (A robot that stands or moves under its
+        and a robot still held so after ``GIVE_UP_S`` fails its drive. Toward one standing aside for this robot, it
+        plans round it every ``REPLAN_S`` and fails after ``GIVE_UP_S``. (A robot that stands or moves under its
         task's own control, a courier backing into a dock, is waited for.)"""
         theirs = self.traffic.get(other)
         if isinstance(theirs, GuestWalker):
