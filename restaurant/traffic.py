@@ -538,28 +538,25 @@ class Drive:
         self._waiting = 0.0
         if self._gap_for != other:
             self._gap_for, self._gap_s = other, 0.0
-        if isinstance(theirs, Drive) and theirs._aside_of == self.id and not (theirs.done or theirs.failure):
-            # It stands aside for this robot and waits for it to come by: it will not move off. Its spot is clear
-            # of this one's path, but this robot, a corner cut off that path, would pass it closer than the gap
-            # (one_world_service trial 82: a G1 cutting toward the tea bar held 33 s by a courier 0.87 m off, which
-            # waited aside for it; the courier was taken for stalled). So after REPLAN_S this robot plans round it
-            # (round every robot), every REPLAN_S it is held; still held after GIVE_UP_S, its drive fails.
-            self._gap_s += self.dt
-            if int(self._gap_s / REPLAN_S + 1e-9) > int((self._gap_s - self.dt) / REPLAN_S + 1e-9):
-                self.replans += 1
-                self._plan(around_all=True)
-            if self._gap_s >= GIVE_UP_S:
-                self.failure = f"held at the gap to {other}, which stood aside for it, for {GIVE_UP_S:g} s" + (
-                    f" ({self.no_way})" if self.no_way else "")
-            return self._hold()
+        # Counted while the other waits for this one too: it holds at this one's gap, or this one is in its way, or it
+        # stands aside for this one (it will not move off: its spot is clear of this one's path, but this robot, a
+        # corner cut off that path, can pass it closer than the gap; one_world_service trial 82: a G1 held 33 s by a
+        # courier 0.87 m off that waited aside for it, until the scheduler took the courier for stalled).
+        aside = isinstance(theirs, Drive) and theirs._aside_of == self.id
         if (isinstance(theirs, Drive) and not (theirs.done or theirs.failure)
-                and (theirs._gap_for == self.id or theirs.blocker() == self.id)):  # counted while both hold
+                and (aside or theirs._gap_for == self.id or theirs.blocker() == self.id)):
             self._gap_s += self.dt
-            if self._gap_s >= ASIDE_S > self._gap_s - self.dt and self._aside_of is None and self._step_aside(other):
+            if aside:  # this robot goes round it (round every robot), every REPLAN_S it is held
+                if int(self._gap_s / REPLAN_S + 1e-9) > int((self._gap_s - self.dt) / REPLAN_S + 1e-9):
+                    self.replans += 1
+                    self._plan(around_all=True)
+            elif self._gap_s >= ASIDE_S > self._gap_s - self.dt and self._aside_of is None and self._step_aside(other):
                 self._gap_for, self._gap_s = None, 0.0
                 return self._hold()
             if self._gap_s >= GIVE_UP_S:
-                self.failure = f"held at the gap to {other} for {GIVE_UP_S:g} s"
+                which = ", which stood aside for it," if aside else ""
+                self.failure = f"held at the gap to {other}{which} for {GIVE_UP_S:g} s" + (
+                    f" ({self.no_way})" if aside and self.no_way else "")
         else:
             self._gap_s = 0.0
         return self._hold()
