@@ -52,7 +52,7 @@ def dishes_of(env: RestaurantEnv) -> Dishes:
 
 
 def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, canisters: bool = False,
-                    fruit: bool = False, bottle: bool = False) -> None:
+                    fruit: bool = False, bottle: bool = False, clear: bool = False) -> None:
     """Resets ``env`` with ``seed`` and lays out the stations for service (see the module docstring); every
     steamer holds its dumplings again. ``tea``: the menu has a pour (tea_pouring), so the teapot and a cup are
     set out where a G1 pours (:func:`_lay_out_pour`, from its own stream: without it the opening is as before);
@@ -60,7 +60,9 @@ def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, caniste
     where a G1 at the pot takes them (``CANISTER_SPOT``; without it they stand where the bar's layout put them);
     ``fruit``: the menu plates a fruit (fruit_grasping), so kitchen 1's plate and fruits are set out where a G1
     plates them (:func:`_lay_out_fruit`, from its own stream); ``bottle``: the menu lifts the bar's bottle
-    (bottle_grasping), so the drink's setup is drawn again until a G1 can take the bottle (:func:`bottle_side`)."""
+    (bottle_grasping), so the drink's setup is drawn again until a G1 can take the bottle (:func:`bottle_side`);
+    ``clear``: the menu clears a table (desktop_organization), so ``CLEAR_TABLE``'s items and the bussing bin stand
+    at its serving end as a staged clearing sets them out (:func:`_lay_out_clear`, from its own stream)."""
     dishes_of(env).refill()
     env.reset(seed=seed)
     rng = np.random.default_rng([int(seed), OPENING_STREAM])
@@ -75,6 +77,8 @@ def open_restaurant(env: RestaurantEnv, seed: int, *, tea: bool = False, caniste
         mujoco.mj_forward(env.model, env.data)
     if fruit:
         _lay_out_fruit(env, np.random.default_rng([int(seed), FRUIT_STREAM]))
+    if clear:
+        _lay_out_clear(env, np.random.default_rng([int(seed), CLEAR_STREAM]))
 
 
 def _g1s_to_parks(env: RestaurantEnv) -> None:
@@ -343,6 +347,35 @@ def _lay_out_fruit(env: RestaurantEnv, rng: np.random.Generator) -> None:
     for k, name in enumerate(fruits[:2]):
         lateral = (1.0 if k == 0 else -1.0) * rng.uniform(l0, l1)
         place_prop(env, name, work_to_world(pose, np.array([rng.uniform(d0, d1), lateral, top])))
+    mujoco.mj_forward(env.model, env.data)
+
+
+CLEAR_STREAM = 14  # the clearing's layout is drawn from default_rng([seed, CLEAR_STREAM]) (open_restaurant's ``clear``)
+CLEAR_TABLE = 0
+"""The table whose serving end the opening sets for a clearing (desktop_organization in the one world): the first
+party's (the scheduler seats parties in arrival order, first table first), whose items (a cup and a bottle)
+one per arm is what the staged clearing of this table clears."""
+
+
+def _lay_out_clear(env: RestaurantEnv, rng: np.random.Generator) -> None:
+    """``CLEAR_TABLE``'s items and the bussing bin at its serving end, as a staged desktop_organization sets them out in
+    the work frame of a G1 at the table's service pose (the bin ``BIN_AT`` ahead, the first item to the left, the
+    second to the right, the near spots; a third or fourth at an arm's far spot): what the guests leave there."""
+    from restaurant.experts.g1_service import BIN_AT, ITEM_LATERAL
+    from restaurant.tasks.library import _receptacle, _table_items
+
+    view, p = env.view, {"table": CLEAR_TABLE}
+    items, binn = _table_items(view, p), _receptacle(view, p)
+    t = env.config.layout.tables[CLEAR_TABLE]
+    pose = np.asarray(t.service_pose(), float)
+    place_prop(env, binn, work_to_world(pose, np.array([BIN_AT[0] + rng.uniform(-0.01, 0.01),
+                                                        BIN_AT[1] + rng.uniform(-0.01, 0.01), t.height])),
+               float(pose[2] + rng.uniform(-0.05, 0.05)))
+    for k, name in enumerate(items[:4]):
+        s = 1.0 if k % 2 == 0 else -1.0
+        x, y = ((rng.uniform(0.5, 0.54), rng.uniform(*ITEM_LATERAL)) if k < 2 else
+                (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32)))
+        place_prop(env, name, work_to_world(pose, np.array([x, s * y, t.height])), float(rng.uniform(-np.pi, np.pi)))
     mujoco.mj_forward(env.model, env.data)
 
 

@@ -90,6 +90,9 @@ WORLD_TASKS: Mapping[str, str] = {
     "black_tea": "as green_tea, the black tea canister with the right hand (it stands beyond the tea cup)",
     "bottle_grasping": "a G1 at the tea bar lifts the bar's bottle (after the drink is dispensed from it) and holds it, "
                        "with the hand restaurant.world.bottle_side gives; then it puts it back where it took it",
+    "desktop_organization": "a G1 at the party's table's service end clears the items the guests left there into the "
+                            "bussing bin (the opening sets them and the bin out on restaurant.world.CLEAR_TABLE, where "
+                            "the first party sits, as a staged clearing has them), both arms",
     "fruit_grasping": "a G1 at kitchen 1 (restaurant.experts.g1_paper.FRUIT_STATION) puts the fruit on its hand's side "
                       "on the plate the opening set out between them, with one hand (drawn per attempt)",
 }
@@ -361,7 +364,7 @@ class WorldRobot:
             side = task.rsplit("_", 1)[1]
             pose = prop_work_pose(env, world_consts.PASS_COUNTER,
                                   self._steamer(job, world_consts.PASS_COUNTER), side)
-        elif task == "wipe_table":
+        elif task in ("wipe_table", "desktop_organization"):
             pose = np.asarray(env.config.layout.tables[self._table(job)].service_pose(), float)
         elif task == "tea_pouring":
             pose = self._pour_pose(job)
@@ -579,6 +582,8 @@ class WorldRobot:
             return {"table": table}, {"steamer": self._steamer(job)}
         if task == "wipe_table":  # which half of the strip: drawn from the attempt's episode seed
             return {"table": self._table(job), "side": self._drawn_side(job)}, {}
+        if task == "desktop_organization":  # what the guests left on the party's table, into the bin
+            return {"table": self._table(job)}, {}
         if task == "restock_cups":
             from restaurant.world import restock_side
 
@@ -964,11 +969,12 @@ def run_world_trial(scenario: Scenario, index: int, *, rrd: str | None = None, t
     canisters = bool(tasks & set(CANISTER_TASKS))  # ... and the canisters where a G1 at the pot takes them
     fruit = "fruit_grasping" in tasks  # ... and kitchen 1's plate and fruits where a G1 plates them
     bottle = "bottle_grasping" in tasks  # ... and the bar's bottle where a G1 can lift it
+    clear = "desktop_organization" in tasks  # ... and the first party's table set with what its guests leave
 
     def build(links, seed: int, run: str, recorder) -> Crew:
         with timers.part("setup"):
             env = _world_env(scenario, timers)
-            open_restaurant(env, seed, tea=tea, canisters=canisters, fruit=fruit, bottle=bottle)
+            open_restaurant(env, seed, tea=tea, canisters=canisters, fruit=fruit, bottle=bottle, clear=clear)
             park_guests(env)  # the guests wait outside until their party is seated
             mujoco.mj_forward(env.model, env.data)
         tickets, traffic = Tickets(), {}

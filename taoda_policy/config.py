@@ -22,6 +22,7 @@ ACTION_SPACES: tuple[str, ...] = ("joint", "tcp")
 DAE_BACKBONES: tuple[str, ...] = ("dit", "mlp")
 VARIANTS: tuple[str, ...] = ("single_tower", "dual_mask", "dual_tower")
 LR_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
+STATE_INPUTS: tuple[str, ...] = ("full", "no_position", "gripper")
 LR_FLOOR = 0.05
 """The cosine schedule ends at this fraction of the peak rate."""
 
@@ -84,6 +85,10 @@ class ModelConfig:
     #   it (the perception study: what exact poses add to the vision features the policy has)
     time_input: bool = False  # the DAE (and through it the progress head) also reads the episode's elapsed
     #   control steps: the policy's own count of the steps it has executed since its reset (not an observation)
+    state_input: str = "full"  # what of each arm's state the DAE reads: "full"; "no_position" (task space: the
+    #   joints and the TCP position zeroed, the gripper and the TCP rotation kept: where the hand is relative to
+    #   a prop must then come from the views); "gripper" (only the gripper). The chunk is still an offset from
+    #   the measured TCP position; the router and the encoder never read the state
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -131,6 +136,10 @@ class ModelConfig:
             raise ValueError(f"time_input must be a bool; got {self.time_input!r}")
         if self.time_input and self.dae_backbone != "mlp":
             raise ValueError("time_input needs dae_backbone 'mlp'")
+        if self.state_input not in STATE_INPUTS:
+            raise ValueError(f"state_input must be one of {list(STATE_INPUTS)}; got {self.state_input!r}")
+        if self.state_input == "no_position" and self.action_space != "tcp":
+            raise ValueError("state_input 'no_position' needs action_space 'tcp' (a joint state has no TCP rotation)")
 
     @property
     def arm_state_dim(self) -> int:

@@ -128,9 +128,16 @@ class TaoDaModel(nn.Module):
         return (states - self.state_mean) / self.state_std
 
     def dae_state(self, states: torch.Tensor, steps: torch.Tensor | None) -> torch.Tensor:
-        """What the DAE reads of the robot, per arm: (B, 2, S) raw states → (B, 2, S) standardised, or with
-        `time_input` (B, 2, S + 1), the elapsed control steps `steps` (B,) appended as steps / TIME_SCALE_STEPS."""
+        """What the DAE reads of the robot, per arm: (B, 2, S) raw states → (B, 2, S) standardised (the dims
+        `state_input` hides zeroed), or with `time_input` (B, 2, S + 1), the elapsed control steps `steps` (B,)
+        appended as steps / TIME_SCALE_STEPS."""
         s = self.norm_state(states)
+        if self.cfg.state_input != "full":
+            keep = torch.zeros(s.shape[-1], dtype=s.dtype)
+            keep[7] = 1.0  # the gripper
+            if self.cfg.state_input == "no_position":
+                keep[11:17] = 1.0  # the TCP's 6-D rotation
+            s = s * keep
         if not self.cfg.time_input:
             return s
         if steps is None:

@@ -37,7 +37,7 @@ from restaurant.tasks import library as task_library
 from restaurant.tasks.base import prop_pose, upright
 from worlds import constants as world_consts
 from worlds import props
-from worlds.geometry import wrap_angle, yaw_quat
+from worlds.geometry import wrap_angle, yaw_matrix, yaw_quat
 
 _IKS: dict[str, ArmIK] = {}
 
@@ -807,6 +807,8 @@ ITEM_LATERAL = (0.21, 0.27)  # near items stand this far to each arm's side [m]
 DROP_X = (0.64, 0.75)  # work-frame x of drops over the bin's near and far halves [m]
 DROP_LATERAL = 0.05  # each arm drops on its own side of the bin's centre line [m]
 DROP_CLEAR = 0.03  # a held item's bottom this far above the bin's walls when released [m]
+BIN_REACH = 0.05  # the one world: the bin may stand this far off BIN_AT in the frame of the table's service pose [m]
+ITEMS_PER_ARM = 2  # ... and each arm clears at most this many items, its near one first (as staged)
 
 
 class DesktopOrganizationExpert(StagedG1Expert):
@@ -856,9 +858,68 @@ class DesktopOrganizationExpert(StagedG1Expert):
         then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
         self.stages = [ArmStage(first), *then]
 
-    def _item(self, pose, side: str, k: int, n: str, obj, timing, wall_top: float, first: dict, then: list) -> None:
+    def bind(self) -> str | None:
+        """The one world: a G1 at the table's service end clears what the guests left there (the opening's
+        ``clear``: ``restaurant.world.CLEAR_TABLE``'s items and the bin as a staged episode sets them out) from where
+        everything stands: each item goes to the arm on its side (the near one first, at most ``ITEMS_PER_ARM``),
+        each drop over the bin where it stands. Preconditions: the G1 at the service end, the table has items to
+        clear, the bin upright on the table within ``BIN_REACH`` of ``BIN_AT`` from the service pose, every item upright
+        on the table within its hand's reach."""
+        if self.ONLY is not None:
+            return super().bind()
+        env, p, d, v = self.env, self.params, self.env.data, self.env.view
+        t = env.config.layout.tables[p["table"]]
+        surface = world_consts.table_body(p["table"])
+        if not at_work_pose(self.robot, d, np.asarray(t.service_pose(), float)):
+            return f"{self.robot_id} is not at {surface}'s service end"
+        items = list(task_library._table_items(v, p))
+        if not items:
+            return f"{surface} has nothing to clear"
+        pose, service = self.robot.base_pose(d), np.asarray(t.service_pose(), float)
+
+        def frame(xyz, at=pose):
+            return (yaw_matrix(-float(at[2])) @ np.r_[np.asarray(xyz)[:2] - at[:2], 0.0])[:2]
+
+        binn = task_library._receptacle(v, p)
+        bin_pos, bin_quat = prop_pose(d, v, binn)
+        if (not task_library.on_surface(d, v, binn, surface) or not upright(bin_quat)
+                or float(np.abs(frame(bin_pos, service) - BIN_AT).max()) > BIN_REACH):
+            return f"{binn} is not at {surface}'s service end"
+        shift = frame(bin_pos) - BIN_AT  # the drops follow the bin, seen from where the G1 stands
+        sides: dict[str, list[tuple[float, str, np.ndarray]]] = {"left": [], "right": []}
+        for n in items:
+            if not task_library.on_surface(d, v, n, surface):
+                return f"{n} is not on the {surface}"
+            pos, quat = prop_pose(d, v, n)
+            if not upright(quat):
+                return f"{n} is not upright"
+            q = frame(pos)
+            side = "left" if q[1] > 0 else "right"
+            why = reach_problem(pose, pos, side, n)
+            if why:
+                return why
+            sides[side].append((float(q[0]), n, np.array(pos, dtype=float)))
+        for side, got in sides.items():
+            if len(got) > ITEMS_PER_ARM:
+                return f"{surface}'s {side} side holds more than {ITEMS_PER_ARM} items"
+            got.sort(key=lambda e: e[0])
+        self._sides = {side: [n for _, n, _ in got] for side, got in sides.items() if got}
+        timing = PickPlaceTiming().scaled(self.rng, 0.2)
+        wall_top = t.height + task_library.BIN_INNER[1]
+        first, then = {}, []
+        for side, got in sides.items():
+            for k, (_, n, obj) in enumerate(got):
+                self._item(pose, side, k, n, obj, timing, wall_top, first, then, bin_shift=shift)
+        then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
+        self.stages = [ArmStage(first), *then] if first else then
+        return None
+
+    def _item(self, pose, side: str, k: int, n: str, obj, timing, wall_top: float, first: dict, then: list,
+              bin_shift=(0.0, 0.0)) -> None:
         """The pick of item ``n`` standing at ``obj`` (its ``k``-th on ``side``) and its drop into the bin: the first
-        item's pick into ``first`` (both arms pick at once) and its drop into ``then``, a later one's whole."""
+        item's pick into ``first`` (both arms pick at once) and its drop into ``then``, a later one's whole.
+        ``bin_shift``: the bin's offset from ``BIN_AT`` in the work frame of ``pose`` (a bound clearing), the drops
+        with it."""
         v, rng, s = self.env.view, self.rng, lateral_sign(side)
         kind = v.props[n].kind
         gz = GRASP_Z[kind]
@@ -868,8 +929,8 @@ class DesktopOrganizationExpert(StagedG1Expert):
         pick = pick_place_segments(pose[:2], grasp, None, timing=timing, lift=lift, open_cmd=opening)
         # The arms' drops alternate between the bin's halves, so items do not land on each other.
         near_half = (k + (side == "right")) % 2
-        drop = work_to_world(pose, np.array([DROP_X[near_half] + rng.uniform(-0.01, 0.01),
-                                             s * DROP_LATERAL, wall_top + DROP_CLEAR + gz]))
+        drop = work_to_world(pose, np.array([DROP_X[near_half] + rng.uniform(-0.01, 0.01) + bin_shift[0],
+                                             s * DROP_LATERAL + bin_shift[1], wall_top + DROP_CLEAR + gz]))
         r = side_grasp_rotation(drop[:2] - pose[:2])
         release = [Segment(timing.transfer, pos=tuple(drop), rot=r, label="over bin"),
                    Segment(timing.open, gripper=opening, label="release"),

@@ -1,7 +1,8 @@
 # one_world_service (issue 11, under way): one_world_guided and every order whose tasks bind to the one world
 # so far; it grows toward the default menu as its tasks bind. Now a fourth order: the party's tea, which a G1
 # pours at the tea bar from the teapot into the cup the opening set out at its spout (tea_pouring; the pot holds
-# tea from opening: brew_tea is not on the menu, README "Tea at the bar"), and a G1 wipes its table after.
+# tea from opening: brew_tea is not on the menu, README "Tea at the bar"), and a G1 wipes its table after; the first
+# party's table is cleared into the bussing bin after its meal (desktop_organization).
 # The one-world trial: the six-robot fleet in ONE MuJoCo restaurant from
 # opening to close. The robots drive between stations in it and every task starts from the world as
 # the previous ones left it: the steamer arm_0 cooks for a party is the one a G1 sets on a courier's
@@ -30,7 +31,7 @@ service:
   tables: [table_0, table_1, table_2, table_3]
   capabilities:
     g1: [hand_to_courier, steamer_delivery_left, steamer_delivery_right, wipe_table, restock_cups, tea_pouring, green_tea, black_tea,
-         fruit_grasping, bottle_grasping]
+         fruit_grasping, bottle_grasping, desktop_organization]
     courier: [guide_party, deliver_dishes, return_dishes, dock_to_charge]
     arm: [cook_dumplings, dispense_drink]
   robots:
@@ -40,27 +41,26 @@ service:
     - {id: courier_1, type: courier, home: dock_1, speed_mps: 0.6}
     - {id: arm_0, type: arm, home: kitchen_0, speed_mps: 0.0}
     - {id: arm_1, type: arm, home: tea_bar, speed_mps: 0.0}
-  # Four parties, cycling the orders: two dumplings orders (two kitchen steamers), one served from the pass, one tea.
+  # Four parties, one of each order (cycled): two dumplings orders (two kitchen steamers; the first party's table
+  # cleared after, the last one's wiped), one served from the pass, one tea.
   arrivals: {parties: 4, mean_interarrival_s: 60.0, first_arrival_s: 0.0, party_size: [1, 4], order_mix: cycle}
   handoff: {tau_pre: 0.7, tau_done: 0.9}
   # stall_s above traffic.GIVE_UP_S (20 s): a robot held up that long reports its failed drive itself.
   faults: {timeout_factor: 2.0, max_retries: 2, heartbeat_timeout_s: 3.0, stall_s: 30.0}
   menu:
-    - name: dumplings
+    # The first party (seated at table 0, restaurant.world.CLEAR_TABLE: the scheduler seats parties in arrival order)
+    # has its table cleared after the meal: a G1 puts what its guests left at the serving end (a cup and a bottle,
+    # set out there by the opening) into the bussing bin. The bin then stands on the wipe strip: no wipe after it.
+    - name: dumplings_and_clear
       nodes:
-        # A courier leads the party in from the entrance; its guests walk behind it and sit.
         - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
         - {id: order, wait_s: [10, 20], depends_on: [guide]}
         - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 60}
-        # The courier must stand beside the G1 before the G1 hands over: it is sent when the hand-off starts.
         - {id: hand, task: hand_to_courier, station: kitchen_0, depends_on: [cook], budget_s: 40}
         - {id: deliver, task: deliver_dishes, station: kitchen_0, dest: "{table}", depends_on: [hand], budget_s: 40, meet: true}
         - {id: eat, wait_s: [30, 60], depends_on: [deliver]}
-        # Until a G1 takes the steamer off the tray at the table (take_from_courier is not bound yet), the
-        # guests are served from the tray and the courier takes it back from there: the courier that delivered
-        # (same_robot_as): it keeps the load (it waits at its park meanwhile) and takes no other work.
         - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [eat], budget_s: 60, same_robot_as: deliver}
-        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [return], budget_s: 40}
+        - {id: clear, task: desktop_organization, station: "{table}", depends_on: [return], budget_s: 60}
     - name: pass_steamer_and_drink
       nodes:
         - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
@@ -87,3 +87,18 @@ service:
         - {id: fruit, task: fruit_grasping, station: kitchen_1, depends_on: [order], budget_s: 40}
         - {id: eat, wait_s: [30, 60], depends_on: [pour, fruit]}
         - {id: wipe, task: wipe_table, station: "{table}", depends_on: [eat], budget_s: 40}
+    - name: dumplings
+      nodes:
+        # A courier leads the party in from the entrance; its guests walk behind it and sit.
+        - {id: guide, task: guide_party, station: entrance, dest: "{table}", budget_s: 60}
+        - {id: order, wait_s: [10, 20], depends_on: [guide]}
+        - {id: cook, task: cook_dumplings, station: kitchen_0, depends_on: [order], budget_s: 60}
+        # The courier must stand beside the G1 before the G1 hands over: it is sent when the hand-off starts.
+        - {id: hand, task: hand_to_courier, station: kitchen_0, depends_on: [cook], budget_s: 40}
+        - {id: deliver, task: deliver_dishes, station: kitchen_0, dest: "{table}", depends_on: [hand], budget_s: 40, meet: true}
+        - {id: eat, wait_s: [30, 60], depends_on: [deliver]}
+        # Until a G1 takes the steamer off the tray at the table (take_from_courier is not bound yet), the
+        # guests are served from the tray and the courier takes it back from there: the courier that delivered
+        # (same_robot_as): it keeps the load (it waits at its park meanwhile) and takes no other work.
+        - {id: return, task: return_dishes, station: "{table}", dest: dish_return, depends_on: [eat], budget_s: 60, same_robot_as: deliver}
+        - {id: wipe, task: wipe_table, station: "{table}", depends_on: [return], budget_s: 40}

@@ -715,6 +715,68 @@ def test_a_g1_plates_a_fruit_at_kitchen_1_from_where_the_opening_set_it_out():
     assert gone.reason == f"precondition: {fruits[0]} is not on the {FRUIT_STATION}", gone.reason
 
 
+def test_a_g1_clears_the_first_partys_table_from_where_the_opening_set_it_out():
+    """desktop_organization in the one world: with ``clear`` the opening sets CLEAR_TABLE's items and the bussing bin
+    out at its serving end as a staged clearing has them (the rest of the opening as without it); a G1 away from the
+    service end does not start; from poses 3 cm off it the G1 clears both items into the bin, each drop over the
+    bin where it stands; a bin taken off the table and an item knocked over are failed preconditions."""
+    import mujoco
+
+    from restaurant.experts.g1_common import place_prop
+    from restaurant.experts.g1_service import BIN_AT, BIN_REACH
+    from restaurant.tasks.base import prop_pose
+    from restaurant.tasks.library import _receptacle, _table_items
+    from restaurant.traffic import drive_all
+    from restaurant.world import CLEAR_TABLE, open_restaurant
+    from worlds.geometry import yaw_matrix
+
+    env = _world()
+    view, d = env.view, env.data
+    p = {"table": CLEAR_TABLE}
+    items, binn = _table_items(view, p), _receptacle(view, p)
+    assert len(items) == 2
+    open_restaurant(env, 3)
+    others = {n: d.qpos[h.qpos:h.qpos + 7].copy() for n, h in view.props.items() if n not in {binn, *items}}
+    open_restaurant(env, 3, clear=True)
+    for n, q in others.items():  # the rest of the opening as without it
+        np.testing.assert_array_equal(d.qpos[view.props[n].qpos:view.props[n].qpos + 7], q)
+    service = np.asarray(env.config.layout.tables[CLEAR_TABLE].service_pose(), float)
+    rel = yaw_matrix(-float(service[2])) @ np.r_[d.xpos[view.props[binn].body][:2] - service[:2], 0.0]
+    assert np.abs(rel[:2] - BIN_AT).max() <= 0.011
+    task = load("desktop_organization")
+
+    def episode(seed):
+        return EpisodeStepper(env, "desktop_organization", seed, task, robot_id="g1_1", params=p, world=True,
+                              stop_on_failure=False)
+
+    assert episode(5).reason == "precondition: g1_1 is not at table_0's service end"
+    for k, (dx, dy) in enumerate([(0.03, -0.03), (-0.03, 0.03)]):
+        if k:
+            open_restaurant(env, 4 + k, clear=True)
+        assert drive_all(env, {"g1_1": service + [dx, dy, 0.0]})["g1_1"].arrived
+        ep = episode(5 + k)
+        assert ep.precondition is None
+        _run(env, [ep], max_s=60)
+        assert ep.reason == "success", (dx, dy, ep.reason)
+    # Preconditions, from the pose: the bin off the table; an item lying on its side.
+    open_restaurant(env, 7, clear=True)
+    assert drive_all(env, {"g1_1": service})["g1_1"].arrived
+    bin_xy = d.xpos[view.props[binn].body][:2].copy()
+    place_prop(env, binn, np.r_[bin_xy + BIN_REACH * 2 * (service[:2] - bin_xy) / np.linalg.norm(service[:2] - bin_xy),
+                                -1.0])
+    mujoco.mj_forward(env.model, env.data)
+    assert episode(8).reason == f"precondition: {binn} is not at table_0's service end"
+    open_restaurant(env, 7, clear=True)
+    assert drive_all(env, {"g1_1": service})["g1_1"].arrived
+    h = view.props[items[0]]
+    pos = prop_pose(d, view, items[0])[0]
+    d.qpos[h.qpos:h.qpos + 7] = (*pos[:2], pos[2] + 0.05, np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0)
+    for _ in range(20):  # it falls onto its side on the table
+        env.advance({a: env.robots[a].hold_action(d) for a in env.agents})
+    # Its body origin (the bottom centre) now stands a radius above the top: off the table's surface.
+    assert episode(9).reason == f"precondition: {items[0]} is not on the table_0"
+
+
 def test_a_g1_lifts_the_bar_bottle_from_where_the_opening_set_it_out():
     """bottle_grasping in the one world: with ``bottle`` the opening draws the drink's setup until a G1 can take the
     bar's bottle (``bottle_side``: within reach at its work pose, a clear way in); a G1 away from that pose does not

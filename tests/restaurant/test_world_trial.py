@@ -23,11 +23,14 @@ def _one_world(**service) -> dict:
 
 def _service_before_the_fruit(canister: bool = True):
     """one_world_service as it was before the tea order plated a fruit at kitchen 1 and the drink order lifted the
-    bar's bottle (session 29): the menu its trials 38, 79 and 93 failed on at b251b4b; without ``canister`` as it
+    bar's bottle (session 29; and before the first party's table was cleared, session 31): the menu its trials 38,
+    79 and 93 failed on at b251b4b; without ``canister`` as it
     was before the tea order brought the green canister to the pot too (session 28), the menu of trials 1, 15, 17
     and 21."""
     d = yaml.safe_load(scenario_path("one_world_service").read_text())
     orders = {o["name"]: o for o in d["service"]["menu"]}
+    # Before the first party's table was cleared (session 31): three orders, the dumplings first.
+    d["service"]["menu"] = [orders[n] for n in ("dumplings", "pass_steamer_and_drink", "tea")]
     gone = {"tea": {"fruit"} if canister else {"fruit", "tea"}, "pass_steamer_and_drink": {"bottle"}}
     for name, ids in gone.items():
         orders[name]["nodes"] = [n for n in orders[name]["nodes"] if n["id"] not in ids]
@@ -35,7 +38,7 @@ def _service_before_the_fruit(canister: bool = True):
         eat["depends_on"] = [i for i in eat["depends_on"] if i not in ids]
     if not canister:
         next(n for n in orders["tea"]["nodes"] if n["id"] == "pour")["depends_on"] = ["order"]
-    new = {"fruit_grasping", "bottle_grasping"} | (set() if canister else {"green_tea"})
+    new = {"fruit_grasping", "bottle_grasping", "desktop_organization"} | (set() if canister else {"green_tea"})
     d["service"]["capabilities"]["g1"] = [t for t in d["service"]["capabilities"]["g1"] if t not in new]
     return scenario_from_dict(d)
 
@@ -292,8 +295,8 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     left hand, brings the green tea canister to the pot and holds it there (green_tea), then puts it back where it
     took it as it stows (by its own joints: the hand that held it over the pot); a G1 pours the party's tea into the
     cup the opening set out; the party's table (the last, whose cup that was) is wiped after; a G1 plates a fruit at
-    kitchen 1; the second party's G1 lifts the bar's bottle and puts it back standing; the service succeeds,
-    nobody touching anybody."""
+    kitchen 1; the second party's G1 lifts the bar's bottle and puts it back standing; the first party's table is
+    cleared into the bussing bin; the service succeeds, nobody touching anybody."""
     import math
 
     from restaurant.experts.g1_paper import CANISTER_SPOT, canister_pose, yaw_of
@@ -328,6 +331,13 @@ def test_a_service_with_a_tea_order_pours_the_tea_at_the_bar_in_the_one_world():
     assert on_surface(d, view, b, world_consts.TEA_BAR) and upright(prop_pose(d, view, b)[1])
     plate, fruits = fruit_props(env)
     assert min(math.dist(prop_pose(d, view, f)[0][:2], prop_pose(d, view, plate)[0][:2]) for f in fruits) < 0.07
+    # The first party's table (table 0) was cleared after its meal: what its guests left is in the bussing bin.
+    clear = next(t for t in result.tasks if t.task == "p0.clear")
+    assert clear.name == "desktop_organization" and clear.success and clear.robot.startswith("g1_")
+    p = {"table": 0}
+    binn = task_library._receptacle(view, p)
+    assert all(task_library.in_container(d, view, n, binn, *task_library.BIN_INNER)
+               for n in task_library._table_items(view, p))
 
 
 @pytest.mark.slow  # two full one_world_service trials, on the menu before the canister

@@ -361,6 +361,35 @@ def test_time_input_trains_on_the_batchs_frame_index():
         m.head_loss({k: v for k, v in batch.items() if k != "frame"}, torch.Generator().manual_seed(0))
 
 
+@pytest.mark.parametrize("state_input, seen", [("full", list(range(17))), ("no_position", [7, *range(11, 17)]),
+                                                ("gripper", [7])])
+def test_state_input_hides_the_arm_state_the_dae_is_not_to_read(state_input, seen):
+    """What of each arm's state the DAE reads: moving a hidden dimension (the joints, the TCP position) moves
+    nothing the DAE reads, a seen one (the gripper, the TCP rotation) does; the chunk stays an offset from the
+    measured TCP position (denorm_chunk reads the raw state)."""
+    m = randomised("dual_tower", dae_backbone="mlp", time_input=True, state_input=state_input)
+    g = torch.Generator().manual_seed(4)
+    states, steps = torch.randn(3, 2, m.cfg.arm_state_dim, generator=g), torch.tensor([0, 40, 80])
+    base = m.dae_state(states, steps)
+    for dim in range(m.cfg.arm_state_dim):
+        moved = states.clone()
+        moved[..., dim] += 1.0
+        changed = not torch.equal(m.dae_state(moved, steps), base)
+        assert changed == (dim in seen), (state_input, dim)
+    chunk = torch.zeros(3, 2, m.cfg.horizon, m.cfg.arm_action_dim)
+    moved = states.clone()
+    moved[..., 8:11] += 1.0
+    assert torch.allclose(m.denorm_chunk(chunk, moved)[..., :3] - m.denorm_chunk(chunk, states)[..., :3],
+                          torch.ones(3, 2, m.cfg.horizon, 3))
+
+
+def test_state_input_is_validated():
+    with pytest.raises(ValueError, match="state_input must be one of"):
+        tcp_cfg("dual_tower", dae_backbone="mlp", state_input="joints")
+    with pytest.raises(ValueError, match="state_input 'no_position' needs action_space 'tcp'"):
+        dataclasses.replace(load("dual_tower_default").model, state_input="no_position")
+
+
 def test_a_ground_truth_context_of_another_width_than_the_data_is_refused_by_name():
     m = TaoDaModel(tcp_cfg("dual_tower", gt_context_dim=21).model)
     states, chunks = torch.randn(6, 2, m.cfg.arm_state_dim), torch.randn(6, 2, m.cfg.horizon, m.cfg.arm_action_dim)
