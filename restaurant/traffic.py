@@ -14,8 +14,8 @@ occupancy grid (the first plan sees the furniture only: the others move). Three 
   ``SAFETY_M``) and goes round it. The later one goes round only after ``3 * REPLAN_S`` (the other
   stands working, or cannot pass). A robot that has waited ``GIVE_UP_S`` with no way round fails
   its drive ("blocked by ...");
-- **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's (of another robot's:
-  ``SAFETY_M + GAP_MARGIN_M``, room for its braking and turning in place), closer than it is, is not taken (two robots passing side by side on detours); if the other's drive holds
+- **keep the gap**: a step that would bring its footprint within ``SAFETY_M`` of another's, closer
+  than it is, is not taken (two robots passing side by side on detours); if the other's drive holds
   for this one too, the later one steps aside after ``ASIDE_S`` and a drive held so ``GIVE_UP_S`` fails; held so
   by one standing aside for it (which will not move off), it plans round it every ``REPLAN_S`` and fails after ``GIVE_UP_S``;
 - **make way**: two drives each in the other's way where neither can go round (a lane one G1 wide:
@@ -72,9 +72,6 @@ SHORT_MOVE_M = 0.6  # a task's drive leg shorter than this (backing off a counte
 G1_WAYPOINT_M = 0.15  # a G1 heads for the next waypoint within this distance of the current one [m]
 TRACK_MARGIN_M = 0.05  # a detour keeps this much more than the safety gap: a courier tracking it cuts the corners [m]
 TURN_IN_PLACE_M = 1e-3  # a courier whose next run (a step and its stopping distance) is shorter turns in place [m]
-GAP_MARGIN_M = 0.01  # the keep-the-gap rule holds a robot this far outside SAFETY_M of another robot [m]: its own
-#   braking and its turning in place after move its centre on by a few mm (one_world_service trial 34: a courier
-#   held at 14.92 cm braking, then 14.67 cm turning in place, 3 mm inside the safety gap)
 LEAVE_MARGIN_M = 0.05  # a drive leaving its hand-off partner holds it to the rules again once this far past the gap [m]
 SEATED_SLACK_M = 0.03  # a plan that starts this close to the distance kept from a seated guest may come this much
 #   closer to that guest than the robot stood when it planned (``Drive._keep``) [m] ...
@@ -707,13 +704,13 @@ class Drive:
 
     def _closes_in(self, next_xy: np.ndarray) -> str | None:
         """The robot or guest that being at ``next_xy`` (a few steps on) would bring within SAFETY_M of this
-        robot (of another robot: SAFETY_M + GAP_MARGIN_M), closer than now, if any."""
+        robot, closer than now, if any."""
         xy = robot_pose(self.env, self.id)[:2]
         for other in mobile_robots(self.env):
             if other in (self.id, self.partner):
                 continue
             o = robot_pose(self.env, other)[:2]
-            reach = self._reach(other) + GAP_MARGIN_M
+            reach = self._reach(other)
             after = float(np.linalg.norm(next_xy - o))
             if after < reach and after < float(np.linalg.norm(xy - o)):
                 return other

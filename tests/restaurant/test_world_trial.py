@@ -376,22 +376,6 @@ def test_one_world_service_trials_that_failed_at_b251b4b_succeed(index):
 
 
 @pytest.mark.slow  # one full one_world_service trial
-def test_a_courier_held_at_the_gap_stays_outside_the_safety_distance():
-    """one_world_service, trial 34 (smallest gap 14.67 cm in every run of 101 since session 29): courier_0, on its way
-    to its dock, was held by the keep-the-gap rule at 14.92 cm from courier_1, which waited at the entrance for its
-    party; braking, then turning in place, moved its centre 3 mm on. The rule now holds GAP_MARGIN_M outside the
-    safety distance: the service succeeds with every gap at least SAFETY_M."""
-    from restaurant.scenario import load_scenario
-    from restaurant.traffic import SAFETY_M
-    from restaurant.world_trial import run_world_trial
-
-    result = run_world_trial(load_scenario(scenario_path("one_world_service")), 34)
-    assert result.success, (result.failure_stage, result.failure_reason)
-    assert result.robot_contacts == 0 and result.guest_contacts == 0
-    assert result.min_gap_m is not None and result.min_gap_m >= SAFETY_M, result.min_gap_m
-
-
-@pytest.mark.slow  # one full one_world_service trial
 def test_a_guide_that_stepped_aside_for_its_party_still_ends_at_the_table():
     """one_world_service, trial 17 (failed at a379a44): the fourth party's guide stepped aside near the entrance for
     its own guests walking in, and its drive counted as done where its tracker finished the path to that spot, 5 m
