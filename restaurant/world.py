@@ -359,9 +359,9 @@ one per arm is what the staged clearing of this table clears."""
 
 def _lay_out_clear(env: RestaurantEnv, rng: np.random.Generator) -> None:
     """``CLEAR_TABLE``'s items and the bussing bin at its serving end, as a staged desktop_organization sets them out in
-    the work frame of a G1 at the table's service pose (the bin ``BIN_AT`` ahead, the first item to the left, the
-    second to the right, the near spots; a third or fourth at an arm's far spot): what the guests leave there."""
-    from restaurant.experts.g1_service import BIN_AT, ITEM_LATERAL
+    the work frame of a G1 at the table's service pose: the bin ``BIN_AT`` ahead, the first item at its lone-item
+    spot to the left, the second to the right (what the guests leave there; the table has these two)."""
+    from restaurant.experts.g1_service import BIN_AT, ITEM_DEPTH, ITEM_LATERAL
     from restaurant.tasks.library import _receptacle, _table_items
 
     view, p = env.view, {"table": CLEAR_TABLE}
@@ -371,11 +371,9 @@ def _lay_out_clear(env: RestaurantEnv, rng: np.random.Generator) -> None:
     place_prop(env, binn, work_to_world(pose, np.array([BIN_AT[0] + rng.uniform(-0.01, 0.01),
                                                         BIN_AT[1] + rng.uniform(-0.01, 0.01), t.height])),
                float(pose[2] + rng.uniform(-0.05, 0.05)))
-    for k, name in enumerate(items[:4]):
-        s = 1.0 if k % 2 == 0 else -1.0
-        x, y = ((rng.uniform(0.5, 0.54), rng.uniform(*ITEM_LATERAL)) if k < 2 else
-                (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32)))
-        place_prop(env, name, work_to_world(pose, np.array([x, s * y, t.height])), float(rng.uniform(-np.pi, np.pi)))
+    for name, s in zip(items, (1.0, -1.0)):
+        xy = (rng.uniform(*ITEM_DEPTH), s * rng.uniform(*ITEM_LATERAL))
+        place_prop(env, name, work_to_world(pose, np.array([*xy, t.height])), float(rng.uniform(-np.pi, np.pi)))
     mujoco.mj_forward(env.model, env.data)
 
 

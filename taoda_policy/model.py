@@ -71,6 +71,12 @@ class TaoDaModel(nn.Module):
         self.register_buffer("state_std", torch.ones(2, sd))
         self.register_buffer("delta_mean", torch.zeros(2, ad))
         self.register_buffer("delta_std", torch.ones(2, ad))
+        if cfg.state_input != "full":  # the arm-state dims the DAE reads (1) and hides (0); not saved: from the config
+            keep = torch.zeros(cfg.arm_state_dim)
+            keep[7] = 1.0  # the gripper
+            if cfg.state_input == "no_position":
+                keep[11:17] = 1.0  # the TCP's 6-D rotation
+            self.register_buffer("state_keep", keep, persistent=False)
         if cfg.gt_context_dim:
             self.register_buffer("gt_mean", torch.zeros(cfg.gt_context_dim))
             self.register_buffer("gt_std", torch.ones(cfg.gt_context_dim))
@@ -133,11 +139,7 @@ class TaoDaModel(nn.Module):
         appended as steps / TIME_SCALE_STEPS."""
         s = self.norm_state(states)
         if self.cfg.state_input != "full":
-            keep = torch.zeros(s.shape[-1], dtype=s.dtype)
-            keep[7] = 1.0  # the gripper
-            if self.cfg.state_input == "no_position":
-                keep[11:17] = 1.0  # the TCP's 6-D rotation
-            s = s * keep
+            s = s * self.state_keep
         if not self.cfg.time_input:
             return s
         if steps is None:

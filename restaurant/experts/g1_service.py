@@ -803,7 +803,8 @@ class TakeFromCourierExpert(_CourierHandoff):
 # The bin stands beyond the near items (its near wall 0.56 m ahead), so the open fingers around an
 # item never reach alongside a wall; the farther items stand outboard of it.
 BIN_AT = (0.72, 0.0)  # work-frame centre of the bussing bin, long side forward [m]
-ITEM_LATERAL = (0.21, 0.27)  # near items stand this far to each arm's side [m]
+ITEM_DEPTH = (0.5, 0.54)  # an arm's lone item stands this far ahead of the base [m] ...
+ITEM_LATERAL = (0.21, 0.27)  # ... and this far to its side [m]
 DROP_X = (0.64, 0.75)  # work-frame x of drops over the bin's near and far halves [m]
 DROP_LATERAL = 0.05  # each arm drops on its own side of the bin's centre line [m]
 DROP_CLEAR = 0.03  # a held item's bottom this far above the bin's walls when released [m]
@@ -848,7 +849,7 @@ class DesktopOrganizationExpert(StagedG1Expert):
         for side, names in sides.items():
             s = lateral_sign(side)
             # The table top starts 0.45 m ahead of the base: a second item stands farther in and outboard.
-            spots = ([(rng.uniform(0.5, 0.54), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
+            spots = ([(rng.uniform(*ITEM_DEPTH), rng.uniform(*ITEM_LATERAL))] if len(names) == 1 else
                      [(rng.uniform(0.5, 0.53), rng.uniform(0.2, 0.23)), (rng.uniform(0.62, 0.66), rng.uniform(0.3, 0.32))])
             for k, (n, (x, y)) in enumerate(zip(names, spots)):
                 obj = work_to_world(pose, np.array([x, s * y, t.height]))
@@ -870,12 +871,13 @@ class DesktopOrganizationExpert(StagedG1Expert):
         env, p, d, v = self.env, self.params, self.env.data, self.env.view
         t = env.config.layout.tables[p["table"]]
         surface = world_consts.table_body(p["table"])
-        if not at_work_pose(self.robot, d, np.asarray(t.service_pose(), float)):
+        service = np.asarray(t.service_pose(), float)
+        if not at_work_pose(self.robot, d, service):
             return f"{self.robot_id} is not at {surface}'s service end"
         items = list(task_library._table_items(v, p))
         if not items:
             return f"{surface} has nothing to clear"
-        pose, service = self.robot.base_pose(d), np.asarray(t.service_pose(), float)
+        pose = self.robot.base_pose(d)
 
         def frame(xyz, at=pose):
             return (yaw_matrix(-float(at[2])) @ np.r_[np.asarray(xyz)[:2] - at[:2], 0.0])[:2]
@@ -885,33 +887,18 @@ class DesktopOrganizationExpert(StagedG1Expert):
         if (not task_library.on_surface(d, v, binn, surface) or not upright(bin_quat)
                 or float(np.abs(frame(bin_pos, service) - BIN_AT).max()) > BIN_REACH):
             return f"{binn} is not at {surface}'s service end"
-        shift = frame(bin_pos) - BIN_AT  # the drops follow the bin, seen from where the G1 stands
-        sides: dict[str, list[tuple[float, str, np.ndarray]]] = {"left": [], "right": []}
+        near: dict[str, list[tuple[float, str]]] = {"left": [], "right": []}
         for n in items:
-            if not task_library.on_surface(d, v, n, surface):
-                return f"{n} is not on the {surface}"
-            pos, quat = prop_pose(d, v, n)
-            if not upright(quat):
-                return f"{n} is not upright"
-            q = frame(pos)
-            side = "left" if q[1] > 0 else "right"
-            why = reach_problem(pose, pos, side, n)
-            if why:
-                return why
-            sides[side].append((float(q[0]), n, np.array(pos, dtype=float)))
-        for side, got in sides.items():
+            q = frame(prop_pose(d, v, n)[0])
+            near["left" if q[1] > 0 else "right"].append((float(q[0]), n))
+        for side, got in near.items():
             if len(got) > ITEMS_PER_ARM:
                 return f"{surface}'s {side} side holds more than {ITEMS_PER_ARM} items"
-            got.sort(key=lambda e: e[0])
-        self._sides = {side: [n for _, n, _ in got] for side, got in sides.items() if got}
-        timing = PickPlaceTiming().scaled(self.rng, 0.2)
-        wall_top = t.height + task_library.BIN_INNER[1]
-        first, then = {}, []
-        for side, got in sides.items():
-            for k, (_, n, obj) in enumerate(got):
-                self._item(pose, side, k, n, obj, timing, wall_top, first, then, bin_shift=shift)
-        then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
-        self.stages = [ArmStage(first), *then] if first else then
+        sides = {side: [n for _, n in sorted(got)] for side, got in near.items() if got}
+        stages = self._stages_from_here(pose, sides, bin_shift=frame(bin_pos) - BIN_AT)  # the drops follow the bin
+        if isinstance(stages, str):
+            return stages
+        self._sides, self.stages = sides, stages
         return None
 
     def _item(self, pose, side: str, k: int, n: str, obj, timing, wall_top: float, first: dict, then: list,
@@ -945,11 +932,19 @@ class DesktopOrganizationExpert(StagedG1Expert):
     def replan(self) -> str | None:
         """The clearing planned afresh from the state reached (a takeover, before either arm has lifted an item):
         each arm's items as at setup, picked from where they stand now."""
+        stages = self._stages_from_here(self.robot.base_pose(self.env.data), self._sides)
+        if isinstance(stages, str):
+            return stages
+        self.restart(stages)
+        return None
+
+    def _stages_from_here(self, pose, sides: dict[str, list[str]], bin_shift=(0.0, 0.0)) -> list | str:
+        """The clearing's stages for a G1 at ``pose`` with ``sides`` (each arm's items, in order), each picked from where
+        it stands (``replan``, ``bind``), or why not: every item upright on the table within its hand's reach."""
         env, p = self.env, self.params
         t = env.config.layout.tables[p["table"]]
         surface = world_consts.table_body(p["table"])
-        pose = self.robot.base_pose(env.data)
-        for names in self._sides.values():
+        for names in sides.values():
             for n in names:
                 if not task_library.on_surface(env.data, env.view, n, surface):
                     return f"{n} is not on the {surface}"
@@ -958,16 +953,15 @@ class DesktopOrganizationExpert(StagedG1Expert):
         timing = PickPlaceTiming().scaled(self.rng, 0.2)
         wall_top = t.height + task_library.BIN_INNER[1]
         first, then = {}, []
-        for side, names in self._sides.items():
+        for side, names in sides.items():
             for k, n in enumerate(names):
                 obj = prop_pose(env.data, env.view, n)[0].copy()
                 why = reach_problem(pose, obj, side, n)
                 if why:
                     return why
-                self._item(pose, side, k, n, obj, timing, wall_top, first, then)
+                self._item(pose, side, k, n, obj, timing, wall_top, first, then, bin_shift)
         then.sort(key=lambda st: len(next(iter(st.scripts.values()))))
-        self.restart([ArmStage(first), *then])
-        return None
+        return [ArmStage(first), *then]
 
 
 class DesktopOrganizationLeftExpert(DesktopOrganizationExpert):

@@ -725,6 +725,7 @@ def test_a_g1_clears_the_first_partys_table_from_where_the_opening_set_it_out():
     from restaurant.experts.g1_common import place_prop
     from restaurant.experts.g1_service import BIN_AT, BIN_REACH
     from restaurant.tasks.base import prop_pose
+    from restaurant.tasks.base import on_surface
     from restaurant.tasks.library import _receptacle, _table_items
     from restaurant.traffic import drive_all
     from restaurant.world import CLEAR_TABLE, open_restaurant
@@ -761,10 +762,12 @@ def test_a_g1_clears_the_first_partys_table_from_where_the_opening_set_it_out():
     # Preconditions, from the pose: the bin off the table; an item lying on its side.
     open_restaurant(env, 7, clear=True)
     assert drive_all(env, {"g1_1": service})["g1_1"].arrived
+    # Twice BIN_REACH farther in along the table, upright on it (clear of the items, which stand nearer the G1).
     bin_xy = d.xpos[view.props[binn].body][:2].copy()
-    place_prop(env, binn, np.r_[bin_xy + BIN_REACH * 2 * (service[:2] - bin_xy) / np.linalg.norm(service[:2] - bin_xy),
-                                -1.0])
+    farther = bin_xy + 2 * BIN_REACH * (bin_xy - service[:2]) / np.linalg.norm(bin_xy - service[:2])
+    place_prop(env, binn, np.r_[farther, env.config.layout.tables[CLEAR_TABLE].height], float(service[2]))
     mujoco.mj_forward(env.model, env.data)
+    assert on_surface(d, view, binn, "table_0")  # still on the table: the reach is what refuses it
     assert episode(8).reason == f"precondition: {binn} is not at table_0's service end"
     open_restaurant(env, 7, clear=True)
     assert drive_all(env, {"g1_1": service})["g1_1"].arrived
